@@ -1,0 +1,42 @@
+# The two commands of the README: `make run` (console on the simulator) and `make test`.
+# Each creates or refreshes .venv from pyproject.toml first; nothing else is needed.
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test lint typecheck venv bench eval clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) scripts/check_python.py
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/retrace serve --sim
+
+lint: $(STAMP)
+	$(BIN)/ruff check core server tests scripts
+
+typecheck: $(STAMP)
+	$(BIN)/mypy core
+
+test: $(STAMP)
+	@bash scripts/ensure-chromium.sh
+	$(BIN)/ruff check core server tests scripts
+	$(BIN)/mypy core
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/retrace bench
+
+eval: $(STAMP)
+	$(BIN)/retrace eval --out out/eval
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

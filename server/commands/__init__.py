@@ -1,0 +1,1 @@
+"""Subcommands of `retrace`; see `server.cli`."""

@@ -1,0 +1,113 @@
+"""Small hardware interfaces: every robot and camera (real or simulated) implements these.
+
+Implementations: `server.drivers.p3at.driver.P3atRobot` (the real robot over ARCOS, also used
+against the simulated robot's ARCOS server), `server.drivers.camera.OpenCvCamera` /
+`ReplayCamera`, and `server.sim.camera.SimCamera`. Hardware is chosen explicitly; nothing
+falls back from the real robot to the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Protocol, Self, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """The latest robot status, in SI units.
+
+    `x_m, y_m, theta_rad` are the robot's odometry pose (unwrapped, not ground truth);
+    `left_m, right_m` are cumulative per-wheel distances since connect; `stamp_s` is the
+    `time.monotonic()` of the status packet that produced this state.
+    """
+
+    stamp_s: float
+    x_m: float
+    y_m: float
+    theta_rad: float
+    left_m: float
+    right_m: float
+    v_mps: float
+    omega_radps: float
+    battery_v: float
+    motors_enabled: bool
+    stalled: bool = False
+    bumpers: int = 0
+    sonar_m: tuple[float, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotInfo:
+    """Identity reported by the robot at connect (SYNC2)."""
+
+    name: str
+    robot_class: str
+    subclass: str
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """A differential-drive robot base."""
+
+    info: RobotInfo | None
+
+    def open(self) -> None:
+        """Connect, handshake and enable the motors. Raises `DriverInitError`."""
+
+    def close(self) -> None:
+        """Stop, disable motors and disconnect. Safe to call twice."""
+
+    def set_velocity(self, v_mps: float, omega_radps: float) -> None:
+        """Command forward speed (m/s) and turn rate (rad/s), clamped to the robot's limits."""
+
+    def stop(self) -> None:
+        """Command zero velocity."""
+
+    def estop(self) -> None:
+        """Emergency stop: halt at once, ignoring deceleration limits."""
+
+    def state(self) -> RobotState:
+        """The latest status. Raises `LinkLost` if the link has gone silent."""
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class CameraFrame:
+    """One camera image: BGR uint8 `(H, W, 3)` (or grey `(H, W)`), with its monotonic stamp."""
+
+    image: NDArray[np.uint8]
+    stamp_s: float
+    sequence: int
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """A source of raw (donut) camera frames."""
+
+    def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def read(self) -> CameraFrame:
+        """The newest frame. Raises `CameraStale` if it is older than the allowed age."""
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...

@@ -1,0 +1,46 @@
+"""The `retrace` command line parses as DESIGN section 4 says."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from server.cli import build_parser, main
+from server.commands.serve import settings_from_args
+
+
+def test_help_lists_serve() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "server", "--help"], capture_output=True, text=True, check=True
+    )
+    assert "serve" in result.stdout
+
+
+def test_serve_defaults_to_the_simulator_on_loopback(settings: object) -> None:
+    args = build_parser().parse_args(["serve"])
+    resolved = settings_from_args(args)
+    assert resolved.hardware == "sim"
+    assert resolved.server.host == "127.0.0.1"
+
+
+def test_serve_robot_selects_p3at_and_keeps_the_url(tmp_path: object) -> None:
+    args = build_parser().parse_args(
+        ["serve", "--robot", "socket://127.0.0.1:8101", "--camera", "cam.toml", "--port", "9000"]
+    )
+    resolved = settings_from_args(args)
+    assert resolved.hardware == "p3at"
+    assert resolved.robot.url == "socket://127.0.0.1:8101"
+    assert str(resolved.camera.camera_file) == "cam.toml"
+    assert resolved.server.port == 9000
+
+
+def test_robot_without_camera_file_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["serve", "--robot", "/dev/ttyUSB0"]) == 2
+    assert "--camera" in capsys.readouterr().err
+
+
+def test_sim_and_robot_are_mutually_exclusive() -> None:
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["serve", "--sim", "--robot", "loop://"])
