@@ -1,0 +1,26 @@
+"""Domain errors of the services layer (never HTTP: the API maps them to status codes).
+
+`NotFound` -> 404, `Conflict` -> 409, `InvalidRequest` -> 422, `HardwareUnavailable` -> 503.
+"""
+
+from __future__ import annotations
+
+
+class ServiceError(Exception):
+    """Base of every services error."""
+
+
+class NotFound(ServiceError):
+    """No route, run or reference set with that id."""
+
+
+class Conflict(ServiceError):
+    """The request clashes with what the runtime is doing (e.g. already teaching)."""
+
+
+class InvalidRequest(ServiceError):
+    """The request is malformed or meaningless (bad parameter, unknown condition...)."""
+
+
+class HardwareUnavailable(ServiceError):
+    """The robot or camera is missing, not open, or the request needs the simulator."""

@@ -1,0 +1,128 @@
+"""Frozen value types returned by the services (the API turns them into pydantic schemas).
+
+Times: ``*_unix_s`` are wall-clock UNIX seconds (for display); ``*_s`` elsewhere are seconds
+of the runtime's clock (simulated time on the simulator).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any, Literal
+
+from server.drivers.base import RobotState
+
+Mode = Literal["idle", "teaching", "repeating"]
+RunState = Literal["running", "completed", "stopped"]
+Method = Literal["zk", "matsumoto"]
+
+
+class StopCode(StrEnum):
+    """Why a run (or the robot) stopped. `RunInfo.stop_reason` starts with the value."""
+
+    ESTOP = "e-stop"
+    OPERATOR = "stopped by operator"
+    LOCALISATION_LOST = "localisation lost"
+    CAMERA_STALE = "camera stale"
+    LINK_LOST = "robot link lost"
+    BUMPER = "bumper"
+    STALL = "stall"
+    OBSTACLE = "sonar obstacle"
+    DEADMAN = "teleop dead-man"
+    ERROR = "internal error"
+    SHUTDOWN = "shutdown"
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeStatus:
+    """What the runtime is doing now."""
+
+    hardware: Literal["sim", "p3at"]
+    mode: Mode
+    robot: RobotState | None
+    link_ok: bool
+    camera_fps: float
+    localisation_confidence: float | None
+    last_stop_reason: str | None
+    teleop_holder: str | None
+    speed_limit_mps: float
+    teaching_route_id: int | None = None
+    active_run_id: int | None = None
+    sim_time_s: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TeachProgress:
+    """Live counters of the teaching session in progress."""
+
+    route_id: int
+    name: str
+    frames: int
+    length_m: float
+    elapsed_s: float
+    max_gap_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class TeachSummary:
+    """The result of `teach_stop`."""
+
+    route_id: int
+    length_m: float
+    frames: int
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceSummary:
+    """The result of a reference selection.
+
+    `bytes` counts the stored reference images; `bytes_per_km` = bytes / route length.
+    """
+
+    route_id: int
+    reference_set_id: int
+    count: int
+    bytes: int
+    bytes_per_km: float
+    length_m: float
+    sharp_turns: int
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class RouteInfo:
+    """One taught route. `complete` is False when teaching never reached `teach_stop`."""
+
+    id: int
+    name: str
+    created_unix_s: float
+    complete: bool
+    frames: int
+    length_m: float
+    reference_set_id: int | None
+    reference_count: int | None
+    reference_bytes: int | None
+    world: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class RunInfo:
+    """One autonomous run.
+
+    `metrics` (simulator only, else ``{}`` while running) has ``"lateral_cm"`` and
+    ``"along_cm"`` = ``{"max", "avg", "std"}`` over the waypoints, ``"waypoints"`` (count),
+    ``"completed"`` (bool), ``"loop_hz"`` (achieved navigation rate, runtime-clock Hz),
+    ``"distance_m"``, ``"duration_s"``.
+    """
+
+    id: int
+    route_id: int
+    method: Method
+    state: RunState
+    progress: float
+    stop_reason: str | None
+    stop_code: str | None
+    metrics: dict[str, Any]
+    started_unix_s: float
+    frames: int
+    condition: str | None = None

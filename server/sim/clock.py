@@ -1,0 +1,96 @@
+"""Clocks for the services loop, the simulated robot and the simulated camera.
+
+`SimClock(time_scale)` runs simulated time `time_scale` times faster than the wall clock, so
+closed-loop tests and `retrace eval` can run faster than real time; every simulated component
+(ARCOS server physics, SimCamera stamps, the services loop) reads the same clock. `WallClock`
+is the real-hardware clock (`time.monotonic`).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Protocol, runtime_checkable
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """A monotonic time source in seconds, with a matching sleep."""
+
+    @property
+    def time_scale(self) -> float:
+        """Clock seconds per wall-clock second."""
+
+    def now(self) -> float:
+        """Seconds since an arbitrary origin; never decreases."""
+
+    def sleep(self, seconds: float) -> None:
+        """Block for `seconds` of this clock's time (no-op if <= 0)."""
+
+
+class WallClock:
+    """`time.monotonic()` time: the clock of real hardware."""
+
+    @property
+    def time_scale(self) -> float:
+        return 1.0
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0.0:
+            time.sleep(seconds)
+
+
+class SimClock:
+    """Simulated time: `now()` advances `time_scale` seconds per wall-clock second.
+
+    Parameters
+    ----------
+    time_scale:
+        Simulated seconds per wall-clock second (> 0); 1.0 is real time.
+    start_s:
+        Simulated time at construction (s).
+
+    Notes
+    -----
+    Thread-safe. `set_time_scale` keeps `now()` continuous (no jump) when the rate changes.
+    """
+
+    def __init__(self, time_scale: float = 1.0, *, start_s: float = 0.0) -> None:
+        _check_scale(time_scale)
+        self._lock = threading.Lock()
+        self._scale = float(time_scale)
+        self._origin_wall = time.monotonic()
+        self._origin_sim = float(start_s)
+
+    @property
+    def time_scale(self) -> float:
+        return self._scale
+
+    def now(self) -> float:
+        with self._lock:
+            return self._origin_sim + (time.monotonic() - self._origin_wall) * self._scale
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0.0:
+            time.sleep(seconds / self._scale)
+
+    def set_time_scale(self, time_scale: float) -> None:
+        """Change the rate from now on, keeping `now()` continuous."""
+        _check_scale(time_scale)
+        with self._lock:
+            wall = time.monotonic()
+            self._origin_sim += (wall - self._origin_wall) * self._scale
+            self._origin_wall = wall
+            self._scale = float(time_scale)
+
+    def wall_seconds(self, sim_seconds: float) -> float:
+        """Wall-clock seconds that `sim_seconds` of simulated time take."""
+        return sim_seconds / self._scale
+
+
+def _check_scale(time_scale: float) -> None:
+    if not (time_scale > 0.0 and time_scale < float("inf")):
+        raise ValueError(f"time_scale must be a positive finite number, got {time_scale!r}")
