@@ -6,6 +6,7 @@ Nothing falls back from the real robot to the simulator: `build_hardware` builds
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -60,10 +61,8 @@ class Hardware:
             self.sim.close()
             return
         for closer in (self.robot.close, self.camera.close):
-            try:
+            with contextlib.suppress(Exception):  # closing must always run to the end
                 closer()
-            except Exception:  # closing must always run to the end
-                pass
 
 
 def build_hardware(settings: Settings, *, time_scale: float = 1.0) -> Hardware:

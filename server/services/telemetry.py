@@ -96,10 +96,8 @@ class Subscription:
         with self._lock:
             waiters = list(self._async_waiters)
         for loop, event in waiters:
-            try:
+            with contextlib.suppress(RuntimeError):  # loop closed: the waiter is gone
                 loop.call_soon_threadsafe(event.set)
-            except RuntimeError:  # loop closed: the waiter is gone
-                pass
 
     def __enter__(self) -> Self:
         return self
