@@ -1,0 +1,324 @@
+"""The experiment matrices of `retrace eval`: which route, condition, method and disturbance.
+
+Pure data: nothing here touches the simulator. The paper's experiments (Zhang & Kleeman,
+section V) map onto groups:
+
+- ``lighting``: Table I, 23 times of day / weather on the ~322 m "medium" route;
+- ``ground_truth``: Table II, 9 conditions, lateral and along-route error at waypoints;
+- ``occlusion``: pedestrians (Fig. 16) and the market (Fig. 21);
+- ``long``: the ~732 m "long" route under 7 conditions (section V-D);
+- ``odometry``: systematic slip and wheel-radius error during the repeat (beyond the paper);
+- ``quick``: the reduced CI set on the ~50 m "short" route.
+
+Every route is taught once under `TEACH_CONDITION` (12:37, sunny) and every experiment is
+run with both methods (``zk`` and the ``matsumoto`` baseline) on the same world.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+Method = Literal["zk", "matsumoto"]
+METHODS: tuple[Method, ...] = ("zk", "matsumoto")
+Occluders = Literal["none", "pedestrians", "market"]
+GROUPS: tuple[str, ...] = ("quick", "lighting", "ground_truth", "occlusion", "long", "odometry")
+
+TEACH_TIME = "12:37"
+TEACH_SKY = "sunny"
+
+
+@dataclass(frozen=True, slots=True)
+class Condition:
+    """A time of day and sky as in the paper's tables.
+
+    Attributes
+    ----------
+    time : str
+        ``"H:MM"`` or ``"HH:MM"`` local time.
+    sky : str
+        ``"sunny"``, ``"partly-sunny"``, ``"overcast"`` or ``"dusk"``.
+    """
+
+    time: str
+    sky: str
+
+    def __post_init__(self) -> None:
+        hours, sep, minutes = self.time.partition(":")
+        if not (sep and hours.isdigit() and minutes.isdigit() and len(minutes) == 2):
+            raise ValueError(f"condition time must be 'HH:MM', got {self.time!r}")
+        if not (0 <= int(hours) < 24 and 0 <= int(minutes) < 60):
+            raise ValueError(f"condition time out of range: {self.time!r}")
+        if self.sky not in SKIES:
+            raise ValueError(f"sky must be one of {sorted(SKIES)}, got {self.sky!r}")
+
+    @property
+    def name(self) -> str:
+        """The simulator's condition name, ``"HH:MM-sky"`` (zero-padded hours)."""
+        hours, _, minutes = self.time.partition(":")
+        return f"{int(hours):02d}:{minutes}-{self.sky}"
+
+    @property
+    def weather(self) -> str:
+        """The paper's weather column ("Sunny", "Partly Sunny", ...)."""
+        return self.sky.replace("-", " ").title()
+
+
+SKIES = frozenset({"sunny", "partly-sunny", "overcast", "dusk"})
+TEACH_CONDITION = Condition(TEACH_TIME, TEACH_SKY)
+
+
+def _conditions(rows: Iterable[tuple[str, str]]) -> tuple[Condition, ...]:
+    return tuple(Condition(time, sky) for time, sky in rows)
+
+
+#: Table I: the 23 lighting experiments on the 322 m route (exp. number = index + 1).
+TABLE_I: tuple[Condition, ...] = _conditions(
+    [
+        ("9:14", "sunny"), ("9:24", "sunny"), ("10:11", "sunny"), ("10:20", "partly-sunny"),
+        ("10:38", "overcast"), ("10:43", "sunny"), ("11:17", "sunny"), ("11:47", "sunny"),
+        ("12:13", "sunny"), ("12:40", "sunny"), ("12:49", "overcast"), ("13:11", "sunny"),
+        ("13:13", "sunny"), ("13:21", "partly-sunny"), ("13:44", "sunny"), ("13:57", "overcast"),
+        ("14:54", "sunny"), ("14:55", "sunny"), ("15:03", "sunny"), ("15:21", "sunny"),
+        ("16:47", "dusk"), ("17:34", "dusk"), ("17:57", "dusk"),
+    ]
+)  # fmt: skip
+
+#: Table II: the 9 ground-truth experiments (exp. number = index + 1).
+TABLE_II: tuple[Condition, ...] = _conditions(
+    [
+        ("16:20", "overcast"), ("16:46", "overcast"), ("11:20", "overcast"), ("12:46", "sunny"),
+        ("14:28", "sunny"), ("15:22", "sunny"), ("15:37", "sunny"), ("9:38", "sunny"),
+        ("10:27", "sunny"),
+    ]
+)  # fmt: skip
+
+#: The 732 m route's 7 conditions. The paper does not list them (Fig. 20 shows examples);
+#: this spread of morning, noon, afternoon, overcast and dusk is our choice.
+LONG_ROUTE: tuple[Condition, ...] = _conditions(
+    [
+        ("9:38", "sunny"), ("11:20", "overcast"), ("12:46", "sunny"), ("14:28", "sunny"),
+        ("15:37", "sunny"), ("16:46", "overcast"), ("17:34", "dusk"),
+    ]
+)  # fmt: skip
+
+#: The CI set on the short route: low morning sun, overcast, dusk.
+QUICK: tuple[Condition, ...] = _conditions(
+    [("9:14", "sunny"), ("13:57", "overcast"), ("16:47", "dusk")]
+)
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryCorruption:
+    """A systematic odometry error applied during the repeat only (not while teaching).
+
+    Attributes
+    ----------
+    left_slip, right_slip : float
+        Extra fractional loss of wheel travel (0.05 = the wheel moves 5 % less than the
+        encoder reports).
+    left_radius_error, right_radius_error : float
+        Fractional error of the wheel radius the odometry assumes (0.02 = encoders report
+        2 % more travel than the wheel makes).
+    """
+
+    left_slip: float = 0.0
+    right_slip: float = 0.0
+    left_radius_error: float = 0.0
+    right_radius_error: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("left_slip", "right_slip"):
+            value = getattr(self, name)
+            if not 0.0 <= value < 0.5:
+                raise ValueError(f"{name} must be in [0, 0.5), got {value}")
+        for name in ("left_radius_error", "right_radius_error"):
+            value = getattr(self, name)
+            if not -0.2 < value < 0.2:
+                raise ValueError(f"{name} must be in (-0.2, 0.2), got {value}")
+
+    @property
+    def is_identity(self) -> bool:
+        return not any(
+            (self.left_slip, self.right_slip, self.left_radius_error, self.right_radius_error)
+        )
+
+    def encoder_scale(self) -> tuple[float, float]:
+        """Reported / true wheel travel for (left, right): the combined systematic error."""
+        left = (1.0 + self.left_radius_error) / (1.0 - self.left_slip)
+        right = (1.0 + self.right_radius_error) / (1.0 - self.right_slip)
+        return left, right
+
+    def label(self) -> str:
+        parts = []
+        if self.left_slip or self.right_slip:
+            parts.append(f"slip L{self.left_slip:.0%} R{self.right_slip:.0%}")
+        if self.left_radius_error or self.right_radius_error:
+            parts.append(f"radius L{self.left_radius_error:+.0%} R{self.right_radius_error:+.0%}")
+        return ", ".join(parts) or "none"
+
+
+NO_CORRUPTION = OdometryCorruption()
+
+#: Beyond the paper: errors that do NOT repeat between teaching and repeating.
+ODOMETRY_CASES: tuple[tuple[str, OdometryCorruption], ...] = (
+    ("slip-both-5pct", OdometryCorruption(left_slip=0.05, right_slip=0.05)),
+    ("slip-left-3pct", OdometryCorruption(left_slip=0.03)),
+    ("radius-right-2pct", OdometryCorruption(right_radius_error=0.02)),
+    ("radius-both-3pct", OdometryCorruption(left_radius_error=0.03, right_radius_error=0.03)),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Experiment:
+    """One closed-loop run: a taught route repeated under one condition with one method.
+
+    Attributes
+    ----------
+    group : str
+        One of `GROUPS`.
+    name : str
+        Unique within a matrix for a given method, e.g. ``"lighting/03"``.
+    route : str
+        The world's route name ("short", "medium", "long").
+    condition : Condition
+        Lighting during the repeat.
+    method : Method
+        ``"zk"`` or ``"matsumoto"``.
+    occluders : Occluders
+        Dynamic occluders present during the repeat only.
+    corruption : OdometryCorruption
+        Systematic odometry error during the repeat only.
+    waypoint_spacing_m : float
+        Ground-truth waypoint spacing along the taught path (m).
+    label : str
+        Human-readable row label (the paper's experiment number, etc.).
+    """
+
+    group: str
+    name: str
+    route: str
+    condition: Condition
+    method: Method
+    occluders: Occluders = "none"
+    corruption: OdometryCorruption = field(default=NO_CORRUPTION)
+    waypoint_spacing_m: float = 10.0
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        if self.group not in GROUPS:
+            raise ValueError(f"group must be one of {GROUPS}, got {self.group!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.occluders not in ("none", "pedestrians", "market"):
+            raise ValueError(f"unknown occluders {self.occluders!r}")
+        if not self.waypoint_spacing_m > 0:
+            raise ValueError("waypoint_spacing_m must be > 0")
+
+    @property
+    def key(self) -> str:
+        """Unique id across methods: ``"lighting/03:zk"``."""
+        return f"{self.name}:{self.method}"
+
+    @property
+    def teach_key(self) -> str:
+        """Experiments with the same teach key share one taught route."""
+        return self.route
+
+
+def _both(
+    group: str, name: str, route: str, condition: Condition, **kwargs: object
+) -> list[Experiment]:
+    return [
+        Experiment(group, name, route, condition, method, **kwargs)  # type: ignore[arg-type]
+        for method in METHODS
+    ]
+
+
+def quick_matrix() -> tuple[Experiment, ...]:
+    """The CI set: the short route under `QUICK` conditions, both methods."""
+    out: list[Experiment] = []
+    for i, condition in enumerate(QUICK, start=1):
+        out += _both(
+            "quick", f"quick/{i:02d}", "short", condition, waypoint_spacing_m=5.0,
+            label=f"{condition.time} {condition.weather}",
+        )  # fmt: skip
+    return tuple(out)
+
+
+def full_matrix() -> tuple[Experiment, ...]:
+    """Every experiment of the paper's section V (+ odometry corruption), both methods."""
+    out: list[Experiment] = []
+    for i, c in enumerate(TABLE_I, start=1):
+        out += _both("lighting", f"lighting/{i:02d}", "medium", c, label=f"Exp. {i}")
+    for i, c in enumerate(TABLE_II, start=1):
+        out += _both("ground_truth", f"ground_truth/{i}", "medium", c, label=f"Exp. {i}")
+    pedestrians = Condition("13:13", "sunny")
+    out += _both(
+        "occlusion", "occlusion/pedestrians", "medium", pedestrians, occluders="pedestrians",
+        label="pedestrians",
+    )  # fmt: skip
+    market = Condition("11:17", "sunny")
+    out += _both(
+        "occlusion", "occlusion/market", "medium", market, occluders="market", label="market"
+    )
+    for i, c in enumerate(LONG_ROUTE, start=1):
+        out += _both("long", f"long/{i}", "long", c, label=f"Exp. {i}")
+    odo = Condition("12:46", "sunny")
+    for case, corruption in ODOMETRY_CASES:
+        out += _both(
+            "odometry", f"odometry/{case}", "medium", odo, corruption=corruption, label=case
+        )
+    return tuple(out)
+
+
+def matrix(quick: bool) -> tuple[Experiment, ...]:
+    """`quick_matrix()` or `full_matrix()`."""
+    return quick_matrix() if quick else full_matrix()
+
+
+def routes_needed(experiments: Iterable[Experiment]) -> tuple[str, ...]:
+    """Distinct routes to teach, in first-use order."""
+    seen: dict[str, None] = {}
+    for experiment in experiments:
+        seen.setdefault(experiment.route, None)
+    return tuple(seen)
+
+
+def resolve_condition(condition: Condition, available: Iterable[str]) -> str:
+    """The simulator's name for `condition`, tolerant of hour padding and sky spelling.
+
+    Raises
+    ------
+    ValueError
+        If no available condition matches (the message lists the available names).
+    """
+    names = list(available)
+
+    def canon(name: str) -> str:
+        time, _, sky = name.partition("-")
+        hours, _, minutes = time.partition(":")
+        hours = hours.lstrip("0") or "0"
+        return f"{hours}:{minutes}-{sky.replace('_', '-').replace(' ', '-').lower()}"
+
+    wanted = canon(condition.name)
+    for name in names:
+        if canon(name) == wanted:
+            return name
+    raise ValueError(f"simulator has no condition {condition.name!r}; available: {names}")
+
+
+def pair_by_name(
+    items: Sequence[Experiment],
+) -> Mapping[str, Mapping[str, Experiment]]:
+    """``{name: {method: experiment}}``: the two methods of each experiment side by side."""
+    out: dict[str, dict[str, Experiment]] = {}
+    for item in items:
+        out.setdefault(item.name, {})[item.method] = item
+    return out
+
+
+def with_method(experiment: Experiment, method: Method) -> Experiment:
+    """The same experiment run with the other method."""
+    return replace(experiment, method=method)

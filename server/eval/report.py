@@ -1,0 +1,232 @@
+"""`report.md`: the paper's tables, side by side for both methods (pure string formatting)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from server.eval.experiments import GROUPS, METHODS
+from server.eval.metrics import Stats
+from server.eval.results import ExperimentResult, check_targets, summarise_groups
+
+METHOD_TITLES = {"zk": "Zhang-Kleeman", "matsumoto": "Matsumoto baseline"}
+GROUP_TITLES = {
+    "quick": "Quick set (short route)",
+    "lighting": "Lighting robustness (Table I, medium route)",
+    "ground_truth": "Ground truth (Table II layout, medium route)",
+    "occlusion": "Occlusion (pedestrians, market)",
+    "long": "The long route",
+    "odometry": "Odometry corruption during the repeat",
+}
+
+
+def fmt(value: float, digits: int = 1) -> str:
+    """A number for a table cell; "–" for NaN."""
+    return "–" if not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _stats_cells(s: Stats) -> list[str]:
+    return [fmt(s.max), fmt(s.avg), fmt(s.std)]
+
+
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    """A GitHub-flavoured markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _outcome(result: ExperimentResult | None) -> str:
+    if result is None:
+        return "–"
+    if result.completed:
+        return "✔"
+    why = result.stop_reason or result.state
+    return f"✘ {100 * result.progress:.0f} % ({why})"
+
+
+def _index(results: Iterable[ExperimentResult]) -> dict[tuple[str, str], ExperimentResult]:
+    return {(r.experiment.name, r.experiment.method): r for r in results}
+
+
+def _names(results: Iterable[ExperimentResult], group: str) -> list[str]:
+    seen: dict[str, None] = {}
+    for r in results:
+        if r.experiment.group == group:
+            seen.setdefault(r.experiment.name, None)
+    return list(seen)
+
+
+def table_ii(results: Sequence[ExperimentResult], method: str, group: str) -> str:
+    """Table II layout for one method: Exp | Time | Weather | |x| max avg std | |y| ..."""
+    index = _index(results)
+    rows = []
+    for name in _names(results, group):
+        r = index.get((name, method))
+        if r is None:
+            continue
+        c = r.experiment.condition
+        rows.append(
+            [
+                r.experiment.label or name,
+                c.time,
+                c.weather,
+                *_stats_cells(r.lateral_cm),
+                *_stats_cells(r.along_cm),
+                f"{int(r.waypoints.reached.sum())}/{r.waypoints.s_m.size}",
+                _outcome(r),
+            ]
+        )
+    header = [
+        "Exp.", "Time", "Weather", "\\|x\\| max (cm)", "\\|x\\| avg", "\\|x\\| std",
+        "\\|y\\| max (cm)", "\\|y\\| avg", "\\|y\\| std", "waypoints", "completed",
+    ]  # fmt: skip
+    return markdown_table(header, rows)
+
+
+def side_by_side(results: Sequence[ExperimentResult], group: str) -> str:
+    """One row per experiment: outcome and lateral/along stats for both methods."""
+    index = _index(results)
+    rows = []
+    for name in _names(results, group):
+        first = next(index[(name, m)] for m in METHODS if (name, m) in index)
+        e = first.experiment
+        row = [e.label or name, e.condition.time, e.condition.weather]
+        if group == "occlusion":
+            row.append(e.occluders)
+        if group == "odometry":
+            row.append(e.corruption.label())
+        for method in METHODS:
+            r = index.get((name, method))
+            if r is None:
+                row += ["–"] * 4
+                continue
+            lat = r.lateral_cm
+            row += [_outcome(r), fmt(lat.avg), fmt(lat.max), fmt(r.along_cm.avg)]
+        rows.append(row)
+    header = ["Exp.", "Time", "Weather"]
+    if group == "occlusion":
+        header.append("occluders")
+    if group == "odometry":
+        header.append("corruption")
+    for method in METHODS:
+        short = "ZK" if method == "zk" else "Mat."
+        header += [
+            f"{short} completed", f"{short} \\|x\\| avg", f"{short} \\|x\\| max",
+            f"{short} \\|y\\| avg",
+        ]  # fmt: skip
+    return markdown_table(header, rows)
+
+
+def success_line(results: Sequence[ExperimentResult], group: str) -> str:
+    """ "Success rate: ZK a/n, Matsumoto b/n"."""
+    parts = []
+    for method in METHODS:
+        items = [
+            r for r in results if r.experiment.group == group and r.experiment.method == method
+        ]
+        if items:
+            done = sum(r.completed for r in items)
+            parts.append(f"{METHOD_TITLES[method]} {done}/{len(items)}")
+    return "Success rate: " + ", ".join(parts) + "."
+
+
+def groups_table(results: Sequence[ExperimentResult]) -> str:
+    """Pooled per group and method (all waypoints of all runs)."""
+    rows = []
+    for g in summarise_groups(results):
+        rows.append(
+            [
+                GROUP_TITLES.get(g.group, g.group),
+                METHOD_TITLES.get(g.method, g.method),
+                f"{g.completed}/{g.runs}",
+                *_stats_cells(g.lateral_cm),
+                fmt(g.worst_run_lateral_avg_cm),
+                *_stats_cells(g.along_cm),
+            ]
+        )
+    header = [
+        "group", "method", "completed", "\\|x\\| max (cm)", "\\|x\\| avg", "\\|x\\| std",
+        "worst run \\|x\\| avg", "\\|y\\| max (cm)", "\\|y\\| avg", "\\|y\\| std",
+    ]  # fmt: skip
+    return markdown_table(header, rows)
+
+
+def targets_section(results: Sequence[ExperimentResult]) -> str:
+    """DESIGN section 5 targets: met or missed, per method."""
+    lines = [
+        "Targets (DESIGN section 5): lateral error at waypoints avg <= 3 cm in every run, "
+        "max <= 10 cm, every run completed.",
+        "",
+    ]
+    rows = []
+    for method in METHODS:
+        t = check_targets(results, method)
+        if not t.runs:
+            continue
+        rows.append(
+            [
+                METHOD_TITLES[method],
+                f"{t.completed}/{t.runs}" + (" ✔" if t.all_completed else " ✘"),
+                fmt(t.lateral_avg_cm) + (" ✔" if t.avg_ok else " ✘"),
+                fmt(t.lateral_max_cm) + (" ✔" if t.max_ok else " ✘"),
+            ]
+        )
+    header = ["method", "completed", "worst run \\|x\\| avg (cm)", "\\|x\\| max (cm)"]
+    return "\n".join(lines) + markdown_table(header, rows)
+
+
+@dataclass(frozen=True, slots=True)
+class Figure:
+    """A plot written next to the report."""
+
+    title: str
+    filename: str
+    caption: str = ""
+
+
+def render(
+    results: Sequence[ExperimentResult],
+    *,
+    seed: int,
+    quick: bool,
+    figures: Sequence[Figure] = (),
+    convergence_md: str = "",
+    notes: Sequence[str] = (),
+    header_lines: Sequence[str] = (),
+) -> str:
+    """The whole `report.md`."""
+    out = [
+        "# Retrace evaluation" + (" (quick set)" if quick else ""),
+        "",
+        f"World seed {seed}. Every route taught once at 12:37, sunny; each experiment run with "
+        "both the Zhang-Kleeman method (ZK) and the Matsumoto single-nearest-reference "
+        "baseline on the same world and conditions. |x| = lateral offset from the taught "
+        "path, |y| = along-route localisation error, both at waypoints (cm).",
+        "",
+    ]
+    out += [*header_lines, ""] if header_lines else []
+    if results:
+        out += ["## Targets", "", targets_section(results), "", "## Summary by group", ""]
+        out += [groups_table(results), ""]
+    for group in GROUPS:
+        if not any(r.experiment.group == group for r in results):
+            continue
+        out += [f"## {GROUP_TITLES[group]}", "", success_line(results, group), ""]
+        out += [side_by_side(results, group), ""]
+        if group in ("ground_truth", "quick", "long"):
+            for method in METHODS:
+                out += [f"### {METHOD_TITLES[method]}: Table II layout", ""]
+                out += [table_ii(results, method, group), ""]
+    if convergence_md:
+        out += ["## Convergence analysis (Figs. 6-8)", "", convergence_md, ""]
+    if figures:
+        out += ["## Figures", ""]
+        for fig in figures:
+            out += [f"### {fig.title}", "", f"![{fig.title}]({fig.filename})", ""]
+            if fig.caption:
+                out += [fig.caption, ""]
+    if notes:
+        out += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    return "\n".join(out)

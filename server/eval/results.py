@@ -1,0 +1,282 @@
+"""Results of `retrace eval` and the `summary.json` schema (DESIGN section 4).
+
+``{"experiments": [{"name", "method", "condition", "completed", "lateral_cm": {"max", "avg",
+"std"}, "along_cm": {...}}, ...], "seed": N}`` plus extra fields (group, route, progress,
+stop reason, waypoint counts, timings) and, when computed, the convergence analysis.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from server.eval.experiments import Experiment
+from server.eval.metrics import Stats, WaypointErrors, pooled, stats
+
+#: A run counts as completed when the service says so AND the robot truly ended this close
+#: to the end of the taught path (the navigator could believe it arrived elsewhere).
+END_TOLERANCE_M = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Trace:
+    """Time series recorded during one run, for plots and metrics.
+
+    Attributes
+    ----------
+    t_s : (M,) float
+        Simulation time (s).
+    truth_xy : (M, 2) float
+        True robot position (m).
+    profile_s_m, lateral_m : (M,) float
+        Projection of the truth on the taught path (`metrics.project`).
+    estimate_s_m : (M,) float
+        Navigator's along-route estimate, in taught-path arclength (NaN if unknown).
+    """
+
+    t_s: NDArray[np.float64]
+    truth_xy: NDArray[np.float64]
+    profile_s_m: NDArray[np.float64]
+    lateral_m: NDArray[np.float64]
+    estimate_s_m: NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class ExperimentResult:
+    """The outcome of one closed-loop run.
+
+    Attributes
+    ----------
+    experiment : Experiment
+    completed : bool
+        Run state "completed" and true end within `END_TOLERANCE_M` of the taught end.
+    state : str
+        Final run state from the services layer ("completed", "stopped", "error", ...).
+    progress : float
+        Final progress (0..1) along the route, from the true position when available.
+    stop_reason : str | None
+    waypoints : WaypointErrors
+    end_error_m : float
+        Distance of the final true position from the taught path's end.
+    wall_s, sim_s : float
+        Wall-clock and simulated duration of the run.
+    service_metrics : dict
+        `RunInfo.metrics` as reported by the services layer (all-sample statistics).
+    trace : Trace | None
+        Kept in memory for plots; not written to the summary.
+    error : str | None
+        An exception message when the run could not be carried out at all.
+    """
+
+    experiment: Experiment
+    completed: bool
+    state: str
+    progress: float
+    stop_reason: str | None
+    waypoints: WaypointErrors
+    end_error_m: float = math.nan
+    wall_s: float = math.nan
+    sim_s: float = math.nan
+    service_metrics: Mapping[str, Any] = field(default_factory=dict)
+    trace: Trace | None = None
+    error: str | None = None
+
+    @property
+    def lateral_cm(self) -> Stats:
+        return self.waypoints.lateral_stats_cm()
+
+    @property
+    def along_cm(self) -> Stats:
+        return self.waypoints.along_stats_cm()
+
+    def to_json(self) -> dict[str, Any]:
+        """One entry of ``summary["experiments"]``."""
+        e = self.experiment
+        return {
+            "name": e.name,
+            "method": e.method,
+            "condition": e.condition.name,
+            "completed": bool(self.completed),
+            "lateral_cm": self.lateral_cm.to_json(),
+            "along_cm": self.along_cm.to_json(),
+            "group": e.group,
+            "route": e.route,
+            "label": e.label,
+            "occluders": e.occluders,
+            "odometry_corruption": e.corruption.label(),
+            "state": self.state,
+            "progress": _finite(self.progress, 3),
+            "stop_reason": self.stop_reason,
+            "waypoints": int(self.waypoints.s_m.size),
+            "waypoints_reached": int(self.waypoints.reached.sum()),
+            "end_error_m": _finite(self.end_error_m, 3),
+            "wall_s": _finite(self.wall_s, 1),
+            "sim_s": _finite(self.sim_s, 1),
+            "service_metrics": _jsonable(self.service_metrics),
+            "error": self.error,
+        }
+
+
+def failed_result(experiment: Experiment, error: str) -> ExperimentResult:
+    """A result for a run that raised before it could finish."""
+    empty = np.empty(0)
+    return ExperimentResult(
+        experiment, False, "error", 0.0, error, WaypointErrors(empty, empty, empty), error=error
+    )
+
+
+def _finite(value: float, digits: int) -> float | None:
+    return round(float(value), digits) if math.isfinite(value) else None
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return _finite(float(value), 4)
+    if isinstance(value, (np.integer, int, bool, str)) or value is None:
+        return value.item() if isinstance(value, np.generic) else value
+    return str(value)
+
+
+@dataclass(frozen=True, slots=True)
+class GroupSummary:
+    """Pooled statistics of one experiment group for one method."""
+
+    group: str
+    method: str
+    runs: int
+    completed: int
+    lateral_cm: Stats
+    along_cm: Stats
+    worst_run_lateral_avg_cm: float
+
+
+def summarise_groups(results: Sequence[ExperimentResult]) -> list[GroupSummary]:
+    """Per (group, method): completion count and errors pooled over all waypoints."""
+    keys: dict[tuple[str, str], list[ExperimentResult]] = {}
+    for result in results:
+        keys.setdefault((result.experiment.group, result.experiment.method), []).append(result)
+    out = []
+    for (group, method), items in keys.items():
+        per_run_avg = [r.lateral_cm.avg for r in items if r.lateral_cm.n]
+        out.append(
+            GroupSummary(
+                group,
+                method,
+                len(items),
+                sum(r.completed for r in items),
+                pooled(r.waypoints.lateral_m * 100 for r in items),
+                pooled(r.waypoints.along_m * 100 for r in items),
+                max(per_run_avg) if per_run_avg else math.nan,
+            )
+        )
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class TargetCheck:
+    """DESIGN section 5 targets for one method over all runs."""
+
+    method: str
+    runs: int
+    completed: int
+    lateral_avg_cm: float
+    lateral_max_cm: float
+    avg_ok: bool
+    max_ok: bool
+
+    @property
+    def all_completed(self) -> bool:
+        return self.completed == self.runs
+
+
+def check_targets(
+    results: Iterable[ExperimentResult],
+    method: str,
+    *,
+    avg_cm: float = 3.0,
+    max_cm: float = 10.0,
+) -> TargetCheck:
+    """Lateral avg <= `avg_cm` in every run, max <= `max_cm` over all runs, all completed.
+
+    "Over all lighting conditions" is read strictly: the worst run's average must meet the
+    average target, not just the pooled mean.
+    """
+    items = [r for r in results if r.experiment.method == method]
+    per_run = [r.lateral_cm for r in items if r.lateral_cm.n]
+    worst_avg = max((s.avg for s in per_run), default=math.nan)
+    worst_max = max((s.max for s in per_run), default=math.nan)
+    return TargetCheck(
+        method,
+        len(items),
+        sum(r.completed for r in items),
+        worst_avg,
+        worst_max,
+        math.isfinite(worst_avg) and worst_avg <= avg_cm,
+        math.isfinite(worst_max) and worst_max <= max_cm,
+    )
+
+
+def summary(
+    results: Sequence[ExperimentResult],
+    seed: int,
+    *,
+    quick: bool,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The `summary.json` document (and the `--json` output)."""
+    doc: dict[str, Any] = {
+        "experiments": [r.to_json() for r in results],
+        "seed": int(seed),
+        "quick": bool(quick),
+        "groups": [
+            {
+                "group": g.group,
+                "method": g.method,
+                "runs": g.runs,
+                "completed": g.completed,
+                "lateral_cm": g.lateral_cm.to_json(),
+                "along_cm": g.along_cm.to_json(),
+            }
+            for g in summarise_groups(results)
+        ],
+    }
+    if extra:
+        doc.update(_jsonable(dict(extra)))
+    return doc
+
+
+def dumps(doc: Mapping[str, Any]) -> str:
+    """Strict JSON (no NaN), indented."""
+    return json.dumps(doc, indent=2, allow_nan=False)
+
+
+def stats_from_json(d: Mapping[str, float | None]) -> Stats:
+    """Inverse of `Stats.to_json` (n unknown: 1 when values are present)."""
+    values = [math.nan if d.get(k) is None else float(d[k]) for k in ("max", "avg", "std")]  # type: ignore[arg-type]
+    return Stats(values[0], values[1], values[2], 0 if math.isnan(values[1]) else 1)
+
+
+__all__ = [
+    "END_TOLERANCE_M",
+    "ExperimentResult",
+    "GroupSummary",
+    "TargetCheck",
+    "Trace",
+    "check_targets",
+    "dumps",
+    "failed_result",
+    "stats",
+    "stats_from_json",
+    "summarise_groups",
+    "summary",
+]

@@ -1,0 +1,107 @@
+"""The experiment matrices match the paper's section V and pair both methods."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.eval.experiments import (
+    METHODS,
+    TABLE_I,
+    TABLE_II,
+    Condition,
+    Experiment,
+    OdometryCorruption,
+    full_matrix,
+    pair_by_name,
+    quick_matrix,
+    resolve_condition,
+    routes_needed,
+)
+
+
+def test_table_i_has_the_papers_23_conditions() -> None:
+    assert len(TABLE_I) == 23
+    assert TABLE_I[0].name == "09:14-sunny"
+    assert TABLE_I[3].name == "10:20-partly-sunny"
+    assert TABLE_I[-1].name == "17:57-dusk"
+    assert sum(c.sky == "overcast" for c in TABLE_I) == 3
+    assert sum(c.sky == "dusk" for c in TABLE_I) == 3
+
+
+def test_table_ii_has_9_conditions() -> None:
+    assert [c.time for c in TABLE_II][:3] == ["16:20", "16:46", "11:20"]
+    assert len(TABLE_II) == 9
+    assert TABLE_II[3].weather == "Sunny"
+
+
+def test_full_matrix_groups_and_sizes() -> None:
+    items = full_matrix()
+    by_group: dict[str, int] = {}
+    for e in items:
+        by_group[e.group] = by_group.get(e.group, 0) + 1
+    assert by_group == {
+        "lighting": 46,
+        "ground_truth": 18,
+        "occlusion": 4,
+        "long": 14,
+        "odometry": 8,
+    }
+    assert len({e.key for e in items}) == len(items)
+    assert routes_needed(items) == ("medium", "long")
+    assert all(e.route == "long" for e in items if e.group == "long")
+
+
+@pytest.mark.parametrize("items", [quick_matrix(), full_matrix()])
+def test_every_experiment_runs_with_both_methods_on_the_same_setup(
+    items: tuple[Experiment, ...],
+) -> None:
+    for name, pair in pair_by_name(items).items():
+        assert set(pair) == set(METHODS), name
+        zk, mat = pair["zk"], pair["matsumoto"]
+        assert (zk.route, zk.condition, zk.occluders, zk.corruption) == (
+            mat.route,
+            mat.condition,
+            mat.occluders,
+            mat.corruption,
+        )
+
+
+def test_quick_matrix_is_small_and_on_the_short_route() -> None:
+    items = quick_matrix()
+    assert 4 <= len(items) <= 6
+    assert routes_needed(items) == ("short",)
+
+
+def test_condition_validation() -> None:
+    with pytest.raises(ValueError, match="HH:MM"):
+        Condition("noon", "sunny")
+    with pytest.raises(ValueError, match="sky"):
+        Condition("12:00", "foggy")
+    with pytest.raises(ValueError, match="range"):
+        Condition("25:00", "sunny")
+
+
+def test_resolve_condition_tolerates_padding_and_spelling() -> None:
+    available = ["9:14-sunny", "10:20-partly_sunny", "12:37-sunny"]
+    assert resolve_condition(Condition("09:14", "sunny"), available) == "9:14-sunny"
+    assert resolve_condition(Condition("10:20", "partly-sunny"), available) == "10:20-partly_sunny"
+    with pytest.raises(ValueError, match="available"):
+        resolve_condition(Condition("17:57", "dusk"), available)
+
+
+def test_corruption_scales_and_validation() -> None:
+    c = OdometryCorruption(left_slip=0.05, right_radius_error=0.02)
+    left, right = c.encoder_scale()
+    assert left == pytest.approx(1 / 0.95)
+    assert right == pytest.approx(1.02)
+    assert "slip L5%" in c.label() and "radius" in c.label()
+    assert OdometryCorruption().is_identity
+    with pytest.raises(ValueError):
+        OdometryCorruption(left_slip=0.7)
+
+
+def test_experiment_validation() -> None:
+    with pytest.raises(ValueError, match="method"):
+        Experiment("quick", "q", "short", Condition("9:14", "sunny"), "nearest")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="group"):
+        Experiment("bogus", "q", "short", Condition("9:14", "sunny"), "zk")
