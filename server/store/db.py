@@ -1,0 +1,857 @@
+"""The route database: one SQLite file (WAL) holding routes, teaching frames, reference sets,
+runs and run samples.
+
+Durability: every teaching frame and run sample is its own transaction, committed with
+``synchronous = FULL`` in WAL mode, so a crash or power cut keeps everything recorded up to
+the last frame and can never damage other routes (SQLite's atomic commit). A route is created
+``complete = 0`` and only `finish_route` sets it to 1, so a route whose teaching was cut short
+stays marked incomplete. Runs still ``running`` when the store is opened are from a process
+that died: `RouteStore.__init__` marks them stopped ("interrupted").
+
+Thread safety: one SQLite connection per thread (``threading.local``); SQLite serialises
+writers and WAL lets readers run alongside a writer.
+
+Schema versions are `PRAGMA user_version`; `MIGRATIONS[k]` upgrades version k to k + 1 and runs
+in one transaction. A database newer than this code raises `StoreError`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.types import Pose2D
+from server.store.images import decode_image, encode_image
+
+DB_FILENAME = "retrace.sqlite"
+
+
+class StoreError(Exception):
+    """The database cannot be used (newer schema, corrupt file, bad request)."""
+
+
+class RecordNotFound(StoreError, KeyError):
+    """No row with that id."""
+
+
+# ---------------------------------------------------------------------------- schema
+
+_SCHEMA_V1 = """
+CREATE TABLE routes (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL,
+    created_unix_s REAL NOT NULL,
+    complete INTEGER NOT NULL DEFAULT 0,
+    frames INTEGER NOT NULL DEFAULT 0,
+    length_m REAL NOT NULL DEFAULT 0.0,
+    world TEXT,
+    condition TEXT,
+    info TEXT NOT NULL DEFAULT '{}'
+);
+CREATE TABLE teach_frames (
+    route_id INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    seq INTEGER NOT NULL,
+    stamp_s REAL NOT NULL,
+    x_m REAL NOT NULL, y_m REAL NOT NULL, theta_rad REAL NOT NULL,
+    left_m REAL NOT NULL, right_m REAL NOT NULL,
+    truth_x_m REAL, truth_y_m REAL, truth_theta_rad REAL,
+    codec TEXT NOT NULL,
+    image BLOB NOT NULL,
+    PRIMARY KEY (route_id, seq)
+);
+CREATE TABLE reference_sets (
+    id INTEGER PRIMARY KEY,
+    route_id INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    created_unix_s REAL NOT NULL,
+    params TEXT NOT NULL,
+    count INTEGER NOT NULL,
+    bytes INTEGER NOT NULL,
+    length_m REAL NOT NULL
+);
+CREATE TABLE reference_frames (
+    set_id INTEGER NOT NULL REFERENCES reference_sets(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL,
+    frame_seq INTEGER NOT NULL,
+    distance_m REAL NOT NULL,
+    sharp_turn INTEGER NOT NULL,
+    codec TEXT NOT NULL,
+    image BLOB NOT NULL,
+    PRIMARY KEY (set_id, idx)
+);
+CREATE TABLE runs (
+    id INTEGER PRIMARY KEY,
+    route_id INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    reference_set_id INTEGER NOT NULL REFERENCES reference_sets(id) ON DELETE CASCADE,
+    method TEXT NOT NULL,
+    state TEXT NOT NULL,
+    started_unix_s REAL NOT NULL,
+    ended_unix_s REAL,
+    progress REAL NOT NULL DEFAULT 0.0,
+    frames INTEGER NOT NULL DEFAULT 0,
+    stop_code TEXT,
+    stop_reason TEXT,
+    condition TEXT,
+    params TEXT NOT NULL,
+    metrics TEXT NOT NULL DEFAULT '{}',
+    info TEXT NOT NULL DEFAULT '{}'
+);
+CREATE TABLE run_samples (
+    run_id INTEGER NOT NULL REFERENCES runs(id) ON DELETE CASCADE,
+    seq INTEGER NOT NULL,
+    t_s REAL NOT NULL,
+    odo_left_m REAL NOT NULL, odo_right_m REAL NOT NULL, odo_dtheta_rad REAL NOT NULL,
+    x_m REAL NOT NULL, y_m REAL NOT NULL, theta_rad REAL NOT NULL,
+    truth_x_m REAL, truth_y_m REAL, truth_theta_rad REAL,
+    cmd_v_mps REAL NOT NULL, cmd_omega_radps REAL NOT NULL,
+    sent_v_mps REAL NOT NULL, sent_omega_radps REAL NOT NULL,
+    progress REAL NOT NULL,
+    distance_m REAL NOT NULL,
+    localisation_ok INTEGER NOT NULL,
+    at_end INTEGER NOT NULL,
+    diagnostics TEXT NOT NULL DEFAULT '{}',
+    codec TEXT NOT NULL,
+    image BLOB NOT NULL,
+    PRIMARY KEY (run_id, seq)
+);
+CREATE INDEX reference_sets_route ON reference_sets(route_id);
+CREATE INDEX runs_route ON runs(route_id);
+"""
+
+
+def _migrate_0_to_1(conn: sqlite3.Connection) -> None:
+    conn.executescript("BEGIN;" + _SCHEMA_V1 + "PRAGMA user_version = 1; COMMIT;")
+
+
+#: MIGRATIONS[k] upgrades a version-k database to version k + 1.
+MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (_migrate_0_to_1,)
+SCHEMA_VERSION = len(MIGRATIONS)
+
+
+# ---------------------------------------------------------------------------- records
+
+
+@dataclass(frozen=True, slots=True)
+class TeachFrame:
+    """One recorded teaching frame.
+
+    `x_m, y_m, theta_rad` and `left_m, right_m` are the robot's odometry (cumulative);
+    `truth` is the simulator's ground truth (None on real hardware).
+    """
+
+    stamp_s: float
+    x_m: float
+    y_m: float
+    theta_rad: float
+    left_m: float
+    right_m: float
+    panorama: NDArray[np.uint8]
+    truth: Pose2D | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TeachFrames:
+    """All teaching frames of a route as arrays (N frames).
+
+    Attributes
+    ----------
+    seq : (N,) int
+    stamps_s : (N,) float
+    poses : (N, 3) float  odometry x_m, y_m, theta_rad
+    wheels : (N, 2) float  cumulative left_m, right_m
+    truth : (N, 3) float  ground truth (NaN where unknown)
+    panoramas : (N, H, W) uint8, or None when loaded without images
+    """
+
+    seq: NDArray[np.int64]
+    stamps_s: NDArray[np.float64]
+    poses: NDArray[np.float64]
+    wheels: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    panoramas: NDArray[np.uint8] | None
+
+    def __len__(self) -> int:
+        return int(self.seq.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class RouteRecord:
+    id: int
+    name: str
+    created_unix_s: float
+    complete: bool
+    frames: int
+    length_m: float
+    world: str | None
+    condition: str | None
+    info: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceEntry:
+    """One selected reference: which teaching frame, its along-route distance, sharp turn."""
+
+    frame_seq: int
+    distance_m: float
+    sharp_turn: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceSetRecord:
+    id: int
+    route_id: int
+    created_unix_s: float
+    params: dict[str, Any]
+    count: int
+    bytes: int
+    length_m: float
+    entries: tuple[ReferenceEntry, ...] = ()
+
+    @property
+    def bytes_per_km(self) -> float:
+        return self.bytes / (self.length_m / 1000.0) if self.length_m > 0 else math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class RunRecord:
+    id: int
+    route_id: int
+    reference_set_id: int
+    method: str
+    state: str
+    started_unix_s: float
+    ended_unix_s: float | None
+    progress: float
+    frames: int
+    stop_code: str | None
+    stop_reason: str | None
+    condition: str | None
+    params: dict[str, Any]
+    metrics: dict[str, Any]
+    info: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class RunSample:
+    """One navigation step of a run: the inputs fed to the navigator and its decisions.
+
+    `odo_*` is the odometry increment given to `Navigator.step`; `x_m, y_m, theta_rad` the
+    cumulative odometry; `cmd_*` the navigator's command, `sent_*` what went to the robot
+    after the speed schedule and limits.
+    """
+
+    seq: int
+    t_s: float
+    panorama: NDArray[np.uint8]
+    odo_left_m: float
+    odo_right_m: float
+    odo_dtheta_rad: float
+    x_m: float
+    y_m: float
+    theta_rad: float
+    cmd_v_mps: float
+    cmd_omega_radps: float
+    sent_v_mps: float
+    sent_omega_radps: float
+    progress: float
+    distance_m: float
+    localisation_ok: bool
+    at_end: bool
+    truth: Pose2D | None = None
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------- store
+
+
+class RouteStore:
+    """The route database at `path` (a ``.sqlite`` file; parent folders are created).
+
+    Parameters
+    ----------
+    path:
+        Database file, or ``":memory:"``-style paths are refused (crash safety needs a file).
+    synchronous:
+        SQLite ``synchronous`` pragma: ``"FULL"`` (default: every commit survives a power
+        cut) or ``"NORMAL"`` (faster; a power cut may drop the last commits, never corrupts).
+    image_codec:
+        Codec of stored panoramas (``"png"`` lossless, default).
+    """
+
+    def __init__(
+        self, path: Path | str, *, synchronous: str = "FULL", image_codec: str = "png"
+    ) -> None:
+        if synchronous not in ("FULL", "NORMAL"):
+            raise ValueError(f"synchronous must be 'FULL' or 'NORMAL', got {synchronous!r}")
+        self.path = Path(path)
+        if str(path) == ":memory:":
+            raise ValueError("the route store needs a file path, not ':memory:'")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.synchronous = synchronous
+        self.image_codec = image_codec
+        self._local = threading.local()
+        self._all: list[sqlite3.Connection] = []
+        self._all_lock = threading.Lock()
+        self._closed = False
+        self._migrate()
+        self._mark_interrupted_runs()
+
+    @classmethod
+    def open_in(cls, routes_db: Path | str, **kwargs: Any) -> RouteStore:
+        """The store at ``<routes_db>/retrace.sqlite``."""
+        return cls(Path(routes_db) / DB_FILENAME, **kwargs)
+
+    # -------------------------------------------------------------- connections
+    def _conn(self) -> sqlite3.Connection:
+        if self._closed:
+            raise StoreError("the route store is closed")
+        conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
+        if conn is None:
+            try:
+                conn = sqlite3.connect(
+                    self.path, timeout=10.0, isolation_level=None, check_same_thread=False
+                )
+                conn.execute("PRAGMA journal_mode = WAL")
+                conn.execute(f"PRAGMA synchronous = {self.synchronous}")
+                conn.execute("PRAGMA foreign_keys = ON")
+                conn.execute("PRAGMA busy_timeout = 10000")
+            except sqlite3.DatabaseError as error:
+                raise StoreError(f"cannot open route database {self.path}: {error}") from error
+            self._local.conn = conn
+            with self._all_lock:
+                self._all.append(conn)
+        return conn
+
+    @contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction (BEGIN IMMEDIATE ... COMMIT, ROLLBACK on error)."""
+        conn = self._conn()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield conn
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
+
+    def close(self) -> None:
+        """Close every connection (checkpointing the WAL). Idempotent."""
+        self._closed = True
+        with self._all_lock:
+            conns, self._all = self._all, []
+        for conn in conns:
+            with suppress(sqlite3.Error):
+                conn.close()
+
+    def __enter__(self) -> RouteStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -------------------------------------------------------------- schema
+    @property
+    def schema_version(self) -> int:
+        return int(self._conn().execute("PRAGMA user_version").fetchone()[0])
+
+    def _migrate(self) -> None:
+        conn = self._conn()
+        try:
+            version = int(conn.execute("PRAGMA user_version").fetchone()[0])
+        except sqlite3.DatabaseError as error:
+            raise StoreError(f"{self.path} is not a route database: {error}") from error
+        if version > SCHEMA_VERSION:
+            raise StoreError(
+                f"{self.path} has schema version {version}; this Retrace knows up to "
+                f"{SCHEMA_VERSION}"
+            )
+        for step in MIGRATIONS[version:]:
+            step(conn)
+
+    def _mark_interrupted_runs(self) -> None:
+        with self._tx() as conn:
+            conn.execute(
+                "UPDATE runs SET state = 'stopped', stop_code = 'interrupted', "
+                "stop_reason = 'interrupted: the process ended during the run', "
+                "ended_unix_s = ? WHERE state = 'running'",
+                (time.time(),),
+            )
+
+    # -------------------------------------------------------------- routes
+    def create_route(
+        self,
+        name: str,
+        *,
+        world: str | None = None,
+        condition: str | None = None,
+        info: dict[str, Any] | None = None,
+    ) -> int:
+        """A new, incomplete route; returns its id."""
+        name = _check_name(name)
+        with self._tx() as conn:
+            cur = conn.execute(
+                "INSERT INTO routes (name, created_unix_s, world, condition, info) "
+                "VALUES (?, ?, ?, ?, ?)",
+                (name, time.time(), world, condition, json.dumps(info or {})),
+            )
+            return int(cur.lastrowid or 0)
+
+    def add_teach_frame(self, route_id: int, frame: TeachFrame) -> int:
+        """Append a frame (one durable transaction); returns its sequence number."""
+        blob = encode_image(frame.panorama, self.image_codec)
+        truth = frame.truth
+        with self._tx() as conn:
+            row = conn.execute("SELECT complete FROM routes WHERE id = ?", (route_id,)).fetchone()
+            if row is None:
+                raise RecordNotFound(f"no route {route_id}")
+            if row[0]:
+                raise StoreError(f"route {route_id} is complete; it takes no more frames")
+            last = conn.execute(
+                "SELECT seq, x_m, y_m FROM teach_frames WHERE route_id = ? "
+                "ORDER BY seq DESC LIMIT 1",
+                (route_id,),
+            ).fetchone()
+            seq = 0 if last is None else int(last[0]) + 1
+            step = 0.0 if last is None else math.hypot(frame.x_m - last[1], frame.y_m - last[2])
+            conn.execute(
+                "INSERT INTO teach_frames (route_id, seq, stamp_s, x_m, y_m, theta_rad, "
+                "left_m, right_m, truth_x_m, truth_y_m, truth_theta_rad, codec, image) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    route_id,
+                    seq,
+                    frame.stamp_s,
+                    frame.x_m,
+                    frame.y_m,
+                    frame.theta_rad,
+                    frame.left_m,
+                    frame.right_m,
+                    None if truth is None else truth.x_m,
+                    None if truth is None else truth.y_m,
+                    None if truth is None else truth.theta_rad,
+                    self.image_codec,
+                    blob,
+                ),
+            )
+            conn.execute(
+                "UPDATE routes SET frames = frames + 1, length_m = length_m + ? WHERE id = ?",
+                (step, route_id),
+            )
+            return seq
+
+    def finish_route(self, route_id: int) -> RouteRecord:
+        """Mark a route complete (teaching ended normally)."""
+        with self._tx() as conn:
+            cur = conn.execute("UPDATE routes SET complete = 1 WHERE id = ?", (route_id,))
+            if cur.rowcount == 0:
+                raise RecordNotFound(f"no route {route_id}")
+        return self.route(route_id)
+
+    def route(self, route_id: int) -> RouteRecord:
+        row = (
+            self._conn()
+            .execute(
+                "SELECT id, name, created_unix_s, complete, frames, length_m, world, condition, "
+                "info FROM routes WHERE id = ?",
+                (route_id,),
+            )
+            .fetchone()
+        )
+        if row is None:
+            raise RecordNotFound(f"no route {route_id}")
+        return _route_record(row)
+
+    def routes(self) -> list[RouteRecord]:
+        rows = (
+            self._conn()
+            .execute(
+                "SELECT id, name, created_unix_s, complete, frames, length_m, world, condition, "
+                "info FROM routes ORDER BY id"
+            )
+            .fetchall()
+        )
+        return [_route_record(r) for r in rows]
+
+    def rename_route(self, route_id: int, name: str) -> RouteRecord:
+        name = _check_name(name)
+        with self._tx() as conn:
+            cur = conn.execute("UPDATE routes SET name = ? WHERE id = ?", (name, route_id))
+            if cur.rowcount == 0:
+                raise RecordNotFound(f"no route {route_id}")
+        return self.route(route_id)
+
+    def delete_route(self, route_id: int) -> None:
+        """Delete a route and everything recorded for it (frames, references, runs)."""
+        with self._tx() as conn:
+            cur = conn.execute("DELETE FROM routes WHERE id = ?", (route_id,))
+            if cur.rowcount == 0:
+                raise RecordNotFound(f"no route {route_id}")
+
+    def teach_frames(self, route_id: int, *, images: bool = True) -> TeachFrames:
+        """All frames of a route, in order (images decoded unless `images=False`)."""
+        self.route(route_id)
+        cols = (
+            "seq, stamp_s, x_m, y_m, theta_rad, left_m, right_m, truth_x_m, truth_y_m, "
+            "truth_theta_rad" + (", codec, image" if images else "")
+        )
+        rows = (
+            self._conn()
+            .execute(
+                f"SELECT {cols} FROM teach_frames WHERE route_id = ? ORDER BY seq", (route_id,)
+            )
+            .fetchall()
+        )
+        n = len(rows)
+        num = np.array([r[:10] for r in rows], dtype=np.float64).reshape(n, 10)
+        panoramas = None
+        if images:
+            if n:
+                panoramas = np.stack([decode_image(r[11], r[10]) for r in rows])
+            else:
+                panoramas = np.zeros((0, 0, 0), dtype=np.uint8)
+        return TeachFrames(
+            seq=num[:, 0].astype(np.int64),
+            stamps_s=num[:, 1].copy(),
+            poses=num[:, 2:5].copy(),
+            wheels=num[:, 5:7].copy(),
+            truth=num[:, 7:10].copy(),  # NULL -> NaN via float conversion of None
+            panoramas=panoramas,
+        )
+
+    def teach_image(self, route_id: int, seq: int) -> NDArray[np.uint8]:
+        row = (
+            self._conn()
+            .execute(
+                "SELECT codec, image FROM teach_frames WHERE route_id = ? AND seq = ?",
+                (route_id, seq),
+            )
+            .fetchone()
+        )
+        if row is None:
+            raise RecordNotFound(f"no frame {seq} in route {route_id}")
+        return decode_image(row[1], row[0])
+
+    # -------------------------------------------------------------- reference sets
+    def add_reference_set(
+        self,
+        route_id: int,
+        params: dict[str, Any],
+        entries: Sequence[ReferenceEntry],
+        images: Sequence[NDArray[np.uint8]],
+        *,
+        length_m: float,
+    ) -> ReferenceSetRecord:
+        """Store a reference selection with its images (one transaction)."""
+        if len(entries) != len(images):
+            raise ValueError(f"{len(entries)} entries but {len(images)} images")
+        blobs = [encode_image(img, self.image_codec) for img in images]
+        total = sum(len(b) for b in blobs)
+        with self._tx() as conn:
+            if conn.execute("SELECT 1 FROM routes WHERE id = ?", (route_id,)).fetchone() is None:
+                raise RecordNotFound(f"no route {route_id}")
+            cur = conn.execute(
+                "INSERT INTO reference_sets (route_id, created_unix_s, params, count, bytes, "
+                "length_m) VALUES (?, ?, ?, ?, ?, ?)",
+                (route_id, time.time(), json.dumps(params), len(entries), total, length_m),
+            )
+            set_id = int(cur.lastrowid or 0)
+            conn.executemany(
+                "INSERT INTO reference_frames (set_id, idx, frame_seq, distance_m, sharp_turn, "
+                "codec, image) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                [
+                    (set_id, i, e.frame_seq, e.distance_m, int(e.sharp_turn), self.image_codec, b)
+                    for i, (e, b) in enumerate(zip(entries, blobs, strict=True))
+                ],
+            )
+        return self.reference_set(set_id)
+
+    def reference_set(self, set_id: int) -> ReferenceSetRecord:
+        conn = self._conn()
+        row = conn.execute(
+            "SELECT id, route_id, created_unix_s, params, count, bytes, length_m "
+            "FROM reference_sets WHERE id = ?",
+            (set_id,),
+        ).fetchone()
+        if row is None:
+            raise RecordNotFound(f"no reference set {set_id}")
+        entries = tuple(
+            ReferenceEntry(int(s), float(d), bool(t))
+            for s, d, t in conn.execute(
+                "SELECT frame_seq, distance_m, sharp_turn FROM reference_frames "
+                "WHERE set_id = ? ORDER BY idx",
+                (set_id,),
+            )
+        )
+        return ReferenceSetRecord(
+            id=int(row[0]),
+            route_id=int(row[1]),
+            created_unix_s=float(row[2]),
+            params=json.loads(row[3]),
+            count=int(row[4]),
+            bytes=int(row[5]),
+            length_m=float(row[6]),
+            entries=entries,
+        )
+
+    def latest_reference_set(self, route_id: int) -> ReferenceSetRecord | None:
+        row = (
+            self._conn()
+            .execute(
+                "SELECT id FROM reference_sets WHERE route_id = ? ORDER BY id DESC LIMIT 1",
+                (route_id,),
+            )
+            .fetchone()
+        )
+        return None if row is None else self.reference_set(int(row[0]))
+
+    def reference_images(self, set_id: int) -> NDArray[np.uint8]:
+        """`(K, H, W) uint8` reference panoramas of a set, in order."""
+        rows = (
+            self._conn()
+            .execute(
+                "SELECT codec, image FROM reference_frames WHERE set_id = ? ORDER BY idx",
+                (set_id,),
+            )
+            .fetchall()
+        )
+        if not rows:
+            raise RecordNotFound(f"no images for reference set {set_id}")
+        return np.stack([decode_image(b, c) for c, b in rows])
+
+    # -------------------------------------------------------------- runs
+    def create_run(
+        self,
+        route_id: int,
+        reference_set_id: int,
+        *,
+        method: str,
+        params: dict[str, Any],
+        condition: str | None = None,
+        info: dict[str, Any] | None = None,
+    ) -> int:
+        with self._tx() as conn:
+            cur = conn.execute(
+                "INSERT INTO runs (route_id, reference_set_id, method, state, started_unix_s, "
+                "condition, params, info) VALUES (?, ?, ?, 'running', ?, ?, ?, ?)",
+                (
+                    route_id,
+                    reference_set_id,
+                    method,
+                    time.time(),
+                    condition,
+                    json.dumps(params),
+                    json.dumps(info or {}),
+                ),
+            )
+            return int(cur.lastrowid or 0)
+
+    def add_run_sample(self, run_id: int, sample: RunSample) -> None:
+        """Append one navigation step (one durable transaction)."""
+        blob = encode_image(sample.panorama, self.image_codec)
+        truth = sample.truth
+        with self._tx() as conn:
+            conn.execute(
+                "INSERT INTO run_samples (run_id, seq, t_s, odo_left_m, odo_right_m, "
+                "odo_dtheta_rad, x_m, y_m, theta_rad, truth_x_m, truth_y_m, truth_theta_rad, "
+                "cmd_v_mps, cmd_omega_radps, sent_v_mps, sent_omega_radps, progress, "
+                "distance_m, localisation_ok, at_end, diagnostics, codec, image) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    run_id,
+                    sample.seq,
+                    sample.t_s,
+                    sample.odo_left_m,
+                    sample.odo_right_m,
+                    sample.odo_dtheta_rad,
+                    sample.x_m,
+                    sample.y_m,
+                    sample.theta_rad,
+                    None if truth is None else truth.x_m,
+                    None if truth is None else truth.y_m,
+                    None if truth is None else truth.theta_rad,
+                    sample.cmd_v_mps,
+                    sample.cmd_omega_radps,
+                    sample.sent_v_mps,
+                    sample.sent_omega_radps,
+                    sample.progress,
+                    sample.distance_m,
+                    int(sample.localisation_ok),
+                    int(sample.at_end),
+                    json.dumps(sample.diagnostics, default=_json_default),
+                    self.image_codec,
+                    blob,
+                ),
+            )
+            conn.execute(
+                "UPDATE runs SET frames = frames + 1, progress = ? WHERE id = ?",
+                (sample.progress, run_id),
+            )
+
+    def finish_run(
+        self,
+        run_id: int,
+        *,
+        state: str,
+        stop_code: str | None,
+        stop_reason: str | None,
+        metrics: dict[str, Any] | None = None,
+    ) -> RunRecord:
+        if state not in ("completed", "stopped"):
+            raise ValueError(f"a finished run is 'completed' or 'stopped', got {state!r}")
+        with self._tx() as conn:
+            cur = conn.execute(
+                "UPDATE runs SET state = ?, stop_code = ?, stop_reason = ?, metrics = ?, "
+                "ended_unix_s = ? WHERE id = ?",
+                (
+                    state,
+                    stop_code,
+                    stop_reason,
+                    json.dumps(metrics or {}, default=_json_default),
+                    time.time(),
+                    run_id,
+                ),
+            )
+            if cur.rowcount == 0:
+                raise RecordNotFound(f"no run {run_id}")
+        return self.run(run_id)
+
+    def set_run_metrics(self, run_id: int, metrics: dict[str, Any]) -> None:
+        with self._tx() as conn:
+            conn.execute(
+                "UPDATE runs SET metrics = ? WHERE id = ?",
+                (json.dumps(metrics, default=_json_default), run_id),
+            )
+
+    def run(self, run_id: int) -> RunRecord:
+        row = self._conn().execute(_RUN_SELECT + " WHERE id = ?", (run_id,)).fetchone()
+        if row is None:
+            raise RecordNotFound(f"no run {run_id}")
+        return _run_record(row)
+
+    def runs(self, route_id: int | None = None) -> list[RunRecord]:
+        if route_id is None:
+            rows = self._conn().execute(_RUN_SELECT + " ORDER BY id").fetchall()
+        else:
+            rows = (
+                self._conn()
+                .execute(_RUN_SELECT + " WHERE route_id = ? ORDER BY id", (route_id,))
+                .fetchall()
+            )
+        return [_run_record(r) for r in rows]
+
+    def run_samples(self, run_id: int, *, images: bool = True) -> list[RunSample]:
+        """Every recorded step of a run, in order."""
+        self.run(run_id)
+        rows = (
+            self._conn()
+            .execute(
+                "SELECT seq, t_s, odo_left_m, odo_right_m, odo_dtheta_rad, x_m, y_m, theta_rad, "
+                "truth_x_m, truth_y_m, truth_theta_rad, cmd_v_mps, cmd_omega_radps, sent_v_mps, "
+                "sent_omega_radps, progress, distance_m, localisation_ok, at_end, diagnostics, "
+                "codec, " + ("image" if images else "NULL") + " FROM run_samples WHERE run_id = ? "
+                "ORDER BY seq",
+                (run_id,),
+            )
+            .fetchall()
+        )
+        empty = np.zeros((0, 0), dtype=np.uint8)
+        out = []
+        for r in rows:
+            truth = None if r[8] is None else Pose2D(float(r[8]), float(r[9]), float(r[10]))
+            out.append(
+                RunSample(
+                    seq=int(r[0]),
+                    t_s=float(r[1]),
+                    panorama=decode_image(r[21], r[20]) if images else empty,
+                    odo_left_m=float(r[2]),
+                    odo_right_m=float(r[3]),
+                    odo_dtheta_rad=float(r[4]),
+                    x_m=float(r[5]),
+                    y_m=float(r[6]),
+                    theta_rad=float(r[7]),
+                    truth=truth,
+                    cmd_v_mps=float(r[11]),
+                    cmd_omega_radps=float(r[12]),
+                    sent_v_mps=float(r[13]),
+                    sent_omega_radps=float(r[14]),
+                    progress=float(r[15]),
+                    distance_m=float(r[16]),
+                    localisation_ok=bool(r[17]),
+                    at_end=bool(r[18]),
+                    diagnostics=json.loads(r[19]),
+                )
+            )
+        return out
+
+    def integrity_check(self) -> str:
+        """SQLite's ``PRAGMA integrity_check`` result (``"ok"`` when healthy)."""
+        return str(self._conn().execute("PRAGMA integrity_check").fetchone()[0])
+
+
+_RUN_SELECT = (
+    "SELECT id, route_id, reference_set_id, method, state, started_unix_s, ended_unix_s, "
+    "progress, frames, stop_code, stop_reason, condition, params, metrics, info FROM runs"
+)
+
+
+def _route_record(row: Sequence[Any]) -> RouteRecord:
+    return RouteRecord(
+        id=int(row[0]),
+        name=str(row[1]),
+        created_unix_s=float(row[2]),
+        complete=bool(row[3]),
+        frames=int(row[4]),
+        length_m=float(row[5]),
+        world=row[6],
+        condition=row[7],
+        info=json.loads(row[8]),
+    )
+
+
+def _run_record(row: Sequence[Any]) -> RunRecord:
+    return RunRecord(
+        id=int(row[0]),
+        route_id=int(row[1]),
+        reference_set_id=int(row[2]),
+        method=str(row[3]),
+        state=str(row[4]),
+        started_unix_s=float(row[5]),
+        ended_unix_s=None if row[6] is None else float(row[6]),
+        progress=float(row[7]),
+        frames=int(row[8]),
+        stop_code=row[9],
+        stop_reason=row[10],
+        condition=row[11],
+        params=json.loads(row[12]),
+        metrics=json.loads(row[13]),
+        info=json.loads(row[14]),
+    )
+
+
+def _check_name(name: str) -> str:
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError("a route name must be a non-empty string")
+    if len(name) > 200:
+        raise ValueError("a route name must be at most 200 characters")
+    return name.strip()
+
+
+def _json_default(value: Any) -> Any:
+    """JSON for numpy scalars/arrays and tuples inside diagnostics and metrics."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (set, frozenset)):
+        return sorted(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")

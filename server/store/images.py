@@ -1,0 +1,45 @@
+"""Compact, lossless encodings of greyscale panoramas for the route database."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+CODECS: tuple[str, ...] = ("png", "raw")
+
+
+def encode_image(image: NDArray[np.uint8], codec: str = "png") -> bytes:
+    """Encode a `(H, W) uint8` panorama.
+
+    ``"png"`` is lossless and compact (maximum compression); ``"raw"`` is the C-order bytes
+    with a 4-byte big-endian height and width header.
+    """
+    arr = np.asarray(image)
+    if arr.dtype != np.uint8 or arr.ndim != 2:
+        raise ValueError(f"image must be a (H, W) uint8 array, got {arr.dtype} {arr.shape}")
+    if codec == "png":
+        ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        if not ok:  # pragma: no cover - opencv never fails on a valid uint8 image
+            raise ValueError("PNG encoding failed")
+        return bytes(buf.tobytes())
+    if codec == "raw":
+        h, w = arr.shape
+        return h.to_bytes(4, "big") + w.to_bytes(4, "big") + np.ascontiguousarray(arr).tobytes()
+    raise ValueError(f"codec must be one of {CODECS}, got {codec!r}")
+
+
+def decode_image(blob: bytes, codec: str = "png") -> NDArray[np.uint8]:
+    """Inverse of `encode_image`: a `(H, W) uint8` array."""
+    if codec == "png":
+        arr = cv2.imdecode(np.frombuffer(blob, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+        if arr is None or arr.ndim != 2:
+            raise ValueError("blob is not a greyscale PNG")
+        return np.asarray(arr, dtype=np.uint8)
+    if codec == "raw":
+        h = int.from_bytes(blob[:4], "big")
+        w = int.from_bytes(blob[4:8], "big")
+        if len(blob) != 8 + h * w:
+            raise ValueError(f"raw blob length {len(blob)} does not match {h}x{w}")
+        return np.frombuffer(blob, dtype=np.uint8, offset=8).reshape(h, w).copy()
+    raise ValueError(f"codec must be one of {CODECS}, got {codec!r}")
