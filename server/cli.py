@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from server import __version__
 
-COMMAND_MODULES: tuple[str, ...] = ("server.commands.serve",)
+COMMAND_MODULES: tuple[str, ...] = ("server.commands.serve", "server.commands.eval")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,87 @@
+"""`retrace eval`: closed-loop experiments in the simulator (Zhang & Kleeman section V),
+side by side with the Matsumoto baseline; writes report.md, summary.json and PNG plots."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def add_parser(subparsers: Any) -> None:
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "eval", help="closed-loop experiments in the simulator", description=__doc__
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="reduced set (short route, 3 conditions; CI)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        type=Path,
+        help="output folder; the route databases are kept in DIR/routes_db "
+        "(default: ./eval-out with a temporary database)",
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print summary.json to stdout (no progress bar)"
+    )
+    parser.add_argument(
+        "--workers", type=int, help="worker processes (default: number of cores)"
+    )
+    parser.add_argument(
+        "--time-scale",
+        type=float,
+        default=None,
+        help="simulated seconds per wall second (default 4)",
+    )
+    parser.add_argument(
+        "--groups",
+        help="comma-separated subset: quick, lighting, ground_truth, occlusion, long, odometry",
+    )
+    parser.add_argument(
+        "--no-closed-loop", action="store_true", help="only the offline analyses (Figs. 6-8, 15-16)"
+    )
+    parser.set_defaults(func=run)
+
+
+def options_from_args(args: argparse.Namespace) -> Any:
+    """`EvalOptions` from the command line (validated)."""
+    from server.eval.parallel import default_workers
+    from server.eval.pipeline import EvalOptions, parse_groups
+
+    workers = args.workers if args.workers is not None else default_workers()
+    if workers < 1:
+        raise ValueError("--workers must be >= 1")
+    time_scale = 4.0 if args.time_scale is None else args.time_scale
+    if not time_scale > 0:
+        raise ValueError("--time-scale must be > 0")
+    return EvalOptions(
+        quick=args.quick,
+        seed=args.seed,
+        out_dir=args.out if args.out is not None else Path("eval-out"),
+        keep_db=args.out is not None,
+        workers=workers,
+        time_scale=time_scale,
+        groups=parse_groups(args.groups),
+        closed_loop=not args.no_closed_loop,
+        progress=True,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from server.eval.pipeline import run_eval
+    from server.eval.results import dumps
+
+    options = options_from_args(args)
+    outcome = run_eval(options)
+    if args.json:
+        print(dumps(outcome.summary))
+    else:
+        print(f"report: {outcome.report_path}")
+        print(f"summary: {outcome.summary_path}")
+        done = sum(r.completed for r in outcome.results)
+        print(f"runs completed: {done}/{len(outcome.results)}")
+    json.dumps(outcome.summary)  # the summary must always be valid JSON
+    return 0
