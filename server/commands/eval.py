@@ -27,9 +27,7 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print summary.json to stdout (no progress bar)"
     )
-    parser.add_argument(
-        "--workers", type=int, help="worker processes (default: number of cores)"
-    )
+    parser.add_argument("--workers", type=int, help="worker processes (default: number of cores)")
     parser.add_argument(
         "--time-scale",
         type=float,

@@ -76,32 +76,60 @@ def _conditions(rows: Iterable[tuple[str, str]]) -> tuple[Condition, ...]:
 #: Table I: the 23 lighting experiments on the 322 m route (exp. number = index + 1).
 TABLE_I: tuple[Condition, ...] = _conditions(
     [
-        ("9:14", "sunny"), ("9:24", "sunny"), ("10:11", "sunny"), ("10:20", "partly-sunny"),
-        ("10:38", "overcast"), ("10:43", "sunny"), ("11:17", "sunny"), ("11:47", "sunny"),
-        ("12:13", "sunny"), ("12:40", "sunny"), ("12:49", "overcast"), ("13:11", "sunny"),
-        ("13:13", "sunny"), ("13:21", "partly-sunny"), ("13:44", "sunny"), ("13:57", "overcast"),
-        ("14:54", "sunny"), ("14:55", "sunny"), ("15:03", "sunny"), ("15:21", "sunny"),
-        ("16:47", "dusk"), ("17:34", "dusk"), ("17:57", "dusk"),
+        ("9:14", "sunny"),
+        ("9:24", "sunny"),
+        ("10:11", "sunny"),
+        ("10:20", "partly-sunny"),
+        ("10:38", "overcast"),
+        ("10:43", "sunny"),
+        ("11:17", "sunny"),
+        ("11:47", "sunny"),
+        ("12:13", "sunny"),
+        ("12:40", "sunny"),
+        ("12:49", "overcast"),
+        ("13:11", "sunny"),
+        ("13:13", "sunny"),
+        ("13:21", "partly-sunny"),
+        ("13:44", "sunny"),
+        ("13:57", "overcast"),
+        ("14:54", "sunny"),
+        ("14:55", "sunny"),
+        ("15:03", "sunny"),
+        ("15:21", "sunny"),
+        ("16:47", "dusk"),
+        ("17:34", "dusk"),
+        ("17:57", "dusk"),
     ]
-)  # fmt: skip
+)
 
 #: Table II: the 9 ground-truth experiments (exp. number = index + 1).
 TABLE_II: tuple[Condition, ...] = _conditions(
     [
-        ("16:20", "overcast"), ("16:46", "overcast"), ("11:20", "overcast"), ("12:46", "sunny"),
-        ("14:28", "sunny"), ("15:22", "sunny"), ("15:37", "sunny"), ("9:38", "sunny"),
+        ("16:20", "overcast"),
+        ("16:46", "overcast"),
+        ("11:20", "overcast"),
+        ("12:46", "sunny"),
+        ("14:28", "sunny"),
+        ("15:22", "sunny"),
+        ("15:37", "sunny"),
+        ("9:38", "sunny"),
         ("10:27", "sunny"),
     ]
-)  # fmt: skip
+)
 
 #: The 732 m route's 7 conditions. The paper does not list them (Fig. 20 shows examples);
 #: this spread of morning, noon, afternoon, overcast and dusk is our choice.
 LONG_ROUTE: tuple[Condition, ...] = _conditions(
     [
-        ("9:38", "sunny"), ("11:20", "overcast"), ("12:46", "sunny"), ("14:28", "sunny"),
-        ("15:37", "sunny"), ("16:46", "overcast"), ("17:34", "dusk"),
+        ("9:38", "sunny"),
+        ("11:20", "overcast"),
+        ("12:46", "sunny"),
+        ("14:28", "sunny"),
+        ("15:37", "sunny"),
+        ("16:46", "overcast"),
+        ("17:34", "dusk"),
     ]
-)  # fmt: skip
+)
 
 #: The CI set on the short route: low morning sun, overcast, dusk.
 QUICK: tuple[Condition, ...] = _conditions(
@@ -241,9 +269,13 @@ def quick_matrix() -> tuple[Experiment, ...]:
     out: list[Experiment] = []
     for i, condition in enumerate(QUICK, start=1):
         out += _both(
-            "quick", f"quick/{i:02d}", "short", condition, waypoint_spacing_m=5.0,
+            "quick",
+            f"quick/{i:02d}",
+            "short",
+            condition,
+            waypoint_spacing_m=5.0,
             label=f"{condition.time} {condition.weather}",
-        )  # fmt: skip
+        )
     return tuple(out)
 
 
@@ -256,9 +288,13 @@ def full_matrix() -> tuple[Experiment, ...]:
         out += _both("ground_truth", f"ground_truth/{i}", "medium", c, label=f"Exp. {i}")
     pedestrians = Condition("13:13", "sunny")
     out += _both(
-        "occlusion", "occlusion/pedestrians", "medium", pedestrians, occluders="pedestrians",
+        "occlusion",
+        "occlusion/pedestrians",
+        "medium",
+        pedestrians,
+        occluders="pedestrians",
         label="pedestrians",
-    )  # fmt: skip
+    )
     market = Condition("11:17", "sunny")
     out += _both(
         "occlusion", "occlusion/market", "medium", market, occluders="market", label="market"

@@ -79,9 +79,18 @@ def table_ii(results: Sequence[ExperimentResult], method: str, group: str) -> st
             ]
         )
     header = [
-        "Exp.", "Time", "Weather", "\\|x\\| max (cm)", "\\|x\\| avg", "\\|x\\| std",
-        "\\|y\\| max (cm)", "\\|y\\| avg", "\\|y\\| std", "waypoints", "completed",
-    ]  # fmt: skip
+        "Exp.",
+        "Time",
+        "Weather",
+        "\\|x\\| max (cm)",
+        "\\|x\\| avg",
+        "\\|x\\| std",
+        "\\|y\\| max (cm)",
+        "\\|y\\| avg",
+        "\\|y\\| std",
+        "waypoints",
+        "completed",
+    ]
     return markdown_table(header, rows)
 
 
@@ -113,9 +122,11 @@ def side_by_side(results: Sequence[ExperimentResult], group: str) -> str:
     for method in METHODS:
         short = "ZK" if method == "zk" else "Mat."
         header += [
-            f"{short} completed", f"{short} \\|x\\| avg", f"{short} \\|x\\| max",
+            f"{short} completed",
+            f"{short} \\|x\\| avg",
+            f"{short} \\|x\\| max",
             f"{short} \\|y\\| avg",
-        ]  # fmt: skip
+        ]
     return markdown_table(header, rows)
 
 
@@ -147,9 +158,17 @@ def groups_table(results: Sequence[ExperimentResult]) -> str:
             ]
         )
     header = [
-        "group", "method", "completed", "\\|x\\| max (cm)", "\\|x\\| avg", "\\|x\\| std",
-        "worst run \\|x\\| avg", "\\|y\\| max (cm)", "\\|y\\| avg", "\\|y\\| std",
-    ]  # fmt: skip
+        "group",
+        "method",
+        "completed",
+        "\\|x\\| max (cm)",
+        "\\|x\\| avg",
+        "\\|x\\| std",
+        "worst run \\|x\\| avg",
+        "\\|y\\| max (cm)",
+        "\\|y\\| avg",
+        "\\|y\\| std",
+    ]
     return markdown_table(header, rows)
 
 
@@ -192,7 +211,7 @@ def render(
     seed: int,
     quick: bool,
     figures: Sequence[Figure] = (),
-    convergence_md: str = "",
+    sections: Sequence[tuple[str, str]] = (),
     notes: Sequence[str] = (),
     header_lines: Sequence[str] = (),
 ) -> str:
@@ -219,8 +238,9 @@ def render(
             for method in METHODS:
                 out += [f"### {METHOD_TITLES[method]}: Table II layout", ""]
                 out += [table_ii(results, method, group), ""]
-    if convergence_md:
-        out += ["## Convergence analysis (Figs. 6-8)", "", convergence_md, ""]
+    for title, body in sections:
+        if body:
+            out += [f"## {title}", "", body, ""]
     if figures:
         out += ["## Figures", ""]
         for fig in figures:

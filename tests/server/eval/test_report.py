@@ -111,10 +111,10 @@ def test_report_contains_sections_figures_and_failure_reason() -> None:
         seed=0,
         quick=False,
         figures=[Figure("Trajectories", "traj.png", "taught vs repeated")],
-        convergence_md="Fig. 6 ...",
+        sections=[("Convergence analysis", "Fig. 6 ...")],
     )
     assert "## Targets" in md and "Table II layout" in md
     assert "Success rate: Zhang-Kleeman 1/1, Matsumoto baseline 0/1." in md
     assert "localisation lost" in md
     assert "![Trajectories](traj.png)" in md
-    assert "Fig. 6 ..." in md
+    assert "## Convergence analysis\n\nFig. 6 ..." in md

@@ -1,0 +1,432 @@
+"""Closed-loop experiments through the full stack below the API.
+
+Each run builds a `Runtime` on `SimHardware` (sim camera + simulated robot served over ARCOS
+and driven by the real P3-AT driver), with its own route database, and uses only the
+services facade: `sim_reset`, `teach_start`/`teach_stop` (driven by the scripted operator),
+`select_references`, `start_run`/`wait_run`. Ground truth comes back from the store (the
+teaching frames and run samples carry the simulator's true pose).
+
+Process model: routes are taught first (one job per route, in parallel), each into its own
+database ``<db_root>/teach-<route>``. Then every run is a job; a worker process copies the
+teaching database once per route into ``<db_root>/w<pid>-<route>`` (the store marks runs
+of other processes "interrupted" when it opens, so databases are never shared between
+processes) and builds a fresh `Runtime` for each run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from server.eval.experiments import (
+    TEACH_CONDITION,
+    Experiment,
+    OdometryCorruption,
+    resolve_condition,
+    routes_needed,
+)
+from server.eval.metrics import (
+    arclength,
+    odometric_to_path_s,
+    point_at,
+    project,
+    waypoint_distances,
+    waypoint_errors,
+)
+from server.eval.parallel import map_jobs
+from server.eval.progress import Progress
+from server.eval.results import END_TOLERANCE_M, ExperimentResult, Trace, failed_result
+
+if TYPE_CHECKING:
+    from server.eval.pipeline import Section
+    from server.services.runtime import Runtime
+
+#: The paper's reference selection (35 cm / 5 deg).
+MAX_SEPARATION_M = 0.35
+MAX_ROTATION_DEG = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class StackConfig:
+    """How to build each process's simulator stack.
+
+    Attributes
+    ----------
+    world, seed : simulator world and its seed.
+    time_scale : simulated seconds per wall second.
+    db_root : folder for the per-process route databases.
+    """
+
+    world: str
+    seed: int
+    time_scale: float
+    db_root: Path
+
+
+@dataclass(frozen=True, slots=True)
+class TaughtRoute:
+    """A route taught through the services, with its ground truth.
+
+    Attributes
+    ----------
+    route : world route name.
+    db_dir : the teaching database folder (a `routes_db`).
+    route_id : id in that database.
+    path_xy : (N, 2) true positions of the teaching frames (stationary repeats dropped).
+    path_s_m : (N,) true arclength along `path_xy`.
+    odometric_s_m : (N,) the teaching odometry's along-route distance at the same frames.
+    length_m : route length reported by the services (odometric).
+    frames, references, reference_bytes : teaching and selection counts.
+    wall_s, sim_s : how long teaching took.
+    """
+
+    route: str
+    db_dir: Path
+    route_id: int
+    path_xy: NDArray[np.float64]
+    path_s_m: NDArray[np.float64]
+    odometric_s_m: NDArray[np.float64]
+    length_m: float
+    frames: int
+    references: int
+    reference_bytes: int
+    wall_s: float
+    sim_s: float
+
+    def waypoints(self, spacing_m: float) -> NDArray[np.float64]:
+        return waypoint_distances(self.path_xy, spacing_m)
+
+
+# ------------------------------------------------------------------------------ stack
+
+
+def make_runtime(
+    config: StackConfig,
+    db_dir: Path,
+    *,
+    corruption: OdometryCorruption | None = None,
+    occluders: str = "none",
+) -> Runtime:
+    """A started `Runtime` on the simulator with its own database at `db_dir`."""
+    from server.config import Settings, SimSettings
+    from server.services.hardware import build_hardware
+    from server.services.runtime import Runtime
+
+    settings = Settings(
+        hardware="sim",
+        routes_db=db_dir,
+        sim=SimSettings(world=config.world, condition=TEACH_CONDITION.name, seed=config.seed),
+    )
+    hardware = build_hardware(settings, time_scale=config.time_scale)
+    if corruption is not None and not corruption.is_identity:
+        _apply_corruption(hardware.sim, corruption)
+    runtime = Runtime(settings, hardware=hardware)
+    runtime.start()
+    try:
+        if occluders != "none":
+            _apply_occluders(hardware.sim, occluders)
+    except BaseException:
+        runtime.close()
+        raise
+    return runtime
+
+
+def _apply_corruption(sim: Any, corruption: OdometryCorruption) -> None:
+    """Systematic encoder error: reported / true wheel travel per side.
+
+    Extra slip and a wrong wheel radius give the same odometry error (the encoders count rim
+    travel the ground did not give), so both are applied as the model's wheel-radius error.
+    """
+    left, right = corruption.encoder_scale()
+    sim.model.wheel_radius_error = (left - 1.0, right - 1.0)
+
+
+def _apply_occluders(sim: Any, occluders: str) -> None:
+    sim.set_occluders(occluders)
+
+
+def _condition_names(runtime: Runtime) -> list[str]:
+    from server.sim.conditions import CONDITIONS
+
+    return list(CONDITIONS)
+
+
+def _world(runtime: Runtime) -> Any:
+    sim = runtime.hardware.sim
+    if sim is None:
+        raise RuntimeError("the eval needs simulator hardware")
+    return sim.world
+
+
+def _start_pose(runtime: Runtime, route: str) -> tuple[float, float, float]:
+    pose = _world(runtime).routes[route].start_pose
+    return pose.x_m, pose.y_m, math.degrees(pose.theta_rad)
+
+
+# ------------------------------------------------------------------------------ teaching
+
+
+def teach_route(config: StackConfig, route: str) -> TaughtRoute:
+    """Teach `route` at 12:37 sunny by the scripted operator and select references."""
+    from server.sim.scripted import drive_route
+    from server.store import RouteStore
+
+    db_dir = config.db_root / f"teach-{route}"
+    if db_dir.exists():
+        shutil.rmtree(db_dir)
+    started = time.monotonic()
+    runtime = make_runtime(config, db_dir)
+    try:
+        clock = runtime.hardware.clock
+        t0 = clock.now()
+        condition = resolve_condition(TEACH_CONDITION, _condition_names(runtime))
+        runtime.sim_reset(*_start_pose(runtime, route), condition)
+        route_id = runtime.teach_start(route)
+        drive_route(runtime, _world(runtime).routes[route])
+        taught = runtime.teach_stop()
+        refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
+        sim_s = clock.now() - t0
+    finally:
+        runtime.close()
+    with RouteStore.open_in(db_dir) as store:
+        frames = store.teach_frames(route_id, images=False)
+    truth = frames.truth[:, :2]
+    centre = 0.5 * (frames.wheels[:, 0] + frames.wheels[:, 1])
+    odometric = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(centre)))])
+    keep = _moving(truth)
+    path = truth[keep]
+    return TaughtRoute(
+        route=route,
+        db_dir=db_dir,
+        route_id=route_id,
+        path_xy=path,
+        path_s_m=arclength(path),
+        odometric_s_m=odometric[keep],
+        length_m=float(taught.length_m),
+        frames=int(taught.frames),
+        references=int(refs.count),
+        reference_bytes=int(refs.bytes),
+        wall_s=time.monotonic() - started,
+        sim_s=float(sim_s),
+    )
+
+
+def _moving(xy: NDArray[np.float64], min_step_m: float = 1e-3) -> NDArray[np.bool_]:
+    """Mask keeping the first sample and every sample >= `min_step_m` from the last kept."""
+    keep = np.zeros(len(xy), dtype=bool)
+    keep[0] = True
+    last = xy[0]
+    for i in range(1, len(xy)):
+        if math.hypot(xy[i, 0] - last[0], xy[i, 1] - last[1]) >= min_step_m:
+            keep[i] = True
+            last = xy[i]
+    return keep
+
+
+# ------------------------------------------------------------------------------ runs
+
+_WORKER_DBS: dict[tuple[str, str], Path] = {}
+
+
+def _worker_db(config: StackConfig, taught: TaughtRoute) -> Path:
+    """This process's copy of the teaching database (made once per route)."""
+    key = (str(config.db_root), taught.route)
+    if key not in _WORKER_DBS:
+        target = config.db_root / f"w{os.getpid()}-{taught.route}"
+        if target.exists():
+            shutil.rmtree(target)
+        shutil.copytree(taught.db_dir, target)
+        _WORKER_DBS[key] = target
+    return _WORKER_DBS[key]
+
+
+def expected_sim_s(taught: TaughtRoute, speed_mps: float = 0.45) -> float:
+    """A generous simulated duration for one repeat."""
+    return taught.length_m / speed_mps + 30.0
+
+
+def run_experiment(
+    config: StackConfig, taught: TaughtRoute, experiment: Experiment
+) -> ExperimentResult:
+    """Repeat `taught` under `experiment` and measure it against the ground truth."""
+    from server.store import RouteStore
+
+    db_dir = _worker_db(config, taught)
+    started = time.monotonic()
+    runtime = make_runtime(
+        config, db_dir, corruption=experiment.corruption, occluders=experiment.occluders
+    )
+    try:
+        clock = runtime.hardware.clock
+        condition = resolve_condition(experiment.condition, _condition_names(runtime))
+        runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
+        t0 = clock.now()
+        run_id = runtime.start_run(taught.route_id, method=experiment.method)
+        timeout = expected_sim_s(taught) / config.time_scale * 2.0 + 30.0
+        info = runtime.wait_run(run_id, timeout_s=timeout)
+        if info.state == "running":
+            info = runtime.stop_run(run_id)
+        sim_s = clock.now() - t0
+    finally:
+        runtime.close()
+    with RouteStore.open_in(db_dir) as store:
+        samples = store.run_samples(run_id, images=False)
+    return measure(
+        taught,
+        experiment,
+        samples,
+        state=info.state,
+        stop_reason=info.stop_reason,
+        service_metrics=info.metrics,
+        wall_s=time.monotonic() - started,
+        sim_s=sim_s,
+    )
+
+
+def measure(
+    taught: TaughtRoute,
+    experiment: Experiment,
+    samples: Sequence[Any],
+    *,
+    state: str,
+    stop_reason: str | None,
+    service_metrics: dict[str, Any],
+    wall_s: float,
+    sim_s: float,
+) -> ExperimentResult:
+    """Ground-truth errors of one run from its recorded samples (pure given the inputs)."""
+    with_truth = [s for s in samples if s.truth is not None]
+    wp_s = taught.waypoints(experiment.waypoint_spacing_m)
+    if len(with_truth) < 2:
+        result = failed_result(experiment, f"run recorded {len(with_truth)} samples with truth")
+        return ExperimentResult(
+            experiment,
+            False,
+            state,
+            0.0,
+            stop_reason or result.stop_reason,
+            result.waypoints,
+            service_metrics=service_metrics,
+            wall_s=wall_s,
+            sim_s=sim_s,
+        )
+    t = np.array([s.t_s for s in with_truth])
+    xy = np.array([[s.truth.x_m, s.truth.y_m] for s in with_truth])
+    est_odo = np.array([s.distance_m for s in with_truth])
+    profile = project(taught.path_xy, xy)
+    estimate = odometric_to_path_s(taught.odometric_s_m, taught.path_s_m, est_odo)
+    errors = waypoint_errors(profile, wp_s, estimate)
+    length = float(taught.path_s_m[-1])
+    end_xy = point_at(taught.path_xy, length)
+    end_error = float(np.hypot(*(xy[-1] - end_xy)))
+    completed = state == "completed" and end_error <= END_TOLERANCE_M
+    progress = float(np.clip(profile.s_m[-1] / length, 0.0, 1.0)) if length > 0 else 0.0
+    trace = Trace(t, xy, profile.s_m, profile.lateral_m, estimate)
+    return ExperimentResult(
+        experiment,
+        completed,
+        state,
+        progress,
+        stop_reason,
+        errors,
+        end_error_m=end_error,
+        wall_s=wall_s,
+        sim_s=sim_s,
+        service_metrics=service_metrics,
+        trace=trace,
+    )
+
+
+# ------------------------------------------------------------------------------ jobs
+
+
+def _teach_job(args: tuple[StackConfig, str]) -> TaughtRoute:
+    return teach_route(*args)
+
+
+def _run_job(args: tuple[StackConfig, TaughtRoute, Experiment]) -> ExperimentResult:
+    return run_experiment(*args)
+
+
+def run_experiments(
+    experiments: Sequence[Experiment],
+    config: StackConfig,
+    *,
+    workers: int,
+    progress: Progress,
+    out_dir: Path,
+) -> tuple[Section, tuple[ExperimentResult, ...]]:
+    """Teach every route needed, run every experiment, plot; returns the report section."""
+    from server.eval.pipeline import Section
+    from server.eval.trajectory_plots import closed_loop_figures
+
+    routes = routes_needed(experiments)
+    progress.total = len(experiments) + len(routes)
+    taught_list = map_jobs(
+        _teach_job,
+        [(config, r) for r in routes],
+        workers=min(workers, len(routes)),
+        on_result=lambda i, t: progress.advance(
+            f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs"
+        ),
+    )
+    taught = {t.route: t for t in taught_list}
+    # longest routes first so the pool's tail is short
+    order = sorted(range(len(experiments)), key=lambda i: -taught[experiments[i].route].length_m)
+    jobs = [(config, taught[experiments[i].route], experiments[i]) for i in order]
+
+    def on_result(i: int, r: ExperimentResult) -> None:
+        lat = r.lateral_cm
+        progress.advance(
+            f"{r.experiment.key} {'ok' if r.completed else 'FAIL'} "
+            f"|x| avg {lat.avg:.1f} max {lat.max:.1f} cm"
+        )
+
+    ran = map_jobs(
+        _run_job,
+        jobs,
+        workers=workers,
+        on_result=on_result,
+        on_error=lambda i, e: failed_result(jobs[i][2], f"{type(e).__name__}: {e}"),
+    )
+    by_key = {r.experiment.key: r for r in ran}
+    results = tuple(by_key[e.key] for e in experiments)
+    figures = closed_loop_figures(results, taught, out_dir)
+    data = {
+        "taught_routes": [
+            {
+                "route": t.route,
+                "length_m": round(t.length_m, 2),
+                "frames": t.frames,
+                "references": t.references,
+                "reference_bytes": t.reference_bytes,
+                "bytes_per_km": round(t.reference_bytes / max(t.length_m, 1e-9) * 1000.0),
+                "teach_wall_s": round(t.wall_s, 1),
+                "teach_sim_s": round(t.sim_s, 1),
+            }
+            for t in taught_list
+        ]
+    }
+    rows = [
+        f"| {t.route} | {t.length_m:.1f} | {t.frames} | {t.references} | "
+        f"{t.reference_bytes / max(t.length_m, 1e-9) * 1000 / 1e6:.1f} | {t.sim_s:.0f} | "
+        f"{t.wall_s:.0f} |"
+        for t in taught_list
+    ]
+    md = "\n".join(
+        [
+            "| route | length (m) | frames | references | MB/km | teach sim s | teach wall s |",
+            "|---|---|---|---|---|---|---|",
+            *rows,
+        ]
+    )
+    return Section("Taught routes", md, tuple(figures), data), results

@@ -1,0 +1,199 @@
+"""`retrace eval` end to end: convergence analysis, closed-loop experiments, report files."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from server.eval.experiments import Experiment, matrix
+from server.eval.parallel import default_workers
+from server.eval.progress import Progress
+from server.eval.report import Figure, render
+from server.eval.results import ExperimentResult, dumps, summary
+
+
+@dataclass(frozen=True, slots=True)
+class EvalOptions:
+    """What `retrace eval` runs.
+
+    Attributes
+    ----------
+    quick : bool
+        The reduced CI set (`experiments.quick_matrix`).
+    seed : int
+        World seed: a different seed builds a different world for the same experiments.
+    out_dir : Path
+        Where report.md, summary.json and the PNGs go.
+    keep_db : bool
+        Keep the route databases in ``out_dir/routes_db`` (else a temporary folder).
+    workers : int
+        Worker processes for the closed-loop runs (one simulator stack each).
+    time_scale : float
+        Simulated seconds per wall second.
+    groups : tuple of str, optional
+        Only these experiment groups (default: all of the matrix).
+    convergence, closed_loop, icc : bool
+        Which sections to run.
+    progress : bool
+        Progress bar on stderr.
+    world : str
+        Simulator world name.
+    """
+
+    quick: bool = False
+    seed: int = 0
+    out_dir: Path = Path("eval-out")
+    keep_db: bool = False
+    workers: int = field(default_factory=default_workers)
+    time_scale: float = 4.0
+    groups: tuple[str, ...] | None = None
+    convergence: bool = True
+    closed_loop: bool = True
+    icc: bool = True
+    progress: bool = True
+    world: str = "campus"
+
+
+@dataclass(frozen=True, slots=True)
+class EvalOutcome:
+    """What one evaluation produced."""
+
+    results: tuple[ExperimentResult, ...]
+    summary: dict[str, Any]
+    out_dir: Path
+    report_path: Path
+    summary_path: Path
+
+
+@dataclass(frozen=True, slots=True)
+class Section:
+    """A part of the report produced by an analysis step."""
+
+    title: str = ""
+    markdown: str = ""
+    figures: tuple[Figure, ...] = ()
+    data: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+
+def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
+    """The experiment matrix for `options`, filtered by group."""
+    items = matrix(options.quick)
+    if options.groups is not None:
+        unknown = set(options.groups) - {e.group for e in items}
+        if unknown:
+            raise ValueError(f"no experiments in groups {sorted(unknown)} for this matrix")
+        items = tuple(e for e in items if e.group in options.groups)
+    return items
+
+
+def run_eval(
+    options: EvalOptions,
+    *,
+    log: Callable[[str], None] | None = None,
+) -> EvalOutcome:
+    """Run everything `options` asks for and write the output files."""
+    out_dir = options.out_dir
+    out_dir.mkdir(parents=True, exist_ok=True)
+    say = log or (lambda text: print(text, file=sys.stderr, flush=True))
+    if not options.progress:
+        say = log or (lambda text: None)
+    started = time.monotonic()
+    sections: list[Section] = []
+    notes: list[str] = []
+    if options.convergence:
+        from server.eval.convergence import convergence_section
+
+        say("eval: convergence analysis (Figs. 6-8)")
+        sections.append(_guard("convergence", lambda: convergence_section(out_dir), notes))
+    if options.icc:
+        from server.eval.icc_examples import icc_section
+
+        say("eval: ICC examples (Figs. 15-16)")
+        sections.append(
+            _guard(
+                "icc", lambda: icc_section(out_dir, seed=options.seed, world=options.world), notes
+            )
+        )
+    results: tuple[ExperimentResult, ...] = ()
+    if options.closed_loop:
+        from server.eval.closed_loop import StackConfig, run_experiments
+
+        experiments = select_experiments(options)
+        if options.keep_db:
+            db_root = out_dir / "routes_db"
+            db_root.mkdir(parents=True, exist_ok=True)
+            tmp = None
+        else:
+            tmp = tempfile.mkdtemp(prefix="retrace-eval-")
+            db_root = Path(tmp)
+        try:
+            config = StackConfig(
+                world=options.world,
+                seed=options.seed,
+                time_scale=options.time_scale,
+                db_root=db_root,
+            )
+            bar = Progress(
+                len(experiments) + 1, title="eval", enabled=options.progress
+            )  # +1: teaching
+            section, results = run_experiments(
+                experiments, config, workers=options.workers, progress=bar, out_dir=out_dir
+            )
+            sections.append(section)
+        finally:
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+    elapsed = time.monotonic() - started
+    extra: dict[str, Any] = {
+        "wall_s": round(elapsed, 1),
+        "workers": options.workers,
+        "time_scale": options.time_scale,
+        "world": options.world,
+    }
+    for section in sections:
+        extra.update(section.data)
+        notes.extend(section.notes)
+    doc = summary(results, options.seed, quick=options.quick, extra=extra)
+    md = render(
+        results,
+        seed=options.seed,
+        quick=options.quick,
+        figures=[f for s in sections for f in s.figures],
+        sections=[(s.title, s.markdown) for s in sections if s.markdown],
+        notes=notes,
+        header_lines=[
+            f"Wall time {elapsed:.0f} s on {options.workers} worker process(es), "
+            f"simulator time scale {options.time_scale:g}x."
+        ],
+    )
+    report_path = out_dir / "report.md"
+    report_path.write_text(md)
+    summary_path = out_dir / "summary.json"
+    summary_path.write_text(dumps(doc) + "\n")
+    return EvalOutcome(tuple(results), doc, out_dir, report_path, summary_path)
+
+
+def _guard(name: str, fn: Callable[[], Section], notes: list[str]) -> Section:
+    """Run one analysis; an ImportError (a module not built yet) becomes a report note."""
+    try:
+        return fn()
+    except ImportError as error:
+        notes.append(f"{name} analysis unavailable: {error}")
+        return Section()
+
+
+def parse_groups(text: str | None) -> tuple[str, ...] | None:
+    """``"lighting,long"`` -> ("lighting", "long")."""
+    if not text:
+        return None
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
+
+__all__: Sequence[str] = ["EvalOptions", "EvalOutcome", "Section", "run_eval", "select_experiments"]
