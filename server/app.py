@@ -1,37 +1,158 @@
 """The FastAPI application factory.
 
 Nothing is built at import time: `create_app()` returns an app whose `lifespan` builds the
-hardware and services and tears them down again (stopping the robot) on shutdown.
+runtime (hardware + services) and the live view, and tears them down again (stopping the
+robot) on shutdown. Tests may inject a prebuilt `Runtime` (which they then own) or prebuilt
+`Hardware` (e.g. a simulator with a fast `time_scale`).
 """
 
 from __future__ import annotations
 
+import logging
+import sys
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from server import __version__
+from server.api.errors import install_error_handlers
 from server.api.main import api_router
+from server.api.routes.ws import TeleopArbiter
+from server.api.security import AccessPolicy, SecurityMiddleware, resolve_token
 from server.config import Settings
 
+if TYPE_CHECKING:
+    from server.services.hardware import Hardware
+    from server.services.runtime import Runtime
+    from server.viz import RouteGeometry
+
+log = logging.getLogger(__name__)
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the console app for `settings` (default: from environment and TOML file)."""
+def create_app(
+    settings: Settings | None = None,
+    *,
+    runtime: Runtime | None = None,
+    hardware: Hardware | None = None,
+    live_view: bool = True,
+    extra_origins: frozenset[str] = frozenset(),
+) -> FastAPI:
+    """Build the console app.
+
+    Parameters
+    ----------
+    settings:
+        Default: from the environment and TOML file (`Settings()`).
+    runtime:
+        A prebuilt, already started runtime; the caller keeps ownership (it is not closed on
+        shutdown, but teleop is released). Default: built and started in the lifespan.
+    hardware:
+        Prebuilt hardware for the runtime built in the lifespan (ignored with `runtime`).
+    live_view:
+        Start the viser live view (served at `/viser/`).
+    extra_origins:
+        Browser origins allowed besides the console's own (WebSockets, unsafe methods).
+    """
     settings = settings if settings is not None else Settings()
+    token, generated = resolve_token(
+        settings.server.host, settings.server.token, loopback=settings.server.is_loopback
+    )
+    policy = AccessPolicy(token=token, extra_origins=extra_origins)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.settings = settings
         app.state.started_monotonic = time.monotonic()
-        yield
+        app.state.access_token = token
+        app.state.teleop_arbiter = TeleopArbiter()
+        app.state.live_view = None
+        owned = runtime is None
+        rt = runtime
+        if rt is None:
+            from server.services.runtime import Runtime
 
-    app = FastAPI(title="Retrace", version=__version__, lifespan=lifespan)
+            rt = Runtime(settings, hardware=hardware)
+            rt.start()
+        app.state.runtime = rt
+        try:
+            if live_view:
+                app.state.live_view = _start_live_view(rt)
+            if generated:
+                _announce_token(settings, token)
+            yield
+        finally:
+            view = app.state.live_view
+            app.state.live_view = None
+            if view is not None:
+                view.stop()
+            holder = app.state.teleop_arbiter.holder
+            if holder is not None:
+                try:
+                    rt.teleop_release(holder)
+                except Exception:
+                    log.exception("releasing teleop at shutdown failed")
+            app.state.runtime = None
+            if owned:
+                rt.close()
+
+    app = FastAPI(
+        title="Retrace",
+        version=__version__,
+        summary="Visual teach-and-repeat route following: operator console API",
+        lifespan=lifespan,
+    )
+    app.state.access_token = token
+    install_error_handlers(app)
     app.include_router(api_router)
+    app.add_middleware(SecurityMiddleware, policy=policy)
     app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
     return app
+
+
+def _start_live_view(rt: Runtime) -> Any:
+    """The live view, or None if it cannot start (the console works without it)."""
+    from server.viz import LiveView
+
+    def geometry(route_id: Any) -> RouteGeometry | None:
+        return route_geometry(rt, int(route_id))
+
+    view = LiveView(rt.telemetry, route_geometry=geometry)
+    try:
+        view.start()
+    except Exception:
+        log.exception("the live view failed to start; continuing without it")
+        view.stop()
+        return None
+    return view
+
+
+def route_geometry(rt: Runtime, route_id: int) -> RouteGeometry | None:
+    """The taught path and reference positions of a route, for the live view."""
+    from server.viz import RouteGeometry
+
+    path = np.asarray(rt.route_path(route_id), dtype=np.float64)
+    if path.ndim != 2 or path.shape[0] < 2:
+        return None
+    refs_fn = getattr(rt, "reference_positions", None)
+    refs = np.zeros((0, 2))
+    if callable(refs_fn):
+        refs = np.asarray(refs_fn(route_id), dtype=np.float64).reshape(-1, 3)[:, :2]
+    return RouteGeometry(trail_xy=path[:, :3], references_xy=refs)
+
+
+def _announce_token(settings: Settings, token: str | None) -> None:
+    host, port = settings.server.host, settings.server.port
+    shown = "localhost" if host in ("0.0.0.0", "::") else host
+    print(
+        f"retrace: bound to {host}; access token: {token}\n"
+        f"retrace: open http://{shown}:{port}/?token={token}",
+        file=sys.stderr,
+        flush=True,
+    )

@@ -2,7 +2,8 @@
 
 from fastapi import APIRouter
 
-from server.api.routes import status
+from server.api.routes import routes, runs, sim, status, teach, viser_proxy, ws
 
 api_router = APIRouter()
-api_router.include_router(status.router)
+for module in (status, teach, routes, runs, sim, ws, viser_proxy):
+    api_router.include_router(module.router)

@@ -1,16 +1,365 @@
-"""Pydantic request and response models of the REST and WebSocket API."""
+"""Pydantic request, response and WebSocket models of the console API.
+
+Kept apart from the services' frozen dataclasses (`server.services.models`); the `from_*`
+constructors translate. Units are SI unless a field name says `_deg`; times ending in
+`_unix_s` are wall-clock UNIX seconds, other `_s` times are the runtime's clock (simulated
+time on the simulator).
+"""
 
 from __future__ import annotations
 
-from typing import Literal
+import math
+from typing import Any, Literal
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from server.services.models import (
+    ReferenceSummary,
+    RouteInfo,
+    RunInfo,
+    RuntimeStatus,
+    TeachProgress,
+    TeachSummary,
+)
+
+Mode = Literal["idle", "teaching", "repeating"]
+RunState = Literal["running", "completed", "stopped"]
+Method = Literal["zk", "matsumoto"]
+
+
+class Message(BaseModel):
+    """A plain acknowledgement."""
+
+    detail: str
+
+
+# --------------------------------------------------------------------------- status
+
+
+class RobotPublic(BaseModel):
+    """The robot's latest state (odometry pose, not ground truth)."""
+
+    x_m: float
+    y_m: float
+    theta_deg: float
+    left_m: float
+    right_m: float
+    v_mps: float
+    omega_radps: float
+    battery_v: float
+    motors_enabled: bool
+    stalled: bool
+    bumpers: int
+    stamp_s: float
 
 
 class StatusPublic(BaseModel):
+    """`GET /api/status`: what the console is doing right now."""
+
     version: str
     hardware: Literal["sim", "p3at"]
-    mode: Literal["idle", "teaching", "repeating"]
+    mode: Mode
     uptime_s: float
-    robot: dict[str, object]
-    last_stop_reason: str | None
+    robot: RobotPublic | dict[str, Any]
+    link_ok: bool = False
+    camera_fps: float = 0.0
+    localisation_confidence: float | None = None
+    last_stop_reason: str | None = None
+    teleop_holder: str | None = None
+    speed_limit_mps: float | None = None
+    teaching_route_id: int | None = None
+    active_run_id: int | None = None
+    sim_time_s: float | None = None
+    viser_path: str | None = Field(
+        None, description="path of the embedded live view (served on this port), or null"
+    )
+    token_required: bool = False
+
+    @classmethod
+    def from_runtime(cls, status: RuntimeStatus, **extra: Any) -> StatusPublic:
+        robot: RobotPublic | dict[str, Any] = {}
+        if status.robot is not None:
+            r = status.robot
+            robot = RobotPublic(
+                x_m=r.x_m,
+                y_m=r.y_m,
+                theta_deg=math.degrees(r.theta_rad),
+                left_m=r.left_m,
+                right_m=r.right_m,
+                v_mps=r.v_mps,
+                omega_radps=r.omega_radps,
+                battery_v=r.battery_v,
+                motors_enabled=r.motors_enabled,
+                stalled=r.stalled,
+                bumpers=r.bumpers,
+                stamp_s=r.stamp_s,
+            )
+        return cls(
+            hardware=status.hardware,
+            mode=status.mode,
+            robot=robot,
+            link_ok=status.link_ok,
+            camera_fps=status.camera_fps,
+            localisation_confidence=status.localisation_confidence,
+            last_stop_reason=status.last_stop_reason,
+            teleop_holder=status.teleop_holder,
+            speed_limit_mps=status.speed_limit_mps,
+            teaching_route_id=status.teaching_route_id,
+            active_run_id=status.active_run_id,
+            sim_time_s=status.sim_time_s,
+            **extra,
+        )
+
+
+class EstopRequest(BaseModel):
+    reason: str = Field("operator", max_length=80)
+
+
+class SpeedLimit(BaseModel):
+    """The autonomous and teleop speed cap (m/s)."""
+
+    max_speed_mps: float = Field(gt=0.0, le=1.5)
+
+
+# --------------------------------------------------------------------------- teaching
+
+
+class TeachStart(BaseModel):
+    name: str = Field(min_length=1, max_length=80)
+
+    @field_validator("name")
+    @classmethod
+    def _strip(cls, value: str) -> str:
+        value = value.strip()
+        if not value:
+            raise ValueError("name must not be blank")
+        return value
+
+
+class TeachStarted(BaseModel):
+    route_id: int
+
+
+class TeachSummaryPublic(BaseModel):
+    route_id: int
+    length_m: float
+    frames: int
+
+    @classmethod
+    def from_summary(cls, s: TeachSummary) -> TeachSummaryPublic:
+        return cls(route_id=s.route_id, length_m=s.length_m, frames=s.frames)
+
+
+class TeachProgressPublic(BaseModel):
+    """Live counters while teaching (`active` false and zeros otherwise)."""
+
+    active: bool
+    route_id: int | None = None
+    name: str | None = None
+    frames: int = 0
+    length_m: float = 0.0
+    elapsed_s: float = 0.0
+    max_gap_m: float = 0.0
+
+    @classmethod
+    def from_progress(cls, p: TeachProgress | None) -> TeachProgressPublic:
+        if p is None:
+            return cls(active=False)
+        return cls(
+            active=True,
+            route_id=p.route_id,
+            name=p.name,
+            frames=p.frames,
+            length_m=p.length_m,
+            elapsed_s=p.elapsed_s,
+            max_gap_m=p.max_gap_m,
+        )
+
+
+# --------------------------------------------------------------------------- routes
+
+
+class RoutePublic(BaseModel):
+    """One taught route."""
+
+    id: int
+    name: str
+    created_unix_s: float
+    complete: bool
+    frames: int
+    length_m: float
+    reference_set_id: int | None
+    reference_count: int | None
+    reference_bytes: int | None
+    world: str | None = None
+    thumbnail_url: str
+
+    @classmethod
+    def from_info(cls, r: RouteInfo) -> RoutePublic:
+        return cls(
+            id=r.id,
+            name=r.name,
+            created_unix_s=r.created_unix_s,
+            complete=r.complete,
+            frames=r.frames,
+            length_m=r.length_m,
+            reference_set_id=r.reference_set_id,
+            reference_count=r.reference_count,
+            reference_bytes=r.reference_bytes,
+            world=r.world,
+            thumbnail_url=f"/api/routes/{r.id}/thumbnail.png",
+        )
+
+
+class RouteRename(BaseModel):
+    name: str = Field(min_length=1, max_length=80)
+
+    @field_validator("name")
+    @classmethod
+    def _strip(cls, value: str) -> str:
+        value = value.strip()
+        if not value:
+            raise ValueError("name must not be blank")
+        return value
+
+
+class ReferenceRequest(BaseModel):
+    """Reference selection parameters (paper defaults: 0.35 m, 5 deg)."""
+
+    max_separation_m: float = Field(0.35, gt=0.0, le=20.0)
+    max_rotation_deg: float = Field(5.0, gt=0.0, le=180.0)
+    sharp_turn_threshold: float | None = Field(None, gt=0.0)
+
+
+class ReferencePublic(BaseModel):
+    route_id: int
+    reference_set_id: int
+    count: int
+    bytes: int
+    bytes_per_km: float
+    length_m: float
+    sharp_turns: int
+    params: dict[str, Any] = {}
+
+    @classmethod
+    def from_summary(cls, s: ReferenceSummary) -> ReferencePublic:
+        return cls(
+            route_id=s.route_id,
+            reference_set_id=s.reference_set_id,
+            count=s.count,
+            bytes=s.bytes,
+            bytes_per_km=s.bytes_per_km,
+            length_m=s.length_m,
+            sharp_turns=s.sharp_turns,
+            params=dict(s.params),
+        )
+
+
+# --------------------------------------------------------------------------- runs
+
+
+class RunCreate(BaseModel):
+    route_id: int
+    method: Method = "zk"
+
+
+class RunStarted(BaseModel):
+    run_id: int
+
+
+class RunPublic(BaseModel):
+    """One autonomous run; `metrics` on the simulator has `lateral_cm`/`along_cm` =
+    `{"max","avg","std"}`."""
+
+    model_config = ConfigDict(json_schema_extra={"description": "an autonomous run"})
+
+    id: int
+    run_id: int
+    route_id: int
+    method: Method
+    state: RunState
+    progress: float = Field(ge=0.0, le=1.0)
+    stop_reason: str | None
+    stop_code: str | None
+    metrics: dict[str, Any]
+    started_unix_s: float
+    frames: int
+    condition: str | None = None
+
+    @classmethod
+    def from_info(cls, r: RunInfo) -> RunPublic:
+        return cls(
+            id=r.id,
+            run_id=r.id,
+            route_id=r.route_id,
+            method=r.method,
+            state=r.state,
+            progress=min(1.0, max(0.0, r.progress)),
+            stop_reason=r.stop_reason,
+            stop_code=r.stop_code,
+            metrics=_jsonable(r.metrics),
+            started_unix_s=r.started_unix_s,
+            frames=r.frames,
+            condition=r.condition,
+        )
+
+
+# --------------------------------------------------------------------------- simulator
+
+
+class SimReset(BaseModel):
+    x_m: float = Field(0.0, allow_inf_nan=False)
+    y_m: float = Field(0.0, allow_inf_nan=False)
+    theta_deg: float = Field(0.0, allow_inf_nan=False)
+    condition: str | None = Field(None, max_length=40)
+
+
+class SimTruth(BaseModel):
+    x_m: float
+    y_m: float
+    theta_deg: float
+
+
+# --------------------------------------------------------------------------- WebSockets
+
+
+class TeleopCommand(BaseModel):
+    """One `WS /ws/teleop` message from the client: velocities while a dead-man is held.
+
+    `v` (m/s, forward +) and `w` (rad/s, CCW +) are clamped to the configured limits.
+    `deadman` false (or both zero) means "stop". A `seq` not greater than the last one seen is
+    ignored (out-of-order delivery).
+    """
+
+    model_config = ConfigDict(extra="ignore")
+
+    v: float = Field(allow_inf_nan=False)
+    w: float = Field(allow_inf_nan=False)
+    seq: int | None = None
+    deadman: bool = True
+
+
+class TeleopReply(BaseModel):
+    """Server -> client on `WS /ws/teleop`: `hello`, `ack`, `busy` or `error`."""
+
+    type: Literal["hello", "ack", "busy", "error"]
+    client_id: str | None = None
+    holder: str | None = None
+    seq: int | None = None
+    v: float | None = None
+    w: float | None = None
+    detail: str | None = None
+    limits: dict[str, float] | None = None
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON types from nested metrics (numpy scalars/arrays, tuples, NaN -> None)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _jsonable(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -1,0 +1,59 @@
+"""Taught routes: list, detail, rename, delete, thumbnail, reference selection."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response, status
+
+from server.api.deps import RuntimeDep
+from server.api.schemas import ReferencePublic, ReferenceRequest, RoutePublic, RouteRename
+
+router = APIRouter(prefix="/api/routes", tags=["routes"])
+
+
+@router.get("", response_model=list[RoutePublic])
+def read_routes(runtime: RuntimeDep) -> list[RoutePublic]:
+    """Every stored route, newest first."""
+    routes = [RoutePublic.from_info(r) for r in runtime.list_routes()]
+    return sorted(routes, key=lambda r: r.created_unix_s, reverse=True)
+
+
+@router.get("/{route_id}", response_model=RoutePublic)
+def read_route(route_id: int, runtime: RuntimeDep) -> RoutePublic:
+    return RoutePublic.from_info(runtime.get_route(route_id))
+
+
+@router.patch("/{route_id}", response_model=RoutePublic)
+def rename_route(route_id: int, body: RouteRename, runtime: RuntimeDep) -> RoutePublic:
+    return RoutePublic.from_info(runtime.rename_route(route_id, body.name))
+
+
+@router.delete("/{route_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_route(route_id: int, runtime: RuntimeDep) -> Response:
+    """Delete a route with its frames, reference sets and runs (409 while in use)."""
+    runtime.delete_route(route_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get(
+    "/{route_id}/thumbnail.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+)
+def read_thumbnail(route_id: int, runtime: RuntimeDep) -> Response:
+    """A PNG of the route's first panorama."""
+    return Response(
+        runtime.route_thumbnail(route_id),
+        media_type="image/png",
+        headers={"Cache-Control": "max-age=60"},
+    )
+
+
+@router.post("/{route_id}/references", response_model=ReferencePublic)
+def select_references(
+    route_id: int, body: ReferenceRequest, runtime: RuntimeDep
+) -> ReferencePublic:
+    """Select references from the teaching frames; returns their count and storage."""
+    summary = runtime.select_references(
+        route_id, body.max_separation_m, body.max_rotation_deg, body.sharp_turn_threshold
+    )
+    return ReferencePublic.from_summary(summary)

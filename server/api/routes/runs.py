@@ -1,0 +1,33 @@
+"""Autonomous runs: start, watch, stop, history."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.api.deps import RuntimeDep
+from server.api.schemas import RunCreate, RunPublic, RunStarted
+
+router = APIRouter(prefix="/api/runs", tags=["runs"])
+
+
+@router.post("", response_model=RunStarted)
+def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
+    """Repeat a taught route from where the robot stands (409 if busy)."""
+    return RunStarted(run_id=runtime.start_run(body.route_id, body.method))
+
+
+@router.get("", response_model=list[RunPublic])
+def read_runs(runtime: RuntimeDep, route_id: int | None = None) -> list[RunPublic]:
+    """Run history (optionally of one route), newest first, with metrics."""
+    runs = [RunPublic.from_info(r) for r in runtime.list_runs(route_id)]
+    return sorted(runs, key=lambda r: r.started_unix_s, reverse=True)
+
+
+@router.get("/{run_id}", response_model=RunPublic)
+def read_run(run_id: int, runtime: RuntimeDep) -> RunPublic:
+    return RunPublic.from_info(runtime.get_run(run_id))
+
+
+@router.post("/{run_id}/stop", response_model=RunPublic)
+def stop_run(run_id: int, runtime: RuntimeDep) -> RunPublic:
+    return RunPublic.from_info(runtime.stop_run(run_id))
