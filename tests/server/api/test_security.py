@@ -63,7 +63,9 @@ def test_loopback_without_configured_token_needs_none_and_other_hosts_get_one() 
 def test_requests_without_the_token_are_refused() -> None:
     client = TestClient(_app(AccessPolicy(token=TOKEN)))
     assert client.get("/api/ping").status_code == 401
-    assert client.get("/api/ping", headers={"Authorization": "Bearer wrong-token"}).status_code == 401
+    assert (
+        client.get("/api/ping", headers={"Authorization": "Bearer wrong-token"}).status_code == 401
+    )
     assert client.post("/api/estop").status_code == 401
     assert client.get("/page", headers={"Accept": "text/html"}).status_code == 401
     assert "access token" in client.get("/page", headers={"Accept": "text/html"}).text
@@ -131,7 +133,9 @@ def test_origin_allowed_compares_scheme_family_and_host_port() -> None:
     assert not origin_allowed("http://robot:8001", "robot:8000", "ws", frozenset())
     assert not origin_allowed("https://robot:8000", "robot:8000", "ws", frozenset())
     assert origin_allowed("https://robot:8000", "robot:8000", "wss", frozenset())
-    assert origin_allowed("http://ui.lan:3000", "robot:8000", "http", frozenset({"http://ui.lan:3000"}))
+    assert origin_allowed(
+        "http://ui.lan:3000", "robot:8000", "http", frozenset({"http://ui.lan:3000"})
+    )
     assert not origin_allowed("garbage", "robot:8000", "http", frozenset())
 
 
