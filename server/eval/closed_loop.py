@@ -29,9 +29,9 @@ from numpy.typing import NDArray
 
 from server.eval.experiments import (
     TEACH_CONDITION,
+    Condition,
     Experiment,
     OdometryCorruption,
-    resolve_condition,
     routes_needed,
 )
 from server.eval.metrics import (
@@ -154,10 +154,11 @@ def _apply_occluders(sim: Any, occluders: str) -> None:
     sim.set_occluders(occluders)
 
 
-def _condition_names(runtime: Runtime) -> list[str]:
-    from server.sim.conditions import CONDITIONS
+def sim_condition(condition: Condition) -> str:
+    """The simulator's name for a paper condition (presets, or synthesised for other times)."""
+    from server.sim.conditions import condition as lookup
 
-    return list(CONDITIONS)
+    return lookup(condition.name).name
 
 
 def _world(runtime: Runtime) -> Any:
@@ -188,7 +189,7 @@ def teach_route(config: StackConfig, route: str) -> TaughtRoute:
     try:
         clock = runtime.hardware.clock
         t0 = clock.now()
-        condition = resolve_condition(TEACH_CONDITION, _condition_names(runtime))
+        condition = sim_condition(TEACH_CONDITION)
         runtime.sim_reset(*_start_pose(runtime, route), condition)
         route_id = runtime.teach_start(route)
         drive_route(runtime, _world(runtime).routes[route])
@@ -267,7 +268,7 @@ def run_experiment(
     )
     try:
         clock = runtime.hardware.clock
-        condition = resolve_condition(experiment.condition, _condition_names(runtime))
+        condition = sim_condition(experiment.condition)
         runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
         t0 = clock.now()
         run_id = runtime.start_run(taught.route_id, method=experiment.method)

@@ -105,3 +105,14 @@ def test_experiment_validation() -> None:
         Experiment("quick", "q", "short", Condition("9:14", "sunny"), "nearest")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="group"):
         Experiment("bogus", "q", "short", Condition("9:14", "sunny"), "zk")
+
+
+def test_every_condition_of_the_matrices_exists_in_the_simulator() -> None:
+    pytest.importorskip("server.sim.conditions")
+    from server.eval.closed_loop import sim_condition
+    from server.eval.experiments import TEACH_CONDITION
+
+    names = {sim_condition(e.condition) for e in full_matrix() + quick_matrix()}
+    assert sim_condition(TEACH_CONDITION) == "12:37-sunny"
+    assert "09:14-sunny" in names and "16:20-overcast" in names
+    assert len(names) == 32

@@ -1,0 +1,75 @@
+"""`retrace eval --quick` end to end through the CLI: the CI thresholds.
+
+Runs the full stack below the API (SimHardware: sim camera + simulated robot over the real
+P3-AT driver, services loop, store) on the short route under 3 lighting conditions with both
+methods, plus the offline convergence analysis. Budget: <= 3 minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("server.sim.hardware")
+pytest.importorskip("server.sim.scripted")
+
+#: DESIGN section 5 targets, asserted on the quick set.
+LATERAL_AVG_CM = 3.0
+LATERAL_MAX_CM = 10.0
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("eval")
+    proc = subprocess.run(
+        [sys.executable, "-m", "server", "eval", "--quick", "--json", "--seed", "0",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=290,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout), out
+
+
+def _runs(doc: dict[str, Any], method: str) -> list[dict[str, Any]]:
+    return [e for e in doc["experiments"] if e["method"] == method]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_quick_eval_writes_the_report_files(quick: tuple[dict[str, Any], Path]) -> None:
+    doc, out = quick
+    assert doc["seed"] == 0
+    assert json.loads((out / "summary.json").read_text())["experiments"] == doc["experiments"]
+    report = (out / "report.md").read_text()
+    assert "Table II layout" in report and "Matsumoto" in report
+    pngs = {p.name for p in out.glob("*.png")}
+    assert any(n.startswith("trajectories-") for n in pngs)
+    assert any(n.startswith("error-") for n in pngs)
+    assert (out / "routes_db").is_dir()
+    # both methods ran every experiment under the same condition
+    zk = {(e["name"], e["condition"]) for e in _runs(doc, "zk")}
+    mat = {(e["name"], e["condition"]) for e in _runs(doc, "matsumoto")}
+    assert zk == mat and len(zk) >= 2
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_quick_eval_meets_the_targets(quick: tuple[dict[str, Any], Path]) -> None:
+    doc, _ = quick
+    zk = _runs(doc, "zk")
+    for run in zk:
+        assert run["completed"], run
+        assert run["waypoints_reached"] >= 3, run
+        assert run["lateral_cm"]["avg"] <= LATERAL_AVG_CM, run
+        assert run["lateral_cm"]["max"] <= LATERAL_MAX_CM, run
+    zk_max = max(r["lateral_cm"]["max"] for r in zk)
+    baseline = [r["lateral_cm"]["max"] for r in _runs(doc, "matsumoto")]
+    # a baseline run that failed before any waypoint has no max: it is worse by definition
+    baseline_max = max((m for m in baseline if m is not None), default=float("inf"))
+    if all(r["completed"] for r in _runs(doc, "matsumoto")):
+        assert zk_max <= baseline_max
