@@ -1,0 +1,175 @@
+"""Serial transport for the P3-AT: a pyserial URL, one reader thread, writes under a lock.
+
+`serial.serial_for_url` means `/dev/ttyUSB0`, `socket://host:port`, `loop://` and
+`spy:///dev/ttyUSB0?file=wire.log` all work without code changes. The reader thread owns
+`read()` and hands every chunk to `on_data`; a failing port is recorded in `error` and
+reported through `on_error`, never hidden. Timestamps use `time.monotonic()`.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import serial
+
+from server.drivers.errors import DriverInitError, DriverIOError
+
+log = logging.getLogger(__name__)
+
+
+class SerialTransport:
+    """A byte pipe to the robot.
+
+    Parameters
+    ----------
+    url:
+        Any pyserial URL.
+    on_data:
+        Called from the reader thread with each chunk of received bytes.
+    on_error:
+        Called once from the reader thread when reading fails (the port is gone).
+    baudrate:
+        Initial baud rate (the P3-AT host port starts at 9600; ignored for sockets).
+    read_timeout_s:
+        Reader poll period (s); also bounds how long `close()` waits for the thread.
+    write_timeout_s:
+        A write that does not complete within this time raises `DriverIOError`.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        on_data: Callable[[bytes], None],
+        on_error: Callable[[BaseException], None] | None = None,
+        baudrate: int = 9600,
+        read_timeout_s: float = 0.05,
+        write_timeout_s: float = 1.0,
+    ) -> None:
+        if not url:
+            raise ValueError("the robot URL is empty")
+        self.url = url
+        self.baudrate = baudrate
+        self._on_data = on_data
+        self._on_error = on_error
+        self._read_timeout_s = read_timeout_s
+        self._write_timeout_s = write_timeout_s
+        self._port: Any = None
+        self._write_lock = threading.RLock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self.last_rx_s: float | None = None
+        self.bytes_rx = 0
+        self.bytes_tx = 0
+
+    @property
+    def is_open(self) -> bool:
+        return self._port is not None and self.error is None
+
+    @property
+    def is_socket(self) -> bool:
+        return self.url.startswith(("socket://", "rfc2217://", "loop://"))
+
+    def open(self) -> None:
+        """Open the port and start the reader thread. Raises `DriverInitError`."""
+        if self._port is not None:
+            return
+        try:
+            port = serial.serial_for_url(
+                self.url,
+                baudrate=self.baudrate,
+                timeout=self._read_timeout_s,
+                write_timeout=self._write_timeout_s,
+            )
+        except (serial.SerialException, OSError, ValueError) as error:
+            raise DriverInitError(f"cannot open robot port {self.url!r}: {error}") from error
+        self._port = port
+        self.error = None
+        self._stop.clear()
+        self._thread = threading.Thread(
+            target=self._read_loop, name=f"p3at-reader {self.url}", daemon=True
+        )
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the reader and close the port. Safe to call twice; never raises."""
+        self._stop.set()
+        port, self._port = self._port, None
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=max(1.0, 4 * self._read_timeout_s))
+        if port is not None:
+            try:
+                port.close()
+            except Exception as error:  # closing a dead port must not mask the real fault
+                log.warning("closing %s failed: %s", self.url, error)
+
+    def write(self, data: bytes) -> None:
+        """Write all of `data`. Raises `DriverIOError` if the port is closed or fails."""
+        with self._write_lock:
+            port = self._port
+            if port is None:
+                raise DriverIOError(f"robot port {self.url!r} is not open")
+            if self.error is not None:
+                raise DriverIOError(f"robot port {self.url!r} failed: {self.error}")
+            try:
+                port.write(data)
+            except (serial.SerialException, OSError, ValueError) as error:
+                raise DriverIOError(f"writing to {self.url!r} failed: {error}") from error
+            self.bytes_tx += len(data)
+
+    def flush(self) -> None:
+        """Wait until written data has left (best effort; errors are ignored)."""
+        with self._write_lock:
+            port = self._port
+            if port is None:
+                return
+            try:
+                port.flush()
+            except Exception as error:
+                log.debug("flush on %s failed: %s", self.url, error)
+
+    def set_baudrate(self, baudrate: int) -> None:
+        """Change the port speed (ignored by socket/loop ports)."""
+        self.baudrate = baudrate
+        port = self._port
+        if port is not None:
+            try:
+                port.baudrate = baudrate
+            except (serial.SerialException, OSError, ValueError) as error:
+                raise DriverIOError(f"cannot set {baudrate} baud on {self.url!r}") from error
+
+    def reset_input(self) -> None:
+        port = self._port
+        if port is not None:
+            try:
+                port.reset_input_buffer()
+            except Exception as error:
+                log.debug("reset_input_buffer on %s failed: %s", self.url, error)
+
+    def _read_loop(self) -> None:
+        port = self._port
+        while not self._stop.is_set() and port is not None:
+            try:
+                waiting = port.in_waiting
+                data = port.read(waiting if waiting > 0 else 1)
+            except Exception as error:
+                if self._stop.is_set():
+                    return
+                self.error = error
+                log.warning("robot port %s failed: %s", self.url, error)
+                if self._on_error is not None:
+                    self._on_error(error)
+                return
+            if data:
+                self.last_rx_s = time.monotonic()
+                self.bytes_rx += len(data)
+                try:
+                    self._on_data(bytes(data))
+                except Exception:  # a parser bug must not kill the reader silently
+                    log.exception("robot data handler failed")

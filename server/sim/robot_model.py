@@ -1,0 +1,352 @@
+"""`SimRobotModel`: P3-AT skid-steer kinematics with limits, encoder noise and repeatable slip.
+
+The model keeps three views of the robot:
+
+* the *encoders*: the wheel servo makes the encoder-measured wheel speeds follow the
+  setpoints, ramped by the acceleration limits; reported wheel distances add a small random
+  error whose variance grows with distance (`encoder_noise_m` * |d|);
+* the *ground truth*: each wheel's true rim travel is the encoder travel divided by
+  ``1 + wheel_radius_error`` (the robot believes a wrong radius), and the ground travel loses
+  the surface's slip fraction at the current position, so the same place slips the same way
+  on every visit;
+* the *onboard odometry*: what the robot integrates from its reported wheel distances (what
+  the ARCOS server reports in XPOS/YPOS/THPOS).
+
+Both truth and odometry use the skid-steer effective track of ARIA's DiffConvFactor
+(2 / 0.0034 mm = 0.588 m), so with no noise, slip or radius error they agree exactly.
+Deterministic given the seed, the command sequence and the step sizes. Pure (no clock, no
+threads); the ARCOS server steps it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any, Protocol
+
+import numpy as np
+
+from core.types import Pose2D
+
+EFFECTIVE_TRACK_M = 2.0 / 0.0034 / 1000.0
+
+
+class _Surface(Protocol):
+    slip: float
+
+
+class SurfaceWorld(Protocol):
+    def surface_at(self, x_m: float, y_m: float) -> Any: ...
+
+
+@dataclass(frozen=True, slots=True)
+class ModelLimits:
+    """Velocity and acceleration limits (SI).
+
+    `max_speed_mps` / `max_turn_rate_radps` are the settable maxima (SETV / SETRV), capped
+    by `top_speed_mps` / `top_turn_rate_radps`.
+    """
+
+    max_speed_mps: float = 0.75
+    max_turn_rate_radps: float = math.radians(100.0)
+    accel_mps2: float = 0.3
+    decel_mps2: float = 0.6
+    rot_accel_radps2: float = math.radians(100.0)
+    rot_decel_radps2: float = math.radians(100.0)
+    estop_decel_mps2: float = 3.0
+    estop_rot_decel_radps2: float = math.radians(400.0)
+    top_speed_mps: float = 1.2
+    top_turn_rate_radps: float = math.radians(300.0)
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"ModelLimits.{name} must be positive and finite, got {value}")
+
+
+@dataclass(frozen=True, slots=True)
+class ModelState:
+    """An atomic snapshot of the model (replaced, never mutated, at every step).
+
+    Attributes
+    ----------
+    t_s:
+        Simulated time integrated so far (s).
+    truth, odometry:
+        Ground-truth pose and the robot's onboard odometry pose (m, rad; odometry theta is
+        unwrapped).
+    v_mps, omega_radps:
+        Body velocity as the encoders see it (m/s, rad/s).
+    left_mps, right_mps:
+        Encoder wheel speeds (m/s).
+    left_m, right_m:
+        Cumulative reported (encoder) wheel distances (m).
+    truth_left_m, truth_right_m:
+        Cumulative true ground travel of each wheel (m).
+    slip:
+        Slip fraction at the truth position during the last step.
+    """
+
+    t_s: float
+    truth: Pose2D
+    odometry: Pose2D
+    v_mps: float = 0.0
+    omega_radps: float = 0.0
+    left_mps: float = 0.0
+    right_mps: float = 0.0
+    left_m: float = 0.0
+    right_m: float = 0.0
+    truth_left_m: float = 0.0
+    truth_right_m: float = 0.0
+    slip: float = 0.0
+    v_cmd_mps: float = 0.0
+    omega_cmd_radps: float = 0.0
+    estopped: bool = False
+
+
+def _ramp(current: float, target: float, accel: float, decel: float, dt: float) -> float:
+    """Move `current` toward `target`: `accel` when speeding up, `decel` when slowing down."""
+    if current == target:
+        return current
+    speeding_up = abs(target) > abs(current) and (current * target >= 0)
+    rate = accel if speeding_up else decel
+    step = rate * dt
+    if abs(target - current) <= step:
+        return target
+    return current + math.copysign(step, target - current)
+
+
+class SimRobotModel:
+    """A simulated Pioneer P3-AT base.
+
+    Parameters
+    ----------
+    world:
+        Optional world with ``surface_at(x_m, y_m).slip`` (and ``range_at`` for sonar, used
+        by the ARCOS server). Ignored for slip if `surface_fn` is given.
+    seed:
+        Seed of the encoder-noise generator.
+    surface_fn:
+        ``(x_m, y_m) -> slip`` fraction of wheel travel lost at that place (default: none,
+        or the world's surfaces).
+    pose:
+        Initial ground-truth pose (default origin).
+    limits:
+        Velocity/acceleration limits.
+    encoder_noise_m:
+        Variance growth of each wheel's reported distance, m^2 per m travelled (0 = exact).
+    wheel_radius_error:
+        (left, right) fractional error of the wheel radius the robot assumes: reported
+        distance = true rim travel * (1 + error).
+    track_m:
+        Effective skid-steer track (m).
+    """
+
+    def __init__(
+        self,
+        world: SurfaceWorld | None = None,
+        *,
+        seed: int = 0,
+        surface_fn: Callable[[float, float], float] | None = None,
+        pose: Pose2D | None = None,
+        limits: ModelLimits | None = None,
+        encoder_noise_m: float = 2e-6,
+        wheel_radius_error: tuple[float, float] = (0.0, 0.0),
+        track_m: float = EFFECTIVE_TRACK_M,
+    ) -> None:
+        if encoder_noise_m < 0 or not math.isfinite(encoder_noise_m):
+            raise ValueError(f"encoder_noise_m must be >= 0, got {encoder_noise_m}")
+        if not track_m > 0:
+            raise ValueError(f"track_m must be positive, got {track_m}")
+        if any(not (e > -1.0 and math.isfinite(e)) for e in wheel_radius_error):
+            raise ValueError(f"wheel_radius_error must be > -1, got {wheel_radius_error}")
+        self.world = world
+        if surface_fn is None and world is not None:
+            surface_fn = lambda x, y: float(world.surface_at(x, y).slip)  # noqa: E731
+        self._surface_fn = surface_fn
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._base_limits = limits or ModelLimits()
+        self.limits = self._base_limits
+        self.encoder_noise_m = encoder_noise_m
+        self.wheel_radius_error = (float(wheel_radius_error[0]), float(wheel_radius_error[1]))
+        self.track_m = track_m
+        start = pose or Pose2D(0.0, 0.0, 0.0)
+        self._state = ModelState(t_s=0.0, truth=start, odometry=Pose2D(0.0, 0.0, 0.0))
+
+    # ------------------------------------------------------------------------ read-outs
+
+    @property
+    def state(self) -> ModelState:
+        return self._state
+
+    @property
+    def truth(self) -> Pose2D:
+        """Ground-truth pose (for evaluators, never for the navigator)."""
+        return self._state.truth
+
+    @property
+    def odometry(self) -> Pose2D:
+        """The robot's onboard odometry pose."""
+        return self._state.odometry
+
+    @property
+    def wheel_distances(self) -> tuple[float, float]:
+        """Cumulative reported (encoder) left/right wheel distances (m)."""
+        return (self._state.left_m, self._state.right_m)
+
+    @property
+    def truth_wheel_distances(self) -> tuple[float, float]:
+        """Cumulative true left/right ground travel (m)."""
+        return (self._state.truth_left_m, self._state.truth_right_m)
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """(v m/s, omega rad/s) as the encoders see it."""
+        return (self._state.v_mps, self._state.omega_radps)
+
+    @property
+    def moving(self) -> bool:
+        s = self._state
+        return abs(s.v_mps) > 1e-6 or abs(s.omega_radps) > 1e-6
+
+    def slip_at(self, x_m: float, y_m: float) -> float:
+        if self._surface_fn is None:
+            return 0.0
+        slip = float(self._surface_fn(x_m, y_m))
+        return min(max(slip, 0.0), 0.95)
+
+    # ------------------------------------------------------------------------- commands
+
+    def command(self, v_mps: float, omega_radps: float) -> None:
+        """Set the body velocity setpoint, clamped to the current maxima."""
+        if not (math.isfinite(v_mps) and math.isfinite(omega_radps)):
+            raise ValueError(f"command must be finite, got ({v_mps}, {omega_radps})")
+        lim = self.limits
+        v = max(-lim.max_speed_mps, min(lim.max_speed_mps, v_mps))
+        w = max(-lim.max_turn_rate_radps, min(lim.max_turn_rate_radps, omega_radps))
+        self._state = replace(self._state, v_cmd_mps=v, omega_cmd_radps=w, estopped=False)
+
+    def command_wheels(self, left_mps: float, right_mps: float) -> None:
+        """Set wheel speed setpoints (VEL2), recomposed into translation and rotation."""
+        v = 0.5 * (left_mps + right_mps)
+        w = (right_mps - left_mps) / self.track_m
+        self.command(v, w)
+
+    def stop(self) -> None:
+        """Zero setpoints; decelerate at the normal limits."""
+        self._state = replace(self._state, v_cmd_mps=0.0, omega_cmd_radps=0.0)
+
+    def estop(self) -> None:
+        """Zero setpoints; decelerate at the emergency limits."""
+        self._state = replace(self._state, v_cmd_mps=0.0, omega_cmd_radps=0.0, estopped=True)
+
+    def set_max_speed(self, mps: float) -> None:
+        top = self._base_limits.top_speed_mps
+        value = self._base_limits.max_speed_mps if mps <= 0 else min(mps, top)
+        self.limits = replace(self.limits, max_speed_mps=value)
+
+    def set_max_turn_rate(self, radps: float) -> None:
+        top = self._base_limits.top_turn_rate_radps
+        value = self._base_limits.max_turn_rate_radps if radps <= 0 else min(radps, top)
+        self.limits = replace(self.limits, max_turn_rate_radps=value)
+
+    def set_accel(self, mps2: float) -> None:
+        """SETA semantics: positive sets acceleration, negative sets deceleration."""
+        if mps2 > 0:
+            self.limits = replace(self.limits, accel_mps2=mps2)
+        elif mps2 < 0:
+            self.limits = replace(self.limits, decel_mps2=-mps2)
+
+    def set_rot_accel(self, radps2: float) -> None:
+        """SETRA semantics: positive sets acceleration, negative sets deceleration."""
+        if radps2 > 0:
+            self.limits = replace(self.limits, rot_accel_radps2=radps2)
+        elif radps2 < 0:
+            self.limits = replace(self.limits, rot_decel_radps2=-radps2)
+
+    def reset_limits(self) -> None:
+        self.limits = self._base_limits
+
+    def reset(self, pose: Pose2D, *, reset_odometry: bool = False) -> None:
+        """Place the robot at a ground-truth pose, at rest; odometry continues unless asked."""
+        s = self._state
+        self._state = replace(
+            s,
+            truth=pose,
+            odometry=Pose2D(0.0, 0.0, 0.0) if reset_odometry else s.odometry,
+            v_mps=0.0,
+            omega_radps=0.0,
+            left_mps=0.0,
+            right_mps=0.0,
+            v_cmd_mps=0.0,
+            omega_cmd_radps=0.0,
+            estopped=False,
+        )
+
+    def reset_odometry(self) -> None:
+        """SETO: onboard odometry back to (0, 0, 0)."""
+        self._state = replace(self._state, odometry=Pose2D(0.0, 0.0, 0.0))
+
+    # ----------------------------------------------------------------------------- step
+
+    def step(self, dt_s: float) -> ModelState:
+        """Advance `dt_s` seconds; returns the new snapshot."""
+        if not (dt_s > 0 and math.isfinite(dt_s)):
+            raise ValueError(f"dt_s must be positive, got {dt_s}")
+        s = self._state
+        lim = self.limits
+        if s.estopped:
+            accel, decel = lim.accel_mps2, lim.estop_decel_mps2
+            raccel, rdecel = lim.rot_accel_radps2, lim.estop_rot_decel_radps2
+        else:
+            accel, decel = lim.accel_mps2, lim.decel_mps2
+            raccel, rdecel = lim.rot_accel_radps2, lim.rot_decel_radps2
+        v0, w0 = s.v_mps, s.omega_radps
+        v1 = _ramp(v0, s.v_cmd_mps, accel, decel, dt_s)
+        w1 = _ramp(w0, s.omega_cmd_radps, raccel, rdecel, dt_s)
+        half = 0.5 * self.track_m
+        # Encoder travel this step (trapezoid over the ramp).
+        v_mid, w_mid = 0.5 * (v0 + v1), 0.5 * (w0 + w1)
+        dl_enc = (v_mid - w_mid * half) * dt_s
+        dr_enc = (v_mid + w_mid * half) * dt_s
+        noise = self._rng.standard_normal(2)
+        k = self.encoder_noise_m
+        dl_rep = dl_enc + noise[0] * math.sqrt(k * abs(dl_enc))
+        dr_rep = dr_enc + noise[1] * math.sqrt(k * abs(dr_enc))
+        # Ground truth: wrong assumed radius, then surface slip at the current place.
+        slip = self.slip_at(s.truth.x_m, s.truth.y_m)
+        el, er = self.wheel_radius_error
+        dl_true = dl_enc / (1.0 + el) * (1.0 - slip)
+        dr_true = dr_enc / (1.0 + er) * (1.0 - slip)
+        truth = _integrate(s.truth, dl_true, dr_true, self.track_m)
+        odometry = _integrate(s.odometry, dl_rep, dr_rep, self.track_m)
+        self._state = replace(
+            s,
+            t_s=s.t_s + dt_s,
+            truth=Pose2D(truth.x_m, truth.y_m, _wrap(truth.theta_rad)),
+            odometry=odometry,
+            v_mps=v1,
+            omega_radps=w1,
+            left_mps=v1 - w1 * half,
+            right_mps=v1 + w1 * half,
+            left_m=s.left_m + dl_rep,
+            right_m=s.right_m + dr_rep,
+            truth_left_m=s.truth_left_m + dl_true,
+            truth_right_m=s.truth_right_m + dr_true,
+            slip=slip,
+        )
+        return self._state
+
+
+def _integrate(pose: Pose2D, dl: float, dr: float, track: float) -> Pose2D:
+    d = 0.5 * (dl + dr)
+    dth = (dr - dl) / track
+    mid = pose.theta_rad + 0.5 * dth
+    return Pose2D(pose.x_m + d * math.cos(mid), pose.y_m + d * math.sin(mid), pose.theta_rad + dth)
+
+
+def _wrap(theta: float) -> float:
+    return (theta + math.pi) % (2.0 * math.pi) - math.pi
