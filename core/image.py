@@ -1,0 +1,238 @@
+"""Image pre-processing: unwarp, greyscale, patch normalisation, templates and strips.
+
+Paper Section IV-C/IV-D. The same steps apply to reference and measurement images:
+grey -> unwarp to azimuth x elevation -> patch normalisation (Eq. 8). A reference *template*
+is the frontal 180 deg of a normalised reference panorama times a Gaussian azimuth weight;
+a *measurement strip* is the frontal 180 deg +/- the search range of the current one.
+
+Deviation: the raw BGR frame is remapped first and converted to grey afterwards (both
+linear, so this equals grey-then-remap up to rounding) because it touches 70 x 360 pixels
+instead of 640 x 480.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from core.camera import UnwarpMap
+from core.params import ImageParams
+
+U8 = NDArray[np.uint8]
+F32 = NDArray[np.float32]
+
+
+def _check_image(image: object, name: str) -> NDArray[np.generic]:
+    if not isinstance(image, np.ndarray):
+        raise TypeError(f"{name} must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise TypeError(f"{name} must be uint8, got {image.dtype}")
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        return image
+    if image.ndim == 2:
+        return image
+    raise ValueError(f"{name} must be (H, W) grey or (H, W, 3) BGR, got shape {image.shape}")
+
+
+def to_grey(image: NDArray[np.uint8]) -> U8:
+    """(H, W) uint8 grey from (H, W) grey or (H, W, 3|4) BGR(A) uint8."""
+    image = _check_image(image, "image")  # type: ignore[assignment]
+    if image.ndim == 2:
+        return image
+    code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+    return np.asarray(cv2.cvtColor(image, code), dtype=np.uint8)
+
+
+def unwarp(raw: NDArray[np.uint8], unwarp_map: UnwarpMap) -> U8:
+    """Unwarp a raw donut frame (grey or BGR uint8) to an (H, W) uint8 grey panorama.
+
+    Bilinear sampling through the precomputed tables; samples outside the frame are 0.
+    """
+    raw = _check_image(raw, "raw frame")  # type: ignore[assignment]
+    if raw.shape[:2] != unwarp_map.raw_shape:
+        raise ValueError(
+            f"raw frame is {raw.shape[1]}x{raw.shape[0]} but the unwarp map was built for "
+            f"{unwarp_map.raw_shape[1]}x{unwarp_map.raw_shape[0]}"
+        )
+    y0, y1, x0, x1 = unwarp_map.roi
+    pano = cv2.remap(
+        raw[y0:y1, x0:x1],
+        unwarp_map.map1,
+        unwarp_map.map2,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    return to_grey(pano)
+
+
+def _window_counts(n: int, patch: int) -> NDArray[np.float64]:
+    half = patch // 2
+    r = np.arange(n)
+    return (np.minimum(r + half, n - 1) - np.maximum(r - half, 0) + 1).astype(np.float64)
+
+
+@lru_cache(maxsize=16)
+def _counts(height: int, width: int, patch: int) -> NDArray[np.float64]:
+    """Pixels inside each clipped window: (H, 1) if width == 0 (wrapped), else (H, W)."""
+    rows = _window_counts(height, patch)[:, None]
+    counts = rows * patch if width == 0 else rows * _window_counts(width, patch)[None, :]
+    counts.setflags(write=False)
+    return counts
+
+
+def normalise_patches(
+    panorama: NDArray[np.uint8], params: ImageParams, *, wrap: bool = True
+) -> F32:
+    """Patch normalisation, Eq. 8: (I - mu) / sigma over a patch x patch neighbourhood.
+
+    mu and sigma (population) come from box sums of I and I^2 (float64, both window ends
+    included). With `wrap` (a full 360 deg panorama) azimuth wraps around; otherwise, and
+    always at the top and bottom rows, the neighbourhood holds only the pixels that exist.
+    sigma is floored at `params.sigma_floor`, so flat regions give finite values near 0,
+    never NaN or inf.
+
+    Parameters
+    ----------
+    panorama : (H, W) uint8 panorama (or an azimuth strip of one, with `wrap=False`).
+    params : image parameters (`patch_px`, `sigma_floor`).
+    wrap : the image spans 360 deg of azimuth.
+
+    Returns
+    -------
+    (H, W) float32 normalised image.
+    """
+    if not isinstance(panorama, np.ndarray):
+        raise TypeError(f"panorama must be a numpy array, got {type(panorama).__name__}")
+    if panorama.ndim != 2:
+        raise ValueError(f"panorama must be 2-D (H, W), got shape {panorama.shape}")
+    if panorama.dtype != np.uint8:
+        raise TypeError(f"panorama must be uint8, got {panorama.dtype}")
+    patch = params.patch_px
+    half = patch // 2
+    h, w = panorama.shape
+    if w <= patch:
+        raise ValueError(f"panorama width {w} must exceed the patch size {patch}")
+    img = panorama.astype(np.float64)
+    if wrap:
+        src = cv2.copyMakeBorder(img, 0, 0, half, half, cv2.BORDER_WRAP)
+        cols = slice(half, half + w)
+        counts = _counts(h, 0, patch)
+    else:
+        src = img
+        cols = slice(0, w)
+        counts = _counts(h, w, patch)
+    s1 = cv2.boxFilter(
+        src, cv2.CV_64F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
+    )[:, cols]
+    s2 = cv2.sqrBoxFilter(
+        src, cv2.CV_64F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
+    )[:, cols]
+    mean = s1 / counts
+    var = s2 / counts - mean * mean
+    sigma = np.sqrt(np.maximum(var, params.sigma_floor**2))
+    return ((img - mean) / sigma).astype(np.float32)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class StripGeometry:
+    """Where templates and measurement strips sit in a W-column panorama.
+
+    Attributes
+    ----------
+    width : panorama width W (columns = 360 deg).
+    template_cols : (Wt,) panorama columns of the template (the frontal 180 deg).
+    strip_cols : (Wm,) panorama columns of the measurement strip (mod W), Wm = Wt + 2 s.
+    search_px : s, the search range (px); lags run -s..+s.
+    weight : (Wt,) Gaussian azimuth weight of the template columns.
+    fft_len : FFT length along azimuth (>= Wm, a fast size).
+    deg_per_px : 360 / W.
+    """
+
+    width: int
+    template_cols: NDArray[np.intp]
+    strip_cols: NDArray[np.intp]
+    search_px: int
+    weight: NDArray[np.float32]
+    fft_len: int
+    deg_per_px: float
+
+    @property
+    def n_lags(self) -> int:
+        """Number of correlation lags, 2 s + 1."""
+        return 2 * self.search_px + 1
+
+    def lags_deg(self) -> NDArray[np.float64]:
+        """(2 s + 1,) shift of each lag (deg): -s..+s times 360 / W."""
+        return np.arange(-self.search_px, self.search_px + 1) * self.deg_per_px
+
+
+@lru_cache(maxsize=32)
+def strip_geometry(width: int, params: ImageParams) -> StripGeometry:
+    """Template / strip geometry for a panorama `width` columns wide (cached)."""
+    if width < 8:
+        raise ValueError(f"panorama width must be >= 8, got {width}")
+    deg_per_px = 360.0 / width
+    n_t = max(2, int(round(params.template_fov_deg / deg_per_px)))
+    s = max(1, int(round(params.search_deg / deg_per_px)))
+    first = width // 2 - n_t // 2
+    template_cols = np.arange(first, first + n_t)
+    strip_cols = np.arange(first - s, first + n_t + s) % width
+    bearings = (template_cols + 0.5) * deg_per_px - 180.0
+    weight = np.exp(-0.5 * (bearings / params.weight_sigma_deg) ** 2).astype(np.float32)
+    fft_len = n_t + 2 * s
+    for arr in (template_cols, strip_cols, weight):
+        arr.setflags(write=False)
+    return StripGeometry(
+        width=width,
+        template_cols=template_cols,
+        strip_cols=strip_cols,
+        search_px=s,
+        weight=weight,
+        fft_len=fft_len,
+        deg_per_px=deg_per_px,
+    )
+
+
+def reference_template(normalised: F32, params: ImageParams) -> F32:
+    """(H, Wt) float32 template: frontal 180 deg of a normalised panorama x Gaussian weight."""
+    if normalised.ndim != 2:
+        raise ValueError(f"normalised panorama must be 2-D, got shape {normalised.shape}")
+    g = strip_geometry(normalised.shape[1], params)
+    out: F32 = normalised[:, g.template_cols] * g.weight[None, :]
+    return out
+
+
+def measurement_strip(normalised: F32, params: ImageParams) -> F32:
+    """(H, Wt + 2 s) float32 strip: frontal 180 deg +/- the search range (wraps)."""
+    if normalised.ndim != 2:
+        raise ValueError(f"normalised panorama must be 2-D, got shape {normalised.shape}")
+    g = strip_geometry(normalised.shape[1], params)
+    out: F32 = np.ascontiguousarray(normalised[:, g.strip_cols])
+    return out
+
+
+def preprocess(
+    image: NDArray[np.uint8], params: ImageParams, unwarp_map: UnwarpMap | None = None
+) -> F32:
+    """Raw frame (needs `unwarp_map`) or (H, W) uint8 panorama -> normalised panorama.
+
+    A 2-D image whose shape equals the map's panorama shape, or any 2-D image when no map
+    is given, is taken as a panorama; anything else is a raw frame.
+    """
+    arr = _check_image(image, "image")
+    if unwarp_map is not None and arr.shape[:2] == unwarp_map.raw_shape:
+        pano = unwarp(image, unwarp_map)
+    elif arr.ndim == 2:
+        pano = image
+    else:
+        raise ValueError(
+            f"image of shape {arr.shape} is neither a panorama nor a raw frame "
+            + ("(no unwarp map given)" if unwarp_map is None else
+               f"of the unwarp map's shape {unwarp_map.raw_shape}")
+        )
+    return normalise_patches(pano, params)

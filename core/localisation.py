@@ -1,0 +1,214 @@
+"""Markov localisation along the route (paper Section IV-E).
+
+The state is the distance from the route start, discretised every `state_spacing_m`
+(7 cm). Only a window of states around the most likely one is kept (`window_half_m` either
+side); the rest hold probability zero, so each update costs the same on any route length.
+
+Prediction: travel is accumulated in `Belief.pending_m`; once it exceeds one state spacing
+the belief shifts by whole states and is blurred by a Gaussian whose variance grows with the
+distance moved (odometry error ~ Gaussian). Mass pushed past either end of the route stays
+on the end state.
+Observation: one ICC score per reference (the peak nearest the predicted orientation),
+linearly interpolated to the states between references, normalised to sum to one, plus a
+constant (`observation_constant / K` for a window of K states), renormalised, multiplied
+into the belief and normalised.
+After each step the window is re-centred on the mode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.params import LocalisationParams
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Belief:
+    """A window of the along-route belief.
+
+    Attributes
+    ----------
+    offset : global index of the first window state.
+    p : (K,) float64 probabilities of the window states (sum 1, >= 0).
+    spacing_m : distance between states (m).
+    n_states : number of states on the whole route.
+    pending_m : travel not yet applied by a prediction (m, |pending| < spacing).
+    """
+
+    offset: int
+    p: F64
+    spacing_m: float
+    n_states: int
+    pending_m: float = 0.0
+
+    @property
+    def size(self) -> int:
+        return int(self.p.shape[0])
+
+    def distances_m(self) -> F64:
+        """(K,) along-route distance of each window state (m)."""
+        return (self.offset + np.arange(self.size)) * self.spacing_m
+
+    def mode_index(self) -> int:
+        """Global index of the most likely state."""
+        return self.offset + int(np.argmax(self.p))
+
+    def mode_distance_m(self) -> float:
+        """Distance of the most likely state (m)."""
+        return self.mode_index() * self.spacing_m
+
+    def mean_distance_m(self) -> float:
+        """Expected distance over the window (m)."""
+        return float(np.dot(self.p, self.distances_m()))
+
+    def concentration(self, radius_m: float) -> float:
+        """Probability mass within `radius_m` of the mode."""
+        r = int(math.floor(radius_m / self.spacing_m + 1e-9))
+        m = int(np.argmax(self.p))
+        return float(self.p[max(0, m - r) : m + r + 1].sum())
+
+
+def n_states_for(length_m: float, spacing_m: float) -> int:
+    """Number of states covering [0, length_m] at `spacing_m`."""
+    if not (math.isfinite(length_m) and length_m > 0):
+        raise ValueError(f"route length must be positive and finite, got {length_m!r}")
+    return int(math.floor(length_m / spacing_m + 1e-9)) + 1
+
+
+def window_size(n_states: int, params: LocalisationParams) -> int:
+    """Window length K: 2 * ceil(window_half_m / spacing) + 1, at most the route's states."""
+    half = int(math.ceil(params.window_half_m / params.state_spacing_m - 1e-9))
+    return min(2 * half + 1, n_states)
+
+
+def _window_around(centre: int, k: int, n_states: int) -> int:
+    return int(min(max(centre - k // 2, 0), n_states - k))
+
+
+def initial_belief(
+    length_m: float, params: LocalisationParams, start_distance_m: float = 0.0
+) -> Belief:
+    """All probability on the state nearest `start_distance_m` (no global localisation)."""
+    if not math.isfinite(start_distance_m):
+        raise ValueError(f"start_distance_m must be finite, got {start_distance_m!r}")
+    n = n_states_for(length_m, params.state_spacing_m)
+    k = window_size(n, params)
+    start = int(min(max(round(start_distance_m / params.state_spacing_m), 0), n - 1))
+    offset = _window_around(start, k, n)
+    p = np.zeros(k)
+    p[start - offset] = 1.0
+    return Belief(offset=offset, p=p, spacing_m=params.state_spacing_m, n_states=n)
+
+
+def gaussian_kernel(sigma_states: float) -> F64:
+    """Normalised Gaussian kernel (radius ceil(3 sigma)); [1.0] for sigma ~ 0."""
+    if sigma_states < 1e-6:
+        return np.ones(1)
+    r = max(1, int(math.ceil(3.0 * sigma_states)))
+    x = np.arange(-r, r + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / sigma_states) ** 2)
+    return k / k.sum()
+
+
+def _recentre(offset: int, p: F64, k: int, n_states: int) -> tuple[int, F64]:
+    """Cut a window of k states around the mode of (offset, p) and renormalise.
+
+    p may extend beyond the route ends (offset < 0 or past n_states): that mass is folded
+    onto the end states first.
+    """
+    lo, hi = offset, offset + p.shape[0]
+    if lo < 0 or hi > n_states:
+        a, b = max(lo, 0), min(hi, n_states)
+        if a >= b:  # everything fell off one end
+            q = np.zeros(1)
+            q[0] = 1.0
+            a = 0 if hi <= 0 else n_states - 1
+            p, offset = q, a
+        else:
+            q = p[a - lo : b - lo].copy()
+            q[0] += p[: a - lo].sum()
+            q[-1] += p[b - lo :].sum()
+            p, offset = q, a
+    mode = offset + int(np.argmax(p))
+    new_off = _window_around(mode, k, n_states)
+    out = np.zeros(k)
+    a, b = max(new_off, offset), min(new_off + k, offset + p.shape[0])
+    out[a - new_off : b - new_off] = p[a - offset : b - offset]
+    total = out.sum()
+    if not total > 0:
+        out[mode - new_off] = 1.0
+        total = 1.0
+    return new_off, out / total
+
+
+def predict(belief: Belief, travelled_m: float, params: LocalisationParams) -> Belief:
+    """Odometry prediction: shift by whole states once travel exceeds a spacing, then blur.
+
+    Parameters
+    ----------
+    belief : the current belief.
+    travelled_m : distance travelled along the route since the last call (m, signed).
+    params : localisation parameters (`odometry_sigma_per_sqrt_m`).
+    """
+    if not math.isfinite(travelled_m):
+        raise ValueError(f"travelled_m must be finite, got {travelled_m!r}")
+    pending = belief.pending_m + travelled_m
+    shift = int(pending / belief.spacing_m)  # truncates towards zero
+    if shift == 0:
+        return replace(belief, pending_m=pending)
+    pending -= shift * belief.spacing_m
+    moved = abs(shift) * belief.spacing_m
+    sigma = params.odometry_sigma_per_sqrt_m * math.sqrt(moved) / belief.spacing_m
+    kernel = gaussian_kernel(sigma)
+    r = kernel.shape[0] // 2
+    blurred = np.convolve(belief.p, kernel)  # covers offset + shift - r ...
+    offset, p = _recentre(belief.offset + shift - r, blurred, belief.size, belief.n_states)
+    return Belief(offset, p, belief.spacing_m, belief.n_states, pending)
+
+
+def state_likelihood(
+    state_distances_m: F64,
+    ref_distances_m: F64,
+    ref_scores: F64,
+    params: LocalisationParams,
+) -> F64:
+    """Observation likelihood of each window state from per-reference ICC scores.
+
+    Scores (clipped at 0) are interpolated linearly between the references behind and in
+    front of each state (held constant beyond the first / last reference), normalised to
+    sum to one, a constant `observation_constant / K` is added and the result normalised.
+    All-zero scores give a uniform likelihood.
+    """
+    scores = np.clip(np.nan_to_num(np.asarray(ref_scores, np.float64), nan=0.0), 0.0, None)
+    xd = np.asarray(ref_distances_m, np.float64)
+    if xd.shape != scores.shape or xd.ndim != 1 or xd.shape[0] < 1:
+        raise ValueError("ref_distances_m and ref_scores must be equal (R >= 1,) arrays")
+    # np.interp needs increasing abscissae; references at equal distance get tied apart
+    xd = xd + np.arange(xd.shape[0]) * 1e-9
+    s = np.interp(state_distances_m, xd, scores)
+    k = s.shape[0]
+    total = s.sum()
+    if not total > 0:
+        return np.full(k, 1.0 / k)
+    lik = s / total + params.observation_constant / k
+    out: F64 = lik / lik.sum()
+    return out
+
+
+def observe(
+    belief: Belief,
+    ref_distances_m: F64,
+    ref_scores: F64,
+    params: LocalisationParams,
+) -> Belief:
+    """Observation update with per-reference scores (see `state_likelihood`)."""
+    lik = state_likelihood(belief.distances_m(), ref_distances_m, ref_scores, params)
+    post = belief.p * lik
+    offset, p = _recentre(belief.offset, post, belief.size, belief.n_states)
+    return Belief(offset, p, belief.spacing_m, belief.n_states, belief.pending_m)

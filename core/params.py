@@ -1,0 +1,285 @@
+"""Navigation parameters: one frozen, typed object with the paper's defaults.
+
+`NavParams()` gives the values of Zhang & Kleeman (2009) where the paper states them; where
+it gives none (it calls them "experimentally determined") the default is ours and the field
+comment says so. Load overrides from TOML with `NavParams.from_toml(path)`; the file holds
+one table per group, e.g.::
+
+    method = "zk"
+    [selection]
+    max_separation_m = 0.35
+    [steering]
+    gain = 1.5
+
+Unknown keys raise `ValueError` (a typo must not silently fall back to a default).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Literal, TypeVar, cast
+
+Method = Literal["zk", "matsumoto"]
+METHODS: tuple[str, ...] = ("zk", "matsumoto")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ImageParams:
+    """Pre-processing and template geometry (paper Section IV-C, IV-D, V-E)."""
+
+    patch_px: int = 17
+    """Patch-normalisation neighbourhood, odd (px). Paper: 17 x 17."""
+    sigma_floor: float = 1.0
+    """Lower bound on the local standard deviation (grey levels). Ours: the paper has
+    none; the floor keeps flat regions finite (they normalise to ~0 instead of inf)."""
+    template_fov_deg: float = 180.0
+    """Azimuth width of the reference template (deg). Paper: the frontal 180 deg."""
+    search_deg: float = 38.0
+    """Search range either side of the template (deg). Paper: +/-38 deg -> 70 x 256."""
+    weight_sigma_deg: float = 30.0
+    """Standard deviation of the Gaussian azimuth weight on templates (deg). Ours: the
+    paper says "Gaussian, 1 at 0 deg, -> 0 at +/-90 deg"; 30 deg gives 0.011 at 90 deg."""
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):
+            raise ValueError(f"image.patch_px must be an odd integer >= 3, got {self.patch_px!r}")
+        _positive("image.sigma_floor", self.sigma_floor)
+        if not 0 < self.template_fov_deg <= 180:
+            raise ValueError("image.template_fov_deg must be in (0, 180]")
+        if not 0 < self.search_deg <= 90:
+            raise ValueError("image.search_deg must be in (0, 90]")
+        _positive("image.weight_sigma_deg", self.weight_sigma_deg)
+
+
+@dataclass(frozen=True, slots=True)
+class IccParams:
+    """Image cross-correlation and peak extraction (Section IV-D, IV-E, IV-F)."""
+
+    peak_window_deg: float = 21.0
+    """A peak is the highest value within a window this wide centred on it (deg). Paper."""
+    n_references: int = 11
+    """References compared against each frame for localisation. Paper: 11."""
+    beta: float = 0.04
+    """Eq. 15 constant: observation variance = beta * height / |a2| (deg^2). Ours (the
+    paper's value is not given); see `core.icc.fit_peak` for the reading of Eq. 15."""
+    variance_cap_deg2: float = 16.0
+    """Upper limit on the observation variance (deg^2): wide peaks are not trusted more.
+    Ours (the paper imposes a cap but gives no value)."""
+
+    def __post_init__(self) -> None:
+        _positive("icc.peak_window_deg", self.peak_window_deg)
+        if not (isinstance(self.n_references, int) and self.n_references >= 2):
+            raise ValueError("icc.n_references must be an integer >= 2")
+        _positive("icc.beta", self.beta)
+        _positive("icc.variance_cap_deg2", self.variance_cap_deg2)
+
+
+@dataclass(frozen=True, slots=True)
+class LocalisationParams:
+    """Markov localisation along the route (Section IV-E)."""
+
+    state_spacing_m: float = 0.07
+    """Distance between localisation states (m). Paper: 7 cm."""
+    odometry_sigma_per_sqrt_m: float = 0.05
+    """Std of the along-route odometry error per sqrt(metre travelled) (m / sqrt(m)); sets
+    the Gaussian blur of the prediction. Ours (the paper gives no value)."""
+    observation_constant: float = 1.0
+    """Constant added to the normalised scores, in units of 1/(number of window states).
+    Ours: the paper's value was "experimentally determined" and is not given."""
+    window_half_m: float = 1.75
+    """Half-width of the local window kept around the mode (m); states outside hold zero
+    probability. Ours: +/-1.75 m = the span of 11 references 35 cm apart."""
+
+    def __post_init__(self) -> None:
+        _positive("localisation.state_spacing_m", self.state_spacing_m)
+        _non_negative("localisation.odometry_sigma_per_sqrt_m", self.odometry_sigma_per_sqrt_m)
+        _non_negative("localisation.observation_constant", self.observation_constant)
+        _positive("localisation.window_half_m", self.window_half_m)
+
+
+@dataclass(frozen=True, slots=True)
+class OrientationParams:
+    """Relative-orientation Kalman filter (Section IV-F, Appendix A)."""
+
+    alpha_m: float = 0.0005
+    """Eq. 13-14: Var(d) = alpha * |d| (m^2 per m). Ours (the paper gives no value)."""
+    track_m: float = 0.5
+    """Effective wheel separation W of Eq. 11-12 (m). Ours: ~ a P3-AT's skid-steer track."""
+    gate_chi2: float = 3.84
+    """Validation gate: chi-square(1) at 95 % (paper: "95 % confidence")."""
+    initial_variance_deg2: float = 4.0
+    """Variance of the relative orientation at the route start (deg^2). Ours."""
+    modified_filter: bool = True
+    """Appendix A: gate references A and B independently (the paper's final experiments)."""
+
+    def __post_init__(self) -> None:
+        _positive("orientation.alpha_m", self.alpha_m)
+        _positive("orientation.track_m", self.track_m)
+        _positive("orientation.gate_chi2", self.gate_chi2)
+        _positive("orientation.initial_variance_deg2", self.initial_variance_deg2)
+
+
+@dataclass(frozen=True, slots=True)
+class SteeringParams:
+    """Steering law (Eq. 16) and speed schedule (Section IV-G)."""
+
+    gain: float = 1.5
+    """kappa in omega = -kappa * theta_delta (1/s). Paper: 1.5 at 4 Hz."""
+    v_straight_mps: float = 0.60
+    """Forward speed on straight sections (m/s). Paper."""
+    v_turn_mps: float = 0.45
+    """Forward speed in sharp turns (m/s). Paper."""
+    omega_max_radps: float = 0.8
+    """Saturation of the turn rate (rad/s). Ours (the paper gives none)."""
+
+    def __post_init__(self) -> None:
+        _positive("steering.gain", self.gain)
+        _non_negative("steering.v_straight_mps", self.v_straight_mps)
+        _non_negative("steering.v_turn_mps", self.v_turn_mps)
+        _positive("steering.omega_max_radps", self.omega_max_radps)
+
+
+@dataclass(frozen=True, slots=True)
+class SelectionParams:
+    """Reference selection from the teaching log (Section IV-E)."""
+
+    max_separation_m: float = 0.35
+    """New reference once odometry has moved this far since the last (m). Paper: 35 cm."""
+    max_rotation_deg: float = 5.0
+    """... or turned this much (deg). Paper: 5 deg."""
+    sharp_turn_deg_per_m: float = 30.0
+    """Curvature threshold labelling a reference a "sharp turn" (deg of heading change per
+    metre). Ours (the paper uses a threshold without a value)."""
+    curvature_window_m: float = 0.5
+    """Heading change is measured over +/- this distance around a reference (m). Ours."""
+
+    def __post_init__(self) -> None:
+        _positive("selection.max_separation_m", self.max_separation_m)
+        _positive("selection.max_rotation_deg", self.max_rotation_deg)
+        _positive("selection.sharp_turn_deg_per_m", self.sharp_turn_deg_per_m)
+        _positive("selection.curvature_window_m", self.curvature_window_m)
+
+
+@dataclass(frozen=True, slots=True)
+class QualityParams:
+    """The "localisation lost" signal and the end of the route (ours, not in the paper).
+
+    A frame is *poor* when the best ICC peak score among the compared references is below
+    `min_peak_score`, or the belief mass within `concentration_radius_m` of the mode is
+    below `min_concentration`. Localisation is reported lost (`StepOutput.localisation_ok`
+    False, command STOP) after `lost_after_frames` consecutive poor frames.
+    """
+
+    min_peak_score: float = 0.10
+    min_concentration: float = 0.10
+    concentration_radius_m: float = 0.21
+    lost_after_frames: int = 8
+    end_tolerance_m: float = 0.07
+    """The route is finished once the estimate is within this of its end (m)."""
+
+    def __post_init__(self) -> None:
+        _non_negative("quality.min_peak_score", self.min_peak_score)
+        _non_negative("quality.min_concentration", self.min_concentration)
+        _positive("quality.concentration_radius_m", self.concentration_radius_m)
+        if not (isinstance(self.lost_after_frames, int) and self.lost_after_frames >= 1):
+            raise ValueError("quality.lost_after_frames must be an integer >= 1")
+        _non_negative("quality.end_tolerance_m", self.end_tolerance_m)
+
+
+_G = TypeVar("_G")
+
+_GROUPS: dict[str, type[Any]] = {
+    "image": ImageParams,
+    "icc": IccParams,
+    "localisation": LocalisationParams,
+    "orientation": OrientationParams,
+    "steering": SteeringParams,
+    "selection": SelectionParams,
+    "quality": QualityParams,
+}
+
+
+def _group_from_dict(cls: type[_G], name: str, data: Any) -> _G:
+    if not isinstance(data, dict):
+        raise ValueError(f"[{name}] must be a table, got {type(data).__name__}")
+    known = {f.name: f for f in fields(cast(Any, cls))}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ValueError(f"unknown key(s) in [{name}]: {', '.join(unknown)}")
+    coerced: dict[str, Any] = {}
+    for key, value in data.items():
+        default = getattr(cls(), key)
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}.{key} must be true or false, got {value!r}")
+        elif isinstance(default, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{name}.{key} must be an integer, got {value!r}")
+        elif isinstance(default, float):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{name}.{key} must be a number, got {value!r}")
+            value = float(value)
+        coerced[key] = value
+    return cls(**coerced)
+
+
+@dataclass(frozen=True, slots=True)
+class NavParams:
+    """Every navigation parameter, grouped; `NavParams()` = the paper's defaults."""
+
+    method: Method = "zk"
+    """"zk" (Zhang & Kleeman) or "matsumoto" (single nearest reference baseline)."""
+    image: ImageParams = field(default_factory=ImageParams)
+    icc: IccParams = field(default_factory=IccParams)
+    localisation: LocalisationParams = field(default_factory=LocalisationParams)
+    orientation: OrientationParams = field(default_factory=OrientationParams)
+    steering: SteeringParams = field(default_factory=SteeringParams)
+    selection: SelectionParams = field(default_factory=SelectionParams)
+    quality: QualityParams = field(default_factory=QualityParams)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> NavParams:
+        """Parameters from a nested mapping (as read from TOML); missing keys = defaults."""
+        if not isinstance(data, dict):
+            raise ValueError("parameters must be a mapping")
+        unknown = sorted(set(data) - {"method", *_GROUPS})
+        if unknown:
+            raise ValueError(f"unknown parameter group(s): {', '.join(unknown)}")
+        kwargs: dict[str, Any] = {}
+        if "method" in data:
+            kwargs["method"] = data["method"]
+        for name, group_cls in _GROUPS.items():
+            if name in data:
+                kwargs[name] = _group_from_dict(group_cls, name, data[name])
+        return cls(**kwargs)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> NavParams:
+        """Parameters from a TOML file (see the module docstring for the layout)."""
+        with Path(path).open("rb") as handle:
+            return cls.from_dict(tomllib.load(handle))
+
+    def to_dict(self) -> dict[str, Any]:
+        """A nested mapping that `from_dict` reads back to an equal object."""
+        return asdict(self)
+
+    def with_method(self, method: Method) -> NavParams:
+        """A copy with another navigation method."""
+        return replace(self, method=method)
