@@ -179,7 +179,6 @@ def _start_pose(runtime: Runtime, route: str) -> tuple[float, float, float]:
 def teach_route(config: StackConfig, route: str) -> TaughtRoute:
     """Teach `route` at 12:37 sunny by the scripted operator and select references."""
     from server.sim.scripted import drive_route
-    from server.store import RouteStore
 
     db_dir = config.db_root / f"teach-{route}"
     if db_dir.exists():
@@ -196,10 +195,9 @@ def teach_route(config: StackConfig, route: str) -> TaughtRoute:
         taught = runtime.teach_stop()
         refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
         sim_s = clock.now() - t0
+        frames = runtime.store.teach_frames(route_id, images=False)
     finally:
         runtime.close()
-    with RouteStore.open_in(db_dir) as store:
-        frames = store.teach_frames(route_id, images=False)
     truth = frames.truth[:, :2]
     centre = 0.5 * (frames.wheels[:, 0] + frames.wheels[:, 1])
     odometric = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(centre)))])
@@ -259,8 +257,6 @@ def run_experiment(
     config: StackConfig, taught: TaughtRoute, experiment: Experiment
 ) -> ExperimentResult:
     """Repeat `taught` under `experiment` and measure it against the ground truth."""
-    from server.store import RouteStore
-
     db_dir = _worker_db(config, taught)
     started = time.monotonic()
     runtime = make_runtime(
@@ -277,10 +273,9 @@ def run_experiment(
         if info.state == "running":
             info = runtime.stop_run(run_id)
         sim_s = clock.now() - t0
+        samples = runtime.store.run_samples(run_id, images=False)
     finally:
         runtime.close()
-    with RouteStore.open_in(db_dir) as store:
-        samples = store.run_samples(run_id, images=False)
     return measure(
         taught,
         experiment,
