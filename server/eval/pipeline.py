@@ -108,19 +108,11 @@ def run_eval(
     sections: list[Section] = []
     notes: list[str] = []
     if options.convergence:
-        from server.eval.convergence import convergence_section
-
         say("eval: convergence analysis (Figs. 6-8)")
-        sections.append(_guard("convergence", lambda: convergence_section(out_dir), notes))
+        sections.append(_guard("convergence", lambda: _convergence(out_dir), notes))
     if options.icc:
-        from server.eval.icc_examples import icc_section
-
         say("eval: ICC examples (Figs. 15-16)")
-        sections.append(
-            _guard(
-                "icc", lambda: icc_section(out_dir, seed=options.seed, world=options.world), notes
-            )
-        )
+        sections.append(_guard("icc", lambda: _icc(out_dir, options), notes))
     results: tuple[ExperimentResult, ...] = ()
     if options.closed_loop:
         from server.eval.closed_loop import StackConfig, run_experiments
@@ -178,6 +170,19 @@ def run_eval(
     summary_path = out_dir / "summary.json"
     summary_path.write_text(dumps(doc) + "\n")
     return EvalOutcome(tuple(results), doc, out_dir, report_path, summary_path)
+
+
+def _convergence(out_dir: Path) -> Section:
+    from server.eval.convergence import convergence_section
+
+    return convergence_section(out_dir)
+
+
+def _icc(out_dir: Path, options: EvalOptions) -> Section:
+    from server.eval.icc_examples import icc_section
+
+    section: Section = icc_section(out_dir, seed=options.seed, world=options.world)
+    return section
 
 
 def _guard(name: str, fn: Callable[[], Section], notes: list[str]) -> Section:

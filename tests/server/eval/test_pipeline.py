@@ -1,0 +1,44 @@
+"""The pipeline's option handling and output files (no closed loop here)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from server.cli import build_parser
+from server.commands.eval import options_from_args
+from server.eval.pipeline import EvalOptions, parse_groups, run_eval, select_experiments
+
+
+def test_cli_options() -> None:
+    args = build_parser().parse_args(
+        ["eval", "--quick", "--seed", "7", "--out", "x", "--json", "--workers", "1"]
+    )
+    opts = options_from_args(args)
+    assert opts.quick and opts.seed == 7 and opts.out_dir == Path("x") and opts.keep_db
+    assert opts.workers == 1 and opts.time_scale > 0
+    default = options_from_args(build_parser().parse_args(["eval"]))
+    assert not default.keep_db and not default.quick
+    with pytest.raises(ValueError, match="time-scale"):
+        options_from_args(build_parser().parse_args(["eval", "--time-scale", "0"]))
+
+
+def test_group_filter() -> None:
+    assert parse_groups("lighting, long") == ("lighting", "long")
+    assert parse_groups(None) is None
+    items = select_experiments(EvalOptions(groups=("long",)))
+    assert {e.group for e in items} == {"long"} and len(items) == 14
+    with pytest.raises(ValueError, match="no experiments"):
+        select_experiments(EvalOptions(quick=True, groups=("long",)))
+
+
+def test_offline_only_run_writes_report_and_strict_json(tmp_path: Path) -> None:
+    opts = EvalOptions(
+        out_dir=tmp_path, convergence=False, icc=False, closed_loop=False, progress=False, seed=5
+    )
+    outcome = run_eval(opts)
+    doc = json.loads(outcome.summary_path.read_text())
+    assert doc["seed"] == 5 and doc["experiments"] == []
+    assert outcome.report_path.read_text().startswith("# Retrace evaluation")
