@@ -4,19 +4,41 @@ The API layer and the viser view talk only to this object. It owns the hardware,
 store, the teleop dead-man watchdog, the teaching recorder and the autonomous-run loop.
 Every failure path leaves the robot stopped.
 
-Thread model: public methods may be called from any thread (they take `_lock` briefly);
-the control loop and the watchdog run in their own daemon threads started by `start()`.
+Threads: public methods may be called from any thread. `start()` runs two daemon threads:
+
+- the control loop, at `ServiceParams.loop_hz` of the hardware clock (simulated time on the
+  simulator): read the camera and the robot, unwarp, publish telemetry, record a teaching
+  frame or take one navigator step (frame -> core -> command -> driver), and apply the
+  safety stops;
+- the teleop watchdog (wall clock): stops the robot when the teleop holder has been silent
+  for `deadman_s` (0.5 s), whether or not the API is still alive.
+
+Every motion command goes through `_cmd_lock`, so a stop or e-stop issued from another
+thread can never be overtaken by a command the loop computed just before.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from core.types import Pose2D
+from core.camera import CameraModel, UnwarpMap, build_unwarp_map
+from core.image import unwarp
+from core.params import NavParams
+from core.selection import TeachingLog
+from core.types import Pose2D, Twist
+from server.drivers.base import CameraFrame, RobotState
+from server.drivers.errors import CameraStale, DriverError, LinkLost
+from server.services import references as refs
 from server.services.errors import (
     Conflict,
     HardwareUnavailable,
@@ -24,6 +46,7 @@ from server.services.errors import (
     NotFound,
     ServiceError,
 )
+from server.services.metrics import run_metrics
 from server.services.models import (
     Method,
     ReferenceSummary,
@@ -34,7 +57,14 @@ from server.services.models import (
     TeachProgress,
     TeachSummary,
 )
+from server.services.params import ServiceParams
+from server.services.run import RunSession
+from server.services.safety import SafetyStop, StallMonitor, check_bumpers, check_sonar
+from server.services.teach import TeachSession
 from server.services.telemetry import Telemetry
+from server.store import RecordNotFound, RouteStore
+from server.store.db import RunRecord
+from server.store.images import encode_image
 
 if TYPE_CHECKING:
     from server.config import Settings
@@ -57,56 +87,8 @@ __all__ = [
     "TeachSummary",
 ]
 
-
-@dataclass(frozen=True, slots=True)
-class ServiceParams:
-    """Tunables of the services layer (not navigation maths: those are `core.params`).
-
-    Attributes
-    ----------
-    deadman_s:
-        Teleop silence (wall-clock s) after which the robot is stopped.
-    max_teleop_mps, max_teleop_radps:
-        Teleop clamps.
-    loop_hz:
-        Target control-loop rate in runtime-clock Hz (camera rate).
-    idle_hz:
-        Loop rate while idle (telemetry only).
-    teach_min_step_m, teach_min_rot_rad:
-        A teaching frame is recorded when the robot has moved at least this far (or turned
-        this much) since the last recorded frame; every frame while moving.
-    loc_lost_s:
-        Localisation lost = the navigator reports `localisation_ok = False` continuously for
-        this long (runtime-clock s).
-    camera_stale_s:
-        A frame older than this (or no new frame for this long) stops the run.
-    stall_s:
-        Commanded forward but the wheels report no motion (or the robot reports a stall)
-        for this long.
-    obstacle_m, obstacle_half_width_m:
-        Sonar stop: an echo in front of the robot, closer than `obstacle_m` and within
-        `obstacle_half_width_m` of the robot's centre line.
-    ramp_s:
-        Speed ramp at the start of a run (s from 0 to full speed).
-    end_slow_m:
-        Distance before the route end over which the speed tapers to `end_min_mps`.
-    """
-
-    deadman_s: float = 0.5
-    max_teleop_mps: float = 0.75
-    max_teleop_radps: float = 1.2
-    loop_hz: float = 10.0
-    idle_hz: float = 5.0
-    teach_min_step_m: float = 0.001
-    teach_min_rot_rad: float = 0.002
-    loc_lost_s: float = 2.0
-    camera_stale_s: float = 0.5
-    stall_s: float = 1.5
-    obstacle_m: float = 0.45
-    obstacle_half_width_m: float = 0.35
-    ramp_s: float = 1.0
-    end_slow_m: float = 0.5
-    end_min_mps: float = 0.15
+log = logging.getLogger(__name__)
+METHODS: tuple[str, ...] = ("zk", "matsumoto")
 
 
 class Runtime:
@@ -117,9 +99,14 @@ class Runtime:
     settings:
         Server settings (hardware kind, routes_db, nav params file).
     hardware:
-        Prebuilt hardware (tests, `retrace eval`); default `build_hardware(settings)`.
+        Prebuilt hardware (tests, `retrace eval`); default `build_hardware(settings)` at
+        `start()`.
     params:
         Services tunables; default `ServiceParams()`.
+    nav_params:
+        Navigation parameters; default from `settings.nav_params_file`, else the paper's.
+    time_scale:
+        Simulated seconds per wall second when the runtime builds the simulator itself.
     """
 
     def __init__(
@@ -128,97 +115,343 @@ class Runtime:
         *,
         hardware: Hardware | None = None,
         params: ServiceParams | None = None,
+        nav_params: NavParams | None = None,
+        time_scale: float = 1.0,
     ) -> None:
         self.settings = settings
         self.params = params if params is not None else ServiceParams()
+        if nav_params is None:
+            nav_params = (
+                NavParams.from_toml(settings.nav_params_file)
+                if settings.nav_params_file is not None
+                else NavParams()
+            )
+        self.nav_params = nav_params
         self.telemetry = Telemetry()
+        self.store = RouteStore.open_in(settings.routes_db)
         self._hardware = hardware
-        raise NotImplementedError("skeleton")
+        self._time_scale = time_scale
+        self._lock = threading.RLock()
+        self._cmd_lock = threading.RLock()
+        self._stop_event = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._started = False
+        self._closed = False
+        self._unwarp: UnwarpMap | None = None
+        # live state (guarded by _lock)
+        self._teach: TeachSession | None = None
+        self._run: RunSession | None = None
+        self._run_stop: SafetyStop | None = None
+        self._run_meta: dict[str, Any] = {}
+        self._stall: StallMonitor | None = None
+        self._teleop_holder: str | None = None
+        self._teleop_last = 0.0
+        self._speed_limit = float(settings.robot.max_speed_mps)
+        self._last_stop_reason: str | None = None
+        self._robot_state: RobotState | None = None
+        self._link_ok = False
+        self._camera_fps = 0.0
+        self._last_frame_seq: int | None = None
+        self._last_frame_t: float | None = None
+        self._last_new_frame_t: float | None = None
+        self.loop_errors = 0
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
         """Open the hardware and start the control loop and the dead-man watchdog."""
-        raise NotImplementedError
+        with self._lock:
+            if self._started:
+                return
+            if self._closed:
+                raise ServiceError("runtime is closed")
+            if self._hardware is None:
+                from server.services.hardware import build_hardware
+
+                self._hardware = build_hardware(self.settings, time_scale=self._time_scale)
+            try:
+                self._hardware.open()
+            except DriverError as error:
+                raise HardwareUnavailable(f"cannot open the hardware: {error}") from error
+            self._started = True
+        for name, target in (
+            ("retrace-control", self._control_loop),
+            ("retrace-watchdog", self._watchdog_loop),
+        ):
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            self._threads.append(thread)
 
     def close(self) -> None:
         """Stop any run or teaching, stop the robot, close hardware and store. Idempotent."""
-        raise NotImplementedError
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._stop_event.set()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+        with self._lock:
+            if self._run is not None:
+                self._finish_run(SafetyStop(StopCode.SHUTDOWN, "the server shut down"))
+            self._teach = None  # the route stays incomplete: teaching was never stopped
+        if self._hardware is not None:
+            self._safe_stop()
+            with contextlib.suppress(Exception):
+                self._hardware.close()
+        self.store.close()
+
+    def __enter__(self) -> Runtime:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     @property
     def hardware(self) -> Hardware:
         """The hardware bundle (raises `HardwareUnavailable` before `start()`)."""
-        raise NotImplementedError
+        if self._hardware is None or not self._started:
+            raise HardwareUnavailable("the runtime has not been started")
+        return self._hardware
+
+    @property
+    def clock_now(self) -> float:
+        """Runtime-clock seconds (simulated time on the simulator)."""
+        return self.hardware.clock.now()
 
     # ------------------------------------------------------------------ status
+    def mode(self) -> str:
+        with self._lock:
+            if self._run is not None:
+                return "repeating"
+            if self._teach is not None:
+                return "teaching"
+            return "idle"
+
     def status(self) -> RuntimeStatus:
-        raise NotImplementedError
+        with self._lock:
+            out = self._run.last_output if self._run is not None else None
+            conf = None if out is None else float(out.diagnostics.concentration)
+            hw = self._hardware
+            holder = self._teleop_holder
+            if holder is not None and time.monotonic() - self._teleop_last > self.params.deadman_s:
+                holder = None
+            return RuntimeStatus(
+                hardware="sim" if self.settings.hardware == "sim" else "p3at",
+                mode=self.mode(),  # type: ignore[arg-type]
+                robot=self._robot_state,
+                link_ok=self._link_ok,
+                camera_fps=self._camera_fps,
+                localisation_confidence=conf,
+                last_stop_reason=self._last_stop_reason,
+                teleop_holder=holder,
+                speed_limit_mps=self._speed_limit,
+                teaching_route_id=None if self._teach is None else self._teach.route_id,
+                active_run_id=None if self._run is None else self._run.run_id,
+                sim_time_s=(
+                    hw.clock.now()
+                    if hw is not None and hw.sim is not None and self._started
+                    else None
+                ),
+            )
 
     # ------------------------------------------------------------------ teleop / safety
     def teleop_command(self, client_id: str, v_mps: float, omega_radps: float) -> None:
         """Drive by hand: clamped; the robot stops if no command arrives for `deadman_s`.
 
         Raises `Conflict` while repeating or while another client holds teleop (a holder
-        that has been silent longer than `deadman_s` loses it).
+        that has been silent longer than `deadman_s` loses it); `InvalidRequest` for
+        non-finite values.
         """
-        raise NotImplementedError
+        if not (math.isfinite(v_mps) and math.isfinite(omega_radps)):
+            raise InvalidRequest("teleop velocities must be finite numbers")
+        robot = self.hardware.robot
+        now = time.monotonic()
+        with self._lock:
+            if self._run is not None:
+                raise Conflict("an autonomous run is active; stop it before driving by hand")
+            holder = self._teleop_holder
+            if (
+                holder is not None
+                and holder != client_id
+                and now - self._teleop_last <= self.params.deadman_s
+            ):
+                raise Conflict(f"teleop is held by {holder}")
+            self._teleop_holder = client_id
+            self._teleop_last = now
+        vmax = min(self.params.max_teleop_mps, self._speed_limit)
+        wmax = min(
+            self.params.max_teleop_radps, math.radians(self.settings.robot.max_turn_rate_dps)
+        )
+        v = max(-vmax, min(vmax, v_mps))
+        w = max(-wmax, min(wmax, omega_radps))
+        with self._cmd_lock:
+            try:
+                robot.set_velocity(v, w)
+            except DriverError as error:
+                raise HardwareUnavailable(f"robot command failed: {error}") from error
 
     def teleop_release(self, client_id: str) -> None:
         """Stop the robot and release teleop (no-op if `client_id` does not hold it)."""
-        raise NotImplementedError
+        with self._lock:
+            if self._teleop_holder != client_id:
+                return
+            self._teleop_holder = None
+        if self._run is None:
+            self._safe_stop()
 
     def estop(self, reason: str = "operator") -> None:
         """Emergency stop: always works, stops any run; teaching keeps what it recorded."""
-        raise NotImplementedError
+        stop = SafetyStop(StopCode.ESTOP, reason)
+        with self._cmd_lock:
+            with self._lock:
+                self._teleop_holder = None
+                self._last_stop_reason = stop.reason
+                if self._run is not None and self._run_stop is None:
+                    self._run_stop = stop
+            hw = self._hardware
+            if hw is not None and self._started:
+                try:
+                    hw.robot.estop()
+                except Exception:
+                    log.exception("robot e-stop failed; sending stop")
+                    self._safe_stop()
+        self._wait_run_finished(1.0)
+        self._publish_status()
 
     def set_speed_limit(self, mps: float) -> None:
-        """Cap the autonomous speed (m/s, > 0)."""
-        raise NotImplementedError
+        """Cap the autonomous and teleop speed (m/s, > 0)."""
+        if not (math.isfinite(mps) and mps > 0):
+            raise InvalidRequest(f"speed limit must be a positive number, got {mps!r}")
+        with self._lock:
+            self._speed_limit = min(float(mps), float(self.settings.robot.max_speed_mps))
 
     # ------------------------------------------------------------------ teaching
     def teach_start(self, name: str) -> int:
         """Start recording a new route; returns its id. `Conflict` if busy."""
-        raise NotImplementedError
+        hw = self.hardware
+        with self._lock:
+            if self._run is not None or self._teach is not None:
+                raise Conflict(f"cannot start teaching while {self.mode()}")
+            world = self.settings.sim.world if hw.sim is not None else None
+            condition = hw.sim.condition if hw.sim is not None else None
+            try:
+                route_id = self.store.create_route(name, world=world, condition=condition)
+            except ValueError as error:
+                raise InvalidRequest(str(error)) from error
+            self._teach = TeachSession(
+                self.store, route_id, name.strip(), hw.clock.now(), self.params
+            )
+        self._publish_status()
+        return route_id
 
     def teach_stop(self) -> TeachSummary:
         """Finish teaching: the route is marked complete. `Conflict` if not teaching."""
-        raise NotImplementedError
+        with self._lock:
+            teach = self._teach
+            if teach is None:
+                raise Conflict("not teaching")
+            self._teach = None
+            record = self.store.finish_route(teach.route_id)
+        self._publish_status()
+        return TeachSummary(route_id=record.id, length_m=record.length_m, frames=record.frames)
 
     def teach_progress(self) -> TeachProgress | None:
         """Live counters, or None when not teaching."""
-        raise NotImplementedError
+        with self._lock:
+            return None if self._teach is None else self._teach.progress()
 
     # ------------------------------------------------------------------ routes
     def list_routes(self) -> list[RouteInfo]:
-        raise NotImplementedError
+        return [self._route_info(r.id) for r in self.store.routes()]
 
     def get_route(self, route_id: int) -> RouteInfo:
-        raise NotImplementedError
+        return self._route_info(route_id)
 
     def route_path(self, route_id: int) -> NDArray[np.float64]:
         """The taught odometry path, `(N, 3)` x_m, y_m, theta_rad (for display)."""
-        raise NotImplementedError
+        try:
+            return self.store.teach_frames(route_id, images=False).poses
+        except RecordNotFound as error:
+            raise NotFound(str(error)) from error
+
+    def route_truth_path(self, route_id: int) -> NDArray[np.float64]:
+        """Simulator only: the taught true path `(N, 3)` (NaN rows on real hardware)."""
+        try:
+            return self.store.teach_frames(route_id, images=False).truth
+        except RecordNotFound as error:
+            raise NotFound(str(error)) from error
 
     def rename_route(self, route_id: int, name: str) -> RouteInfo:
-        raise NotImplementedError
+        try:
+            self.store.rename_route(route_id, name)
+        except RecordNotFound as error:
+            raise NotFound(str(error)) from error
+        except ValueError as error:
+            raise InvalidRequest(str(error)) from error
+        return self._route_info(route_id)
 
     def delete_route(self, route_id: int) -> None:
         """Delete a route with its frames, reference sets and runs. `Conflict` if in use."""
-        raise NotImplementedError
+        with self._lock:
+            if self._teach is not None and self._teach.route_id == route_id:
+                raise Conflict("the route is being taught")
+            if self._run is not None and self._run.route_id == route_id:
+                raise Conflict("the route is being repeated")
+            try:
+                self.store.delete_route(route_id)
+            except RecordNotFound as error:
+                raise NotFound(str(error)) from error
 
     def route_thumbnail(self, route_id: int) -> bytes:
         """A PNG of the route's first panorama."""
-        raise NotImplementedError
+        try:
+            self.store.route(route_id)
+            return encode_image(self.store.teach_image(route_id, 0), "png")
+        except RecordNotFound as error:
+            raise NotFound(str(error)) from error
+
+    def _route_info(self, route_id: int) -> RouteInfo:
+        try:
+            rec = self.store.route(route_id)
+        except RecordNotFound as error:
+            raise NotFound(str(error)) from error
+        ref = self.store.latest_reference_set(route_id)
+        return RouteInfo(
+            id=rec.id,
+            name=rec.name,
+            created_unix_s=rec.created_unix_s,
+            complete=rec.complete,
+            frames=rec.frames,
+            length_m=rec.length_m,
+            reference_set_id=None if ref is None else ref.id,
+            reference_count=None if ref is None else ref.count,
+            reference_bytes=None if ref is None else ref.bytes,
+            world=rec.world,
+        )
 
     # ------------------------------------------------------------------ references
     def select_references(
         self,
         route_id: int,
-        max_separation_m: float,
-        max_rotation_deg: float,
+        max_separation_m: float | None = None,
+        max_rotation_deg: float | None = None,
         sharp_turn_threshold: float | None = None,
     ) -> ReferenceSummary:
-        """Run the core's reference selection on the stored teaching frames; store the set."""
-        raise NotImplementedError
+        """Run the core's reference selection on the stored teaching frames; store the set.
+
+        `sharp_turn_threshold` is the curvature threshold in deg of heading per metre
+        (`core.params.SelectionParams.sharp_turn_deg_per_m`); None keeps the default.
+        """
+        with self._lock:
+            if self._teach is not None and self._teach.route_id == route_id:
+                raise Conflict("the route is still being taught")
+        sel = refs.selection_params(
+            self.nav_params.selection, max_separation_m, max_rotation_deg, sharp_turn_threshold
+        )
+        return refs.select_and_store(
+            self.store, route_id, self.nav_params, sel, codec=self.params.reference_codec
+        )
 
     # ------------------------------------------------------------------ runs
     def start_run(self, route_id: int, method: Method = "zk") -> int:
@@ -226,28 +459,450 @@ class Runtime:
 
         Uses the route's newest reference set (selected with default parameters if none).
         """
-        raise NotImplementedError
+        if method not in METHODS:
+            raise InvalidRequest(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        hw = self.hardware
+        with self._lock:
+            if self._run is not None or self._teach is not None:
+                raise Conflict(f"cannot start a run while {self.mode()}")
+            try:
+                self.store.route(route_id)
+            except RecordNotFound as error:
+                raise NotFound(str(error)) from error
+        ref = self.store.latest_reference_set(route_id)
+        ref_id = self.select_references(route_id).reference_set_id if ref is None else ref.id
+        route = refs.load_route(self.store, ref_id)
+        params = self.nav_params.with_method(method)
+        from core.navigator import Navigator  # lazy: the navigator pulls in the whole core
+
+        try:
+            navigator = Navigator(route, params)
+        except ValueError as error:
+            raise InvalidRequest(f"cannot navigate this route: {error}") from error
+        try:
+            state0 = hw.robot.state()
+        except DriverError as error:
+            raise HardwareUnavailable(f"robot not available: {error}") from error
+        t0 = hw.clock.now()
+        info: dict[str, Any] = {"hardware": hw.kind, "start_distance_m": 0.0}
+        condition = None
+        if hw.sim is not None:
+            truth = hw.sim.truth()
+            info["start_truth"] = [truth.x_m, truth.y_m, truth.theta_rad]
+            condition = hw.sim.condition
+        with self._lock:
+            if self._run is not None or self._teach is not None:
+                raise Conflict(f"cannot start a run while {self.mode()}")
+            self._teleop_holder = None
+            run_id = self.store.create_run(
+                route_id,
+                ref_id,
+                method=method,
+                params=params.to_dict(),
+                condition=condition,
+                info=info,
+            )
+            self._run = RunSession(
+                store=self.store,
+                run_id=run_id,
+                route_id=route_id,
+                route=route,
+                navigator=navigator,
+                params=self.params,
+                started_s=t0,
+                start_state=state0,
+            )
+            self._run_stop = None
+            self._stall = StallMonitor(self.params)
+            self._run_meta = {"method": method, "condition": condition}
+        self._publish_status()
+        return run_id
 
     def get_run(self, run_id: int) -> RunInfo:
-        raise NotImplementedError
+        try:
+            rec = self.store.run(run_id)
+        except RecordNotFound as error:
+            raise NotFound(str(error)) from error
+        return self._run_info(rec)
 
     def stop_run(self, run_id: int) -> RunInfo:
-        raise NotImplementedError
+        """Stop a run (the robot stops); a finished run is returned unchanged."""
+        with self._cmd_lock:
+            with self._lock:
+                active = self._run is not None and self._run.run_id == run_id
+                if active and self._run_stop is None:
+                    self._run_stop = SafetyStop(StopCode.OPERATOR, "")
+            if active:
+                self._safe_stop()
+        if active:
+            self._wait_run_finished(2.0)
+        return self.get_run(run_id)
 
     def list_runs(self, route_id: int | None = None) -> list[RunInfo]:
-        raise NotImplementedError
+        return [self._run_info(r) for r in self.store.runs(route_id)]
 
     def wait_run(self, run_id: int, timeout_s: float | None = None) -> RunInfo:
         """Block until the run is no longer running (or wall-clock `timeout_s`)."""
-        raise NotImplementedError
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            info = self.get_run(run_id)
+            if info.state != "running":
+                return info
+            if deadline is not None and time.monotonic() >= deadline:
+                return info
+            time.sleep(0.05)
+
+    def _run_info(self, rec: RunRecord) -> RunInfo:
+        progress = rec.progress
+        metrics = rec.metrics
+        with self._lock:
+            run = self._run
+            if run is not None and run.run_id == rec.id and rec.state == "running":
+                progress = run.progress
+                metrics = {"loop_hz": _round(run.loop_hz()), "frames": run.seq}
+        return RunInfo(
+            id=rec.id,
+            route_id=rec.route_id,
+            method=rec.method,  # type: ignore[arg-type]
+            state=rec.state,  # type: ignore[arg-type]
+            progress=progress,
+            stop_reason=rec.stop_reason,
+            stop_code=rec.stop_code,
+            metrics=metrics,
+            started_unix_s=rec.started_unix_s,
+            frames=rec.frames,
+            condition=rec.condition,
+        )
+
+    def _wait_run_finished(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._run is None:
+                    return
+            if not self._started or self._stop_event.is_set():
+                return
+            time.sleep(0.01)
 
     # ------------------------------------------------------------------ simulator
     def sim_reset(
         self, x_m: float, y_m: float, theta_deg: float, condition: str | None = None
     ) -> None:
         """Place the simulated robot (world frame) and set the lighting condition."""
-        raise NotImplementedError
+        hw = self.hardware
+        if hw.sim is None:
+            raise HardwareUnavailable("sim_reset needs the simulator")
+        if not all(math.isfinite(v) for v in (x_m, y_m, theta_deg)):
+            raise InvalidRequest("pose values must be finite")
+        with self._lock:
+            if self._run is not None or self._teach is not None:
+                raise Conflict(f"cannot reset the simulator while {self.mode()}")
+            self._teleop_holder = None
+            self._safe_stop()
+            try:
+                hw.sim.reset(Pose2D(x_m, y_m, math.radians(theta_deg)), condition)
+            except (KeyError, ValueError) as error:
+                raise InvalidRequest(str(error)) from error
+            self._last_frame_seq = None
 
     def sim_truth(self) -> Pose2D:
         """Ground-truth pose of the simulated robot (`HardwareUnavailable` on real hardware)."""
-        raise NotImplementedError
+        hw = self.hardware
+        if hw.sim is None:
+            raise HardwareUnavailable("ground truth exists only on the simulator")
+        return hw.sim.truth()
+
+    # ------------------------------------------------------------------ threads
+    def _watchdog_loop(self) -> None:
+        while not self._stop_event.wait(0.02):
+            try:
+                with self._cmd_lock:
+                    with self._lock:
+                        holder = self._teleop_holder
+                        expired = (
+                            holder is not None
+                            and time.monotonic() - self._teleop_last > self.params.deadman_s
+                        )
+                        if expired:
+                            self._teleop_holder = None
+                    if expired and self._run is None:
+                        self._safe_stop()
+                if expired:
+                    self._publish_status()
+            except Exception:  # the watchdog must never die
+                log.exception("teleop watchdog error")
+
+    def _control_loop(self) -> None:
+        hw = self.hardware
+        clock = hw.clock
+        next_t = clock.now()
+        while not self._stop_event.is_set():
+            try:
+                self._tick()
+            except Exception:
+                self.loop_errors += 1
+                log.exception("control loop error")
+                self._safe_stop()
+            with self._lock:
+                busy = self._run is not None or self._teach is not None
+            period = 1.0 / (self.params.loop_hz if busy else self.params.idle_hz)
+            next_t += period
+            now = clock.now()
+            if next_t < now:  # fell behind: do not try to catch up
+                next_t = now
+            wait_wall = (next_t - now) / clock.time_scale
+            if wait_wall > 0:
+                self._stop_event.wait(wait_wall)
+
+    def _tick(self) -> None:
+        hw = self.hardware
+        t = hw.clock.now()
+        frame: CameraFrame | None = None
+        camera_error: str | None = None
+        try:
+            frame = hw.camera.read()
+        except CameraStale as error:
+            camera_error = f"camera stale: {error}"
+        except DriverError as error:
+            camera_error = f"camera error: {error}"
+        state: RobotState | None = None
+        link_error: str | None = None
+        try:
+            state = hw.robot.state()
+        except LinkLost as error:
+            link_error = str(error) or "no status from the robot"
+        except DriverError as error:
+            link_error = f"{type(error).__name__}: {error}"
+        truth = hw.sim.truth() if hw.sim is not None else None
+        new_frame = False
+        if frame is not None:
+            new_frame = frame.sequence != self._last_frame_seq
+            if new_frame:
+                if self._last_new_frame_t is not None and t > self._last_new_frame_t:
+                    fps = 1.0 / (t - self._last_new_frame_t)
+                    self._camera_fps = (
+                        fps if self._camera_fps == 0 else (0.8 * self._camera_fps + 0.2 * fps)
+                    )
+                self._last_new_frame_t = t
+                self._last_frame_seq = frame.sequence
+        with self._lock:
+            self._robot_state = state
+            self._link_ok = link_error is None
+        panorama = self._unwarp_frame(frame.image) if frame is not None and new_frame else None
+        self._publish("pose", lambda: _pose_payload(t, state, truth))
+        if panorama is not None:
+            self.telemetry.publish("panorama", panorama)
+        with self._lock:
+            teach, run = self._teach, self._run
+        if teach is not None and panorama is not None and state is not None:
+            teach.offer(t, panorama, state, truth)
+            self._publish("teach", lambda: asdict(teach.progress()))
+        if run is not None:
+            self._run_tick(t, run, frame, panorama, state, truth, camera_error, link_error)
+        self._publish_status()
+
+    def _run_tick(
+        self,
+        t: float,
+        run: RunSession,
+        frame: CameraFrame | None,
+        panorama: NDArray[np.uint8] | None,
+        state: RobotState | None,
+        truth: Pose2D | None,
+        camera_error: str | None,
+        link_error: str | None,
+    ) -> None:
+        p = self.params
+        with self._lock:
+            stop = self._run_stop
+        if stop is None and link_error is not None:
+            stop = SafetyStop(StopCode.LINK_LOST, link_error)
+        if stop is None and camera_error is not None:
+            stop = SafetyStop(StopCode.CAMERA_STALE, camera_error)
+        if stop is None and frame is not None:
+            age = t - frame.stamp_s
+            since_new = t - (self._last_new_frame_t if self._last_new_frame_t is not None else t)
+            if age > p.camera_stale_s or since_new > p.camera_stale_s:
+                stop = SafetyStop(
+                    StopCode.CAMERA_STALE, f"newest frame is {max(age, since_new):.2f} s old"
+                )
+        if stop is None and state is not None:
+            stop = check_bumpers(state) or check_sonar(state, p)
+            if stop is None and self._stall is not None:
+                stop = self._stall.update(t, state, run.last_sent.v_mps)
+        if stop is None and state is not None and panorama is None:
+            return  # no new frame yet: keep the last command (camera-stale check above)
+        if stop is None and state is not None and panorama is not None:
+            try:
+                decision = run.step(t, panorama, state, truth, self._speed_limit)
+            except Exception as error:
+                log.exception("navigation step failed")
+                stop = SafetyStop(StopCode.ERROR, f"{type(error).__name__}: {error}")
+            else:
+                if decision.finish is None:
+                    with self._cmd_lock:
+                        with self._lock:
+                            cancelled = self._run_stop is not None or self._run is not run
+                        if not cancelled:
+                            self._send(decision.send)
+                elif decision.finish == "completed":
+                    self._finish_run(None)
+                elif isinstance(decision.finish, SafetyStop):
+                    stop = decision.finish
+                self._publish_nav(t, run)
+        if stop is not None:
+            self._finish_run(stop)
+
+    def _finish_run(self, stop: SafetyStop | None) -> None:
+        """Stop the robot and close the active run (completed when `stop` is None)."""
+        with self._cmd_lock:
+            if stop is not None and stop.code in (StopCode.ESTOP,):
+                with contextlib.suppress(Exception):
+                    self.hardware.robot.estop()
+            self._safe_stop()
+            with self._lock:
+                run = self._run
+                if run is None:
+                    return
+                self._run = None
+                self._run_stop = None
+                self._stall = None
+                if stop is not None:
+                    self._last_stop_reason = stop.reason
+        try:
+            metrics = self._metrics(run, completed=stop is None)
+        except Exception:
+            log.exception("run metrics failed")
+            metrics = {"completed": stop is None}
+        self.store.finish_run(
+            run.run_id,
+            state="completed" if stop is None else "stopped",
+            stop_code=None if stop is None else stop.code.value,
+            stop_reason=None if stop is None else stop.reason,
+            metrics=metrics,
+        )
+        self._publish("run", lambda: asdict(self.get_run(run.run_id)))
+        self._publish_status()
+
+    def _metrics(self, run: RunSession, *, completed: bool) -> dict[str, Any]:
+        base: dict[str, Any] = {
+            "completed": completed,
+            "loop_hz": _round(run.loop_hz()),
+            "frames": run.seq,
+            "duration_s": _round(run.duration_s),
+            "progress": _round(run.progress),
+        }
+        trace = run.trace
+        if not trace.truth:
+            return base
+        frames = self.store.teach_frames(run.route_id, images=False)
+        log_ = TeachingLog(
+            panoramas=np.zeros((len(frames), 1, 1), dtype=np.uint8),
+            poses=frames.poses,
+            wheels=frames.wheels,
+            stamps=frames.stamps_s,
+        )
+        d0 = float(run.route.profile_distance_m[0])
+        teach_d = log_.distances_m() + d0  # route distance axis (0 at the first reference)
+        gt = run_metrics(
+            teach_truth=frames.truth,
+            teach_distance_m=teach_d,
+            run_truth=np.asarray(trace.truth, dtype=np.float64),
+            run_distance_m=np.asarray(trace.distance_m, dtype=np.float64),
+            completed=completed,
+            spacing_m=self.params.waypoint_spacing_m,
+            settle_m=self.params.waypoint_settle_m,
+        )
+        return {**gt, **base}
+
+    # ------------------------------------------------------------------ helpers
+    def _unwarp_frame(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        if self._unwarp is None or self._unwarp.raw_shape != image.shape[:2]:
+            model = CameraModel.from_toml(self.hardware.camera_file)
+            self._unwarp = build_unwarp_map(model, image.shape)
+        return unwarp(image, self._unwarp)
+
+    def _send(self, twist: Twist) -> None:
+        self.hardware.robot.set_velocity(twist.v_mps, twist.omega_radps)
+
+    def _safe_stop(self) -> None:
+        """Command zero velocity; never raises."""
+        hw = self._hardware
+        if hw is None or not self._started:
+            return
+        with self._cmd_lock:
+            try:
+                hw.robot.stop()
+            except Exception:
+                log.warning("robot stop failed", exc_info=True)
+
+    def _publish(self, topic: str, build: Callable[[], Any]) -> None:
+        try:
+            self.telemetry.publish(topic, build())
+        except Exception:
+            self.telemetry.errors += 1
+            log.debug("telemetry payload for %r failed", topic, exc_info=True)
+
+    def _publish_status(self) -> None:
+        self._publish("status", lambda: _status_payload(self.status()))
+
+    def _publish_nav(self, t: float, run: RunSession) -> None:
+        out = run.last_output
+        if out is None:
+            return
+        d = out.diagnostics
+        self._publish(
+            "nav",
+            lambda: {
+                "t_s": t,
+                "run_id": run.run_id,
+                "progress": float(out.progress),
+                "distance_m": float(d.distance_m),
+                "localisation_ok": bool(out.localisation_ok),
+                "at_end": bool(out.at_end),
+                "command": {"v_mps": out.command.v_mps, "omega_radps": out.command.omega_radps},
+                "sent": {"v_mps": run.last_sent.v_mps, "omega_radps": run.last_sent.omega_radps},
+                "diagnostics": d,
+            },
+        )
+        try:
+            a, b = int(d.ref_a), int(d.ref_b)
+            strips = run.route.strips
+            self.telemetry.publish(
+                "references", {"a": strips[a], "b": strips[b], "index_a": a, "index_b": b}
+            )
+        except Exception:
+            self.telemetry.errors += 1
+        self._publish(
+            "run",
+            lambda: {
+                "id": run.run_id,
+                "route_id": run.route_id,
+                "state": "running",
+                "progress": run.progress,
+                "frames": run.seq,
+            },
+        )
+
+
+def _round(value: float, digits: int = 3) -> float | None:
+    return None if not math.isfinite(value) else round(value, digits)
+
+
+def _pose_payload(t: float, state: RobotState | None, truth: Pose2D | None) -> dict[str, Any]:
+    return {
+        "t_s": t,
+        "odom": None
+        if state is None
+        else {"x_m": state.x_m, "y_m": state.y_m, "theta_rad": state.theta_rad},
+        "truth": None
+        if truth is None
+        else {"x_m": truth.x_m, "y_m": truth.y_m, "theta_rad": truth.theta_rad},
+    }
+
+
+def _status_payload(status: RuntimeStatus) -> dict[str, Any]:
+    out = asdict(status)
+    if status.robot is not None:
+        out["robot"]["sonar_m"] = list(status.robot.sonar_m)
+    return out

@@ -550,11 +550,17 @@ class RouteStore:
         images: Sequence[NDArray[np.uint8]],
         *,
         length_m: float,
+        codec: str | None = None,
     ) -> ReferenceSetRecord:
-        """Store a reference selection with its images (one transaction)."""
+        """Store a reference selection with its images (one transaction).
+
+        `codec` defaults to the store's lossless codec; reference sets may use a lossy one
+        (`server.store.images.CODECS`). `bytes` of the record counts the encoded images.
+        """
         if len(entries) != len(images):
             raise ValueError(f"{len(entries)} entries but {len(images)} images")
-        blobs = [encode_image(img, self.image_codec) for img in images]
+        codec = self.image_codec if codec is None else codec
+        blobs = [encode_image(img, codec) for img in images]
         total = sum(len(b) for b in blobs)
         with self._tx() as conn:
             if conn.execute("SELECT 1 FROM routes WHERE id = ?", (route_id,)).fetchone() is None:
@@ -569,7 +575,7 @@ class RouteStore:
                 "INSERT INTO reference_frames (set_id, idx, frame_seq, distance_m, sharp_turn, "
                 "codec, image) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 [
-                    (set_id, i, e.frame_seq, e.distance_m, int(e.sharp_turn), self.image_codec, b)
+                    (set_id, i, e.frame_seq, e.distance_m, int(e.sharp_turn), codec, b)
                     for i, (e, b) in enumerate(zip(entries, blobs, strict=True))
                 ],
             )

@@ -1,0 +1,86 @@
+"""Tunables of the services layer (navigation maths parameters live in `core.params`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceParams:
+    """Tunables of the services layer (not navigation maths: those are `core.params`).
+
+    Attributes
+    ----------
+    deadman_s:
+        Teleop silence (wall-clock s) after which the robot is stopped.
+    max_teleop_mps, max_teleop_radps:
+        Teleop clamps.
+    loop_hz:
+        Target control-loop rate in runtime-clock Hz (the camera rate; paper: 4 Hz).
+    idle_hz:
+        Loop rate while idle (telemetry only).
+    teach_min_step_m, teach_min_rot_rad:
+        While teaching, a frame is recorded whenever the robot has moved at least this far
+        (or turned this much) since the last recorded frame: i.e. every camera frame while
+        moving (every ~6 cm at 0.6 m/s and 10 Hz), none while standing still.
+    loc_lost_s:
+        Localisation lost: the core reports ``localisation_ok = False`` (its criterion:
+        `core.params.QualityParams`, best ICC peak score < 0.10 or belief mass within
+        +/-0.21 m of the mode < 0.10, for 8 consecutive frames) and this much longer
+        (runtime-clock s; 0 = stop at the first such frame).
+    camera_stale_s:
+        The newest camera frame older than this (runtime clock), or no new frame for this
+        long, stops a run.
+    stall_s, stall_min_cmd_mps, stall_max_speed_mps:
+        Stall: the robot reports a motor stall, or it was commanded at least
+        `stall_min_cmd_mps` forward but moved slower than `stall_max_speed_mps` for
+        `stall_s` (runtime clock).
+    obstacle_m, obstacle_half_width_m:
+        Sonar stop: a front-ring echo whose point lies ahead of the robot closer than
+        `obstacle_m` and within `obstacle_half_width_m` of the robot's centre line.
+    ramp_s:
+        Speed ramp at the start of a run (runtime-clock s from 0 to full speed).
+    end_slow_m, end_min_mps:
+        Within `end_slow_m` of the route end the speed tapers linearly down to `end_min_mps`.
+    max_run_s:
+        A run that has not reached the end after this long (runtime clock) is stopped
+        ("failed to make progress").
+    reference_codec:
+        Codec of stored reference strips (`server.store.images.CODECS`).
+    waypoint_spacing_m, waypoint_settle_m:
+        Ground-truth metrics (simulator): waypoints every `waypoint_spacing_m` along the
+        taught path, none in turns, none before `waypoint_settle_m` (the start offset is
+        still being corrected there; the paper's runs started on the taught start).
+    """
+
+    deadman_s: float = 0.5
+    max_teleop_mps: float = 0.75
+    max_teleop_radps: float = 1.2
+    loop_hz: float = 10.0
+    idle_hz: float = 5.0
+    teach_min_step_m: float = 0.002
+    teach_min_rot_rad: float = 0.003
+    loc_lost_s: float = 0.0
+    camera_stale_s: float = 0.5
+    stall_s: float = 1.5
+    stall_min_cmd_mps: float = 0.1
+    stall_max_speed_mps: float = 0.02
+    obstacle_m: float = 0.45
+    obstacle_half_width_m: float = 0.35
+    ramp_s: float = 1.0
+    end_slow_m: float = 0.5
+    end_min_mps: float = 0.15
+    max_run_s: float = 3600.0
+    reference_codec: str = "webp:90"
+    waypoint_spacing_m: float = 2.0
+    waypoint_settle_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"ServiceParams.{f.name} must be finite and >= 0, got {value}")
+        for name in ("deadman_s", "loop_hz", "idle_hz", "waypoint_spacing_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ServiceParams.{name} must be > 0")

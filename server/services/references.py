@@ -1,0 +1,149 @@
+"""Reference selection service: core selection on stored teaching frames -> stored reference set.
+
+A reference set stores, per selected frame, the grey template strip the navigator needs
+(`core.route.crop_strips`: the frontal `template_fov_deg` plus half a patch either side),
+encoded with `codec` (default lossy WebP at quality 90: deviation from the paper, which
+stored raw templates / Fourier coefficients at 36 MB/km; WebP strips cost ~10 MB/km at the
+paper's 35 cm spacing, and the coding error (~1.5 grey levels) is below the camera noise).
+The teaching frames themselves stay lossless, so selection can be re-run with other
+parameters at any time.
+
+`load_route` rebuilds a `core.route.Route` from a stored set exactly (live runs and replays
+both navigate on the decoded strips, so their inputs are identical).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, replace
+from typing import Any
+
+import numpy as np
+
+from core.params import NavParams, SelectionParams
+from core.route import Route, crop_strips
+from core.selection import ReferenceSelection, TeachingLog, select_references
+from server.services.errors import InvalidRequest, NotFound
+from server.services.models import ReferenceSummary
+from server.store import RecordNotFound, ReferenceEntry, RouteStore
+from server.store.db import ReferenceSetRecord
+
+DEFAULT_REFERENCE_CODEC = "webp:90"
+
+
+def teaching_log(store: RouteStore, route_id: int) -> TeachingLog:
+    """The stored teaching frames of a route as a core `TeachingLog`."""
+    try:
+        frames = store.teach_frames(route_id)
+    except RecordNotFound as error:
+        raise NotFound(str(error)) from error
+    if len(frames) < 2 or frames.panoramas is None:
+        raise InvalidRequest(f"route {route_id} has {len(frames)} frames; at least 2 needed")
+    return TeachingLog(
+        panoramas=frames.panoramas,
+        poses=frames.poses,
+        wheels=frames.wheels,
+        stamps=frames.stamps_s,
+    )
+
+
+def selection_params(
+    base: SelectionParams,
+    max_separation_m: float | None = None,
+    max_rotation_deg: float | None = None,
+    sharp_turn_threshold: float | None = None,
+) -> SelectionParams:
+    """`base` with the given overrides (`sharp_turn_threshold` in deg of heading per m)."""
+    update: dict[str, float] = {}
+    for key, value in (
+        ("max_separation_m", max_separation_m),
+        ("max_rotation_deg", max_rotation_deg),
+        ("sharp_turn_deg_per_m", sharp_turn_threshold),
+    ):
+        if value is not None:
+            update[key] = float(value)
+    try:
+        return replace(base, **update)
+    except ValueError as error:
+        raise InvalidRequest(str(error)) from error
+
+
+def select_and_store(
+    store: RouteStore,
+    route_id: int,
+    params: NavParams,
+    selection: SelectionParams | None = None,
+    *,
+    codec: str = DEFAULT_REFERENCE_CODEC,
+) -> ReferenceSummary:
+    """Select references of a stored route and store them as a new reference set."""
+    sel_params = selection if selection is not None else params.selection
+    log = teaching_log(store, route_id)
+    try:
+        chosen: ReferenceSelection = select_references(log, sel_params)
+    except ValueError as error:  # includes core.errors.InvalidRoute
+        raise InvalidRequest(f"reference selection failed: {error}") from error
+    strips = crop_strips(log.panoramas[chosen.indices], params.image)
+    frames_seq = store.teach_frames(route_id, images=False).seq
+    entries = [
+        ReferenceEntry(int(frames_seq[i]), float(d), bool(s))
+        for i, d, s in zip(chosen.indices, chosen.distances_m, chosen.sharp_turn, strict=True)
+    ]
+    length = float(chosen.distances_m[-1] - chosen.distances_m[0])
+    meta: dict[str, Any] = {
+        "selection": asdict(sel_params),
+        "patch_px": params.image.patch_px,
+        "template_fov_deg": params.image.template_fov_deg,
+        "panorama_width": int(log.panoramas.shape[2]),
+        "panorama_height": int(log.panoramas.shape[1]),
+        "codec": codec,
+    }
+    record = store.add_reference_set(
+        route_id, meta, entries, list(strips), length_m=length, codec=codec
+    )
+    return summary(record)
+
+
+def summary(record: ReferenceSetRecord) -> ReferenceSummary:
+    return ReferenceSummary(
+        route_id=record.route_id,
+        reference_set_id=record.id,
+        count=record.count,
+        bytes=record.bytes,
+        bytes_per_km=record.bytes_per_km if record.length_m > 0 else math.inf,
+        length_m=record.length_m,
+        sharp_turns=sum(e.sharp_turn for e in record.entries),
+        params=record.params,
+    )
+
+
+def load_route(store: RouteStore, set_id: int) -> Route:
+    """Rebuild the navigator's `Route` from a stored reference set."""
+    try:
+        record = store.reference_set(set_id)
+        strips = store.reference_images(set_id)
+        frames = store.teach_frames(record.route_id, images=False)
+    except RecordNotFound as error:
+        raise NotFound(str(error)) from error
+    meta = record.params
+    seq_to_row = {int(s): i for i, s in enumerate(frames.seq)}
+    rows = np.asarray([seq_to_row[e.frame_seq] for e in record.entries], dtype=np.intp)
+    log = TeachingLog(
+        panoramas=np.zeros((len(frames), 1, 1), dtype=np.uint8),
+        poses=frames.poses,
+        wheels=frames.wheels,
+        stamps=frames.stamps_s,
+    )
+    d = log.distances_m()
+    ref_d = np.asarray([e.distance_m for e in record.entries], dtype=np.float64)
+    return Route(
+        strips=strips,
+        panorama_width=int(meta["panorama_width"]),
+        patch_px=int(meta["patch_px"]),
+        template_fov_deg=float(meta["template_fov_deg"]),
+        distances_m=ref_d - ref_d[0],
+        poses=frames.poses[rows].astype(np.float64),
+        sharp_turn=np.asarray([e.sharp_turn for e in record.entries], dtype=bool),
+        profile_distance_m=(d - ref_d[0]).astype(np.float64),
+        profile_theta_rad=frames.poses[:, 2].astype(np.float64),
+    )

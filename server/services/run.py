@@ -1,0 +1,248 @@
+"""Autonomous run: one navigator step per camera frame, recorded for replay.
+
+`RunSession.step` turns (frame, robot state) into the command to send, and records the
+inputs and decisions of that step (`server.store.RunSample`). The decision rules after the
+navigator (`decide`) are a pure function shared with `server.services.replay`, so a replay
+re-makes exactly the same decisions from the recorded inputs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.types import STOP, OdometryIncrement, Pose2D, Twist
+from server.drivers.base import RobotState
+from server.services.models import StopCode
+from server.services.params import ServiceParams
+from server.services.safety import SafetyStop, schedule_speed
+from server.store import RouteStore, RunSample
+
+if TYPE_CHECKING:
+    from core.navigator import Navigator, NavState, StepDiagnostics, StepOutput
+    from core.route import Route
+
+DIAGNOSTIC_SCALARS: tuple[str, ...] = (
+    "ref_a",
+    "ref_b",
+    "u",
+    "theta_a_rad",
+    "theta_b_rad",
+    "var_a_rad2",
+    "var_b_rad2",
+    "gate_a",
+    "gate_b",
+    "observed",
+    "theta_delta_rad",
+    "theta_var_rad2",
+    "sharp_turn",
+    "distance_m",
+    "concentration",
+    "best_score",
+)
+
+
+def compact_diagnostics(diag: StepDiagnostics) -> dict[str, Any]:
+    """The scalar diagnostics plus the compared reference indices and their peak scores
+    (what a run records per step; the ICC curves and belief are for the live view only)."""
+    out: dict[str, Any] = {}
+    for name in DIAGNOSTIC_SCALARS:
+        value = getattr(diag, name, None)
+        if isinstance(value, (bool, np.bool_)):
+            out[name] = bool(value)
+        elif isinstance(value, (int, np.integer)):
+            out[name] = int(value)
+        elif value is not None:
+            out[name] = float(value)
+    refs = getattr(diag, "ref_indices", None)
+    if refs is not None:
+        out["ref_indices"] = [int(i) for i in np.asarray(refs).ravel()]
+    scores = getattr(diag, "peak_scores", None)
+    if scores is not None:
+        out["peak_scores"] = [float(s) for s in np.asarray(scores).ravel()]
+    return out
+
+
+def odometry_increment(prev: RobotState, cur: RobotState) -> OdometryIncrement:
+    """Wheel travel and heading change between two robot states."""
+    return OdometryIncrement(
+        left_m=cur.left_m - prev.left_m,
+        right_m=cur.right_m - prev.right_m,
+        dtheta_rad=cur.theta_rad - prev.theta_rad,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """What the services do with one navigator output.
+
+    `send` goes to the robot; `finish` is None (carry on), ``"completed"`` or a
+    `SafetyStop`; `loc_bad_since_s` carries the localisation-lost timer to the next step.
+    """
+
+    send: Twist
+    finish: str | SafetyStop | None
+    loc_bad_since_s: float | None
+
+
+def decide(
+    out: StepOutput,
+    *,
+    t_s: float,
+    started_s: float,
+    route_length_m: float,
+    speed_limit_mps: float,
+    loc_bad_since_s: float | None,
+    params: ServiceParams,
+) -> Decision:
+    """Pure decision rules after the navigator: route end, localisation lost, speed schedule."""
+    if out.at_end:
+        return Decision(STOP, "completed", None)
+    if not out.localisation_ok:
+        since = t_s if loc_bad_since_s is None else loc_bad_since_s
+        if t_s - since >= params.loc_lost_s:
+            d = out.diagnostics
+            detail = (
+                f"at {d.distance_m:.2f} m: best ICC peak {d.best_score:.2f}, "
+                f"belief concentration {d.concentration:.2f}"
+            )
+            return Decision(STOP, SafetyStop(StopCode.LOCALISATION_LOST, detail), since)
+        return Decision(STOP, None, since)
+    if t_s - started_s >= params.max_run_s:
+        return Decision(
+            STOP,
+            SafetyStop(StopCode.LOCALISATION_LOST, "failed to make progress (run too long)"),
+            None,
+        )
+    remaining = route_length_m - float(out.diagnostics.distance_m)
+    send = schedule_speed(
+        out.command,
+        elapsed_s=t_s - started_s,
+        remaining_m=remaining,
+        speed_limit_mps=speed_limit_mps,
+        params=params,
+    )
+    return Decision(send, None, None)
+
+
+@dataclass
+class RunTrace:
+    """Light per-step series kept in memory for the ground-truth metrics."""
+
+    t_s: list[float] = field(default_factory=list)
+    truth: list[tuple[float, float, float]] = field(default_factory=list)
+    distance_m: list[float] = field(default_factory=list)
+
+
+class RunSession:
+    """One autonomous run in progress (driven by the runtime's control loop)."""
+
+    def __init__(
+        self,
+        *,
+        store: RouteStore,
+        run_id: int,
+        route_id: int,
+        route: Route,
+        navigator: Navigator,
+        params: ServiceParams,
+        started_s: float,
+        start_state: RobotState,
+        start_distance_m: float = 0.0,
+        record: bool = True,
+    ) -> None:
+        self.store = store
+        self.run_id = run_id
+        self.route_id = route_id
+        self.route = route
+        self.navigator = navigator
+        self.params = params
+        self.started_s = started_s
+        self.nav_state: NavState = navigator.initial_state(start_distance_m)
+        self.prev_state = start_state
+        self.seq = 0
+        self.progress = 0.0
+        self.loc_bad_since_s: float | None = None
+        self.last_output: StepOutput | None = None
+        self.last_sent: Twist = STOP
+        self.trace = RunTrace()
+        self.record = record
+        self._t_first: float | None = None
+        self._t_last = started_s
+
+    def step(
+        self,
+        t_s: float,
+        panorama: NDArray[np.uint8],
+        state: RobotState,
+        truth: Pose2D | None,
+        speed_limit_mps: float,
+    ) -> Decision:
+        """Navigate on one frame; record it; return what to send and whether to finish."""
+        if self._t_first is None:
+            self._t_first = t_s
+        self._t_last = t_s
+        odom = odometry_increment(self.prev_state, state)
+        self.nav_state, out = self.navigator.step(self.nav_state, panorama, odom)
+        decision = decide(
+            out,
+            t_s=t_s,
+            started_s=self.started_s,
+            route_length_m=self.route.length_m,
+            speed_limit_mps=speed_limit_mps,
+            loc_bad_since_s=self.loc_bad_since_s,
+            params=self.params,
+        )
+        self.loc_bad_since_s = decision.loc_bad_since_s
+        self.prev_state = state
+        self.last_output = out
+        self.last_sent = decision.send
+        self.progress = float(out.progress)
+        distance = float(out.diagnostics.distance_m)
+        if truth is not None:
+            self.trace.t_s.append(t_s)
+            self.trace.truth.append((truth.x_m, truth.y_m, truth.theta_rad))
+            self.trace.distance_m.append(distance)
+        if self.record:
+            diag = compact_diagnostics(out.diagnostics)
+            diag["speed_limit_mps"] = speed_limit_mps
+            self.store.add_run_sample(
+                self.run_id,
+                RunSample(
+                    seq=self.seq,
+                    t_s=t_s,
+                    panorama=panorama,
+                    odo_left_m=odom.left_m,
+                    odo_right_m=odom.right_m,
+                    odo_dtheta_rad=odom.dtheta_rad,
+                    x_m=state.x_m,
+                    y_m=state.y_m,
+                    theta_rad=state.theta_rad,
+                    cmd_v_mps=out.command.v_mps,
+                    cmd_omega_radps=out.command.omega_radps,
+                    sent_v_mps=decision.send.v_mps,
+                    sent_omega_radps=decision.send.omega_radps,
+                    progress=self.progress,
+                    distance_m=distance,
+                    localisation_ok=bool(out.localisation_ok),
+                    at_end=bool(out.at_end),
+                    truth=truth,
+                    diagnostics=diag,
+                ),
+            )
+        self.seq += 1
+        return decision
+
+    def loop_hz(self) -> float:
+        """Achieved navigation rate (runtime-clock Hz) over the run so far."""
+        if self._t_first is None or self.seq < 2 or self._t_last <= self._t_first:
+            return math.nan
+        return (self.seq - 1) / (self._t_last - self._t_first)
+
+    @property
+    def duration_s(self) -> float:
+        return self._t_last - self.started_s

@@ -1,0 +1,324 @@
+"""`SimHardware`: the whole simulated robot, wired exactly like the real one.
+
+world + `SimRobotModel` + `ArcosServer` (serving ARCOS over TCP or a pty) + the real
+`P3atRobot` driver connected to it + `SimCamera` rendering the world at the true pose, all
+on one `SimClock`. The services drive it through the same `Robot`/`Camera` protocols as the
+real P3-AT, so the serial protocol, the driver's keep-alive and link watchdog are exercised
+in every simulated run.
+
+Faults for safety tests and demos (all reversible): `sever_link()` (pull the serial cable),
+`freeze_camera()` (the camera keeps returning its last frame), `cover_camera()` (black
+frames), `set_stall()` / `press_bumpers()` (the robot's SIP reports a motor stall / bumper
+contact), `add_obstacle()` (a round obstacle the sonar sees).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal, Self
+
+import numpy as np
+
+from core.types import Pose2D
+from server.drivers.base import CameraFrame
+from server.drivers.errors import CameraStale
+from server.drivers.p3at import protocol as proto
+from server.sim.arcos_server import ArcosServer
+from server.sim.clock import SimClock
+from server.sim.robot_model import SimRobotModel
+
+if TYPE_CHECKING:
+    from server.config import Settings
+
+SIM_CAMERA_FILE = Path(__file__).resolve().parent.parent / "data" / "sim_camera.toml"
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacle:
+    """A vertical cylinder seen by the sonar (not by the camera): centre and radius (m)."""
+
+    x_m: float
+    y_m: float
+    radius_m: float
+
+
+def ray_circle_distance(
+    x: float, y: float, bearing: float, obstacle: Obstacle, max_range_m: float
+) -> float:
+    """Distance along the ray from (x, y) at world `bearing` to the obstacle (or max)."""
+    dx, dy = math.cos(bearing), math.sin(bearing)
+    ox, oy = obstacle.x_m - x, obstacle.y_m - y
+    along = ox * dx + oy * dy
+    perp2 = ox * ox + oy * oy - along * along
+    r2 = obstacle.radius_m**2
+    if perp2 > r2:
+        return max_range_m
+    half = math.sqrt(r2 - perp2)
+    near = along - half
+    if near >= 0:
+        return min(near, max_range_m)
+    if along + half >= 0:
+        return 0.0  # the sonar is inside the obstacle
+    return max_range_m
+
+
+class FaultyArcosServer(ArcosServer):
+    """`ArcosServer` whose SIPs can report injected motor stalls and bumper contacts."""
+
+    def __init__(self, model: SimRobotModel, **kwargs: Any) -> None:
+        super().__init__(model, **kwargs)
+        self.injected_stall_bumpers = 0
+
+    def build_sip(self) -> proto.StandardSip:
+        sip = super().build_sip()
+        if not self.injected_stall_bumpers:
+            return sip
+        return replace(sip, stall_bumpers=sip.stall_bumpers | self.injected_stall_bumpers)
+
+
+class FaultyCamera:
+    """Wraps a `Camera`: passes frames through unless frozen (last frame again, stale
+    stamp) or covered (black frames)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.frozen = False
+        self.covered = False
+        self._last: CameraFrame | None = None
+
+    def open(self) -> None:
+        self.inner.open()
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def read(self) -> CameraFrame:
+        if self.frozen:
+            if self._last is None:
+                raise CameraStale("the camera produced no frame")
+            return self._last
+        frame: CameraFrame = self.inner.read()
+        if self.covered:
+            frame = CameraFrame(np.zeros_like(frame.image), frame.stamp_s, frame.sequence)
+        self._last = frame
+        return frame
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class SimHardware:
+    """The simulated robot and camera (see the module docstring).
+
+    Parameters
+    ----------
+    world_name, seed:
+        `server.sim.world.build_world(world_name, seed)`; the seed also seeds the robot
+        model and the renderer.
+    condition:
+        Lighting condition name (`server.sim.conditions.CONDITIONS`).
+    time_scale:
+        Simulated seconds per wall second (`SimClock`).
+    start_pose:
+        Initial true pose (default: the start of the world's "short" route).
+    occluders:
+        Dynamic occluders for the renderer ("none", "pedestrians", ...), see
+        `server.sim.occluders`.
+    transport:
+        How the driver reaches the ARCOS server: "tcp" (``socket://127.0.0.1:PORT``) or
+        "pty" (a pseudo-terminal).
+    model_kwargs:
+        Extra `SimRobotModel` arguments (e.g. ``wheel_radius_error``).
+    """
+
+    def __init__(
+        self,
+        *,
+        world_name: str = "campus",
+        seed: int = 0,
+        condition: str | None = None,
+        time_scale: float = 1.0,
+        start_pose: Pose2D | None = None,
+        occluders: str = "none",
+        transport: Literal["tcp", "pty"] = "tcp",
+        camera_file: Path = SIM_CAMERA_FILE,
+        model_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        from server.drivers.p3at.driver import P3atRobot
+        from server.sim.conditions import TEACHING_CONDITION
+        from server.sim.world import build_world
+
+        self.clock = SimClock(time_scale)
+        self.world_name = world_name
+        self.seed = seed
+        self.world = build_world(world_name, seed=seed)
+        self.camera_file = camera_file
+        self.occluders = occluders
+        self._condition = condition or TEACHING_CONDITION
+        if start_pose is None:
+            start_pose = self.world.routes["short"].start_pose
+        self.obstacles: list[Obstacle] = []
+        self._lock = threading.Lock()
+        self.model = SimRobotModel(self.world, seed=seed, pose=start_pose, **(model_kwargs or {}))
+        self.arcos = FaultyArcosServer(
+            self.model,
+            clock_fn=self.clock.now,
+            time_scale=time_scale,
+            range_fn=self._range,
+        )
+        if transport == "tcp":
+            url = f"socket://127.0.0.1:{self.arcos.serve_tcp()}"
+        elif transport == "pty":
+            url = self.arcos.open_pty()
+        else:
+            raise ValueError(f"transport must be 'tcp' or 'pty', got {transport!r}")
+        self.url = url
+        self.robot = P3atRobot(url)
+        self._sim_camera = self._build_camera(self._condition)
+        self.camera = FaultyCamera(self._sim_camera)
+        self._opened = False
+
+    @classmethod
+    def from_settings(cls, settings: Settings, *, time_scale: float = 1.0) -> SimHardware:
+        return cls(
+            world_name=settings.sim.world,
+            seed=settings.sim.seed,
+            condition=settings.sim.condition,
+            time_scale=time_scale,
+        )
+
+    # ------------------------------------------------------------------ lifecycle
+    def open(self) -> None:
+        """Start the physics, connect the driver (full ARCOS handshake), open the camera."""
+        self.arcos.start()
+        self.robot.open()
+        self.camera.open()
+        self._opened = True
+
+    def close(self) -> None:
+        """Stop the robot and tear everything down (idempotent)."""
+        for closer in (self.robot.close, self.camera.close, self.arcos.stop):
+            with contextlib.suppress(Exception):  # teardown always runs to the end
+                closer()
+        self._opened = False
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ simulator control
+    @property
+    def condition(self) -> str:
+        return self._condition
+
+    def truth(self) -> Pose2D:
+        """The robot's true pose (world frame)."""
+        pose = self.arcos.truth()
+        assert isinstance(pose, Pose2D)
+        return pose
+
+    def reset(self, pose: Pose2D, condition: str | None = None) -> None:
+        """Move the robot (stopped) to `pose`; odometry carries on (no jump in increments).
+
+        `condition` (a `CONDITIONS` name) changes the lighting from now on.
+        """
+        if condition is not None and condition != self._condition:
+            from server.sim.conditions import CONDITIONS
+
+            if condition not in CONDITIONS:
+                raise ValueError(f"unknown condition {condition!r}")
+            camera = self._build_camera(condition)
+            camera.open()
+            old = self._sim_camera
+            self._sim_camera = camera
+            self.camera.inner = camera
+            self._condition = condition
+            with contextlib.suppress(Exception):
+                old.close()
+        self.arcos.reset_pose(pose)
+
+    def set_occluders(self, occluders: str) -> None:
+        """Change the dynamic occluders (rebuilds the renderer)."""
+        self.occluders = occluders
+        camera = self._build_camera(self._condition)
+        camera.open()
+        self._sim_camera = camera
+        self.camera.inner = camera
+
+    # ------------------------------------------------------------------ faults
+    def sever_link(self) -> None:
+        """Pull the serial cable (the driver will report `LinkLost`)."""
+        self.arcos.sever()
+
+    def restore_link(self) -> None:
+        self.arcos.restore()
+
+    def freeze_camera(self, frozen: bool = True) -> None:
+        self.camera.frozen = frozen
+
+    def cover_camera(self, covered: bool = True) -> None:
+        self.camera.covered = covered
+
+    def set_stall(self, stalled: bool = True) -> None:
+        """SIPs report both motors stalled (bits 0 and 8 of STALL_BUMPERS)."""
+        mask = 0x0101
+        a = self.arcos
+        a.injected_stall_bumpers = (
+            a.injected_stall_bumpers | mask if stalled else a.injected_stall_bumpers & ~mask
+        )
+
+    def press_bumpers(self, front_mask: int = 0x01) -> None:
+        """SIPs report front bumpers `front_mask` (7 bits) pressed; 0 releases them."""
+        a = self.arcos
+        a.injected_stall_bumpers = (a.injected_stall_bumpers & 0x0101) | ((front_mask & 0x7F) << 1)
+
+    def add_obstacle(self, x_m: float, y_m: float, radius_m: float = 0.2) -> Obstacle:
+        obstacle = Obstacle(x_m, y_m, radius_m)
+        with self._lock:
+            self.obstacles.append(obstacle)
+        return obstacle
+
+    def clear_obstacles(self) -> None:
+        with self._lock:
+            self.obstacles.clear()
+
+    # ------------------------------------------------------------------ internals
+    def _range(self, x: float, y: float, bearing: float, max_range_m: float) -> float:
+        r = float(self.world.range_at(x, y, bearing, max_range_m))
+        with self._lock:
+            obstacles = list(self.obstacles)
+        for obstacle in obstacles:
+            r = min(r, ray_circle_distance(x, y, bearing, obstacle, max_range_m))
+        return r
+
+    def _build_camera(self, condition: str) -> Any:
+        from core.camera import CameraModel
+        from server.sim.camera import SimCamera
+        from server.sim.conditions import CONDITIONS
+        from server.sim.render import Renderer
+
+        model = CameraModel.from_toml(self.camera_file)
+        kwargs: dict[str, Any] = {"seed": self.seed}
+        if self.occluders != "none":
+            kwargs["occluders"] = self.occluders
+        renderer = Renderer(self.world, model, CONDITIONS[condition], **kwargs)
+        pose_fn: Callable[[], Pose2D] = self.truth
+        return SimCamera(renderer, pose_fn, self.clock.now)
