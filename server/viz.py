@@ -248,12 +248,9 @@ class LiveView:
 
         s = self.server
         s.gui.configure_theme(
-            control_layout="fixed",
-            control_width="large",
-            dark_mode=True,
-            show_logo=False,
-            show_share_button=False,
+            dark_mode=True, show_logo=False, show_share_button=False, control_width="large"
         )
+        s.gui.main_panel.dock_right()
         s.scene.set_up_direction("+z")
         s.initial_camera.position = (0.0, -6.0, 18.0)
         s.initial_camera.look_at = (0.0, 0.0, 0.0)

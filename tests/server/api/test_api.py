@@ -1,0 +1,254 @@
+"""REST and WebSocket API against the real Runtime on the simulator (TestClient, no mocks)."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from server.app import create_app
+from server.config import ServerSettings, Settings
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    os.environ.pop("RETRACE_CONFIG", None)
+    data: Path = tmp_path_factory.mktemp("api") / "routes_db"
+    app = create_app(Settings(hardware="sim", routes_db=data))
+    with TestClient(app) as test_client:
+        yield test_client
+
+
+def _runtime(client: TestClient) -> Any:
+    return client.app.state.runtime  # type: ignore[attr-defined]
+
+
+def _wait(predicate: Any, timeout_s: float = 5.0, step_s: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step_s)
+    return False
+
+
+def _speed(client: TestClient) -> float:
+    robot = client.get("/api/status").json()["robot"]
+    return abs(robot.get("v_mps", 0.0)) + abs(robot.get("omega_radps", 0.0))
+
+
+DESIGN_ENDPOINTS = {
+    ("/api/status", "get"),
+    ("/api/estop", "post"),
+    ("/api/teach/start", "post"),
+    ("/api/teach/stop", "post"),
+    ("/api/routes", "get"),
+    ("/api/routes/{route_id}", "get"),
+    ("/api/routes/{route_id}", "delete"),
+    ("/api/routes/{route_id}/references", "post"),
+    ("/api/runs", "post"),
+    ("/api/runs/{run_id}", "get"),
+    ("/api/runs/{run_id}/stop", "post"),
+    ("/api/sim/reset", "post"),
+    ("/api/sim/truth", "get"),
+}
+
+
+def test_openapi_document_lists_every_design_endpoint(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    present = {(path, method) for path, ops in doc["paths"].items() for method in ops}
+    assert present >= DESIGN_ENDPOINTS, DESIGN_ENDPOINTS - present
+    schemas = doc["components"]["schemas"]
+    assert {"StatusPublic", "RunPublic", "ReferenceRequest", "TeachStart"} <= set(schemas)
+    assert client.get("/docs").status_code == 200
+
+
+def test_status_reports_the_simulator_idle(client: TestClient) -> None:
+    body = client.get("/api/status").json()
+    assert body["hardware"] == "sim"
+    assert body["mode"] == "idle"
+    assert body["viser_path"] == "/viser/"
+    assert body["token_required"] is False
+    assert {"x_m", "y_m", "theta_deg", "battery_v"} <= set(body["robot"])
+    assert "last_stop_reason" in body
+
+
+def test_sim_reset_places_the_robot_and_truth_reports_it(client: TestClient) -> None:
+    assert (
+        client.post("/api/sim/reset", json={"x_m": 1.5, "y_m": -0.5, "theta_deg": 30.0}).status_code
+        == 200
+    )
+    truth = client.get("/api/sim/truth").json()
+    assert truth["x_m"] == pytest.approx(1.5, abs=0.01)
+    assert truth["y_m"] == pytest.approx(-0.5, abs=0.01)
+    assert truth["theta_deg"] == pytest.approx(30.0, abs=0.5)
+    bad = client.post("/api/sim/reset", json={"x_m": "nan"})
+    assert bad.status_code == 422
+    client.post("/api/sim/reset", json={"x_m": 0.0, "y_m": 0.0, "theta_deg": 0.0})
+
+
+def test_unknown_ids_are_404_and_bad_parameters_422(client: TestClient) -> None:
+    assert client.get("/api/routes/999999").status_code == 404
+    assert client.delete("/api/routes/999999").status_code == 404
+    assert client.get("/api/runs/999999").status_code == 404
+    assert client.post("/api/runs", json={"route_id": 999999}).status_code == 404
+    assert client.post("/api/runs", json={"route_id": 1, "method": "astar"}).status_code == 422
+    too_small = client.post("/api/routes/1/references", json={"max_separation_m": -1.0})
+    assert too_small.status_code == 422
+    assert client.post("/api/teach/start", json={"name": "   "}).status_code == 422
+    assert client.post("/api/teach/stop").status_code == 409  # not teaching
+
+
+def test_teleop_drives_clamps_and_a_second_operator_sees_who_holds_it(
+    client: TestClient,
+) -> None:
+    runtime = _runtime(client)
+    v_max = runtime.params.max_teleop_mps
+    before = runtime.sim_truth()
+    with client.websocket_connect("/ws/teleop?name=alice") as ws:
+        hello = ws.receive_json()
+        assert hello["type"] == "hello" and hello["client_id"].startswith("alice@")
+        ws.send_json({"v": 50.0, "w": 0.0, "seq": 1})
+        ack = ws.receive_json()
+        assert ack == {"type": "ack", "seq": 1, "v": v_max, "w": 0.0}
+        # a second operator is told who holds teleop and closed with 4409
+        with client.websocket_connect("/ws/teleop?name=bob") as other:
+            busy = other.receive_json()
+            assert busy["type"] == "busy" and busy["holder"] == hello["client_id"]
+            with pytest.raises(WebSocketDisconnect) as closed:
+                other.receive_json()
+            assert closed.value.code == 4409
+        for seq in range(2, 22):
+            ws.send_json({"v": 0.3, "w": 0.0, "seq": seq})
+            assert ws.receive_json()["v"] == pytest.approx(0.3)
+            time.sleep(0.05)
+        assert client.get("/api/status").json()["teleop_holder"] == hello["client_id"]
+        # an out-of-order (old) seq is ignored: no ack
+        ws.send_json({"v": 0.3, "w": 0.0, "seq": 3})
+        ws.send_json({"v": 0.0, "w": 0.0, "seq": 30, "deadman": False})
+        assert ws.receive_json()["seq"] == 30
+    after = runtime.sim_truth()
+    assert math.hypot(after.x_m - before.x_m, after.y_m - before.y_m) > 0.05
+    assert _wait(lambda: _speed(client) < 1e-3, timeout_s=3.0)
+    assert _wait(lambda: client.get("/api/status").json()["teleop_holder"] is None, 2.0)
+
+
+def test_teleop_silence_stops_the_robot_without_closing(client: TestClient) -> None:
+    with client.websocket_connect("/ws/teleop") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        for seq in range(1, 11):
+            ws.send_json({"v": 0.2, "w": 0.0, "seq": seq})
+            ws.receive_json()
+            time.sleep(0.05)
+        assert _wait(lambda: _speed(client) > 0.05, timeout_s=2.0)
+        silent = time.monotonic()
+        assert _wait(lambda: _speed(client) < 1e-3, timeout_s=3.0)
+        # 0.5 s dead-man + deceleration from 0.2 m/s (0.33 s) + one status period
+        assert time.monotonic() - silent < 1.5
+
+
+def test_teleop_rejects_malformed_and_oversized_messages(client: TestClient) -> None:
+    with client.websocket_connect("/ws/teleop") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        ws.send_text('{"v": "fast"}')
+        assert ws.receive_json()["type"] == "error"
+        ws.send_text("not json")
+        assert ws.receive_json()["type"] == "error"
+        ws.send_text('{"v": 0.1, "w": 0.0, "pad": "' + "x" * 1000 + '"}')
+        with pytest.raises(WebSocketDisconnect) as closed:
+            ws.receive_json()
+        assert closed.value.code == 1009
+
+
+def test_estop_always_works_and_is_reported(client: TestClient) -> None:
+    with client.websocket_connect("/ws/teleop") as ws:
+        ws.receive_json()
+        for seq in range(1, 8):
+            ws.send_json({"v": 0.3, "w": 0.0, "seq": seq})
+            ws.receive_json()
+            time.sleep(0.05)
+        assert client.post("/api/estop", json={"reason": "test"}).status_code == 200
+        assert _wait(lambda: _speed(client) < 1e-3, timeout_s=2.0)
+    status = client.get("/api/status").json()
+    assert status["last_stop_reason"] is not None and "e-stop" in status["last_stop_reason"]
+    assert client.post("/api/estop").status_code == 200  # also without a body, when idle
+
+
+def test_telemetry_pushes_status_and_pose(client: TestClient) -> None:
+    with client.websocket_connect("/ws/telemetry") as ws:
+        seen: set[str] = set()
+        deadline = time.monotonic() + 5.0
+        while not {"status", "pose"} <= seen and time.monotonic() < deadline:
+            message = ws.receive_json()
+            assert message["type"] == "telemetry"
+            seen |= set(message) - {"type"}
+        assert {"status", "pose"} <= seen
+
+
+def test_speed_limit_round_trips(client: TestClient) -> None:
+    response = client.put("/api/speed_limit", json={"max_speed_mps": 0.3})
+    assert response.status_code == 200
+    assert response.json()["max_speed_mps"] == pytest.approx(0.3)
+    assert client.get("/api/status").json()["speed_limit_mps"] == pytest.approx(0.3)
+    assert client.put("/api/speed_limit", json={"max_speed_mps": 0}).status_code == 422
+
+
+def test_the_viser_page_and_socket_are_served_on_the_console_port(client: TestClient) -> None:
+    page = client.get("/viser/", headers={"Accept-Encoding": "gzip"})
+    assert page.status_code == 200
+    assert page.headers["content-encoding"] == "gzip"
+    assert b"<html" in page.content[:2000].lower() or b"<!doctype" in page.content[:200].lower()
+    import viser
+
+    protocol = f"viser-v{viser.__version__}"
+    with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:
+        assert ws.accepted_subprotocol == protocol
+        first = ws.receive_bytes()  # viser's msgpack state replay
+        assert len(first) > 0
+    foreign = {"Origin": "http://evil.example"}
+    with pytest.raises(WebSocketDisconnect), client.websocket_connect("/viser", headers=foreign):
+        pass
+
+
+def test_binding_a_network_address_requires_the_token(client: TestClient, tmp_path: Path) -> None:
+    settings = Settings(
+        hardware="sim",
+        routes_db=tmp_path / "db",
+        server=ServerSettings(host="0.0.0.0", token="field-token-42"),
+    )
+    app = create_app(settings, runtime=_runtime(client), live_view=False)
+    with TestClient(app) as anonymous:
+        assert anonymous.get("/api/status").status_code == 401
+        assert anonymous.post("/api/estop").status_code == 401
+        assert anonymous.get("/").status_code == 401
+        assert anonymous.get("/viser/").status_code == 401
+        for path in ("/ws/teleop", "/ws/telemetry", "/viser"):
+            with pytest.raises(WebSocketDisconnect), anonymous.websocket_connect(path):
+                pass
+        authorised = {"Authorization": "Bearer field-token-42"}
+        status = anonymous.get("/api/status", headers=authorised)
+        assert status.status_code == 200 and status.json()["token_required"] is True
+        with anonymous.websocket_connect("/ws/teleop?token=field-token-42") as ws:
+            assert ws.receive_json()["type"] == "hello"
+
+
+def test_a_generated_token_is_printed_when_none_is_configured(
+    client: TestClient, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    settings = Settings(
+        hardware="sim", routes_db=tmp_path / "db", server=ServerSettings(host="0.0.0.0")
+    )
+    app = create_app(settings, runtime=_runtime(client), live_view=False)
+    with TestClient(app) as anonymous:
+        token = app.state.access_token
+        assert token and len(token) >= 24
+        assert anonymous.get("/api/status").status_code == 401
+        assert anonymous.get("/api/status", headers={"X-Retrace-Token": token}).status_code == 200
+    assert token in capsys.readouterr().err

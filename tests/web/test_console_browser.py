@@ -1,0 +1,161 @@
+"""The operator page in real headless Chromium against the console on the simulator.
+
+Each test drives the page like an operator (keyboard, forms, buttons) and asserts on the
+simulator's ground truth or on what the page shows.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.web.conftest import LiveConsole
+
+pytestmark = pytest.mark.browser
+
+DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
+
+
+def _truth(console: LiveConsole) -> tuple[float, float, float]:
+    pose = console.runtime.sim_truth()
+    return pose.x_m, pose.y_m, pose.theta_rad
+
+
+def _wait_until_still(
+    console: LiveConsole, *, window_s: float = 0.1, timeout_s: float = 3.0
+) -> float:
+    """Wall time (monotonic) at which the true pose stopped changing (< 1 mm, < 0.05 deg
+    over `window_s`)."""
+    samples: list[tuple[float, tuple[float, float, float]]] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        samples.append((time.monotonic(), _truth(console)))
+        t_now = samples[-1][0]
+        for t0, p0 in samples:
+            if t_now - t0 < window_s:
+                break
+            if all(
+                math.hypot(p[0] - p0[0], p[1] - p0[1]) < 1e-3 and abs(p[2] - p0[2]) < 1e-3
+                for t, p in samples
+                if t >= t0
+            ):
+                return t0
+        time.sleep(0.01)
+    raise AssertionError("the robot did not come to rest")
+
+
+@pytest.fixture
+def page(browser: Any, console: LiveConsole) -> Iterator[Any]:
+    context = browser.new_context(viewport={"width": 1400, "height": 900})
+    pg = context.new_page()
+    pg.goto(console.url)
+    pg.locator("#teleop-state").filter(has_text="yours").wait_for(timeout=10_000)
+    pg.locator("#status-mode").filter(has_text="idle").wait_for(timeout=10_000)
+    yield pg
+    context.close()
+    # the next test starts from rest, with teleop free
+    deadline = time.monotonic() + 3.0
+    while console.runtime.status().teleop_holder is not None and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
+def _set_speed(page: Any, mps: float) -> None:
+    page.locator("#speed-limit").evaluate(
+        "(el, v) => { el.value = v; el.dispatchEvent(new Event('input')); }", str(mps)
+    )
+    page.locator("body").click(position={"x": 5, "y": 200})  # focus back on the page
+
+
+def test_holding_w_drives_and_releasing_stops_within_half_a_second(
+    page: Any, console: LiveConsole
+) -> None:
+    _set_speed(page, 0.2)
+    start = _truth(console)
+    page.keyboard.down("w")
+    time.sleep(1.2)
+    moving = _truth(console)
+    page.keyboard.up("w")
+    released = time.monotonic()
+    # it moved forward (heading direction), not sideways
+    dx, dy = moving[0] - start[0], moving[1] - start[1]
+    forward = dx * math.cos(start[2]) + dy * math.sin(start[2])
+    assert forward > 0.05, f"robot moved only {forward:.3f} m forward while W was held"
+    stopped = _wait_until_still(console)
+    assert stopped - released < 0.5, f"stopped {stopped - released:.2f} s after release"
+
+
+def test_closing_the_page_while_driving_stops_the_robot(page: Any, console: LiveConsole) -> None:
+    _set_speed(page, 0.2)
+    before = _truth(console)
+    page.keyboard.down("a")  # turn on the spot: stays clear of obstacles
+    time.sleep(1.0)
+    turning = _truth(console)
+    assert abs(turning[2] - before[2]) > math.radians(5), "robot did not turn while A was held"
+    page.close()
+    closed = time.monotonic()
+    stopped = _wait_until_still(console)
+    assert stopped - closed < 0.5, f"stopped {stopped - closed:.2f} s after the page closed"
+
+
+def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: LiveConsole) -> None:
+    runtime = console.runtime
+    runtime.sim_reset(0.0, 0.0, 0.0, None)
+    _wait_until_still(console)
+    _set_speed(page, 0.5)
+    page.fill("#teach-name", "browser route")
+    page.click("#teach-start")
+    page.locator("#status-mode").filter(has_text="teaching").wait_for(timeout=5_000)
+    page.locator("body").click(position={"x": 5, "y": 200})
+    page.keyboard.down("w")
+    time.sleep(5.0)
+    page.keyboard.up("w")
+    _wait_until_still(console)
+    page.click("#teach-stop")
+    page.locator("#teach-message").filter(has_text="frames").wait_for(timeout=10_000)
+    teach_text = page.locator("#teach-message").text_content()
+    route_id = int(teach_text.split(":")[0].split()[-1])
+    row = page.locator(f"tr[data-route-id='{route_id}']")
+    row.wait_for(timeout=5_000)
+
+    page.locator("#references-route").select_option(str(route_id))
+    page.click("#references-select")
+    page.locator("#references-result").filter(has_text="references,").wait_for(timeout=20_000)
+    count = int(page.locator("#references-result").text_content().split()[0])
+    assert count >= 2
+    row.locator(".route-refs").filter(has_text=str(count)).wait_for(timeout=5_000)
+
+    runtime.sim_reset(0.0, 0.0, 0.0, None)  # back to the route start
+    _wait_until_still(console)
+    row.locator(".route-run").click()
+    page.locator("#status-mode").filter(has_text="repeating").wait_for(timeout=10_000)
+    time.sleep(1.0)
+    DOCS_IMG.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(DOCS_IMG / "console-repeating.png"))
+    page.locator("#run-progress-text").filter(has_text="100 %").wait_for(timeout=45_000)
+    page.locator("#runs-table tbody tr .run-state").filter(has_text="completed").first.wait_for(
+        timeout=10_000
+    )
+    end = _truth(console)
+    assert end[0] > 1.0, f"the repeat ended at x = {end[0]:.2f} m"
+
+
+def test_the_live_view_renders_a_non_blank_scene(page: Any, console: LiveConsole) -> None:
+    frame = page.frame_locator("#viser")
+    frame.get_by_text("current panorama").wait_for(timeout=20_000)
+    canvas = frame.locator("canvas").first
+    canvas.wait_for(timeout=20_000)
+    time.sleep(1.5)  # a few publisher ticks
+    import cv2
+
+    png = canvas.screenshot()
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert image is not None and image.size > 10_000
+    assert float(image.std()) > 3.0, f"the 3-D view looks blank (std {image.std():.2f})"
+    # the GUI images arrive as blob: <img> elements (current panorama, references A and B)
+    assert frame.locator("img[src^='blob:']").count() >= 1
