@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Self, TypeVar
 
+from core.types import Pose2D
 from server.drivers.p3at import protocol as proto
 from server.drivers.p3at.params import RobotParams, params_for_subclass
 from server.sim.robot_model import SimRobotModel
@@ -302,13 +303,16 @@ class ArcosServer:
         with self._lock:
             return list(self._received)
 
-    def truth(self) -> object:
+    def truth(self) -> Pose2D:
+        """Ground-truth pose of the simulated robot."""
         return self.model.truth
 
-    def reset_pose(self, pose: object, *, reset_odometry: bool = False) -> None:
-        """Move the robot (thread-safe): see `SimRobotModel.reset`."""
+    def reset_pose(
+        self, pose: Pose2D, *, reset_odometry: bool = False, odometry: Pose2D | None = None
+    ) -> None:
+        """Move the robot, at rest (thread-safe): see `SimRobotModel.reset`."""
         with self._lock:
-            self.model.reset(pose, reset_odometry=reset_odometry)  # type: ignore[arg-type]
+            self.model.reset(pose, reset_odometry=reset_odometry, odometry=odometry)
             self._setpoint = ("vw", 0.0, 0.0)
 
     def advance_to(self, t_s: float) -> None:
@@ -423,18 +427,18 @@ class ArcosServer:
         c = cmd.command
         if self.conn_state != "open":
             if c == proto.SYNC0:
-                link.send(proto.encode_sync_reply(proto.SyncReply(0)))
                 self.conn_state = "sync0"
+                link.send(proto.encode_sync_reply(proto.SyncReply(0)))
             elif c == proto.SYNC1 and self.conn_state == "ready":
                 self.conn_state = "open"  # OPEN
                 self._next_sip = self._t + self.sip_period_s
             elif c == proto.SYNC1:
-                link.send(proto.encode_sync_reply(proto.SyncReply(1)))
                 self.conn_state = "sync1"
+                link.send(proto.encode_sync_reply(proto.SyncReply(1)))
             elif c == proto.SYNC2 and self.conn_state in ("sync0", "sync1"):
+                self.conn_state = "ready"
                 reply = proto.SyncReply(2, self.name, self.robot_class, self.subclass)
                 link.send(proto.encode_sync_reply(reply))
-                self.conn_state = "ready"
             return
         m = self.model
         if c == proto.Command.CLOSE:

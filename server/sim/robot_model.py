@@ -227,7 +227,9 @@ class SimRobotModel:
         lim = self.limits
         v = max(-lim.max_speed_mps, min(lim.max_speed_mps, v_mps))
         w = max(-lim.max_turn_rate_radps, min(lim.max_turn_rate_radps, omega_radps))
-        self._state = replace(self._state, v_cmd_mps=v, omega_cmd_radps=w, estopped=False)
+        # A zero command does not cancel an emergency stop's hard deceleration.
+        estopped = self._state.estopped and v == 0.0 and w == 0.0
+        self._state = replace(self._state, v_cmd_mps=v, omega_cmd_radps=w, estopped=estopped)
 
     def command_wheels(self, left_mps: float, right_mps: float) -> None:
         """Set wheel speed setpoints (VEL2), recomposed into translation and rotation."""
@@ -270,13 +272,21 @@ class SimRobotModel:
     def reset_limits(self) -> None:
         self.limits = self._base_limits
 
-    def reset(self, pose: Pose2D, *, reset_odometry: bool = False) -> None:
-        """Place the robot at a ground-truth pose, at rest; odometry continues unless asked."""
+    def reset(
+        self, pose: Pose2D, *, reset_odometry: bool = False, odometry: Pose2D | None = None
+    ) -> None:
+        """Place the robot at a ground-truth pose, at rest.
+
+        The onboard odometry continues unless `reset_odometry` (back to zero) or `odometry`
+        (set to that pose, e.g. a robot that drove before the host connected) is given.
+        """
         s = self._state
+        if odometry is None:
+            odometry = Pose2D(0.0, 0.0, 0.0) if reset_odometry else s.odometry
         self._state = replace(
             s,
             truth=pose,
-            odometry=Pose2D(0.0, 0.0, 0.0) if reset_odometry else s.odometry,
+            odometry=odometry,
             v_mps=0.0,
             omega_radps=0.0,
             left_mps=0.0,

@@ -1,0 +1,345 @@
+"""Contract suite: the real `P3atRobot` against the simulated P3-AT on a pty and on TCP.
+
+The simulated robot runs 5x faster than real time (SIP every 20 ms wall); the driver's own
+link timeouts stay on the wall clock, exactly as against a real robot.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import pytest
+import serial
+
+from core.types import Pose2D
+from server.drivers.base import Robot, RobotState
+from server.drivers.errors import DriverInitError, LinkLost
+from server.drivers.p3at.driver import P3atRobot
+from server.drivers.p3at.protocol import encode_open, encode_sync
+from server.sim.arcos_server import ArcosServer
+from server.sim.robot_model import SimRobotModel
+
+TIME_SCALE = 5.0
+
+
+@dataclass
+class Sim:
+    server: ArcosServer
+    model: SimRobotModel
+    url: str
+
+    def robot(self, **kwargs: object) -> P3atRobot:
+        return P3atRobot(self.url, close_delay_s=0.02, **kwargs)  # type: ignore[arg-type]
+
+    def command_names(self) -> list[str]:
+        return [r.command.name for r in self.server.received()]
+
+
+def make_sim(link: str, **server_kwargs: object) -> Sim:
+    model = SimRobotModel(seed=3)
+    server = ArcosServer(model, time_scale=TIME_SCALE, **server_kwargs)  # type: ignore[arg-type]
+    url = server.open_pty() if link == "pty" else f"socket://127.0.0.1:{server.serve_tcp()}"
+    server.start()
+    return Sim(server, model, url)
+
+
+@pytest.fixture(params=["pty", "tcp"])
+def sim(request: pytest.FixtureRequest) -> Iterator[Sim]:
+    s = make_sim(request.param)
+    try:
+        yield s
+    finally:
+        s.server.stop()
+
+
+def wait_until(cond: Callable[[], bool], timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < deadline, "condition not reached in time"
+        time.sleep(0.005)
+
+
+def settle(robot: P3atRobot, sim: Sim) -> RobotState:
+    """Wait until the robot is at rest and a SIP reports it."""
+    wait_until(lambda: not sim.model.moving)
+    stamp = robot.state().stamp_s
+    robot.wait_for_state(newer_than=stamp)
+    state = robot.wait_for_state(newer_than=robot.state().stamp_s)
+    assert state.v_mps == 0.0 and state.omega_radps == 0.0
+    return state
+
+
+def test_handshake_identifies_and_enables(sim: Sim) -> None:
+    with sim.robot() as robot:
+        assert isinstance(robot, Robot)
+        assert robot.info is not None
+        assert (robot.info.name, robot.info.robot_class, robot.info.subclass) == (
+            "RetraceSim",
+            "Pioneer",
+            "p3at",
+        )
+        assert robot.params is not None and robot.params.dist_conv_mm == 0.465
+        assert robot.config is not None and robot.config.watchdog_ms == 2000
+        state = robot.wait_for_state()
+        assert state.motors_enabled and state.battery_v == pytest.approx(13.0)
+        assert len(state.sonar_m) == 16 and all(r == pytest.approx(5.0) for r in state.sonar_m)
+        assert sim.command_names()[:3] == ["PULSE", "OPEN", "CLOSE"]  # = SYNC0, SYNC1, SYNC2
+        assert sim.server.motors_enabled and sim.server.conn_state == "open"
+
+
+def test_drive_forward_one_metre_odometry_within_2_percent(sim: Sim) -> None:
+    with sim.robot() as robot:
+        start = robot.wait_for_state()
+        truth0 = sim.model.truth
+        robot.set_velocity(0.5, 0.0)
+        wait_until(lambda: robot.state().x_m - start.x_m >= 1.0)
+        robot.stop()
+        end = settle(robot, sim)
+    truth1 = sim.model.truth
+    travelled = math.hypot(truth1.x_m - truth0.x_m, truth1.y_m - truth0.y_m)
+    odom = math.hypot(end.x_m - start.x_m, end.y_m - start.y_m)
+    assert travelled >= 1.0
+    assert odom == pytest.approx(travelled, rel=0.02)
+    for wheel in (end.left_m - start.left_m, end.right_m - start.right_m):
+        assert wheel == pytest.approx(travelled, rel=0.02)
+    assert abs(end.theta_rad - start.theta_rad) < math.radians(1.0)
+
+
+def test_turn_ninety_degrees_odometry_within_2_percent(sim: Sim) -> None:
+    with sim.robot() as robot:
+        start = robot.wait_for_state()
+        truth0 = sim.model.truth
+        robot.set_velocity(0.0, 0.8)
+        wait_until(lambda: robot.state().theta_rad - start.theta_rad >= math.pi / 2)
+        robot.stop()
+        end = settle(robot, sim)
+    truth1 = sim.model.truth
+    turned = math.remainder(truth1.theta_rad - truth0.theta_rad, 2 * math.pi)
+    assert turned >= math.radians(89.0)
+    assert end.theta_rad - start.theta_rad == pytest.approx(turned, rel=0.02)
+    assert robot.params is not None
+    wheel_turn = (end.right_m - start.right_m - end.left_m + start.left_m) / (
+        robot.params.effective_track_m
+    )
+    assert wheel_turn == pytest.approx(turned, rel=0.02)
+    assert math.hypot(end.x_m - start.x_m, end.y_m - start.y_m) < 0.01
+
+
+def test_keepalive_holds_the_watchdog_off_without_new_commands(sim: Sim) -> None:
+    with sim.robot() as robot:
+        robot.set_velocity(0.3, 0.0)
+        t0 = sim.server.sim_time_s
+        wait_until(lambda: sim.server.sim_time_s - t0 > 4.0)  # twice the watchdog time
+        assert sim.server.watchdog_trips == 0
+        assert sim.model.velocity[0] == pytest.approx(0.3)
+        stamps = [r.t_s for r in sim.server.received() if r.t_s >= t0]
+        assert max(b - a for a, b in itertools.pairwise(stamps)) < 0.5
+
+
+def test_killed_link_mid_drive_leaves_the_robot_stopped(sim: Sim) -> None:
+    robot = sim.robot()
+    robot.open()
+    try:
+        robot.set_velocity(0.4, 0.0)
+        wait_until(lambda: sim.model.velocity[0] > 0.35)
+        sim.server.sever()
+        cut = time.monotonic()
+        with pytest.raises(LinkLost):
+            wait_until_raises(robot.state, LinkLost, timeout_s=2.0)
+        detected = time.monotonic() - cut
+        assert 0.45 <= detected <= 1.5
+        assert robot.phase == "lost"
+        with pytest.raises(LinkLost):
+            robot.set_velocity(0.4, 0.0)
+        # Nobody stops the robot but its own watchdog (2 s simulated).
+        wait_until(lambda: sim.server.watchdog_trips == 1, timeout_s=3.0)
+        wait_until(lambda: not sim.model.moving, timeout_s=3.0)
+        assert robot.command == (0.0, 0.0)
+    finally:
+        robot.close()
+    assert robot.phase == "closed"
+
+
+def wait_until_raises(fn: Callable[[], object], exc: type[BaseException], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        fn()  # raises when the condition is reached
+        time.sleep(0.005)
+
+
+def test_reconnect_after_a_lost_link_and_robot_stays_stopped(sim: Sim) -> None:
+    robot = sim.robot()
+    robot.open()
+    try:
+        robot.set_velocity(0.3, 0.0)
+        wait_until(lambda: sim.model.moving)
+        sim.server.sever()
+        wait_until(lambda: robot.phase == "lost", timeout_s=2.0)
+        sim.server.restore()
+        robot.reconnect()
+        assert robot.phase == "ready"
+        state = robot.wait_for_state(newer_than=robot.state().stamp_s)
+        assert state.motors_enabled
+        wait_until(lambda: not sim.model.moving)  # the resumed command was replaced by 0
+        robot.set_velocity(0.2, 0.0)
+        wait_until(lambda: sim.model.velocity[0] > 0.15)
+    finally:
+        robot.close()
+
+
+def test_shutdown_sends_stop_disable_close(sim: Sim) -> None:
+    with sim.robot() as robot:
+        robot.set_velocity(0.3, 0.2)
+        wait_until(lambda: sim.model.moving)
+    tail = [(r.command.name, r.command.arg) for r in sim.server.received()[-4:]]
+    assert tail == [("VEL", 0), ("RVEL", 0), ("ENABLE", 0), ("CLOSE", None)]
+    assert sim.server.conn_state == "idle" and not sim.server.motors_enabled
+    wait_until(lambda: not sim.model.moving)
+
+
+def test_shutdown_on_exception_still_stops(sim: Sim) -> None:
+    with pytest.raises(RuntimeError, match="boom"), sim.robot() as robot:
+        robot.set_velocity(0.3, 0.0)
+        wait_until(lambda: sim.model.moving)
+        raise RuntimeError("boom")
+    names = sim.command_names()
+    assert names[-4:] == ["VEL", "RVEL", "ENABLE", "CLOSE"]
+    assert sim.server.conn_state == "idle"
+
+
+def test_estop_halts_at_once(sim: Sim) -> None:
+    with sim.robot() as robot:
+        robot.set_velocity(0.5, 0.0)
+        wait_until(lambda: sim.model.velocity[0] > 0.45)
+        t0 = sim.server.sim_time_s
+        robot.estop()
+        wait_until(lambda: not sim.model.moving)
+        assert sim.server.sim_time_s - t0 < 0.45  # normal deceleration would need ~0.8 s
+        assert "E_STOP" in sim.command_names()
+
+
+def test_commands_are_clamped_to_the_limits(sim: Sim) -> None:
+    with sim.robot(max_speed_mps=0.3, max_turn_rate_dps=20.0) as robot:
+        robot.set_velocity(5.0, -3.0)
+        assert robot.command == pytest.approx((0.3, -math.radians(20.0)))
+        with pytest.raises(ValueError):
+            robot.set_velocity(math.nan, 0.0)
+        last = [r.command for r in sim.server.received()[-2:]]
+        wait_until(lambda: sim.server.received()[-1].command.name == "RVEL")
+        last = [r.command for r in sim.server.received()[-2:]]
+        assert (last[0].name, last[0].arg, last[1].name, last[1].arg) == ("VEL", 300, "RVEL", -20)
+
+
+def test_odometry_unwraps_xpos_and_thpos() -> None:
+    s = make_sim("tcp")
+    try:
+        # The robot drove before we connected: XPOS is 100 mm below its 15-bit wrap, THPOS
+        # just below 4096 (heading -0.1 rad).
+        s.server.reset_pose(
+            Pose2D(0.0, 0.0, 0.0), odometry=Pose2D(0x7FFF * 0.000465 - 0.1, 0.0, -0.1)
+        )
+        with s.robot() as robot:
+            start = robot.wait_for_state()
+            truth0 = s.model.truth
+            robot.set_velocity(0.5, 0.0)
+            wait_until(lambda: robot.state().x_m - start.x_m >= 0.3)
+            robot.set_velocity(0.0, 0.5)
+            wait_until(lambda: robot.state().theta_rad - start.theta_rad >= 0.3)
+            robot.stop()
+            end = settle(robot, s)
+        truth1 = s.model.truth
+        moved = math.hypot(truth1.x_m - truth0.x_m, truth1.y_m - truth0.y_m)
+        assert math.hypot(end.x_m - start.x_m, end.y_m - start.y_m) == pytest.approx(
+            moved, rel=0.02
+        )
+        turned = math.remainder(truth1.theta_rad - truth0.theta_rad, 2 * math.pi)
+        assert end.theta_rad - start.theta_rad == pytest.approx(turned, rel=0.02)
+        assert end.x_m > 0.3  # connect frame: x forward at connect, whatever THPOS said
+    finally:
+        s.server.stop()
+
+
+def test_p3at_sh_uses_millimetre_positions() -> None:
+    s = make_sim("tcp", subclass="p3at-sh")
+    try:
+        with s.robot() as robot:
+            assert robot.params is not None and robot.params.dist_conv_mm == 1.0
+            start = robot.wait_for_state()
+            x0 = s.model.truth.x_m
+            robot.set_velocity(0.5, 0.0)
+            wait_until(lambda: robot.state().x_m - start.x_m >= 0.5)
+            robot.stop()
+            end = settle(robot, s)
+        assert end.x_m - start.x_m == pytest.approx(s.model.truth.x_m - x0, rel=0.02)
+    finally:
+        s.server.stop()
+
+
+def test_unknown_subclass_fails_loudly() -> None:
+    s = make_sim("tcp")
+    s.server.subclass = "p3dx-sh"
+    try:
+        with pytest.raises(DriverInitError, match="unknown robot subclass 'p3dx-sh'"):
+            s.robot().open()
+        assert not s.model.moving
+    finally:
+        s.server.stop()
+
+
+def test_loopback_port_is_not_a_robot() -> None:
+    with pytest.raises(DriverInitError, match="without name/class/subclass"):
+        P3atRobot("loop://", sync_timeout_s=0.2).open()
+
+
+def test_nothing_listening_is_an_init_error() -> None:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    with pytest.raises(DriverInitError, match="cannot open robot port"):
+        P3atRobot(f"socket://127.0.0.1:{port}").open()
+
+
+def test_silent_peer_times_out_with_a_clear_error() -> None:
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    accepted: list[socket.socket] = []
+    thread = threading.Thread(target=lambda: accepted.append(listener.accept()[0]), daemon=True)
+    thread.start()
+    try:
+        robot = P3atRobot(
+            f"socket://127.0.0.1:{listener.getsockname()[1]}", sync_timeout_s=0.05, sync_attempts=4
+        )
+        with pytest.raises(DriverInitError, match=r"no ARCOS handshake .* after 4 SYNC packets"):
+            robot.open()
+        assert robot.phase == "closed"
+    finally:
+        for conn in accepted:
+            conn.close()
+        listener.close()
+
+
+def test_robot_already_open_from_an_earlier_session_is_recovered() -> None:
+    s = make_sim("tcp")
+    try:
+        # An earlier host opened the robot and died without CLOSE; SIPs are still flowing.
+        stale = serial.serial_for_url(s.url, timeout=1.0)
+        for packet in (encode_sync(0), encode_sync(1), encode_sync(2), encode_open()):
+            stale.write(packet)
+        wait_until(lambda: s.server.conn_state == "open")
+        stale.close()
+        n_before = len(s.server.received())
+        with s.robot() as robot:
+            assert robot.phase == "ready"
+            names = [r.command.name for r in s.server.received()[n_before:]]
+            assert names[0] == "PULSE" and "CLOSE" in names  # SYNC0 met SIPs -> CLOSE, resync
+            robot.set_velocity(0.2, 0.0)
+            wait_until(lambda: s.model.velocity[0] > 0.15)
+    finally:
+        s.server.stop()
