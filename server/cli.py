@@ -14,7 +14,11 @@ from collections.abc import Sequence
 
 from server import __version__
 
-COMMAND_MODULES: tuple[str, ...] = ("server.commands.serve", "server.commands.eval")
+COMMAND_MODULES: tuple[str, ...] = (
+    "server.commands.serve",
+    "server.commands.eval",
+    "server.commands.replay",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -37,8 +37,9 @@ class ServiceParams:
         `stall_min_cmd_mps` forward but moved slower than `stall_max_speed_mps` for
         `stall_s` (runtime clock).
     obstacle_m, obstacle_half_width_m:
-        Sonar stop: a front-ring echo whose point lies ahead of the robot closer than
-        `obstacle_m` and within `obstacle_half_width_m` of the robot's centre line.
+        Sonar stop: a front-ring echo whose point lies less than `obstacle_m` ahead of the
+        robot's front face and within `obstacle_half_width_m` of its centre line (the P3-AT
+        is 0.50 m wide).
     ramp_s:
         Speed ramp at the start of a run (runtime-clock s from 0 to full speed).
     end_slow_m, end_min_mps:

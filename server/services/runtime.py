@@ -484,7 +484,11 @@ class Runtime:
         except DriverError as error:
             raise HardwareUnavailable(f"robot not available: {error}") from error
         t0 = hw.clock.now()
-        info: dict[str, Any] = {"hardware": hw.kind, "start_distance_m": 0.0}
+        info: dict[str, Any] = {
+            "hardware": hw.kind,
+            "start_distance_m": 0.0,
+            "started_clock_s": t0,
+        }
         condition = None
         if hw.sim is not None:
             truth = hw.sim.truth()

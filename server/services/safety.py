@@ -12,12 +12,18 @@ from dataclasses import dataclass
 
 from core.types import Twist
 from server.drivers.base import RobotState
+from server.drivers.p3at.params import P3AT_SONAR
 from server.services.models import StopCode
 from server.services.params import ServiceParams
 
-#: Bearings (deg, CCW from ahead) of the P3-AT front sonar ring, sonars 0..7 (the SIP order);
-#: 8..15 is the rear ring (not used going forward).
-FRONT_SONAR_BEARINGS_DEG: tuple[float, ...] = (90.0, 50.0, 30.0, 10.0, -10.0, -30.0, -50.0, -90.0)
+#: The P3-AT front sonar ring (sonars 0..7 in SIP order): transducer position on the body
+#: (m, robot frame, x forward, y left) and pointing angle (rad, CCW). The rear ring (8..15) is
+#: not used going forward.
+FRONT_SONARS: tuple[tuple[float, float, float], ...] = tuple(
+    (s.x_m, s.y_m, s.angle_rad) for s in P3AT_SONAR[:8]
+)
+#: The robot's front face (m ahead of its centre): the foremost front transducer.
+FRONT_X_M = max(x for x, _, _ in FRONT_SONARS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,16 +49,20 @@ def check_bumpers(state: RobotState) -> SafetyStop | None:
 def sonar_obstacle(sonar_m: tuple[float, ...], params: ServiceParams) -> tuple[int, float] | None:
     """The nearest front-ring echo inside the stopping box, as (sonar index, range m).
 
-    The box is ahead of the robot: forward distance < `obstacle_m`, lateral offset within
-    `obstacle_half_width_m`. Non-finite and non-positive ranges are "no echo".
+    Each echo is placed in the robot frame from its transducer's pose; the box spans from
+    the robot's front face `FRONT_X_M` to `obstacle_m` beyond it, `obstacle_half_width_m`
+    either side of the centre line. Non-finite and non-positive ranges are "no echo".
     """
     best: tuple[int, float] | None = None
-    for i, (r, b) in enumerate(zip(sonar_m[:8], FRONT_SONAR_BEARINGS_DEG, strict=False)):
+    for i, (r, (sx, sy, a)) in enumerate(zip(sonar_m[:8], FRONT_SONARS, strict=False)):
         if not (math.isfinite(r) and r > 0):
             continue
-        ahead = r * math.cos(math.radians(b))
-        side = abs(r * math.sin(math.radians(b)))
-        inside = 0 <= ahead < params.obstacle_m and side <= params.obstacle_half_width_m
+        x = sx + r * math.cos(a)
+        y = sy + r * math.sin(a)
+        inside = (
+            FRONT_X_M - 0.05 <= x < FRONT_X_M + params.obstacle_m
+            and abs(y) <= params.obstacle_half_width_m
+        )
         if inside and (best is None or r < best[1]):
             best = (i, r)
     return best
@@ -62,7 +72,7 @@ def check_sonar(state: RobotState, params: ServiceParams) -> SafetyStop | None:
     hit = sonar_obstacle(state.sonar_m, params)
     if hit is None:
         return None
-    return SafetyStop(StopCode.OBSTACLE, f"{hit[1]:.2f} m ahead (sonar {hit[0]})")
+    return SafetyStop(StopCode.OBSTACLE, f"echo at {hit[1]:.2f} m (sonar {hit[0]})")
 
 
 class StallMonitor:

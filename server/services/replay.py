@@ -1,0 +1,210 @@
+"""Offline verification (paper Section V): re-run a recorded run through the current code.
+
+Every run records, per navigator step, the panorama and odometry increment it fed the
+navigator and the decisions it made. `replay_run` rebuilds the route from the same stored
+reference set, steps a fresh navigator through the recorded inputs, applies the same
+decision rules (`server.services.run.decide`) and compares, step by step, the navigator's
+command, progress, along-route estimate, localisation verdict, end-of-route verdict and the
+command sent after the speed schedule. With unchanged code and parameters a replay
+reproduces every decision exactly; after a change it says where behaviour differs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from core.params import NavParams
+from core.types import OdometryIncrement
+from server.services.errors import NotFound
+from server.services.params import ServiceParams
+from server.services.references import load_route
+from server.services.run import Decision, decide
+from server.services.safety import SafetyStop
+from server.store import RecordNotFound, RouteStore
+
+#: Compared per step: (name, recorded sample attribute).
+COMPARED: tuple[str, ...] = (
+    "cmd_v_mps",
+    "cmd_omega_radps",
+    "sent_v_mps",
+    "sent_omega_radps",
+    "progress",
+    "distance_m",
+    "localisation_ok",
+    "at_end",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Difference:
+    """One decision that differs: step, quantity, recorded and replayed values."""
+
+    seq: int
+    name: str
+    recorded: Any
+    replayed: Any
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayReport:
+    """Outcome of a replay.
+
+    Attributes
+    ----------
+    run_id, frames:
+        The run and how many recorded steps were replayed.
+    identical:
+        Every compared decision equal (within `tolerance`) and the same finish.
+    differing_steps:
+        Number of steps with at least one difference.
+    first:
+        The first differences found (at most `max_listed`).
+    max_abs_diff:
+        Largest absolute difference per numeric quantity.
+    recorded_finish, replayed_finish:
+        How the run ended (stop code or "completed") vs how the replay would end it.
+    frames_per_s:
+        Replay speed (wall clock), including decoding the recorded panoramas.
+    """
+
+    run_id: int
+    frames: int
+    identical: bool
+    differing_steps: int
+    first: tuple[Difference, ...]
+    max_abs_diff: dict[str, float]
+    recorded_finish: str | None
+    replayed_finish: str | None
+    frames_per_s: float
+    params_source: str = "recorded"
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "run_id": self.run_id,
+            "frames": self.frames,
+            "identical": self.identical,
+            "differing_steps": self.differing_steps,
+            "first_differences": [
+                {"seq": d.seq, "name": d.name, "recorded": d.recorded, "replayed": d.replayed}
+                for d in self.first
+            ],
+            "max_abs_diff": self.max_abs_diff,
+            "recorded_finish": self.recorded_finish,
+            "replayed_finish": self.replayed_finish,
+            "frames_per_s": round(self.frames_per_s, 1),
+            "params_source": self.params_source,
+        }
+
+
+def _finish_name(finish: str | SafetyStop | None) -> str | None:
+    if isinstance(finish, SafetyStop):
+        return finish.code.value
+    return finish
+
+
+def replay_run(
+    store: RouteStore,
+    run_id: int,
+    *,
+    nav_params: NavParams | None = None,
+    params: ServiceParams | None = None,
+    tolerance: float = 0.0,
+    max_listed: int = 20,
+) -> ReplayReport:
+    """Replay recorded run `run_id` (see the module docstring).
+
+    Parameters
+    ----------
+    nav_params:
+        Navigation parameters to replay with; default the ones recorded with the run.
+    params:
+        Services parameters for the decision rules; default `ServiceParams()`.
+    tolerance:
+        Numeric differences up to this are "equal" (0: exact).
+    """
+    from core.navigator import Navigator
+
+    try:
+        rec = store.run(run_id)
+    except RecordNotFound as error:
+        raise NotFound(str(error)) from error
+    source = "recorded" if nav_params is None else "given"
+    nav_params = nav_params if nav_params is not None else NavParams.from_dict(rec.params)
+    sparams = params if params is not None else ServiceParams()
+    route = load_route(store, rec.reference_set_id)
+    nav = Navigator(route, nav_params)
+    state = nav.initial_state(float(rec.info.get("start_distance_m", 0.0)))
+    started_s = rec.info.get("started_clock_s")
+    samples = store.run_samples(run_id)
+    if started_s is None:
+        started_s = samples[0].t_s if samples else 0.0
+    diffs: list[Difference] = []
+    differing = 0
+    max_abs: dict[str, float] = {}
+    loc_bad: float | None = None
+    replayed_finish: str | None = None
+    wall0 = time.perf_counter()
+    for sample in samples:
+        odom = OdometryIncrement(sample.odo_left_m, sample.odo_right_m, sample.odo_dtheta_rad)
+        state, out = nav.step(state, sample.panorama, odom)
+        limit = float(sample.diagnostics.get("speed_limit_mps", float("inf")))
+        decision: Decision = decide(
+            out,
+            t_s=sample.t_s,
+            started_s=float(started_s),
+            route_length_m=route.length_m,
+            speed_limit_mps=limit,
+            loc_bad_since_s=loc_bad,
+            params=sparams,
+        )
+        loc_bad = decision.loc_bad_since_s
+        replayed = {
+            "cmd_v_mps": out.command.v_mps,
+            "cmd_omega_radps": out.command.omega_radps,
+            "sent_v_mps": decision.send.v_mps,
+            "sent_omega_radps": decision.send.omega_radps,
+            "progress": float(out.progress),
+            "distance_m": float(out.diagnostics.distance_m),
+            "localisation_ok": bool(out.localisation_ok),
+            "at_end": bool(out.at_end),
+        }
+        step_differs = False
+        for name in COMPARED:
+            a, b = getattr(sample, name), replayed[name]
+            if isinstance(a, bool):
+                same = a == b
+            else:
+                delta = abs(float(a) - float(b))
+                max_abs[name] = max(max_abs.get(name, 0.0), delta)
+                same = delta <= tolerance
+            if not same:
+                step_differs = True
+                if len(diffs) < max_listed:
+                    diffs.append(Difference(sample.seq, name, a, b))
+        differing += step_differs
+        if decision.finish is not None and replayed_finish is None:
+            replayed_finish = _finish_name(decision.finish)
+    wall = time.perf_counter() - wall0
+    recorded_finish = "completed" if rec.state == "completed" else rec.stop_code
+    # A run stopped from outside the navigator (e-stop, camera, link, bumper...) has no
+    # navigator finish to reproduce; only compare finishes the decision rules make.
+    navigator_finishes = {"completed", "localisation lost"}
+    if recorded_finish in navigator_finishes or replayed_finish is not None:
+        finish_same = recorded_finish == replayed_finish
+    else:
+        finish_same = True
+    return ReplayReport(
+        run_id=run_id,
+        frames=len(samples),
+        identical=differing == 0 and finish_same,
+        differing_steps=differing,
+        first=tuple(diffs),
+        max_abs_diff=max_abs,
+        recorded_finish=recorded_finish,
+        replayed_finish=replayed_finish,
+        frames_per_s=len(samples) / wall if wall > 0 else float("inf"),
+        params_source=source,
+    )

@@ -1,0 +1,49 @@
+"""SimClock: simulated time at a scale of wall time."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from server.sim.clock import Clock, SimClock, WallClock
+
+
+def test_sim_clock_runs_at_its_scale() -> None:
+    clock = SimClock(20.0, start_s=100.0)
+    w0, s0 = time.monotonic(), clock.now()
+    assert s0 >= 100.0
+    time.sleep(0.05)
+    ds, dw = clock.now() - s0, time.monotonic() - w0
+    assert ds == pytest.approx(20.0 * dw, rel=0.2)
+
+
+def test_sleep_takes_sim_seconds() -> None:
+    clock = SimClock(50.0)
+    t0 = clock.now()
+    w0 = time.monotonic()
+    clock.sleep(1.0)
+    assert clock.now() - t0 >= 1.0
+    assert time.monotonic() - w0 < 0.5
+
+
+def test_set_time_scale_is_continuous() -> None:
+    clock = SimClock(1000.0)
+    before = clock.now()
+    clock.set_time_scale(1.0)
+    after = clock.now()
+    assert 0 <= after - before < 1.0  # no jump
+    assert clock.time_scale == 1.0
+    assert clock.wall_seconds(3.0) == 3.0
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("inf"), float("nan")])
+def test_bad_scale_is_refused(bad: float) -> None:
+    with pytest.raises(ValueError, match="time_scale"):
+        SimClock(bad)
+
+
+def test_clocks_satisfy_the_protocol() -> None:
+    assert isinstance(SimClock(), Clock) and isinstance(WallClock(), Clock)
+    wall = WallClock()
+    assert wall.time_scale == 1.0 and wall.now() <= time.monotonic()
