@@ -113,45 +113,54 @@ def make_runtime(
     config: StackConfig,
     db_dir: Path,
     *,
+    condition: str,
     corruption: OdometryCorruption | None = None,
     occluders: str = "none",
 ) -> Runtime:
-    """A started `Runtime` on the simulator with its own database at `db_dir`."""
+    """A started `Runtime` on `SimHardware` with its own database at `db_dir`.
+
+    The caller places the robot (`Runtime.sim_reset`) on the route start; `corruption`
+    becomes the simulated robot's wheel-radius error (extra slip and a wrong wheel radius
+    give the same odometry error: the encoders count rim travel the ground did not give),
+    `occluders` the renderer's dynamic occluders.
+    """
     from server.config import Settings, SimSettings
-    from server.services.hardware import build_hardware
+    from server.services.hardware import Hardware
     from server.services.runtime import Runtime
+    from server.sim.hardware import SimHardware
 
     settings = Settings(
         hardware="sim",
         routes_db=db_dir,
-        sim=SimSettings(world=config.world, condition=TEACH_CONDITION.name, seed=config.seed),
+        sim=SimSettings(world=config.world, condition=condition, seed=config.seed),
     )
-    hardware = build_hardware(settings, time_scale=config.time_scale)
+    model_kwargs: dict[str, Any] = {}
     if corruption is not None and not corruption.is_identity:
-        _apply_corruption(hardware.sim, corruption)
+        left, right = corruption.encoder_scale()
+        model_kwargs["wheel_radius_error"] = (left - 1.0, right - 1.0)
+    sim = SimHardware(
+        world_name=config.world,
+        seed=config.seed,
+        condition=condition,
+        time_scale=config.time_scale,
+        occluders=occluders,
+        model_kwargs=model_kwargs,
+    )
+    hardware = Hardware(
+        kind="sim",
+        robot=sim.robot,
+        camera=sim.camera,
+        clock=sim.clock,
+        camera_file=sim.camera_file,
+        sim=sim,
+    )
     runtime = Runtime(settings, hardware=hardware)
-    runtime.start()
     try:
-        if occluders != "none":
-            _apply_occluders(hardware.sim, occluders)
+        runtime.start()
     except BaseException:
         runtime.close()
         raise
     return runtime
-
-
-def _apply_corruption(sim: Any, corruption: OdometryCorruption) -> None:
-    """Systematic encoder error: reported / true wheel travel per side.
-
-    Extra slip and a wrong wheel radius give the same odometry error (the encoders count rim
-    travel the ground did not give), so both are applied as the model's wheel-radius error.
-    """
-    left, right = corruption.encoder_scale()
-    sim.model.wheel_radius_error = (left - 1.0, right - 1.0)
-
-
-def _apply_occluders(sim: Any, occluders: str) -> None:
-    sim.set_occluders(occluders)
 
 
 def sim_condition(condition: Condition) -> str:
@@ -184,11 +193,11 @@ def teach_route(config: StackConfig, route: str) -> TaughtRoute:
     if db_dir.exists():
         shutil.rmtree(db_dir)
     started = time.monotonic()
-    runtime = make_runtime(config, db_dir)
+    condition = sim_condition(TEACH_CONDITION)
+    runtime = make_runtime(config, db_dir, condition=condition)
     try:
         clock = runtime.hardware.clock
         t0 = clock.now()
-        condition = sim_condition(TEACH_CONDITION)
         runtime.sim_reset(*_start_pose(runtime, route), condition)
         route_id = runtime.teach_start(route)
         drive_route(runtime, _world(runtime).routes[route])
@@ -259,12 +268,17 @@ def run_experiment(
     """Repeat `taught` under `experiment` and measure it against the ground truth."""
     db_dir = _worker_db(config, taught)
     started = time.monotonic()
+    condition = sim_condition(experiment.condition)
     runtime = make_runtime(
-        config, db_dir, corruption=experiment.corruption, occluders=experiment.occluders
+        config,
+        db_dir,
+        route=taught.route,
+        condition=condition,
+        corruption=experiment.corruption,
+        occluders=experiment.occluders,
     )
     try:
         clock = runtime.hardware.clock
-        condition = sim_condition(experiment.condition)
         runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
         t0 = clock.now()
         run_id = runtime.start_run(taught.route_id, method=experiment.method)
