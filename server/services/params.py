@@ -53,6 +53,10 @@ class ServiceParams:
         Ground-truth metrics (simulator): waypoints every `waypoint_spacing_m` along the
         taught path, none in turns, none before `waypoint_settle_m` (the start offset is
         still being corrected there; the paper's runs started on the taught start).
+    sim_governor:
+        On the simulator, lower the `SimClock` rate when the control loop cannot keep up
+        with `loop_hz` of simulated time (and raise it back up to the configured rate), so
+        the navigator always runs at `loop_hz` simulated Hz however loaded the machine is.
     """
 
     deadman_s: float = 0.5
@@ -76,6 +80,7 @@ class ServiceParams:
     reference_codec: str = "webp:90"
     waypoint_spacing_m: float = 2.0
     waypoint_settle_m: float = 0.0
+    sim_governor: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):

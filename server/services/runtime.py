@@ -639,8 +639,10 @@ class Runtime:
     def _control_loop(self) -> None:
         hw = self.hardware
         clock = hw.clock
+        governor = _Governor(clock) if hw.sim is not None and self.params.sim_governor else None
         next_t = clock.now()
         while not self._stop_event.is_set():
+            wall0 = time.perf_counter()
             try:
                 self._tick()
             except Exception:
@@ -650,6 +652,8 @@ class Runtime:
             with self._lock:
                 busy = self._run is not None or self._teach is not None
             period = 1.0 / (self.params.loop_hz if busy else self.params.idle_hz)
+            if governor is not None and busy:
+                governor.update(time.perf_counter() - wall0, period)
             next_t += period
             now = clock.now()
             if next_t < now:  # fell behind: do not try to catch up
@@ -887,6 +891,32 @@ class Runtime:
                 "frames": run.seq,
             },
         )
+
+
+class _Governor:
+    """Keeps the simulated loop rate: slows the `SimClock` when a tick takes longer than
+    its simulated period allows, speeds it back up (to the configured rate) when there is
+    slack. Deviation from real hardware: only the simulator's time can be stretched."""
+
+    def __init__(self, clock: Any) -> None:
+        self.clock = clock
+        self.max_scale = float(clock.time_scale)
+        self.ticks = 0
+        self.ema = 0.0
+
+    def update(self, tick_wall_s: float, period_s: float) -> None:
+        setter = getattr(self.clock, "set_time_scale", None)
+        if setter is None:
+            return
+        self.ticks += 1
+        self.ema = tick_wall_s if self.ticks == 1 else 0.8 * self.ema + 0.2 * tick_wall_s
+        scale = float(self.clock.time_scale)
+        budget = period_s / scale  # wall seconds one tick may take
+        if self.ema > 0.85 * budget:
+            sustainable = 0.75 * period_s / max(self.ema, 1e-6)
+            setter(max(0.05, min(scale, sustainable)))
+        elif self.ema < 0.5 * budget and scale < self.max_scale and self.ticks % 10 == 0:
+            setter(min(self.max_scale, scale * 1.1))
 
 
 def _round(value: float, digits: int = 3) -> float | None:

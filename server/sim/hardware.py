@@ -144,6 +144,10 @@ class SimHardware:
         "pty" (a pseudo-terminal).
     model_kwargs:
         Extra `SimRobotModel` arguments (e.g. ``wheel_radius_error``).
+    world:
+        A prebuilt `World` (building one takes seconds; tests share one).
+    render_options:
+        `server.sim.render.RenderOptions` for the renderer (default: its defaults).
     """
 
     def __init__(
@@ -158,6 +162,8 @@ class SimHardware:
         transport: Literal["tcp", "pty"] = "tcp",
         camera_file: Path = SIM_CAMERA_FILE,
         model_kwargs: dict[str, Any] | None = None,
+        world: Any = None,
+        render_options: Any = None,
     ) -> None:
         from server.drivers.p3at.driver import P3atRobot
         from server.sim.conditions import TEACHING_CONDITION
@@ -166,7 +172,8 @@ class SimHardware:
         self.clock = SimClock(time_scale)
         self.world_name = world_name
         self.seed = seed
-        self.world = build_world(world_name, seed=seed)
+        self.world = world if world is not None else build_world(world_name, seed=seed)
+        self.render_options = render_options
         self.camera_file = camera_file
         self.occluders = occluders
         self._condition = condition or TEACHING_CONDITION
@@ -241,10 +248,9 @@ class SimHardware:
         `condition` (a `CONDITIONS` name) changes the lighting from now on.
         """
         if condition is not None and condition != self._condition:
-            from server.sim.conditions import CONDITIONS
+            from server.sim.conditions import condition as lookup
 
-            if condition not in CONDITIONS:
-                raise ValueError(f"unknown condition {condition!r}")
+            condition = lookup(condition).name  # ValueError for a malformed name
             camera = self._build_camera(condition)
             camera.open()
             old = self._sim_camera
@@ -256,7 +262,9 @@ class SimHardware:
         self.arcos.reset_pose(pose)
 
     def set_occluders(self, occluders: str) -> None:
-        """Change the dynamic occluders (rebuilds the renderer)."""
+        """Change the dynamic occluders: "none", "pedestrians" (a crowd walking the
+        footpaths near the short route) or "market" (stalls + shoppers); rebuilds the
+        renderer."""
         self.occluders = occluders
         camera = self._build_camera(self._condition)
         camera.open()
@@ -309,16 +317,35 @@ class SimHardware:
             r = min(r, ray_circle_distance(x, y, bearing, obstacle, max_range_m))
         return r
 
+    def _build_occluders(self) -> Any:
+        from server.sim.occluders import Occluders, crowd
+
+        kind = self.occluders
+        if kind == "none":
+            return Occluders()
+        if kind not in ("pedestrians", "market"):
+            raise ValueError(f"occluders must be 'none', 'pedestrians' or 'market', got {kind!r}")
+        start = self.world.routes["short"].start_pose
+        walkers = crowd(self.world, 40, seed=self.seed, near=(start.x_m, start.y_m))
+        return Occluders(pedestrians=walkers, market=kind == "market", market_seed=self.seed)
+
     def _build_camera(self, condition: str) -> Any:
         from core.camera import CameraModel
         from server.sim.camera import SimCamera
-        from server.sim.conditions import CONDITIONS
+        from server.sim.conditions import condition as lookup
         from server.sim.render import Renderer
 
         model = CameraModel.from_toml(self.camera_file)
-        kwargs: dict[str, Any] = {"seed": self.seed}
-        if self.occluders != "none":
-            kwargs["occluders"] = self.occluders
-        renderer = Renderer(self.world, model, CONDITIONS[condition], **kwargs)
+        kwargs: dict[str, Any] = {}
+        if self.render_options is not None:
+            kwargs["options"] = self.render_options
+        renderer = Renderer(
+            self.world,
+            model,
+            lookup(condition),
+            seed=self.seed,
+            occluders=self._build_occluders(),
+            **kwargs,
+        )
         pose_fn: Callable[[], Pose2D] = self.truth
         return SimCamera(renderer, pose_fn, self.clock.now)
