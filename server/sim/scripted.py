@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -160,6 +160,17 @@ def drive_polyline(
     pose = runtime.sim_truth()
     end = path.xy[-1]
     return DriveResult(commands, clock.now() - t0, math.hypot(end[0] - pose.x_m, end[1] - pose.y_m))
+
+
+def drive_route(
+    runtime: Runtime,
+    route: Any,
+    *,
+    params: PursuitParams | None = None,
+    client_id: str = "scripted-operator",
+) -> DriveResult:
+    """`drive_polyline` along a world route (`server.sim.world.RoutePath`, `.waypoints`)."""
+    return drive_polyline(runtime, route.waypoints, params=params, client_id=client_id)
 
 
 def teach_route(
