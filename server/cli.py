@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "server.commands.serve",
     "server.commands.eval",
     "server.commands.replay",
+    "server.commands.robot",
 )
 
 
