@@ -57,6 +57,8 @@ class ServiceParams:
         On the simulator, lower the `SimClock` rate when the control loop cannot keep up
         with `loop_hz` of simulated time (and raise it back up to the configured rate), so
         the navigator always runs at `loop_hz` simulated Hz however loaded the machine is.
+    reconnect_s:
+        While idle, a lost robot link is re-opened every this many wall-clock seconds.
     """
 
     deadman_s: float = 0.5
@@ -81,6 +83,7 @@ class ServiceParams:
     waypoint_spacing_m: float = 2.0
     waypoint_settle_m: float = 0.0
     sim_governor: bool = True
+    reconnect_s: float = 2.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -154,6 +154,7 @@ class Runtime:
         self._last_frame_seq: int | None = None
         self._last_frame_t: float | None = None
         self._last_new_frame_t: float | None = None
+        self._last_reconnect = time.monotonic()
         self.loop_errors = 0
 
     # ------------------------------------------------------------------ lifecycle
@@ -681,6 +682,8 @@ class Runtime:
             link_error = str(error) or "no status from the robot"
         except DriverError as error:
             link_error = f"{type(error).__name__}: {error}"
+        if link_error is not None:
+            self._maybe_reconnect()
         truth = hw.sim.truth() if hw.sim is not None else None
         new_frame = False
         if frame is not None:
@@ -824,6 +827,28 @@ class Runtime:
         return {**gt, **base}
 
     # ------------------------------------------------------------------ helpers
+    def _maybe_reconnect(self) -> None:
+        """While idle, try to re-open a lost robot link every `reconnect_s` (wall clock).
+
+        Never while teaching or repeating: a reconnect restarts the robot's odometry frame.
+        """
+        now = time.monotonic()
+        with self._lock:
+            if self._run is not None or self._teach is not None:
+                return
+            if now - self._last_reconnect < self.params.reconnect_s:
+                return
+            self._last_reconnect = now
+        reconnect = getattr(self.hardware.robot, "reconnect", None)
+        if reconnect is None:
+            return
+        try:
+            with self._cmd_lock:
+                reconnect()
+            log.info("robot link re-established")
+        except Exception as error:
+            log.warning("robot reconnect failed: %s", error)
+
     def _unwarp_frame(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self._unwarp is None or self._unwarp.raw_shape != image.shape[:2]:
             model = CameraModel.from_toml(self.hardware.camera_file)
