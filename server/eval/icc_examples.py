@@ -62,13 +62,22 @@ def _grey(image: NDArray[Any]) -> NDArray[np.uint8]:
     return np.asarray(image, dtype=np.uint8)
 
 
-def icc_section(out_dir: Path, *, seed: int, world: str) -> Any:
-    """Render, correlate, plot; returns a `pipeline.Section`."""
-    from core.image import measurement_strip, normalise_patches, reference_template, strip_geometry
+def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) -> Any:
+    """Render, correlate, plot; returns a `pipeline.Section` (`quick`: 2 conditions, no
+    market; each condition costs a renderer with its light maps, ~2 s)."""
+    from core.camera import CameraModel, build_unwarp_map
+    from core.image import (
+        measurement_strip,
+        normalise_patches,
+        reference_template,
+        strip_geometry,
+        unwarp,
+    )
     from core.params import NavParams
     from core.types import Pose2D
     from server.eval.pipeline import Section
     from server.sim.conditions import condition as lookup
+    from server.sim.hardware import SIM_CAMERA_FILE
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer
     from server.sim.world import build_world
@@ -78,10 +87,17 @@ def icc_section(out_dir: Path, *, seed: int, world: str) -> Any:
     place = w.routes["medium"].point_at(PLACE_S_M)
     turned = Pose2D(place.x_m, place.y_m, place.theta_rad + math.radians(TRUE_SHIFT_DEG))
 
+    camera = CameraModel.from_toml(SIM_CAMERA_FILE)
+    maps: dict[tuple[int, ...], Any] = {}
+
     def panorama(cond: str, pose: Pose2D, occluders: Any = None) -> NDArray[np.uint8]:
+        """What the navigator sees: the raw donut frame (noise, JPEG) unwarped by the core."""
         kwargs = {} if occluders is None else {"occluders": occluders}
-        renderer = Renderer(w, None, lookup(cond), seed=seed, **kwargs)
-        return _grey(renderer.render_panorama(pose, 0.0))
+        renderer = Renderer(w, camera, lookup(cond), seed=seed, **kwargs)
+        raw = renderer.render_raw(pose, 0.0)
+        if raw.shape not in maps:
+            maps[raw.shape] = build_unwarp_map(camera, raw.shape)
+        return _grey(unwarp(raw, maps[raw.shape]))
 
     ref = normalise_patches(panorama("12:37-sunny", place), params)
     template = reference_template(ref, params)
@@ -96,30 +112,34 @@ def icc_section(out_dir: Path, *, seed: int, world: str) -> Any:
             label, template, measurement_strip(cur, params), lags, icc, TRUE_SHIFT_DEG
         )
 
-    rows15 = [row(c, panorama(c, turned)) for c in FIG15_CONDITIONS]
+    conditions = FIG15_CONDITIONS[::3] if quick else FIG15_CONDITIONS
+    rows15 = [row(c, panorama(c, turned)) for c in conditions]
     near = (place.x_m, place.y_m)
     people = Occluders(pedestrians=crowd(w, 12, seed=seed, near=near, radius_m=12.0))
-    market_place = w.routes["medium"].point_at(100.0)
-    market_turned = Pose2D(
-        market_place.x_m, market_place.y_m, market_place.theta_rad + math.radians(TRUE_SHIFT_DEG)
-    )
-    ref_market = normalise_patches(panorama("12:37-sunny", market_place), params)
-    template_market = reference_template(ref_market, params)
     rows16 = [row("pedestrians 13:13", panorama("13:13-sunny", turned, people))]
-    cur_market = normalise_patches(
-        panorama("11:17-sunny", market_turned, Occluders(market=True, market_seed=seed)), params
-    )
-    strip_market = measurement_strip(cur_market, params)
-    rows16.append(
-        plots.IccExample(
-            "market 11:17",
-            template_market,
-            strip_market,
-            lags,
-            normalised_icc(template_market, strip_market),
-            TRUE_SHIFT_DEG,
+    if not quick:
+        market_place = w.routes["medium"].point_at(100.0)
+        market_turned = Pose2D(
+            market_place.x_m,
+            market_place.y_m,
+            market_place.theta_rad + math.radians(TRUE_SHIFT_DEG),
         )
-    )
+        ref_market = normalise_patches(panorama("12:37-sunny", market_place), params)
+        template_market = reference_template(ref_market, params)
+        cur_market = normalise_patches(
+            panorama("11:17-sunny", market_turned, Occluders(market=True, market_seed=seed)), params
+        )
+        strip_market = measurement_strip(cur_market, params)
+        rows16.append(
+            plots.IccExample(
+                "market 11:17",
+                template_market,
+                strip_market,
+                lags,
+                normalised_icc(template_market, strip_market),
+                TRUE_SHIFT_DEG,
+            )
+        )
     plots.icc_examples(
         out_dir / "fig15-icc-lighting.png",
         rows15,

@@ -181,7 +181,9 @@ def _convergence(out_dir: Path) -> Section:
 def _icc(out_dir: Path, options: EvalOptions) -> Section:
     from server.eval.icc_examples import icc_section
 
-    section: Section = icc_section(out_dir, seed=options.seed, world=options.world)
+    section: Section = icc_section(
+        out_dir, seed=options.seed, world=options.world, quick=options.quick
+    )
     return section
 
 
