@@ -47,6 +47,18 @@ class Hardware:
     camera_file: Path
     sim: SimHardware | None = None
 
+    @classmethod
+    def from_sim(cls, sim: SimHardware) -> Hardware:
+        """The bundle for a built `SimHardware`."""
+        return cls(
+            kind="sim",
+            robot=sim.robot,
+            camera=sim.camera,
+            clock=sim.clock,
+            camera_file=sim.camera_file,
+            sim=sim,
+        )
+
     def open(self) -> None:
         """Open the simulator (if any), then the robot and camera."""
         if self.sim is not None:
@@ -81,25 +93,17 @@ def build_hardware(settings: Settings, *, time_scale: float = 1.0) -> Hardware:
     if settings.hardware == "sim":
         from server.sim.hardware import SimHardware
 
-        sim = SimHardware.from_settings(settings, time_scale=time_scale)
-        return Hardware(
-            kind="sim",
-            robot=sim.robot,
-            camera=sim.camera,
-            clock=sim.clock,
-            camera_file=sim.camera_file,
-            sim=sim,
-        )
+        return Hardware.from_sim(SimHardware.from_settings(settings, time_scale=time_scale))
     if settings.hardware == "p3at":
         if settings.camera.camera_file is None:
             raise HardwareUnavailable("hardware 'p3at' needs camera.camera_file")
-        try:
-            from server.drivers.camera import OpenCvCamera
-            from server.drivers.p3at.driver import P3atRobot
-        except ImportError as error:
-            raise HardwareUnavailable(f"P3-AT driver not available: {error}") from error
-        robot = P3atRobot(settings.robot.url)  # type: ignore[call-arg]
-        camera = OpenCvCamera(settings.camera.source)  # type: ignore[call-arg]
+        from server.drivers import make_robot
+        from server.drivers.camera import OpenCvCamera
+
+        robot = make_robot(settings)
+        camera = OpenCvCamera(
+            settings.camera.source, max_frame_age_s=settings.camera.max_frame_age_s
+        )
         return Hardware(
             kind="p3at",
             robot=robot,
