@@ -134,17 +134,26 @@ def _start_live_view(rt: Runtime) -> Any:
 
 
 def route_geometry(rt: Runtime, route_id: int) -> RouteGeometry | None:
-    """The taught path and reference positions of a route, for the live view."""
+    """The taught path and reference positions of a route, for the live view.
+
+    On the simulator both are ground truth in the world frame (so the view overlays the
+    taught and the repeated path where they really were); otherwise teaching odometry.
+    """
     from server.viz import RouteGeometry
 
-    path = np.asarray(rt.route_path(route_id), dtype=np.float64)
+    frames = rt.store.teach_frames(route_id, images=False)
+    truth = np.asarray(frames.truth, dtype=np.float64)
+    world = truth.ndim == 2 and len(truth) >= 2 and bool(np.all(np.isfinite(truth)))
+    path = truth if world else np.asarray(frames.poses, dtype=np.float64)
     if path.ndim != 2 or path.shape[0] < 2:
         return None
-    refs_fn = getattr(rt, "reference_positions", None)
     refs = np.zeros((0, 2))
-    if callable(refs_fn):
-        refs = np.asarray(refs_fn(route_id), dtype=np.float64).reshape(-1, 3)[:, :2]
-    return RouteGeometry(trail_xy=path[:, :3], references_xy=refs)
+    ref_set = rt.store.latest_reference_set(route_id)
+    if ref_set is not None:
+        row_of = {int(seq): i for i, seq in enumerate(frames.seq)}
+        rows = [row_of[e.frame_seq] for e in ref_set.entries if e.frame_seq in row_of]
+        refs = path[rows, :2]
+    return RouteGeometry(trail_xy=path[:, :3], references_xy=refs, world_frame=world)
 
 
 def _announce_token(settings: Settings, token: str | None) -> None:

@@ -23,7 +23,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,13 +49,18 @@ class RouteGeometry:
     Attributes
     ----------
     trail_xy:
-        `(N, 3)` float, the taught odometry path x_m, y_m, theta_rad.
+        `(N, 3)` float, the taught path x_m, y_m, theta_rad.
     references_xy:
-        `(M, 2)` float, odometry positions of the selected references (m); may be empty.
+        `(M, 2)` float, positions of the selected references (m); may be empty.
+    world_frame:
+        True when both are simulator ground truth in the world frame (drawn as-is, like the
+        current trail on the simulator); False for odometry (drawn relative to the first
+        pose of `trail_xy`).
     """
 
     trail_xy: NDArray[np.float64]
     references_xy: NDArray[np.float64]
+    world_frame: bool = False
 
 
 RouteGeometryFn = Callable[[Any], "RouteGeometry | None"]
@@ -207,6 +212,8 @@ class LiveView:
         self._route_shown: Any = None
         self._icc_series_n = -1
         self._origin: tuple[float, float, float] | None = None
+        self._world = False
+        self._nav_line = ""
         self._mode_started = False
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -248,12 +255,12 @@ class LiveView:
 
         s = self.server
         s.gui.configure_theme(
-            dark_mode=True, show_logo=False, show_share_button=False, control_width="large"
+            dark_mode=True, show_logo=False, show_share_button=False, control_width="medium"
         )
         s.gui.main_panel.dock_right()
         s.scene.set_up_direction("+z")
-        s.initial_camera.position = (0.0, -6.0, 18.0)
-        s.initial_camera.look_at = (0.0, 0.0, 0.0)
+        s.initial_camera.position = (3.0, -6.0, 8.0)
+        s.initial_camera.look_at = (3.0, 0.0, 0.0)
         s.scene.add_grid(
             "/grid",
             width=60.0,
@@ -261,6 +268,8 @@ class LiveView:
             plane="xy",
             cell_size=1.0,
             section_size=5.0,
+            cell_color=(90, 90, 90),
+            section_color=(150, 150, 150),
             position=(0.0, 0.0, -0.01),
         )
         self._teach = _Trail(s.scene, "/trails/teach", (40, 110, 255), 0.0)
@@ -272,7 +281,13 @@ class LiveView:
             point_size=0.12,
             visible=False,
         )
-        self._robot = s.scene.add_frame("/robot", axes_length=0.6, axes_radius=0.04)
+        self._robot = s.scene.add_frame(
+            "/robot", axes_length=0.8, axes_radius=0.05, origin_radius=0.08
+        )
+        s.scene.add_box(  # P3-AT body, 0.63 x 0.50 x 0.28 m
+            "/robot/body", color=(220, 220, 235), dimensions=(0.63, 0.50, 0.28),
+            position=(0.0, 0.0, 0.14), cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
         self._robot_label = s.scene.add_label("/robot/label", "robot", font_screen_scale=0.8)
 
         self._summary = s.gui.add_markdown("**mode** idle")
@@ -379,19 +394,26 @@ class LiveView:
             parts.append(f"**localisation** {conf:.2f}")
         if reason:
             parts.append(f"**last stop** {reason}")
+        if mode == "repeating" and self._nav_line:
+            parts.append(self._nav_line)
         self._summary.content = " · ".join(parts)
 
     def _apply_pose(self, pose: Any) -> None:
-        odom = _get(pose, "odom")
-        x = _as_float(_get(odom, "x_m"))
-        y = _as_float(_get(odom, "y_m"))
-        th = _as_float(_get(odom, "theta_rad"))
+        truth = _get(pose, "truth")
+        self._world = truth is not None
+        shown = truth if truth is not None else _get(pose, "odom")
+        x = _as_float(_get(shown, "x_m"))
+        y = _as_float(_get(shown, "y_m"))
+        th = _as_float(_get(shown, "theta_rad"))
         if x is None or y is None or th is None:
             return
-        if self._origin is None or self._mode_started:
-            self._origin = (x, y, th)
-            self._mode_started = False
-        rx, ry, rth = relative_pose(self._origin, x, y, th)
+        if self._world:  # simulator: ground truth in the world frame, as-is
+            rx, ry, rth = x, y, th
+        else:  # real robot: odometry, relative to the start of the teach / run
+            if self._origin is None or self._mode_started:
+                self._origin = (x, y, th)
+            rx, ry, rth = relative_pose(self._origin, x, y, th)
+        self._mode_started = False
         self._robot.position = (rx, ry, 0.0)
         self._robot.wxyz = _yaw_wxyz(rth)
         if self._mode == "teaching":
@@ -427,6 +449,7 @@ class LiveView:
         belief = belief_curve(diag)
         if belief is not None:
             self._belief.data = belief
+        self._nav_line = nav_summary(nav)
 
     def _apply_route(self, run: Any, teach: Any) -> None:
         route_id = _get(run, "route_id") if run is not None else None
@@ -441,10 +464,12 @@ class LiveView:
         if geometry is None:
             return
         trail = np.asarray(geometry.trail_xy, dtype=np.float64).reshape(-1, 3)
-        origin = (float(trail[0, 0]), float(trail[0, 1]), float(trail[0, 2]))
-        self._teach.set_static(relative_points(origin, trail[:, :2]))
         refs = np.asarray(geometry.references_xy, dtype=np.float64).reshape(-1, 2)
-        refs = relative_points(origin, refs)
+        if not geometry.world_frame:
+            origin = (float(trail[0, 0]), float(trail[0, 1]), float(trail[0, 2]))
+            trail = np.column_stack([relative_points(origin, trail[:, :2]), trail[:, 2]])
+            refs = relative_points(origin, refs)
+        self._teach.set_static(trail[:, :2])
         if len(refs):
             pts = np.column_stack([refs, np.full(len(refs), 0.02)]).astype(np.float32)
             self._refs.points = pts
@@ -476,33 +501,54 @@ def relative_points(
 def icc_curves(
     diag: Any,
 ) -> tuple[NDArray[np.float64], list[NDArray[np.float64]], list[str]] | None:
-    """ICC curves from navigator diagnostics: (shift axis in deg, curves, labels) or None.
+    """ICC curves from navigator diagnostics: (lag axis in deg, curves, labels) or None.
 
-    Accepts ``diag["icc"]`` as a list of curves (equal length) or a mapping label -> curve,
-    and an optional ``diag["icc_shift_deg"]`` axis (default: centred integer columns).
+    Reads `icc_curves` `(R, L)` with `lags_deg` `(L,)` and `ref_indices` `(R,)` (the core's
+    `StepDiagnostics`); labels are "ref <index>" with A and B marked.
     """
-    raw = _get(diag, "icc")
+    raw = _get(diag, "icc_curves")
     if raw is None:
         return None
-    if isinstance(raw, Mapping):
-        labels = [str(k) for k in raw]
-        values: Sequence[Any] = list(raw.values())
-    else:
-        values = list(raw)
-        labels = _get(diag, "icc_labels") or [f"ref {i}" for i in range(len(values))]
     try:
-        ys = [np.asarray(v, dtype=np.float64).ravel() for v in values]
+        curves = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError):
         return None
-    if not ys or any(len(y) != len(ys[0]) or len(y) < 2 for y in ys):
+    if curves.ndim != 2 or curves.shape[0] == 0 or curves.shape[1] < 2:
         return None
-    axis = _get(diag, "icc_shift_deg")
-    if axis is not None and len(axis) == len(ys[0]):
-        x = np.asarray(axis, dtype=np.float64)
+    lags = _get(diag, "lags_deg")
+    if lags is not None and len(lags) == curves.shape[1]:
+        x = np.asarray(lags, dtype=np.float64)
     else:
-        n = len(ys[0])
-        x = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
-    return x, ys, [str(lab) for lab in labels][: len(ys)]
+        x = np.arange(curves.shape[1], dtype=np.float64) - (curves.shape[1] - 1) / 2.0
+    idx = _get(diag, "ref_indices")
+    ids = (
+        [int(i) for i in idx]
+        if idx is not None and len(idx) == len(curves)
+        else list(range(len(curves)))
+    )
+    a, b = _get(diag, "ref_a"), _get(diag, "ref_b")
+    labels = [f"ref {i}" + (" (A)" if i == a else " (B)" if i == b else "") for i in ids]
+    ys = [np.nan_to_num(c, nan=0.0) for c in curves]
+    return x, ys, labels
+
+
+def nav_summary(nav: Any) -> str:
+    """One markdown line: progress, theta_delta, u, gates, references A/B."""
+    diag = _get(nav, "diagnostics")
+    parts = []
+    progress = _as_float(_get(nav, "progress"))
+    if progress is not None:
+        parts.append(f"**progress** {100 * progress:.0f} %")
+    theta = _as_float(_get(diag, "theta_delta_rad"))
+    if theta is not None:
+        parts.append(f"**θδ** {math.degrees(theta):+.1f}°")
+    a, b, u = _get(diag, "ref_a"), _get(diag, "ref_b"), _as_float(_get(diag, "u"))
+    if a is not None and b is not None and u is not None:
+        gate = "".join(("A" if _get(diag, "gate_a") else "a", "B" if _get(diag, "gate_b") else "b"))
+        parts.append(f"**A/B** {a}/{b} u={u:.2f} gates {gate}")
+    if _get(diag, "sharp_turn"):
+        parts.append("**sharp turn**")
+    return " · ".join(parts)
 
 
 def belief_curve(diag: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:

@@ -182,7 +182,7 @@ function connectTeleop() {
     } else if (msg.type === "error") {
       $("teleop-state").textContent = "refused: " + msg.detail;
     } else if (msg.type === "ack" && state.teleopOk) {
-      $("teleop-state").textContent = "driving";
+      $("teleop-state").textContent = (msg.v || msg.w) ? "driving" : "yours (stopped)";
     }
   };
   ws.onclose = (event) => {

@@ -183,10 +183,7 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
         from server.drivers.p3at.driver import P3atRobot
 
         sim.robot = P3atRobot(relay.url)  # the driver now writes through the relay
-        hardware = Hardware(
-            kind="sim", robot=sim.robot, camera=sim.camera, clock=sim.clock,
-            camera_file=sim.camera_file, sim=sim,
-        )  # fmt: skip
+        hardware = Hardware.from_sim(sim)
         app = create_app(settings, hardware=hardware, live_view=False)
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         sock.bind(("127.0.0.1", 0))

@@ -181,21 +181,32 @@ def telemetry_message(changed: dict[str, Any]) -> dict[str, Any]:
     for topic in TELEMETRY_TOPICS:
         if topic not in changed:
             continue
-        value = changed[topic]
+        value = _plain(changed[topic])
         if topic == "nav" and isinstance(value, dict):
-            diag = value.get("diagnostics") or {}
-            scalars = (
-                {
-                    k: v
-                    for k, v in diag.items()
-                    if isinstance(v, bool | int | float | str) or v is None
-                }
-                if isinstance(diag, dict)
-                else {}
-            )
             value = {k: v for k, v in value.items() if k != "diagnostics"}
-            value["diagnostics"] = scalars
-        out[topic] = _jsonable(_plain(value))
+            value["diagnostics"] = _scalars(changed[topic].get("diagnostics"))
+        out[topic] = _jsonable(value)
+    return out
+
+
+def _scalars(obj: Any) -> dict[str, Any]:
+    """The scalar fields (numbers, bools, short strings) of a dict or dataclass."""
+    import dataclasses
+
+    if obj is None:
+        return {}
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        items = [(f.name, getattr(obj, f.name)) for f in dataclasses.fields(obj)]
+    elif isinstance(obj, dict):
+        items = list(obj.items())
+    else:
+        return {}
+    out: dict[str, Any] = {}
+    for key, val in items:
+        if hasattr(val, "item") and getattr(val, "ndim", 1) == 0:
+            val = val.item()
+        if isinstance(val, bool | int | float) or (isinstance(val, str) and len(val) < 200):
+            out[str(key)] = val
     return out
 
 
@@ -204,7 +215,7 @@ def _plain(value: Any) -> Any:
     import dataclasses
 
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return dataclasses.asdict(value)
+        return _scalars(value)
     return value
 
 
