@@ -214,6 +214,7 @@ class LiveView:
         self._origin: tuple[float, float, float] | None = None
         self._world = False
         self._nav_line = ""
+        self._status_line = "**mode** idle"
         self._mode_started = False
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -374,6 +375,11 @@ class LiveView:
             self._apply_nav(changed["nav"])
         if "run" in changed or "teach" in changed:
             self._apply_route(changed.get("run"), changed.get("teach"))
+        if "status" in changed or "nav" in changed:
+            parts = [self._status_line]
+            if self._mode == "repeating" and self._nav_line:
+                parts.append(self._nav_line)
+            self._summary.content = " · ".join(p for p in parts if p)
 
     def _apply_status(self, status: Any) -> None:
         mode = str(_get(status, "mode", "idle"))
@@ -387,16 +393,7 @@ class LiveView:
                 self._refs.visible = False
                 self._route_shown = None
             self._mode = mode
-        conf = _as_float(_get(status, "localisation_confidence"))
-        reason = _get(status, "last_stop_reason")
-        parts = [f"**mode** {mode}"]
-        if conf is not None:
-            parts.append(f"**localisation** {conf:.2f}")
-        if reason:
-            parts.append(f"**last stop** {reason}")
-        if mode == "repeating" and self._nav_line:
-            parts.append(self._nav_line)
-        self._summary.content = " · ".join(parts)
+        self._status_line = status_summary(status)
 
     def _apply_pose(self, pose: Any) -> None:
         truth = _get(pose, "truth")
@@ -530,6 +527,18 @@ def icc_curves(
     labels = [f"ref {i}" + (" (A)" if i == a else " (B)" if i == b else "") for i in ids]
     ys = [np.nan_to_num(c, nan=0.0) for c in curves]
     return x, ys, labels
+
+
+def status_summary(status: Any) -> str:
+    """One markdown line: mode, localisation confidence, last stop reason."""
+    parts = [f"**mode** {_get(status, 'mode', 'idle')}"]
+    conf = _as_float(_get(status, "localisation_confidence"))
+    if conf is not None:
+        parts.append(f"**localisation** {conf:.2f}")
+    reason = _get(status, "last_stop_reason")
+    if reason:
+        parts.append(f"**last stop** {reason}")
+    return " · ".join(parts)
 
 
 def nav_summary(nav: Any) -> str:
