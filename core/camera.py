@@ -163,6 +163,8 @@ class UnwarpMap:
         relative to the crop `roi`.
     roi : (y0, y1, x0, x1) crop of the raw frame that contains every sampled pixel; only
         this crop is read, so colour conversion costs scale with the donut, not the frame.
+    columns : None for the whole panorama, else the panorama columns this map produces
+        (see `select_columns`).
     """
 
     model: CameraModel
@@ -170,11 +172,29 @@ class UnwarpMap:
     map1: NDArray[np.int16]
     map2: NDArray[np.uint16]
     roi: tuple[int, int, int, int]
+    columns: NDArray[np.intp] | None = None
 
     @property
     def panorama_shape(self) -> tuple[int, int]:
-        """(H, W) of the panoramas this map produces."""
+        """(H, W) of the full panoramas of this camera model."""
         return self.model.height_px, self.model.width_px
+
+    @property
+    def output_shape(self) -> tuple[int, int]:
+        """(H, W') of what `core.image.unwarp` returns with this map."""
+        return int(self.map2.shape[0]), int(self.map2.shape[1])
+
+    def select_columns(self, columns: NDArray[np.intp]) -> UnwarpMap:
+        """A map producing only the given panorama columns (any order, may repeat)."""
+        cols = np.asarray(columns, dtype=np.intp) % self.model.width_px
+        return UnwarpMap(
+            model=self.model,
+            raw_shape=self.raw_shape,
+            map1=np.ascontiguousarray(self.map1[:, cols]),
+            map2=np.ascontiguousarray(self.map2[:, cols]),
+            roi=self.roi,
+            columns=cols,
+        )
 
 
 def build_unwarp_map(model: CameraModel, raw_shape: tuple[int, ...]) -> UnwarpMap:

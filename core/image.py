@@ -26,7 +26,7 @@ U8 = NDArray[np.uint8]
 F32 = NDArray[np.float32]
 
 
-def _check_image(image: object, name: str) -> NDArray[np.generic]:
+def check_image(image: object, name: str) -> NDArray[np.generic]:
     if not isinstance(image, np.ndarray):
         raise TypeError(f"{name} must be a numpy array, got {type(image).__name__}")
     if image.dtype != np.uint8:
@@ -40,7 +40,7 @@ def _check_image(image: object, name: str) -> NDArray[np.generic]:
 
 def to_grey(image: NDArray[np.uint8]) -> U8:
     """(H, W) uint8 grey from (H, W) grey or (H, W, 3|4) BGR(A) uint8."""
-    image = _check_image(image, "image")  # type: ignore[assignment]
+    image = check_image(image, "image")  # type: ignore[assignment]
     if image.ndim == 2:
         return image
     code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
@@ -52,7 +52,7 @@ def unwarp(raw: NDArray[np.uint8], unwarp_map: UnwarpMap) -> U8:
 
     Bilinear sampling through the precomputed tables; samples outside the frame are 0.
     """
-    raw = _check_image(raw, "raw frame")  # type: ignore[assignment]
+    raw = check_image(raw, "raw frame")  # type: ignore[assignment]
     if raw.shape[:2] != unwarp_map.raw_shape:
         raise ValueError(
             f"raw frame is {raw.shape[1]}x{raw.shape[0]} but the unwarp map was built for "
@@ -77,12 +77,13 @@ def _window_counts(n: int, patch: int) -> NDArray[np.float64]:
 
 
 @lru_cache(maxsize=16)
-def _counts(height: int, width: int, patch: int) -> NDArray[np.float64]:
-    """Pixels inside each clipped window: (H, 1) if width == 0 (wrapped), else (H, W)."""
+def _inv_counts(height: int, width: int, patch: int) -> NDArray[np.float32]:
+    """1 / pixels inside each clipped window: (H, 1) if width == 0 (wrapped), else (H, W)."""
     rows = _window_counts(height, patch)[:, None]
     counts = rows * patch if width == 0 else rows * _window_counts(width, patch)[None, :]
-    counts.setflags(write=False)
-    return counts
+    inv = (1.0 / counts).astype(np.float32)
+    inv.setflags(write=False)
+    return inv
 
 
 def normalise_patches(
@@ -90,8 +91,8 @@ def normalise_patches(
 ) -> F32:
     """Patch normalisation, Eq. 8: (I - mu) / sigma over a patch x patch neighbourhood.
 
-    mu and sigma (population) come from box sums of I and I^2 (float64, both window ends
-    included). With `wrap` (a full 360 deg panorama) azimuth wraps around; otherwise, and
+    mu and sigma (population) come from box sums of I and I^2 (both window ends
+    included; float32 on I - 128, exact for 8-bit input). With `wrap` (a full 360 deg panorama) azimuth wraps around; otherwise, and
     always at the top and bottom rows, the neighbourhood holds only the pixels that exist.
     sigma is floored at `params.sigma_floor`, so flat regions give finite values near 0,
     never NaN or inf.
@@ -117,25 +118,30 @@ def normalise_patches(
     h, w = panorama.shape
     if w <= patch:
         raise ValueError(f"panorama width {w} must exceed the patch size {patch}")
-    img = panorama.astype(np.float64)
+    # centred on 128 so float32 box sums of squares stay exact (< 2^24)
+    img = np.subtract(panorama, np.float32(128.0), dtype=np.float32)
     if wrap:
         src = cv2.copyMakeBorder(img, 0, 0, half, half, cv2.BORDER_WRAP)
         cols = slice(half, half + w)
-        counts = _counts(h, 0, patch)
+        inv = _inv_counts(h, 0, patch)
     else:
         src = img
         cols = slice(0, w)
-        counts = _counts(h, w, patch)
+        inv = _inv_counts(h, w, patch)
     s1 = cv2.boxFilter(
-        src, cv2.CV_64F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
+        src, cv2.CV_32F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
     )[:, cols]
     s2 = cv2.sqrBoxFilter(
-        src, cv2.CV_64F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
+        src, cv2.CV_32F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
     )[:, cols]
-    mean = s1 / counts
-    var = s2 / counts - mean * mean
-    sigma = np.sqrt(np.maximum(var, params.sigma_floor**2))
-    return ((img - mean) / sigma).astype(np.float32)
+    mean = s1 * inv
+    var = s2 * inv
+    var -= mean * mean
+    np.maximum(var, np.float32(params.sigma_floor**2), out=var)
+    np.sqrt(var, out=var)
+    out: F32 = np.subtract(img, mean, out=mean)
+    out /= var
+    return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -216,6 +222,26 @@ def measurement_strip(normalised: F32, params: ImageParams) -> F32:
     return out
 
 
+def strip_source_cols(width: int, params: ImageParams) -> NDArray[np.intp]:
+    """Panorama columns (mod W) of the measurement strip plus half a patch either side."""
+    g = strip_geometry(width, params)
+    m = params.patch_px // 2
+    first = (g.template_cols[0] - g.search_px) - m
+    out: NDArray[np.intp] = np.arange(first, first + g.fft_len + 2 * m) % width
+    return out
+
+
+def normalised_strip(source: NDArray[np.uint8], params: ImageParams) -> F32:
+    """(H, Wm) normalised measurement strip from its `strip_source_cols` pixels (H, Wm + 2m).
+
+    Equals `measurement_strip(normalise_patches(panorama))` at a fraction of the cost.
+    """
+    m = params.patch_px // 2
+    norm = normalise_patches(source, params, wrap=False)
+    out: F32 = norm[:, m : norm.shape[1] - m]
+    return out
+
+
 def preprocess(
     image: NDArray[np.uint8], params: ImageParams, unwarp_map: UnwarpMap | None = None
 ) -> F32:
@@ -224,7 +250,7 @@ def preprocess(
     A 2-D image whose shape equals the map's panorama shape, or any 2-D image when no map
     is given, is taken as a panorama; anything else is a raw frame.
     """
-    arr = _check_image(image, "image")
+    arr = check_image(image, "image")
     if unwarp_map is not None and arr.shape[:2] == unwarp_map.raw_shape:
         pano = unwarp(image, unwarp_map)
     elif arr.ndim == 2:

@@ -13,17 +13,40 @@ reference, relocalise when the next matches better; paper Section IV-B baseline)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from core import localisation as loc
+from core import orientation as ori
 from core.camera import UnwarpMap
+from core.icc import (
+    correlate_spectra,
+    find_peaks,
+    fit_peaks,
+    measurement_spectrum,
+    n_freqs,
+    nearest_peaks,
+    peak_half_window,
+    template_energy,
+    template_spectrum,
+)
+from core.image import (
+    check_image,
+    normalised_strip,
+    strip_geometry,
+    strip_source_cols,
+    unwarp,
+)
 from core.localisation import Belief
+from core.matsumoto import relocalise
 from core.orientation import OrientationEstimate
-from core.params import NavParams
+from core.params import ImageParams, NavParams
 from core.route import Route
-from core.types import OdometryIncrement, Twist
+from core.steering import steering_command
+from core.types import STOP, OdometryIncrement, Twist
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +140,61 @@ class StepOutput:
     diagnostics: StepDiagnostics
 
 
+class _SpectrumBank:
+    """Conjugated template spectra of a run of consecutive references, built on demand.
+
+    Holds at most `capacity` references, laid out (K, F, H) so that any window of
+    consecutive references is a view. Memoisation only: results never depend on it.
+    """
+
+    def __init__(self, route: Route, image_params: ImageParams, capacity: int = 40) -> None:
+        self._route = route
+        self._params = image_params
+        self._geom = strip_geometry(route.panorama_width, image_params)
+        self._capacity = min(capacity, route.n_references)
+        f = n_freqs(self._geom.fft_len)
+        self._data = np.empty((self._capacity, f, route.panorama_height), np.complex64)
+        self._energy = np.ones(self._capacity)
+        self._base = 0
+        self._count = 0
+
+    def clear(self) -> None:
+        self._count = 0
+
+    def _compute(self, index: int, slot: int) -> None:
+        t = self._route.template(index, self._params)
+        self._data[slot] = template_spectrum(t, self._geom)
+        self._energy[slot] = max(template_energy(t, self._geom), 1e-12)
+
+    def window(self, lo: int, hi: int) -> tuple[NDArray[np.complex64], NDArray[np.float64]]:
+        """(F, hi - lo, H) spectra view and (hi - lo,) self-match energies of refs lo..hi-1."""
+        k = hi - lo
+        if k > self._capacity:
+            raise ValueError(f"spectrum window of {k} exceeds the bank capacity")
+        if not (lo >= self._base and hi <= self._base + self._count):
+            n = self._route.n_references
+            new_base = int(min(max(lo - (self._capacity - k) // 4, 0), n - self._capacity))
+            new_end = new_base + self._capacity
+            old_lo, old_hi = self._base, self._base + self._count
+            keep_lo, keep_hi = max(new_base, old_lo), min(new_end, old_hi)
+            if keep_lo < keep_hi:
+                src = self._data[keep_lo - old_lo : keep_hi - old_lo].copy()
+                esrc = self._energy[keep_lo - old_lo : keep_hi - old_lo].copy()
+                self._data[keep_lo - new_base : keep_hi - new_base] = src
+                self._energy[keep_lo - new_base : keep_hi - new_base] = esrc
+            for i in range(new_base, new_end):
+                if not keep_lo <= i < keep_hi:
+                    self._compute(i, i - new_base)
+            self._base, self._count = new_base, self._capacity
+        a, b = lo - self._base, hi - self._base
+        return self._data[a:b].transpose(1, 0, 2), self._energy[a:b]
+
+
+def _ref_window(centre: int, k: int, n: int) -> tuple[int, int]:
+    lo = int(min(max(centre - k // 2, 0), max(n - k, 0)))
+    return lo, min(lo + k, n)
+
+
 class Navigator:
     """Route follower for one route and one parameter set (see the module docstring).
 
@@ -130,15 +208,93 @@ class Navigator:
     def __init__(
         self, route: Route, params: NavParams, unwarp_map: UnwarpMap | None = None
     ) -> None:
-        raise NotImplementedError
+        if not isinstance(route, Route):
+            raise TypeError(f"route must be a core.route.Route, got {type(route).__name__}")
+        if not isinstance(params, NavParams):
+            raise TypeError(f"params must be a NavParams, got {type(params).__name__}")
+        ip = params.image
+        if ip.patch_px != route.patch_px or ip.template_fov_deg != route.template_fov_deg:
+            raise ValueError(
+                f"route was built with patch {route.patch_px} px and a "
+                f"{route.template_fov_deg} deg template; params have {ip.patch_px} px, "
+                f"{ip.template_fov_deg} deg"
+            )
+        self._pano_shape = (route.panorama_height, route.panorama_width)
+        if unwarp_map is not None and unwarp_map.panorama_shape != self._pano_shape:
+            raise ValueError(
+                f"unwarp map makes {unwarp_map.panorama_shape} panoramas, the route has "
+                f"{self._pano_shape}"
+            )
+        self.route = route
+        self.params = params
+        self.unwarp_map = unwarp_map
+        self._geom = strip_geometry(route.panorama_width, ip)
+        self._src_cols = strip_source_cols(route.panorama_width, ip)
+        self._strip_map = (
+            unwarp_map.select_columns(self._src_cols) if unwarp_map is not None else None
+        )
+        self._half_window = peak_half_window(params.icc, self._geom.deg_per_px)
+        self._bank = _SpectrumBank(route, ip, capacity=max(40, 2 * params.icc.n_references))
+        d = route.distances_m
+        # strictly increasing abscissae for interpolation (references may share a distance)
+        self._ref_d = d + np.arange(d.shape[0]) * 1e-9
+        self._ref_theta = route.poses[:, 2].copy()
 
+    # ------------------------------------------------------------------ helpers
+    def virtual_heading(self, distance_m: float) -> float:
+        """Teaching heading of the virtual reference at `distance_m` (rad): the linear
+        interpolation of the reference headings (the theta'_alpha of Eq. 6-7)."""
+        return float(np.interp(distance_m, self._ref_d, self._ref_theta))
+
+    def _segment(self, distance_m: float) -> tuple[int, int, float]:
+        """References A (behind), B (in front) and u in [0, 1] at `distance_m`."""
+        n = self.route.n_references
+        a = int(np.searchsorted(self._ref_d, distance_m, side="right")) - 1
+        a = min(max(a, 0), n - 2)
+        da, db = self._ref_d[a], self._ref_d[a + 1]
+        u = float(np.clip((distance_m - da) / (db - da), 0.0, 1.0)) if db > da else 0.0
+        return a, a + 1, u
+
+    def _curves(
+        self, lo: int, hi: int, meas: NDArray[np.complex64]
+    ) -> NDArray[np.float32]:
+        spectra, energy = self._bank.window(lo, hi)
+        raw = correlate_spectra(spectra, meas, self._geom)
+        out: NDArray[np.float32] = (raw / energy[:, None]).astype(np.float32)
+        return out
+
+    def _predicted_lags(
+        self, theta_delta_rad: float, distance_m: float, refs: NDArray[np.intp]
+    ) -> NDArray[np.float64]:
+        """Lag (fractional index) where each reference's peak is expected."""
+        expected = theta_delta_rad + self.virtual_heading(distance_m) - self._ref_theta[refs]
+        lag: NDArray[np.float64] = (
+            np.degrees(expected) / self._geom.deg_per_px + self._geom.search_px
+        )
+        return lag
+
+    # --------------------------------------------------------------------- API
     def initial_state(self, start_distance_m: float = 0.0) -> NavState:
         """State at `start_distance_m` along the route, heading aligned (theta_delta 0)."""
-        raise NotImplementedError
+        if not (isinstance(start_distance_m, int | float) and math.isfinite(start_distance_m)):
+            raise ValueError(f"start_distance_m must be finite, got {start_distance_m!r}")
+        start = float(min(max(start_distance_m, 0.0), self.route.length_m))
+        belief = loc.initial_belief(self.route.length_m, self.params.localisation, start)
+        var = math.radians(math.sqrt(self.params.orientation.initial_variance_deg2)) ** 2
+        a, _, _ = self._segment(start)
+        if self.params.method == "zk":
+            start = belief.mode_distance_m()
+        return NavState(
+            belief=belief,
+            orientation=OrientationEstimate(0.0, var),
+            distance_m=start,
+            nearest_index=a,
+        )
 
     def reset(self) -> NavState:
         """Drop cached spectra and return `initial_state()`."""
-        raise NotImplementedError
+        self._bank.clear()
+        return self.initial_state()
 
     def step(
         self, state: NavState, image: NDArray[np.uint8], odom: OdometryIncrement
@@ -156,4 +312,220 @@ class Navigator:
         ------
         ValueError / TypeError : bad image or non-finite odometry.
         """
-        raise NotImplementedError
+        if not isinstance(state, NavState):
+            raise TypeError(f"state must be a NavState, got {type(state).__name__}")
+        if not isinstance(odom, OdometryIncrement):
+            raise TypeError(f"odom must be an OdometryIncrement, got {type(odom).__name__}")
+        if not odom.is_finite():
+            raise ValueError(f"odometry increment is not finite: {odom}")
+        arr = check_image(image, "image")
+        if self._strip_map is not None and arr.shape[:2] == self._strip_map.raw_shape:
+            source = unwarp(image, self._strip_map)
+        elif arr.ndim == 2 and arr.shape == self._pano_shape:
+            source = image[:, self._src_cols]
+        else:
+            raise ValueError(
+                f"image of shape {arr.shape} is neither a {self._pano_shape} panorama nor a "
+                + ("raw frame (no unwarp map given)" if self._strip_map is None
+                   else f"raw frame of shape {self._strip_map.raw_shape}")
+            )
+        strip = normalised_strip(source, self.params.image)
+        meas = measurement_spectrum(strip, self._geom)
+        if self.params.method == "matsumoto":
+            return self._step_matsumoto(state, meas, odom)
+        return self._step_zk(state, meas, odom)
+
+    # ------------------------------------------------------------------ ZK step
+    def _step_zk(
+        self, state: NavState, meas: NDArray[np.complex64], odom: OdometryIncrement
+    ) -> tuple[NavState, StepOutput]:
+        p = self.params
+        route = self.route
+        length = route.length_m
+        travel = odom.distance_m
+        d_prev = state.distance_m
+
+        # prediction: Markov (shift + blur once travel > spacing) and Kalman (Eq. 10-14)
+        belief = loc.predict(state.belief, travel, p.localisation)
+        d_pred = float(np.clip(belief.mode_distance_m() + belief.pending_m, 0.0, length))
+        dtheta_ref = self.virtual_heading(d_pred) - self.virtual_heading(d_prev)
+        orient = ori.predict(
+            state.orientation, odom.dtheta_rad, dtheta_ref, odom.left_m, odom.right_m,
+            p.orientation,
+        )
+
+        # ICC against the references around the predicted position
+        centre = int(np.searchsorted(self._ref_d, d_pred))
+        lo, hi = _ref_window(centre, p.icc.n_references, route.n_references)
+        refs = np.arange(lo, hi)
+        curves = self._curves(lo, hi, meas)
+        mask = find_peaks(curves, self._half_window)
+        idx = nearest_peaks(mask, self._predicted_lags(orient.theta_rad, d_pred, refs))
+        rows = np.arange(refs.shape[0])
+        scores = np.where(idx >= 0, curves[rows, np.maximum(idx, 0)], 0.0).astype(np.float64)
+
+        # Markov observation
+        belief = loc.observe(belief, route.distances_m[lo:hi], scores, p.localisation)
+        d_est = float(np.clip(belief.mode_distance_m() + belief.pending_m, 0.0, length))
+        # the virtual reference moved with the estimate: keep the heading consistent
+        orient = OrientationEstimate(
+            orient.theta_rad + self.virtual_heading(d_pred) - self.virtual_heading(d_est),
+            orient.var_rad2,
+        )
+
+        # relative orientation from references A and B (Eq. 7)
+        a, b, u = self._segment(d_est)
+        ab = np.asarray([a, b], dtype=np.intp)
+        if lo <= a and b < hi:
+            ab_curves = curves[ab - lo]
+            ab_mask = mask[ab - lo]
+        else:  # the estimate left the compared window (rare): correlate A and B too
+            ab_curves = self._curves(a, b + 1, meas)
+            ab_mask = find_peaks(ab_curves, self._half_window)
+        ab_idx = nearest_peaks(ab_mask, self._predicted_lags(orient.theta_rad, d_est, ab))
+        fit = fit_peaks(ab_curves, ab_idx, self._geom, p.icc)
+        obs = [
+            ori.Observation(math.radians(fit.shift_deg[i]), math.radians(
+                math.sqrt(fit.variance_deg2[i])) ** 2 if np.isfinite(fit.variance_deg2[i])
+                else math.nan)
+            for i in (0, 1)
+        ]
+        sharp = bool(route.sharp_turn[a] or route.sharp_turn[b])
+        return self._finish(
+            state, belief, orient, obs[0], obs[1], u, a, b, sharp, d_est, refs, curves,
+            scores, idx, state.nearest_index,
+        )
+
+    # ----------------------------------------------------------- Matsumoto step
+    def _step_matsumoto(
+        self, state: NavState, meas: NDArray[np.complex64], odom: OdometryIncrement
+    ) -> tuple[NavState, StepOutput]:
+        p = self.params
+        route = self.route
+        n = route.n_references
+        j = state.nearest_index
+        lo, hi = j, min(j + 2, n)
+        refs = np.arange(lo, hi)
+        curves = self._curves(lo, hi, meas)
+        mask = find_peaks(curves, self._half_window)
+        # predicted shift against each reference relative to the current one (u = 0)
+        expected = state.orientation.theta_rad + self._ref_theta[j] - self._ref_theta[refs]
+        lags = np.degrees(expected) / self._geom.deg_per_px + self._geom.search_px
+        idx = nearest_peaks(mask, lags)
+        rows = np.arange(refs.shape[0])
+        scores = np.where(idx >= 0, curves[rows, np.maximum(idx, 0)], 0.0).astype(np.float64)
+        new_j = relocalise(j, float(scores[0]), float(scores[-1]) if hi - lo > 1 else -1.0, n)
+        d = state.distance_m + odom.distance_m
+        if new_j != j:
+            d = max(d, float(route.distances_m[new_j]))
+        d_hi = float(route.distances_m[min(new_j + 1, n - 1)])
+        d = float(min(max(d, float(route.distances_m[new_j])), d_hi))
+        dtheta_ref = float(self._ref_theta[new_j] - self._ref_theta[j])
+        orient = ori.predict(
+            state.orientation, odom.dtheta_rad, dtheta_ref, odom.left_m, odom.right_m,
+            p.orientation,
+        )
+        k = new_j - lo
+        fit = fit_peaks(curves[k : k + 1], idx[k : k + 1], self._geom, p.icc)
+        var = fit.variance_deg2[0]
+        obs_a = ori.Observation(
+            math.radians(fit.shift_deg[0]),
+            math.radians(math.sqrt(var)) ** 2 if np.isfinite(var) else math.nan,
+        )
+        belief = loc.initial_belief(route.length_m, p.localisation, d)
+        b = min(new_j + 1, n - 1)
+        sharp = bool(route.sharp_turn[new_j])
+        return self._finish(
+            state, belief, orient, obs_a, ori.NO_OBSERVATION, 0.0, new_j, b, sharp, d, refs,
+            curves, scores, idx, new_j,
+        )
+
+    # ------------------------------------------------------------------ common
+    def _finish(
+        self,
+        state: NavState,
+        belief: Belief,
+        orient: OrientationEstimate,
+        obs_a: ori.Observation,
+        obs_b: ori.Observation,
+        u: float,
+        a: int,
+        b: int,
+        sharp: bool,
+        d_est: float,
+        refs: NDArray[np.intp],
+        curves: NDArray[np.float32],
+        scores: NDArray[np.float64],
+        idx: NDArray[np.intp],
+        nearest_index: int,
+    ) -> tuple[NavState, StepOutput]:
+        p = self.params
+        if sharp:  # no observation updates in sharp turns (Section IV-F)
+            result = ori.UpdateResult(orient, False, False, math.nan, math.nan, False)
+        else:
+            result = ori.update(orient, obs_a, obs_b, u, p.orientation)
+        est = result.estimate
+        if not (math.isfinite(est.theta_rad) and math.isfinite(est.var_rad2)):
+            est = OrientationEstimate(0.0, orient.var_rad2 if math.isfinite(orient.var_rad2)
+                                      else 1.0)
+
+        q = p.quality
+        best = float(scores.max()) if scores.size else 0.0
+        concentration = belief.concentration(q.concentration_radius_m)
+        poor = best < q.min_peak_score or concentration < q.min_concentration
+        poor_frames = state.poor_frames + 1 if poor else 0
+        ok = poor_frames < q.lost_after_frames
+        length = self.route.length_m
+        at_end = d_est >= length - q.end_tolerance_m
+        if at_end or not ok:
+            command = STOP
+        else:
+            command = steering_command(est.theta_rad, sharp, p.steering)
+
+        lags = self._geom.lags_deg()
+        rows = np.arange(refs.shape[0])
+        shifts = np.where(
+            idx >= 0, (idx - self._geom.search_px) * self._geom.deg_per_px, np.nan
+        ).astype(np.float64)
+        del rows
+        diagnostics = StepDiagnostics(
+            belief=belief.p,
+            state_distances_m=belief.distances_m(),
+            ref_indices=refs,
+            icc_curves=curves,
+            lags_deg=lags,
+            peak_scores=scores,
+            peak_shifts_deg=shifts,
+            ref_a=a,
+            ref_b=b,
+            u=u,
+            theta_a_rad=obs_a.theta_rad,
+            theta_b_rad=obs_b.theta_rad,
+            var_a_rad2=obs_a.var_rad2,
+            var_b_rad2=obs_b.var_rad2,
+            gate_a=result.gate_a,
+            gate_b=result.gate_b,
+            observed=result.applied,
+            theta_delta_rad=est.theta_rad,
+            theta_var_rad2=est.var_rad2,
+            sharp_turn=sharp,
+            distance_m=d_est,
+            concentration=concentration,
+            best_score=best,
+        )
+        new_state = NavState(
+            belief=belief,
+            orientation=est,
+            distance_m=d_est,
+            nearest_index=nearest_index,
+            poor_frames=poor_frames,
+            steps=state.steps + 1,
+        )
+        out = StepOutput(
+            command=command,
+            progress=float(min(max(d_est / length, 0.0), 1.0)),
+            at_end=at_end,
+            localisation_ok=ok,
+            diagnostics=diagnostics,
+        )
+        return new_state, out

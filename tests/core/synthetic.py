@@ -1,0 +1,65 @@
+"""A tiny procedural world for core tests: vertical features around a straight route.
+
+Each feature is a vertical object (x, y, height, radius, brightness); its image in the
+panorama is a Gaussian in bearing (angular width ~ radius / distance) times a soft step in
+elevation (from the ground to the top of the object). The panorama is the sum of the
+features over a fixed background, rendered as one matrix product, grey uint8.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.camera import CameraModel
+
+
+@dataclass(frozen=True)
+class FeatureWorld:
+    features: NDArray[np.float64]  # (F, 5): x, y, height, radius, brightness
+    camera_height_m: float = 1.3
+
+    @classmethod
+    def random(
+        cls, seed: int = 0, n: int = 300, length_m: float = 30.0, spread_m: float = 25.0,
+        min_lateral_m: float = 2.0,
+    ) -> FeatureWorld:
+        rng = np.random.default_rng(seed)
+        x = rng.uniform(-spread_m, length_m + spread_m, n)
+        side = rng.choice([-1.0, 1.0], n)
+        y = side * rng.uniform(min_lateral_m, spread_m, n)
+        h = rng.uniform(0.5, 8.0, n)
+        r = rng.uniform(0.1, 1.5, n)
+        b = rng.uniform(-1.0, 1.0, n)
+        return cls(np.stack([x, y, h, r, b], axis=1))
+
+    def panorama(
+        self, x: float, y: float, theta: float, camera: CameraModel | None = None,
+        noise: float = 0.0, rng: np.random.Generator | None = None,
+    ) -> NDArray[np.uint8]:
+        cam = camera or CameraModel()
+        bear = np.deg2rad(cam.bearings_deg())  # clockwise from ahead
+        elev = np.deg2rad(cam.elevations_deg())
+        f = self.features
+        dx, dy = f[:, 0] - x, f[:, 1] - y
+        dist = np.maximum(np.hypot(dx, dy), 0.3)
+        # bearing of the feature, clockwise from the robot's heading
+        fb = -(np.arctan2(dy, dx) - theta)
+        diff = (bear[None, :] - fb[:, None] + math.pi) % (2 * math.pi) - math.pi
+        width = np.maximum(f[:, 3] / dist, 0.01)
+        cols = np.exp(-0.5 * (diff / width[:, None]) ** 2) * f[:, 4][:, None]
+        top = np.arctan2(f[:, 2] - self.camera_height_m, dist)
+        bottom = np.arctan2(-self.camera_height_m, dist)
+        soft = 0.02
+        rows = (1 / (1 + np.exp(-(top[None, :] - elev[:, None]) / soft))) * (
+            1 / (1 + np.exp(-(elev[:, None] - bottom[None, :]) / soft))
+        )
+        img = 128.0 + 40.0 * (rows @ cols)
+        img += 20.0 * np.sin(elev * 3.0)[:, None]
+        if noise > 0:
+            g = rng or np.random.default_rng(0)
+            img += g.normal(0.0, noise, img.shape)
+        return np.clip(img, 0, 255).astype(np.uint8)
