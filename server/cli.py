@@ -19,6 +19,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "server.commands.eval",
     "server.commands.replay",
     "server.commands.robot",
+    "server.commands.sim",
 )
 
 

@@ -1,0 +1,856 @@
+"""The simulator's panoramic camera: a pure-numpy 2.5-D ray caster plus a donut camera model.
+
+Per frame (see `../shared/notes/simulator.md` section 2 for the design):
+
+1. one 2-D ray per panorama column (bearing b clockwise from ahead, DESIGN section 2) is
+   intersected with every nearby wall at once; the K nearest hits per column are kept;
+2. each pixel takes the nearest wall whose vertical extent covers its elevation, else the
+   ground (below the horizon) or the sky and far skyline (above);
+3. textures come from one flat gather in the mip-levelled atlas (`server.sim.textures`);
+4. lighting comes from maps baked once per condition: a ground sun-visibility map (cast
+   shadows of walls, trees, posts rasterised with `cv2.fillPoly`/`cv2.ellipse`) and per-wall
+   shadow heights; ambient + Lambert sun;
+5. billboards (trees, props, pedestrians, shoppers) are alpha-tested and depth-tested against
+   the background, nearest wins, edges alpha-blended;
+6. the camera: metering -> auto-gain with a first-order lag (tau 1.2 s), saturation, a
+   contrast tone curve that clips, then (raw frames only) the warp into the 640 x 480 donut
+   through the camera file model (the exact inverse of `core.camera.CameraModel`'s unwarp),
+   a little mirror wobble, sensor noise that grows with gain, and a real JPEG round trip.
+
+`render_panorama` returns the ideal (noise-free, instantly exposed) panorama in the camera
+model's unwarp geometry; `render_raw` returns the raw donut frame the navigator sees.
+
+Deviations: tree shadows fall on the ground only (not on walls); pedestrians cast no shadow;
+billboards are lit by the sun visibility at their foot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from core.camera import CameraModel
+from core.types import Pose2D
+from server.sim.conditions import Condition, condition
+from server.sim.occluders import Occluders, market_stalls
+from server.sim.textures import SPRITE, TILE, mirror_index
+from server.sim.world import Walls, World
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+U8 = NDArray[np.uint8]
+
+SHADOW_RES_M = 0.25  # = the world's ground raster, so one look-up serves both
+GROUND_TILE_M = 2.56  # one ground texture tile (m): 1 cm texels
+
+
+@dataclass(frozen=True, slots=True)
+class RenderOptions:
+    """Renderer settings.
+
+    Attributes
+    ----------
+    camera_height_m : optical centre above ground (m); the paper's optic sat ~1.3 m high.
+    raw_width_px : panorama columns rendered for the donut (the donut warp resamples them).
+    raw_rows_per_deg : panorama rows per degree of elevation rendered for the donut.
+    margin_deg : elevation rendered beyond the camera model's range on each side (deg).
+    raw_shape : (height, width) of the raw frame (px).
+    wall_range_m, billboard_range_m : culling distances (m).
+    k_hits : nearest wall hits kept per column.
+    gain_tau_s : auto-gain time constant (s).
+    jpeg_quality : JPEG round-trip quality (None: no JPEG).
+    wobble_px : mirror-centre wobble amplitude (px).
+    noise : add sensor noise to raw frames.
+    """
+
+    camera_height_m: float = 1.3
+    raw_width_px: int = 600
+    raw_rows_per_deg: float = 1.6
+    margin_deg: float = 4.0
+    raw_shape: tuple[int, int] = (480, 640)
+    wall_range_m: float = 220.0
+    billboard_range_m: float = 90.0
+    k_hits: int = 4
+    gain_tau_s: float = 1.2
+    jpeg_quality: int | None = 80
+    wobble_px: float = 0.5
+    noise: bool = True
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Geometry:
+    """Panorama sampling: columns (bearings) and rows (elevations)."""
+
+    width: int
+    height: int
+    el_top_deg: float
+    el_bot_deg: float
+    cos_b: F64
+    sin_b: F64
+    tan_el: F32
+    ground_t: F32  # (H,) ground distance per row, inf above the horizon
+    ground_fp: F32  # (H,) ground footprint per pixel (m)
+    below: NDArray[np.bool_]
+
+    @staticmethod
+    def make(width: int, height: int, el_top_deg: float, el_bot_deg: float, cam_h: float) -> _Geometry:
+        c = np.arange(width, dtype=np.float64)
+        b = np.deg2rad((c + 0.5) * 360.0 / width - 180.0)
+        r = np.arange(height, dtype=np.float64)
+        el = np.deg2rad(el_top_deg - (r + 0.5) * (el_top_deg - el_bot_deg) / height)
+        tan_el = np.tan(el)
+        below = tan_el < -1e-6
+        with np.errstate(divide="ignore"):
+            gt = np.where(below, cam_h / -np.minimum(tan_el, -1e-6), np.inf)
+        d_az = 2 * math.pi / width
+        d_el = math.radians(el_top_deg - el_bot_deg) / height
+        with np.errstate(invalid="ignore"):
+            radial = gt * d_el / np.maximum(np.abs(np.sin(el)), 1e-3)
+            fp = np.sqrt(gt * d_az * np.maximum(radial, gt * d_az))
+        return _Geometry(width, height, el_top_deg, el_bot_deg, np.cos(b), np.sin(b),
+                         tan_el.astype(np.float32), gt.astype(np.float32),
+                         np.where(below, fp, np.inf).astype(np.float32), below)
+
+
+@dataclass(eq=False)
+class _Lighting:
+    """Maps baked for one condition."""
+
+    vis: U8  # ground sun visibility (0..255), shadow-map grid
+    origin: tuple[float, float]
+    wall_lambert: F64  # (S,) cos(el) * max(0, n . s) for the normal side
+    wall_sh_off: NDArray[np.int64]  # (S,) offset into wall_sh
+    wall_sh_n: NDArray[np.int64]  # (S,) samples per wall
+    wall_sh: F32  # flat shadow heights (m) at 0.5 m along each wall
+    bill_vis: F32  # (B,) visibility at each static billboard's foot
+
+
+@dataclass(frozen=True, eq=False)
+class _GeomCache:
+    hb: int  # first row below the horizon
+    sky_flat: F32  # (hb * Ws, 4) sky rows by world azimuth (B, G, R, 0)
+    sky_width: int
+    ground_lvl_off: NDArray[np.int32]  # (H - hb, 1) mip-level offsets into the atlas
+
+
+def _mirror_bits(q: NDArray[np.int32]) -> NDArray[np.int32]:
+    """Mirror tiling of texel coordinates into [0, TILE) with bit operations (TILE = 2**k)."""
+    m = q & (2 * TILE - 1)
+    return np.asarray(m ^ ((m >> TILE.bit_length() - 1) * (2 * TILE - 1)), np.int32)
+
+
+@dataclass(eq=False)
+class _GainState:
+    gain: float | None = None
+    t_s: float = 0.0
+
+
+@dataclass(eq=False)
+class Renderer:
+    """Renders panoramas and raw donut frames of a world under one lighting condition.
+
+    Parameters
+    ----------
+    world : the world.
+    camera_model : camera file model (`core.camera.CameraModel`); its unwarp size and
+        elevation range define `render_panorama`'s geometry, its mirror the donut.
+    condition : a `Condition` or a condition name (``HH:MM-sky``).
+    seed : noise seed (images are a pure function of seed, pose, time and frame history).
+    occluders : pedestrians and the market (default: none, as at teaching).
+    options : `RenderOptions`.
+    """
+
+    world: World
+    camera_model: CameraModel
+    condition: Condition | str
+    seed: int = 0
+    occluders: Occluders = field(default_factory=Occluders)
+    options: RenderOptions = field(default_factory=RenderOptions)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.condition, str):
+            self.condition = condition(self.condition)
+        if not isinstance(self.camera_model, CameraModel):
+            raise TypeError(f"camera_model must be a CameraModel, got {type(self.camera_model).__name__}")
+        cond = self.condition
+        o = self.options
+        walls = self.world.walls
+        shoppers: tuple = ()
+        if self.occluders.market:
+            stall_walls, shoppers = market_stalls(self.world, seed=self.occluders.market_seed)
+            walls = walls.concat(stall_walls)
+        self._walls: Walls = walls
+        self._people = Occluders(self.occluders.pedestrians + tuple(shoppers))
+        self._wall_len = walls.length
+        self._wall_normal = walls.normal
+        self._atlas = self.world.atlas
+        at = self._atlas
+        self._opq = at.opaque.reshape(-1, 3)
+        bgra = np.concatenate([self._opq, np.zeros((self._opq.shape[0], 1), np.uint8)], axis=1)
+        self._opq32 = np.ascontiguousarray(bgra).view(np.uint32).ravel()
+        self._spr32 = np.ascontiguousarray(at.sprites.reshape(-1, 4)).view(np.uint32).ravel()
+        self._opq_shape = at.opaque.shape[1:3]
+        self._spr = at.sprites.reshape(-1, 4)
+        self._spr_shape = at.sprites.shape[1:3]
+        ox, oy = zip(*(at.opaque_origin(int(m)) for m in range(len(at.opaque_index))), strict=True)
+        self._opq_x0 = np.asarray(ox, np.int64)
+        self._opq_y0 = np.asarray(oy, np.int64)
+        sx, sy = zip(*(at.sprite_origin(int(m)) for m in range(len(at.sprite_index))), strict=True)
+        self._spr_x0 = np.asarray(sx, np.int64)
+        self._spr_y0 = np.asarray(sy, np.int64)
+        surf_mat = np.asarray([at.opaque_index[n] for n in ("grass", "gravel", "path", "paving")], np.int64)
+        self._ground_base = (self._opq_y0[surf_mat] * self._opq_shape[1] + self._opq_x0[surf_mat]).astype(np.int32)
+        self._ground_origin = (np.float32(self.world.ground_origin[0]), np.float32(self.world.ground_origin[1]))
+        self._ground_res = self.world.ground_res
+        self._ground_shape = self.world.ground.shape
+        self._person_sprites = np.asarray(
+            [at.sprite_index[f"person{i}_{f}"] for i in range(8) for f in (0, 1)], np.int64)
+        self._sun_dir = np.array([math.cos(cond.sun_azimuth), math.sin(cond.sun_azimuth)])
+        self._sun = np.asarray(cond.sun_bgr, np.float32)
+        self._amb = np.asarray(cond.ambient_bgr, np.float32)
+        # (2, 4) light matrix: [ambient factor, direct factor] @ -> (B, G, R, 0) per 255 of albedo
+        self._light_m = (np.stack([np.append(self._amb, 0), np.append(self._sun, 0)]) / 255.0).astype(np.float32)
+        self._light = self._bake_lighting()
+        cm = self.camera_model
+        lo, hi = cm.elevation_deg
+        self._pano_geom = _Geometry.make(cm.width_px, cm.height_px, hi, lo, o.camera_height_m)
+        top, bot = hi + o.margin_deg, lo - o.margin_deg
+        rows = max(8, int(round((top - bot) * o.raw_rows_per_deg)))
+        self._raw_geom = _Geometry.make(o.raw_width_px, rows, top, bot, o.camera_height_m)
+        self._sky_cache: dict[int, tuple[F32, F32]] = {}
+        self._geom_caches: dict[int, _GeomCache] = {}
+        vis = self._light.vis
+        self._ground_cells = ((self.world.ground.astype(np.uint16) << 8) | vis.astype(np.uint16)).ravel()
+        self._lut = self._tone_lut()
+        self._gain = _GainState()
+        self._donut = _DonutWarp(cm, self._raw_geom, o.raw_shape)
+        self._noise_cache: dict[int, tuple[U8, U8]] = {}
+        self._meter_w = self._metering_weights(self._raw_geom)
+        self._meter_w_pano = self._metering_weights(self._pano_geom)
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def cond(self) -> Condition:
+        """The lighting condition (resolved)."""
+        assert isinstance(self.condition, Condition)
+        return self.condition
+
+    def reset_exposure(self) -> None:
+        """Forget the auto-gain history (the next raw frame is exposed instantly)."""
+        self._gain = _GainState()
+
+    def render_panorama(self, pose: Pose2D, t_s: float = 0.0, *, grey: bool = False) -> U8:
+        """The ideal panorama at `pose` and time `t_s` in the camera model's unwarp geometry.
+
+        Noise-free and exposed instantly (no auto-gain lag, no donut round trip).
+
+        Returns
+        -------
+        (H, W, 3) uint8 BGR, or (H, W) uint8 grey with `grey=True`; H, W = the camera
+        model's `height_px`, `width_px`.
+        """
+        lin = self._render_linear(pose, t_s, self._pano_geom)
+        gain = self._target_gain(lin, self._meter_w_pano)
+        img = self._tone(lin, gain)
+        return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), np.uint8) if grey else img
+
+    def render_raw(self, pose: Pose2D, t_s: float = 0.0) -> U8:
+        """The raw `(480, 640, 3)` uint8 BGR donut frame at `pose`, time `t_s`.
+
+        Stateful only through the auto-gain (first-order lag in `t_s`; a frame earlier than
+        the previous one, or the first, is exposed instantly).
+        """
+        o = self.options
+        lin = self._render_linear(pose, t_s, self._raw_geom)
+        target = self._target_gain(lin, self._meter_w)
+        g = self._gain
+        if g.gain is None or t_s < g.t_s:
+            gain = target
+        else:
+            alpha = 1.0 - math.exp(-(t_s - g.t_s) / max(o.gain_tau_s, 1e-6))
+            gain = math.exp(math.log(g.gain) + alpha * (math.log(target) - math.log(g.gain)))
+        self._gain = _GainState(gain, t_s)
+        pano = self._tone(lin, gain)
+        rng = np.random.default_rng([self.seed & 0xFFFFFFFF, _time_key(t_s)])
+        wobble = self._wobble(t_s)
+        raw = self._donut.warp(pano, wobble)
+        if o.noise:
+            sigma = self.cond.noise_dn * (0.6 + 0.4 * math.sqrt(max(gain, 0.0)) * 1.6)
+            y0, y1, x0, x1 = self._donut.roi
+            raw[y0:y1, x0:x1] = self._add_noise(raw[y0:y1, x0:x1], sigma, rng)
+        if o.jpeg_quality is not None:
+            ok, buf = cv2.imencode(".jpg", raw, [cv2.IMWRITE_JPEG_QUALITY, int(o.jpeg_quality)])
+            if ok:
+                raw = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return np.asarray(raw, np.uint8)
+
+    @property
+    def gain(self) -> float | None:
+        """Current auto-gain (None before the first raw frame)."""
+        return self._gain.gain
+
+    # ------------------------------------------------------------------ baking
+
+    def _bake_lighting(self) -> _Lighting:
+        cond = self.cond
+        world = self.world
+        walls = self._walls
+        x0, y0, x1, y1 = world.bounds
+        ny, nx = world.ground.shape
+        occl = np.zeros((ny, nx), np.float32)
+        s = self._sun_dir
+        el = cond.sun_elevation
+        n = self._wall_normal
+        s_count = walls.count
+        lam = np.maximum(0.0, n @ s) * math.cos(max(el, 0.0)) if s_count else np.zeros(0)
+        sh_n = np.maximum(1, np.ceil(self._wall_len / 0.5).astype(np.int64)) if s_count else np.zeros(0, np.int64)
+        sh_off = np.concatenate([[0], np.cumsum(sh_n)[:-1]]).astype(np.int64) if s_count else sh_n
+        sh = np.full(int(sh_n.sum()), 1e3, np.float32)
+        bills = world.billboards
+        if cond.casts_shadows:
+            tan_el = math.tan(el)
+            shift = -s / max(tan_el, 1e-3)  # ground offset per metre of height
+
+            def px(pts: F64) -> NDArray[np.int32]:
+                q = (pts - np.array([x0, y0])) / SHADOW_RES_M * 16.0
+                return np.round(q).astype(np.int32)
+
+            # trees, posts (partial occlusion), drawn first
+            for k in range(bills.count):
+                p = bills.pos[k]
+                cz, cr = bills.crown[k]
+                if cr > 0:
+                    c = p + shift * cz
+                    ax_along = cr / max(math.sin(el), 0.05)
+                    ang = math.degrees(math.atan2(s[1], s[0]))
+                    cc = px(c[None])[0]
+                    cv2.ellipse(occl, (int(cc[0]), int(cc[1])),
+                                (int(cr / SHADOW_RES_M * 16), int(min(ax_along, 60) / SHADOW_RES_M * 16)),
+                                ang + 90.0, 0, 360, 0.8, -1, cv2.LINE_AA, 4)
+                    end = p + shift * cz * 0.7
+                    width = 0.25
+                else:
+                    end = p + shift * bills.height[k]
+                    width = max(0.12, min(bills.radius[k], 0.6))
+                pts = px(np.stack([p, end]))
+                cv2.line(occl, tuple(int(v) for v in pts[0]), tuple(int(v) for v in pts[1]), 0.9,
+                         max(1, int(round(width / SHADOW_RES_M))), cv2.LINE_AA, 4)
+            # walls: full shadow quads
+            length = np.minimum(walls.height / max(tan_el, 1e-3), 300.0)
+            for k in range(s_count):
+                a, b = walls.a[k], walls.b[k]
+                d = -s * length[k]
+                quad = px(np.stack([a, b, b + d, a + d]))
+                cv2.fillPoly(occl, [quad], 1.0, cv2.LINE_AA, 4)
+            soft = max(cond.shadow_softness_m / SHADOW_RES_M, 0.3)
+            occl = cv2.GaussianBlur(occl, (0, 0), soft)
+            # per-wall shadow heights from other walls, sampled every 0.5 m
+            lit = np.nonzero((lam > 0) | walls.double_sided)[0]
+            for k in lit:
+                m = int(sh_n[k])
+                f = (np.arange(m) + 0.5) / m
+                side = 1.0 if lam[k] > 0 else -1.0
+                q = walls.a[k] + f[:, None] * (walls.b[k] - walls.a[k]) + side * n[k] * 0.02
+                tt = _rays_from_points(q, s, walls.a, walls.b)  # (m, S)
+                tt[:, k] = np.inf
+                hgt = walls.height[None, :] - tt * tan_el
+                shade = np.where(np.isfinite(tt), hgt, -1.0).max(axis=1)
+                sh[sh_off[k]: sh_off[k] + m] = np.maximum(shade, 0.0).astype(np.float32)
+            lam_side = np.where(walls.double_sided, np.abs(n @ s) * math.cos(el), lam)
+        else:
+            lam_side = np.zeros(s_count)
+            sh[:] = 1e3
+        vis = np.clip((1.0 - occl) * 255.0, 0, 255).astype(np.uint8)
+        lighting = _Lighting(vis, (x0, y0), lam_side, sh_off, sh_n, sh, np.ones(bills.count, np.float32))
+        lighting.bill_vis = self._vis_at(lighting, bills.pos)
+        return lighting
+
+    def _vis_at(self, light: _Lighting, pos: F64) -> F32:
+        if pos.shape[0] == 0:
+            return np.zeros(0, np.float32)
+        i = np.floor((pos[:, 0] - light.origin[0]) / SHADOW_RES_M).astype(np.int64)
+        j = np.floor((pos[:, 1] - light.origin[1]) / SHADOW_RES_M).astype(np.int64)
+        ny, nx = light.vis.shape
+        ok = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        out = np.ones(pos.shape[0], np.float32)
+        out[ok] = light.vis[j[ok], i[ok]] / 255.0
+        return out
+
+    def _sky(self, geom: _Geometry) -> tuple[F32, F32]:
+        """(H, Ws, 3) linear sky + skyline radiance indexed by world azimuth, and (H, Ws) depth."""
+        key = id(geom)
+        if key in self._sky_cache:
+            return self._sky_cache[key]
+        cond = self.cond
+        ws = geom.width * 4
+        az = (np.arange(ws) + 0.5) * 2 * np.pi / ws
+        el = np.arctan(geom.tan_el.astype(np.float64))
+        h = np.clip(el / math.radians(60), 0, 1) ** 0.6
+        zen = np.asarray(cond.sky_zenith_bgr)
+        hor = np.asarray(cond.sky_horizon_bgr)
+        base = hor[None, :] * (1 - h[:, None]) + zen[None, :] * h[:, None]  # (H, 3)
+        sky = np.repeat(base[:, None, :], ws, axis=1)
+        cos_g = (np.cos(el)[:, None] * math.cos(cond.sun_elevation) * np.cos(az[None, :] - cond.sun_azimuth)
+                 + np.sin(el)[:, None] * math.sin(cond.sun_elevation))
+        ang = np.arccos(np.clip(cos_g, -1, 1))
+        warm = np.array([0.6, 0.85, 1.1])
+        glow = cond.sun_glow * (0.9 * np.exp(-ang / 0.12) + 0.25 * np.exp(-ang / 0.6))
+        sky = sky + glow[..., None] * warm[None, None, :] * max(0.15, math.sin(max(cond.sun_elevation, 0.0)) + 0.3)
+        if cond.casts_shadows:
+            disc = ang < math.radians(0.8)
+            sky[disc] = 40.0
+        if cond.cloud_cover > 0:
+            rng = np.random.default_rng([self.world.seed, 0xC10D])
+            small = rng.random((12, 96)).astype(np.float32)
+            cl = cv2.resize(small, (ws, geom.height * 2), interpolation=cv2.INTER_CUBIC)
+            cl = cl[: geom.height]
+            fine = cv2.resize(rng.random((24, 240)).astype(np.float32), (ws, geom.height),
+                              interpolation=cv2.INTER_CUBIC)
+            cl = np.clip(0.7 * cl + 0.3 * fine, 0, 1)
+            thresh = 1.0 - cond.cloud_cover
+            cover = np.clip((cl - thresh) / 0.25, 0, 1) * (el[:, None] > -0.02)
+            grey = np.mean(hor) * (0.75 + 0.35 * cl)
+            sky = sky * (1 - cover[..., None]) + grey[..., None] * cover[..., None]
+        depth = np.full((geom.height, ws), np.inf, np.float32)
+        # far skyline (at infinity): hills and towers, textured, hazed towards the horizon colour
+        k = (az / (2 * np.pi) * len(self.world.skyline)).astype(np.int64) % len(self.world.skyline)
+        sk_tan = self.world.skyline[k]
+        mask = (geom.tan_el[:, None] < sk_tan[None, :]) & (geom.tan_el[:, None] > -0.05)
+        if mask.any():
+            rr, cc = np.nonzero(mask)
+            tile = self._atlas.opaque_index["skyline"]
+            ix = mirror_index((az[cc] / (2 * np.pi) * 4096).astype(np.int64), TILE)
+            iy = mirror_index((np.arctan(geom.tan_el[rr]) / math.radians(6.0) * TILE).astype(np.int64), TILE)
+            lvl = 2
+            flat = ((lvl * self._opq_shape[0] + self._opq_y0[tile] + iy) * self._opq_shape[1]
+                    + self._opq_x0[tile] + ix)
+            alb = self._opq[flat].astype(np.float32) / 255.0
+            light = self._amb * 1.1 + self._sun * 0.35 * max(math.sin(max(cond.sun_elevation, 0.0)), 0.0)
+            col = alb * light[None, :]
+            sky[rr, cc] = 0.55 * col + 0.45 * sky[rr, cc] * 0.8
+            depth[rr, cc] = 1e4
+        out = (sky.astype(np.float32), depth)
+        self._sky_cache[key] = out
+        return out
+
+    # ------------------------------------------------------------------ rendering
+
+    def _geom_cache(self, geom: _Geometry) -> _GeomCache:
+        key = id(geom)
+        gc = self._geom_caches.get(key)
+        if gc is None:
+            sky, sky_depth = self._sky(geom)
+            below = np.nonzero(geom.below)[0]
+            hb = int(below[0]) if below.size else geom.height
+            texel = GROUND_TILE_M / TILE
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lvl = np.log2(np.maximum(geom.ground_fp / texel, 1e-6)) + 0.5
+            lvl = np.clip(np.nan_to_num(lvl, nan=0.0, posinf=0.0), 0, self._atlas.opaque.shape[0] - 1)
+            ah, aw = self._opq_shape
+            lvl_off = (lvl.astype(np.int64) * ah * aw).astype(np.int32)
+            sky4 = np.concatenate([sky[:hb], np.zeros((hb, sky.shape[1], 1), np.float32)], axis=2)
+            gc = _GeomCache(hb, np.ascontiguousarray(sky4.reshape(-1, 4)), sky.shape[1],
+                            lvl_off[hb:, None].copy())
+            self._geom_caches[key] = gc
+        return gc
+
+    def _render_linear(self, pose: Pose2D, t_s: float, geom: _Geometry) -> F32:
+        """(H, W, 3) float32 linear BGR radiance."""
+        x, y, th = float(pose.x_m), float(pose.y_m), float(pose.theta_rad)
+        if not all(math.isfinite(v) for v in (x, y, th, t_s)):
+            raise ValueError(f"pose and time must be finite, got {pose}, t={t_s}")
+        o = self.options
+        cam_h = o.camera_height_m
+        W, H = geom.width, geom.height
+        gc = self._geom_cache(geom)
+        hb = gc.hb
+        ah, aw = self._opq_shape
+        ct, st = math.cos(th), math.sin(th)
+        cphi = (ct * geom.cos_b + st * geom.sin_b).astype(np.float32)  # world ray dir (W,)
+        sphi = (st * geom.cos_b - ct * geom.sin_b).astype(np.float32)
+
+        tex = np.zeros((H, W), np.int32)  # flat index into the opaque atlas
+        direct = np.zeros((H, W), np.float32)  # direct-sun factor
+        ambf = np.ones((H, W), np.float32)  # ambient factor
+        depth = np.full((H, W), np.inf, np.float32)
+
+        # ground: every pixel below the horizon (walls overwrite theirs below)
+        tg = geom.ground_t[hb:, None]
+        gx = x + tg * cphi[None, :]
+        gy = y + tg * sphi[None, :]
+        gx0, gy0 = self._ground_origin
+        gi = ((gx - gx0) * np.float32(1.0 / self._ground_res)).astype(np.int32)
+        gj = ((gy - gy0) * np.float32(1.0 / self._ground_res)).astype(np.int32)
+        gny, gnx = self._ground_shape
+        np.clip(gi, 0, gnx - 1, out=gi)
+        np.clip(gj, 0, gny - 1, out=gj)
+        packed = self._ground_cells[gj * gnx + gi]
+        scale = np.float32(TILE / GROUND_TILE_M)
+        ix = _mirror_bits((gx * scale).astype(np.int32))
+        iy = _mirror_bits((gy * scale).astype(np.int32))
+        tex[hb:] = self._ground_base[packed >> 8] + gc.ground_lvl_off + iy * aw + ix
+        sun_h = math.sin(max(self.cond.sun_elevation, 0.0))
+        direct[hb:] = (packed & 255).astype(np.float32) * np.float32(sun_h / 255.0)
+        depth[hb:] = tg
+
+        # walls: cull, intersect every column ray with every remaining wall, keep K nearest
+        walls = self._walls
+        p = np.array([x, y])
+        win = np.full((H, W), -1, np.int8)
+        if walls.count:
+            rel_a = walls.a - p
+            near = _segment_point_dist(walls.a, walls.b, p) < o.wall_range_m
+            front = (np.einsum("ij,ij->i", self._wall_normal, -rel_a) > 0) | walls.double_sided
+            idx = np.nonzero(near & front)[0]
+        else:
+            idx = np.zeros(0, np.int64)
+        if idx.size:
+            a = (walls.a[idx] - p).astype(np.float32)
+            e = (walls.b[idx] - walls.a[idx]).astype(np.float32)
+            den = cphi[:, None] * e[None, :, 1] - sphi[:, None] * e[None, :, 0]
+            num_t = (a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0])[None, :]
+            num_s = a[None, :, 0] * sphi[:, None] - a[None, :, 1] * cphi[:, None]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / den
+                t = num_t * inv
+                s = num_s * inv
+            t[~((t > 0.05) & (s >= 0) & (s <= 1))] = np.inf
+            K = min(o.k_hits, idx.size)
+            if idx.size > K:
+                part = np.argpartition(t, K - 1, axis=1)[:, :K]
+            else:
+                part = np.broadcast_to(np.arange(idx.size), (W, idx.size))
+            tk = np.take_along_axis(t, part, axis=1)
+            order = np.argsort(tk, axis=1)
+            part = np.take_along_axis(part, order, axis=1)
+            tk = np.take_along_axis(tk, order, axis=1).T  # (K, W)
+            sk = np.take_along_axis(s, part, axis=1).T
+            wid = idx[part.T]  # (K, W) wall ids
+            valid = np.isfinite(tk)
+            hk = walls.height[wid].astype(np.float32)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                top = np.where(valid, (hk - cam_h) / tk, -np.inf)
+                bot = np.where(valid, -cam_h / tk, np.inf)
+            te = geom.tan_el[:, None]
+            for k in range(K - 1, -1, -1):
+                win[(te <= top[k][None, :]) & (te >= bot[k][None, :])] = k
+            # per (hit, column) attributes
+            lt = self._light
+            u_loc = np.where(valid, sk, 0) * self._wall_len[wid]
+            u = u_loc + walls.u0[wid]
+            tile_u = walls.tile_m[wid, 0]
+            mat = walls.material[wid]
+            wix = np.mod((u / tile_u * TILE).astype(np.int64), 2 * TILE)
+            wix = np.where(wix < TILE, wix, 2 * TILE - 1 - wix)
+            fp = np.where(valid, tk, 1.0) * (2 * math.pi / W) / (tile_u / TILE)
+            lvl = np.clip(np.log2(np.maximum(fp, 1e-6)) + 0.5, 0, self._atlas.opaque.shape[0] - 1)
+            base = ((lvl.astype(np.int64) * ah + self._opq_y0[mat] + TILE - 1) * aw
+                    + self._opq_x0[mat] + wix).astype(np.int32).ravel()
+            vscale = (TILE / walls.tile_m[wid, 1]).astype(np.float32).ravel()
+            si = lt.wall_sh_off[wid] + np.minimum((u_loc / 0.5).astype(np.int64), lt.wall_sh_n[wid] - 1)
+            shade_h = lt.wall_sh[si].ravel()
+            lam = lt.wall_lambert[wid].astype(np.float32).ravel()
+            tkf = tk.ravel()
+            rr, cc = np.nonzero(win >= 0)
+            if rr.size:
+                kc = win[rr, cc].astype(np.int32) * W + cc.astype(np.int32)
+                tp = tkf[kc]
+                v = cam_h + tp * geom.tan_el[rr]
+                wiy = (v * vscale[kc]).astype(np.int32) & (TILE - 1)
+                tex[rr, cc] = base[kc] - wiy * aw
+                direct[rr, cc] = lam[kc] * np.clip((v - shade_h[kc]) * np.float32(1 / 0.3) + 0.5, 0, 1)
+                ambf[rr, cc] = 0.65 + 0.35 * np.clip(v * np.float32(1 / 1.2), 0, 1)
+                depth[rr, cc] = tp
+
+        # shade every opaque pixel at once
+        alb = self._opq32[tex.ravel()].view(np.uint8).reshape(-1, 4).astype(np.float32)
+        light = np.stack([ambf.ravel(), direct.ravel()], axis=1) @ self._light_m
+        alb *= light
+        img = alb.reshape(H, W, 4)
+
+        # sky and far skyline, by world azimuth, above the horizon where no wall is
+        if hb:
+            phi = np.arctan2(sphi, cphi)
+            ws = gc.sky_width
+            jcol = (np.mod(phi, 2 * np.pi) * (ws / (2 * np.pi))).astype(np.int64) % ws
+            flat_j = (np.arange(hb)[:, None] * ws + jcol[None, :]).reshape(-1)
+            sky = gc.sky_flat.view(np.complex128).ravel()[flat_j].view(np.float32).reshape(hb, W, 4)
+            sky_m = win[:hb] < 0
+            np.copyto(img[:hb], sky, where=sky_m[..., None])
+
+        self._billboards(img, depth, geom, p, th, t_s)
+        return img
+
+    def _billboards(self, img: F32, depth: F32, geom: _Geometry, p: F64, th: float, t_s: float) -> None:
+        o = self.options
+        cam_h = o.camera_height_m
+        bills = self.world.billboards
+        pos_list = [bills.pos]
+        w_list = [bills.width]
+        h_list = [bills.height]
+        spr_list = [bills.sprite.astype(np.int64)]
+        vis_list = [self._light.bill_vis]
+        if self._people.pedestrians:
+            ppos, var, size = self._people.positions_at(t_s)
+            pos_list.append(ppos)
+            w_list.append(size[:, 0])
+            h_list.append(size[:, 1])
+            spr_list.append(self._person_sprites[var])
+            vis_list.append(self._vis_at(self._light, ppos))
+        pos = np.concatenate(pos_list)
+        if pos.shape[0] == 0:
+            return
+        rel = pos - p
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        keep = (dist < o.billboard_range_m) & (dist > 0.3)
+        if not keep.any():
+            return
+        ids = np.nonzero(keep)[0]
+        rel, dist = rel[ids], dist[ids]
+        width = np.concatenate(w_list)[ids]
+        height = np.concatenate(h_list)[ids]
+        spr = np.concatenate(spr_list)[ids]
+        vis = np.concatenate(vis_list)[ids]
+        W, H = geom.width, geom.height
+        bearing = np.angle(np.exp(1j * (th - np.arctan2(rel[:, 1], rel[:, 0]))))
+        cc = (bearing + np.pi) / (2 * np.pi) * W - 0.5
+        hw = np.arctan(width / 2 / dist) / (2 * np.pi) * W
+        c_lo = np.floor(cc - hw + 0.5).astype(np.int64)
+        c_hi = np.floor(cc + hw + 0.5).astype(np.int64)
+        tan_top = (height - cam_h) / dist
+        tan_bot = -cam_h / dist
+        neg = -geom.tan_el
+        r_lo = np.searchsorted(neg, -tan_top, side="left")
+        r_hi = np.searchsorted(neg, -tan_bot, side="right") - 1
+        nc = np.maximum(c_hi - c_lo + 1, 0)
+        nr = np.maximum(r_hi - r_lo + 1, 0)
+        size = nc * nr
+        ok = size > 0
+        if not ok.any():
+            return
+        sel = np.nonzero(ok)[0]
+        size = size[sel]
+        total = int(size.sum())
+        bid = np.repeat(sel, size)
+        start = np.concatenate([[0], np.cumsum(size)[:-1]])
+        local = np.arange(total) - np.repeat(start, size)
+        ncb = nc[bid]
+        col = c_lo[bid] + local % ncb
+        row = r_lo[bid] + local // ncb
+        u = (col - cc[bid]) / (2 * hw[bid]) + 0.5
+        d = dist[bid].astype(np.float32)
+        z = cam_h + d * geom.tan_el[row]
+        v = (height[bid] - z) / height[bid]
+        good = (u >= 0) & (u < 1) & (v >= 0) & (v < 1)
+        colw = np.mod(col, W)
+        good &= d < depth[row, colw]
+        if not good.any():
+            return
+        bid, u, v, d, row, colw = bid[good], u[good], v[good], d[good], row[good], colw[good]
+        s_id = spr[bid]
+        fp = d * (2 * math.pi / W) / (width[bid] / SPRITE)
+        lvl = np.clip(np.log2(np.maximum(fp, 1e-6)) + 0.5, 0, self._atlas.sprites.shape[0] - 1).astype(np.int64)
+        ix = np.minimum((u * SPRITE).astype(np.int64), SPRITE - 1)
+        iy = np.minimum((v * SPRITE).astype(np.int64), SPRITE - 1)
+        flat = ((lvl * self._spr_shape[0] + self._spr_y0[s_id] + iy) * self._spr_shape[1]
+                + self._spr_x0[s_id] + ix)
+        texel = self._spr32[flat].view(np.uint8).reshape(-1, 4)
+        alpha = texel[:, 3]
+        hit = alpha > 24
+        if not hit.any():
+            return
+        texel, d, row, colw, bid = texel[hit], d[hit], row[hit], colw[hit], bid[hit]
+        pix = row * W + colw
+        zbuf = np.full(H * W, np.inf, np.float32)
+        np.minimum.at(zbuf, pix, d)
+        win = d <= zbuf[pix]
+        texel, pix, bid = texel[win], pix[win], bid[win]
+        # lighting: ambient + sun, brighter when the camera sees the sunlit side
+        cond = self.cond
+        view = -rel[bid] / np.maximum(dist[bid], 1e-6)[:, None]  # from billboard towards camera
+        facing = 0.55 + 0.45 * (view @ self._sun_dir)
+        direct = (vis[bid] * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(np.float32)
+        light = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_m
+        col_lin = texel.astype(np.float32)
+        col_lin *= light
+        a = texel[:, 3].astype(np.float32) * np.float32(1.0 / 255.0)
+        flat_img = img.reshape(-1, 4).view(np.complex128).ravel()  # one 16-byte item per pixel
+        bg = flat_img[pix].view(np.float32).reshape(-1, 4)
+        col_lin -= bg
+        out = bg + cv2.multiply(col_lin, cv2.merge([a, a, a, a]).reshape(-1, 4))
+        flat_img[pix] = out.view(np.complex128).ravel()
+        depth.reshape(-1)[pix] = d[win]  # (kept for callers that read depth)
+
+    # ------------------------------------------------------------------ camera
+
+    def _metering_weights(self, geom: _Geometry) -> F32:
+        """Row weights for auto-gain metering: donut area per row (radius), 0 outside the ring."""
+        lo, hi = self.camera_model.elevation_deg
+        r0, r1 = self.camera_model.radius_px
+        r = np.arange(geom.height)
+        el = geom.el_top_deg - (r + 0.5) * (geom.el_top_deg - geom.el_bot_deg) / geom.height
+        rho = r0 + (el - lo) * (r1 - r0) / (hi - lo)
+        w = np.where((el >= lo) & (el <= hi), np.abs(rho), 0.0)
+        return (w / max(w.sum(), 1e-9)).astype(np.float32)
+
+    def _target_gain(self, lin: F32, weights: F32) -> float:
+        lum = lin[:, ::3] @ np.array([0.114, 0.587, 0.299, 0.0], np.float32)  # (H, W/3)
+        lum = np.minimum(lum, 4.0)  # the sun disc should not dominate the meter
+        mean = float(weights @ lum.mean(axis=1))
+        key = 0.2 * 2.0 ** self.cond.exposure_bias
+        g = key / max(mean, 1e-6)
+        return float(np.clip(g, 0.25, self.cond.gain_max))
+
+    def _tone_lut(self) -> U8:
+        """256-entry tone curve over the sqrt-encoded exposure (code c <-> linear 2 (c/255)^2)."""
+        cond = self.cond
+        x = 2.0 * (np.arange(256, dtype=np.float64) / 255.0) ** 2
+        y = np.power(np.clip(x, 0, None), 1 / 2.2)
+        y = 0.5 + (y - 0.5) * cond.contrast
+        # soft shoulder then hard clip
+        y = np.where(y > 0.85, 0.85 + (y - 0.85) * 0.6, y)
+        return np.clip(y * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+    def _tone(self, lin: F32, gain: float) -> U8:
+        """(H, W, 3) uint8 BGR from (H, W, 4) linear radiance: gain, saturation, tone curve, clip."""
+        bgr = cv2.cvtColor(lin, cv2.COLOR_BGRA2BGR)
+        sat = self.cond.saturation
+        w = np.array([0.114, 0.587, 0.299], np.float32)
+        m = (sat * np.eye(3) + (1 - sat) * np.ones((3, 1)) * w[None, :]) * gain / 2.0
+        enc = cv2.transform(bgr, m.astype(np.float32))  # linear * gain / 2, saturation applied
+        np.maximum(enc, 0, out=enc)
+        enc = cv2.sqrt(enc)  # sqrt encoding keeps dark detail in 8 bits
+        code = cv2.convertScaleAbs(enc, alpha=255.0)
+        return np.asarray(cv2.LUT(code, self._lut), np.uint8)
+
+    def _wobble(self, t_s: float) -> tuple[float, float]:
+        a = self.options.wobble_px
+        if a <= 0:
+            return 0.0, 0.0
+        ph = (self.seed % 997) * 0.37
+        dx = a * (0.7 * math.sin(2 * math.pi * 0.9 * t_s + ph) + 0.3 * math.sin(2 * math.pi * 6.3 * t_s + 2 * ph))
+        dy = a * (0.7 * math.cos(2 * math.pi * 0.7 * t_s + ph) + 0.3 * math.sin(2 * math.pi * 5.1 * t_s + 3 * ph))
+        return dx, dy
+
+    def _add_noise(self, raw: U8, sigma: float, rng: np.random.Generator) -> U8:
+        q = max(1, int(round(sigma * 2)))  # 0.5 DN steps
+        bank = self._noise_cache.get(q)
+        h, w = raw.shape[:2]
+        pad = 16
+        if bank is None:
+            nrng = np.random.default_rng([self.seed & 0xFFFFFFFF, 0x9015E, q])
+            n = nrng.standard_normal((h + pad, w + pad, 3), dtype=np.float32) * (q / 2.0)
+            bank = (np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8))
+            self._noise_cache[q] = bank
+        dy, dx = (int(v) for v in rng.integers(0, pad, 2))
+        pos = bank[0][dy:dy + h, dx:dx + w]
+        neg = bank[1][dy:dy + h, dx:dx + w]
+        return np.asarray(cv2.subtract(cv2.add(raw, pos), neg), np.uint8)
+
+
+def _time_key(t_s: float) -> int:
+    return int(round(t_s * 1000.0)) & 0x7FFFFFFFFFFFFFFF
+
+
+def _segment_point_dist(a: F64, b: F64, p: F64) -> F64:
+    e = b - a
+    ll = np.maximum(np.einsum("ij,ij->i", e, e), 1e-12)
+    s = np.clip(np.einsum("ij,ij->i", p - a, e) / ll, 0.0, 1.0)
+    q = a + s[:, None] * e
+    return np.asarray(np.hypot(*(p - q).T), np.float64)
+
+
+def _rays_from_points(q: F64, d: F64, a: F64, b: F64) -> F64:
+    """(M, S) ray parameters of rays q_m + t d against segments a->b (inf if none)."""
+    e = b - a  # (S, 2)
+    w = a[None, :, :] - q[:, None, :]  # (M, S, 2)
+    den = d[0] * e[:, 1] - d[1] * e[:, 0]  # (S,)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den[None, :]
+        s = (w[..., 0] * d[1] - w[..., 1] * d[0]) / den[None, :]
+    ok = (np.abs(den)[None, :] > 1e-12) & (t > 1e-6) & (s >= 0) & (s <= 1)
+    return np.where(ok, t, np.inf)
+
+
+class _DonutWarp:
+    """Precomputed remap from a render-geometry panorama to the raw donut frame.
+
+    The exact inverse of `core.camera.CameraModel.raw_coordinates`: raw pixel (x, y) ->
+    angle a = atan2(cy - y, x - cx), radius rho -> bearing b = forward - a (clockwise) or
+    a - forward, elevation linear in rho -> panorama (column, row). Mirror wobble (the
+    mirror centre moving by (ox, oy) px) is applied to the small panorama first, through the
+    analytic derivatives of that mapping, so the big donut tables stay fixed-point and fixed.
+    """
+
+    PAD = 4
+
+    def __init__(self, model: CameraModel, geom: _Geometry, raw_shape: tuple[int, int]) -> None:
+        h, w = raw_shape
+        cx, cy = model.center_px
+        r0, r1 = model.radius_px
+        lo, hi = model.elevation_deg
+        per_px = (hi - lo) / (r1 - r0)  # deg of elevation per px of radius (signed)
+        rho_top = r0 + (geom.el_top_deg - lo) / per_px
+        rho_bot = r0 + (geom.el_bot_deg - lo) / per_px
+        rmin, rmax = max(0.0, min(rho_top, rho_bot)), max(rho_top, rho_bot)
+        x0 = int(max(0, math.floor(cx - rmax - 2)))
+        x1 = int(min(w, math.ceil(cx + rmax + 3)))
+        y0 = int(max(0, math.floor(cy - rmax - 2)))
+        y1 = int(min(h, math.ceil(cy + rmax + 3)))
+        self.roi = (y0, y1, x0, x1)
+        self.shape = (h, w)
+        sign = 1.0 if model.bearing_clockwise else -1.0
+        W, H = geom.width, geom.height
+        span = geom.el_top_deg - geom.el_bot_deg
+        # raw -> padded panorama tables (fixed point)
+        yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
+        dx = xx - cx
+        dy = cy - yy
+        rho = np.hypot(dx, dy)
+        a = np.degrees(np.arctan2(dy, dx))
+        b = np.mod(sign * (model.forward_deg - a) + 180.0, 360.0) - 180.0
+        el = lo + (rho - r0) * per_px
+        col = (b + 180.0) * W / 360.0 - 0.5 + self.PAD
+        row = (geom.el_top_deg - el) * H / span - 0.5
+        inside = (rho >= rmin) & (rho <= rmax)
+        col = np.where(inside, col, -100.0).astype(np.float32)
+        row = np.where(inside, row, -100.0).astype(np.float32)
+        self.map1, self.map2 = cv2.convertMaps(col, row, cv2.CV_16SC2)
+        # wobble: d(col, row)/d(raw x, y) at each panorama pixel
+        c = np.arange(W, dtype=np.float64)
+        bc = (c + 0.5) * 360.0 / W - 180.0
+        ac = np.radians(model.forward_deg - sign * bc)  # raw angle of each column
+        r = np.arange(H, dtype=np.float64)
+        el_r = geom.el_top_deg - (r + 0.5) * span / H
+        rho_r = np.maximum(np.abs(r0 + (el_r - lo) / per_px), 1.0)
+        kcol = -sign * W / 360.0 * (180.0 / math.pi)  # d col / d a (a in rad)
+        krow = -per_px * H / span  # d row / d rho
+        sa, ca = np.sin(ac)[None, :], np.cos(ac)[None, :]
+        inv_r = 1.0 / rho_r[:, None]
+        self.dcol_dx = (kcol * (-sa * inv_r)).astype(np.float32)
+        self.dcol_dy = (kcol * (-ca * inv_r)).astype(np.float32)
+        self.drow_dx = np.broadcast_to(krow * ca, (H, W)).astype(np.float32)
+        self.drow_dy = np.broadcast_to(krow * -sa, (H, W)).astype(np.float32)
+        gy, gx = np.mgrid[0:H, 0:W].astype(np.float32)
+        self.grid_c, self.grid_r = gx, gy
+
+    def warp(self, pano: U8, wobble: tuple[float, float] = (0.0, 0.0)) -> U8:
+        """(h, w, 3) raw frame from a render-geometry panorama, mirror centre moved by `wobble` px."""
+        ox, oy = (np.float32(v) for v in wobble)
+        if ox or oy:
+            mc = self.grid_c - ox * self.dcol_dx - oy * self.dcol_dy
+            mr = self.grid_r - ox * self.drow_dx - oy * self.drow_dy
+            pano = cv2.remap(pano, mc, mr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        p = self.PAD
+        padded = cv2.copyMakeBorder(pano, 0, 0, p, p, cv2.BORDER_WRAP)
+        roi = cv2.remap(padded, self.map1, self.map2, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        out = np.zeros((*self.shape, 3), np.uint8)
+        y0, y1, x0, x1 = self.roi
+        out[y0:y1, x0:x1] = roi
+        return out
