@@ -129,7 +129,8 @@ class P3atRobot:
         self._replies: queue.Queue[proto.RobotPacket] = queue.Queue()
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
-        self._cmd_lock = threading.Lock()
+        # Re-entrant: a signal handler may call stop() while the main thread holds it.
+        self._cmd_lock = threading.RLock()
         self._keepalive: threading.Thread | None = None
         self._stop_keepalive = threading.Event()
         self._reset_runtime()
@@ -292,11 +293,13 @@ class P3atRobot:
 
     def state(self) -> RobotState:
         """The latest status. Raises `LinkLost` if the link has gone silent or failed."""
+        if self._phase not in ("ready", "lost"):
+            raise DriverError(f"robot on {self.url!r} is not open (phase {self._phase})")
         self._check_link()
         with self._lock:
             current = self._state
         if current is None:
-            raise DriverError(f"robot on {self.url!r} is not open")
+            raise DriverError(f"robot on {self.url!r} has sent no status yet")
         return current
 
     def wait_for_state(
@@ -422,8 +425,7 @@ class P3atRobot:
                 self._check_link()
             now = time.monotonic()
             due = (
-                now - self._last_tx_s >= self.keepalive_s
-                or self._sip_count - self._sips_at_tx >= 2
+                now - self._last_tx_s >= self.keepalive_s or self._sip_count - self._sips_at_tx >= 2
             )
             if not due:
                 continue

@@ -772,10 +772,7 @@ def encode_sync_reply(reply: SyncReply) -> bytes:
         return frame(bytes([reply.sync]))
     if reply.sync == SYNC2:
         return frame(
-            bytes([SYNC2])
-            + _cstr(reply.name)
-            + _cstr(reply.robot_class)
-            + _cstr(reply.subclass)
+            bytes([SYNC2]) + _cstr(reply.name) + _cstr(reply.robot_class) + _cstr(reply.subclass)
         )
     raise P3atLocalProtocolError(f"SYNC number must be 0, 1 or 2, got {reply.sync}")
 

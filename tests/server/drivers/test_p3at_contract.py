@@ -19,7 +19,7 @@ import serial
 
 from core.types import Pose2D
 from server.drivers.base import Robot, RobotState
-from server.drivers.errors import DriverInitError, LinkLost
+from server.drivers.errors import DriverError, DriverInitError, LinkLost
 from server.drivers.p3at.driver import P3atRobot
 from server.drivers.p3at.protocol import encode_open, encode_sync
 from server.sim.arcos_server import ArcosServer
@@ -230,10 +230,13 @@ def test_commands_are_clamped_to_the_limits(sim: Sim) -> None:
         assert robot.command == pytest.approx((0.3, -math.radians(20.0)))
         with pytest.raises(ValueError):
             robot.set_velocity(math.nan, 0.0)
-        last = [r.command for r in sim.server.received()[-2:]]
-        wait_until(lambda: sim.server.received()[-1].command.name == "RVEL")
-        last = [r.command for r in sim.server.received()[-2:]]
-        assert (last[0].name, last[0].arg, last[1].name, last[1].arg) == ("VEL", 300, "RVEL", -20)
+
+        def pairs() -> list[tuple[int, int]]:
+            got = [r.command for r in sim.server.received()]
+            return [(a.int_arg, b.int_arg) for a, b in itertools.pairwise(got) if a.name == "VEL"]
+
+        wait_until(lambda: (300, -20) in pairs())
+        assert all(abs(v) <= 300 and abs(w) <= 20 for v, w in pairs())
 
 
 def test_odometry_unwraps_xpos_and_thpos() -> None:
@@ -343,3 +346,21 @@ def test_robot_already_open_from_an_earlier_session_is_recovered() -> None:
             wait_until(lambda: s.model.velocity[0] > 0.15)
     finally:
         s.server.stop()
+
+
+def test_a_vanished_port_is_reported_at_once(sim: Sim) -> None:
+    robot = sim.robot()
+    robot.open()
+    try:
+        robot.set_velocity(0.2, 0.0)
+        sim.server.stop()  # the far end closes: TCP reset / pty hang-up
+        cut = time.monotonic()
+        with pytest.raises(LinkLost, match=r"port .* failed"):
+            wait_until_raises(robot.state, LinkLost, timeout_s=2.0)
+        assert time.monotonic() - cut < 1.0
+        with pytest.raises(LinkLost):
+            robot.set_velocity(0.2, 0.0)
+    finally:
+        robot.close()  # must not raise on a dead port
+    with pytest.raises(DriverError, match="not open"):
+        robot.state()
