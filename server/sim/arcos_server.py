@@ -139,6 +139,9 @@ class ArcosServer:
         Reported battery voltage (V).
     sonar_max_range_m:
         Range reported when nothing is hit (P3-AT: 5 m).
+    sonar_per_sip:
+        New sonar readings per SIP, cycling through the ring like the real robot (AMRISim
+        sends all 16 every time).
     """
 
     def __init__(
@@ -156,6 +159,7 @@ class ArcosServer:
         physics_dt_s: float = 0.01,
         battery_v: float = 13.0,
         sonar_max_range_m: float = 5.0,
+        sonar_per_sip: int = 4,
     ) -> None:
         if not (time_scale > 0 and math.isfinite(time_scale)):
             raise ValueError(f"time_scale must be positive, got {time_scale}")
@@ -205,6 +209,8 @@ class ArcosServer:
         self.sips_sent = 0
         self._setpoint: tuple[str, float, float] = ("vw", 0.0, 0.0)
         self.ticks_mm = 128.0
+        self.sonar_per_sip = sonar_per_sip
+        self._next_sonar = 0
 
     # ---------------------------------------------------------------------------- lifecycle
 
@@ -559,7 +565,10 @@ class ArcosServer:
         pose = self.model.truth
         c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
         out = []
-        for i, sonar in enumerate(p.sonar):
+        n = len(p.sonar)
+        for k in range(min(self.sonar_per_sip, n)):
+            i = (self._next_sonar + k) % n
+            sonar = p.sonar[i]
             x = pose.x_m + c * sonar.x_m - s * sonar.y_m
             y = pose.y_m + s * sonar.x_m + c * sonar.y_m
             r = self.sonar_max_range_m
@@ -568,6 +577,7 @@ class ArcosServer:
             r = min(max(r, 0.0), self.sonar_max_range_m) if math.isfinite(r) else r
             mm = round((r if math.isfinite(r) else self.sonar_max_range_m) * 1000 / p.range_conv)
             out.append(proto.SonarReading(i, min(mm, 0xFFFF)))
+        self._next_sonar = (self._next_sonar + self.sonar_per_sip) % n
         return tuple(out)
 
     def _emit_sip(self) -> None:

@@ -30,6 +30,8 @@ import numpy as np
 from core.types import Pose2D
 
 EFFECTIVE_TRACK_M = 2.0 / 0.0034 / 1000.0
+SLIP_CELL_M = 0.02
+NOISE_BLOCK = 4096
 
 
 class _Surface(Protocol):
@@ -173,6 +175,10 @@ class SimRobotModel:
         self.encoder_noise_m = encoder_noise_m
         self.wheel_radius_error = (float(wheel_radius_error[0]), float(wheel_radius_error[1]))
         self.track_m = track_m
+        self._noise_buf = self._rng.standard_normal(NOISE_BLOCK)
+        self._noise_i = 0
+        self._slip = 0.0
+        self._slip_cell: tuple[int, int] | None = None
         start = pose or Pose2D(0.0, 0.0, 0.0)
         self._state = ModelState(t_s=0.0, truth=start, odometry=Pose2D(0.0, 0.0, 0.0))
 
@@ -302,6 +308,14 @@ class SimRobotModel:
 
     # ----------------------------------------------------------------------------- step
 
+    def _normal(self) -> float:
+        if self._noise_i >= NOISE_BLOCK:
+            self._noise_buf = self._rng.standard_normal(NOISE_BLOCK)
+            self._noise_i = 0
+        value = float(self._noise_buf[self._noise_i])
+        self._noise_i += 1
+        return value
+
     def step(self, dt_s: float) -> ModelState:
         """Advance `dt_s` seconds; returns the new snapshot."""
         if not (dt_s > 0 and math.isfinite(dt_s)):
@@ -322,12 +336,20 @@ class SimRobotModel:
         v_mid, w_mid = 0.5 * (v0 + v1), 0.5 * (w0 + w1)
         dl_enc = (v_mid - w_mid * half) * dt_s
         dr_enc = (v_mid + w_mid * half) * dt_s
-        noise = self._rng.standard_normal(2)
+        n_left, n_right = self._normal(), self._normal()
         k = self.encoder_noise_m
-        dl_rep = dl_enc + noise[0] * math.sqrt(k * abs(dl_enc))
-        dr_rep = dr_enc + noise[1] * math.sqrt(k * abs(dr_enc))
-        # Ground truth: wrong assumed radius, then surface slip at the current place.
-        slip = self.slip_at(s.truth.x_m, s.truth.y_m)
+        dl_rep = dl_enc + n_left * math.sqrt(k * abs(dl_enc))
+        dr_rep = dr_enc + n_right * math.sqrt(k * abs(dr_enc))
+        # Ground truth: wrong assumed radius, then surface slip at the current place,
+        # sampled at the centre of a SLIP_CELL_M grid cell (the same on every visit).
+        cell = (
+            math.floor(s.truth.x_m / SLIP_CELL_M),
+            math.floor(s.truth.y_m / SLIP_CELL_M),
+        )
+        if cell != self._slip_cell:
+            self._slip = self.slip_at((cell[0] + 0.5) * SLIP_CELL_M, (cell[1] + 0.5) * SLIP_CELL_M)
+            self._slip_cell = cell
+        slip = self._slip
         el, er = self.wheel_radius_error
         dl_true = dl_enc / (1.0 + el) * (1.0 - slip)
         dr_true = dr_enc / (1.0 + er) * (1.0 - slip)

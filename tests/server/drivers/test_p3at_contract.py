@@ -88,6 +88,8 @@ def test_handshake_identifies_and_enables(sim: Sim) -> None:
         assert robot.config is not None and robot.config.watchdog_ms == 2000
         state = robot.wait_for_state()
         assert state.motors_enabled and state.battery_v == pytest.approx(13.0)
+        for _ in range(4):  # four new readings per SIP
+            state = robot.wait_for_state(newer_than=state.stamp_s)
         assert len(state.sonar_m) == 16 and all(r == pytest.approx(5.0) for r in state.sonar_m)
         assert sim.command_names()[:3] == ["PULSE", "OPEN", "CLOSE"]  # = SYNC0, SYNC1, SYNC2
         assert sim.server.motors_enabled and sim.server.conn_state == "open"

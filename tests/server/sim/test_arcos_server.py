@@ -221,11 +221,14 @@ def test_config_reply_and_sonar(rig: Rig) -> None:
     config = parser.next_packet()
     assert isinstance(config, p.ConfigPacket)
     assert config.watchdog_ms == 2000 and config.sip_cycle_ms == 100 and config.subtype == "p3at"
-    clock.t = 0.1
+    clock.t = 0.4
     server.advance_to(clock.t)
-    sip = p.decode_standard_sip(read_packet(client)[3:-2])
-    ranges = {r.number: r.range_raw for r in sip.sonar}
-    assert len(ranges) == 16
+    ranges: dict[int, int] = {}
+    for _ in range(4):  # like the real ring: a few new readings per SIP
+        sip = p.decode_standard_sip(read_packet(client)[3:-2])
+        assert len(sip.sonar) == 4
+        ranges.update({r.number: r.range_raw for r in sip.sonar})
+    assert sorted(ranges) == list(range(16))
     assert ranges[3] == ranges[4] == 1500  # the two forward-looking transducers (+-10 deg)
     assert ranges[0] == 5000 and ranges[12] == 5000
     assert sip.flags & p.FLAG_SONAR_ARRAYS
