@@ -51,6 +51,18 @@ def add_parser(subparsers: Any) -> None:
     sim.set_defaults(func=run_sim_robot)
 
 
+def add_sim_parser(sim_subparsers: Any) -> None:
+    """`retrace sim robot`: the hook of `server.commands.sim.SIM_SUBCOMMAND_MODULES`."""
+    parser: argparse.ArgumentParser = sim_subparsers.add_parser(
+        "robot",
+        help="serve the simulated P3-AT over TCP (default 127.0.0.1:8101) or a pty",
+        description="Serve the simulated P3-AT (ARCOS) standalone, e.g. to rehearse "
+        "`retrace robot status/drive` without a robot. Stop with Ctrl-C.",
+    )
+    add_sim_robot_arguments(parser)
+    parser.set_defaults(func=run_sim_robot)
+
+
 def _link_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--url", required=True, help="pyserial URL: /dev/ttyUSB0, socket://host:8101, ..."

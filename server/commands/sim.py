@@ -16,7 +16,7 @@ from typing import Any
 DEFAULT_CAMERA_FILE = Path(__file__).resolve().parents[1] / "data" / "sim_camera.toml"
 
 # modules that add further `retrace sim` subcommands (add_sim_parser(sim_subparsers))
-SIM_SUBCOMMAND_MODULES: tuple[str, ...] = ()
+SIM_SUBCOMMAND_MODULES: tuple[str, ...] = ("server.commands.robot",)
 
 
 def add_parser(subparsers: Any) -> None:

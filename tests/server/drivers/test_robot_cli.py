@@ -122,7 +122,7 @@ def test_signal_during_drive_stops_disables_and_closes(
 
 def test_sim_robot_command_serves_a_robot_the_driver_can_use() -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server", "robot", "sim", "--tcp", "0", "--world", "none",
+        [sys.executable, "-m", "server", "sim", "robot", "--tcp", "0", "--world", "none",
          "--time-scale", "5"],
         cwd=REPO,
         stdout=subprocess.PIPE,
@@ -147,3 +147,11 @@ def test_sim_robot_command_serves_a_robot_the_driver_can_use() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_both_spellings_of_the_sim_robot_command_parse() -> None:
+    from server.cli import build_parser
+
+    for argv in (["sim", "robot", "--pty"], ["robot", "sim", "--tcp", "8102"]):
+        args = build_parser().parse_args(argv)
+        assert args.func.__name__ == "run_sim_robot"
