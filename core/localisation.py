@@ -92,17 +92,29 @@ def _window_around(centre: int, k: int, n_states: int) -> int:
 
 
 def initial_belief(
-    length_m: float, params: LocalisationParams, start_distance_m: float = 0.0
+    length_m: float,
+    params: LocalisationParams,
+    start_distance_m: float = 0.0,
+    start_sigma_m: float = 0.0,
 ) -> Belief:
-    """All probability on the state nearest `start_distance_m` (no global localisation)."""
+    """Belief at the start: all mass on the state nearest `start_distance_m`, or (ours, an
+    extension for an uncertain start placement) a Gaussian of `start_sigma_m` around it,
+    cut to the window. There is no global localisation (as in the paper)."""
     if not math.isfinite(start_distance_m):
         raise ValueError(f"start_distance_m must be finite, got {start_distance_m!r}")
+    if not (math.isfinite(start_sigma_m) and start_sigma_m >= 0):
+        raise ValueError(f"start_sigma_m must be finite and >= 0, got {start_sigma_m!r}")
     n = n_states_for(length_m, params.state_spacing_m)
     k = window_size(n, params)
     start = int(min(max(round(start_distance_m / params.state_spacing_m), 0), n - 1))
     offset = _window_around(start, k, n)
-    p = np.zeros(k)
-    p[start - offset] = 1.0
+    if start_sigma_m > 0:
+        d = (offset + np.arange(k)) * params.state_spacing_m
+        p = np.exp(-0.5 * ((d - start * params.state_spacing_m) / start_sigma_m) ** 2)
+        p /= p.sum()
+    else:
+        p = np.zeros(k)
+        p[start - offset] = 1.0
     return Belief(offset=offset, p=p, spacing_m=params.state_spacing_m, n_states=n)
 
 
@@ -193,6 +205,8 @@ def state_likelihood(
     xd = xd + np.arange(xd.shape[0]) * 1e-9
     s = np.interp(state_distances_m, xd, scores)
     k = s.shape[0]
+    if params.score_power != 1.0:
+        s = s ** params.score_power
     total = s.sum()
     if not total > 0:
         return np.full(k, 1.0 / k)

@@ -274,12 +274,19 @@ class Navigator:
         return lag
 
     # --------------------------------------------------------------------- API
-    def initial_state(self, start_distance_m: float = 0.0) -> NavState:
-        """State at `start_distance_m` along the route, heading aligned (theta_delta 0)."""
+    def initial_state(
+        self, start_distance_m: float = 0.0, *, start_sigma_m: float = 0.0
+    ) -> NavState:
+        """State at `start_distance_m` along the route, heading aligned (theta_delta 0).
+
+        `start_sigma_m` > 0 spreads the initial belief as a Gaussian (an uncertain start).
+        """
         if not (isinstance(start_distance_m, int | float) and math.isfinite(start_distance_m)):
             raise ValueError(f"start_distance_m must be finite, got {start_distance_m!r}")
         start = float(min(max(start_distance_m, 0.0), self.route.length_m))
-        belief = loc.initial_belief(self.route.length_m, self.params.localisation, start)
+        belief = loc.initial_belief(
+            self.route.length_m, self.params.localisation, start, start_sigma_m
+        )
         var = math.radians(math.sqrt(self.params.orientation.initial_variance_deg2)) ** 2
         a, _, _ = self._segment(start)
         if self.params.method == "zk":

@@ -93,12 +93,18 @@ class LocalisationParams:
 
     state_spacing_m: float = 0.07
     """Distance between localisation states (m). Paper: 7 cm."""
-    odometry_sigma_per_sqrt_m: float = 0.05
+    odometry_sigma_per_sqrt_m: float = 0.2
     """Std of the along-route odometry error per sqrt(metre travelled) (m / sqrt(m)); sets
-    the Gaussian blur of the prediction. Ours (the paper gives no value)."""
+    the Gaussian blur of the prediction. Ours (the paper gives no value): 0.2 lets the
+    belief follow a few per cent of wheel slip (7.7 cm per 15 cm step)."""
     observation_constant: float = 1.0
     """Constant added to the normalised scores, in units of 1/(number of window states).
     Ours: the paper's value was "experimentally determined" and is not given."""
+    score_power: float = 20.0
+    """Exponent applied to the interpolated ICC scores before normalisation. Ours (1 is
+    the paper's formula): ICC peaks of neighbouring references differ by ~1 %, so raw
+    scores barely localise; s**20 turns a 1 % score difference into ~20 %. The additive
+    constant still bounds how much one frame can say."""
     window_half_m: float = 1.75
     """Half-width of the local window kept around the mode (m); states outside hold zero
     probability. Ours: +/-1.75 m = the span of 11 references 35 cm apart."""
@@ -108,6 +114,7 @@ class LocalisationParams:
         _non_negative("localisation.odometry_sigma_per_sqrt_m", self.odometry_sigma_per_sqrt_m)
         _non_negative("localisation.observation_constant", self.observation_constant)
         _positive("localisation.window_half_m", self.window_half_m)
+        _positive("localisation.score_power", self.score_power)
 
 
 @dataclass(frozen=True, slots=True)

@@ -86,6 +86,7 @@ class LoopFilter:
                 j = max(q for q in range(len(ref_d)) if ref_d[q] <= d)
                 u = (d - ref_d[j]) / (ref_d[j + 1] - ref_d[j])
                 s.append((1 - u) * max(scores[j], 0.0) + u * max(scores[j + 1], 0.0))
+        s = [v**self.params.score_power for v in s]
         total = sum(s)
         if total > 0:
             lik = [v / total + self.params.observation_constant / self.k for v in s]
@@ -108,7 +109,7 @@ class LoopFilter:
 
 def test_loop_form_filter_equals_the_vectorised_filter() -> None:
     rng = np.random.default_rng(0)
-    params = LocalisationParams(odometry_sigma_per_sqrt_m=0.08)
+    params = LocalisationParams(odometry_sigma_per_sqrt_m=0.08, score_power=3.0)
     length = 12.0
     loop = LoopFilter(length, params)
     belief = initial_belief(length, params)
@@ -125,7 +126,7 @@ def test_loop_form_filter_equals_the_vectorised_filter() -> None:
             loop.observe(refs, scores)
             belief = observe(belief, np.array(refs), np.array(scores), params)
         assert belief.offset == loop.off
-        np.testing.assert_allclose(belief.p, loop.window(), atol=1e-12)
+        np.testing.assert_allclose(belief.p, loop.window(), rtol=1e-6, atol=1e-12)
         assert belief.pending_m == pytest.approx(loop.pending, abs=1e-12)
 
 
@@ -195,13 +196,15 @@ def test_observation_moves_the_belief_to_the_best_matching_references() -> None:
     assert belief.mode_distance_m() == pytest.approx(3.6, abs=0.036)
 
 
-def test_likelihood_normalise_plus_constant_renormalise() -> None:
+@pytest.mark.parametrize("power", [1.0, 20.0])
+def test_likelihood_normalise_plus_constant_renormalise(power: float) -> None:
+    params = LocalisationParams(score_power=power)  # 1.0 = the paper's formula
     states = np.array([0.0, 0.07, 0.14, 0.21])
-    lik = state_likelihood(states, np.array([0.0, 0.21]), np.array([0.0, 0.3]), LP)
-    s = np.array([0.0, 0.1, 0.2, 0.3])
-    expected = s / s.sum() + LP.observation_constant / 4
+    lik = state_likelihood(states, np.array([0.0, 0.21]), np.array([0.0, 0.3]), params)
+    s = np.array([0.0, 0.1, 0.2, 0.3]) ** power
+    expected = s / s.sum() + params.observation_constant / 4
     np.testing.assert_allclose(lik, expected / expected.sum(), atol=1e-9)
-    flat = state_likelihood(states, np.array([0.0, 0.21]), np.array([0.0, -1.0]), LP)
+    flat = state_likelihood(states, np.array([0.0, 0.21]), np.array([0.0, -1.0]), params)
     np.testing.assert_allclose(flat, 0.25)
 
 

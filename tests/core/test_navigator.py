@@ -1,0 +1,225 @@
+"""The navigator: closed-loop-ish runs on a procedural world, bad input, safety."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core.camera import CameraModel, build_unwarp_map
+from core.image import unwarp
+from core.navigator import Navigator, NavState
+from core.params import NavParams, QualityParams
+from core.route import Route
+from core.types import STOP, OdometryIncrement
+from tests.core.synthetic import FeatureWorld
+
+LENGTH = 12.0
+SPACING = 0.35
+
+
+@pytest.fixture(scope="module")
+def world() -> FeatureWorld:
+    return FeatureWorld.random(seed=4, length_m=LENGTH)
+
+
+@pytest.fixture(scope="module")
+def route(world: FeatureWorld) -> Route:
+    d = np.arange(0.0, LENGTH + 1e-9, SPACING)
+    panos = np.stack([world.panorama(x, 0.0, 0.0) for x in d])
+    return Route.from_panoramas(panos, d, NavParams())
+
+
+def _odom(distance: float, dtheta: float = 0.0) -> OdometryIncrement:
+    return OdometryIncrement(distance, distance, dtheta)
+
+
+def _drive(
+    nav: Navigator, world: FeatureWorld, state: NavState, *, x0: float, y0: float, th0: float,
+    steps: int, odo_scale: float = 1.0, closed_loop: bool = True, dt: float = 0.25,
+) -> list[tuple[float, float, float, object]]:
+    """Unicycle truth driven by the navigator's commands; odometry = truth x scale."""
+    x, y, th = x0, y0, th0
+    log = []
+    v, w = 0.6, 0.0
+    for i in range(steps):
+        pano = world.panorama(x, y, th, rng=np.random.default_rng(i), noise=2.0)
+        moved = v * dt if i else 0.0
+        state, out = nav.step(state, pano, _odom(moved * odo_scale, w * dt if i else 0.0))
+        log.append((x, y, th, out))
+        if out.at_end:
+            break
+        if closed_loop:
+            v, w = out.command.v_mps, out.command.omega_radps
+        if closed_loop:
+            th += w * dt
+            x += v * dt * math.cos(th)
+            y += v * dt * math.sin(th)
+        else:  # slide along the route with the heading held (no lateral drift)
+            x += v * dt
+    return log
+
+
+def test_markov_localisation_converges_to_the_true_state(
+    world: FeatureWorld, route: Route
+) -> None:
+    nav = Navigator(route, NavParams())
+    # the robot is really 0.42 m further along than the navigator is told
+    state = nav.initial_state(0.0, start_sigma_m=0.3)
+    log = _drive(nav, world, state, x0=0.42, y0=0.0, th0=0.0, steps=40, closed_loop=False)
+    errors = [abs(out.diagnostics.distance_m - x) for x, _, _, out in log]
+    assert errors[0] > 0.2
+    assert max(errors[-15:]) < 0.1
+    assert all(out.localisation_ok for *_, out in log[-15:])
+
+
+def test_markov_localisation_corrects_an_odometry_scale_error(
+    world: FeatureWorld, route: Route
+) -> None:
+    nav = Navigator(route, NavParams())
+    log = _drive(
+        nav, world, nav.initial_state(), x0=0.0, y0=0.0, th0=0.0, steps=70, odo_scale=1.06,
+        closed_loop=False,
+    )
+    final_x, _, _, out = log[-1]
+    odometry_says = final_x * 1.06
+    assert abs(odometry_says - final_x) > 0.5  # what odometry alone would get wrong
+    assert abs(out.diagnostics.distance_m - final_x) < 0.2
+
+
+def test_heading_estimate_tracks_a_known_offset(world: FeatureWorld, route: Route) -> None:
+    nav = Navigator(route, NavParams())
+    offset = math.radians(4.0)  # robot turned 4 deg CCW of the route, driving straight
+    log = _drive(nav, world, nav.initial_state(), x0=0.0, y0=0.0, th0=offset, steps=30,
+                 closed_loop=False)
+    est = [out.diagnostics.theta_delta_rad for *_, out in log[5:]]
+    assert np.max(np.abs(np.degrees(est) - 4.0)) < 0.5
+    # and it steers back (clockwise)
+    assert all(out.command.omega_radps < 0 for *_, out in log[5:])
+
+
+def test_closed_loop_converges_towards_the_route(world: FeatureWorld, route: Route) -> None:
+    nav = Navigator(route, NavParams())
+    log = _drive(nav, world, nav.initial_state(), x0=0.0, y0=0.3, th0=math.radians(6),
+                 steps=120)
+    xs = np.array([e[0] for e in log])
+    ys = np.array([e[1] for e in log])
+    ths = np.array([e[2] for e in log])
+    assert log[-1][3].at_end and log[-1][3].command == STOP
+    assert abs(ths[-1]) < math.radians(1.5)
+    assert abs(ys[-1]) < 0.3  # lateral error does not grow
+    d_err = [abs(out.diagnostics.distance_m - x) for x, _, _, out in log[:-1]]
+    assert max(d_err) < 0.15
+    assert xs[-1] > route.length_m - 0.3  # stops at the end, not before
+
+
+def test_matsumoto_baseline_relocalises_along_the_route(
+    world: FeatureWorld, route: Route
+) -> None:
+    nav = Navigator(route, NavParams(method="matsumoto"))
+    log = _drive(nav, world, nav.initial_state(), x0=0.0, y0=0.0, th0=0.0, steps=60,
+                 closed_loop=False)
+    x, _, _, out = log[-1]
+    nearest = int(out.diagnostics.ref_a)
+    assert abs(route.distances_m[nearest] - x) < SPACING + 0.1
+    assert all(math.isfinite(o.command.omega_radps) for *_, o in log)
+
+
+def test_raw_frames_and_panoramas_give_the_same_step(route: Route) -> None:
+    cam = CameraModel(width_px=route.panorama_width, height_px=route.panorama_height)
+    rng = np.random.default_rng(8)
+    raw = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    umap = build_unwarp_map(cam, raw.shape)
+    nav = Navigator(route, NavParams(), umap)
+    s0 = nav.initial_state()
+    _, a = nav.step(s0, raw, _odom(0.1))
+    _, b = nav.step(s0, unwarp(raw, umap), _odom(0.1))
+    np.testing.assert_allclose(a.diagnostics.icc_curves, b.diagnostics.icc_curves, atol=1e-5)
+    assert a.command == b.command
+
+
+def test_no_observation_updates_in_sharp_turns(world: FeatureWorld, route: Route) -> None:
+    sharp = replace(route, sharp_turn=np.ones(route.n_references, bool))
+    nav = Navigator(sharp, NavParams())
+    state = nav.initial_state()
+    state, out = nav.step(state, world.panorama(0.1, 0.0, 0.05), _odom(0.1))
+    assert out.diagnostics.sharp_turn and not out.diagnostics.observed
+    assert out.command.v_mps == 0.45
+    assert out.diagnostics.theta_var_rad2 >= state.orientation.var_rad2 - 1e-15
+
+
+def test_lost_localisation_stops_the_robot(route: Route) -> None:
+    params = replace(NavParams(), quality=QualityParams(lost_after_frames=3))
+    nav = Navigator(route, params)
+    state = nav.initial_state()
+    flat = np.full((route.panorama_height, route.panorama_width), 100, np.uint8)
+    outs = []
+    for _ in range(4):
+        state, out = nav.step(state, flat, _odom(0.1))
+        outs.append(out)
+    assert [o.localisation_ok for o in outs] == [True, True, False, False]
+    assert outs[-1].command == STOP
+    assert all(math.isfinite(o.diagnostics.theta_delta_rad) for o in outs)
+
+
+def test_the_end_of_the_route_stops_the_robot(world: FeatureWorld, route: Route) -> None:
+    nav = Navigator(route, NavParams())
+    state = nav.initial_state(route.length_m)
+    state, out = nav.step(state, world.panorama(LENGTH, 0.0, 0.0), _odom(0.0))
+    assert out.at_end and out.command == STOP and out.progress == pytest.approx(1.0)
+
+
+@given(
+    st.sampled_from(["noise", "flat", "black", "white"]),
+    st.floats(-0.5, 0.5),
+    st.floats(-0.5, 0.5),
+    st.floats(-0.5, 0.5),
+    st.sampled_from(["zk", "matsumoto"]),
+)
+@settings(max_examples=40, deadline=None)
+def test_a_command_is_never_nan(
+    route: Route, kind: str, left: float, right: float, dtheta: float, method: str
+) -> None:
+    nav = Navigator(route, NavParams(method=method))  # type: ignore[arg-type]
+    shape = (route.panorama_height, route.panorama_width)
+    image = {
+        "noise": np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8),
+        "flat": np.full(shape, 77, np.uint8),
+        "black": np.zeros(shape, np.uint8),
+        "white": np.full(shape, 255, np.uint8),
+    }[kind]
+    state = nav.initial_state(3.0)
+    for _ in range(3):
+        state, out = nav.step(state, image, OdometryIncrement(left, right, dtheta))
+        assert math.isfinite(out.command.v_mps) and math.isfinite(out.command.omega_radps)
+        assert 0.0 <= out.progress <= 1.0
+        assert np.all(np.isfinite(out.diagnostics.belief))
+
+
+def test_bad_input_raises_clear_errors(route: Route) -> None:
+    nav = Navigator(route, NavParams())
+    state = nav.initial_state()
+    good = np.zeros((route.panorama_height, route.panorama_width), np.uint8)
+    with pytest.raises(ValueError, match="not finite"):
+        nav.step(state, good, OdometryIncrement(math.nan, 0.1, 0.0))
+    with pytest.raises(ValueError, match="not finite"):
+        nav.step(state, good, OdometryIncrement(0.1, 0.1, math.inf))
+    with pytest.raises(TypeError, match="uint8"):
+        nav.step(state, good.astype(np.float32), _odom(0.1))
+    with pytest.raises(ValueError, match="neither"):
+        nav.step(state, np.zeros((480, 640, 3), np.uint8), _odom(0.1))
+    with pytest.raises(ValueError, match="neither"):
+        nav.step(state, np.zeros((10, 10), np.uint8), _odom(0.1))
+    with pytest.raises(TypeError, match="OdometryIncrement"):
+        nav.step(state, good, (0.1, 0.1, 0.0))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="patch"):
+        Navigator(route, NavParams.from_dict({"image": {"patch_px": 9}}))
+    with pytest.raises(ValueError, match="finite"):
+        nav.initial_state(math.nan)
+    cam = CameraModel(width_px=180, height_px=route.panorama_height)
+    with pytest.raises(ValueError, match="unwarp map makes"):
+        Navigator(route, NavParams(), build_unwarp_map(cam, (480, 640)))
