@@ -48,11 +48,12 @@ _L = TypeVar("_L", bound="_Link")
 
 @dataclass(frozen=True, slots=True)
 class Received:
-    """One command the simulated robot received, with the simulated time of arrival."""
+    """One command the simulated robot received: simulated and wall (monotonic) arrival time."""
 
     t_s: float
     command: proto.ClientCommand
     link: str
+    wall_s: float = 0.0
 
 
 class _Link:
@@ -419,7 +420,7 @@ class ArcosServer:
             if now > self._t:
                 self.advance_to(now)
             for command in link.parser.commands():
-                self._received.append(Received(self._t, command, link.name))
+                self._received.append(Received(self._t, command, link.name, time.monotonic()))
                 self._last_rx = self._t
                 self._active = link
                 if self.watchdog_tripped:

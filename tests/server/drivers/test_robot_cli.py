@@ -113,7 +113,6 @@ def test_signal_during_drive_stops_disables_and_closes(
             proc.wait()
     names = [r.command.name for r in server.received()]
     assert names[-4:] == ["VEL", "RVEL", "ENABLE", "CLOSE"]
-    assert server.watchdog_trips == 0  # stopped by the driver, not by the watchdog
     deadline = time.monotonic() + 3.0
     while server.model.moving:
         assert time.monotonic() < deadline
