@@ -68,8 +68,8 @@ class RenderOptions:
     """
 
     camera_height_m: float = 1.3
-    raw_width_px: int = 600
-    raw_rows_per_deg: float = 1.6
+    raw_width_px: int = 540
+    raw_rows_per_deg: float = 1.4
     margin_deg: float = 4.0
     raw_shape: tuple[int, int] = (480, 640)
     wall_range_m: float = 220.0
@@ -207,6 +207,7 @@ class Renderer:
         self._ground_origin = (np.float32(self.world.ground_origin[0]), np.float32(self.world.ground_origin[1]))
         self._ground_res = self.world.ground_res
         self._ground_shape = self.world.ground.shape
+        self._sprite_meta = _sprite_meta(at.sprites)
         self._person_sprites = np.asarray(
             [at.sprite_index[f"person{i}_{f}"] for i in range(8) for f in (0, 1)], np.int64)
         self._sun_dir = np.array([math.cos(cond.sun_azimuth), math.sin(cond.sun_azimuth)])
@@ -630,10 +631,32 @@ class Renderer:
         nc = np.maximum(c_hi - c_lo + 1, 0)
         nr = np.maximum(r_hi - r_lo + 1, 0)
         size = nc * nr
-        ok = size > 0
-        if not ok.any():
-            return
-        sel = np.nonzero(ok)[0]
+        # lighting per billboard: ambient + sun, brighter when the camera sees the sunlit side
+        cond = self.cond
+        view = -rel / np.maximum(dist, 1e-6)[:, None]  # from billboard towards camera
+        facing = 0.55 + 0.45 * (view @ self._sun_dir)
+        direct = (vis * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(np.float32)
+        light_b = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_m  # (B, 4)
+        n_lvl = self._atlas.sprites.shape[0] - 1
+        fp_b = dist * (2 * math.pi / W) / (width / SPRITE)
+        lvl_b = np.clip(np.log2(np.maximum(fp_b, 1e-6)) + 0.5, 0, n_lvl).astype(np.int64)
+        base_b = (lvl_b * self._spr_shape[0] + self._spr_y0[spr]) * self._spr_shape[1] + self._spr_x0[spr]
+        small = np.nonzero((size > 0) & (size <= _BIG_BILLBOARD_PX))[0]
+        if small.size:
+            self._billboards_batch(img, depth, geom, small, size, c_lo, r_lo, nc, cc, hw, dist,
+                                   height, base_b, light_b)
+        big = np.nonzero(size > _BIG_BILLBOARD_PX)[0]
+        for i in big[np.argsort(-dist[big])]:  # far to near
+            self._billboard_one(img, depth, geom, int(i), spr, c_lo, c_hi, r_lo, r_hi, cc, hw, dist,
+                                height, base_b, light_b)
+
+    def _billboards_batch(self, img: F32, depth: F32, geom: _Geometry, sel: NDArray[np.intp],
+                          size: NDArray[np.int64], c_lo: NDArray[np.int64], r_lo: NDArray[np.intp],
+                          nc: NDArray[np.int64], cc: F64, hw: F64, dist: F64, height: F64,
+                          base_b: NDArray[np.int64], light_b: F32) -> None:
+        """Small billboards, all at once: candidate pixels, depth test, nearest wins."""
+        cam_h = self.options.camera_height_m
+        W, H = geom.width, geom.height
         size = size[sel]
         total = int(size.sum())
         bid = np.repeat(sel, size)
@@ -652,16 +675,10 @@ class Renderer:
         if not good.any():
             return
         bid, u, v, d, row, colw = bid[good], u[good], v[good], d[good], row[good], colw[good]
-        s_id = spr[bid]
-        fp = d * (2 * math.pi / W) / (width[bid] / SPRITE)
-        lvl = np.clip(np.log2(np.maximum(fp, 1e-6)) + 0.5, 0, self._atlas.sprites.shape[0] - 1).astype(np.int64)
         ix = np.minimum((u * SPRITE).astype(np.int64), SPRITE - 1)
         iy = np.minimum((v * SPRITE).astype(np.int64), SPRITE - 1)
-        flat = ((lvl * self._spr_shape[0] + self._spr_y0[s_id] + iy) * self._spr_shape[1]
-                + self._spr_x0[s_id] + ix)
-        texel = self._spr32[flat].view(np.uint8).reshape(-1, 4)
-        alpha = texel[:, 3]
-        hit = alpha > 24
+        texel = self._spr32[base_b[bid] + iy * self._spr_shape[1] + ix].view(np.uint8).reshape(-1, 4)
+        hit = texel[:, 3] > 24
         if not hit.any():
             return
         texel, d, row, colw, bid = texel[hit], d[hit], row[hit], colw[hit], bid[hit]
@@ -669,22 +686,60 @@ class Renderer:
         zbuf = np.full(H * W, np.inf, np.float32)
         np.minimum.at(zbuf, pix, d)
         win = d <= zbuf[pix]
-        texel, pix, bid = texel[win], pix[win], bid[win]
-        # lighting: ambient + sun, brighter when the camera sees the sunlit side
-        cond = self.cond
-        view = -rel[bid] / np.maximum(dist[bid], 1e-6)[:, None]  # from billboard towards camera
-        facing = 0.55 + 0.45 * (view @ self._sun_dir)
-        direct = (vis[bid] * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(np.float32)
-        light = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_m
+        texel, pix, bid, d = texel[win], pix[win], bid[win], d[win]
         col_lin = texel.astype(np.float32)
-        col_lin *= light
+        col_lin *= light_b[bid]
         a = texel[:, 3].astype(np.float32) * np.float32(1.0 / 255.0)
         flat_img = img.reshape(-1, 4).view(np.complex128).ravel()  # one 16-byte item per pixel
         bg = flat_img[pix].view(np.float32).reshape(-1, 4)
         col_lin -= bg
         out = bg + cv2.multiply(col_lin, cv2.merge([a, a, a, a]).reshape(-1, 4))
         flat_img[pix] = out.view(np.complex128).ravel()
-        depth.reshape(-1)[pix] = d[win]  # (kept for callers that read depth)
+        solid = a > 0.5
+        depth.reshape(-1)[pix[solid]] = d[solid]
+
+    def _billboard_one(self, img: F32, depth: F32, geom: _Geometry, i: int, spr: NDArray[np.int64],
+                       c_lo: NDArray[np.int64], c_hi: NDArray[np.int64], r_lo: NDArray[np.intp],
+                       r_hi: NDArray[np.intp], cc: F64, hw: F64, dist: F64, height: F64,
+                       base_b: NDArray[np.int64], light_b: F32) -> None:
+        """One large billboard: separable texture coordinates over its screen rectangle.
+
+        The rectangle is split at the sprite's `v_split` into an upper and a lower part, each
+        cropped to the sprite's opaque columns there (a tree's trunk is narrow).
+        """
+        cam_h = self.options.camera_height_m
+        cols = np.arange(c_lo[i], c_hi[i] + 1)
+        u = (cols - cc[i]) / (2 * hw[i]) + 0.5
+        rows = np.arange(r_lo[i], r_hi[i] + 1)
+        d = np.float32(dist[i])
+        v = (height[i] - (cam_h + d * geom.tan_el[rows])) / height[i]
+        v_split, ut0, ut1, ub0, ub1 = self._sprite_meta[spr[i]]
+        for vm, u0, u1 in (((v >= 0) & (v < v_split), ut0, ut1), ((v >= v_split) & (v < 1), ub0, ub1)):
+            cm = (u >= u0) & (u < u1)
+            if vm.any() and cm.any():
+                self._blit(img, depth, geom.width, i, rows[vm], v[vm], cols[cm], u[cm], d, base_b, light_b)
+
+    def _blit(self, img: F32, depth: F32, W: int, i: int, rows: NDArray[np.intp], v: F64,
+              cols: NDArray[np.int64], u: F64, d: np.float32, base_b: NDArray[np.int64],
+              light_b: F32) -> None:
+        ix = np.minimum((u * SPRITE).astype(np.int64), SPRITE - 1)
+        iy = np.minimum((v * SPRITE).astype(np.int64), SPRITE - 1)
+        flat = base_b[i] + iy[:, None] * self._spr_shape[1] + ix[None, :]
+        tex = self._spr32[flat].view(np.uint8).reshape(rows.size, cols.size, 4)
+        r0, r1 = int(rows[0]), int(rows[-1]) + 1
+        c0, c1 = int(cols[0]), int(cols[-1]) + 1
+        if c0 >= 0 and c1 <= W:  # no wrap: work on views
+            csel: slice | NDArray[np.int64] = slice(c0, c1)
+        else:
+            csel = np.mod(cols, W)
+        dsub = depth[r0:r1, csel]
+        a = tex[..., 3].astype(np.float32) * np.float32(1.0 / 255.0)
+        a[(dsub <= d) | (a < 0.1)] = 0.0
+        if not a.any():
+            return
+        lit = cv2.multiply(tex.astype(np.float32), tuple(float(x) for x in light_b[i]))
+        img[r0:r1, csel] = cv2.blendLinear(np.ascontiguousarray(img[r0:r1, csel]), lit, 1.0 - a, a)
+        depth[r0:r1, csel] = np.where(a > 0.5, d, dsub)
 
     # ------------------------------------------------------------------ camera
 
@@ -751,6 +806,38 @@ class Renderer:
         pos = bank[0][dy:dy + h, dx:dx + w]
         neg = bank[1][dy:dy + h, dx:dx + w]
         return np.asarray(cv2.subtract(cv2.add(raw, pos), neg), np.uint8)
+
+
+def _sprite_meta(sprites: U8) -> F64:
+    """(n_tiles, 5) per sprite tile: v_split and opaque u-ranges above/below it (any level).
+
+    v_split is where the opaque width first drops below half its maximum going down (a
+    tree's crown ends, its trunk begins); 1.0 when it never does.
+    """
+    levels, sh, sw, _ = sprites.shape
+    alpha = sprites[:3, ..., 3].max(axis=0) > 24  # (sh, sw) over the sharp levels near billboards use
+    rows, cols = sh // SPRITE, sw // SPRITE
+    out = []
+    for t in range(rows * cols):
+        r, c = divmod(t, cols)
+        a = alpha[r * SPRITE:(r + 1) * SPRITE, c * SPRITE:(c + 1) * SPRITE]
+        width = a.sum(axis=1)
+        if width.max() == 0:
+            out.append((1.0, 0.0, 1.0, 0.0, 1.0))
+            continue
+        peak = int(np.argmax(width))
+        low = np.nonzero(width[peak:] < 0.5 * width.max())[0]
+        split = (peak + int(low[0])) if low.size else SPRITE
+        def span(block: NDArray[np.bool_]) -> tuple[float, float]:
+            cols_on = np.nonzero(block.any(axis=0))[0]
+            if cols_on.size == 0:
+                return 0.0, 0.0
+            return cols_on[0] / SPRITE, (cols_on[-1] + 1) / SPRITE
+        out.append((split / SPRITE, *span(a[:split]), *span(a[split:])))
+    return np.asarray(out, np.float64)
+
+
+_BIG_BILLBOARD_PX = 600  # billboards covering more pixels are drawn one by one
 
 
 def _time_key(t_s: float) -> int:

@@ -1,0 +1,100 @@
+"""`retrace bench` entry: `render_ms`, one simulated 640 x 480 raw frame including the donut warp.
+
+Measures the simulator's `Renderer.render_raw` (ray casting at panorama resolution, lighting,
+billboards, auto-gain, tone curve, donut remap, wobble, noise, JPEG round trip) on the
+default campus world along the long route under the teaching condition, with a few
+pedestrians about, on one core (OpenCV limited to one thread). Target: <= 20 ms.
+
+Baselines measured in the same run: the ideal 360 x 70 panorama (`render_panorama`, no
+camera model) and the camera stage alone (donut warp + noise + JPEG of a fixed panorama).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+TARGET_MS = 20.0
+
+
+@dataclass(frozen=True, slots=True)
+class RenderBench:
+    """Median and 90th-percentile per-frame wall times (ms); `render_cpu_ms` = median CPU time
+    of the process per raw frame (less sensitive to other load on a shared machine)."""
+
+    render_ms: float
+    render_p90_ms: float
+    render_cpu_ms: float
+    panorama_ms: float
+    camera_stage_ms: float
+    frames: int
+    target_ms: float = TARGET_MS
+
+
+def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
+    """Time `frames` raw renders at poses spread along the long route (one core)."""
+    import cv2
+
+    from core.camera import CameraModel
+    from core.types import Pose2D
+    from server.commands.sim import DEFAULT_CAMERA_FILE
+    from server.sim.occluders import Occluders, crowd
+    from server.sim.render import Renderer
+    from server.sim.world import build_world
+
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        world = build_world("campus", seed=seed)
+        model = CameraModel.from_toml(DEFAULT_CAMERA_FILE)
+        route = world.routes["long"]
+        people = crowd(world, 30, seed=seed)
+        r = Renderer(world, model, "12:37-sunny", seed=seed, occluders=Occluders(pedestrians=people))
+        poses = [route.point_at(s) for s in np.linspace(0.0, route.length_m, frames)]
+        poses = [Pose2D(p.x_m, p.y_m, p.theta_rad + 0.05 * math.sin(i)) for i, p in enumerate(poses)]
+        r.render_raw(poses[0], 0.0)  # warm caches
+        r.render_panorama(poses[0], 0.0)
+        raw_t, pano_t, cam_t, cpu_t = [], [], [], []
+        for i, pose in enumerate(poses):
+            t_s = 0.25 * (i + 1)
+            t0, c0 = time.perf_counter(), time.process_time()
+            r.render_raw(pose, t_s)
+            raw_t.append(time.perf_counter() - t0)
+            cpu_t.append(time.process_time() - c0)
+            t0 = time.perf_counter()
+            r.render_panorama(pose, t_s)
+            pano_t.append(time.perf_counter() - t0)
+        fixed = r._tone(r._render_linear(poses[0], 0.0, r._raw_geom), 1.0)  # noqa: SLF001
+        rng = np.random.default_rng(0)
+        for i in range(frames):
+            t0 = time.perf_counter()
+            raw = r._donut.warp(fixed, r._wobble(0.25 * i))  # noqa: SLF001
+            raw = r._add_noise(raw, 2.0, rng)  # noqa: SLF001
+            ok, buf = cv2.imencode(".jpg", raw, [cv2.IMWRITE_JPEG_QUALITY, 80])
+            cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            cam_t.append(time.perf_counter() - t0)
+    finally:
+        cv2.setNumThreads(threads)
+    ms = 1e3
+    return RenderBench(
+        render_ms=float(np.median(raw_t) * ms),
+        render_p90_ms=float(np.percentile(raw_t, 90) * ms),
+        render_cpu_ms=float(np.median(cpu_t) * ms),
+        panorama_ms=float(np.median(pano_t) * ms),
+        camera_stage_ms=float(np.median(cam_t) * ms),
+        frames=frames,
+    )
+
+
+def main() -> None:  # pragma: no cover - manual entry point
+    print(json.dumps(asdict(bench_render())))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
