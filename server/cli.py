@@ -20,6 +20,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "server.commands.replay",
     "server.commands.robot",
     "server.commands.sim",
+    "server.commands.match",
+    "server.commands.unwarp",
+    "server.commands.bench",
 )
 
 
