@@ -55,9 +55,13 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         model = CameraModel.from_toml(DEFAULT_CAMERA_FILE)
         route = world.routes["long"]
         people = crowd(world, 30, seed=seed)
-        r = Renderer(world, model, "12:37-sunny", seed=seed, occluders=Occluders(pedestrians=people))
+        r = Renderer(
+            world, model, "12:37-sunny", seed=seed, occluders=Occluders(pedestrians=people)
+        )
         poses = [route.point_at(s) for s in np.linspace(0.0, route.length_m, frames)]
-        poses = [Pose2D(p.x_m, p.y_m, p.theta_rad + 0.05 * math.sin(i)) for i, p in enumerate(poses)]
+        poses = [
+            Pose2D(p.x_m, p.y_m, p.theta_rad + 0.05 * math.sin(i)) for i, p in enumerate(poses)
+        ]
         r.render_raw(poses[0], 0.0)  # warm caches
         r.render_panorama(poses[0], 0.0)
         raw_t, pano_t, cam_t, cpu_t = [], [], [], []
@@ -70,13 +74,13 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
             t0 = time.perf_counter()
             r.render_panorama(pose, t_s)
             pano_t.append(time.perf_counter() - t0)
-        fixed = r._tone(r._render_linear(poses[0], 0.0, r._raw_geom), 1.0)  # noqa: SLF001
+        fixed = r._tone(r._render_linear(poses[0], 0.0, r._raw_geom), 1.0)
         rng = np.random.default_rng(0)
         for i in range(frames):
             t0 = time.perf_counter()
-            raw = r._donut.warp(fixed, r._wobble(0.25 * i))  # noqa: SLF001
-            raw = r._add_noise(raw, 2.0, rng)  # noqa: SLF001
-            ok, buf = cv2.imencode(".jpg", raw, [cv2.IMWRITE_JPEG_QUALITY, 80])
+            raw = r._donut.warp(fixed, r._wobble(0.25 * i))
+            raw = r._add_noise(raw, 2.0, rng)
+            _ok, buf = cv2.imencode(".jpg", raw, [cv2.IMWRITE_JPEG_QUALITY, 80])
             cv2.imdecode(buf, cv2.IMREAD_COLOR)
             cam_t.append(time.perf_counter() - t0)
     finally:

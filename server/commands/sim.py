@@ -41,16 +41,24 @@ def add_render_parser(sim_sub: Any) -> None:
     p.add_argument("--world", default="campus", help="world name (default campus)")
     p.add_argument("--seed", type=int, default=0, help="world and noise seed (default 0)")
     p.add_argument("--pose", metavar="X,Y,THETA_DEG", help="camera pose: metres, metres, degrees")
-    p.add_argument("--condition", default="12:37-sunny", help="lighting, HH:MM-sky (default 12:37-sunny)")
+    p.add_argument(
+        "--condition", default="12:37-sunny", help="lighting, HH:MM-sky (default 12:37-sunny)"
+    )
     p.add_argument("--time", type=float, default=0.0, dest="t_s", help="simulation time (s)")
     p.add_argument("--pedestrians", type=int, default=0, help="number of walkers nearby")
     p.add_argument("--market", action="store_true", help="set up the market stalls")
     p.add_argument("--camera", type=Path, default=DEFAULT_CAMERA_FILE, help="camera file (TOML)")
     view = p.add_mutually_exclusive_group()
-    view.add_argument("--panorama", action="store_true",
-                      help="write the unwarped (grey) panorama of the raw frame")
-    view.add_argument("--ideal", action="store_true",
-                      help="write the ideal colour panorama (no donut, noise or JPEG)")
+    view.add_argument(
+        "--panorama",
+        action="store_true",
+        help="write the unwarped (grey) panorama of the raw frame",
+    )
+    view.add_argument(
+        "--ideal",
+        action="store_true",
+        help="write the ideal colour panorama (no donut, noise or JPEG)",
+    )
     p.add_argument("-o", "--output", type=Path, help="output image (PNG)")
     p.set_defaults(func=run_render)
 
@@ -94,8 +102,13 @@ def run_render(args: argparse.Namespace) -> int:
     world = build_world(args.world, seed=args.seed)
     model = CameraModel.from_toml(args.camera)
     people = crowd(world, args.pedestrians, seed=args.seed, near=(x, y), radius_m=30.0)
-    renderer = Renderer(world, model, cond, seed=args.seed,
-                        occluders=Occluders(pedestrians=people, market=args.market))
+    renderer = Renderer(
+        world,
+        model,
+        cond,
+        seed=args.seed,
+        occluders=Occluders(pedestrians=people, market=args.market),
+    )
     pose = Pose2D(x, y, math.radians(th))
     if args.ideal:
         image = renderer.render_panorama(pose, args.t_s)

@@ -31,8 +31,14 @@ class SimCamera:
     frame_period_s : camera frame period (s); 0 renders a fresh frame on every read.
     """
 
-    def __init__(self, renderer: Renderer, pose_fn: Callable[[], Pose2D],
-                 clock_fn: Callable[[], float], *, frame_period_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        renderer: Renderer,
+        pose_fn: Callable[[], Pose2D],
+        clock_fn: Callable[[], float],
+        *,
+        frame_period_s: float = 0.0,
+    ) -> None:
         if frame_period_s < 0 or not math.isfinite(frame_period_s):
             raise ValueError(f"frame_period_s must be >= 0, got {frame_period_s}")
         self.renderer = renderer
@@ -74,7 +80,7 @@ class SimCamera:
                 raise DriverIOError("simulated camera is not open")
             t = float(self._clock_fn())
             if self._period > 0:
-                slot = int(math.floor(t / self._period))
+                slot = math.floor(t / self._period)
                 if self._last is not None and slot == self._last_slot:
                     return self._last
                 t = slot * self._period
@@ -89,6 +95,10 @@ class SimCamera:
         self.open()
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()

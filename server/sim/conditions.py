@@ -34,12 +34,29 @@ TEACHING_CONDITION = "12:37-sunny"
 
 # Table I of the paper (time, sky)
 TABLE_I: tuple[tuple[str, str], ...] = (
-    ("09:14", "sunny"), ("09:24", "sunny"), ("10:11", "sunny"), ("10:20", "partly-sunny"),
-    ("10:38", "overcast"), ("10:43", "sunny"), ("11:17", "sunny"), ("11:47", "sunny"),
-    ("12:13", "sunny"), ("12:40", "sunny"), ("12:49", "overcast"), ("13:11", "sunny"),
-    ("13:13", "sunny"), ("13:21", "partly-sunny"), ("13:44", "sunny"), ("13:57", "overcast"),
-    ("14:54", "sunny"), ("14:55", "sunny"), ("15:03", "sunny"), ("15:21", "sunny"),
-    ("16:47", "dusk"), ("17:34", "dusk"), ("17:57", "dusk"),
+    ("09:14", "sunny"),
+    ("09:24", "sunny"),
+    ("10:11", "sunny"),
+    ("10:20", "partly-sunny"),
+    ("10:38", "overcast"),
+    ("10:43", "sunny"),
+    ("11:17", "sunny"),
+    ("11:47", "sunny"),
+    ("12:13", "sunny"),
+    ("12:40", "sunny"),
+    ("12:49", "overcast"),
+    ("13:11", "sunny"),
+    ("13:13", "sunny"),
+    ("13:21", "partly-sunny"),
+    ("13:44", "sunny"),
+    ("13:57", "overcast"),
+    ("14:54", "sunny"),
+    ("14:55", "sunny"),
+    ("15:03", "sunny"),
+    ("15:21", "sunny"),
+    ("16:47", "dusk"),
+    ("17:34", "dusk"),
+    ("17:57", "dusk"),
 )
 
 _NAME = re.compile(r"^(\d{1,2}):(\d{2})-([a-z-]+)$")
@@ -103,19 +120,26 @@ def sun_position(hour: float) -> tuple[float, float]:
     lat = math.radians(LATITUDE_DEG)
     sin_el = math.sin(lat) * math.sin(decl) + math.cos(lat) * math.cos(decl) * math.cos(ha)
     el = math.asin(max(-1.0, min(1.0, sin_el)))
-    az_n = math.atan2(-math.cos(decl) * math.sin(ha),
-                      math.sin(decl) * math.cos(lat) - math.cos(decl) * math.sin(lat) * math.cos(ha))
+    az_n = math.atan2(
+        -math.cos(decl) * math.sin(ha),
+        math.sin(decl) * math.cos(lat) - math.cos(decl) * math.sin(lat) * math.cos(ha),
+    )
     return math.pi / 2 - az_n, el  # compass (CW from north) -> CCW from east
 
 
 def parse_condition_name(name: str) -> tuple[int, int, str]:
     """Split ``HH:MM-sky`` into (hour, minute, sky); ValueError for a malformed name."""
     m = _NAME.match(name.strip()) if isinstance(name, str) else None
-    if m is None or m.group(3) not in SKIES or not (0 <= int(m.group(1)) <= 23) or not (
-            0 <= int(m.group(2)) <= 59):
+    if (
+        m is None
+        or m.group(3) not in SKIES
+        or not (0 <= int(m.group(1)) <= 23)
+        or not (0 <= int(m.group(2)) <= 59)
+    ):
         raise ValueError(
             f"bad condition name {name!r}: expected 'HH:MM-sky' with sky one of "
-            f"{', '.join(SKIES)}; presets: {', '.join(CONDITIONS)}")
+            f"{', '.join(SKIES)}; presets: {', '.join(CONDITIONS)}"
+        )
     return int(m.group(1)), int(m.group(2)), m.group(3)
 
 

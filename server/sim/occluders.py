@@ -96,8 +96,15 @@ class Occluders:
         return pos, var, size
 
 
-def crowd(world: World, n: int, *, seed: int = 0, near: tuple[float, float] | None = None,
-          radius_m: float = 60.0, min_offset_m: float = 1.0) -> tuple[Pedestrian, ...]:
+def crowd(
+    world: World,
+    n: int,
+    *,
+    seed: int = 0,
+    near: tuple[float, float] | None = None,
+    radius_m: float = 60.0,
+    min_offset_m: float = 1.0,
+) -> tuple[Pedestrian, ...]:
     """`n` pedestrians on the world's footpaths (optionally only those within `radius_m` of `near`).
 
     Walkers keep at least `min_offset_m` to the side of the centre line, so they pass beside
@@ -119,16 +126,18 @@ def crowd(world: World, n: int, *, seed: int = 0, near: tuple[float, float] | No
     for _ in range(n):
         k = int(rng.choice(len(segs), p=prob))
         side = 1.0 if rng.random() < 0.5 else -1.0
-        out.append(Pedestrian(
-            a=(float(segs[k, 0, 0]), float(segs[k, 0, 1])),
-            b=(float(segs[k, 1, 0]), float(segs[k, 1, 1])),
-            offset_m=side * float(rng.uniform(min_offset_m, min_offset_m + 1.5)),
-            speed_mps=float(rng.uniform(0.9, 1.5)),
-            phase_s=float(rng.uniform(0, 500)),
-            person=int(rng.integers(8)),
-            height_m=float(rng.uniform(1.55, 1.9)),
-            width_m=float(rng.uniform(0.5, 0.62)),
-        ))
+        out.append(
+            Pedestrian(
+                a=(float(segs[k, 0, 0]), float(segs[k, 0, 1])),
+                b=(float(segs[k, 1, 0]), float(segs[k, 1, 1])),
+                offset_m=side * float(rng.uniform(min_offset_m, min_offset_m + 1.5)),
+                speed_mps=float(rng.uniform(0.9, 1.5)),
+                phase_s=float(rng.uniform(0, 500)),
+                person=int(rng.integers(8)),
+                height_m=float(rng.uniform(1.55, 1.9)),
+                width_m=float(rng.uniform(0.5, 0.62)),
+            )
+        )
     return tuple(out)
 
 
@@ -168,10 +177,17 @@ def market_stalls(world: World, *, seed: int = 0) -> tuple[Walls, tuple[Pedestri
                 if rng.random() < 0.8:
                     sx = x + float(rng.uniform(0.5, 2.5))
                     sy = front - side * float(rng.uniform(0.5, 1.0))
-                    shoppers.append(Pedestrian(a=(sx - 0.3, sy), b=(sx + 0.3, sy), offset_m=0.0,
-                                               speed_mps=0.15, phase_s=float(rng.uniform(0, 20)),
-                                               person=int(rng.integers(8)),
-                                               height_m=float(rng.uniform(1.55, 1.9))))
+                    shoppers.append(
+                        Pedestrian(
+                            a=(sx - 0.3, sy),
+                            b=(sx + 0.3, sy),
+                            offset_m=0.0,
+                            speed_mps=0.15,
+                            phase_s=float(rng.uniform(0, 20)),
+                            person=int(rng.integers(8)),
+                            height_m=float(rng.uniform(1.55, 1.9)),
+                        )
+                    )
                 x += 3.0 + float(rng.uniform(0.8, 1.6))
     n = len(a_list)
     walls = Walls(

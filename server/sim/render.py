@@ -97,7 +97,9 @@ class _Geometry:
     below: NDArray[np.bool_]
 
     @staticmethod
-    def make(width: int, height: int, el_top_deg: float, el_bot_deg: float, cam_h: float) -> _Geometry:
+    def make(
+        width: int, height: int, el_top_deg: float, el_bot_deg: float, cam_h: float
+    ) -> _Geometry:
         c = np.arange(width, dtype=np.float64)
         b = np.deg2rad((c + 0.5) * 360.0 / width - 180.0)
         r = np.arange(height, dtype=np.float64)
@@ -111,9 +113,18 @@ class _Geometry:
         with np.errstate(invalid="ignore"):
             radial = gt * d_el / np.maximum(np.abs(np.sin(el)), 1e-3)
             fp = np.sqrt(gt * d_az * np.maximum(radial, gt * d_az))
-        return _Geometry(width, height, el_top_deg, el_bot_deg, np.cos(b), np.sin(b),
-                         tan_el.astype(np.float32), gt.astype(np.float32),
-                         np.where(below, fp, np.inf).astype(np.float32), below)
+        return _Geometry(
+            width,
+            height,
+            el_top_deg,
+            el_bot_deg,
+            np.cos(b),
+            np.sin(b),
+            tan_el.astype(np.float32),
+            gt.astype(np.float32),
+            np.where(below, fp, np.inf).astype(np.float32),
+            below,
+        )
 
 
 @dataclass(eq=False)
@@ -167,15 +178,17 @@ class Renderer:
     world: World
     camera_model: CameraModel
     condition: Condition | str
-    seed: int = 0
-    occluders: Occluders = field(default_factory=Occluders)
-    options: RenderOptions = field(default_factory=RenderOptions)
+    seed: int = field(default=0, kw_only=True)
+    occluders: Occluders = field(default_factory=Occluders, kw_only=True)
+    options: RenderOptions = field(default_factory=RenderOptions, kw_only=True)
 
     def __post_init__(self) -> None:
         if isinstance(self.condition, str):
             self.condition = condition(self.condition)
         if not isinstance(self.camera_model, CameraModel):
-            raise TypeError(f"camera_model must be a CameraModel, got {type(self.camera_model).__name__}")
+            raise TypeError(
+                f"camera_model must be a CameraModel, got {type(self.camera_model).__name__}"
+            )
         cond = self.condition
         o = self.options
         walls = self.world.walls
@@ -202,30 +215,42 @@ class Renderer:
         sx, sy = zip(*(at.sprite_origin(int(m)) for m in range(len(at.sprite_index))), strict=True)
         self._spr_x0 = np.asarray(sx, np.int64)
         self._spr_y0 = np.asarray(sy, np.int64)
-        surf_mat = np.asarray([at.opaque_index[n] for n in ("grass", "gravel", "path", "paving")], np.int64)
-        self._ground_base = (self._opq_y0[surf_mat] * self._opq_shape[1] + self._opq_x0[surf_mat]).astype(np.int32)
-        self._ground_origin = (np.float32(self.world.ground_origin[0]), np.float32(self.world.ground_origin[1]))
+        surf_mat = np.asarray(
+            [at.opaque_index[n] for n in ("grass", "gravel", "path", "paving")], np.int64
+        )
+        self._ground_base = (
+            self._opq_y0[surf_mat] * self._opq_shape[1] + self._opq_x0[surf_mat]
+        ).astype(np.int32)
+        self._ground_origin = (
+            np.float32(self.world.ground_origin[0]),
+            np.float32(self.world.ground_origin[1]),
+        )
         self._ground_res = self.world.ground_res
         self._ground_shape = self.world.ground.shape
         self._sprite_meta = _sprite_meta(at.sprites)
         self._person_sprites = np.asarray(
-            [at.sprite_index[f"person{i}_{f}"] for i in range(8) for f in (0, 1)], np.int64)
+            [at.sprite_index[f"person{i}_{f}"] for i in range(8) for f in (0, 1)], np.int64
+        )
         self._sun_dir = np.array([math.cos(cond.sun_azimuth), math.sin(cond.sun_azimuth)])
         self._sun = np.asarray(cond.sun_bgr, np.float32)
         self._amb = np.asarray(cond.ambient_bgr, np.float32)
         # (2, 4) light matrix: [ambient factor, direct factor] @ -> (B, G, R, 0) per 255 of albedo
-        self._light_m = (np.stack([np.append(self._amb, 0), np.append(self._sun, 0)]) / 255.0).astype(np.float32)
+        self._light_m = (
+            np.stack([np.append(self._amb, 0), np.append(self._sun, 0)]) / 255.0
+        ).astype(np.float32)
         self._light = self._bake_lighting()
         cm = self.camera_model
         lo, hi = cm.elevation_deg
         self._pano_geom = _Geometry.make(cm.width_px, cm.height_px, hi, lo, o.camera_height_m)
         top, bot = hi + o.margin_deg, lo - o.margin_deg
-        rows = max(8, int(round((top - bot) * o.raw_rows_per_deg)))
+        rows = max(8, round((top - bot) * o.raw_rows_per_deg))
         self._raw_geom = _Geometry.make(o.raw_width_px, rows, top, bot, o.camera_height_m)
         self._sky_cache: dict[int, tuple[F32, F32]] = {}
         self._geom_caches: dict[int, _GeomCache] = {}
         vis = self._light.vis
-        self._ground_cells = ((self.world.ground.astype(np.uint16) << 8) | vis.astype(np.uint16)).ravel()
+        self._ground_cells = (
+            (self.world.ground.astype(np.uint16) << 8) | vis.astype(np.uint16)
+        ).ravel()
         self._lut = self._tone_lut()
         self._gain = _GainState()
         self._donut = _DonutWarp(cm, self._raw_geom, o.raw_shape)
@@ -301,7 +326,7 @@ class Renderer:
         cond = self.cond
         world = self.world
         walls = self._walls
-        x0, y0, x1, y1 = world.bounds
+        x0, y0, _x1, _y1 = world.bounds
         ny, nx = world.ground.shape
         occl = np.zeros((ny, nx), np.float32)
         s = self._sun_dir
@@ -309,7 +334,11 @@ class Renderer:
         n = self._wall_normal
         s_count = walls.count
         lam = np.maximum(0.0, n @ s) * math.cos(max(el, 0.0)) if s_count else np.zeros(0)
-        sh_n = np.maximum(1, np.ceil(self._wall_len / 0.5).astype(np.int64)) if s_count else np.zeros(0, np.int64)
+        sh_n = (
+            np.maximum(1, np.ceil(self._wall_len / 0.5).astype(np.int64))
+            if s_count
+            else np.zeros(0, np.int64)
+        )
         sh_off = np.concatenate([[0], np.cumsum(sh_n)[:-1]]).astype(np.int64) if s_count else sh_n
         sh = np.full(int(sh_n.sum()), 1e3, np.float32)
         bills = world.billboards
@@ -330,17 +359,33 @@ class Renderer:
                     ax_along = cr / max(math.sin(el), 0.05)
                     ang = math.degrees(math.atan2(s[1], s[0]))
                     cc = px(c[None])[0]
-                    cv2.ellipse(occl, (int(cc[0]), int(cc[1])),
-                                (int(cr / SHADOW_RES_M * 16), int(min(ax_along, 60) / SHADOW_RES_M * 16)),
-                                ang + 90.0, 0, 360, 0.8, -1, cv2.LINE_AA, 4)
+                    cv2.ellipse(
+                        occl,
+                        (int(cc[0]), int(cc[1])),
+                        (int(cr / SHADOW_RES_M * 16), int(min(ax_along, 60) / SHADOW_RES_M * 16)),
+                        ang + 90.0,
+                        0,
+                        360,
+                        0.8,
+                        -1,
+                        cv2.LINE_AA,
+                        4,
+                    )
                     end = p + shift * cz * 0.7
                     width = 0.25
                 else:
                     end = p + shift * bills.height[k]
                     width = max(0.12, min(bills.radius[k], 0.6))
                 pts = px(np.stack([p, end]))
-                cv2.line(occl, tuple(int(v) for v in pts[0]), tuple(int(v) for v in pts[1]), 0.9,
-                         max(1, int(round(width / SHADOW_RES_M))), cv2.LINE_AA, 4)
+                cv2.line(
+                    occl,
+                    tuple(int(v) for v in pts[0]),
+                    tuple(int(v) for v in pts[1]),
+                    0.9,
+                    max(1, round(width / SHADOW_RES_M)),
+                    cv2.LINE_AA,
+                    4,
+                )
             # walls: full shadow quads
             length = np.minimum(walls.height / max(tan_el, 1e-3), 300.0)
             for k in range(s_count):
@@ -361,13 +406,15 @@ class Renderer:
                 tt[:, k] = np.inf
                 hgt = walls.height[None, :] - tt * tan_el
                 shade = np.where(np.isfinite(tt), hgt, -1.0).max(axis=1)
-                sh[sh_off[k]: sh_off[k] + m] = np.maximum(shade, 0.0).astype(np.float32)
+                sh[sh_off[k] : sh_off[k] + m] = np.maximum(shade, 0.0).astype(np.float32)
             lam_side = np.where(walls.double_sided, np.abs(n @ s) * math.cos(el), lam)
         else:
             lam_side = np.zeros(s_count)
             sh[:] = 1e3
         vis = np.clip((1.0 - occl) * 255.0, 0, 255).astype(np.uint8)
-        lighting = _Lighting(vis, (x0, y0), lam_side, sh_off, sh_n, sh, np.ones(bills.count, np.float32))
+        lighting = _Lighting(
+            vis, (x0, y0), lam_side, sh_off, sh_n, sh, np.ones(bills.count, np.float32)
+        )
         lighting.bill_vis = self._vis_at(lighting, bills.pos)
         return lighting
 
@@ -396,12 +443,15 @@ class Renderer:
         hor = np.asarray(cond.sky_horizon_bgr)
         base = hor[None, :] * (1 - h[:, None]) + zen[None, :] * h[:, None]  # (H, 3)
         sky = np.repeat(base[:, None, :], ws, axis=1)
-        cos_g = (np.cos(el)[:, None] * math.cos(cond.sun_elevation) * np.cos(az[None, :] - cond.sun_azimuth)
-                 + np.sin(el)[:, None] * math.sin(cond.sun_elevation))
+        cos_g = np.cos(el)[:, None] * math.cos(cond.sun_elevation) * np.cos(
+            az[None, :] - cond.sun_azimuth
+        ) + np.sin(el)[:, None] * math.sin(cond.sun_elevation)
         ang = np.arccos(np.clip(cos_g, -1, 1))
         warm = np.array([0.6, 0.85, 1.1])
         glow = cond.sun_glow * (0.9 * np.exp(-ang / 0.12) + 0.25 * np.exp(-ang / 0.6))
-        sky = sky + glow[..., None] * warm[None, None, :] * max(0.15, math.sin(max(cond.sun_elevation, 0.0)) + 0.3)
+        sky = sky + glow[..., None] * warm[None, None, :] * max(
+            0.15, math.sin(max(cond.sun_elevation, 0.0)) + 0.3
+        )
         if cond.casts_shadows:
             disc = ang < math.radians(0.8)
             sky[disc] = 40.0
@@ -410,8 +460,11 @@ class Renderer:
             small = rng.random((12, 96)).astype(np.float32)
             cl = cv2.resize(small, (ws, geom.height * 2), interpolation=cv2.INTER_CUBIC)
             cl = cl[: geom.height]
-            fine = cv2.resize(rng.random((24, 240)).astype(np.float32), (ws, geom.height),
-                              interpolation=cv2.INTER_CUBIC)
+            fine = cv2.resize(
+                rng.random((24, 240)).astype(np.float32),
+                (ws, geom.height),
+                interpolation=cv2.INTER_CUBIC,
+            )
             cl = np.clip(0.7 * cl + 0.3 * fine, 0, 1)
             thresh = 1.0 - cond.cloud_cover
             cover = np.clip((cl - thresh) / 0.25, 0, 1) * (el[:, None] > -0.02)
@@ -426,12 +479,19 @@ class Renderer:
             rr, cc = np.nonzero(mask)
             tile = self._atlas.opaque_index["skyline"]
             ix = mirror_index((az[cc] / (2 * np.pi) * 4096).astype(np.int64), TILE)
-            iy = mirror_index((np.arctan(geom.tan_el[rr]) / math.radians(6.0) * TILE).astype(np.int64), TILE)
+            iy = mirror_index(
+                (np.arctan(geom.tan_el[rr]) / math.radians(6.0) * TILE).astype(np.int64), TILE
+            )
             lvl = 2
-            flat = ((lvl * self._opq_shape[0] + self._opq_y0[tile] + iy) * self._opq_shape[1]
-                    + self._opq_x0[tile] + ix)
+            flat = (
+                (lvl * self._opq_shape[0] + self._opq_y0[tile] + iy) * self._opq_shape[1]
+                + self._opq_x0[tile]
+                + ix
+            )
             alb = self._opq[flat].astype(np.float32) / 255.0
-            light = self._amb * 1.1 + self._sun * 0.35 * max(math.sin(max(cond.sun_elevation, 0.0)), 0.0)
+            light = self._amb * 1.1 + self._sun * 0.35 * max(
+                math.sin(max(cond.sun_elevation, 0.0)), 0.0
+            )
             col = alb * light[None, :]
             sky[rr, cc] = 0.55 * col + 0.45 * sky[rr, cc] * 0.8
             depth[rr, cc] = 1e4
@@ -445,18 +505,24 @@ class Renderer:
         key = id(geom)
         gc = self._geom_caches.get(key)
         if gc is None:
-            sky, sky_depth = self._sky(geom)
+            sky, _sky_depth = self._sky(geom)
             below = np.nonzero(geom.below)[0]
             hb = int(below[0]) if below.size else geom.height
             texel = GROUND_TILE_M / TILE
             with np.errstate(divide="ignore", invalid="ignore"):
                 lvl = np.log2(np.maximum(geom.ground_fp / texel, 1e-6)) + 0.5
-            lvl = np.clip(np.nan_to_num(lvl, nan=0.0, posinf=0.0), 0, self._atlas.opaque.shape[0] - 1)
+            lvl = np.clip(
+                np.nan_to_num(lvl, nan=0.0, posinf=0.0), 0, self._atlas.opaque.shape[0] - 1
+            )
             ah, aw = self._opq_shape
             lvl_off = (lvl.astype(np.int64) * ah * aw).astype(np.int32)
             sky4 = np.concatenate([sky[:hb], np.zeros((hb, sky.shape[1], 1), np.float32)], axis=2)
-            gc = _GeomCache(hb, np.ascontiguousarray(sky4.reshape(-1, 4)), sky.shape[1],
-                            lvl_off[hb:, None].copy())
+            gc = _GeomCache(
+                hb,
+                np.ascontiguousarray(sky4.reshape(-1, 4)),
+                sky.shape[1],
+                lvl_off[hb:, None].copy(),
+            )
             self._geom_caches[key] = gc
         return gc
 
@@ -550,10 +616,19 @@ class Renderer:
             wix = np.where(wix < TILE, wix, 2 * TILE - 1 - wix)
             fp = np.where(valid, tk, 1.0) * (2 * math.pi / W) / (tile_u / TILE)
             lvl = np.clip(np.log2(np.maximum(fp, 1e-6)) + 0.5, 0, self._atlas.opaque.shape[0] - 1)
-            base = ((lvl.astype(np.int64) * ah + self._opq_y0[mat] + TILE - 1) * aw
-                    + self._opq_x0[mat] + wix).astype(np.int32).ravel()
+            base = (
+                (
+                    (lvl.astype(np.int64) * ah + self._opq_y0[mat] + TILE - 1) * aw
+                    + self._opq_x0[mat]
+                    + wix
+                )
+                .astype(np.int32)
+                .ravel()
+            )
             vscale = (TILE / walls.tile_m[wid, 1]).astype(np.float32).ravel()
-            si = lt.wall_sh_off[wid] + np.minimum((u_loc / 0.5).astype(np.int64), lt.wall_sh_n[wid] - 1)
+            si = lt.wall_sh_off[wid] + np.minimum(
+                (u_loc / 0.5).astype(np.int64), lt.wall_sh_n[wid] - 1
+            )
             shade_h = lt.wall_sh[si].ravel()
             lam = lt.wall_lambert[wid].astype(np.float32).ravel()
             tkf = tk.ravel()
@@ -564,7 +639,9 @@ class Renderer:
                 v = cam_h + tp * geom.tan_el[rr]
                 wiy = (v * vscale[kc]).astype(np.int32) & (TILE - 1)
                 tex[rr, cc] = base[kc] - wiy * aw
-                direct[rr, cc] = lam[kc] * np.clip((v - shade_h[kc]) * np.float32(1 / 0.3) + 0.5, 0, 1)
+                direct[rr, cc] = lam[kc] * np.clip(
+                    (v - shade_h[kc]) * np.float32(1 / 0.3) + 0.5, 0, 1
+                )
                 ambf[rr, cc] = 0.65 + 0.35 * np.clip(v * np.float32(1 / 1.2), 0, 1)
                 depth[rr, cc] = tp
 
@@ -587,7 +664,9 @@ class Renderer:
         self._billboards(img, depth, geom, p, th, t_s)
         return img
 
-    def _billboards(self, img: F32, depth: F32, geom: _Geometry, p: F64, th: float, t_s: float) -> None:
+    def _billboards(
+        self, img: F32, depth: F32, geom: _Geometry, p: F64, th: float, t_s: float
+    ) -> None:
         o = self.options
         cam_h = o.camera_height_m
         bills = self.world.billboards
@@ -617,7 +696,7 @@ class Renderer:
         height = np.concatenate(h_list)[ids]
         spr = np.concatenate(spr_list)[ids]
         vis = np.concatenate(vis_list)[ids]
-        W, H = geom.width, geom.height
+        W, _H = geom.width, geom.height
         bearing = np.angle(np.exp(1j * (th - np.arctan2(rel[:, 1], rel[:, 0]))))
         cc = (bearing + np.pi) / (2 * np.pi) * W - 0.5
         hw = np.arctan(width / 2 / dist) / (2 * np.pi) * W
@@ -635,25 +714,58 @@ class Renderer:
         cond = self.cond
         view = -rel / np.maximum(dist, 1e-6)[:, None]  # from billboard towards camera
         facing = 0.55 + 0.45 * (view @ self._sun_dir)
-        direct = (vis * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(np.float32)
+        direct = (vis * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(
+            np.float32
+        )
         light_b = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_m  # (B, 4)
         n_lvl = self._atlas.sprites.shape[0] - 1
         fp_b = dist * (2 * math.pi / W) / (width / SPRITE)
         lvl_b = np.clip(np.log2(np.maximum(fp_b, 1e-6)) + 0.5, 0, n_lvl).astype(np.int64)
-        base_b = (lvl_b * self._spr_shape[0] + self._spr_y0[spr]) * self._spr_shape[1] + self._spr_x0[spr]
+        base_b = (lvl_b * self._spr_shape[0] + self._spr_y0[spr]) * self._spr_shape[
+            1
+        ] + self._spr_x0[spr]
         small = np.nonzero((size > 0) & (size <= _BIG_BILLBOARD_PX))[0]
         if small.size:
-            self._billboards_batch(img, depth, geom, small, size, c_lo, r_lo, nc, cc, hw, dist,
-                                   height, base_b, light_b)
+            self._billboards_batch(
+                img, depth, geom, small, size, c_lo, r_lo, nc, cc, hw, dist, height, base_b, light_b
+            )
         big = np.nonzero(size > _BIG_BILLBOARD_PX)[0]
         for i in big[np.argsort(-dist[big])]:  # far to near
-            self._billboard_one(img, depth, geom, int(i), spr, c_lo, c_hi, r_lo, r_hi, cc, hw, dist,
-                                height, base_b, light_b)
+            self._billboard_one(
+                img,
+                depth,
+                geom,
+                int(i),
+                spr,
+                c_lo,
+                c_hi,
+                r_lo,
+                r_hi,
+                cc,
+                hw,
+                dist,
+                height,
+                base_b,
+                light_b,
+            )
 
-    def _billboards_batch(self, img: F32, depth: F32, geom: _Geometry, sel: NDArray[np.intp],
-                          size: NDArray[np.int64], c_lo: NDArray[np.int64], r_lo: NDArray[np.intp],
-                          nc: NDArray[np.int64], cc: F64, hw: F64, dist: F64, height: F64,
-                          base_b: NDArray[np.int64], light_b: F32) -> None:
+    def _billboards_batch(
+        self,
+        img: F32,
+        depth: F32,
+        geom: _Geometry,
+        sel: NDArray[np.intp],
+        size: NDArray[np.int64],
+        c_lo: NDArray[np.int64],
+        r_lo: NDArray[np.intp],
+        nc: NDArray[np.int64],
+        cc: F64,
+        hw: F64,
+        dist: F64,
+        height: F64,
+        base_b: NDArray[np.int64],
+        light_b: F32,
+    ) -> None:
         """Small billboards, all at once: candidate pixels, depth test, nearest wins."""
         cam_h = self.options.camera_height_m
         W, H = geom.width, geom.height
@@ -677,7 +789,9 @@ class Renderer:
         bid, u, v, d, row, colw = bid[good], u[good], v[good], d[good], row[good], colw[good]
         ix = np.minimum((u * SPRITE).astype(np.int64), SPRITE - 1)
         iy = np.minimum((v * SPRITE).astype(np.int64), SPRITE - 1)
-        texel = self._spr32[base_b[bid] + iy * self._spr_shape[1] + ix].view(np.uint8).reshape(-1, 4)
+        texel = (
+            self._spr32[base_b[bid] + iy * self._spr_shape[1] + ix].view(np.uint8).reshape(-1, 4)
+        )
         hit = texel[:, 3] > 24
         if not hit.any():
             return
@@ -698,10 +812,24 @@ class Renderer:
         solid = a > 0.5
         depth.reshape(-1)[pix[solid]] = d[solid]
 
-    def _billboard_one(self, img: F32, depth: F32, geom: _Geometry, i: int, spr: NDArray[np.int64],
-                       c_lo: NDArray[np.int64], c_hi: NDArray[np.int64], r_lo: NDArray[np.intp],
-                       r_hi: NDArray[np.intp], cc: F64, hw: F64, dist: F64, height: F64,
-                       base_b: NDArray[np.int64], light_b: F32) -> None:
+    def _billboard_one(
+        self,
+        img: F32,
+        depth: F32,
+        geom: _Geometry,
+        i: int,
+        spr: NDArray[np.int64],
+        c_lo: NDArray[np.int64],
+        c_hi: NDArray[np.int64],
+        r_lo: NDArray[np.intp],
+        r_hi: NDArray[np.intp],
+        cc: F64,
+        hw: F64,
+        dist: F64,
+        height: F64,
+        base_b: NDArray[np.int64],
+        light_b: F32,
+    ) -> None:
         """One large billboard: separable texture coordinates over its screen rectangle.
 
         The rectangle is split at the sprite's `v_split` into an upper and a lower part, each
@@ -714,14 +842,30 @@ class Renderer:
         d = np.float32(dist[i])
         v = (height[i] - (cam_h + d * geom.tan_el[rows])) / height[i]
         v_split, ut0, ut1, ub0, ub1 = self._sprite_meta[spr[i]]
-        for vm, u0, u1 in (((v >= 0) & (v < v_split), ut0, ut1), ((v >= v_split) & (v < 1), ub0, ub1)):
+        for vm, u0, u1 in (
+            ((v >= 0) & (v < v_split), ut0, ut1),
+            ((v >= v_split) & (v < 1), ub0, ub1),
+        ):
             cm = (u >= u0) & (u < u1)
             if vm.any() and cm.any():
-                self._blit(img, depth, geom.width, i, rows[vm], v[vm], cols[cm], u[cm], d, base_b, light_b)
+                self._blit(
+                    img, depth, geom.width, i, rows[vm], v[vm], cols[cm], u[cm], d, base_b, light_b
+                )
 
-    def _blit(self, img: F32, depth: F32, W: int, i: int, rows: NDArray[np.intp], v: F64,
-              cols: NDArray[np.int64], u: F64, d: np.float32, base_b: NDArray[np.int64],
-              light_b: F32) -> None:
+    def _blit(
+        self,
+        img: F32,
+        depth: F32,
+        W: int,
+        i: int,
+        rows: NDArray[np.intp],
+        v: F64,
+        cols: NDArray[np.int64],
+        u: F64,
+        d: np.float32,
+        base_b: NDArray[np.int64],
+        light_b: F32,
+    ) -> None:
         ix = np.minimum((u * SPRITE).astype(np.int64), SPRITE - 1)
         iy = np.minimum((v * SPRITE).astype(np.int64), SPRITE - 1)
         flat = base_b[i] + iy[:, None] * self._spr_shape[1] + ix[None, :]
@@ -757,7 +901,7 @@ class Renderer:
         lum = lin[:, ::3] @ np.array([0.114, 0.587, 0.299, 0.0], np.float32)  # (H, W/3)
         lum = np.minimum(lum, 4.0)  # the sun disc should not dominate the meter
         mean = float(weights @ lum.mean(axis=1))
-        key = 0.2 * 2.0 ** self.cond.exposure_bias
+        key = 0.2 * 2.0**self.cond.exposure_bias
         g = key / max(mean, 1e-6)
         return float(np.clip(g, 0.25, self.cond.gain_max))
 
@@ -772,7 +916,7 @@ class Renderer:
         return np.clip(y * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
     def _tone(self, lin: F32, gain: float) -> U8:
-        """(H, W, 3) uint8 BGR from (H, W, 4) linear radiance: gain, saturation, tone curve, clip."""
+        """(H, W, 3) uint8 BGR from (H, W, 4) linear radiance: gain, saturation, tone curve."""
         bgr = cv2.cvtColor(lin, cv2.COLOR_BGRA2BGR)
         sat = self.cond.saturation
         w = np.array([0.114, 0.587, 0.299], np.float32)
@@ -788,12 +932,18 @@ class Renderer:
         if a <= 0:
             return 0.0, 0.0
         ph = (self.seed % 997) * 0.37
-        dx = a * (0.7 * math.sin(2 * math.pi * 0.9 * t_s + ph) + 0.3 * math.sin(2 * math.pi * 6.3 * t_s + 2 * ph))
-        dy = a * (0.7 * math.cos(2 * math.pi * 0.7 * t_s + ph) + 0.3 * math.sin(2 * math.pi * 5.1 * t_s + 3 * ph))
+        dx = a * (
+            0.7 * math.sin(2 * math.pi * 0.9 * t_s + ph)
+            + 0.3 * math.sin(2 * math.pi * 6.3 * t_s + 2 * ph)
+        )
+        dy = a * (
+            0.7 * math.cos(2 * math.pi * 0.7 * t_s + ph)
+            + 0.3 * math.sin(2 * math.pi * 5.1 * t_s + 3 * ph)
+        )
         return dx, dy
 
     def _add_noise(self, raw: U8, sigma: float, rng: np.random.Generator) -> U8:
-        q = max(1, int(round(sigma * 2)))  # 0.5 DN steps
+        q = max(1, round(sigma * 2))  # 0.5 DN steps
         bank = self._noise_cache.get(q)
         h, w = raw.shape[:2]
         pad = 16
@@ -803,8 +953,8 @@ class Renderer:
             bank = (np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8))
             self._noise_cache[q] = bank
         dy, dx = (int(v) for v in rng.integers(0, pad, 2))
-        pos = bank[0][dy:dy + h, dx:dx + w]
-        neg = bank[1][dy:dy + h, dx:dx + w]
+        pos = bank[0][dy : dy + h, dx : dx + w]
+        neg = bank[1][dy : dy + h, dx : dx + w]
         return np.asarray(cv2.subtract(cv2.add(raw, pos), neg), np.uint8)
 
 
@@ -814,13 +964,15 @@ def _sprite_meta(sprites: U8) -> F64:
     v_split is where the opaque width first drops below half its maximum going down (a
     tree's crown ends, its trunk begins); 1.0 when it never does.
     """
-    levels, sh, sw, _ = sprites.shape
-    alpha = sprites[:3, ..., 3].max(axis=0) > 24  # (sh, sw) over the sharp levels near billboards use
+    _levels, sh, sw, _ = sprites.shape
+    alpha = (
+        sprites[:3, ..., 3].max(axis=0) > 24
+    )  # (sh, sw) over the sharp levels near billboards use
     rows, cols = sh // SPRITE, sw // SPRITE
     out = []
     for t in range(rows * cols):
         r, c = divmod(t, cols)
-        a = alpha[r * SPRITE:(r + 1) * SPRITE, c * SPRITE:(c + 1) * SPRITE]
+        a = alpha[r * SPRITE : (r + 1) * SPRITE, c * SPRITE : (c + 1) * SPRITE]
         width = a.sum(axis=1)
         if width.max() == 0:
             out.append((1.0, 0.0, 1.0, 0.0, 1.0))
@@ -828,11 +980,13 @@ def _sprite_meta(sprites: U8) -> F64:
         peak = int(np.argmax(width))
         low = np.nonzero(width[peak:] < 0.5 * width.max())[0]
         split = (peak + int(low[0])) if low.size else SPRITE
+
         def span(block: NDArray[np.bool_]) -> tuple[float, float]:
             cols_on = np.nonzero(block.any(axis=0))[0]
             if cols_on.size == 0:
                 return 0.0, 0.0
             return cols_on[0] / SPRITE, (cols_on[-1] + 1) / SPRITE
+
         out.append((split / SPRITE, *span(a[:split]), *span(a[split:])))
     return np.asarray(out, np.float64)
 
@@ -841,7 +995,7 @@ _BIG_BILLBOARD_PX = 600  # billboards covering more pixels are drawn one by one
 
 
 def _time_key(t_s: float) -> int:
-    return int(round(t_s * 1000.0)) & 0x7FFFFFFFFFFFFFFF
+    return round(t_s * 1000.0) & 0x7FFFFFFFFFFFFFFF
 
 
 def _segment_point_dist(a: F64, b: F64, p: F64) -> F64:
@@ -927,7 +1081,7 @@ class _DonutWarp:
         self.grid_c, self.grid_r = gx, gy
 
     def warp(self, pano: U8, wobble: tuple[float, float] = (0.0, 0.0)) -> U8:
-        """(h, w, 3) raw frame from a render-geometry panorama, mirror centre moved by `wobble` px."""
+        """(h, w, 3) raw frame from a render-geometry panorama; mirror centre moved `wobble` px."""
         ox, oy = (np.float32(v) for v in wobble)
         if ox or oy:
             mc = self.grid_c - ox * self.dcol_dx - oy * self.dcol_dy
@@ -935,8 +1089,14 @@ class _DonutWarp:
             pano = cv2.remap(pano, mc, mr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         p = self.PAD
         padded = cv2.copyMakeBorder(pano, 0, 0, p, p, cv2.BORDER_WRAP)
-        roi = cv2.remap(padded, self.map1, self.map2, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        roi = cv2.remap(
+            padded,
+            self.map1,
+            self.map2,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
         out = np.zeros((*self.shape, 3), np.uint8)
         y0, y1, x0, x1 = self.roi
         out[y0:y1, x0:x1] = roi

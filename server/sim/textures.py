@@ -116,7 +116,9 @@ def skimage_data_dir() -> Path | None:
     return Path(spec.origin).parent / "data"
 
 
-def _photo(name: str, shape: tuple[int, int], rng: np.random.Generator) -> tuple[NDArray[np.uint8], bool]:
+def _photo(
+    name: str, shape: tuple[int, int], rng: np.random.Generator
+) -> tuple[NDArray[np.uint8], bool]:
     """A shipped photo resized to `shape` (h, w) as BGR, or seeded noise if absent."""
     folder = skimage_data_dir()
     if folder is not None:
@@ -147,8 +149,11 @@ def _smooth_noise(
     return (acc - lo) / max(hi - lo, 1e-6)
 
 
-def _tint(grey: NDArray[np.uint8] | NDArray[np.float32], bgr: tuple[float, float, float],
-          contrast: float = 1.0) -> NDArray[np.uint8]:
+def _tint(
+    grey: NDArray[np.uint8] | NDArray[np.float32],
+    bgr: tuple[float, float, float],
+    contrast: float = 1.0,
+) -> NDArray[np.uint8]:
     """Colourise a grey texture: mean maps to `bgr` (0..255), detail scaled by `contrast`."""
     g = grey.astype(np.float32)
     if g.ndim == 3:
@@ -163,9 +168,15 @@ def _grey_of(img: NDArray[np.uint8]) -> NDArray[np.uint8]:
     return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
 
 
-def _facade(base: NDArray[np.uint8], rng: np.random.Generator, *, windows: tuple[int, int],
-            window_frac: tuple[float, float], glass_bgr: tuple[int, int, int],
-            reflection: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+def _facade(
+    base: NDArray[np.uint8],
+    rng: np.random.Generator,
+    *,
+    windows: tuple[int, int],
+    window_frac: tuple[float, float],
+    glass_bgr: tuple[int, int, int],
+    reflection: NDArray[np.uint8] | None = None,
+) -> NDArray[np.uint8]:
     """A facade tile: `base` material with a grid of framed windows (tile = one bay x one floor)."""
     tile = base.copy()
     nx, ny = windows
@@ -180,18 +191,20 @@ def _facade(base: NDArray[np.uint8], rng: np.random.Generator, *, windows: tuple
             if reflection is not None:
                 ry = int(rng.integers(0, reflection.shape[0] - wh))
                 rx = int(rng.integers(0, reflection.shape[1] - ww))
-                glass = reflection[ry:ry + wh, rx:rx + ww].astype(np.float32) * 0.45
+                glass = reflection[ry : ry + wh, rx : rx + ww].astype(np.float32) * 0.45
                 glass += np.asarray(glass_bgr, np.float32) * 0.55
             else:
                 shade = 0.75 + 0.5 * rng.random()
                 grad = np.linspace(1.15, 0.7, wh, dtype=np.float32)[:, None, None]
                 glass = np.asarray(glass_bgr, np.float32)[None, None, :] * grad * shade
                 glass = np.broadcast_to(glass, (wh, ww, 3)).copy()
-            tile[y0:y0 + wh, x0:x0 + ww] = np.clip(glass, 0, 255).astype(np.uint8)
+            tile[y0 : y0 + wh, x0 : x0 + ww] = np.clip(glass, 0, 255).astype(np.uint8)
             # mullion
             cv2.line(tile, (x0 + ww // 2, y0), (x0 + ww // 2, y0 + wh), frame, 3)
             # sill
-            cv2.rectangle(tile, (x0 - 6, y0 + wh + 4), (x0 + ww + 6, y0 + wh + 10), (200, 200, 205), -1)
+            cv2.rectangle(
+                tile, (x0 - 6, y0 + wh + 4), (x0 + ww + 6, y0 + wh + 10), (200, 200, 205), -1
+            )
     return tile
 
 
@@ -201,16 +214,23 @@ def _stall(bgr: tuple[int, int, int], goods: NDArray[np.uint8]) -> NDArray[np.ui
     stripe = TILE // 8
     for i in range(8):
         colour = bgr if i % 2 == 0 else (235, 235, 235)
-        tile[: TILE // 4, i * stripe:(i + 1) * stripe] = colour
-    tile[TILE // 4: TILE // 2] = (30, 30, 35)  # shade under the canopy
-    tile[TILE // 2:] = goods[: TILE - TILE // 2]
-    tile[int(TILE * 0.72): int(TILE * 0.76)] = (60, 90, 120)  # table edge
+        tile[: TILE // 4, i * stripe : (i + 1) * stripe] = colour
+    tile[TILE // 4 : TILE // 2] = (30, 30, 35)  # shade under the canopy
+    tile[TILE // 2 :] = goods[: TILE - TILE // 2]
+    tile[int(TILE * 0.72) : int(TILE * 0.76)] = (60, 90, 120)  # table edge
     return tile
 
 
-def _tree_sprite(rng: np.random.Generator, leaves: NDArray[np.uint8], *, crown: tuple[float, float],
-                 crown_centre: float, trunk_w: float, sparse: float = 0.0,
-                 colour: tuple[int, int, int] = (40, 110, 60)) -> NDArray[np.uint8]:
+def _tree_sprite(
+    rng: np.random.Generator,
+    leaves: NDArray[np.uint8],
+    *,
+    crown: tuple[float, float],
+    crown_centre: float,
+    trunk_w: float,
+    sparse: float = 0.0,
+    colour: tuple[int, int, int] = (40, 110, 60),
+) -> NDArray[np.uint8]:
     """A tree billboard (BGRA): noisy leafy crown with soft alpha over a trunk."""
     s = SPRITE
     yy, xx = np.mgrid[0:s, 0:s].astype(np.float32) / s
@@ -260,26 +280,26 @@ def _prop_sprite(kind: str, rng: np.random.Generator) -> NDArray[np.uint8]:
     s = SPRITE
     img = np.zeros((s, s, 4), np.uint8)
     if kind == "lamp_post":
-        img[:, s // 2 - 6: s // 2 + 6] = (55, 60, 60, 255)
-        img[: s // 12, s // 2 - 24: s // 2 + 24] = (180, 220, 230, 255)
+        img[:, s // 2 - 6 : s // 2 + 6] = (55, 60, 60, 255)
+        img[: s // 12, s // 2 - 24 : s // 2 + 24] = (180, 220, 230, 255)
     elif kind == "bollard":
-        img[:, s // 2 - 30: s // 2 + 30] = (70, 70, 75, 255)
-        img[s // 10: s // 5, s // 2 - 30: s // 2 + 30] = (200, 210, 215, 255)
+        img[:, s // 2 - 30 : s // 2 + 30] = (70, 70, 75, 255)
+        img[s // 10 : s // 5, s // 2 - 30 : s // 2 + 30] = (200, 210, 215, 255)
     elif kind == "bench":
         wood = (50, 90, 140, 255)
-        img[int(s * 0.0): int(s * 0.35), :] = wood
-        img[int(s * 0.08): int(s * 0.12), :] = (30, 55, 90, 255)
-        img[int(s * 0.45): int(s * 0.58), :] = wood
-        img[int(s * 0.58):, 8:20] = (40, 40, 40, 255)
-        img[int(s * 0.58):, s - 20: s - 8] = (40, 40, 40, 255)
+        img[int(s * 0.0) : int(s * 0.35), :] = wood
+        img[int(s * 0.08) : int(s * 0.12), :] = (30, 55, 90, 255)
+        img[int(s * 0.45) : int(s * 0.58), :] = wood
+        img[int(s * 0.58) :, 8:20] = (40, 40, 40, 255)
+        img[int(s * 0.58) :, s - 20 : s - 8] = (40, 40, 40, 255)
     elif kind == "bin":
-        img[:, 10: s - 10] = (40, 80, 40, 255)
-        img[: s // 8, 4: s - 4] = (30, 30, 30, 255)
+        img[:, 10 : s - 10] = (40, 80, 40, 255)
+        img[: s // 8, 4 : s - 4] = (30, 30, 30, 255)
     elif kind == "sign":
-        img[:, s // 2 - 5: s // 2 + 5] = (90, 90, 90, 255)
+        img[:, s // 2 - 5 : s // 2 + 5] = (90, 90, 90, 255)
         col = tuple(int(v) for v in rng.integers(60, 230, 3))
-        img[: int(s * 0.4), 8: s - 8] = (*col, 255)
-        img[int(s * 0.12): int(s * 0.2), 20: s - 20] = (250, 250, 250, 255)
+        img[: int(s * 0.4), 8 : s - 8] = (*col, 255)
+        img[int(s * 0.12) : int(s * 0.2), 20 : s - 20] = (250, 250, 250, 255)
     return img
 
 
@@ -341,24 +361,41 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     pav = cv2.rotate(_grey_of(brick), cv2.ROTATE_90_CLOCKWISE)
     tiles["paving"] = _tint(pav, (125, 140, 165), contrast=0.9)
     red_brick = _tint(_grey_of(brick), (60, 80, 150), contrast=1.2)
-    tiles["facade_brick"] = _facade(red_brick, rng, windows=(2, 1), window_frac=(0.55, 0.55),
-                                    glass_bgr=(95, 80, 70), reflection=hubble)
+    tiles["facade_brick"] = _facade(
+        red_brick,
+        rng,
+        windows=(2, 1),
+        window_frac=(0.55, 0.55),
+        glass_bgr=(95, 80, 70),
+        reflection=hubble,
+    )
     conc = _tint(cv2.GaussianBlur(_grey_of(gravel), (0, 0), 1.0), (175, 180, 185), contrast=0.5)
-    tiles["facade_concrete"] = _facade(conc, rng, windows=(3, 1), window_frac=(0.7, 0.5),
-                                       glass_bgr=(110, 95, 80))
+    tiles["facade_concrete"] = _facade(
+        conc, rng, windows=(3, 1), window_frac=(0.7, 0.5), glass_bgr=(110, 95, 80)
+    )
     glass_base = np.full((TILE, TILE, 3), (120, 110, 100), np.uint8)
-    tiles["facade_glass"] = _facade(glass_base, rng, windows=(4, 2), window_frac=(0.92, 0.85),
-                                    glass_bgr=(150, 120, 90), reflection=camera)
+    tiles["facade_glass"] = _facade(
+        glass_base,
+        rng,
+        windows=(4, 2),
+        window_frac=(0.92, 0.85),
+        glass_bgr=(150, 120, 90),
+        reflection=camera,
+    )
     sand = _tint(_grey_of(gravel), (150, 190, 215), contrast=0.7)
-    tiles["facade_sandstone"] = _facade(sand, rng, windows=(2, 1), window_frac=(0.35, 0.6),
-                                        glass_bgr=(70, 60, 55))
-    mural = np.concatenate([astronaut[:, : TILE // 2], coffee[:, TILE // 4: 3 * TILE // 4]], axis=1)
+    tiles["facade_sandstone"] = _facade(
+        sand, rng, windows=(2, 1), window_frac=(0.35, 0.6), glass_bgr=(70, 60, 55)
+    )
+    mural = np.concatenate(
+        [astronaut[:, : TILE // 2], coffee[:, TILE // 4 : 3 * TILE // 4]], axis=1
+    )
     mural = cv2.addWeighted(mural, 0.85, red_brick, 0.15, 0)
     tiles["facade_mural"] = mural
     shop = conc.copy()
-    shop[TILE // 3:, 10: TILE - 10] = cv2.resize(chelsea, (TILE - 20, TILE - TILE // 3))
-    shop[TILE // 12: TILE // 12 + TILE // 6, 10: TILE - 10] = cv2.resize(
-        text, (TILE - 20, TILE // 6))
+    shop[TILE // 3 :, 10 : TILE - 10] = cv2.resize(chelsea, (TILE - 20, TILE - TILE // 3))
+    shop[TILE // 12 : TILE // 12 + TILE // 6, 10 : TILE - 10] = cv2.resize(
+        text, (TILE - 20, TILE // 6)
+    )
     tiles["facade_shopfront"] = shop
     tiles["stall_red"] = _stall((40, 40, 200), coffee)
     tiles["stall_blue"] = _stall((180, 90, 30), rocket)
@@ -375,20 +412,32 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     opaque0 = np.zeros((ar * TILE, _OPAQUE_COLS * TILE, 3), np.uint8)
     for i, name in enumerate(_OPAQUE_TILES):
         r, c = divmod(i, _OPAQUE_COLS)
-        opaque0[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE] = tiles[name]
+        opaque0[r * TILE : (r + 1) * TILE, c * TILE : (c + 1) * TILE] = tiles[name]
 
     leaves = _grey_of(grass)
     leaves = cv2.resize(leaves, (SPRITE, SPRITE), interpolation=cv2.INTER_AREA)
     sprites: dict[str, NDArray[np.uint8]] = {
-        "tree_round": _tree_sprite(rng, leaves, crown=(0.48, 0.36), crown_centre=0.38, trunk_w=0.07),
-        "tree_tall": _tree_sprite(rng, leaves, crown=(0.42, 0.45), crown_centre=0.45, trunk_w=0.06,
-                                  colour=(45, 95, 55)),
-        "tree_wide": _tree_sprite(rng, leaves, crown=(0.5, 0.3), crown_centre=0.32, trunk_w=0.08,
-                                  colour=(40, 120, 80)),
-        "tree_sparse": _tree_sprite(rng, leaves, crown=(0.46, 0.4), crown_centre=0.4, trunk_w=0.05,
-                                    sparse=1.0, colour=(50, 120, 95)),
-        "bush": _tree_sprite(rng, leaves, crown=(0.5, 0.5), crown_centre=0.55, trunk_w=0.0,
-                             colour=(35, 100, 55)),
+        "tree_round": _tree_sprite(
+            rng, leaves, crown=(0.48, 0.36), crown_centre=0.38, trunk_w=0.07
+        ),
+        "tree_tall": _tree_sprite(
+            rng, leaves, crown=(0.42, 0.45), crown_centre=0.45, trunk_w=0.06, colour=(45, 95, 55)
+        ),
+        "tree_wide": _tree_sprite(
+            rng, leaves, crown=(0.5, 0.3), crown_centre=0.32, trunk_w=0.08, colour=(40, 120, 80)
+        ),
+        "tree_sparse": _tree_sprite(
+            rng,
+            leaves,
+            crown=(0.46, 0.4),
+            crown_centre=0.4,
+            trunk_w=0.05,
+            sparse=1.0,
+            colour=(50, 120, 95),
+        ),
+        "bush": _tree_sprite(
+            rng, leaves, crown=(0.5, 0.5), crown_centre=0.55, trunk_w=0.0, colour=(35, 100, 55)
+        ),
     }
     for kind in ("lamp_post", "bollard", "bench", "bin", "sign"):
         sprites[kind] = _prop_sprite(kind, rng)
@@ -399,7 +448,7 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     sprite0 = np.zeros((sr * SPRITE, _SPRITE_COLS * SPRITE, 4), np.uint8)
     for i, name in enumerate(_SPRITE_TILES):
         r, c = divmod(i, _SPRITE_COLS)
-        sprite0[r * SPRITE:(r + 1) * SPRITE, c * SPRITE:(c + 1) * SPRITE] = sprites[name]
+        sprite0[r * SPRITE : (r + 1) * SPRITE, c * SPRITE : (c + 1) * SPRITE] = sprites[name]
 
     return TextureAtlas(
         opaque=_level_stack(opaque0, TILE, _OPAQUE_COLS),

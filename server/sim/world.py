@@ -102,8 +102,15 @@ class Walls:
 
     @staticmethod
     def empty() -> Walls:
-        return Walls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int32),
-                     np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
+        return Walls(
+            np.zeros((0, 2)),
+            np.zeros((0, 2)),
+            np.zeros(0),
+            np.zeros(0, np.int32),
+            np.zeros((0, 2)),
+            np.zeros(0),
+            np.zeros(0, bool),
+        )
 
 
 _WALL_FIELDS = ("a", "b", "height", "material", "tile_m", "u0", "double_sided")
@@ -134,17 +141,31 @@ class Billboards:
         return int(self.pos.shape[0])
 
     def concat(self, other: Billboards) -> Billboards:
-        return Billboards(*(np.concatenate([getattr(self, f), getattr(other, f)])
-                            for f in ("pos", "width", "height", "sprite", "radius", "crown")))
+        return Billboards(
+            *(
+                np.concatenate([getattr(self, f), getattr(other, f)])
+                for f in ("pos", "width", "height", "sprite", "radius", "crown")
+            )
+        )
 
     def select(self, keep: NDArray[np.bool_]) -> Billboards:
-        return Billboards(*(getattr(self, f)[keep]
-                            for f in ("pos", "width", "height", "sprite", "radius", "crown")))
+        return Billboards(
+            *(
+                getattr(self, f)[keep]
+                for f in ("pos", "width", "height", "sprite", "radius", "crown")
+            )
+        )
 
     @staticmethod
     def empty() -> Billboards:
-        return Billboards(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0, np.int32),
-                          np.zeros(0), np.zeros((0, 2)))
+        return Billboards(
+            np.zeros((0, 2)),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0, np.int32),
+            np.zeros(0),
+            np.zeros((0, 2)),
+        )
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -169,8 +190,11 @@ class RoutePath:
     def start_pose(self) -> Pose2D:
         """Pose at the first vertex, heading along the first segment."""
         d = self.waypoints[1] - self.waypoints[0]
-        return Pose2D(float(self.waypoints[0, 0]), float(self.waypoints[0, 1]),
-                      math.atan2(float(d[1]), float(d[0])))
+        return Pose2D(
+            float(self.waypoints[0, 0]),
+            float(self.waypoints[0, 1]),
+            math.atan2(float(d[1]), float(d[0])),
+        )
 
     def turn_angles_deg(self) -> F64:
         """(N - 2,) signed heading change at each interior vertex (deg, CCW positive)."""
@@ -247,7 +271,9 @@ class World:
         code = int(self.surface_codes(np.asarray(x_m), np.asarray(y_m)))
         return SURFACES[code]
 
-    def range_at(self, x_m: float, y_m: float, bearing_rad_world: float, max_range_m: float) -> float:
+    def range_at(
+        self, x_m: float, y_m: float, bearing_rad_world: float, max_range_m: float
+    ) -> float:
         """Distance (m) along a horizontal ray to the nearest wall or obstacle, capped.
 
         Parameters
@@ -291,7 +317,7 @@ class World:
 
 
 def ray_segment_distances(p: F64, d: F64, a: F64, b: F64) -> F64:
-    """Ray parameters t of rays p + t d (d: (R, 2) unit) against segments a->b: (R, S), inf if none."""
+    """Ray parameters t of rays p + t d (d (R, 2) unit) against segments a->b: (R, S), inf: none."""
     e = b - a
     w = a - p
     den = d[:, 0:1] * e[None, :, 1] - d[:, 1:2] * e[None, :, 0]
@@ -320,9 +346,11 @@ class _Builder:
     atlas: TextureAtlas
     rng: np.random.Generator
     walls: list[tuple[F64, F64, float, int, tuple[float, float], float, bool]] = field(
-        default_factory=list)
+        default_factory=list
+    )
     bills: list[tuple[tuple[float, float], float, float, int, float, tuple[float, float]]] = field(
-        default_factory=list)
+        default_factory=list
+    )
     paths: list[tuple[F64, float, str]] = field(default_factory=list)
     areas: list[tuple[F64, str]] = field(default_factory=list)
     footpaths: list[tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=list)
@@ -330,8 +358,9 @@ class _Builder:
     def mat(self, name: str) -> int:
         return self.atlas.opaque_index[name]
 
-    def building(self, x0: float, y0: float, x1: float, y1: float, height: float,
-                 material: str | None = None) -> None:
+    def building(
+        self, x0: float, y0: float, x1: float, y1: float, height: float, material: str | None = None
+    ) -> None:
         """A box building on the footprint [x0, x1] x [y0, y1] (CCW corners)."""
         facades = ("facade_brick", "facade_concrete", "facade_glass", "facade_sandstone")
         name = material or facades[int(self.rng.integers(len(facades)))]
@@ -346,20 +375,55 @@ class _Builder:
             self.walls.append((a, b, height, self.mat(name), (bay, 3.6), u, False))
             u += float(np.hypot(*(b - a)))
 
-    def feature_wall(self, a: tuple[float, float], b: tuple[float, float], height: float,
-                     material: str, tile: tuple[float, float]) -> None:
+    def feature_wall(
+        self,
+        a: tuple[float, float],
+        b: tuple[float, float],
+        height: float,
+        material: str,
+        tile: tuple[float, float],
+    ) -> None:
         """A single-sided decorated wall (mural, shopfront) just outside a facade."""
-        self.walls.append((np.array(a, np.float64), np.array(b, np.float64), height,
-                           self.mat(material), tile, 0.0, False))
+        self.walls.append(
+            (
+                np.array(a, np.float64),
+                np.array(b, np.float64),
+                height,
+                self.mat(material),
+                tile,
+                0.0,
+                False,
+            )
+        )
 
-    def free_wall(self, a: tuple[float, float], b: tuple[float, float], height: float,
-                  material: str, tile: tuple[float, float]) -> None:
+    def free_wall(
+        self,
+        a: tuple[float, float],
+        b: tuple[float, float],
+        height: float,
+        material: str,
+        tile: tuple[float, float],
+    ) -> None:
         """A double-sided wall (fence, hedge)."""
-        self.walls.append((np.array(a, np.float64), np.array(b, np.float64), height,
-                           self.mat(material), tile, 0.0, True))
+        self.walls.append(
+            (
+                np.array(a, np.float64),
+                np.array(b, np.float64),
+                height,
+                self.mat(material),
+                tile,
+                0.0,
+                True,
+            )
+        )
 
-    def path(self, pts: Sequence[tuple[float, float]], width: float, surface: str = "path",
-             walk: bool = True) -> None:
+    def path(
+        self,
+        pts: Sequence[tuple[float, float]],
+        width: float,
+        surface: str = "path",
+        walk: bool = True,
+    ) -> None:
         arr = np.asarray(pts, np.float64)
         self.paths.append((arr, width, surface))
         if walk:
@@ -379,15 +443,25 @@ class _Builder:
 
     def bush(self, x: float, y: float) -> None:
         h = float(self.rng.uniform(1.0, 1.8))
-        self.bills.append(((x, y), h * 1.4, h, self.atlas.sprite_index["bush"], 0.5, (h * 0.5, h * 0.6)))
+        self.bills.append(
+            ((x, y), h * 1.4, h, self.atlas.sprite_index["bush"], 0.5, (h * 0.5, h * 0.6))
+        )
 
     def prop(self, kind: str, x: float, y: float) -> None:
-        size = {"lamp_post": (0.35, 4.5, 0.1), "bollard": (0.25, 0.9, 0.12), "bench": (1.7, 0.85, 0.5),
-                "bin": (0.55, 0.95, 0.3), "sign": (0.9, 2.3, 0.1)}[kind]
-        self.bills.append(((x, y), size[0], size[1], self.atlas.sprite_index[kind], size[2], (0.0, 0.0)))
+        size = {
+            "lamp_post": (0.35, 4.5, 0.1),
+            "bollard": (0.25, 0.9, 0.12),
+            "bench": (1.7, 0.85, 0.5),
+            "bin": (0.55, 0.95, 0.3),
+            "sign": (0.9, 2.3, 0.1),
+        }[kind]
+        self.bills.append(
+            ((x, y), size[0], size[1], self.atlas.sprite_index[kind], size[2], (0.0, 0.0))
+        )
 
-    def tree_row(self, a: tuple[float, float], b: tuple[float, float], spacing: float,
-                 jitter: float = 0.6) -> None:
+    def tree_row(
+        self, a: tuple[float, float], b: tuple[float, float], spacing: float, jitter: float = 0.6
+    ) -> None:
         pa, pb = np.asarray(a, float), np.asarray(b, float)
         n = max(1, int(np.hypot(*(pb - pa)) // spacing))
         for k in range(n + 1):
@@ -398,8 +472,14 @@ class _Builder:
         for _ in range(n):
             self.tree(float(self.rng.uniform(x0, x1)), float(self.rng.uniform(y0, y1)))
 
-    def props_along(self, a: tuple[float, float], b: tuple[float, float], side: float,
-                    spacing: float, kinds: Sequence[str]) -> None:
+    def props_along(
+        self,
+        a: tuple[float, float],
+        b: tuple[float, float],
+        side: float,
+        spacing: float,
+        kinds: Sequence[str],
+    ) -> None:
         """Props every `spacing` m along a -> b, offset `side` m to the left (negative: right)."""
         pa, pb = np.asarray(a, float), np.asarray(b, float)
         d = pb - pa
@@ -417,8 +497,8 @@ class _Builder:
 
 def _rasterise_ground(b: _Builder, bounds: tuple[float, float, float, float]) -> NDArray[np.uint8]:
     x0, y0, x1, y1 = bounds
-    nx = int(math.ceil((x1 - x0) / GROUND_RES_M))
-    ny = int(math.ceil((y1 - y0) / GROUND_RES_M))
+    nx = math.ceil((x1 - x0) / GROUND_RES_M)
+    ny = math.ceil((y1 - y0) / GROUND_RES_M)
     grid = np.zeros((ny, nx), np.uint8)  # grass
 
     def to_px(pts: F64) -> NDArray[np.int32]:
@@ -428,9 +508,16 @@ def _rasterise_ground(b: _Builder, bounds: tuple[float, float, float, float]) ->
     for poly, surface in b.areas:
         cv2.fillPoly(grid, [to_px(poly)], SURFACE_CODE[surface], lineType=cv2.LINE_8, shift=3)
     for pts, width, surface in b.paths:
-        thick = max(1, int(round(width / GROUND_RES_M)))
-        cv2.polylines(grid, [to_px(pts)], False, SURFACE_CODE[surface], thickness=thick,
-                      lineType=cv2.LINE_8, shift=3)
+        thick = max(1, round(width / GROUND_RES_M))
+        cv2.polylines(
+            grid,
+            [to_px(pts)],
+            False,
+            SURFACE_CODE[surface],
+            thickness=thick,
+            lineType=cv2.LINE_8,
+            shift=3,
+        )
     return grid
 
 
@@ -438,7 +525,16 @@ def _skyline(rng: np.random.Generator, n: int = 2048) -> F64:
     """Far skyline: rolling tree-covered hills plus a few distant towers (tan elevation)."""
     az = np.arange(n) * 2 * np.pi / n
     el = np.full(n, math.radians(1.2))
-    for k, amp in ((1, 0.6), (2, 0.5), (3, 0.4), (5, 0.3), (9, 0.25), (17, 0.2), (33, 0.15), (71, 0.1)):
+    for k, amp in (
+        (1, 0.6),
+        (2, 0.5),
+        (3, 0.4),
+        (5, 0.3),
+        (9, 0.25),
+        (17, 0.2),
+        (33, 0.15),
+        (71, 0.1),
+    ):
         el += math.radians(amp) * np.sin(k * az + rng.uniform(0, 2 * np.pi))
     # tree-top roughness
     el += math.radians(0.25) * np.convolve(rng.standard_normal(n), np.ones(5) / 5, mode="same")
@@ -458,23 +554,23 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
         return float(rng.uniform(lo, hi))
 
     # --- footpaths (route corridors first) -------------------------------------------
-    b.path([(-60, 0), (80, 0)], 3.0, "path")              # the mall
-    b.path([(125, 0), (230, 0)], 3.0, "path")             # vegetation-lined avenue
-    b.path([(30, 0), (30, 100)], 2.5, "path")             # between B1 and B2
+    b.path([(-60, 0), (80, 0)], 3.0, "path")  # the mall
+    b.path([(125, 0), (230, 0)], 3.0, "path")  # vegetation-lined avenue
+    b.path([(30, 0), (30, 100)], 2.5, "path")  # between B1 and B2
     b.path([(140, 0), (140, -50)], 2.5, "gravel")
     b.path([(150, -50), (55, -50)], 2.5, "path")
     b.path([(60, -50), (60, -18), (35, -18)], 2.0, "gravel")
     b.path([(200, -10), (200, 110)], 3.0, "path")
-    b.path([(215, 100), (-55, 100)], 3.5, "path")         # the long avenue
-    b.path([(-40, 115), (-40, -70)], 2.5, "path")          # the green corridor
-    b.path([(-50, -60), (-6, -60)], 2.5, "path")           # to the lab
+    b.path([(215, 100), (-55, 100)], 3.5, "path")  # the long avenue
+    b.path([(-40, 115), (-40, -70)], 2.5, "path")  # the green corridor
+    b.path([(-50, -60), (-6, -60)], 2.5, "path")  # to the lab
     b.path([(100, 22), (100, 100)], 3.0, "path", walk=True)
-    b.area(80, -22, 125, 22, "paving")                     # the open square
-    b.area(-12, -64, -4, -56, "paving")                    # lab forecourt
+    b.area(80, -22, 125, 22, "paving")  # the open square
+    b.area(-12, -64, -4, -56, "paving")  # lab forecourt
 
     # --- buildings -----------------------------------------------------------------
-    b.building(-32, 5, -6, 24, h(8, 12))                   # B0 behind the start
-    b.building(0, 5, 24, 26, h(12, 16), "facade_brick")    # B1: close on the left of the mall
+    b.building(-32, 5, -6, 24, h(8, 12))  # B0 behind the start
+    b.building(0, 5, 24, 26, h(12, 16), "facade_brick")  # B1: close on the left of the mall
     b.building(36, 5, 72, 24, h(9, 12), "facade_concrete")  # B2
     b.feature_wall((44, 4.99), (60, 4.99), 3.8, "facade_mural", (8.0, 3.8))
     b.building(78, 28, 128, 50, h(14, 18), "facade_glass")  # campus centre on the square
@@ -501,14 +597,14 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
     b.free_wall((-34, -55), (-34, -20), 1.0, "hedge", (2.0, 1.0))
 
     # --- vegetation --------------------------------------------------------------
-    b.tree_row((127, -5.5), (196, -5.5), 7.0)             # avenue, both sides
+    b.tree_row((127, -5.5), (196, -5.5), 7.0)  # avenue, both sides
     b.tree_row((127, 5.5), (196, 5.5), 7.0)
-    b.tree_row((-44, 95), (-44, -55), 6.5)                 # green corridor
+    b.tree_row((-44, 95), (-44, -55), 6.5)  # green corridor
     b.tree_row((-36, 95), (-36, -55), 6.5)
     b.tree_row((150, -54.5), (60, -54.5), 9.0)
-    b.scatter_trees(2, -45, 75, -8, 26)                    # the open lawn south of the mall
-    b.scatter_trees(-20, 75, 195, 95, 40)                  # parkland south of the long avenue
-    b.scatter_trees(210, -40, 260, 120, 30)                # open field east
+    b.scatter_trees(2, -45, 75, -8, 26)  # the open lawn south of the mall
+    b.scatter_trees(-20, 75, 195, 95, 40)  # parkland south of the long avenue
+    b.scatter_trees(210, -40, 260, 120, 30)  # open field east
     b.scatter_trees(-75, -90, -50, 120, 30)
     b.scatter_trees(80, -48, 135, -30, 10)
     for x in range(-20, 200, 11):
@@ -525,8 +621,12 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
 
     routes = {
         "short": np.array([(0, 0), (30, 0), (30, 20)], np.float64),
-        "medium": np.array([(0, 0), (140, 0), (140, -50), (60, -50), (60, -18), (40, -18)], np.float64),
-        "long": np.array([(0, 0), (200, 0), (200, 100), (-40, 100), (-40, -60), (-8, -60)], np.float64),
+        "medium": np.array(
+            [(0, 0), (140, 0), (140, -50), (60, -50), (60, -18), (40, -18)], np.float64
+        ),
+        "long": np.array(
+            [(0, 0), (200, 0), (200, 100), (-40, 100), (-40, -60), (-8, -60)], np.float64
+        ),
     }
     squares = {"market": np.array([(80, -22), (125, -22), (125, 22), (80, 22)], np.float64)}
     return routes, squares, (-90.0, -100.0, 275.0, 145.0)
@@ -558,7 +658,9 @@ def list_worlds() -> list[str]:
     return sorted(_LAYOUTS)
 
 
-def _clear_routes(bills: Billboards, routes: dict[str, F64], footpaths: F64, clear_m: float) -> Billboards:
+def _clear_routes(
+    bills: Billboards, routes: dict[str, F64], footpaths: F64, clear_m: float
+) -> Billboards:
     """Drop billboards whose obstacle comes within `clear_m` of a route or footpath centre line."""
     segs_a = [footpaths[:, 0]]
     segs_b = [footpaths[:, 1]]

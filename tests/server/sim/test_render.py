@@ -36,17 +36,31 @@ def post_world(bearing_deg: float, dist_m: float = 10.0, height_m: float = 3.0) 
     ang = -math.radians(bearing_deg)  # clockwise bearing from a camera heading +x
     c = np.array([math.cos(ang), math.sin(ang)]) * dist_m
     h = 0.15
-    corners = [c + (-h, -h), c + (h, -h), c + (h, h), c + (-h, h)]  # CCW
+    offsets = np.array([(-h, -h), (h, -h), (h, h), (-h, h)])  # CCW
+    corners = [c + o for o in offsets]
     walls = Walls(
-        a=np.array(corners), b=np.array(corners[1:] + corners[:1]),
-        height=np.full(4, height_m), material=np.full(4, atlas.opaque_index["facade_glass"], np.int32),
-        tile_m=np.tile([6.0, 3.6], (4, 1)), u0=np.zeros(4), double_sided=np.zeros(4, bool))
+        a=np.array(corners),
+        b=np.array(corners[1:] + corners[:1]),
+        height=np.full(4, height_m),
+        material=np.full(4, atlas.opaque_index["facade_glass"], np.int32),
+        tile_m=np.tile([6.0, 3.6], (4, 1)),
+        u0=np.zeros(4),
+        double_sided=np.zeros(4, bool),
+    )
     return World(
-        name="post", seed=0, walls=walls, billboards=Billboards.empty(),
-        ground=np.zeros((200, 200), np.uint8), ground_origin=(-25.0, -25.0), ground_res=0.25,
+        name="post",
+        seed=0,
+        walls=walls,
+        billboards=Billboards.empty(),
+        ground=np.zeros((200, 200), np.uint8),
+        ground_origin=(-25.0, -25.0),
+        ground_res=0.25,
         skyline=np.full(256, math.tan(math.radians(0.3))),
         routes={"short": RoutePath("short", np.array([[0.0, 0.0], [1.0, 0.0]]))},
-        squares={}, footpaths=np.zeros((0, 2, 2)), atlas=atlas)
+        squares={},
+        footpaths=np.zeros((0, 2, 2)),
+        atlas=atlas,
+    )
 
 
 def test_same_inputs_same_images_and_seed_changes_noise(model: CameraModel, campus: World) -> None:
@@ -66,7 +80,9 @@ def test_same_inputs_same_images_and_seed_changes_noise(model: CameraModel, camp
 
 
 @pytest.mark.parametrize("bearing", [-135.0, -40.0, 0.0, 30.0, 95.0, 170.0])
-def test_post_appears_at_its_bearing_after_donut_round_trip(model: CameraModel, bearing: float) -> None:
+def test_post_appears_at_its_bearing_after_donut_round_trip(
+    model: CameraModel, bearing: float
+) -> None:
     world = post_world(bearing)
     opts = RenderOptions(noise=False, jpeg_quality=None, wobble_px=0.0)
     r = Renderer(world, model, "13:57-overcast", options=opts)
@@ -83,7 +99,7 @@ def test_post_appears_at_its_bearing_after_donut_round_trip(model: CameraModel, 
         centre = np.angle(np.exp(1j * np.deg2rad(model.bearings_deg()[cols])).mean(), deg=True)
         assert abs((centre - bearing + 180) % 360 - 180) <= 1.0
         # the post's top edge: elevation atan((3 - 1.3) / 10) = 9.65 deg
-        col = int(round((bearing + 180) * 360 / 360 - 0.5)) % 360
+        col = round((bearing + 180) * 360 / 360 - 0.5) % 360
         column = img[:, col]
         top_row = int(np.nonzero(column < np.median(img[:5]) - 40)[0][0])
         assert abs(el[top_row] - math.degrees(math.atan(1.7 / 10.0))) <= 1.5

@@ -57,8 +57,23 @@ def test_cli_lists_worlds_and_conditions(capsys: pytest.CaptureFixture[str]) -> 
 def test_cli_renders_raw_and_panorama(tmp_path: Path) -> None:
     raw, pano = tmp_path / "raw.png", tmp_path / "pano.png"
     assert main(["sim", "render", "--world", "plaza", "--pose", "0,0,0", "-o", str(raw)]) == 0
-    assert main(["sim", "render", "--world", "plaza", "--pose=-5,0,90", "--panorama",
-                 "--condition", "13:57-overcast", "-o", str(pano)]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "render",
+                "--world",
+                "plaza",
+                "--pose=-5,0,90",
+                "--panorama",
+                "--condition",
+                "13:57-overcast",
+                "-o",
+                str(pano),
+            ]
+        )
+        == 0
+    )
     assert cv2.imread(str(raw)).shape == (480, 640, 3)
     assert cv2.imread(str(pano), cv2.IMREAD_UNCHANGED).shape == (70, 360)
 

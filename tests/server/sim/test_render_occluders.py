@@ -49,11 +49,14 @@ def test_crowd_is_seeded_and_keeps_off_the_centre_line(campus: World) -> None:
 
 
 def test_pedestrian_ahead_occludes_only_its_bearing(model: CameraModel, campus: World) -> None:
-    walker = Pedestrian(a=(3.0, 0.0), b=(3.0, 0.0), offset_m=0.0, speed_mps=0.0, phase_s=0.0, person=2)
+    walker = Pedestrian(
+        a=(3.0, 0.0), b=(3.0, 0.0), offset_m=0.0, speed_mps=0.0, phase_s=0.0, person=2
+    )
     pose = Pose2D(0.0, 0.0, 0.0)
     empty = Renderer(campus, model, "12:37-sunny", options=QUIET).render_panorama(pose, grey=True)
-    busy = Renderer(campus, model, "12:37-sunny", options=QUIET,
-                    occluders=Occluders(pedestrians=(walker,))).render_panorama(pose, grey=True)
+    busy = Renderer(
+        campus, model, "12:37-sunny", options=QUIET, occluders=Occluders(pedestrians=(walker,))
+    ).render_panorama(pose, grey=True)
     diff = np.abs(empty.astype(int) - busy).max(axis=0)  # per column
     bearings = model.bearings_deg()
     half_width = math.degrees(math.atan(0.55 / 2 / 3.0))
@@ -64,14 +67,18 @@ def test_pedestrian_ahead_occludes_only_its_bearing(model: CameraModel, campus: 
 
 def test_walkers_move_between_frames(model: CameraModel, campus: World) -> None:
     people = crowd(campus, 10, seed=1, near=(0.0, 0.0), radius_m=25.0)
-    r = Renderer(campus, model, "12:37-sunny", options=QUIET, occluders=Occluders(pedestrians=people))
+    r = Renderer(
+        campus, model, "12:37-sunny", options=QUIET, occluders=Occluders(pedestrians=people)
+    )
     pose = Pose2D(0.0, 0.0, 0.0)
     a, b = r.render_panorama(pose, 0.0), r.render_panorama(pose, 1.0)
     assert not np.array_equal(a, b)
     assert np.array_equal(a, r.render_panorama(pose, 0.0))
 
 
-def test_market_is_absent_at_teaching_and_present_when_enabled(model: CameraModel, campus: World) -> None:
+def test_market_is_absent_at_teaching_and_present_when_enabled(
+    model: CameraModel, campus: World
+) -> None:
     stalls, shoppers = market_stalls(campus)
     assert stalls.count >= 40 and len(shoppers) >= 5
     # the stalls leave the routes through the square clear

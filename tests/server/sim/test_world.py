@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -48,7 +49,7 @@ def test_short_route_starts_at_origin_heading_plus_x_with_20m_clear(campus: Worl
 @pytest.mark.parametrize("name", ["short", "medium", "long"])
 def test_routes_keep_clear_of_walls_and_obstacles(campus: World, name: str) -> None:
     pts = campus.routes[name].waypoints
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
+    for a, b in itertools.pairwise(pts):
         for s in np.linspace(0.0, 1.0, int(np.hypot(*(b - a))) + 1):
             q = a + s * (b - a)
             assert point_segment_distances(q, campus.walls.a, campus.walls.b).min() >= 1.5

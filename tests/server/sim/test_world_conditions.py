@@ -40,7 +40,9 @@ def test_time_outside_daylight_is_rejected() -> None:
 
 
 def test_sun_moves_east_north_west_and_sets_at_dusk() -> None:
-    morning, noon, afternoon = (CONDITIONS[n] for n in ("09:14-sunny", "12:37-sunny", "15:21-sunny"))
+    morning, noon, afternoon = (
+        CONDITIONS[n] for n in ("09:14-sunny", "12:37-sunny", "15:21-sunny")
+    )
     # southern hemisphere: the noon sun is in the north (+y), morning east (+x), afternoon west
     assert abs(math.degrees(noon.sun_azimuth) - 90.0) < 20.0
     assert math.cos(morning.sun_azimuth) > 0.5 and math.cos(afternoon.sun_azimuth) < -0.5
