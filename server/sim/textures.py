@@ -303,27 +303,41 @@ def _prop_sprite(kind: str, rng: np.random.Generator) -> NDArray[np.uint8]:
     return img
 
 
+def _blur(src: NDArray[np.float32], sigma: float) -> NDArray[np.float32]:
+    """Gaussian low-pass with reflected borders; wide kernels run on a downsampled copy."""
+    h, w = src.shape[:2]
+    f = 1
+    while sigma / f > 2.5 and min(h, w) // (2 * f) >= 8:
+        f *= 2
+    if f == 1:
+        return np.asarray(cv2.GaussianBlur(src, (0, 0), sigma, borderType=cv2.BORDER_REFLECT))
+    small = cv2.resize(src, (w // f, h // f), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma / f, borderType=cv2.BORDER_REFLECT)
+    # reflect-pad before upsampling so the edges interpolate like the mirror tiling
+    pad = cv2.copyMakeBorder(small, 1, 1, 1, 1, cv2.BORDER_REFLECT)
+    up = cv2.resize(pad, ((w // f + 2) * f, (h // f + 2) * f), interpolation=cv2.INTER_LINEAR)
+    return np.asarray(up[f : f + h, f : f + w])
+
+
 def _level_stack(base: NDArray[np.uint8], tile: int, cols: int) -> NDArray[np.uint8]:
     """Per-tile Gaussian low-pass levels (reflected borders), `(LEVELS, *base.shape)`."""
     out = np.empty((LEVELS, *base.shape), np.uint8)
     out[0] = base
     rows = base.shape[0] // tile
-    for lvl in range(1, LEVELS):
-        sigma = 0.6 * (2.0**lvl - 1.0)
-        for r in range(rows):
-            for c in range(cols):
-                sl = (slice(r * tile, (r + 1) * tile), slice(c * tile, (c + 1) * tile))
-                src = base[sl]
-                if src.shape[-1] == 4:
-                    a = src[..., 3:4].astype(np.float32) / 255.0
-                    pre = np.concatenate([src[..., :3] * a, a * 255.0], axis=2)
-                    pre = cv2.GaussianBlur(pre, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
-                    alpha = pre[..., 3:4] / 255.0
-                    rgb = np.where(alpha > 1e-3, pre[..., :3] / np.maximum(alpha, 1e-3), 0)
-                    blurred = np.concatenate([rgb, pre[..., 3:4]], axis=2)
-                else:
-                    blurred = cv2.GaussianBlur(src, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
-                out[lvl][sl] = np.clip(blurred, 0, 255).astype(np.uint8)
+    for r in range(rows):
+        for c in range(cols):
+            sl = (slice(r * tile, (r + 1) * tile), slice(c * tile, (c + 1) * tile))
+            src = base[sl].astype(np.float32)
+            if src.shape[-1] == 4:  # blur premultiplied colour
+                a = src[..., 3:4] / 255.0
+                src = np.concatenate([src[..., :3] * a, src[..., 3:4]], axis=2)
+            for lvl in range(1, LEVELS):
+                blurred = _blur(src, 0.6 * (2.0**lvl - 1.0))
+                if blurred.shape[-1] == 4:
+                    alpha = blurred[..., 3:4] / 255.0
+                    rgb = np.where(alpha > 1e-3, blurred[..., :3] / np.maximum(alpha, 1e-3), 0)
+                    blurred = np.concatenate([rgb, blurred[..., 3:4]], axis=2)
+                out[lvl][sl] = np.clip(blurred + 0.5, 0, 255).astype(np.uint8)
     return out
 
 
