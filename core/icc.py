@@ -35,7 +35,6 @@ from functools import lru_cache
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import maximum_filter1d
 
 from core.image import StripGeometry, measurement_strip, normalise_patches, strip_geometry
 from core.params import IccParams, ImageParams
@@ -186,7 +185,10 @@ def find_peaks(curves: F32, half_window: int) -> NDArray[np.bool_]:
     c = np.asarray(curves, dtype=np.float32)
     if c.ndim != 2:
         raise ValueError(f"curves must be (K, L), got shape {c.shape}")
-    mx = maximum_filter1d(c, size=2 * half_window + 1, axis=1, mode="nearest")
+    # running maximum over the window (cv2.dilate: outside the curve counts as -inf)
+    mx = cv2.dilate(c, np.ones((1, 2 * half_window + 1), np.uint8))
+    if mx.ndim == 1:
+        mx = mx.reshape(c.shape)
     mask: NDArray[np.bool_] = c >= mx
     # not on a plateau: strictly above at least one neighbour (a flat curve has no peak)
     inner = c[:, 1:-1]
@@ -258,6 +260,40 @@ def fit_peaks(
         a2=np.where(valid, a2, nan),
         variance_deg2=np.where(valid, var, nan),
     )
+
+
+def fit_peak_at(
+    curve: F32, index: int, geometry: StripGeometry, params: IccParams
+) -> tuple[float, float, float, float]:
+    """Scalar `fit_peaks` for one curve: (shift_deg, height, a2, variance_deg2), NaN if none.
+
+    Same formulas as `fit_peaks`, in plain floats (cheaper for one or two references).
+    """
+    n_lags = curve.shape[0]
+    if not 0 < index < n_lags - 1:
+        return math.nan, math.nan, math.nan, math.nan
+    y0, y1, y2 = float(curve[index - 1]), float(curve[index]), float(curve[index + 1])
+    denom = y0 - 2.0 * y1 + y2
+    if denom < 0:
+        offset = min(max(0.5 * (y0 - y2) / denom, -0.5), 0.5)
+    else:
+        offset = 0.0
+    height = y1 - 0.25 * (y0 - y2) * offset
+    dpp = geometry.deg_per_px
+    a2 = 0.5 * denom / (dpp * dpp)
+    if denom < 0 and height > 0:
+        var = min(params.beta * height / -a2, params.variance_cap_deg2)
+    else:
+        var = params.variance_cap_deg2
+    return (index + offset - geometry.search_px) * dpp, height, a2, var
+
+
+def nearest_peak(mask_row: NDArray[np.bool_], predicted_lag: float) -> int:
+    """Lag index of the peak of one mask row nearest `predicted_lag`, -1 if none."""
+    idx = np.flatnonzero(mask_row)
+    if idx.shape[0] == 0:
+        return -1
+    return int(idx[int(np.argmin(np.abs(idx - predicted_lag)))])
 
 
 # ----------------------------------------------------------------------------- match

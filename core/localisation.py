@@ -197,10 +197,12 @@ def state_likelihood(
     sum to one, a constant `observation_constant / K` is added and the result normalised.
     All-zero scores give a uniform likelihood.
     """
-    scores = np.clip(np.nan_to_num(np.asarray(ref_scores, np.float64), nan=0.0), 0.0, None)
+    scores = np.asarray(ref_scores, np.float64)
     xd = np.asarray(ref_distances_m, np.float64)
     if xd.shape != scores.shape or xd.ndim != 1 or xd.shape[0] < 1:
         raise ValueError("ref_distances_m and ref_scores must be equal (R >= 1,) arrays")
+    scores = np.maximum(scores, 0.0)  # NaN propagates here and is zeroed below
+    scores[~np.isfinite(scores)] = 0.0
     # np.interp needs increasing abscissae; references at equal distance get tied apart
     xd = xd + np.arange(xd.shape[0]) * 1e-9
     s = np.interp(state_distances_m, xd, scores)

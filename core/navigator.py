@@ -14,6 +14,7 @@ reference, relocalise when the next matches better; paper Section IV-B baseline)
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,9 +26,10 @@ from core.camera import UnwarpMap
 from core.icc import (
     correlate_spectra,
     find_peaks,
-    fit_peaks,
+    fit_peak_at,
     measurement_spectrum,
     n_freqs,
+    nearest_peak,
     nearest_peaks,
     peak_half_window,
     template_energy,
@@ -190,6 +192,9 @@ class _SpectrumBank:
         return self._data[a:b].transpose(1, 0, 2), self._energy[a:b]
 
 
+_RAD2_PER_DEG2 = (math.pi / 180.0) ** 2
+
+
 def _ref_window(centre: int, k: int, n: int) -> tuple[int, int]:
     lo = int(min(max(centre - k // 2, 0), max(n - k, 0)))
     return lo, min(lo + k, n)
@@ -239,20 +244,31 @@ class Navigator:
         # strictly increasing abscissae for interpolation (references may share a distance)
         self._ref_d = d + np.arange(d.shape[0]) * 1e-9
         self._ref_theta = route.poses[:, 2].copy()
+        self._ref_d_list: list[float] = self._ref_d.tolist()
+        self._ref_theta_list: list[float] = self._ref_theta.tolist()
+        self._lags_deg = self._geom.lags_deg()
+        self._lag_centre = float(self._geom.search_px)
+        self._lag_per_rad = math.degrees(1.0) / self._geom.deg_per_px
 
     # ------------------------------------------------------------------ helpers
     def virtual_heading(self, distance_m: float) -> float:
         """Teaching heading of the virtual reference at `distance_m` (rad): the linear
         interpolation of the reference headings (the theta'_alpha of Eq. 6-7)."""
-        return float(np.interp(distance_m, self._ref_d, self._ref_theta))
+        d, th = self._ref_d_list, self._ref_theta_list
+        i = bisect_right(d, distance_m) - 1
+        if i < 0:
+            return th[0]
+        if i >= len(d) - 1:
+            return th[-1]
+        f = (distance_m - d[i]) / (d[i + 1] - d[i])
+        return th[i] + f * (th[i + 1] - th[i])
 
     def _segment(self, distance_m: float) -> tuple[int, int, float]:
         """References A (behind), B (in front) and u in [0, 1] at `distance_m`."""
-        n = self.route.n_references
-        a = int(np.searchsorted(self._ref_d, distance_m, side="right")) - 1
-        a = min(max(a, 0), n - 2)
-        da, db = self._ref_d[a], self._ref_d[a + 1]
-        u = float(np.clip((distance_m - da) / (db - da), 0.0, 1.0)) if db > da else 0.0
+        d = self._ref_d_list
+        a = min(max(bisect_right(d, distance_m) - 1, 0), len(d) - 2)
+        da, db = d[a], d[a + 1]
+        u = min(max((distance_m - da) / (db - da), 0.0), 1.0) if db > da else 0.0
         return a, a + 1, u
 
     def _curves(
@@ -268,9 +284,7 @@ class Navigator:
     ) -> NDArray[np.float64]:
         """Lag (fractional index) where each reference's peak is expected."""
         expected = theta_delta_rad + self.virtual_heading(distance_m) - self._ref_theta[refs]
-        lag: NDArray[np.float64] = (
-            np.degrees(expected) / self._geom.deg_per_px + self._geom.search_px
-        )
+        lag: NDArray[np.float64] = expected * self._lag_per_rad + self._lag_centre
         return lag
 
     # --------------------------------------------------------------------- API
@@ -354,7 +368,7 @@ class Navigator:
 
         # prediction: Markov (shift + blur once travel > spacing) and Kalman (Eq. 10-14)
         belief = loc.predict(state.belief, travel, p.localisation)
-        d_pred = float(np.clip(belief.mode_distance_m() + belief.pending_m, 0.0, length))
+        d_pred = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
         dtheta_ref = self.virtual_heading(d_pred) - self.virtual_heading(d_prev)
         orient = ori.predict(
             state.orientation, odom.dtheta_rad, dtheta_ref, odom.left_m, odom.right_m,
@@ -362,7 +376,7 @@ class Navigator:
         )
 
         # ICC against the references around the predicted position
-        centre = int(np.searchsorted(self._ref_d, d_pred))
+        centre = bisect_right(self._ref_d_list, d_pred)
         lo, hi = _ref_window(centre, p.icc.n_references, route.n_references)
         refs = np.arange(lo, hi)
         curves = self._curves(lo, hi, meas)
@@ -373,7 +387,7 @@ class Navigator:
 
         # Markov observation
         belief = loc.observe(belief, route.distances_m[lo:hi], scores, p.localisation)
-        d_est = float(np.clip(belief.mode_distance_m() + belief.pending_m, 0.0, length))
+        d_est = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
         # the virtual reference moved with the estimate: keep the heading consistent
         orient = OrientationEstimate(
             orient.theta_rad + self.virtual_heading(d_pred) - self.virtual_heading(d_est),
@@ -382,21 +396,19 @@ class Navigator:
 
         # relative orientation from references A and B (Eq. 7)
         a, b, u = self._segment(d_est)
-        ab = np.asarray([a, b], dtype=np.intp)
         if lo <= a and b < hi:
-            ab_curves = curves[ab - lo]
-            ab_mask = mask[ab - lo]
+            ab_curves = curves[a - lo : b - lo + 1]
+            ab_mask = mask[a - lo : b - lo + 1]
         else:  # the estimate left the compared window (rare): correlate A and B too
             ab_curves = self._curves(a, b + 1, meas)
             ab_mask = find_peaks(ab_curves, self._half_window)
-        ab_idx = nearest_peaks(ab_mask, self._predicted_lags(orient.theta_rad, d_est, ab))
-        fit = fit_peaks(ab_curves, ab_idx, self._geom, p.icc)
-        obs = [
-            ori.Observation(math.radians(fit.shift_deg[i]), math.radians(
-                math.sqrt(fit.variance_deg2[i])) ** 2 if np.isfinite(fit.variance_deg2[i])
-                else math.nan)
-            for i in (0, 1)
-        ]
+        virtual = self.virtual_heading(d_est)
+        obs = []
+        for k, ref in enumerate((a, b)):
+            pred = (orient.theta_rad + virtual - self._ref_theta_list[ref]) * self._lag_per_rad
+            peak = nearest_peak(ab_mask[k], pred + self._lag_centre)
+            shift_deg, _h, _a2, var_deg2 = fit_peak_at(ab_curves[k], peak, self._geom, p.icc)
+            obs.append(ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2))
         sharp = bool(route.sharp_turn[a] or route.sharp_turn[b])
         return self._finish(
             state, belief, orient, obs[0], obs[1], u, a, b, sharp, d_est, refs, curves,
@@ -433,12 +445,8 @@ class Navigator:
             p.orientation,
         )
         k = new_j - lo
-        fit = fit_peaks(curves[k : k + 1], idx[k : k + 1], self._geom, p.icc)
-        var = fit.variance_deg2[0]
-        obs_a = ori.Observation(
-            math.radians(fit.shift_deg[0]),
-            math.radians(math.sqrt(var)) ** 2 if np.isfinite(var) else math.nan,
-        )
+        shift_deg, _h, _a2, var_deg2 = fit_peak_at(curves[k], int(idx[k]), self._geom, p.icc)
+        obs_a = ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2)
         belief = loc.initial_belief(route.length_m, p.localisation, d)
         b = min(new_j + 1, n - 1)
         sharp = bool(route.sharp_turn[new_j])
@@ -489,12 +497,10 @@ class Navigator:
         else:
             command = steering_command(est.theta_rad, sharp, p.steering)
 
-        lags = self._geom.lags_deg()
-        rows = np.arange(refs.shape[0])
+        lags = self._lags_deg
         shifts = np.where(
             idx >= 0, (idx - self._geom.search_px) * self._geom.deg_per_px, np.nan
         ).astype(np.float64)
-        del rows
         diagnostics = StepDiagnostics(
             belief=belief.p,
             state_distances_m=belief.distances_m(),
