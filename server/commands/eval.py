@@ -14,7 +14,9 @@ def add_parser(subparsers: Any) -> None:
         "eval", help="closed-loop experiments in the simulator", description=__doc__
     )
     parser.add_argument(
-        "--quick", action="store_true", help="reduced set (short route, 3 conditions; CI)"
+        "--quick",
+        action="store_true",
+        help="reduced set: short route, 2 conditions, both methods (CI)",
     )
     parser.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
     parser.add_argument(
@@ -25,14 +27,17 @@ def add_parser(subparsers: Any) -> None:
         "(default: ./eval-out with a temporary database)",
     )
     parser.add_argument(
-        "--json", action="store_true", help="print summary.json to stdout (no progress bar)"
+        "--json",
+        action="store_true",
+        help="print summary.json to stdout (progress stays on stderr)",
     )
     parser.add_argument("--workers", type=int, help="worker processes (default: number of cores)")
     parser.add_argument(
         "--time-scale",
         type=float,
         default=None,
-        help="simulated seconds per wall second (default 4)",
+        help="simulated seconds per wall second, an upper bound: the services loop holds "
+        "simulated time while it processes a frame (default 10)",
     )
     parser.add_argument(
         "--groups",
@@ -47,12 +52,12 @@ def add_parser(subparsers: Any) -> None:
 def options_from_args(args: argparse.Namespace) -> Any:
     """`EvalOptions` from the command line (validated)."""
     from server.eval.parallel import default_workers
-    from server.eval.pipeline import EvalOptions, parse_groups
+    from server.eval.pipeline import DEFAULT_TIME_SCALE, EvalOptions, parse_groups
 
     workers = args.workers if args.workers is not None else default_workers()
     if workers < 1:
         raise ValueError("--workers must be >= 1")
-    time_scale = 4.0 if args.time_scale is None else args.time_scale
+    time_scale = DEFAULT_TIME_SCALE if args.time_scale is None else args.time_scale
     if not time_scale > 0:
         raise ValueError("--time-scale must be > 0")
     return EvalOptions(

@@ -272,7 +272,6 @@ def run_experiment(
     runtime = make_runtime(
         config,
         db_dir,
-        route=taught.route,
         condition=condition,
         corruption=experiment.corruption,
         occluders=experiment.occluders,

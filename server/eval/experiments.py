@@ -131,10 +131,9 @@ LONG_ROUTE: tuple[Condition, ...] = _conditions(
     ]
 )
 
-#: The CI set on the short route: low morning sun, overcast, dusk.
-QUICK: tuple[Condition, ...] = _conditions(
-    [("9:14", "sunny"), ("13:57", "overcast"), ("16:47", "dusk")]
-)
+#: The CI set on the short route: low morning sun and dusk, the two extremes of Table I
+#: (2 conditions x 2 methods keeps `retrace eval --quick` within 3 minutes on 2 cores).
+QUICK: tuple[Condition, ...] = _conditions([("9:14", "sunny"), ("16:47", "dusk")])
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,6 +17,10 @@ from server.eval.progress import Progress
 from server.eval.report import Figure, render
 from server.eval.results import ExperimentResult, dumps, summary
 
+#: Simulated seconds per wall second. An upper bound: the services loop holds simulated time
+#: while it processes a frame, so a loaded machine runs slower but never degrades the loop.
+DEFAULT_TIME_SCALE = 10.0
+
 
 @dataclass(frozen=True, slots=True)
 class EvalOptions:
@@ -51,7 +55,7 @@ class EvalOptions:
     out_dir: Path = Path("eval-out")
     keep_db: bool = False
     workers: int = field(default_factory=default_workers)
-    time_scale: float = 4.0
+    time_scale: float = DEFAULT_TIME_SCALE
     groups: tuple[str, ...] | None = None
     convergence: bool = True
     closed_loop: bool = True
