@@ -315,6 +315,15 @@ class Renderer:
                 raw = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         return np.asarray(raw, np.uint8)
 
+    def sun_visibility(self, x_m: float, y_m: float) -> float:
+        """Fraction of the direct sun reaching the ground at a point (0 shadow .. 1 sunlit).
+
+        1 everywhere when the condition casts no shadows (overcast, sun set).
+        """
+        if not self.cond.casts_shadows:
+            return 1.0
+        return float(self._vis_at(self._light, np.array([[x_m, y_m]], np.float64))[0])
+
     @property
     def gain(self) -> float | None:
         """Current auto-gain (None before the first raw frame)."""

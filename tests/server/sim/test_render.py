@@ -152,3 +152,53 @@ def test_invalid_inputs(model: CameraModel, campus: World) -> None:
         r.render_raw(Pose2D(math.nan, 0.0, 0.0))
     with pytest.raises(ValueError, match="HH:MM-sky"):
         Renderer(campus, model, "lunchtime")
+
+
+def test_cast_shadows_follow_the_sun(model: CameraModel, campus: World) -> None:
+    noon = Renderer(campus, model, "12:37-sunny")
+    # the noon sun is in the north: B1 (x 0..24, y 5..26) shades the mall just south of it
+    assert noon.sun_visibility(12.0, 1.0) < 0.2
+    assert noon.sun_visibility(100.0, -15.0) > 0.9  # the open square
+    morning = Renderer(campus, model, "09:14-sunny")  # low sun in the north-east: long shadows
+    assert morning.sun_visibility(-2.0, 15.0) < 0.2  # just west of B1, in its shadow
+    assert noon.sun_visibility(-2.0, 15.0) > 0.9  # lit at noon
+    # a tree's shadow falls on the side away from the sun
+    tree = next(
+        p
+        for p, c in zip(campus.billboards.pos, campus.billboards.crown, strict=True)
+        if c[1] > 1.5 and p[1] < -12 and 5 < p[0] < 70
+    )
+    el = noon.cond.sun_elevation
+    away = -np.array([math.cos(noon.cond.sun_azimuth), math.sin(noon.cond.sun_azimuth)])
+    crown_z = campus.billboards.crown[np.nonzero((campus.billboards.pos == tree).all(1))[0][0], 0]
+    spot = tree + away * crown_z / math.tan(el)
+    assert noon.sun_visibility(*spot) < 0.6
+    overcast = Renderer(campus, model, "13:57-overcast")
+    assert overcast.sun_visibility(12.0, 1.0) == 1.0
+
+
+def test_mirror_wobble_moves_the_donut(model: CameraModel) -> None:
+    world = post_world(20.0)
+    still = Renderer(
+        world,
+        model,
+        "13:57-overcast",
+        options=RenderOptions(noise=False, jpeg_quality=None, wobble_px=0.0),
+    )
+    shaky = Renderer(
+        world,
+        model,
+        "13:57-overcast",
+        options=RenderOptions(noise=False, jpeg_quality=None, wobble_px=1.5),
+    )
+    a = still.render_raw(Pose2D(0.0, 0.0, 0.0), 0.0).astype(float)
+    frames = [shaky.render_raw(Pose2D(0.0, 0.0, 0.0), t).astype(float) for t in (0.0, 0.3, 0.6)]
+    assert not np.array_equal(frames[0], frames[1])
+    for b in frames:  # each frame is the still frame moved by less than 2 px
+        errs = {
+            (dx, dy): np.abs(np.roll(a, (dy, dx), (0, 1)) - b)[60:420, 120:520].mean()
+            for dx in range(-3, 4)
+            for dy in range(-3, 4)
+        }
+        dx, dy = min(errs, key=errs.__getitem__)
+        assert max(abs(dx), abs(dy)) <= 2
