@@ -81,7 +81,11 @@ def approximation_error_curve(
 
 
 def symmetric_features(
-    *, length_m: float = 20.0, lateral_m: float = 6.0, spacing_m: float = 2.0, margin_m: float = 30.0
+    *,
+    length_m: float = 20.0,
+    lateral_m: float = 6.0,
+    spacing_m: float = 2.0,
+    margin_m: float = 30.0,
 ) -> F64:
     """(K, 2) features in two rows at y = +/- lateral_m along the route (Fig. 7a-like)."""
     xs = np.arange(-margin_m, length_m + margin_m + 1e-9, spacing_m)
@@ -91,7 +95,11 @@ def symmetric_features(
 
 
 def asymmetric_features(
-    *, length_m: float = 20.0, lateral_m: float = 6.0, spacing_m: float = 2.0, margin_m: float = 30.0
+    *,
+    length_m: float = 20.0,
+    lateral_m: float = 6.0,
+    spacing_m: float = 2.0,
+    margin_m: float = 30.0,
 ) -> F64:
     """(K, 2) features in one row on the left of the route only (Fig. 8a-like)."""
     xs = np.arange(-margin_m, length_m + margin_m + 1e-9, spacing_m)
@@ -154,20 +162,20 @@ def simulate_point_features(
     f = np.asarray(features, dtype=np.float64)
     if f.ndim != 2 or f.shape[1] != 2 or f.shape[0] < 1:
         raise ValueError("features must be a (K, 2) array")
-    n_refs = int(math.floor(length_m / ref_spacing_m + 1e-9)) + 1
-    steps = int(math.ceil(length_m / (speed_mps * dt_s)))
+    n_refs = math.floor(length_m / ref_spacing_m + 1e-9) + 1
+    steps = math.ceil(length_m / (speed_mps * dt_s))
     x, y, h, s = 0.0, float(initial_offset_m), 0.0, 0.0
     out = np.zeros((steps + 1, 5))
     for i in range(steps + 1):
         pos = s / ref_spacing_m
         if method == "zk":
-            a = min(int(math.floor(pos)), n_refs - 2)
+            a = min(math.floor(pos), n_refs - 2)
             u = min(max(pos - a, 0.0), 1.0)
             ta = relative_orientation(f, a * ref_spacing_m, x, y, h)
             tb = relative_orientation(f, (a + 1) * ref_spacing_m, x, y, h)
             td = (1.0 - u) * ta + u * tb
         else:
-            j = min(int(round(pos)), n_refs - 1)
+            j = min(round(pos), n_refs - 1)
             td = relative_orientation(f, j * ref_spacing_m, x, y, h)
         out[i] = (i * dt_s, x, y, h, td)
         omega = -gain * td

@@ -56,7 +56,10 @@ def _rfft_rows(x: F32, n: int) -> C64:
     """
     h = x.shape[0]
     if x.shape[1] < n:
-        x = cv2.copyMakeBorder(x, 0, 0, 0, n - x.shape[1], cv2.BORDER_CONSTANT, value=0)
+        x = np.asarray(
+            cv2.copyMakeBorder(x, 0, 0, 0, n - x.shape[1], cv2.BORDER_CONSTANT, value=0),
+            dtype=np.float32,
+        )
     ccs = cv2.dft(np.ascontiguousarray(x, dtype=np.float32), flags=cv2.DFT_ROWS)
     f = n_freqs(n)
     buf = np.zeros((h, 2 * f), np.float32)
@@ -177,7 +180,7 @@ def icc_numpy_fft(templates: F32, strip: F32) -> F64:
 # ----------------------------------------------------------------------------- peaks
 def peak_half_window(icc_params: IccParams, deg_per_px: float) -> int:
     """Half-width (lags) of the peak window: 21 deg -> 10 lags each side at 1 px/deg."""
-    return max(1, int(round((icc_params.peak_window_deg / deg_per_px - 1.0) / 2.0)))
+    return max(1, round((icc_params.peak_window_deg / deg_per_px - 1.0) / 2.0))
 
 
 def find_peaks(curves: F32, half_window: int) -> NDArray[np.bool_]:
@@ -274,10 +277,7 @@ def fit_peak_at(
         return math.nan, math.nan, math.nan, math.nan
     y0, y1, y2 = float(curve[index - 1]), float(curve[index]), float(curve[index + 1])
     denom = y0 - 2.0 * y1 + y2
-    if denom < 0:
-        offset = min(max(0.5 * (y0 - y2) / denom, -0.5), 0.5)
-    else:
-        offset = 0.0
+    offset = min(max(0.5 * (y0 - y2) / denom, -0.5), 0.5) if denom < 0 else 0.0
     height = y1 - 0.25 * (y0 - y2) * offset
     dpp = geometry.deg_per_px
     a2 = 0.5 * denom / (dpp * dpp)

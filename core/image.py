@@ -67,7 +67,7 @@ def unwarp(raw: NDArray[np.uint8], unwarp_map: UnwarpMap) -> U8:
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=0,
     )
-    return to_grey(pano)
+    return to_grey(np.asarray(pano, dtype=np.uint8))
 
 
 def _window_counts(n: int, patch: int) -> NDArray[np.float64]:
@@ -92,7 +92,8 @@ def normalise_patches(
     """Patch normalisation, Eq. 8: (I - mu) / sigma over a patch x patch neighbourhood.
 
     mu and sigma (population) come from box sums of I and I^2 (both window ends
-    included; float32 on I - 128, exact for 8-bit input). With `wrap` (a full 360 deg panorama) azimuth wraps around; otherwise, and
+    included; float32 on I - 128, exact for 8-bit input). With `wrap` (a full 360 deg
+    panorama) azimuth wraps around; otherwise, and
     always at the top and bottom rows, the neighbourhood holds only the pixels that exist.
     sigma is floored at `params.sigma_floor`, so flat regions give finite values near 0,
     never NaN or inf.
@@ -174,7 +175,9 @@ class StripGeometry:
 
     def lags_deg(self) -> NDArray[np.float64]:
         """(2 s + 1,) shift of each lag (deg): -s..+s times 360 / W."""
-        return np.arange(-self.search_px, self.search_px + 1) * self.deg_per_px
+        lags = np.arange(-self.search_px, self.search_px + 1, dtype=np.float64)
+        out: NDArray[np.float64] = lags * self.deg_per_px
+        return out
 
 
 @lru_cache(maxsize=32)
@@ -183,8 +186,8 @@ def strip_geometry(width: int, params: ImageParams) -> StripGeometry:
     if width < 8:
         raise ValueError(f"panorama width must be >= 8, got {width}")
     deg_per_px = 360.0 / width
-    n_t = max(2, int(round(params.template_fov_deg / deg_per_px)))
-    s = max(1, int(round(params.search_deg / deg_per_px)))
+    n_t = max(2, round(params.template_fov_deg / deg_per_px))
+    s = max(1, round(params.search_deg / deg_per_px))
     first = width // 2 - n_t // 2
     template_cols = np.arange(first, first + n_t)
     strip_cols = np.arange(first - s, first + n_t + s) % width

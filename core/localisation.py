@@ -53,7 +53,8 @@ class Belief:
 
     def distances_m(self) -> F64:
         """(K,) along-route distance of each window state (m)."""
-        return (self.offset + np.arange(self.size)) * self.spacing_m
+        out: F64 = (self.offset + np.arange(self.size, dtype=np.float64)) * self.spacing_m
+        return out
 
     def mode_index(self) -> int:
         """Global index of the most likely state."""
@@ -69,7 +70,7 @@ class Belief:
 
     def concentration(self, radius_m: float) -> float:
         """Probability mass within `radius_m` of the mode."""
-        r = int(math.floor(radius_m / self.spacing_m + 1e-9))
+        r = math.floor(radius_m / self.spacing_m + 1e-9)
         m = int(np.argmax(self.p))
         return float(self.p[max(0, m - r) : m + r + 1].sum())
 
@@ -78,12 +79,12 @@ def n_states_for(length_m: float, spacing_m: float) -> int:
     """Number of states covering [0, length_m] at `spacing_m`."""
     if not (math.isfinite(length_m) and length_m > 0):
         raise ValueError(f"route length must be positive and finite, got {length_m!r}")
-    return int(math.floor(length_m / spacing_m + 1e-9)) + 1
+    return math.floor(length_m / spacing_m + 1e-9) + 1
 
 
 def window_size(n_states: int, params: LocalisationParams) -> int:
     """Window length K: 2 * ceil(window_half_m / spacing) + 1, at most the route's states."""
-    half = int(math.ceil(params.window_half_m / params.state_spacing_m - 1e-9))
+    half = math.ceil(params.window_half_m / params.state_spacing_m - 1e-9)
     return min(2 * half + 1, n_states)
 
 
@@ -122,10 +123,11 @@ def gaussian_kernel(sigma_states: float) -> F64:
     """Normalised Gaussian kernel (radius ceil(3 sigma)); [1.0] for sigma ~ 0."""
     if sigma_states < 1e-6:
         return np.ones(1)
-    r = max(1, int(math.ceil(3.0 * sigma_states)))
+    r = max(1, math.ceil(3.0 * sigma_states))
     x = np.arange(-r, r + 1, dtype=np.float64)
-    k = np.exp(-0.5 * (x / sigma_states) ** 2)
-    return k / k.sum()
+    k: F64 = np.exp(-0.5 * (x / sigma_states) ** 2)
+    out: F64 = k / k.sum()
+    return out
 
 
 def _recentre(offset: int, p: F64, k: int, n_states: int) -> tuple[int, F64]:

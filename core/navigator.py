@@ -492,10 +492,7 @@ class Navigator:
         ok = poor_frames < q.lost_after_frames
         length = self.route.length_m
         at_end = d_est >= length - q.end_tolerance_m
-        if at_end or not ok:
-            command = STOP
-        else:
-            command = steering_command(est.theta_rad, sharp, p.steering)
+        command = STOP if at_end or not ok else steering_command(est.theta_rad, sharp, p.steering)
 
         lags = self._lags_deg
         shifts = np.where(

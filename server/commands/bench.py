@@ -78,7 +78,6 @@ def core_benchmarks() -> dict[str, Any]:
     from core.image import (
         measurement_strip,
         normalise_patches,
-        reference_template,
         strip_geometry,
         unwarp,
     )
@@ -179,7 +178,7 @@ def collect(only: list[str] | None = None) -> tuple[dict[str, Any], bool]:
             continue
         try:
             part = dict(_load(spec)())
-        except Exception as error:  # noqa: BLE001 - reported, never hidden
+        except Exception as error:
             errors[name] = f"{type(error).__name__}: {error}"
             continue
         result["baselines"].update(part.pop("baselines", {}))

@@ -47,7 +47,7 @@ class LoopFilter:
 
     def __init__(self, length_m: float, params: LocalisationParams) -> None:
         self.sp = params.state_spacing_m
-        self.n = int(math.floor(length_m / self.sp + 1e-9)) + 1
+        self.n = math.floor(length_m / self.sp + 1e-9) + 1
         self.k = window_size(self.n, params)
         self.params = params
         self.full = [0.0] * self.n

@@ -132,7 +132,9 @@ def test_params_defaults_are_the_papers() -> None:
 
 def test_params_from_toml_and_errors(tmp_path: Path) -> None:
     path = tmp_path / "nav.toml"
-    path.write_text('method = "matsumoto"\n[steering]\ngain = 2\n[selection]\nmax_rotation_deg = 3\n')
+    path.write_text(
+        'method = "matsumoto"\n[steering]\ngain = 2\n[selection]\nmax_rotation_deg = 3\n'
+    )
     p = NavParams.from_toml(path)
     assert p.method == "matsumoto" and p.steering.gain == 2.0
     assert p.selection.max_rotation_deg == 3.0 and p.selection.max_separation_m == 0.35
