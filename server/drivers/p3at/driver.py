@@ -284,6 +284,11 @@ class P3atRobot:
                 if self._phase == "ready":
                     raise
 
+    def request_encoder_packets(self, on: bool = True) -> None:
+        """ENCODER 2 / 0: stream raw wheel-encoder ticks (ENCODERpac) into `last_encoder`."""
+        self._require_ready()
+        self._send(proto.encode_encoder(2 if on else 0))
+
     @property
     def command(self) -> tuple[float, float]:
         """The velocity command in force (m/s, rad/s) after clamping."""
@@ -367,6 +372,8 @@ class P3atRobot:
         self._sips_at_tx = 0
         self.params = None
         self.config = None
+        self.last_encoder: proto.EncoderPacket | None = None
+        self.other_packets = 0
 
     def _require_ready(self) -> None:
         if self._phase == "lost" or self._fault is not None:
@@ -441,12 +448,16 @@ class P3atRobot:
     def _on_data(self, data: bytes) -> None:
         self._parser.feed(data)
         for packet in self._parser.packets():
-            if isinstance(packet, proto.StandardSip) and self.params is not None:
+            if self.params is None:
+                self._replies.put(packet)  # handshake in progress
+            elif isinstance(packet, proto.StandardSip):
                 self._handle_sip(packet)
-            elif isinstance(packet, proto.ConfigPacket) and self.params is not None:
+            elif isinstance(packet, proto.ConfigPacket):
                 self.config = packet
+            elif isinstance(packet, proto.EncoderPacket):
+                self.last_encoder = packet
             else:
-                self._replies.put(packet)
+                self.other_packets += 1  # e.g. SIM_STAT or IO packets: not used
 
     def _handle_sip(self, sip: proto.StandardSip) -> None:
         params = self.params

@@ -391,3 +391,24 @@ def test_small_turn_rates_are_dithered_to_the_right_mean() -> None:
         assert math.degrees(th1 - th0) / (t1 - t0) == pytest.approx(0.3, abs=0.1)
     finally:
         s.server.stop()
+
+
+def test_encoder_packets_on_request() -> None:
+    s = make_sim("tcp")
+    try:
+        with s.robot() as robot:
+            assert robot.last_encoder is None
+            robot.request_encoder_packets()
+            robot.set_velocity(0.3, 0.0)
+            wait_until(lambda: s.model.wheel_distances[0] > 0.2)
+            robot.stop()
+            wait_until(lambda: not s.model.moving)
+            robot.wait_for_state(newer_than=robot.wait_for_state().stamp_s)
+            enc = robot.last_encoder
+            assert enc is not None
+            left, right = s.model.wheel_distances
+            ticks_mm = s.server.ticks_mm
+            assert enc.left_ticks == pytest.approx(left * 1000 * ticks_mm, abs=64)
+            assert enc.right_ticks == pytest.approx(right * 1000 * ticks_mm, abs=64)
+    finally:
+        s.server.stop()
