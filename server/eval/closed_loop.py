@@ -20,7 +20,7 @@ import os
 import shutil
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -101,6 +101,7 @@ class TaughtRoute:
     reference_bytes: int
     wall_s: float
     sim_s: float
+    attempts: int = 1
 
     def waypoints(self, spacing_m: float) -> NDArray[np.float64]:
         return waypoint_distances(self.path_xy, spacing_m)
@@ -185,8 +186,33 @@ def _start_pose(runtime: Runtime, route: str) -> tuple[float, float, float]:
 # ------------------------------------------------------------------------------ teaching
 
 
+#: Attempts before a teaching run or a repeat that lost the robot link counts as failed.
+#: The driver's link watchdog is wall-clock (0.5 s) while the simulator's time stops while
+#: the services loop processes a frame, so a badly overloaded machine can starve the SIP
+#: stream; such an infrastructure failure is retried (and counted) rather than reported as
+#: a navigation failure. Navigation stops (localisation lost, ...) are never retried.
+TEACH_ATTEMPTS = 3
+RUN_ATTEMPTS = 2
+LINK_LOST = "robot link lost"
+
+
 def teach_route(config: StackConfig, route: str) -> TaughtRoute:
-    """Teach `route` at 12:37 sunny by the scripted operator and select references."""
+    """Teach `route` at 12:37 sunny by the scripted operator and select references.
+
+    Retries (up to `TEACH_ATTEMPTS`) when the hardware layer fails (robot link lost).
+    """
+    from server.services.errors import HardwareUnavailable
+
+    for attempt in range(1, TEACH_ATTEMPTS + 1):
+        try:
+            return replace(_teach_once(config, route), attempts=attempt)
+        except HardwareUnavailable:
+            if attempt == TEACH_ATTEMPTS:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
     from server.sim.scripted import drive_route
 
     db_dir = config.db_root / f"teach-{route}"
@@ -257,6 +283,27 @@ def _worker_db(config: StackConfig, taught: TaughtRoute) -> Path:
     return _WORKER_DBS[key]
 
 
+#: Wall-clock cap on one run whatever the simulated time (a stuck simulator).
+MAX_RUN_WALL_S = 1800.0
+
+
+def wait_for_run(runtime: Runtime, run_id: int, *, max_sim_s: float) -> Any:
+    """Poll until the run ends; stop it after `max_sim_s` of simulated time.
+
+    The limit is in simulated time because the services loop holds the simulator's clock
+    while it processes a frame: wall time per simulated second depends on the machine's load.
+    """
+    clock = runtime.hardware.clock
+    t0 = clock.now()
+    wall0 = time.monotonic()
+    while True:
+        info = runtime.wait_run(run_id, timeout_s=0.5)
+        if info.state != "running":
+            return info
+        if clock.now() - t0 > max_sim_s or time.monotonic() - wall0 > MAX_RUN_WALL_S:
+            return runtime.stop_run(run_id)
+
+
 def expected_sim_s(taught: TaughtRoute, speed_mps: float = 0.45) -> float:
     """A generous simulated duration for one repeat."""
     return taught.length_m / speed_mps + 30.0
@@ -265,7 +312,19 @@ def expected_sim_s(taught: TaughtRoute, speed_mps: float = 0.45) -> float:
 def run_experiment(
     config: StackConfig, taught: TaughtRoute, experiment: Experiment
 ) -> ExperimentResult:
-    """Repeat `taught` under `experiment` and measure it against the ground truth."""
+    """Repeat `taught` under `experiment` and measure it against the ground truth.
+
+    A run stopped because the robot link was lost is repeated (up to `RUN_ATTEMPTS`).
+    """
+    for attempt in range(1, RUN_ATTEMPTS + 1):
+        result = _run_once(config, taught, experiment)
+        result = replace(result, attempts=attempt)
+        if not (result.stop_reason or "").startswith(LINK_LOST):
+            break
+    return result
+
+
+def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) -> ExperimentResult:
     db_dir = _worker_db(config, taught)
     started = time.monotonic()
     condition = sim_condition(experiment.condition)
@@ -281,10 +340,7 @@ def run_experiment(
         runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
         t0 = clock.now()
         run_id = runtime.start_run(taught.route_id, method=experiment.method)
-        timeout = expected_sim_s(taught) / config.time_scale * 2.0 + 30.0
-        info = runtime.wait_run(run_id, timeout_s=timeout)
-        if info.state == "running":
-            info = runtime.stop_run(run_id)
+        info = wait_for_run(runtime, run_id, max_sim_s=2.0 * expected_sim_s(taught))
         sim_s = clock.now() - t0
         samples = runtime.store.run_samples(run_id, images=False)
     finally:
@@ -421,6 +477,7 @@ def run_experiments(
                 "bytes_per_km": round(t.reference_bytes / max(t.length_m, 1e-9) * 1000.0),
                 "teach_wall_s": round(t.wall_s, 1),
                 "teach_sim_s": round(t.sim_s, 1),
+                "teach_attempts": t.attempts,
             }
             for t in taught_list
         ]

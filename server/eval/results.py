@@ -72,6 +72,8 @@ class ExperimentResult:
         Kept in memory for plots; not written to the summary.
     error : str | None
         An exception message when the run could not be carried out at all.
+    attempts : int
+        Runs made (a run that lost the robot link is repeated; see `closed_loop`).
     """
 
     experiment: Experiment
@@ -86,6 +88,7 @@ class ExperimentResult:
     service_metrics: Mapping[str, Any] = field(default_factory=dict)
     trace: Trace | None = None
     error: str | None = None
+    attempts: int = 1
 
     @property
     def lateral_cm(self) -> Stats:
@@ -120,6 +123,7 @@ class ExperimentResult:
             "sim_s": _finite(self.sim_s, 1),
             "service_metrics": _jsonable(self.service_metrics),
             "error": self.error,
+            "attempts": self.attempts,
         }
 
 
