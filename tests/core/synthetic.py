@@ -41,23 +41,26 @@ class FeatureWorld:
         noise: float = 0.0, rng: np.random.Generator | None = None,
     ) -> NDArray[np.uint8]:
         cam = camera or CameraModel()
-        bear = np.deg2rad(cam.bearings_deg())  # clockwise from ahead
-        elev = np.deg2rad(cam.elevations_deg())
+        bear = np.deg2rad(cam.bearings_deg()).astype(np.float32)  # clockwise from ahead
+        elev = np.deg2rad(cam.elevations_deg()).astype(np.float32)
         f = self.features
         dx, dy = f[:, 0] - x, f[:, 1] - y
         dist = np.maximum(np.hypot(dx, dy), 0.3)
         # bearing of the feature, clockwise from the robot's heading
-        fb = -(np.arctan2(dy, dx) - theta)
-        diff = (bear[None, :] - fb[:, None] + math.pi) % (2 * math.pi) - math.pi
-        width = np.maximum(f[:, 3] / dist, 0.01)
-        cols = np.exp(-0.5 * (diff / width[:, None]) ** 2) * f[:, 4][:, None]
-        top = np.arctan2(f[:, 2] - self.camera_height_m, dist)
-        bottom = np.arctan2(-self.camera_height_m, dist)
-        soft = 0.02
+        fb = (-(np.arctan2(dy, dx) - theta)).astype(np.float32)
+        diff = (bear[None, :] - fb[:, None] + np.float32(math.pi)) % np.float32(
+            2 * math.pi
+        ) - np.float32(math.pi)
+        inv_w = (1.0 / np.maximum(f[:, 3] / dist, 0.01)).astype(np.float32)
+        z = diff * inv_w[:, None]
+        cols = np.exp(np.float32(-0.5) * z * z) * f[:, 4].astype(np.float32)[:, None]
+        top = np.arctan2(f[:, 2] - self.camera_height_m, dist).astype(np.float32)
+        bottom = np.arctan2(-self.camera_height_m, dist).astype(np.float32)
+        soft = np.float32(0.02)
         rows = (1 / (1 + np.exp(-(top[None, :] - elev[:, None]) / soft))) * (
             1 / (1 + np.exp(-(elev[:, None] - bottom[None, :]) / soft))
         )
-        img = 128.0 + 40.0 * (rows @ cols)
+        img = 128.0 + 40.0 * np.einsum("rf,fc->rc", rows, cols).astype(np.float64)
         img += 20.0 * np.sin(elev * 3.0)[:, None]
         if noise > 0:
             g = rng or np.random.default_rng(0)
