@@ -68,10 +68,13 @@ def wait_until(cond: Callable[[], bool], timeout_s: float = 5.0) -> None:
 def settle(robot: P3atRobot, sim: Sim) -> RobotState:
     """Wait until the robot is at rest and a SIP reports it."""
     wait_until(lambda: not sim.model.moving)
-    stamp = robot.state().stamp_s
-    robot.wait_for_state(newer_than=stamp)
-    state = robot.wait_for_state(newer_than=robot.state().stamp_s)
-    assert state.v_mps == 0.0 and state.omega_radps == 0.0
+    deadline = time.monotonic() + 5.0
+    state = robot.state()
+    still = 0
+    while still < 2:  # SIPs already in the pipe may predate the stop (heavy load)
+        assert time.monotonic() < deadline, "robot never reported rest"
+        state = robot.wait_for_state(newer_than=state.stamp_s)
+        still = still + 1 if state.v_mps == 0.0 and state.omega_radps == 0.0 else 0
     return state
 
 
@@ -403,12 +406,17 @@ def test_encoder_packets_on_request() -> None:
             wait_until(lambda: s.model.wheel_distances[0] > 0.2)
             robot.stop()
             wait_until(lambda: not s.model.moving)
-            robot.wait_for_state(newer_than=robot.wait_for_state().stamp_s)
-            enc = robot.last_encoder
-            assert enc is not None
-            left, right = s.model.wheel_distances
-            ticks_mm = s.server.ticks_mm
-            assert enc.left_ticks == pytest.approx(left * 1000 * ticks_mm, abs=64)
-            assert enc.right_ticks == pytest.approx(right * 1000 * ticks_mm, abs=64)
+            left, right = s.model.wheel_distances  # at rest: no longer changing
+            ticks_per_m = 1000 * s.server.ticks_mm
+
+            def matches() -> bool:
+                enc = robot.last_encoder
+                return (
+                    enc is not None
+                    and abs(enc.left_ticks - left * ticks_per_m) <= 1
+                    and abs(enc.right_ticks - right * ticks_per_m) <= 1
+                )
+
+            wait_until(matches, timeout_s=3.0)
     finally:
         s.server.stop()
