@@ -160,7 +160,7 @@ def test_killed_link_mid_drive_leaves_the_robot_stopped(sim: Sim) -> None:
         with pytest.raises(LinkLost):
             wait_until_raises(robot.state, LinkLost, timeout_s=2.0)
         detected = time.monotonic() - cut
-        assert 0.45 <= detected <= 1.5
+        assert 0.3 <= detected <= 1.5  # link timeout 0.5 s after the last SIP
         assert robot.phase == "lost"
         with pytest.raises(LinkLost):
             robot.set_velocity(0.4, 0.0)
