@@ -65,6 +65,7 @@ class RenderOptions:
     jpeg_quality : JPEG round-trip quality (None: no JPEG).
     wobble_px : mirror-centre wobble amplitude (px).
     noise : add sensor noise to raw frames.
+    robot_shadow : the robot's body and camera mast cast a shadow on the ground.
     """
 
     camera_height_m: float = 1.3
@@ -79,6 +80,7 @@ class RenderOptions:
     jpeg_quality: int | None = 80
     wobble_px: float = 0.5
     noise: bool = True
+    robot_shadow: bool = True
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -239,6 +241,11 @@ class Renderer:
             np.stack([np.append(self._amb, 0), np.append(self._sun, 0)]) / 255.0
         ).astype(np.float32)
         self._light = self._bake_lighting()
+        # the robot's own shadow: camera mast up to the camera, a 0.5 m tall 0.6 m body
+        self._robot_shadow: tuple[float, float, float] | None = None
+        if o.robot_shadow and cond.casts_shadows:
+            cot = 1.0 / math.tan(cond.sun_elevation)
+            self._robot_shadow = (min(o.camera_height_m * cot, 40.0), min(0.5 * cot, 20.0), 0.3)
         cm = self.camera_model
         lo, hi = cm.elevation_deg
         self._pano_geom = _Geometry.make(cm.width_px, cm.height_px, hi, lo, o.camera_height_m)
@@ -573,6 +580,8 @@ class Renderer:
         sun_h = math.sin(max(self.cond.sun_elevation, 0.0))
         direct[hb:] = (packed & 255).astype(np.float32) * np.float32(sun_h / 255.0)
         depth[hb:] = tg
+        if self._robot_shadow is not None:
+            self._cast_robot_shadow(direct, geom, cphi, sphi)
 
         # walls: cull, intersect every column ray with every remaining wall, keep K nearest
         walls = self._walls
@@ -672,6 +681,23 @@ class Renderer:
 
         self._billboards(img, depth, geom, p, th, t_s)
         return img
+
+    def _cast_robot_shadow(self, direct: F32, geom: _Geometry, cphi: F32, sphi: F32) -> None:
+        """Darken the ground where the robot's own body and camera mast cast their shadow."""
+        assert self._robot_shadow is not None
+        mast_len, body_at, body_half = self._robot_shadow
+        reach = max(mast_len, body_at + body_half) + 0.3
+        rows = np.nonzero(geom.below & (geom.ground_t <= reach))[0]
+        if rows.size == 0:
+            return
+        k0 = int(rows[0])
+        tg = geom.ground_t[k0:, None]
+        sx, sy = (np.float32(v) for v in self._sun_dir)
+        a = -(tg * (cphi * sx + sphi * sy)[None, :])  # along the shadow (away from the sun)
+        b = tg * (sphi * sx - cphi * sy)[None, :]  # across it
+        mast = (a > 0) & (a < mast_len) & (np.abs(b) < 0.04)
+        body = (np.abs(a - body_at) < body_half) & (np.abs(b) < 0.3)
+        direct[k0:][mast | body] = 0.0
 
     def _billboards(
         self, img: F32, depth: F32, geom: _Geometry, p: F64, th: float, t_s: float
