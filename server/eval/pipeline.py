@@ -111,12 +111,21 @@ def run_eval(
     started = time.monotonic()
     sections: list[Section] = []
     notes: list[str] = []
-    if options.convergence:
-        say("eval: convergence analysis (Figs. 6-8)")
-        sections.append(_guard("convergence", lambda: _convergence(out_dir), notes))
-    if options.icc:
-        say("eval: ICC examples (Figs. 15-16)")
-        sections.append(_guard("icc", lambda: _icc(out_dir, options), notes))
+    offline_future = None
+    offline_pool = None
+    if options.convergence or options.icc:
+        say("eval: convergence analysis (Figs. 6-8) and ICC examples (Figs. 15-16)")
+        if options.closed_loop and options.workers > 1:
+            # overlap with teaching, which keeps only one worker busy
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            offline_pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
+            offline_future = offline_pool.submit(offline_sections, options)
+        else:
+            offline, offline_notes = offline_sections(options)
+            sections += offline
+            notes += offline_notes
     results: tuple[ExperimentResult, ...] = ()
     if options.closed_loop:
         from server.eval.closed_loop import StackConfig, run_experiments
@@ -143,9 +152,18 @@ def run_eval(
                 experiments, config, workers=options.workers, progress=bar, out_dir=out_dir
             )
             sections.append(section)
+        except BaseException:
+            if offline_pool is not None:
+                offline_pool.shutdown(cancel_futures=True)
+            raise
         finally:
             if tmp is not None:
                 shutil.rmtree(tmp, ignore_errors=True)
+    if offline_future is not None and offline_pool is not None:
+        offline, offline_notes = offline_future.result()
+        offline_pool.shutdown()
+        sections = offline + sections
+        notes += offline_notes
     elapsed = time.monotonic() - started
     extra: dict[str, Any] = {
         "wall_s": round(elapsed, 1),
@@ -174,6 +192,17 @@ def run_eval(
     summary_path = out_dir / "summary.json"
     summary_path.write_text(dumps(doc) + "\n")
     return EvalOutcome(tuple(results), doc, out_dir, report_path, summary_path)
+
+
+def offline_sections(options: EvalOptions) -> tuple[list[Section], list[str]]:
+    """The analyses that need no closed loop: convergence (Figs. 6-8), ICC (Figs. 15-16)."""
+    sections: list[Section] = []
+    notes: list[str] = []
+    if options.convergence:
+        sections.append(_guard("convergence", lambda: _convergence(options.out_dir), notes))
+    if options.icc:
+        sections.append(_guard("icc", lambda: _icc(options.out_dir, options), notes))
+    return sections, notes
 
 
 def _convergence(out_dir: Path) -> Section:

@@ -64,15 +64,12 @@ def trajectories(
     fig, axes = plt.subplots(1, panels, figsize=(7 * panels, 6), squeeze=False)
     for ax in axes[0]:
         ax.plot(taught[:, 0], taught[:, 1], color="tab:red", lw=2.5, alpha=0.5, label="taught")
+        seen: set[str] = set()
         for run in runs:
             style = METHOD_STYLE.get(run.method, {"color": "gray", "label": run.method})
-            ax.plot(
-                run.xy[:, 0],
-                run.xy[:, 1],
-                color=style["color"],
-                lw=0.9,
-                label=f"{style['label']} {run.label}".strip(),
-            )
+            label = "_nolegend_" if run.method in seen else style["label"]
+            seen.add(run.method)
+            ax.plot(run.xy[:, 0], run.xy[:, 1], color=style["color"], lw=0.9, label=label)
         if waypoints_xy is not None:
             wp = np.asarray(waypoints_xy, dtype=float)
             if wp.size:
