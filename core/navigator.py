@@ -84,7 +84,8 @@ class StepDiagnostics:
     icc_curves : (R, L) ICC scores (normalised, 1 = identical) per reference and lag;
         `lags_deg` (L,) the shift of each lag (deg).
     peak_scores : (R,) score of the peak nearest the predicted orientation (0 if none).
-    peak_shifts_deg : (R,) sub-degree position of that peak (deg, NaN if none).
+    peak_shifts_deg : (R,) position of that peak, whole lags (deg, NaN if none); the
+        sub-degree fits of A and B are `theta_a_rad`, `theta_b_rad`.
     ref_a, ref_b : route indices of the references behind / in front; u in [0, 1].
     theta_a_rad, theta_b_rad : observed theta_delta_A / _B (rad, NaN if no peak).
     var_a_rad2, var_b_rad2 : their observation variances (rad^2, NaN if no peak).
