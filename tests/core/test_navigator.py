@@ -223,3 +223,22 @@ def test_bad_input_raises_clear_errors(route: Route) -> None:
     cam = CameraModel(width_px=180, height_px=route.panorama_height)
     with pytest.raises(ValueError, match="unwarp map makes"):
         Navigator(route, NavParams(), build_unwarp_map(cam, (480, 640)))
+
+
+def test_per_step_work_does_not_grow_with_route_length() -> None:
+    # a 10 km route of tiny panoramas: the step touches the same number of states and
+    # references as on a 10 m route
+    rng = np.random.default_rng(3)
+    params = NavParams()
+    small = rng.integers(0, 256, (4, 12, 72), dtype=np.uint8)
+    sizes = {}
+    for length in (10.0, 10_000.0):
+        n = int(length / SPACING) + 1
+        panos = small[np.arange(n) % 4]
+        route = Route.from_panoramas(panos, np.arange(n) * SPACING, params)
+        nav = Navigator(route, params)
+        state = nav.initial_state(length / 2)
+        state, out = nav.step(state, panos[n // 2], _odom(0.15))
+        sizes[length] = (out.diagnostics.belief.shape, out.diagnostics.ref_indices.shape)
+        assert abs(out.diagnostics.distance_m - length / 2) < 1.0
+    assert sizes[10.0] == sizes[10_000.0] == ((51,), (11,))
