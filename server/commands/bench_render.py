@@ -15,6 +15,7 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -78,10 +79,10 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         rng = np.random.default_rng(0)
         for i in range(frames):
             t0 = time.perf_counter()
-            raw = r._donut.warp(fixed, r._wobble(0.25 * i))
-            raw = r._add_noise(raw, 2.0, rng)
-            _ok, buf = cv2.imencode(".jpg", raw, [cv2.IMWRITE_JPEG_QUALITY, 80])
-            cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            roi = r._donut.warp_roi(fixed, r._wobble(0.25 * i))
+            roi = r._add_noise(roi, 2.0, rng)
+            _ok, buf = cv2.imencode(".jpg", roi, [cv2.IMWRITE_JPEG_QUALITY, 80])
+            r._donut.place(cv2.imdecode(buf, cv2.IMREAD_COLOR))
             cam_t.append(time.perf_counter() - t0)
     finally:
         cv2.setNumThreads(threads)
@@ -94,6 +95,20 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         camera_stage_ms=float(np.median(cam_t) * ms),
         frames=frames,
     )
+
+
+def render_benchmarks() -> dict[str, Any]:
+    """`retrace bench` registry entry (`server.commands.bench.BENCHMARKS`)."""
+    b = bench_render()
+    return {
+        "render_ms": round(b.render_ms, 2),
+        "render_p90_ms": round(b.render_p90_ms, 2),
+        "render_cpu_ms": round(b.render_cpu_ms, 2),
+        "baselines": {
+            "render_panorama_ms": round(b.panorama_ms, 2),
+            "render_camera_stage_ms": round(b.camera_stage_ms, 2),
+        },
+    }
 
 
 def main() -> None:  # pragma: no cover - manual entry point

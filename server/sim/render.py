@@ -311,16 +311,15 @@ class Renderer:
         pano = self._tone(lin, gain)
         rng = np.random.default_rng([self.seed & 0xFFFFFFFF, _time_key(t_s)])
         wobble = self._wobble(t_s)
-        raw = self._donut.warp(pano, wobble)
+        roi = self._donut.warp_roi(pano, wobble)  # the donut's bounding box (8-px aligned)
         if o.noise:
             sigma = self.cond.noise_dn * (0.6 + 0.4 * math.sqrt(max(gain, 0.0)) * 1.6)
-            y0, y1, x0, x1 = self._donut.roi
-            raw[y0:y1, x0:x1] = self._add_noise(raw[y0:y1, x0:x1], sigma, rng)
-        if o.jpeg_quality is not None:
-            ok, buf = cv2.imencode(".jpg", raw, [cv2.IMWRITE_JPEG_QUALITY, int(o.jpeg_quality)])
+            roi = self._add_noise(roi, sigma, rng)
+        if o.jpeg_quality is not None:  # JPEG blocks stay on the full frame's 8 x 8 grid
+            ok, buf = cv2.imencode(".jpg", roi, [cv2.IMWRITE_JPEG_QUALITY, int(o.jpeg_quality)])
             if ok:
-                raw = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-        return np.asarray(raw, np.uint8)
+                roi = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return self._donut.place(roi)
 
     def sun_visibility(self, x_m: float, y_m: float) -> float:
         """Fraction of the direct sun reaching the ground at a point (0 shadow .. 1 sunlit).
@@ -1074,10 +1073,10 @@ class _DonutWarp:
         rho_top = r0 + (geom.el_top_deg - lo) / per_px
         rho_bot = r0 + (geom.el_bot_deg - lo) / per_px
         rmin, rmax = max(0.0, min(rho_top, rho_bot)), max(rho_top, rho_bot)
-        x0 = int(max(0, math.floor(cx - rmax - 2)))
-        x1 = int(min(w, math.ceil(cx + rmax + 3)))
-        y0 = int(max(0, math.floor(cy - rmax - 2)))
-        y1 = int(min(h, math.ceil(cy + rmax + 3)))
+        x0 = int(max(0, math.floor(cx - rmax - 2))) // 8 * 8
+        x1 = int(min(w, -(-math.ceil(cx + rmax + 3) // 8) * 8))
+        y0 = int(max(0, math.floor(cy - rmax - 2))) // 8 * 8
+        y1 = int(min(h, -(-math.ceil(cy + rmax + 3) // 8) * 8))
         self.roi = (y0, y1, x0, x1)
         self.shape = (h, w)
         sign = 1.0 if model.bearing_clockwise else -1.0
@@ -1115,8 +1114,8 @@ class _DonutWarp:
         gy, gx = np.mgrid[0:H, 0:W].astype(np.float32)
         self.grid_c, self.grid_r = gx, gy
 
-    def warp(self, pano: U8, wobble: tuple[float, float] = (0.0, 0.0)) -> U8:
-        """(h, w, 3) raw frame from a render-geometry panorama; mirror centre moved `wobble` px."""
+    def warp_roi(self, pano: U8, wobble: tuple[float, float] = (0.0, 0.0)) -> U8:
+        """The `roi` crop of the raw frame (the donut's bounding box) from a panorama."""
         ox, oy = (np.float32(v) for v in wobble)
         if ox or oy:
             mc = self.grid_c - ox * self.dcol_dx - oy * self.dcol_dy
@@ -1124,7 +1123,7 @@ class _DonutWarp:
             pano = cv2.remap(pano, mc, mr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         p = self.PAD
         padded = cv2.copyMakeBorder(pano, 0, 0, p, p, cv2.BORDER_WRAP)
-        roi = cv2.remap(
+        return cv2.remap(
             padded,
             self.map1,
             self.map2,
@@ -1132,7 +1131,14 @@ class _DonutWarp:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=0,
         )
+
+    def place(self, roi: U8) -> U8:
+        """The full raw frame: black outside the donut's bounding box."""
         out = np.zeros((*self.shape, 3), np.uint8)
         y0, y1, x0, x1 = self.roi
         out[y0:y1, x0:x1] = roi
         return out
+
+    def warp(self, pano: U8, wobble: tuple[float, float] = (0.0, 0.0)) -> U8:
+        """(h, w, 3) raw frame from a render-geometry panorama; mirror centre moved `wobble` px."""
+        return self.place(self.warp_roi(pano, wobble))
