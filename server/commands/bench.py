@@ -199,11 +199,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result))
     else:
         for key, value in result.items():
-            if key in ("baselines", "errors"):
-                for sub, v in value.items():
-                    print(f"  {key}.{sub}: {v}")
-            else:
+            if key not in ("baselines", "errors"):
                 print(f"{key}: {value}")
+        for key in ("baselines", "errors"):
+            for sub, v in result.get(key, {}).items():
+                print(f"{key}.{sub}: {v}")
     if not ok:
         print("retrace bench: some benchmarks failed (see errors)", file=sys.stderr)
     return 0 if ok else 1
