@@ -204,10 +204,9 @@ class Renderer:
         self._wall_normal = walls.normal
         self._atlas = self.world.atlas
         at = self._atlas
-        self._opq = at.opaque.reshape(-1, 3)
-        bgra = np.concatenate([self._opq, np.zeros((self._opq.shape[0], 1), np.uint8)], axis=1)
-        self._opq32 = np.ascontiguousarray(bgra).view(np.uint32).ravel()
-        self._spr32 = np.ascontiguousarray(at.sprites.reshape(-1, 4)).view(np.uint32).ravel()
+        self._opq = at.opaque.reshape(-1, 4)  # views shared by every renderer of the atlas
+        self._opq32 = at.opaque32
+        self._spr32 = at.sprites32
         self._opq_shape = at.opaque.shape[1:3]
         self._spr = at.sprites.reshape(-1, 4)
         self._spr_shape = at.sprites.shape[1:3]
@@ -503,7 +502,7 @@ class Renderer:
                 + self._opq_x0[tile]
                 + ix
             )
-            alb = self._opq[flat].astype(np.float32) / 255.0
+            alb = self._opq[flat, :3].astype(np.float32) / 255.0
             light = self._amb * 1.1 + self._sun * 0.35 * max(
                 math.sin(max(cond.sun_elevation, 0.0)), 0.0
             )

@@ -78,7 +78,8 @@ class TextureAtlas:
     Attributes
     ----------
     opaque:
-        `(LEVELS, AH, AW, 3) uint8` BGR opaque atlas, level 0 sharpest.
+        `(LEVELS, AH, AW, 4) uint8` opaque atlas, B, G, R and a zero pad byte (so one texel
+        is one uint32, see `opaque32`); level 0 sharpest.
     sprites:
         `(LEVELS, SH, SW, 4) uint8` BGRA sprite atlas.
     opaque_index, sprite_index:
@@ -92,6 +93,16 @@ class TextureAtlas:
     opaque_index: dict[str, int]
     sprite_index: dict[str, int]
     photo_sources: dict[str, bool]
+
+    @property
+    def opaque32(self) -> NDArray[np.uint32]:
+        """Flat uint32 view of `opaque` (one texel per item; no copy)."""
+        return self.opaque.reshape(-1, 4).view(np.uint32).ravel()
+
+    @property
+    def sprites32(self) -> NDArray[np.uint32]:
+        """Flat uint32 view of `sprites` (one BGRA texel per item; no copy)."""
+        return self.sprites.reshape(-1, 4).view(np.uint32).ravel()
 
     def opaque_origin(self, tile: int) -> tuple[int, int]:
         """Top-left pixel (x0, y0) of opaque tile number `tile`."""
@@ -341,6 +352,12 @@ def _level_stack(base: NDArray[np.uint8], tile: int, cols: int) -> NDArray[np.ui
     return out
 
 
+def _pad4(bgr: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    out = np.zeros((*bgr.shape[:-1], 4), np.uint8)
+    out[..., :3] = bgr
+    return out
+
+
 @functools.lru_cache(maxsize=4)
 def build_atlas(seed: int = 0) -> TextureAtlas:
     """Build (and cache per process) the texture atlases for `seed`.
@@ -465,7 +482,7 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
         sprite0[r * SPRITE : (r + 1) * SPRITE, c * SPRITE : (c + 1) * SPRITE] = sprites[name]
 
     return TextureAtlas(
-        opaque=_level_stack(opaque0, TILE, _OPAQUE_COLS),
+        opaque=_pad4(_level_stack(opaque0, TILE, _OPAQUE_COLS)),
         sprites=_level_stack(sprite0, SPRITE, _SPRITE_COLS),
         opaque_index={n: i for i, n in enumerate(_OPAQUE_TILES)},
         sprite_index={n: i for i, n in enumerate(_SPRITE_TILES)},
