@@ -10,6 +10,8 @@ Core figures (medians, one core: OpenCV limited to one thread while measuring):
   normalises the measurement strip it needs);
 * `replay_fps` - navigator steps per second over stored panoramas (as a recorded run
   replays), spectrum-cache misses included;
+* `*_cpu_ms`, `replay_cpu_fps` - the same measurements in thread CPU time, which stays
+  meaningful when other processes share the cores (wall time then includes waiting);
 * `baselines` - `icc11_spatial_ms` (direct spatial correlation) and `icc11_numpy_fft_ms`
   (one plain numpy FFT correlation per reference), same inputs, same run.
 
@@ -53,14 +55,23 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _median_ms(fn: Callable[[], object], repeats: int, warmup: int = 3) -> float:
+    return _medians_ms(fn, repeats, warmup)[0]
+
+
+def _medians_ms(
+    fn: Callable[[], object], repeats: int, warmup: int = 3
+) -> tuple[float, float]:
+    """(wall, thread-CPU) medians (ms); CPU time is what matters when cores are shared."""
     for _ in range(warmup):
         fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e3
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return statistics.median(wall) * 1e3, statistics.median(cpu) * 1e3
 
 
 def _load(spec: str) -> Callable[[], dict[str, Any]]:
@@ -109,7 +120,7 @@ def core_benchmarks() -> dict[str, Any]:
         panos = np.clip(panos.astype(np.int16) + noise, 0, 255).astype(np.uint8)
         route = Route.from_panoramas(panos, np.arange(n_refs) * 0.35, params)
 
-        preprocess_ms = _median_ms(
+        preprocess_ms, preprocess_cpu = _medians_ms(
             lambda: normalise_patches(unwarp(raw, umap), params.image), repeats=300
         )
 
@@ -126,7 +137,7 @@ def core_benchmarks() -> dict[str, Any]:
             lam = correlate_spectra(spectra, measurement_spectrum(strip, g), g)
             return lam / energy[:, None]
 
-        icc11_ms = _median_ms(icc11, repeats=500)
+        icc11_ms, icc11_cpu = _medians_ms(icc11, repeats=500)
         spatial_ms = _median_ms(
             lambda: [icc_spatial(t, strip) for t in templates], repeats=5, warmup=1
         )
@@ -135,23 +146,28 @@ def core_benchmarks() -> dict[str, Any]:
         nav = Navigator(route, params, umap)
         odom = OdometryIncrement(0.15, 0.15, 0.0)
         state = nav.initial_state()
-        times = []
+        times, cpu_times = [], []
         for _ in range(300):
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             state, _out = nav.step(state, raw, odom)
             times.append(time.perf_counter() - t0)
+            cpu_times.append(time.thread_time() - c0)
             if state.distance_m > route.length_m - 2.0:
                 state = nav.initial_state()
         update_ms = statistics.median(times[5:]) * 1e3
+        update_cpu = statistics.median(cpu_times[5:]) * 1e3
 
         replay = Navigator(route, params)
         state = replay.initial_state()
         n_frames = (n_refs - 3) * 35 // 15  # 15 cm steps over references 35 cm apart
         frames = [panos[min(i * 15 // 35, n_refs - 1)] for i in range(n_frames)]
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         for frame in frames:
             state, _out = replay.step(state, frame, odom)
         replay_fps = n_frames / (time.perf_counter() - t0)
+        replay_cpu_fps = n_frames / max(time.thread_time() - c0, 1e-9)
     finally:
         cv2.setNumThreads(threads)
     return {
@@ -159,6 +175,11 @@ def core_benchmarks() -> dict[str, Any]:
         "icc11_ms": round(icc11_ms, 4),
         "update_ms": round(update_ms, 4),
         "replay_fps": round(replay_fps, 1),
+        # the same runs in thread CPU time (robust when other processes share the cores)
+        "preprocess_cpu_ms": round(preprocess_cpu, 4),
+        "icc11_cpu_ms": round(icc11_cpu, 4),
+        "update_cpu_ms": round(update_cpu, 4),
+        "replay_cpu_fps": round(replay_cpu_fps, 1),
         "baselines": {
             "icc11_spatial_ms": round(spatial_ms, 3),
             "icc11_numpy_fft_ms": round(numpy_fft_ms, 4),

@@ -120,7 +120,8 @@ def test_bench_registry_merges_entries_and_reports_failures(
 
 def test_core_bench_reports_the_issue_figures() -> None:
     result = bench.core_benchmarks()
-    assert set(result) == {"preprocess_ms", "icc11_ms", "update_ms", "replay_fps", "baselines"}
+    required = {"preprocess_ms", "icc11_ms", "update_ms", "replay_fps", "baselines"}
+    assert required <= set(result)
     assert set(result["baselines"]) == {"icc11_spatial_ms", "icc11_numpy_fft_ms"}
     assert all(v > 0 for k, v in result.items() if k != "baselines")
     # the spatial baseline does ~40x the arithmetic of the FFT path
