@@ -95,6 +95,14 @@ class Occluders:
             size[k] = (p.width_m, p.height_m)
         return pos, var, size
 
+    def obstacles_at(self, t_s: float, radius_m: float = 0.25) -> tuple[F64, F64]:
+        """Pedestrians as sonar obstacles at `t_s`: (P, 2) centres (m) and (P,) radii (m).
+
+        The market's stalls are walls: `market_stalls(world)[0]` (not in `world.walls`).
+        """
+        pos, _, _ = self.positions_at(t_s)
+        return pos, np.full(pos.shape[0], radius_m)
+
 
 def crowd(
     world: World,

@@ -175,6 +175,9 @@ class Renderer:
     seed : noise seed (images are a pure function of seed, pose, time and frame history).
     occluders : pedestrians and the market (default: none, as at teaching).
     options : `RenderOptions`.
+
+    Not thread-safe (auto-gain state and caches): share one renderer through `SimCamera`,
+    which serialises reads, or give each thread its own.
     """
 
     world: World

@@ -97,3 +97,12 @@ def test_market_is_absent_at_teaching_and_present_when_enabled(
     assert changed > 0.15  # a large part of the view is different
     far = Pose2D(-40.0, 50.0, 0.0)  # far from the square: nothing changes
     assert np.array_equal(teaching.render_panorama(far), market.render_panorama(far))
+
+
+def test_pedestrians_are_sonar_obstacles_where_they_walk(campus: World) -> None:
+    people = crowd(campus, 5, seed=2)
+    occ = Occluders(pedestrians=people)
+    pos, radius = occ.obstacles_at(7.5)
+    assert pos.shape == (5, 2) and np.all(radius > 0)
+    for p, q in zip(people, pos, strict=True):
+        assert tuple(q) == pytest.approx(p.position_at(7.5)[:2])
