@@ -128,3 +128,35 @@ def test_no_truth_is_a_failed_result() -> None:
     )
     assert not r.completed and r.stop_reason == "camera stale"
     assert r.lateral_cm.n == 0
+
+
+def test_closed_loop_figures_from_measured_runs(tmp_path: Path) -> None:
+    from server.eval.trajectory_plots import closed_loop_figures, worst
+
+    taught = taught_straight()
+    xs = np.arange(0.0, 30.0, 0.06)
+    good = measure(
+        taught,
+        experiment("zk"),
+        samples(xs, 0.01, xs * 1.02),
+        state="completed",
+        stop_reason=None,
+        service_metrics={},
+        wall_s=1.0,
+        sim_s=50.0,
+    )
+    bad = measure(
+        taught,
+        experiment("matsumoto"),
+        samples(xs, -0.2, xs * 1.02),
+        state="completed",
+        stop_reason=None,
+        service_metrics={},
+        wall_s=1.0,
+        sim_s=50.0,
+    )
+    assert worst([good, bad], "matsumoto") is bad
+    figures = closed_loop_figures([good, bad], {"short": taught}, tmp_path)
+    names = {f.filename for f in figures}
+    assert names == {"trajectories-quick.png", "error-quick.png"}
+    assert all((tmp_path / n).stat().st_size > 10_000 for n in names)
