@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
+from typing import Literal
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,12 +54,21 @@ class ServiceParams:
         Ground-truth metrics (simulator): waypoints every `waypoint_spacing_m` along the
         taught path, none in turns, none before `waypoint_settle_m` (the start offset is
         still being corrected there; the paper's runs started on the taught start).
-    sim_governor:
-        On the simulator, lower the `SimClock` rate when the control loop cannot keep up
-        with `loop_hz` of simulated time (and raise it back up to the configured rate), so
-        the navigator always runs at `loop_hz` simulated Hz however loaded the machine is.
+    sim_time:
+        How the simulator's clock relates to the control loop. ``"lockstep"`` (default):
+        the loop owns simulated time and advances it by one camera period per tick (robot
+        physics included), pacing itself to at most `time_scale` x real time; the loop
+        runs at exactly `loop_hz` simulated Hz on any machine and its computing costs no
+        simulated latency (the wall time per tick is reported as ``tick_ms``). ``"free"``:
+        simulated time runs on at `time_scale` whatever the loop does (like real hardware).
     reconnect_s:
         While idle, a lost robot link is re-opened every this many wall-clock seconds.
+    turn_feedforward:
+        Add the taught turn rate to the steering command: omega = -kappa theta_delta +
+        v dtheta_ref/dd, with dtheta_ref/dd the teaching odometry's heading change per metre
+        at the along-route estimate. Deviation from the paper (pure Eq. 16): a proportional
+        law alone lags a turn by omega_ref / kappa (17 deg in a 1 m radius turn at 0.45 m/s),
+        which leaves the robot ~30 cm outside the taught path after a 90 deg corner.
     """
 
     deadman_s: float = 0.5
@@ -82,14 +92,26 @@ class ServiceParams:
     reference_codec: str = "webp:90"
     waypoint_spacing_m: float = 2.0
     waypoint_settle_m: float = 0.0
-    sim_governor: bool = True
+    sim_time: Literal["lockstep", "free"] = "lockstep"
     reconnect_s: float = 2.0
+    turn_feedforward: bool = True
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> ServiceParams:
+        """Parameters from `to_dict()` output; unknown keys are ignored (older recordings)."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in known})  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"ServiceParams.{f.name} must be finite and >= 0, got {value}")
+        if self.sim_time not in ("lockstep", "free"):
+            raise ValueError(f"ServiceParams.sim_time must be lockstep|free, got {self.sim_time!r}")
         for name in ("deadman_s", "loop_hz", "idle_hz", "waypoint_spacing_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ServiceParams.{name} must be > 0")

@@ -121,7 +121,7 @@ def replay_run(
     nav_params:
         Navigation parameters to replay with; default the ones recorded with the run.
     params:
-        Services parameters for the decision rules; default `ServiceParams()`.
+        Services parameters for the decision rules; default those recorded with the run.
     tolerance:
         Numeric differences up to this are "equal" (0: exact).
     """
@@ -133,7 +133,10 @@ def replay_run(
         raise NotFound(str(error)) from error
     source = "recorded" if nav_params is None else "given"
     nav_params = nav_params if nav_params is not None else NavParams.from_dict(rec.params)
-    sparams = params if params is not None else ServiceParams()
+    if params is not None:
+        sparams = params
+    else:
+        sparams = ServiceParams.from_dict(rec.info.get("service_params", {}))
     route = load_route(store, rec.reference_set_id)
     nav = Navigator(route, nav_params)
     state = nav.initial_state(float(rec.info.get("start_distance_m", 0.0)))
@@ -159,6 +162,7 @@ def replay_run(
             speed_limit_mps=limit,
             loc_bad_since_s=loc_bad,
             params=sparams,
+            route=route,
         )
         loc_bad = decision.loc_bad_since_s
         replayed = {

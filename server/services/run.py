@@ -9,6 +9,7 @@ re-makes exactly the same decisions from the recorded inputs.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -98,6 +99,7 @@ def decide(
     speed_limit_mps: float,
     loc_bad_since_s: float | None,
     params: ServiceParams,
+    route: Route | None = None,
 ) -> Decision:
     """Pure decision rules after the navigator: route end, localisation lost, speed schedule."""
     if out.at_end:
@@ -118,7 +120,8 @@ def decide(
             SafetyStop(StopCode.LOCALISATION_LOST, "failed to make progress (run too long)"),
             None,
         )
-    remaining = route_length_m - float(out.diagnostics.distance_m)
+    distance = float(out.diagnostics.distance_m)
+    remaining = route_length_m - distance
     send = schedule_speed(
         out.command,
         elapsed_s=t_s - started_s,
@@ -126,7 +129,16 @@ def decide(
         speed_limit_mps=speed_limit_mps,
         params=params,
     )
+    if params.turn_feedforward and route is not None and send.v_mps > 0:
+        rate = taught_turn_rate(route, distance)  # rad per metre of the taught route
+        send = Twist(send.v_mps, send.omega_radps + send.v_mps * rate)
     return Decision(send, None, None)
+
+
+def taught_turn_rate(route: Route, distance_m: float, half_window_m: float = 0.25) -> float:
+    """Heading change per metre (rad/m) of the taught route around `distance_m`."""
+    a, b = route.heading_at(np.array([distance_m - half_window_m, distance_m + half_window_m]))
+    return float(b - a) / (2.0 * half_window_m)
 
 
 @dataclass
@@ -154,8 +166,10 @@ class RunSession:
         start_state: RobotState,
         start_distance_m: float = 0.0,
         record: bool = True,
+        submit: Callable[..., None] | None = None,
     ) -> None:
         self.store = store
+        self._submit: Callable[..., None] = submit if submit is not None else _call
         self.run_id = run_id
         self.route_id = route_id
         self.route = route
@@ -171,6 +185,7 @@ class RunSession:
         self.last_sent: Twist = STOP
         self.trace = RunTrace()
         self.record = record
+        self.tick_wall_s: list[float] = []  # wall time of each control tick (runtime)
         self._t_first: float | None = None
         self._t_last = started_s
 
@@ -196,6 +211,7 @@ class RunSession:
             speed_limit_mps=speed_limit_mps,
             loc_bad_since_s=self.loc_bad_since_s,
             params=self.params,
+            route=self.route,
         )
         self.loc_bad_since_s = decision.loc_bad_since_s
         self.prev_state = state
@@ -210,7 +226,8 @@ class RunSession:
         if self.record:
             diag = compact_diagnostics(out.diagnostics)
             diag["speed_limit_mps"] = speed_limit_mps
-            self.store.add_run_sample(
+            self._submit(
+                self.store.add_run_sample,
                 self.run_id,
                 RunSample(
                     seq=self.seq,
@@ -246,3 +263,7 @@ class RunSession:
     @property
     def duration_s(self) -> float:
         return self._t_last - self.started_s
+
+
+def _call(fn: Callable[..., Any], *args: Any) -> None:
+    fn(*args)

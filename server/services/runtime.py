@@ -58,6 +58,7 @@ from server.services.models import (
     TeachSummary,
 )
 from server.services.params import ServiceParams
+from server.services.recorder import BackgroundWriter
 from server.services.run import RunSession
 from server.services.safety import SafetyStop, StallMonitor, check_bumpers, check_sonar
 from server.services.teach import TeachSession
@@ -129,6 +130,7 @@ class Runtime:
         self.nav_params = nav_params
         self.telemetry = Telemetry()
         self.store = RouteStore.open_in(settings.routes_db)
+        self.writer = BackgroundWriter()
         self._hardware = hardware
         self._time_scale = time_scale
         self._lock = threading.RLock()
@@ -155,6 +157,7 @@ class Runtime:
         self._last_frame_t: float | None = None
         self._last_new_frame_t: float | None = None
         self._last_reconnect = time.monotonic()
+        self._reconnect_thread: threading.Thread | None = None
         self.loop_errors = 0
 
     # ------------------------------------------------------------------ lifecycle
@@ -174,6 +177,7 @@ class Runtime:
             except DriverError as error:
                 raise HardwareUnavailable(f"cannot open the hardware: {error}") from error
             self._started = True
+        self.writer.start()
         for name, target in (
             ("retrace-control", self._control_loop),
             ("retrace-watchdog", self._watchdog_loop),
@@ -191,14 +195,17 @@ class Runtime:
         self._stop_event.set()
         for thread in self._threads:
             thread.join(timeout=5.0)
+        if self._reconnect_thread is not None:
+            self._reconnect_thread.join(timeout=5.0)
+        if self._run is not None:
+            self._finish_run(SafetyStop(StopCode.SHUTDOWN, "the server shut down"))
         with self._lock:
-            if self._run is not None:
-                self._finish_run(SafetyStop(StopCode.SHUTDOWN, "the server shut down"))
             self._teach = None  # the route stays incomplete: teaching was never stopped
         if self._hardware is not None:
             self._safe_stop()
             with contextlib.suppress(Exception):
                 self._hardware.close()
+        self.writer.close()
         self.store.close()
 
     def __enter__(self) -> Runtime:
@@ -341,7 +348,12 @@ class Runtime:
             except ValueError as error:
                 raise InvalidRequest(str(error)) from error
             self._teach = TeachSession(
-                self.store, route_id, name.strip(), hw.clock.now(), self.params
+                self.store,
+                route_id,
+                name.strip(),
+                hw.clock.now(),
+                self.params,
+                submit=self.writer.submit,
             )
         self._publish_status()
         return route_id
@@ -353,6 +365,8 @@ class Runtime:
             if teach is None:
                 raise Conflict("not teaching")
             self._teach = None
+        self.writer.flush()
+        with self._lock:
             record = self.store.finish_route(teach.route_id)
         self._publish_status()
         return TeachSummary(route_id=record.id, length_m=record.length_m, frames=record.frames)
@@ -489,6 +503,7 @@ class Runtime:
             "hardware": hw.kind,
             "start_distance_m": 0.0,
             "started_clock_s": t0,
+            "service_params": self.params.to_dict(),
         }
         condition = None
         if hw.sim is not None:
@@ -516,6 +531,7 @@ class Runtime:
                 params=self.params,
                 started_s=t0,
                 start_state=state0,
+                submit=self.writer.submit,
             )
             self._run_stop = None
             self._stall = StallMonitor(self.params)
@@ -603,7 +619,8 @@ class Runtime:
             if self._run is not None or self._teach is not None:
                 raise Conflict(f"cannot reset the simulator while {self.mode()}")
             self._teleop_holder = None
-            self._safe_stop()
+        self._safe_stop()
+        with self._lock:
             try:
                 hw.sim.reset(Pose2D(x_m, y_m, math.radians(theta_deg)), condition)
             except (KeyError, ValueError) as error:
@@ -640,28 +657,50 @@ class Runtime:
     def _control_loop(self) -> None:
         hw = self.hardware
         clock = hw.clock
-        governor = _Governor(clock) if hw.sim is not None and self.params.sim_governor else None
+        sim = hw.sim if self.params.sim_time == "lockstep" else None
+        waiter = getattr(hw.robot, "wait_for_state", None)
+        if sim is not None:
+            sim.begin_lockstep()
         next_t = clock.now()
-        while not self._stop_event.is_set():
-            wall0 = time.perf_counter()
-            try:
-                self._tick()
-            except Exception:
-                self.loop_errors += 1
-                log.exception("control loop error")
-                self._safe_stop()
-            with self._lock:
-                busy = self._run is not None or self._teach is not None
-            period = 1.0 / (self.params.loop_hz if busy else self.params.idle_hz)
-            if governor is not None and busy:
-                governor.update(time.perf_counter() - wall0, period)
-            next_t += period
-            now = clock.now()
-            if next_t < now:  # fell behind: do not try to catch up
-                next_t = now
-            wait_wall = (next_t - now) / clock.time_scale
-            if wait_wall > 0:
-                self._stop_event.wait(wait_wall)
+        try:
+            while not self._stop_event.is_set():
+                with self._lock:
+                    busy = self._run is not None or self._teach is not None
+                period = 1.0 / (self.params.loop_hz if busy else self.params.idle_hz)
+                wall0 = time.perf_counter()
+                if sim is not None:
+                    # Lockstep: move the world on by one camera period, then pair the frame
+                    # with the status packet the robot sent for this instant.
+                    prev = self._robot_state.stamp_s if self._robot_state is not None else None
+                    sim.step_to(clock.now() + period)
+                    if waiter is not None and prev is not None:
+                        with contextlib.suppress(DriverError):
+                            waiter(newer_than=prev, timeout_s=0.5)
+                tick0 = time.perf_counter()
+                try:
+                    self._tick()
+                except Exception:
+                    self.loop_errors += 1
+                    log.exception("control loop error")
+                    self._safe_stop()
+                tick_wall = time.perf_counter() - tick0
+                with self._lock:
+                    if self._run is not None:
+                        self._run.tick_wall_s.append(tick_wall)
+                if sim is not None:
+                    # pace to at most time_scale x real time
+                    wait_wall = period / clock.time_scale - (time.perf_counter() - wall0)
+                else:
+                    next_t += period
+                    now = clock.now()
+                    if next_t < now:  # fell behind: do not try to catch up
+                        next_t = now
+                    wait_wall = (next_t - now) / clock.time_scale
+                if wait_wall > 0:
+                    self._stop_event.wait(wait_wall)
+        finally:
+            if sim is not None:
+                sim.end_lockstep()
 
     def _tick(self) -> None:
         hw = self.hardware
@@ -780,6 +819,7 @@ class Runtime:
                 self._stall = None
                 if stop is not None:
                     self._last_stop_reason = stop.reason
+        self.writer.flush()
         try:
             metrics = self._metrics(run, completed=stop is None)
         except Exception:
@@ -796,9 +836,15 @@ class Runtime:
         self._publish_status()
 
     def _metrics(self, run: RunSession, *, completed: bool) -> dict[str, Any]:
+        ticks = np.asarray(run.tick_wall_s[1:] or [math.nan]) * 1000.0
         base: dict[str, Any] = {
             "completed": completed,
             "loop_hz": _round(run.loop_hz()),
+            "tick_ms": {
+                "avg": _round(float(np.mean(ticks)), 2),
+                "p95": _round(float(np.percentile(ticks, 95)), 2),
+                "max": _round(float(np.max(ticks)), 2),
+            },
             "frames": run.seq,
             "duration_s": _round(run.duration_s),
             "progress": _round(run.progress),
@@ -830,7 +876,9 @@ class Runtime:
     def _maybe_reconnect(self) -> None:
         """While idle, try to re-open a lost robot link every `reconnect_s` (wall clock).
 
-        Never while teaching or repeating: a reconnect restarts the robot's odometry frame.
+        Runs in its own thread (the handshake needs the simulator's clock, which the
+        control loop drives, to move on). Never while teaching or repeating: a reconnect
+        restarts the robot's odometry frame.
         """
         now = time.monotonic()
         with self._lock:
@@ -838,16 +886,23 @@ class Runtime:
                 return
             if now - self._last_reconnect < self.params.reconnect_s:
                 return
+            if self._reconnect_thread is not None and self._reconnect_thread.is_alive():
+                return
             self._last_reconnect = now
         reconnect = getattr(self.hardware.robot, "reconnect", None)
         if reconnect is None:
             return
-        try:
-            with self._cmd_lock:
+
+        def attempt() -> None:
+            try:
                 reconnect()
-            log.info("robot link re-established")
-        except Exception as error:
-            log.warning("robot reconnect failed: %s", error)
+                log.info("robot link re-established")
+            except Exception as error:
+                log.warning("robot reconnect failed: %s", error)
+
+        thread = threading.Thread(target=attempt, name="retrace-reconnect", daemon=True)
+        self._reconnect_thread = thread
+        thread.start()
 
     def _unwarp_frame(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self._unwarp is None or self._unwarp.raw_shape != image.shape[:2]:
@@ -916,32 +971,6 @@ class Runtime:
                 "frames": run.seq,
             },
         )
-
-
-class _Governor:
-    """Keeps the simulated loop rate: slows the `SimClock` when a tick takes longer than
-    its simulated period allows, speeds it back up (to the configured rate) when there is
-    slack. Deviation from real hardware: only the simulator's time can be stretched."""
-
-    def __init__(self, clock: Any) -> None:
-        self.clock = clock
-        self.max_scale = float(clock.time_scale)
-        self.ticks = 0
-        self.ema = 0.0
-
-    def update(self, tick_wall_s: float, period_s: float) -> None:
-        setter = getattr(self.clock, "set_time_scale", None)
-        if setter is None:
-            return
-        self.ticks += 1
-        self.ema = tick_wall_s if self.ticks == 1 else 0.8 * self.ema + 0.2 * tick_wall_s
-        scale = float(self.clock.time_scale)
-        budget = period_s / scale  # wall seconds one tick may take
-        if self.ema > 0.85 * budget:
-            sustainable = 0.75 * period_s / max(self.ema, 1e-6)
-            setter(max(0.05, min(scale, sustainable)))
-        elif self.ema < 0.5 * budget and scale < self.max_scale and self.ticks % 10 == 0:
-            setter(min(self.max_scale, scale * 1.1))
 
 
 def _round(value: float, digits: int = 3) -> float | None:

@@ -10,6 +10,8 @@ asks for at least every 7 cm); `TeachProgress.max_gap_m` reports the largest gap
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +34,8 @@ class TeachSession:
         Runtime-clock time at `teach_start`.
     params:
         Recording thresholds (`teach_min_step_m`, `teach_min_rot_rad`).
+    submit:
+        Runs the store write (default: inline); the runtime passes its `BackgroundWriter`.
     """
 
     def __init__(
@@ -41,8 +45,10 @@ class TeachSession:
         name: str,
         started_s: float,
         params: ServiceParams,
+        submit: Callable[..., None] | None = None,
     ) -> None:
         self.store = store
+        self._submit: Callable[..., None] = submit if submit is not None else _call
         self.route_id = route_id
         self.name = name
         self.started_s = started_s
@@ -71,7 +77,8 @@ class TeachSession:
             step = math.hypot(state.x_m - last.x_m, state.y_m - last.y_m)
         else:
             step = 0.0
-        self.store.add_teach_frame(
+        self._submit(
+            self.store.add_teach_frame,
             self.route_id,
             TeachFrame(
                 stamp_s=t_s,
@@ -99,3 +106,7 @@ class TeachSession:
             elapsed_s=self._last_t - self.started_s,
             max_gap_m=self.max_gap_m,
         )
+
+
+def _call(fn: Callable[..., Any], *args: Any) -> None:
+    fn(*args)

@@ -74,6 +74,23 @@ class FaultyArcosServer(ArcosServer):
     def __init__(self, model: SimRobotModel, **kwargs: Any) -> None:
         super().__init__(model, **kwargs)
         self.injected_stall_bumpers = 0
+        self.unplugged = False
+
+    def unplug(self) -> None:
+        """Pull the cable: current links go silent and new connections hear nothing either
+        (`ArcosServer.sever` alone lets a reconnecting driver in on a fresh link)."""
+        self.unplugged = True
+        self.sever()
+
+    def plug_in(self) -> None:
+        self.unplugged = False
+        self.restore()
+
+    def _on_bytes(self, link: Any, data: bytes) -> None:
+        if self.unplugged:
+            link.severed = True
+            return
+        super()._on_bytes(link, data)
 
     def build_sip(self) -> proto.StandardSip:
         sip = super().build_sip()
@@ -148,6 +165,8 @@ class SimHardware:
         A prebuilt `World` (building one takes seconds; tests share one).
     render_options:
         `server.sim.render.RenderOptions` for the renderer (default: its defaults).
+    link_timeout_s:
+        The driver's link timeout (wall s; real hardware uses 0.5 s).
     """
 
     def __init__(
@@ -164,6 +183,7 @@ class SimHardware:
         model_kwargs: dict[str, Any] | None = None,
         world: Any = None,
         render_options: Any = None,
+        link_timeout_s: float = 2.0,
     ) -> None:
         from server.drivers.p3at.driver import P3atRobot
         from server.sim.conditions import TEACHING_CONDITION
@@ -195,7 +215,9 @@ class SimHardware:
         else:
             raise ValueError(f"transport must be 'tcp' or 'pty', got {transport!r}")
         self.url = url
-        self.robot = P3atRobot(url)
+        # Lockstep (see `SimClock`) sends no status packet while the services loop computes
+        # a frame, so the driver's wall-clock link timeout is longer than on real hardware.
+        self.robot = P3atRobot(url, link_timeout_s=link_timeout_s)
         self._sim_camera = self._build_camera(self._condition)
         self.camera = FaultyCamera(self._sim_camera)
         self._opened = False
@@ -271,13 +293,28 @@ class SimHardware:
         self._sim_camera = camera
         self.camera.inner = camera
 
+    # ------------------------------------------------------------------ lockstep
+    def begin_lockstep(self) -> None:
+        """Hand simulated time to the caller of `step_to` (see `SimClock`)."""
+        self.clock.begin_lockstep()
+
+    def step_to(self, t_s: float) -> None:
+        """Lockstep: advance simulated time and the robot physics to `t_s` now (the ARCOS
+        server emits the status packets due on the way)."""
+        self.clock.advance_to(t_s)
+        self.arcos.advance_to(t_s)
+
+    def end_lockstep(self) -> None:
+        self.clock.end_lockstep()
+
     # ------------------------------------------------------------------ faults
     def sever_link(self) -> None:
-        """Pull the serial cable (the driver will report `LinkLost`)."""
-        self.arcos.sever()
+        """Pull the serial cable (the driver will report `LinkLost`; reconnecting fails
+        until `restore_link`)."""
+        self.arcos.unplug()
 
     def restore_link(self) -> None:
-        self.arcos.restore()
+        self.arcos.plug_in()
 
     def freeze_camera(self, frozen: bool = True) -> None:
         self.camera.frozen = frozen

@@ -32,7 +32,8 @@ class PursuitParams:
         Forward speed on straights and where the path ahead turns by more than
         `turn_deg` within `turn_lookahead_m`.
     lookahead_m:
-        Pure-pursuit look-ahead distance (m).
+        Pure-pursuit look-ahead distance (m): 1.2 m rounds a 90 degree corner with a ~1 m
+        radius, a turn the repeat (0.45 m/s, |omega| <= 0.8 rad/s) can follow.
     rate_hz:
         Command rate (runtime-clock Hz; the browser sends ~20 Hz).
     max_omega_radps:
@@ -43,11 +44,11 @@ class PursuitParams:
 
     speed_mps: float = 0.5
     turn_speed_mps: float = 0.3
-    lookahead_m: float = 0.6
+    lookahead_m: float = 1.2
     turn_deg: float = 30.0
-    turn_lookahead_m: float = 1.5
+    turn_lookahead_m: float = 2.0
     rate_hz: float = 20.0
-    max_omega_radps: float = 1.0
+    max_omega_radps: float = 0.5
     goal_tolerance_m: float = 0.05
 
 

@@ -1,0 +1,94 @@
+"""`BackgroundWriter`: store writes in order on one thread, off the control loop.
+
+The control loop hands each teaching frame or run sample to the writer and carries on, so a
+slow disk (an fsync, a WAL checkpoint) never stalls steering. Each write is still its own
+durable transaction; a crash loses at most the few frames still queued. `flush()` waits
+until everything submitted so far is committed (teach_stop and the end of a run call it).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+
+class BackgroundWriter:
+    """A single writer thread with a bounded queue.
+
+    Parameters
+    ----------
+    max_queue:
+        Writes waiting at most; when full, `submit` blocks up to `block_s` and then drops
+        the write (counted in `dropped`) rather than stall the caller longer.
+    """
+
+    def __init__(self, max_queue: int = 1000, block_s: float = 1.0) -> None:
+        self._queue: queue.Queue[tuple[Callable[..., Any], tuple[Any, ...]] | threading.Event] = (
+            queue.Queue(maxsize=max_queue)
+        )
+        self._block_s = block_s
+        self._thread: threading.Thread | None = None
+        self._stopping = False
+        self.written = 0
+        self.dropped = 0
+        self.failed = 0
+        self.last_error: str | None = None
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="retrace-writer", daemon=True)
+            self._thread.start()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Queue `fn(*args)`; runs it inline when the writer is not running."""
+        if self._thread is None or self._stopping:
+            fn(*args)
+            return
+        try:
+            self._queue.put((fn, args), timeout=self._block_s)
+        except queue.Full:
+            self.dropped += 1
+            log.error("recorder queue full: a write was dropped")
+
+    def flush(self, timeout_s: float = 30.0) -> bool:
+        """Wait until every write submitted before this call is done; False on timeout."""
+        if self._thread is None:
+            return True
+        done = threading.Event()
+        try:
+            self._queue.put(done, timeout=timeout_s)
+        except queue.Full:
+            return False
+        return done.wait(timeout_s)
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Finish the queued writes and stop the thread."""
+        if self._thread is None:
+            return
+        self.flush(timeout_s)
+        self._stopping = True
+        self._queue.put(threading.Event())
+        self._thread.join(timeout_s)
+        self._thread = None
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if isinstance(item, threading.Event):
+                item.set()
+                if self._stopping:
+                    return
+                continue
+            fn, args = item
+            try:
+                fn(*args)
+                self.written += 1
+            except Exception as error:  # a failed write must not kill the writer
+                self.failed += 1
+                self.last_error = f"{type(error).__name__}: {error}"
+                log.exception("recorded write failed")
