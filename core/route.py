@@ -96,16 +96,17 @@ class Route:
             raise InvalidRoute("selection indices are outside the teaching log")
         strips = crop_strips(log.panoramas[idx], params.image)
         d = log.distances_m()
+        theta = np.unwrap(log.poses[:, 2])
         return cls(
             strips=strips,
             panorama_width=int(log.panoramas.shape[2]),
             patch_px=params.image.patch_px,
             template_fov_deg=params.image.template_fov_deg,
             distances_m=selection.distances_m - selection.distances_m[0],
-            poses=log.poses[idx].astype(np.float64),
+            poses=np.column_stack([log.poses[idx, :2], theta[idx]]).astype(np.float64),
             sharp_turn=selection.sharp_turn.astype(bool),
             profile_distance_m=(d - selection.distances_m[0]).astype(np.float64),
-            profile_theta_rad=log.poses[:, 2].astype(np.float64),
+            profile_theta_rad=theta.astype(np.float64),
         )
 
     @classmethod
@@ -128,7 +129,7 @@ class Route:
             raise ValueError(f"panoramas must be (N, H, W) uint8, got {pano.dtype} {pano.shape}")
         n = pano.shape[0]
         d = np.asarray(distances_m, dtype=np.float64)
-        th = np.zeros(n) if theta_rad is None else np.asarray(theta_rad, dtype=np.float64)
+        th = np.zeros(n) if theta_rad is None else np.unwrap(np.asarray(theta_rad, np.float64))
         if d.shape != (n,) or th.shape != (n,):
             raise ValueError("distances_m and theta_rad must have one value per panorama")
         steps = np.diff(d, prepend=d[:1])

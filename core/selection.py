@@ -30,7 +30,8 @@ class TeachingLog:
     Attributes
     ----------
     panoramas : (N, H, W) uint8 grey panoramas (already unwarped).
-    poses : (N, 3) float64 odometry pose x_m, y_m, theta_rad (theta unwrapped).
+    poses : (N, 3) float64 odometry pose x_m, y_m, theta_rad (wrapped or not: consumers
+        unwrap it).
     wheels : (N, 2) float64 cumulative left / right wheel distance (m).
     stamps : (N,) float64 time stamps (s), non-decreasing.
     """
@@ -121,7 +122,7 @@ def select_references(log: TeachingLog, params: SelectionParams) -> ReferenceSel
     InvalidRoute : fewer than 2 references result (e.g. the robot never moved or turned).
     """
     d = log.distances_m()
-    theta = log.poses[:, 2]
+    theta = np.unwrap(log.poses[:, 2])  # tolerate headings wrapped to (-pi, pi]
     max_sep = params.max_separation_m
     max_rot = math.radians(params.max_rotation_deg)
     chosen = [0]

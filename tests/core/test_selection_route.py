@@ -149,3 +149,16 @@ def test_params_from_toml_and_errors(tmp_path: Path) -> None:
         NavParams.from_dict({"image": {"patch_px": 16}})
     with pytest.raises(ValueError, match="must be a number"):
         NavParams.from_dict({"steering": {"gain": "fast"}})
+
+
+def test_wrapped_headings_are_unwrapped() -> None:
+    # a left turn through +180 deg, reported wrapped to (-pi, pi]
+    angles = np.linspace(math.radians(150), math.radians(210), 40)
+    poses = np.stack([np.cos(angles) * 2, np.sin(angles) * 2, angles], axis=1)
+    wrapped = poses.copy()
+    wrapped[:, 2] = (wrapped[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    a = select_references(_log(poses), SelectionParams())
+    b = select_references(_log(wrapped), SelectionParams())
+    np.testing.assert_array_equal(a.indices, b.indices)
+    route = Route.build(_log(wrapped, w=360), b, NavParams())
+    assert np.all(np.abs(np.diff(route.poses[:, 2])) < math.radians(7))
