@@ -273,7 +273,7 @@ def quick_matrix() -> tuple[Experiment, ...]:
             "short",
             condition,
             waypoint_spacing_m=5.0,
-            label=f"{condition.time} {condition.weather}",
+            label=f"Q{i}",
         )
     return tuple(out)
 

@@ -178,6 +178,7 @@ def targets_section(results: Sequence[ExperimentResult]) -> str:
         "Targets (DESIGN section 5): lateral error at waypoints avg <= 3 cm in every run, "
         "max <= 10 cm, every run completed.",
         "",
+        "",
     ]
     rows = []
     for method in METHODS:
