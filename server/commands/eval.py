@@ -44,6 +44,9 @@ def add_parser(subparsers: Any) -> None:
         help="comma-separated subset: quick, lighting, ground_truth, occlusion, long, odometry",
     )
     parser.add_argument(
+        "--only", help="comma-separated experiment names, e.g. ground_truth/8,long/1"
+    )
+    parser.add_argument(
         "--no-closed-loop", action="store_true", help="only the offline analyses (Figs. 6-8, 15-16)"
     )
     parser.set_defaults(func=run)
@@ -68,6 +71,7 @@ def options_from_args(args: argparse.Namespace) -> Any:
         workers=workers,
         time_scale=time_scale,
         groups=parse_groups(args.groups),
+        only=parse_groups(args.only),
         closed_loop=not args.no_closed_loop,
         progress=True,
     )

@@ -42,6 +42,8 @@ class EvalOptions:
         Simulated seconds per wall second.
     groups : tuple of str, optional
         Only these experiment groups (default: all of the matrix).
+    only : tuple of str, optional
+        Only these experiment names (e.g. ``"ground_truth/8"``), both methods.
     convergence, closed_loop, icc : bool
         Which sections to run.
     progress : bool
@@ -57,6 +59,7 @@ class EvalOptions:
     workers: int = field(default_factory=default_workers)
     time_scale: float = DEFAULT_TIME_SCALE
     groups: tuple[str, ...] | None = None
+    only: tuple[str, ...] | None = None
     convergence: bool = True
     closed_loop: bool = True
     icc: bool = True
@@ -94,6 +97,11 @@ def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
         if unknown:
             raise ValueError(f"no experiments in groups {sorted(unknown)} for this matrix")
         items = tuple(e for e in items if e.group in options.groups)
+    if options.only is not None:
+        unknown = set(options.only) - {e.name for e in items}
+        if unknown:
+            raise ValueError(f"no experiments named {sorted(unknown)} in this selection")
+        items = tuple(e for e in items if e.name in options.only)
     return items
 
 

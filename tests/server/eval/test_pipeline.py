@@ -32,6 +32,15 @@ def test_group_filter() -> None:
     assert {e.group for e in items} == {"long"} and len(items) == 14
     with pytest.raises(ValueError, match="no experiments"):
         select_experiments(EvalOptions(quick=True, groups=("long",)))
+    picked = select_experiments(EvalOptions(only=("ground_truth/8", "long/1")))
+    assert sorted(e.key for e in picked) == [
+        "ground_truth/8:matsumoto",
+        "ground_truth/8:zk",
+        "long/1:matsumoto",
+        "long/1:zk",
+    ]
+    with pytest.raises(ValueError, match="named"):
+        select_experiments(EvalOptions(only=("nope",)))
 
 
 def test_offline_only_run_writes_report_and_strict_json(tmp_path: Path) -> None:
