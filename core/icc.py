@@ -62,11 +62,13 @@ def _rfft_rows(x: F32, n: int) -> C64:
         )
     ccs = cv2.dft(np.ascontiguousarray(x, dtype=np.float32), flags=cv2.DFT_ROWS)
     f = n_freqs(n)
-    buf = np.zeros((h, 2 * f), np.float32)
+    buf = np.empty((h, 2 * f), np.float32)
     buf[:, 0] = ccs[:, 0]
+    buf[:, 1] = 0.0
     if n % 2 == 0:
         buf[:, 2:n] = ccs[:, 1 : n - 1]
         buf[:, n] = ccs[:, n - 1]
+        buf[:, n + 1] = 0.0
     else:
         buf[:, 2 : n + 1] = ccs[:, 1:n]
     out: C64 = np.ascontiguousarray(buf.view(np.complex64).T)

@@ -161,3 +161,15 @@ def test_constant_images_give_no_peak_and_no_nan_scores() -> None:
     res = match_panoramas(flat, flat, IMG, ICC)
     assert np.all(np.isfinite(res.curve))
     assert math.isnan(res.shift_deg)  # nothing to match: reported, not invented
+
+
+@pytest.mark.parametrize("width", [350, 358])
+def test_odd_fft_lengths_match_the_oracle(width: int) -> None:
+    g = strip_geometry(width, IMG)
+    assert g.fft_len % 2 == 1
+    norm = normalise_patches(_texture(3, (30, width)), IMG)
+    template = reference_template(norm, IMG)
+    strip = measurement_strip(normalise_patches(_texture(4, (30, width)), IMG), IMG)
+    fast = icc(template[None], strip, g, normalise=False)[0]
+    oracle = icc_spatial(template, strip)
+    np.testing.assert_allclose(fast, oracle, atol=2e-5 * np.abs(oracle).max())
