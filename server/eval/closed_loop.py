@@ -436,18 +436,31 @@ def run_experiments(
 
     routes = routes_needed(experiments)
     progress.total = len(experiments) + len(routes)
-    taught_list = map_jobs(
+    teach_errors: dict[str, str] = {}
+
+    def teach_failed(i: int, error: BaseException) -> TaughtRoute | None:
+        teach_errors[routes[i]] = f"teaching failed: {type(error).__name__}: {error}"
+        progress.advance(f"teaching {routes[i]} FAILED: {error}")
+        return None
+
+    maybe_taught = map_jobs(
         _teach_job,
         [(config, r) for r in routes],
-        workers=min(workers, len(routes)),
-        on_result=lambda i, t: progress.advance(
-            f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs"
+        workers=max(1, min(workers, len(routes))),
+        on_result=lambda i, t: (
+            t is not None
+            and progress.advance(f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs")
         ),
+        on_error=teach_failed,  # type: ignore[arg-type]
     )
+    taught_list = [t for t in maybe_taught if t is not None]
     taught = {t.route: t for t in taught_list}
+    failed = [failed_result(e, teach_errors[e.route]) for e in experiments if e.route not in taught]
+    progress.advance("", n=len(failed))
+    runnable = [e for e in experiments if e.route in taught]
     # longest routes first so the pool's tail is short
-    order = sorted(range(len(experiments)), key=lambda i: -taught[experiments[i].route].length_m)
-    jobs = [(config, taught[experiments[i].route], experiments[i]) for i in order]
+    runnable.sort(key=lambda e: -taught[e.route].length_m)
+    jobs = [(config, taught[e.route], e) for e in runnable]
 
     def on_result(i: int, r: ExperimentResult) -> None:
         lat = r.lateral_cm
@@ -463,7 +476,7 @@ def run_experiments(
         on_result=on_result,
         on_error=lambda i, e: failed_result(jobs[i][2], f"{type(e).__name__}: {e}"),
     )
-    by_key = {r.experiment.key: r for r in ran}
+    by_key = {r.experiment.key: r for r in [*ran, *failed]}
     results = tuple(by_key[e.key] for e in experiments)
     figures = closed_loop_figures(results, taught, out_dir)
     data = {
