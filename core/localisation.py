@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -119,14 +120,19 @@ def initial_belief(
     return Belief(offset=offset, p=p, spacing_m=params.state_spacing_m, n_states=n)
 
 
+@lru_cache(maxsize=256)
 def gaussian_kernel(sigma_states: float) -> F64:
-    """Normalised Gaussian kernel (radius ceil(3 sigma)); [1.0] for sigma ~ 0."""
+    """Normalised Gaussian kernel (radius ceil(3 sigma)); [1.0] for sigma ~ 0. Cached:
+    the returned array is read-only."""
     if sigma_states < 1e-6:
-        return np.ones(1)
+        one = np.ones(1)
+        one.setflags(write=False)
+        return one
     r = max(1, math.ceil(3.0 * sigma_states))
     x = np.arange(-r, r + 1, dtype=np.float64)
     k: F64 = np.exp(-0.5 * (x / sigma_states) ** 2)
     out: F64 = k / k.sum()
+    out.setflags(write=False)
     return out
 
 
