@@ -148,7 +148,7 @@ def _clear_sky_sun(el: float) -> float:
     if el <= 0:
         return 0.0
     air_mass = 1.0 / (math.sin(el) + 0.50572 * (math.degrees(el) + 6.07995) ** -1.6364)
-    return 1.35 * 0.7 ** (air_mass**0.678)
+    return 1.8 * 0.7 ** (air_mass**0.678)
 
 
 def make_condition(hour: int, minute: int, sky: str) -> Condition:
@@ -166,7 +166,7 @@ def make_condition(hour: int, minute: int, sky: str) -> Condition:
     twilight = min(1.0, max(0.0, (math.degrees(el) + 6.0) / 12.0))  # 0 at -6 deg, 1 at +6 deg
     if sky == "sunny":
         sun = dni
-        amb = 0.10 + 0.22 * s
+        amb = 0.08 + 0.16 * s
         ambient = (amb * 1.25, amb * 1.05, amb * 0.85)
         zen, hor = (0.55, 0.36, 0.20), (0.80, 0.72, 0.62)
         glow, clouds, contrast, sat, bias = 1.0, 0.0, 1.12, 1.10, 0.0

@@ -698,7 +698,7 @@ def build_world(name: str = "campus", seed: int = 0) -> World:
         raise ValueError(f"unknown world {name!r}; valid worlds: {', '.join(list_worlds())}")
     if not isinstance(seed, int | np.integer):
         raise TypeError(f"seed must be an int, got {type(seed).__name__}")
-    atlas = build_atlas(int(seed))
+    atlas = build_atlas(0)  # textures are shared by every seed (the seed varies the layout detail)
     rng = np.random.default_rng([int(seed), 0x3071D])
     builder = _Builder(atlas=atlas, rng=rng)
     routes, squares, bounds = _LAYOUTS[name](builder)

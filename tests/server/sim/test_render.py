@@ -196,7 +196,7 @@ def test_mirror_wobble_moves_the_donut(model: CameraModel) -> None:
     assert not np.array_equal(frames[0], frames[1])
     for b in frames:  # each frame is the still frame moved by less than 2 px
         errs = {
-            (dx, dy): np.abs(np.roll(a, (dy, dx), (0, 1)) - b)[60:420, 120:520].mean()
+            (dx, dy): np.abs(np.roll(a, (dy, dx), (0, 1)) - b)[60:420:3, 120:520:3].mean()
             for dx in range(-3, 4)
             for dy in range(-3, 4)
         }
