@@ -191,12 +191,12 @@ def test_mirror_wobble_moves_the_donut(model: CameraModel) -> None:
         "13:57-overcast",
         options=RenderOptions(noise=False, jpeg_quality=None, wobble_px=1.5),
     )
-    a = still.render_raw(Pose2D(0.0, 0.0, 0.0), 0.0).astype(float)
-    frames = [shaky.render_raw(Pose2D(0.0, 0.0, 0.0), t).astype(float) for t in (0.0, 0.3, 0.6)]
+    a = still.render_raw(Pose2D(0.0, 0.0, 0.0), 0.0).mean(axis=2)
+    frames = [shaky.render_raw(Pose2D(0.0, 0.0, 0.0), t).mean(axis=2) for t in (0.0, 0.3, 0.6)]
     assert not np.array_equal(frames[0], frames[1])
     for b in frames:  # each frame is the still frame moved by less than 2 px
         errs = {
-            (dx, dy): np.abs(np.roll(a, (dy, dx), (0, 1)) - b)[60:420:3, 120:520:3].mean()
+            (dx, dy): np.abs(a[60 - dy : 420 - dy, 120 - dx : 520 - dx] - b[60:420, 120:520]).mean()
             for dx in range(-3, 4)
             for dy in range(-3, 4)
         }
