@@ -80,8 +80,8 @@ def _load(spec: str) -> Callable[[], dict[str, Any]]:
     return func
 
 
-def core_benchmarks() -> dict[str, Any]:
-    """The core figures of issue 3 (see the module docstring)."""
+def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
+    """The core figures of issue 3 (see the module docstring); `quick` = few repeats."""
     import cv2
     import numpy as np
 
@@ -121,7 +121,7 @@ def core_benchmarks() -> dict[str, Any]:
         route = Route.from_panoramas(panos, np.arange(n_refs) * 0.35, params)
 
         preprocess_ms, preprocess_cpu = _medians_ms(
-            lambda: normalise_patches(unwarp(raw, umap), params.image), repeats=300
+            lambda: normalise_patches(unwarp(raw, umap), params.image), repeats=30 if quick else 300
         )
 
         g = strip_geometry(route.panorama_width, params.image)
@@ -137,17 +137,21 @@ def core_benchmarks() -> dict[str, Any]:
             lam = correlate_spectra(spectra, measurement_spectrum(strip, g), g)
             return lam / energy[:, None]
 
-        icc11_ms, icc11_cpu = _medians_ms(icc11, repeats=500)
+        icc11_ms, icc11_cpu = _medians_ms(icc11, repeats=50 if quick else 500)
         spatial_ms = _median_ms(
-            lambda: [icc_spatial(t, strip) for t in templates], repeats=5, warmup=1
+            lambda: [icc_spatial(t, strip) for t in templates],
+            repeats=1 if quick else 5,
+            warmup=0 if quick else 1,
         )
-        numpy_fft_ms = _median_ms(lambda: icc_numpy_fft(templates, strip), repeats=100)
+        numpy_fft_ms = _median_ms(
+            lambda: icc_numpy_fft(templates, strip), repeats=10 if quick else 100
+        )
 
         nav = Navigator(route, params, umap)
         odom = OdometryIncrement(0.15, 0.15, 0.0)
         state = nav.initial_state()
         times, cpu_times = [], []
-        for _ in range(300):
+        for _ in range(40 if quick else 300):
             c0 = time.thread_time()
             t0 = time.perf_counter()
             state, _out = nav.step(state, raw, odom)
@@ -161,6 +165,8 @@ def core_benchmarks() -> dict[str, Any]:
         replay = Navigator(route, params)
         state = replay.initial_state()
         n_frames = (n_refs - 3) * 35 // 15  # 15 cm steps over references 35 cm apart
+        if quick:
+            n_frames //= 8
         frames = [panos[min(i * 15 // 35, n_refs - 1)] for i in range(n_frames)]
         c0 = time.thread_time()
         t0 = time.perf_counter()

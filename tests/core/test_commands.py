@@ -119,7 +119,7 @@ def test_bench_registry_merges_entries_and_reports_failures(
 
 
 def test_core_bench_reports_the_issue_figures() -> None:
-    result = bench.core_benchmarks()
+    result = bench.core_benchmarks(quick=True)
     required = {"preprocess_ms", "icc11_ms", "update_ms", "replay_fps", "baselines"}
     assert required <= set(result)
     assert set(result["baselines"]) == {"icc11_spatial_ms", "icc11_numpy_fft_ms"}

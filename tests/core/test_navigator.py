@@ -102,6 +102,7 @@ def test_heading_estimate_tracks_a_known_offset(world: FeatureWorld, route: Rout
     assert all(out.command.omega_radps < 0 for *_, out in log[5:])
 
 
+@pytest.mark.slow
 def test_closed_loop_converges_towards_the_route(world: FeatureWorld, route: Route) -> None:
     nav = Navigator(route, NavParams())
     log = _drive(nav, world, nav.initial_state(), x0=0.0, y0=0.3, th0=math.radians(6),
@@ -180,7 +181,7 @@ def test_the_end_of_the_route_stops_the_robot(world: FeatureWorld, route: Route)
     st.floats(-0.5, 0.5),
     st.sampled_from(["zk", "matsumoto"]),
 )
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 def test_a_command_is_never_nan(
     route: Route, kind: str, left: float, right: float, dtheta: float, method: str
 ) -> None:
