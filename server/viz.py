@@ -141,7 +141,7 @@ class _Trail:
                 f"{self.name}/chunk_{self.chunks:04d}",
                 _segments(pts, self.z),
                 self.color,
-                thickness=3.0,
+                thickness=4.0,
                 thickness_units="screen",
             )
             self.chunks += 1
@@ -150,7 +150,7 @@ class _Trail:
             segs = _segments(np.asarray(self.points, dtype=np.float64), self.z)
             if self._tail is None:
                 self._tail = self.scene.add_line_segments(
-                    f"{self.name}/tail", segs, self.color, thickness=3.0, thickness_units="screen"
+                    f"{self.name}/tail", segs, self.color, thickness=4.0, thickness_units="screen"
                 )
             else:
                 self._tail.points = segs
@@ -164,7 +164,7 @@ class _Trail:
                 f"{self.name}/tail",
                 _segments(points_xy, self.z),
                 self.color,
-                thickness=3.0,
+                thickness=4.0,
                 thickness_units="screen",
             )
 
@@ -215,6 +215,7 @@ class LiveView:
         self._world = False
         self._nav_line = ""
         self._status_line = "**mode** idle"
+        self._last_follow = 0.0
         self._mode_started = False
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -273,13 +274,15 @@ class LiveView:
             section_color=(150, 150, 150),
             position=(0.0, 0.0, -0.01),
         )
-        self._teach = _Trail(s.scene, "/trails/teach", (40, 110, 255), 0.0)
-        self._current = _Trail(s.scene, "/trails/current", (255, 140, 0), 0.01)
+        self._teach = _Trail(s.scene, "/trails/teach", (60, 130, 255), 0.03)
+        self._current = _Trail(s.scene, "/trails/current", (255, 140, 0), 0.05)
         self._refs = s.scene.add_point_cloud(
             "/references",
             np.zeros((1, 3), np.float32),
             (40, 200, 80),
-            point_size=0.12,
+            point_size=0.07,
+            point_shape="circle",
+            precision="float32",
             visible=False,
         )
         self._robot = s.scene.add_frame(
@@ -292,6 +295,7 @@ class LiveView:
         self._robot_label = s.scene.add_label("/robot/label", "robot", font_screen_scale=0.8)
 
         self._summary = s.gui.add_markdown("**mode** idle")
+        self._follow = s.gui.add_checkbox("follow robot", initial_value=True)
         with s.gui.add_folder("Images"):
             blank = np.zeros((70, 360, 3), np.uint8)
             self._img_current = s.gui.add_image(
@@ -413,10 +417,27 @@ class LiveView:
         self._mode_started = False
         self._robot.position = (rx, ry, 0.0)
         self._robot.wxyz = _yaw_wxyz(rth)
+        self._follow_robot(rx, ry)
         if self._mode == "teaching":
             self._teach.add(rx, ry)
         elif self._mode == "repeating":
             self._current.add(rx, ry)
+
+    def _follow_robot(self, x: float, y: float) -> None:
+        """Translate every client's camera so it keeps looking at the robot (5 Hz)."""
+        now = time.monotonic()
+        if not self._follow.value or now - self._last_follow < 0.2:
+            return
+        self._last_follow = now
+        target = np.array([x, y, 0.0])
+        for client in list(self.server.get_clients().values()):
+            try:
+                camera = client.camera
+                delta = target - np.asarray(camera.look_at, dtype=np.float64)
+                if float(np.hypot(delta[0], delta[1])) > 0.05:
+                    camera.position = np.asarray(camera.position, dtype=np.float64) + delta
+            except (AssertionError, ValueError):  # camera state not received yet
+                continue
 
     def _apply_nav(self, nav: Any) -> None:
         diag = _get(nav, "diagnostics") or {}

@@ -24,7 +24,13 @@ const state = {
   vMax: 0.75,
   wMax: 1.2,
   operator: "operator-" + Math.random().toString(36).slice(2, 6),
+  sent: 0,                  // teleop messages sent (shown to tests and the curious)
+  maxGapMs: 0,              // longest gap between two teleop messages while driving
+  lastSentMs: null,
+  viserPath: null,
+  pointerOverView: false,
 };
+window.retrace = state;
 
 // ------------------------------------------------------------------ REST helpers
 
@@ -106,7 +112,22 @@ function loseFocus() {
   sendTeleop(0, 0, false);
   updateFocus();
 }
-window.addEventListener("blur", loseFocus);
+window.addEventListener("blur", () => {
+  loseFocus();
+  // The viser page focuses itself when it loads: take the keys back unless the operator
+  // clicked into the view (the pointer is over it).
+  setTimeout(() => {
+    if (document.activeElement === $("viser") && !state.pointerOverView) focusPage();
+  }, 0);
+});
+$("viser").addEventListener("pointerenter", () => { state.pointerOverView = true; });
+$("viser").addEventListener("pointerleave", () => { state.pointerOverView = false; });
+$("viser").addEventListener("load", () => { if (!state.pointerOverView) focusPage(); });
+function focusPage() {
+  const target = $("controls");
+  target.focus({ preventScroll: true });
+  updateFocus();
+}
 document.addEventListener("visibilitychange", () => { if (document.hidden) loseFocus(); });
 window.addEventListener("focus", updateFocus);
 window.addEventListener("pagehide", () => { sendTeleop(0, 0, false); if (state.teleop) state.teleop.close(); });
@@ -148,12 +169,26 @@ function sendTeleop(v, w, deadman) {
   const ws = state.teleop;
   if (!ws || ws.readyState !== WebSocket.OPEN || !state.teleopOk) return false;
   state.seq += 1;
+  const now = performance.now();
+  if (deadman && state.lastSentMs !== null && state.wasMoving) {
+    state.maxGapMs = Math.max(state.maxGapMs, now - state.lastSentMs);
+  }
+  state.lastSentMs = now;
+  state.sent += 1;
   ws.send(JSON.stringify({ v, w, deadman, seq: state.seq, t_client_ms: Date.now() }));
   return true;
 }
 
+let lastTickMs = null;
 function teleopTick() {
+  const now = performance.now();
+  const late = lastTickMs !== null && now - lastTickMs > 250;
+  lastTickMs = now;
   const cmd = currentCommand();
+  if (cmd.deadman && late) {
+    $("view-warning").textContent = "page too slow for smooth teleop" +
+      ($("view-toggle").checked ? ": turn the 3-D view off to drive" : "");
+  }
   if (cmd.deadman) {
     sendTeleop(cmd.v, cmd.w, true);
     state.wasMoving = true;
@@ -188,7 +223,7 @@ function connectTeleop() {
   ws.onclose = (event) => {
     state.teleopOk = false;
     if (event.code !== 4409) $("teleop-state").textContent = "disconnected (" + event.code + ")";
-    setTimeout(connectTeleop, event.code === 4409 ? 3000 : 1000);
+    setTimeout(connectTeleop, event.code === 4409 ? 1500 : 1000);
   };
 }
 
@@ -245,7 +280,8 @@ function applyStatus(s) {
 function applyRun(run) {
   if (!run) return;
   if (run.id !== undefined) state.activeRunId = run.id;
-  const p = Math.max(0, Math.min(1, run.progress || 0));
+  // a completed run reached the end of the route: show it as 100 %
+  const p = run.state === "completed" ? 1 : Math.max(0, Math.min(1, run.progress || 0));
   $("run-progress").value = p;
   $("run-progress-text").textContent = Math.round(p * 100) + " %";
   $("run-state").textContent = run.state + (run.stop_reason ? " (" + run.stop_reason + ")" : "");
@@ -292,11 +328,30 @@ async function refreshStatus() {
     $("status-hardware").textContent = s.hardware;
     $("status-version").textContent = s.version;
     applyStatus(s);
-    const frame = $("viser");
-    if (s.viser_path && frame.getAttribute("src") === "about:blank") frame.src = s.viser_path;
+    state.viserPath = s.viser_path;
+    applyView();
   } catch (error) {
     $("status-mode").textContent = "unreachable";
   }
+}
+
+// ------------------------------------------------------------------ live view toggle
+
+(function initViewToggle() {
+  const param = new URLSearchParams(location.search).get("view");
+  const stored = localStorage.getItem("retrace.view");
+  $("view-toggle").checked = param !== null ? param !== "0" : stored !== "0";
+  $("view-toggle").addEventListener("change", () => {
+    localStorage.setItem("retrace.view", $("view-toggle").checked ? "1" : "0");
+    applyView();
+  });
+})();
+
+function applyView() {
+  const frame = $("viser");
+  const want = $("view-toggle").checked && state.viserPath ? state.viserPath : "about:blank";
+  if (frame.getAttribute("src") !== want) frame.setAttribute("src", want);
+  frame.style.visibility = want === "about:blank" ? "hidden" : "visible";
 }
 
 // ------------------------------------------------------------------ teaching

@@ -50,11 +50,19 @@ def _wait_until_still(
     raise AssertionError("the robot did not come to rest")
 
 
-@pytest.fixture
-def page(browser: Any, console: LiveConsole) -> Iterator[Any]:
+def _open(browser: Any, console: LiveConsole, *, view: bool) -> tuple[Any, Any]:
     context = browser.new_context(viewport={"width": 1400, "height": 900})
     pg = context.new_page()
-    pg.goto(console.url)
+    pg.goto(console.url + ("" if view else "?view=0"))
+    return context, pg
+
+
+@pytest.fixture
+def page(browser: Any, console: LiveConsole) -> Iterator[Any]:
+    """The console page with the 3-D view off: in software-rendered headless Chromium the
+    view starves the page's main thread (see the page's hint), which would trip the
+    dead-man while driving."""
+    context, pg = _open(browser, console, view=False)
     pg.locator("#teleop-state").filter(has_text="yours").wait_for(timeout=10_000)
     pg.locator("#status-mode").filter(has_text="idle").wait_for(timeout=10_000)
     yield pg
@@ -120,6 +128,7 @@ def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: L
     page.locator("#teach-message").filter(has_text="frames").wait_for(timeout=10_000)
     teach_text = page.locator("#teach-message").text_content()
     route_id = int(teach_text.split(":")[0].split()[-1])
+    assert runtime.get_route(route_id).length_m > 1.0, teach_text
     row = page.locator(f"tr[data-route-id='{route_id}']")
     row.wait_for(timeout=5_000)
 
@@ -134,28 +143,36 @@ def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: L
     _wait_until_still(console)
     row.locator(".route-run").click()
     page.locator("#status-mode").filter(has_text="repeating").wait_for(timeout=10_000)
-    time.sleep(1.0)
-    DOCS_IMG.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(DOCS_IMG / "console-repeating.png"))
-    page.locator("#run-progress-text").filter(has_text="100 %").wait_for(timeout=45_000)
-    page.locator("#runs-table tbody tr .run-state").filter(has_text="completed").first.wait_for(
-        timeout=10_000
-    )
+    run_id = runtime.status().active_run_id
+    assert run_id is not None
+    try:
+        page.locator("#run-progress-text").filter(has_text="100 %").wait_for(timeout=45_000)
+    except Exception as error:
+        raise AssertionError(f"run did not complete: {runtime.get_run(run_id)}") from error
+    info = runtime.get_run(run_id)
+    assert info.state == "completed" and info.stop_reason is None
+    page.locator(f"#runs-table tr[data-run-id='{run_id}'] .run-state").filter(
+        has_text="completed"
+    ).wait_for(timeout=10_000)
     end = _truth(console)
     assert end[0] > 1.0, f"the repeat ended at x = {end[0]:.2f} m"
 
 
-def test_the_live_view_renders_a_non_blank_scene(page: Any, console: LiveConsole) -> None:
-    frame = page.frame_locator("#viser")
-    frame.get_by_text("current panorama").wait_for(timeout=20_000)
-    canvas = frame.locator("canvas").first
-    canvas.wait_for(timeout=20_000)
-    time.sleep(1.5)  # a few publisher ticks
-    import cv2
+def test_the_live_view_renders_a_non_blank_scene(browser: Any, console: LiveConsole) -> None:
+    context, page = _open(browser, console, view=True)
+    try:
+        frame = page.frame_locator("#viser")
+        frame.get_by_text("current panorama").wait_for(timeout=30_000)
+        canvas = frame.locator("canvas").first
+        canvas.wait_for(timeout=30_000)
+        time.sleep(2.0)  # a few publisher ticks and frames
+        import cv2
 
-    png = canvas.screenshot()
-    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
-    assert image is not None and image.size > 10_000
-    assert float(image.std()) > 3.0, f"the 3-D view looks blank (std {image.std():.2f})"
-    # the GUI images arrive as blob: <img> elements (current panorama, references A and B)
-    assert frame.locator("img[src^='blob:']").count() >= 1
+        png = canvas.screenshot(timeout=30_000)
+        image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+        assert image is not None and image.size > 10_000
+        assert float(image.std()) > 3.0, f"the 3-D view looks blank (std {image.std():.2f})"
+        # GUI images arrive as blob: <img> elements (current panorama, references A and B)
+        assert frame.locator("img[src^='blob:']").count() >= 1
+    finally:
+        context.close()

@@ -146,7 +146,8 @@ async def teleop_socket(websocket: WebSocket) -> None:
                 if command.seq <= last_seq:
                     continue
                 last_seq = command.seq
-            v = _clamp(command.v, v_max) if command.deadman else 0.0
+            v_lim = min(v_max, float(runtime.status().speed_limit_mps))
+            v = _clamp(command.v, v_lim) if command.deadman else 0.0
             w = _clamp(command.w, w_max) if command.deadman else 0.0
             try:
                 await asyncio.to_thread(runtime.teleop_command, client_id, v, w)
