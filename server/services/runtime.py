@@ -145,6 +145,7 @@ class Runtime:
         self._run: RunSession | None = None
         self._run_stop: SafetyStop | None = None
         self._run_meta: dict[str, Any] = {}
+        self._finishing: dict[int, tuple[str, str | None, str | None, float]] = {}
         self._stall: StallMonitor | None = None
         self._teleop_holder: str | None = None
         self._teleop_last = 0.0
@@ -556,18 +557,21 @@ class Runtime:
             if active:
                 self._safe_stop()
         if active:
-            self._wait_run_finished(2.0)
+            self._wait_run_finished(5.0)
         return self.get_run(run_id)
 
     def list_runs(self, route_id: int | None = None) -> list[RunInfo]:
         return [self._run_info(r) for r in self.store.runs(route_id)]
 
     def wait_run(self, run_id: int, timeout_s: float | None = None) -> RunInfo:
-        """Block until the run is no longer running (or wall-clock `timeout_s`)."""
+        """Block until the run has ended and its recording is complete in the store (or
+        wall-clock `timeout_s`); returns its `RunInfo`."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             info = self.get_run(run_id)
-            if info.state != "running":
+            with self._lock:
+                flushing = run_id in self._finishing
+            if info.state != "running" and not flushing:
                 return info
             if deadline is not None and time.monotonic() >= deadline:
                 return info
@@ -576,19 +580,23 @@ class Runtime:
     def _run_info(self, rec: RunRecord) -> RunInfo:
         progress = rec.progress
         metrics = rec.metrics
+        state, code, reason = rec.state, rec.stop_code, rec.stop_reason
         with self._lock:
             run = self._run
             if run is not None and run.run_id == rec.id and rec.state == "running":
                 progress = run.progress
                 metrics = {"loop_hz": _round(run.loop_hz()), "frames": run.seq}
+            finishing = self._finishing.get(rec.id) if rec.state == "running" else None
+            if finishing is not None:  # finished; its recording is still being flushed
+                state, code, reason, progress = finishing
         return RunInfo(
             id=rec.id,
             route_id=rec.route_id,
             method=rec.method,  # type: ignore[arg-type]
-            state=rec.state,  # type: ignore[arg-type]
+            state=state,  # type: ignore[arg-type]
             progress=progress,
-            stop_reason=rec.stop_reason,
-            stop_code=rec.stop_code,
+            stop_reason=reason,
+            stop_code=code,
             metrics=metrics,
             started_unix_s=rec.started_unix_s,
             frames=rec.frames,
@@ -819,6 +827,13 @@ class Runtime:
                 self._stall = None
                 if stop is not None:
                     self._last_stop_reason = stop.reason
+                # visible at once through get_run while the recording is flushed
+                self._finishing[run.run_id] = (
+                    "completed" if stop is None else "stopped",
+                    None if stop is None else stop.code.value,
+                    None if stop is None else stop.reason,
+                    run.progress,
+                )
         self.writer.flush()
         try:
             metrics = self._metrics(run, completed=stop is None)
@@ -832,6 +847,8 @@ class Runtime:
             stop_reason=None if stop is None else stop.reason,
             metrics=metrics,
         )
+        with self._lock:
+            self._finishing.pop(run.run_id, None)
         self._publish("run", lambda: asdict(self.get_run(run.run_id)))
         self._publish_status()
 

@@ -47,3 +47,38 @@ def test_clocks_satisfy_the_protocol() -> None:
     assert isinstance(SimClock(), Clock) and isinstance(WallClock(), Clock)
     wall = WallClock()
     assert wall.time_scale == 1.0 and wall.now() <= time.monotonic()
+
+
+def test_lockstep_time_moves_only_when_advanced() -> None:
+    clock = SimClock(1000.0)
+    clock.begin_lockstep()
+    t0 = clock.now()
+    time.sleep(0.02)
+    assert clock.now() == t0 and clock.lockstep
+    clock.advance_to(t0 + 0.5)
+    assert clock.now() == t0 + 0.5
+    clock.advance_to(t0)  # never backwards
+    assert clock.now() == t0 + 0.5
+    clock.end_lockstep()
+    assert not clock.lockstep and clock.now() >= t0 + 0.5
+
+
+def test_lockstep_sleep_waits_for_the_driver() -> None:
+    import threading
+
+    clock = SimClock(1.0)
+    clock.begin_lockstep()
+    t0 = clock.now()
+    woke: list[float] = []
+    sleeper = threading.Thread(target=lambda: (clock.sleep(1.0), woke.append(clock.now())))
+    sleeper.start()
+    for k in range(1, 6):
+        time.sleep(0.01)
+        clock.advance_to(t0 + 0.25 * k)
+    sleeper.join(timeout=5.0)
+    assert woke and woke[0] >= t0 + 1.0
+
+
+def test_advance_outside_lockstep_is_an_error() -> None:
+    with pytest.raises(RuntimeError, match="lockstep"):
+        SimClock().advance_to(5.0)

@@ -1,0 +1,342 @@
+"""Closed loop on the simulator, through the real P3-AT driver over ARCOS/TCP.
+
+One module-scoped runtime teaches the ~50 m "short" route (with its sharp turn) by scripted
+teleop at the teaching condition; the tests then repeat it from a start offset under other
+lighting with pedestrians, trip every safety stop, and replay a recorded run.
+Simulated time runs faster than real time (`SimClock`, governed to keep 10 Hz sim).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.types import Pose2D
+from server.config import Settings
+from server.services.hardware import Hardware
+from server.services.models import RunInfo, StopCode
+from server.services.params import ServiceParams
+from server.services.replay import replay_run
+from server.services.runtime import Runtime
+from server.sim.conditions import TEACHING_CONDITION
+from server.sim.hardware import SimHardware
+from server.sim.scripted import drive_route
+
+pytestmark = pytest.mark.slow
+
+TIME_SCALE = 50.0  # lockstep: as fast as the machine allows
+REPEAT_CONDITION = "09:38-sunny"  # Table II, experiment 8: the paper's worst (21.5 cm max)
+#: Waypoints count from here on: a 0.3 m start offset decays over ~9 m of travel (the ICC
+#: sees lateral offset only through the parallax of the features ahead), so the first
+#: waypoints measure the convergence, not the route following; see the convergence test.
+SETTLE_M = 15.0
+
+
+@dataclass
+class Taught:
+    runtime: Runtime
+    sim: SimHardware
+    route_id: int
+    frames: int
+    length_m: float
+    max_gap_m: float
+    teach_wall_s: float
+    teach_sim_s: float
+
+
+@pytest.fixture(scope="module")
+def taught(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Taught]:
+    db = tmp_path_factory.mktemp("closed_loop") / "routes_db"
+    settings = Settings(hardware="sim", routes_db=Path(db))
+    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=TIME_SCALE)
+    hardware = Hardware.from_sim(sim)
+    runtime = Runtime(settings, hardware=hardware, params=ServiceParams(waypoint_settle_m=SETTLE_M))
+    runtime.start()
+    try:
+        route = sim.world.routes["short"]
+        start = route.start_pose
+        runtime.sim_reset(start.x_m, start.y_m, math.degrees(start.theta_rad), TEACHING_CONDITION)
+        t0, w0 = sim.clock.now(), time.monotonic()
+        route_id = runtime.teach_start("short")
+        drive_route(runtime, route)
+        progress = runtime.teach_progress()
+        assert progress is not None
+        gap = progress.max_gap_m
+        summary = runtime.teach_stop()
+        yield Taught(
+            runtime=runtime,
+            sim=sim,
+            route_id=route_id,
+            frames=summary.frames,
+            length_m=summary.length_m,
+            max_gap_m=gap,
+            teach_wall_s=time.monotonic() - w0,
+            teach_sim_s=sim.clock.now() - t0,
+        )
+    finally:
+        runtime.close()
+
+
+def start_pose(taught: Taught, lateral_m: float = 0.0, heading_deg: float = 0.0) -> Pose2D:
+    s = taught.sim.world.routes["short"].start_pose
+    c, si = math.cos(s.theta_rad), math.sin(s.theta_rad)
+    return Pose2D(s.x_m - si * lateral_m, s.y_m + c * lateral_m, s.theta_rad)
+
+
+def reset_to_start(
+    taught: Taught, condition: str, lateral_m: float = 0.0, heading_deg: float = 0.0
+) -> None:
+    rt = taught.runtime
+    p = start_pose(taught, lateral_m)
+    rt.sim_reset(p.x_m, p.y_m, math.degrees(p.theta_rad) + heading_deg, condition)
+    taught.sim.clock.sleep(0.5)  # let the camera's auto-gain settle
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def assert_robot_stopped(taught: Taught, settle_s: float = 1.0) -> None:
+    """The true robot stands still (within 1 cm over 1 s of simulated time)."""
+    clock = taught.sim.clock
+    clock.sleep(settle_s)  # deceleration
+    a = taught.sim.truth()
+    clock.sleep(1.0)
+    b = taught.sim.truth()
+    assert math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) < 0.01
+    assert abs(b.theta_rad - a.theta_rad) < math.radians(0.5)
+
+
+def test_teaching_recorded_densely(taught: Taught) -> None:
+    rt = taught.runtime
+    info = rt.get_route(taught.route_id)
+    assert info.complete and info.frames == taught.frames
+    assert 45.0 < info.length_m < 55.0
+    assert taught.max_gap_m <= 0.07  # every frame while moving, at least every 7 cm
+    frames = rt.store.teach_frames(taught.route_id, images=False)
+    assert np.isfinite(frames.truth).all()
+    end = taught.sim.world.routes["short"].waypoints[-1]
+    assert math.hypot(*(frames.truth[-1, :2] - end)) < 0.3
+
+
+def test_reference_storage_per_km(taught: Taught) -> None:
+    summary = taught.runtime.select_references(taught.route_id, 0.35, 5.0)
+    assert summary.count >= 50 / 0.35
+    assert summary.sharp_turns > 0  # the 90 degree corner
+    assert summary.bytes_per_km <= 12e6
+    print(
+        f"\nreferences: {summary.count}, {summary.bytes} B, {summary.bytes_per_km / 1e6:.2f} MB/km"
+    )
+
+
+@pytest.fixture(scope="module")
+def repeat(taught: Taught) -> RunInfo:
+    rt = taught.runtime
+    if rt.get_route(taught.route_id).reference_set_id is None:
+        rt.select_references(taught.route_id, 0.35, 5.0)
+    taught.sim.set_occluders("pedestrians")
+    try:
+        reset_to_start(taught, REPEAT_CONDITION, lateral_m=0.3, heading_deg=10.0)
+        run_id = rt.start_run(taught.route_id, "zk")
+        info = rt.wait_run(run_id, timeout_s=240.0)
+        if info.state == "running":
+            info = rt.stop_run(run_id)
+    finally:
+        taught.sim.set_occluders("none")
+    return info
+
+
+def test_repeat_from_offset_under_other_light_with_pedestrians(
+    taught: Taught, repeat: RunInfo
+) -> None:
+    m = repeat.metrics
+    print(f"\nrepeat metrics: {m}")
+    assert repeat.state == "completed", repeat.stop_reason
+    assert m["completed"] is True
+    assert m["waypoints_reached"] == m["waypoints"] >= 10
+    assert m["lateral_cm"]["avg"] <= 5.0
+    assert m["lateral_cm"]["max"] <= 15.0
+    assert m["loop_hz"] >= 10.0 * 0.95
+    assert m["end_error_cm"] < 50.0
+
+
+def test_start_offset_converges(taught: Taught, repeat: RunInfo) -> None:
+    from server.eval import metrics as gt
+
+    store = taught.runtime.store
+    path = gt.dedupe(store.teach_frames(taught.route_id, images=False).truth[:, :2])
+    samples = store.run_samples(repeat.id, images=False)
+    truth = np.array([[s.truth.x_m, s.truth.y_m] for s in samples if s.truth is not None])
+    profile = gt.project(path, truth)
+    at = {d: abs(float(np.interp(d, profile.s_m, profile.lateral_m))) for d in (1.0, 10.0, 20.0)}
+    print(f"\n|lateral| at 1/10/20 m: {at}")
+    assert at[1.0] > 0.2  # the run really started 0.3 m off the taught path
+    assert at[10.0] < 0.75 * at[1.0]
+    assert at[20.0] < 0.1
+
+
+def test_replay_reproduces_the_recorded_decisions(taught: Taught, repeat: RunInfo) -> None:
+    report = replay_run(taught.runtime.store, repeat.id)
+    print(f"\nreplay: {report.frames} frames at {report.frames_per_s:.0f} frames/s")
+    assert report.frames == repeat.frames > 100
+    assert report.identical, report.first
+    assert report.recorded_finish == report.replayed_finish == "completed"
+
+
+def test_replay_command_line(
+    taught: Taught, repeat: RunInfo, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from server.cli import main
+
+    db = str(taught.runtime.settings.routes_db)
+    assert main(["replay", str(repeat.id), "--db", db, "--json", "--strict"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["identical"] is True and out["frames"] == repeat.frames
+    assert main(["replay", "99999", "--db", db]) == 2  # unknown run: a clear error
+
+
+def test_telemetry_streams_while_idle(taught: Taught) -> None:
+    rt = taught.runtime
+    with rt.telemetry.subscribe(["status", "pose", "panorama"]) as sub:
+        got: dict[str, object] = {}
+        deadline = time.monotonic() + 20
+        while len(got) < 3 and time.monotonic() < deadline:
+            got.update(sub.wait_sync(1.0))
+    assert set(got) == {"status", "pose", "panorama"}
+    pano = got["panorama"]
+    assert isinstance(pano, np.ndarray) and pano.shape == (70, 360) and pano.dtype == np.uint8
+    status = got["status"]
+    assert isinstance(status, dict) and status["mode"] == "idle" and status["hardware"] == "sim"
+    pose = got["pose"]
+    assert isinstance(pose, dict) and pose["truth"] is not None and pose["odom"] is not None
+
+
+def test_teleop_deadman_stops_the_robot_and_holder_is_exclusive(taught: Taught) -> None:
+    from server.services.errors import Conflict
+
+    rt = taught.runtime
+    reset_to_start(taught, TEACHING_CONDITION)
+    rt.teleop_command("alice", 0.3, 0.0)
+    with pytest.raises(Conflict, match="alice"):
+        rt.teleop_command("bob", 0.3, 0.0)
+    assert rt.status().teleop_holder == "alice"
+    assert wait_until(lambda: taught.sim.model.moving, 10.0)
+    # alice goes silent: the watchdog stops the robot after 0.5 s (wall clock)
+    assert wait_until(lambda: taught.sim.robot.command == (0.0, 0.0), 3.0)
+    assert rt.status().teleop_holder is None
+    assert_robot_stopped(taught)
+    rt.teleop_command("bob", 0.0, 0.0)  # the hold has lapsed: bob may drive now
+    rt.teleop_release("bob")
+
+
+def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
+    from server.services.errors import Conflict
+
+    rt = taught.runtime
+    if rt.get_route(taught.route_id).reference_set_id is None:
+        rt.select_references(taught.route_id, 0.35, 5.0)
+    reset_to_start(taught, TEACHING_CONDITION)
+    run_id = rt.start_run(taught.route_id)
+    assert rt.status().mode == "repeating" and rt.status().active_run_id == run_id
+    with pytest.raises(Conflict):
+        rt.teleop_command("alice", 0.3, 0.0)
+    with pytest.raises(Conflict):
+        rt.teach_start("another")
+    assert wait_until(lambda: rt.get_run(run_id).progress > 0.01)
+    info = rt.stop_run(run_id)
+    assert info.state == "stopped" and info.stop_code == StopCode.OPERATOR.value
+    assert_robot_stopped(taught)
+    assert rt.stop_run(run_id).state == "stopped"  # idempotent
+
+
+FaultFn = Callable[[Taught], None]
+
+
+def _estop(t: Taught) -> None:
+    t.runtime.estop("test")
+
+
+def _cover(t: Taught) -> None:
+    t.sim.cover_camera(True)
+
+
+def _freeze(t: Taught) -> None:
+    t.sim.freeze_camera(True)
+
+
+def _sever(t: Taught) -> None:
+    t.sim.sever_link()
+
+
+def _bumper(t: Taught) -> None:
+    t.sim.press_bumpers(0x02)
+
+
+def _stall(t: Taught) -> None:
+    t.sim.set_stall(True)
+
+
+def _obstacle(t: Taught) -> None:
+    p = t.sim.truth()
+    t.sim.add_obstacle(p.x_m + 1.2 * math.cos(p.theta_rad), p.y_m + 1.2 * math.sin(p.theta_rad))
+
+
+def _clear(t: Taught) -> None:
+    s = t.sim
+    s.cover_camera(False)
+    s.freeze_camera(False)
+    s.restore_link()
+    s.press_bumpers(0)
+    s.set_stall(False)
+    s.clear_obstacles()
+
+
+@pytest.mark.parametrize(
+    ("fault", "code"),
+    [
+        (_estop, StopCode.ESTOP),
+        (_cover, StopCode.LOCALISATION_LOST),
+        (_freeze, StopCode.CAMERA_STALE),
+        (_bumper, StopCode.BUMPER),
+        (_stall, StopCode.STALL),
+        (_obstacle, StopCode.OBSTACLE),
+        (_sever, StopCode.LINK_LOST),
+    ],
+    ids=["estop", "localisation", "camera", "bumper", "stall", "sonar", "link"],
+)
+def test_safety_stop(taught: Taught, fault: FaultFn, code: StopCode) -> None:
+    rt = taught.runtime
+    if rt.get_route(taught.route_id).reference_set_id is None:
+        rt.select_references(taught.route_id, 0.35, 5.0)
+    assert wait_until(lambda: rt.status().link_ok, 15.0)  # after a previous link test
+    reset_to_start(taught, TEACHING_CONDITION)
+    run_id = rt.start_run(taught.route_id)
+    try:
+        assert wait_until(lambda: rt.get_run(run_id).progress > 0.02)
+        assert taught.sim.model.moving
+        fault(taught)
+        info = rt.wait_run(run_id, timeout_s=20.0)
+        assert info.state == "stopped", info
+        assert info.stop_code == code.value
+        assert info.stop_reason is not None and info.stop_reason.startswith(code.value)
+        assert rt.status().last_stop_reason == info.stop_reason
+        assert rt.status().mode == "idle"
+        # With the link gone nothing can reach the robot: its own 2 s watchdog stops it.
+        assert_robot_stopped(taught, 3.0 if code is StopCode.LINK_LOST else 1.0)
+    finally:
+        _clear(taught)
+        if rt.get_run(run_id).state == "running":
+            rt.stop_run(run_id)
