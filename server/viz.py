@@ -38,8 +38,6 @@ TRAIL_STEP_M = 0.05
 TRAIL_CHUNK = 200
 #: theta_delta history kept for the plot (samples).
 THETA_HISTORY = 300
-#: Width of the displayed panoramas (px); the panorama is upscaled for legibility.
-DISPLAY_WIDTH = 720
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,7 +82,11 @@ def _as_float(value: Any) -> float | None:
 
 
 def _display_image(image: Any) -> NDArray[np.uint8] | None:
-    """A panorama as an RGB uint8 image about `DISPLAY_WIDTH` wide, or None if unusable."""
+    """A panorama as a contiguous RGB uint8 image, or None if unusable.
+
+    Sent at native resolution (360 x 70 by default): the browser scales it to the panel
+    width, which costs the publisher thread a quarter of the JPEG encoding of a 2x copy.
+    """
     if image is None:
         return None
     arr = np.asarray(image)
@@ -93,10 +95,9 @@ def _display_image(image: Any) -> NDArray[np.uint8] | None:
     if arr.dtype != np.uint8:
         arr = np.clip(arr, 0, 255).astype(np.uint8)
     if arr.ndim == 2:
-        arr = np.repeat(arr[:, :, None], 3, axis=2)
-    factor = max(1, DISPLAY_WIDTH // arr.shape[1])
-    if factor > 1:
-        arr = np.repeat(np.repeat(arr, factor, axis=0), factor, axis=1)
+        import cv2
+
+        return cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_GRAY2RGB)
     return np.ascontiguousarray(arr[:, :, :3])
 
 

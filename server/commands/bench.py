@@ -38,6 +38,7 @@ from typing import Any
 BENCHMARKS: tuple[tuple[str, str], ...] = (
     ("core", "server.commands.bench:core_benchmarks"),
     ("render", "server.commands.bench_render:render_benchmarks"),
+    ("teleop", "server.commands.bench_teleop:teleop_benchmarks"),
 )
 
 

@@ -151,7 +151,7 @@ def _measure(
     lat = [
         (t1 - t0) * 1e3
         for t0, mm in sent
-        if (t1 := relay.first_after(mm, t0)) is not None and t1 - t0 < period * 3
+        if (t1 := relay.first_after(mm, t0)) is not None and t1 - t0 < 1.0
     ]
     arr = np.asarray(lat) if lat else np.asarray([np.nan])
     return LatencyResult(
@@ -220,7 +220,9 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
                 robot.set_velocity(v, 0.0)
 
             results.append(
-                _measure("baseline: set_velocity -> serial write", relay, send_direct, n, rate_hz)
+                _measure(
+                    "baseline: set_velocity -> serial write", relay, send_direct, n, 2 * rate_hz
+                )
             )
             robot.stop()
             return results
@@ -230,9 +232,63 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
             relay.close()
 
 
+def bench_liveview_update_ms(updates: int = 40) -> float:
+    """Median cost (ms) of one live-view update in the publisher thread: current panorama,
+    references A and B, 11 ICC curves x 77 lags, a 40-state belief, pose and summary."""
+    from server.services.telemetry import Telemetry
+    from server.viz import LiveView
+
+    rng = np.random.default_rng(0)
+    view = LiveView(Telemetry(), rate_hz=1.0)
+    view.start()
+    try:
+        lags = np.arange(-38.0, 39.0)
+        times = []
+        for k in range(updates):
+            diag = {
+                "icc_curves": rng.random((11, 77)).astype(np.float32),
+                "lags_deg": lags,
+                "ref_indices": np.arange(k, k + 11),
+                "ref_a": k + 5, "ref_b": k + 6, "u": 0.4, "gate_a": True, "gate_b": True,
+                "belief": rng.random(40), "state_distances_m": 0.07 * np.arange(40) + k,
+                "theta_delta_rad": 0.01 * k, "sharp_turn": False,
+            }  # fmt: skip
+            changed = {
+                "status": {"mode": "repeating", "localisation_confidence": 0.9},
+                "pose": {"odom": {"x_m": 0.1 * k, "y_m": 0.0, "theta_rad": 0.0}, "truth": None},
+                "panorama": rng.integers(0, 255, (70, 360), dtype=np.uint8),
+                "references": {
+                    "a": rng.integers(0, 255, (70, 196), dtype=np.uint8),
+                    "b": rng.integers(0, 255, (70, 196), dtype=np.uint8),
+                },
+                "nav": {"t_s": 0.1 * k, "progress": k / updates, "diagnostics": diag},
+            }
+            t0 = time.perf_counter()
+            with view.server.atomic():
+                view._apply(changed)
+            times.append((time.perf_counter() - t0) * 1e3)
+        return float(np.median(times[3:]))
+    finally:
+        view.stop()
+
+
+def teleop_benchmarks() -> dict[str, Any]:
+    """`retrace bench` registry entry (`server.commands.bench.BENCHMARKS`)."""
+    ws, direct = bench_teleop_latency()
+    return {
+        "teleop_p50_ms": round(ws.p50_ms, 3),
+        "teleop_p99_ms": round(ws.p99_ms, 3),
+        "teleop_samples": ws.samples,
+        "liveview_update_ms": round(bench_liveview_update_ms(), 2),
+        "baselines": {
+            "set_velocity_p50_ms": round(direct.p50_ms, 3),
+            "set_velocity_p99_ms": round(direct.p99_ms, 3),
+        },
+    }
+
+
 def main() -> None:  # pragma: no cover - manual entry point
-    for result in bench_teleop_latency():
-        print(json.dumps(result.as_dict()))
+    print(json.dumps(teleop_benchmarks()))
 
 
 if __name__ == "__main__":  # pragma: no cover

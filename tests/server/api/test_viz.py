@@ -100,7 +100,7 @@ def test_published_state_reaches_the_viser_handles(view: tuple[LiveView, Telemet
     assert _wait(lambda: live._icc_series_n == 2)
     assert _wait(lambda: tuple(live._robot.position[:2]) == pytest.approx((0.4, 0.08)))
     shown = live._img_current.image
-    assert shown.ndim == 3 and shown.shape[1] == 720  # upscaled x2 for display
+    assert shown.shape == (70, 360, 3) and int(shown[0, 100, 0]) == int(panorama[0, 100])
     assert live._refs.visible and len(live._refs.points) == 4
     assert "progress" in live._summary.content and "A/B" in live._summary.content
     icc_data = live._icc.data
