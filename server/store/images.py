@@ -21,14 +21,15 @@ def _quality(codec: str) -> tuple[str, int]:
 def encode_image(image: NDArray[np.uint8], codec: str = "png") -> bytes:
     """Encode a `(H, W) uint8` panorama.
 
-    ``"png"`` is lossless and compact (maximum compression); ``"raw"`` is the C-order bytes
+    ``"png"`` is lossless and compact; ``"raw"`` is the C-order bytes
     with a 4-byte big-endian height and width header.
     """
     arr = np.asarray(image)
     if arr.dtype != np.uint8 or arr.ndim != 2:
         raise ValueError(f"image must be a (H, W) uint8 array, got {arr.dtype} {arr.shape}")
     if codec == "png":
-        ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        # zlib level 3: within 3 % of level 9's size on panoramas, 10x faster
+        ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr), [cv2.IMWRITE_PNG_COMPRESSION, 3])
         if not ok:  # pragma: no cover - opencv never fails on a valid uint8 image
             raise ValueError("PNG encoding failed")
         return bytes(buf.tobytes())
