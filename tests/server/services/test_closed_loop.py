@@ -194,20 +194,6 @@ def test_replay_reproduces_the_recorded_decisions(taught: Taught, repeat: RunInf
     assert report.recorded_finish == report.replayed_finish == "completed"
 
 
-def test_replay_command_line(
-    taught: Taught, repeat: RunInfo, capsys: pytest.CaptureFixture[str]
-) -> None:
-    import json
-
-    from server.cli import main
-
-    db = str(taught.runtime.settings.routes_db)
-    assert main(["replay", str(repeat.id), "--db", db, "--json", "--strict"]) == 0
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert out["identical"] is True and out["frames"] == repeat.frames
-    assert main(["replay", "99999", "--db", db]) == 2  # unknown run: a clear error
-
-
 def test_telemetry_streams_while_idle(taught: Taught) -> None:
     rt = taught.runtime
     with rt.telemetry.subscribe(["status", "pose", "panorama"]) as sub:
@@ -260,6 +246,24 @@ def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
     assert info.state == "stopped" and info.stop_code == StopCode.OPERATOR.value
     assert_robot_stopped(taught)
     assert rt.stop_run(run_id).state == "stopped"  # idempotent
+
+
+def test_replay_command_line(taught: Taught, capsys: pytest.CaptureFixture[str]) -> None:
+    """`retrace replay` on the short operator-stopped run of the previous test."""
+    import json
+
+    from server.cli import main
+
+    rt = taught.runtime
+    run = min(
+        (r for r in rt.list_runs() if r.state != "running" and r.frames > 5),
+        key=lambda r: r.frames,
+    )
+    db = str(rt.settings.routes_db)
+    assert main(["replay", str(run.id), "--db", db, "--json", "--strict"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["identical"] is True and out["frames"] == run.frames
+    assert main(["replay", "99999", "--db", db]) == 2  # unknown run: a clear error
 
 
 FaultFn = Callable[[Taught], None]
