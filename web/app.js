@@ -273,12 +273,18 @@ function applyStatus(s) {
   $("teach-start").disabled = s.mode !== "idle";
   $("teach-stop").disabled = s.mode !== "teaching";
   $("run-stop").disabled = s.mode !== "repeating";
-  if (s.active_run_id !== undefined && s.active_run_id !== null) state.activeRunId = s.active_run_id;
+  if (s.active_run_id !== undefined && s.active_run_id !== null && s.active_run_id !== state.activeRunId) {
+    state.activeRunId = s.active_run_id;   // a run started (here or from another page)
+    state.lastRunState = "running";
+  }
   if (robot.v_mps !== undefined) $("run-speed").textContent = fmt(robot.v_mps, 2, " m/s");
 }
 
 function applyRun(run) {
   if (!run) return;
+  // a late "running" snapshot must not overwrite the final state of the same run
+  if (run.state === "running" && run.id === state.activeRunId &&
+      state.lastRunState !== null && state.lastRunState !== "running") return;
   if (run.id !== undefined) state.activeRunId = run.id;
   // a completed run reached the end of the route: show it as 100 %
   const p = run.state === "completed" ? 1 : Math.max(0, Math.min(1, run.progress || 0));
@@ -302,7 +308,8 @@ function applyNav(nav) {
   if (d.theta_delta_rad !== undefined && d.theta_delta_rad !== null) {
     $("run-theta").textContent = fmt(d.theta_delta_rad * 180 / Math.PI, 1, "°");
   }
-  if (nav && nav.progress !== undefined && state.mode === "repeating") {
+  if (nav && nav.progress !== undefined && state.mode === "repeating" &&
+      state.lastRunState === "running") {
     const p = Math.max(0, Math.min(1, nav.progress));
     $("run-progress").value = p;
     $("run-progress-text").textContent = Math.round(p * 100) + " %";
