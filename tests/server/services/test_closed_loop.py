@@ -344,3 +344,20 @@ def test_safety_stop(taught: Taught, fault: FaultFn, code: StopCode) -> None:
         _clear(taught)
         if rt.get_run(run_id).state == "running":
             rt.stop_run(run_id)
+
+
+def test_shutdown_during_a_run_stops_the_robot_and_closes_the_run(taught: Taught) -> None:
+    """Runs last: it closes the module's runtime."""
+    rt = taught.runtime
+    assert wait_until(lambda: rt.status().link_ok, 15.0)
+    reset_to_start(taught, TEACHING_CONDITION)
+    run_id = rt.start_run(taught.route_id)
+    assert wait_until(lambda: rt.get_run(run_id).progress > 0.02)
+    rt.close()
+    from server.store import RouteStore
+
+    with RouteStore.open_in(rt.settings.routes_db) as store:
+        rec = store.run(run_id)
+    assert rec.state == "stopped" and rec.stop_code == StopCode.SHUTDOWN.value
+    assert taught.sim.robot.command == (0.0, 0.0)
+    assert not taught.sim.robot.is_open
