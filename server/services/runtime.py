@@ -11,7 +11,18 @@ Threads: public methods may be called from any thread. `start()` runs two daemon
   frame or take one navigator step (frame -> core -> command -> driver), and apply the
   safety stops;
 - the teleop watchdog (wall clock): stops the robot when the teleop holder has been silent
-  for `deadman_s` (0.5 s), whether or not the API is still alive.
+  for `deadman_s` (0.5 s), whether or not the API is still alive;
+
+plus the `BackgroundWriter` thread that commits teaching frames and run samples (so disk
+latency never stalls steering) and, while idle, a reconnect thread after a lost link.
+On the simulator the control loop normally owns simulated time (`ServiceParams.sim_time`
+"lockstep", see `server.sim.clock`): each tick advances the world by one camera period.
+
+Safety stops of a run (each recorded with a `StopCode` and a sentence for the operator):
+e-stop, localisation lost (the core's `localisation_ok` criterion), camera stale (no new
+frame, or the newest older than `camera_stale_s`), robot link lost (`LinkLost` from the
+driver), bumper, stall (reported by the robot, or commanded but not moving), sonar obstacle
+in the stopping box ahead, operator stop, internal error, shutdown.
 
 Every motion command goes through `_cmd_lock`, so a stop or e-stop issued from another
 thread can never be overtaken by a command the loop computed just before.
