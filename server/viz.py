@@ -308,14 +308,20 @@ class LiveView:
             self._img_b = s.gui.add_image(
                 blank, label="reference B", format="jpeg", jpeg_quality=80
             )
-        x_scale = {"x": vu.Scale(time=False)}
+        # x is not time (uPlot's default) and re-ranges with every new data set
+        x_scale = {"x": vu.Scale(time=False, auto=True), "y": vu.Scale(auto=True)}
+        icc_scale = {
+            "x": vu.Scale(time=False, auto=True),
+            "y": vu.Scale(auto=False, range=(-0.2, 1.0)),
+        }
         with s.gui.add_folder("Matching"):
             zero = np.zeros(2)
+            lags = np.arange(-38.0, 39.0)
             self._icc = s.gui.add_uplot(
-                (np.array([-1.0, 1.0]), zero),
+                (lags, np.zeros_like(lags)),
                 (vu.Series(label="shift (deg)"), vu.Series(label="ICC", stroke="#4aa3ff")),
                 title="ICC of the references compared",
-                scales=x_scale,
+                scales=icc_scale,
                 aspect=2.0,
             )
             self._belief = s.gui.add_uplot(

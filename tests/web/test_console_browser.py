@@ -111,6 +111,40 @@ def test_closing_the_page_while_driving_stops_the_robot(page: Any, console: Live
     assert stopped - closed < 0.5, f"stopped {stopped - closed:.2f} s after the page closed"
 
 
+GAMEPAD_INIT = """
+window.__pad = {id: "test pad", index: 0, connected: true, mapping: "standard",
+  axes: [0, 0, 0, 0], buttons: Array.from({length: 17}, () => ({pressed: false, value: 0}))};
+navigator.getGamepads = () => [window.__pad];
+"""
+
+
+def test_gamepad_drives_only_while_the_enable_button_is_held(
+    browser: Any, console: LiveConsole
+) -> None:
+    context = browser.new_context(viewport={"width": 1200, "height": 800})
+    context.add_init_script(GAMEPAD_INIT)
+    page = context.new_page()
+    try:
+        page.goto(console.url + "?view=0")
+        page.locator("#teleop-state").filter(has_text="yours").wait_for(timeout=10_000)
+        before = _truth(console)
+        page.evaluate("window.__pad.axes[1] = -1.0")  # stick fully forward, LB not held
+        time.sleep(0.8)
+        idle = _truth(console)
+        assert math.hypot(idle[0] - before[0], idle[1] - before[1]) < 0.005
+        assert page.evaluate("window.retrace.sent") == 0
+        page.evaluate("window.__pad.buttons[4].pressed = true")  # LB: the enable button
+        time.sleep(1.2)
+        moved = _truth(console)
+        assert math.hypot(moved[0] - idle[0], moved[1] - idle[1]) > 0.05
+        page.evaluate("window.__pad.buttons[4].pressed = false")
+        released = time.monotonic()
+        stopped = _wait_until_still(console)
+        assert stopped - released < 0.5 + 0.7  # deceleration from the 0.4 m/s default limit
+    finally:
+        context.close()
+
+
 def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: LiveConsole) -> None:
     runtime = console.runtime
     runtime.sim_reset(0.0, 0.0, 0.0, None)

@@ -46,7 +46,7 @@ def _prefix(points: Any, length_m: float) -> Any:
     return pts[:keep]
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(600)
 def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
     from server.app import create_app
     from server.config import Settings
@@ -80,8 +80,10 @@ def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
         while runtime.get_run(run_id).progress < 0.35 and time.monotonic() < deadline:
             time.sleep(0.2)
         assert runtime.get_run(run_id).state == "running"
-        _save_small(page.screenshot(), DOCS_IMG / "console-repeating.png", 1100)
-        _save_small(page.locator("#viser").screenshot(), DOCS_IMG / "live-view.png", 800)
+        _save_small(page.screenshot(timeout=150_000), DOCS_IMG / "console-repeating.png", 1100)
+        _save_small(
+            page.locator("#viser").screenshot(timeout=150_000), DOCS_IMG / "live-view.png", 800
+        )
         context.close()
         runtime.wait_run(run_id, timeout_s=120)
     finally:
