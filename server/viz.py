@@ -212,6 +212,7 @@ class LiveView:
         self._mode = "idle"
         self._route_shown: Any = None
         self._icc_series_n = -1
+        self._icc_labels: list[str] = []
         self._origin: tuple[float, float, float] | None = None
         self._world = False
         self._nav_line = ""
@@ -458,7 +459,7 @@ class LiveView:
         curves = icc_curves(diag)
         if curves is not None:
             x, ys, labels = curves
-            if len(ys) != self._icc_series_n:
+            if labels != self._icc_labels:
                 import viser.uplot as vu
 
                 colors = ("#4aa3ff", "#ff6060", "#60d060", "#d0d040", "#d060d0", "#60d0d0")
@@ -470,6 +471,7 @@ class LiveView:
                     ),
                 )
                 self._icc_series_n = len(ys)
+                self._icc_labels = labels
             self._icc.data = (x, *ys)
         belief = belief_curve(diag)
         if belief is not None:

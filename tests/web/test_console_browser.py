@@ -118,6 +118,7 @@ navigator.getGamepads = () => [window.__pad];
 """
 
 
+@pytest.mark.slow
 def test_gamepad_drives_only_while_the_enable_button_is_held(
     browser: Any, console: LiveConsole
 ) -> None:
@@ -145,6 +146,7 @@ def test_gamepad_drives_only_while_the_enable_button_is_held(
         context.close()
 
 
+@pytest.mark.slow
 def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: LiveConsole) -> None:
     runtime = console.runtime
     runtime.sim_reset(0.0, 0.0, 0.0, None)
@@ -192,6 +194,7 @@ def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: L
     assert end[0] > 1.0, f"the repeat ended at x = {end[0]:.2f} m"
 
 
+@pytest.mark.slow
 def test_the_live_view_renders_a_non_blank_scene(browser: Any, console: LiveConsole) -> None:
     import cv2
 

@@ -62,7 +62,7 @@ def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
         route = hardware.sim.world.routes["short"]  # type: ignore[union-attr]
         start = route.waypoints[0]
         runtime.sim_reset(float(start[0]), float(start[1]), 0.0, None)
-        summary, _ = teach_route(runtime, "campus short (first 20 m)", _prefix(route.waypoints, 20))
+        summary, _ = teach_route(runtime, "campus short (start)", _prefix(route.waypoints, 20))
         runtime.select_references(summary.route_id, 0.35, 5.0)
         runtime.sim_reset(float(start[0]), float(start[1]), 0.0, None)
         context = browser.new_context(viewport={"width": 1400, "height": 900})
