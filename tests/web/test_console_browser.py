@@ -203,21 +203,24 @@ def test_the_live_view_renders_a_non_blank_scene(browser: Any, console: LiveCons
         frame = page.frame_locator("#viser")
         frame.get_by_text("current panorama").wait_for(timeout=60_000)
         frame.locator("canvas").first.wait_for(timeout=60_000)
-        # 1) the browser's own rendering of the scene, requested through viser
         view = console.app.state.live_view
-        clients = list(view.server.get_clients().values())
-        assert clients, "the embedded viser client did not connect through the proxy"
-        render = clients[0].get_render(height=240, width=320, timeout=60.0)
-        assert render.shape[:2] == (240, 320)
-        assert float(render.std()) > 3.0, f"the rendered scene is blank (std {render.std():.2f})"
-        # 2) a screenshot of the 3-D view as the operator sees it
+        assert view.server.get_clients(), "the viser client did not connect through the proxy"
+        # a screenshot of the 3-D part of the view (the GUI panel is docked on the right),
+        # without viser's "software WebGL" toast, which alone would add pixel variance
+        page.evaluate(
+            """() => { const d = document.getElementById('viser').contentDocument;
+                const s = d.createElement('style');
+                s.textContent = '.mantine-Notifications-root { display: none !important; }';
+                d.head.appendChild(s); }"""
+        )
+        time.sleep(0.5)
         box = page.locator("#viser").bounding_box()
         assert box is not None
         clip = {"x": box["x"], "y": box["y"], "width": box["width"] * 0.6, "height": box["height"]}
         png = page.screenshot(clip=clip, timeout=60_000)
         image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
         assert image is not None and image.size > 10_000
-        assert float(image.std()) > 3.0, f"the 3-D view looks blank (std {image.std():.2f})"
+        assert float(image.std()) > 8.0, f"the 3-D view looks blank (std {image.std():.2f})"
         # GUI images arrive as blob: <img> elements (current panorama, references A and B)
         assert frame.locator("img[src^='blob:']").count() >= 1
     finally:
