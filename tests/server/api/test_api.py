@@ -252,3 +252,54 @@ def test_a_generated_token_is_printed_when_none_is_configured(
         assert anonymous.get("/api/status").status_code == 401
         assert anonymous.get("/api/status", headers={"X-Retrace-Token": token}).status_code == 200
     assert token in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
+    client: TestClient,
+) -> None:
+    from server.sim.scripted import drive_polyline
+
+    runtime = _runtime(client)
+    client.post("/api/sim/reset", json={"x_m": 0.0, "y_m": 0.0, "theta_deg": 0.0})
+    started = client.post("/api/teach/start", json={"name": "api route"})
+    assert started.status_code == 200
+    route_id = started.json()["route_id"]
+    assert client.post("/api/teach/start", json={"name": "again"}).status_code == 409
+    assert client.get("/api/status").json()["mode"] == "teaching"
+    drive_polyline(runtime, [[0.0, 0.0], [2.0, 0.0]])
+    progress = client.get("/api/teach").json()
+    assert progress["active"] and progress["route_id"] == route_id and progress["frames"] > 5
+    summary = client.post("/api/teach/stop").json()
+    assert summary["route_id"] == route_id and summary["length_m"] > 1.5
+
+    listed = {r["id"]: r for r in client.get("/api/routes").json()}
+    assert listed[route_id]["name"] == "api route" and listed[route_id]["complete"]
+    thumb = client.get(listed[route_id]["thumbnail_url"])
+    assert thumb.status_code == 200 and thumb.content[:8] == b"\x89PNG\r\n\x1a\n"
+    renamed = client.patch(f"/api/routes/{route_id}", json={"name": "renamed"})
+    assert renamed.status_code == 200 and renamed.json()["name"] == "renamed"
+
+    refs = client.post(
+        f"/api/routes/{route_id}/references", json={"max_separation_m": 0.5, "max_rotation_deg": 5}
+    ).json()
+    assert refs["count"] >= 3 and refs["bytes"] > 0
+    assert client.get(f"/api/routes/{route_id}").json()["reference_count"] == refs["count"]
+
+    client.post("/api/sim/reset", json={"x_m": 0.0, "y_m": 0.0, "theta_deg": 0.0})
+    run_id = client.post("/api/runs", json={"route_id": route_id, "method": "zk"}).json()["run_id"]
+    assert client.get(f"/api/runs/{run_id}").json()["state"] == "running"
+    assert client.delete(f"/api/routes/{route_id}").status_code == 409  # in use
+    with client.websocket_connect("/ws/teleop") as ws:  # no teleop during a run
+        ws.receive_json()
+        ws.send_json({"v": 0.2, "w": 0.0})
+        refused = ws.receive_json()
+        assert refused["type"] == "error" and "run" in refused["detail"]
+    time.sleep(0.5)
+    stopped = client.post(f"/api/runs/{run_id}/stop").json()
+    assert stopped["state"] == "stopped" and stopped["stop_code"] == "stopped by operator"
+    assert any(r["id"] == run_id for r in client.get("/api/runs").json())
+    assert _wait(lambda: _speed(client) < 1e-3, timeout_s=3.0)
+
+    assert client.delete(f"/api/routes/{route_id}").status_code == 204
+    assert client.get(f"/api/routes/{route_id}").status_code == 404
