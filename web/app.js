@@ -480,12 +480,16 @@ async function refreshRuns() {
   const body = $("runs-table").querySelector("tbody");
   body.replaceChildren();
   for (const r of runs.slice(0, 30)) {
-    const lat = (r.metrics && r.metrics.lateral_cm) || {};
+    const m = r.metrics || {};
+    const lat = m.lateral_cm || {};
+    const along = m.along_cm || {};
+    const pair = (x) => (x.avg === undefined || x.avg === null ? "–" : `${fmt(x.avg, 1)} / ${fmt(x.max, 1)}`);
     body.append(Object.assign(el("tr", { "data-run-id": r.id }), {}));
     const tr = body.lastChild;
     tr.append(el("td", {}, String(r.id)), el("td", {}, String(r.route_id)), el("td", {}, r.method),
       el("td", { class: "run-state" }, r.state), el("td", {}, Math.round(r.progress * 100) + " %"),
-      el("td", {}, lat.avg === undefined ? "–" : `${fmt(lat.avg, 1)} / ${fmt(lat.max, 1)}`),
+      el("td", {}, pair(lat)), el("td", {}, pair(along)), el("td", {}, fmt(m.end_error_cm, 1)),
+      el("td", {}, fmt(m.loop_hz, 1)),
       el("td", {}, r.stop_reason || ""), el("td", {}, new Date(r.started_unix_s * 1000).toLocaleString()));
   }
 }
