@@ -119,7 +119,7 @@ async def teleop_socket(websocket: WebSocket) -> None:
                 message = await asyncio.wait_for(websocket.receive(), timeout=DEADMAN_S)
             except TimeoutError:
                 if moving:
-                    await asyncio.to_thread(runtime.teleop_command, client_id, 0.0, 0.0)
+                    await _zero(runtime, client_id)
                     moving = False
                 continue
             if message["type"] == "websocket.disconnect":
@@ -137,7 +137,7 @@ async def teleop_socket(websocket: WebSocket) -> None:
                 command = TeleopCommand.model_validate_json(raw)
             except ValidationError as error:
                 if moving:
-                    await asyncio.to_thread(runtime.teleop_command, client_id, 0.0, 0.0)
+                    await _zero(runtime, client_id)
                     moving = False
                 detail = "; ".join(e["msg"] for e in error.errors()[:3])
                 await _send(websocket, TeleopReply(type="error", detail=f"bad command: {detail}"))
@@ -170,6 +170,12 @@ async def teleop_socket(websocket: WebSocket) -> None:
         if websocket.client_state == WebSocketState.CONNECTED:
             with contextlib.suppress(RuntimeError, WebSocketDisconnect):
                 await websocket.close()
+
+
+async def _zero(runtime: Any, client_id: str) -> None:
+    """Command zero velocity for `client_id`; a refusal (e.g. a run started) is fine."""
+    with contextlib.suppress(ServiceError):
+        await asyncio.to_thread(runtime.teleop_command, client_id, 0.0, 0.0)
 
 
 async def _send(websocket: WebSocket, reply: TeleopReply) -> None:
