@@ -272,6 +272,7 @@ class LiveView:
             plane="xy",
             cell_size=1.0,
             section_size=5.0,
+            infinite_grid=True,
             cell_color=(90, 90, 90),
             section_color=(150, 150, 150),
             position=(0.0, 0.0, -0.01),
@@ -459,19 +460,22 @@ class LiveView:
         curves = icc_curves(diag)
         if curves is not None:
             x, ys, labels = curves
-            if labels != self._icc_labels:
+            # The series (and legend) are reassigned only when the number of compared
+            # references changes: the client rebuilds the plot on every series change, so
+            # relabelling as A and B move would keep it blank. A/B are named in the summary.
+            if len(ys) != self._icc_series_n:
                 import viser.uplot as vu
 
                 colors = ("#4aa3ff", "#ff6060", "#60d060", "#d0d040", "#d060d0", "#60d0d0")
                 self._icc.series = (
                     vu.Series(label="shift (deg)"),
                     *tuple(
-                        vu.Series(label=lab, stroke=colors[i % len(colors)])
-                        for i, lab in enumerate(labels)
+                        vu.Series(label=f"#{i + 1}", stroke=colors[i % len(colors)])
+                        for i in range(len(ys))
                     ),
                 )
                 self._icc_series_n = len(ys)
-                self._icc_labels = labels
+            self._icc_labels = labels
             self._icc.data = (x, *ys)
         belief = belief_curve(diag)
         if belief is not None:

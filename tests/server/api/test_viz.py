@@ -108,10 +108,12 @@ def test_published_state_reaches_the_viser_handles(view: tuple[LiveView, Telemet
     assert len(icc_data) == 3 and float(icc_data[0][int(np.argmax(icc_data[1]))]) == 8.0
     assert len(live._theta) >= 2 and live._theta[-1][1] == pytest.approx(2.5)
     assert live.errors == 0
-    # the legend follows the references A and B as they move along the route
+    # A and B moving on does not rebuild the plot (stable series), the summary names them
+    series = live._icc.series
     moved = dataclasses.replace(_diagnostics(), ref_a=4, ref_b=5)
     telemetry.publish("nav", {"t_s": 9.0, "progress": 0.2, "diagnostics": moved})
-    assert _wait(lambda: live._icc.series[2]["label"] == "ref 4 (A)")
+    assert _wait(lambda: "A/B** 4/5" in live._summary.content)
+    assert live._icc.series is series and live._icc_labels[1] == "ref 4 (A)"
 
 
 def test_a_failing_payload_never_stops_the_publisher(view: tuple[LiveView, Telemetry]) -> None:
