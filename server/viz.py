@@ -272,7 +272,6 @@ class LiveView:
             plane="xy",
             cell_size=1.0,
             section_size=5.0,
-            infinite_grid=True,
             cell_color=(90, 90, 90),
             section_color=(150, 150, 150),
             position=(0.0, 0.0, -0.01),
