@@ -80,6 +80,12 @@ def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
         while runtime.get_run(run_id).progress < 0.35 and time.monotonic() < deadline:
             time.sleep(0.2)
         assert runtime.get_run(run_id).state == "running"
+        page.wait_for_function(  # the three GUI images (panorama, A, B) decoded
+            """() => Array.from(document.getElementById('viser').contentDocument
+                .querySelectorAll("img[src^='blob:']"))
+                .filter((i) => i.complete && i.naturalWidth > 0).length >= 3""",
+            timeout=60_000,
+        )
         _save_small(page.screenshot(timeout=150_000), DOCS_IMG / "console-repeating.png", 1100)
         _save_small(
             page.locator("#viser").screenshot(timeout=150_000), DOCS_IMG / "live-view.png", 800
