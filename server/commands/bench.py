@@ -27,6 +27,7 @@ well under 20 s: the whole command must finish in < 60 s. `--only NAME` runs one
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import statistics
@@ -206,7 +207,9 @@ def collect(only: list[str] | None = None) -> tuple[dict[str, Any], bool]:
         if only and name not in only:
             continue
         try:
-            part = dict(_load(spec)())
+            # Entries may start servers that print banners (viser): keep stdout for the result.
+            with contextlib.redirect_stdout(sys.stderr):
+                part = dict(_load(spec)())
         except Exception as error:
             errors[name] = f"{type(error).__name__}: {error}"
             continue
