@@ -377,6 +377,7 @@ class Runtime:
             if teach is None:
                 raise Conflict("not teaching")
             self._teach = None
+        teach.close()  # a frame the control loop offers right now is dropped, not written late
         self.writer.flush()
         with self._lock:
             record = self.store.finish_route(teach.route_id)
@@ -600,6 +601,8 @@ class Runtime:
             finishing = self._finishing.get(rec.id) if rec.state == "running" else None
             if finishing is not None:  # finished; its recording is still being flushed
                 state, code, reason, progress = finishing
+        if state == "completed":
+            progress = 1.0  # the navigator declares the end a little before the last state
         return RunInfo(
             id=rec.id,
             route_id=rec.route_id,

@@ -10,6 +10,7 @@ asks for at least every 7 cm); `TeachProgress.max_gap_m` reports the largest gap
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -58,6 +59,14 @@ class TeachSession:
         self.max_gap_m = 0.0
         self._last: RobotState | None = None
         self._last_t = started_s
+        self._closed = False
+        self._lock = threading.Lock()  # offer (control loop) vs close (teach_stop)
+
+    def close(self) -> None:
+        """Take no more frames: called by `teach_stop` before the route is completed, so a
+        frame the control loop is offering at that instant is never written afterwards."""
+        with self._lock:
+            self._closed = True
 
     def offer(
         self,
@@ -66,7 +75,22 @@ class TeachSession:
         state: RobotState,
         truth: Pose2D | None = None,
     ) -> bool:
-        """Record this frame if the robot moved since the last one; True if recorded."""
+        """Record this frame if the robot moved since the last one; True if recorded.
+
+        A closed session records nothing and returns False.
+        """
+        with self._lock:
+            if self._closed:
+                return False
+            return self._offer(t_s, panorama, state, truth)
+
+    def _offer(
+        self,
+        t_s: float,
+        panorama: NDArray[np.uint8],
+        state: RobotState,
+        truth: Pose2D | None,
+    ) -> bool:
         self._last_t = t_s
         last = self._last
         if last is not None:

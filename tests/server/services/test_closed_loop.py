@@ -163,6 +163,7 @@ def test_repeat_from_offset_under_other_light_with_pedestrians(
     m = repeat.metrics
     print(f"\nrepeat metrics: {m}")
     assert repeat.state == "completed", repeat.stop_reason
+    assert repeat.progress == 1.0
     assert m["completed"] is True
     assert m["waypoints_reached"] == m["waypoints"] >= 10
     assert m["lateral_cm"]["avg"] <= 5.0
