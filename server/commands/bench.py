@@ -106,9 +106,9 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
         rng = np.random.default_rng(0)
         params = NavParams()
         try:
-            from server.commands.sim import DEFAULT_CAMERA_FILE
+            from server.data import SIM_CAMERA_FILE
 
-            model = CameraModel.from_toml(DEFAULT_CAMERA_FILE)
+            model = CameraModel.from_toml(SIM_CAMERA_FILE)
         except (ImportError, OSError):
             model = CameraModel()
         # a textured 640 x 480 BGR donut frame and a route of panoramas from its texture

@@ -42,7 +42,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
 
     from core.camera import CameraModel
     from core.types import Pose2D
-    from server.commands.sim import DEFAULT_CAMERA_FILE
+    from server.data import SIM_CAMERA_FILE
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer
     from server.sim.world import build_world
@@ -53,7 +53,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
     cv2.setNumThreads(1)
     try:
         world = build_world("campus", seed=seed)
-        model = CameraModel.from_toml(DEFAULT_CAMERA_FILE)
+        model = CameraModel.from_toml(SIM_CAMERA_FILE)
         route = world.routes["long"]
         people = crowd(world, 30, seed=seed)
         r = Renderer(

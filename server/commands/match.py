@@ -1,9 +1,10 @@
 """`retrace match`: orientation difference of images against a reference (paper Eq. 9).
 
-    retrace match REFERENCE CURRENT... (--camera FILE | --unwarped) [--json]
+    retrace match REFERENCE CURRENT... [--camera FILE | --unwarped] [--json]
 
-With `--camera` the images are raw donut frames unwarped through the camera file; with
-`--unwarped` they are already panoramas (any size, full 360 deg wide, all the same size).
+With `--camera` the images are raw donut frames unwarped through the camera file (default:
+the simulator's, `server/data/sim_camera.toml`); with `--unwarped` they are already
+panoramas (any size, full 360 deg wide, all the same size).
 `shift_deg` is current heading - reference heading (deg, CCW positive), from the highest
 ICC peak within the search range (default +/-38 deg), refined by a parabola; `peak` is the
 peak score (1 = identical); `variance_deg2` its Eq. 15 variance. `--json` prints one object
@@ -25,8 +26,10 @@ def add_parser(subparsers: Any) -> None:
     )
     parser.add_argument("reference", metavar="REFERENCE", help="reference image")
     parser.add_argument("current", metavar="CURRENT", nargs="+", help="image(s) to compare")
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--camera", metavar="FILE", help="camera file (TOML) for raw frames")
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument(
+        "--camera", metavar="FILE", help="camera file (TOML) for raw frames (default: simulator's)"
+    )
     source.add_argument(
         "--unwarped", action="store_true", help="the images are already 360 deg panoramas"
     )
@@ -59,7 +62,9 @@ def run(args: argparse.Namespace) -> int:
     image_params = params.image
     if args.search_deg is not None:
         image_params = replace(image_params, search_deg=float(args.search_deg))
-    model = CameraModel.from_toml(args.camera) if args.camera else None
+    from server.data import SIM_CAMERA_FILE
+
+    model = None if args.unwarped else CameraModel.from_toml(args.camera or SIM_CAMERA_FILE)
     maps: dict[tuple[int, ...], UnwarpMap] = {}
 
     def panorama(path: str) -> Any:

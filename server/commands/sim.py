@@ -13,7 +13,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-DEFAULT_CAMERA_FILE = Path(__file__).resolve().parents[1] / "data" / "sim_camera.toml"
+from server.data import SIM_CAMERA_FILE
 
 # modules that add further `retrace sim` subcommands (add_sim_parser(sim_subparsers))
 SIM_SUBCOMMAND_MODULES: tuple[str, ...] = ("server.commands.robot",)
@@ -47,7 +47,7 @@ def add_render_parser(sim_sub: Any) -> None:
     p.add_argument("--time", type=float, default=0.0, dest="t_s", help="simulation time (s)")
     p.add_argument("--pedestrians", type=int, default=0, help="number of walkers nearby")
     p.add_argument("--market", action="store_true", help="set up the market stalls")
-    p.add_argument("--camera", type=Path, default=DEFAULT_CAMERA_FILE, help="camera file (TOML)")
+    p.add_argument("--camera", type=Path, default=SIM_CAMERA_FILE, help="camera file (TOML)")
     view = p.add_mutually_exclusive_group()
     view.add_argument(
         "--panorama",

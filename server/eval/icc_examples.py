@@ -75,9 +75,9 @@ def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) ->
     )
     from core.params import NavParams
     from core.types import Pose2D
+    from server.data import SIM_CAMERA_FILE
     from server.eval.pipeline import Section
     from server.sim.conditions import condition as lookup
-    from server.sim.hardware import SIM_CAMERA_FILE
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer
     from server.sim.world import build_world

@@ -19,7 +19,6 @@ if TYPE_CHECKING:
     from server.config import Settings
     from server.sim.hardware import SimHardware
 
-SIM_CAMERA_FILE = Path(__file__).resolve().parent.parent / "data" / "sim_camera.toml"
 
 
 @dataclass(frozen=True)

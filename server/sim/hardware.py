@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Literal, Self
 import numpy as np
 
 from core.types import Pose2D
+from server.data import SIM_CAMERA_FILE
 from server.drivers.base import CameraFrame
 from server.drivers.errors import CameraStale
 from server.drivers.p3at import protocol as proto
@@ -36,7 +37,6 @@ from server.sim.robot_model import SimRobotModel
 if TYPE_CHECKING:
     from server.config import Settings
 
-SIM_CAMERA_FILE = Path(__file__).resolve().parent.parent / "data" / "sim_camera.toml"
 
 
 @dataclass(frozen=True, slots=True)

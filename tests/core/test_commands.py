@@ -62,7 +62,7 @@ def test_match_reports_bad_input_clearly(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     with pytest.raises(SystemExit):
-        main(["match", "a.png", "b.png"])  # neither --camera nor --unwarped
+        main(["match", "a.png", "b.png", "--camera", "c.toml", "--unwarped"])  # exclusive
     assert main(["match", str(tmp_path / "missing.png"), "x.png", "--unwarped"]) == 2
     assert "cannot read image" in capsys.readouterr().err
     a, b = tmp_path / "a.png", tmp_path / "b.png"
