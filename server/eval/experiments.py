@@ -20,6 +20,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
+from server.sim.conditions import TABLE_I as SIM_TABLE_I
+
 Method = Literal["zk", "matsumoto"]
 METHODS: tuple[Method, ...] = ("zk", "matsumoto")
 Occluders = Literal["none", "pedestrians", "market"]
@@ -75,31 +77,7 @@ def _conditions(rows: Iterable[tuple[str, str]]) -> tuple[Condition, ...]:
 
 #: Table I: the 23 lighting experiments on the 322 m route (exp. number = index + 1).
 TABLE_I: tuple[Condition, ...] = _conditions(
-    [
-        ("9:14", "sunny"),
-        ("9:24", "sunny"),
-        ("10:11", "sunny"),
-        ("10:20", "partly-sunny"),
-        ("10:38", "overcast"),
-        ("10:43", "sunny"),
-        ("11:17", "sunny"),
-        ("11:47", "sunny"),
-        ("12:13", "sunny"),
-        ("12:40", "sunny"),
-        ("12:49", "overcast"),
-        ("13:11", "sunny"),
-        ("13:13", "sunny"),
-        ("13:21", "partly-sunny"),
-        ("13:44", "sunny"),
-        ("13:57", "overcast"),
-        ("14:54", "sunny"),
-        ("14:55", "sunny"),
-        ("15:03", "sunny"),
-        ("15:21", "sunny"),
-        ("16:47", "dusk"),
-        ("17:34", "dusk"),
-        ("17:57", "dusk"),
-    ]
+    (time.removeprefix("0"), sky) for time, sky in SIM_TABLE_I  # the paper writes 9:14
 )
 
 #: Table II: the 9 ground-truth experiments (exp. number = index + 1).
