@@ -16,6 +16,28 @@ import numpy as np
 from numpy.typing import NDArray
 
 
+class OpenCloseContext:
+    """`with device:` opens the device and always closes it, whatever happens inside."""
+
+    def open(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
 @dataclass(frozen=True, slots=True)
 class RobotState:
     """The latest robot status, in SI units.

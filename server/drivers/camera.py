@@ -16,14 +16,13 @@ import logging
 import threading
 import time
 from pathlib import Path
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from server.drivers.base import CameraFrame
+from server.drivers.base import CameraFrame, OpenCloseContext
 from server.drivers.errors import CameraStale, DriverInitError, DriverIOError
 
 log = logging.getLogger(__name__)
@@ -60,7 +59,7 @@ def _as_uint8(image: NDArray[Any]) -> NDArray[np.uint8]:
     return np.ascontiguousarray(image)
 
 
-class OpenCvCamera:
+class OpenCvCamera(OpenCloseContext):
     """A live camera (or a file/stream played in real time) through OpenCV.
 
     Parameters
@@ -100,18 +99,6 @@ class OpenCvCamera:
     @property
     def is_file(self) -> bool:
         return isinstance(self.source, str) and Path(self.source).is_file()
-
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def open(self) -> None:
         """Open the source and wait for the first frame. Raises `DriverInitError`."""
@@ -190,7 +177,7 @@ class OpenCvCamera:
             self._error = None
 
 
-class ReplayCamera:
+class ReplayCamera(OpenCloseContext):
     """Recorded frames, one per `read()`: a folder of images or a video file.
 
     Parameters
@@ -209,18 +196,6 @@ class ReplayCamera:
         self._index = 0
         self._sequence = 0
         self._open = False
-
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def __len__(self) -> int:
         """Number of frames (folders exact; videos as the container reports)."""

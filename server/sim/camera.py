@@ -11,16 +11,14 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
-from types import TracebackType
-from typing import Self
 
 from core.types import Pose2D
-from server.drivers.base import CameraFrame
+from server.drivers.base import CameraFrame, OpenCloseContext
 from server.drivers.errors import DriverIOError
 from server.sim.render import Renderer
 
 
-class SimCamera:
+class SimCamera(OpenCloseContext):
     """A simulated camera (implements `server.drivers.base.Camera`).
 
     Parameters
@@ -91,14 +89,3 @@ class SimCamera:
             self._last = frame
             return frame
 
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

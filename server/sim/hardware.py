@@ -20,14 +20,13 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from types import TracebackType
-from typing import TYPE_CHECKING, Any, Literal, Self
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from core.types import Pose2D
 from server.data import SIM_CAMERA_FILE
-from server.drivers.base import CameraFrame
+from server.drivers.base import CameraFrame, OpenCloseContext
 from server.drivers.errors import CameraStale
 from server.drivers.p3at import protocol as proto
 from server.sim.arcos_server import ArcosServer
@@ -99,7 +98,7 @@ class FaultyArcosServer(ArcosServer):
         return replace(sip, stall_bumpers=sip.stall_bumpers | self.injected_stall_bumpers)
 
 
-class FaultyCamera:
+class FaultyCamera(OpenCloseContext):
     """Wraps a `Camera`: passes frames through unless frozen (last frame again, stale
     stamp) or covered (black frames)."""
 
@@ -126,20 +125,8 @@ class FaultyCamera:
         self._last = frame
         return frame
 
-    def __enter__(self) -> Self:
-        self.open()
-        return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-
-class SimHardware:
+class SimHardware(OpenCloseContext):
     """The simulated robot and camera (see the module docstring).
 
     Parameters
@@ -245,13 +232,6 @@ class SimHardware:
             with contextlib.suppress(Exception):  # teardown always runs to the end
                 closer()
         self._opened = False
-
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ simulator control
     @property

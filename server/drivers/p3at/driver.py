@@ -30,10 +30,10 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from types import FrameType, TracebackType
-from typing import Literal, Self
+from types import FrameType
+from typing import Literal
 
-from server.drivers.base import RobotInfo, RobotState
+from server.drivers.base import OpenCloseContext, RobotInfo, RobotState
 from server.drivers.errors import DriverError, DriverInitError, DriverIOError, LinkLost
 from server.drivers.p3at import protocol as proto
 from server.drivers.p3at.params import RobotParams, params_for_subclass
@@ -64,7 +64,7 @@ def wrap_delta(delta: int, modulus: int) -> int:
     return (delta + half) % modulus - half
 
 
-class P3atRobot:
+class P3atRobot(OpenCloseContext):
     """A Pioneer P3-AT (or anything speaking ARCOS, e.g. the simulated robot) over pyserial.
 
     Parameters
@@ -144,18 +144,6 @@ class P3atRobot:
     @property
     def is_open(self) -> bool:
         return self._phase in ("ready", "lost")
-
-    def __enter__(self) -> Self:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def open(self) -> None:
         """Connect, handshake, OPEN and enable the motors. Raises `DriverInitError`."""
