@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import enum
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, Generic, TypeVar
 
 HEADER: Final = b"\xfa\xfb"
 ARG_INT: Final = 0x3B
@@ -681,8 +682,11 @@ class PacketFramer:
             return RawPacket(body)
 
 
-class SipParser:
-    """Incremental robot->host parser: `feed(bytes)`, then `next_packet()` until `NEED_DATA`.
+_Decoded = TypeVar("_Decoded")
+
+
+class _DecodingParser(Generic[_Decoded]):
+    """Framing + decoding shared by `SipParser` and `CommandParser`.
 
     Parameters
     ----------
@@ -691,8 +695,9 @@ class SipParser:
         otherwise it is dropped and counted in `stats.malformed`.
     """
 
-    def __init__(self, *, strict: bool = False) -> None:
+    def __init__(self, decode: Callable[[bytes], _Decoded], *, strict: bool = False) -> None:
         self._framer = PacketFramer()
+        self._decode = decode
         self.strict = strict
 
     @property
@@ -702,57 +707,55 @@ class SipParser:
     def feed(self, data: bytes) -> None:
         self._framer.feed(data)
 
-    def next_packet(self) -> RobotPacket | _NeedData:
+    def _next(self) -> _Decoded | _NeedData:
         while True:
             raw = self._framer.next_raw()
             if isinstance(raw, _NeedData):
                 return raw
             try:
-                return decode_robot_packet(raw.body)
+                return self._decode(raw.body)
             except P3atRemoteProtocolError:
                 self.stats.malformed += 1
                 if self.strict:
                     raise
+
+    def _all(self) -> list[_Decoded]:
+        out: list[_Decoded] = []
+        while not isinstance(item := self._next(), _NeedData):
+            out.append(item)
+        return out
+
+
+class SipParser(_DecodingParser[RobotPacket]):
+    """Incremental robot->host parser: `feed(bytes)`, then `next_packet()` until `NEED_DATA`.
+
+    With `strict=True` a checksum-valid but malformed packet raises
+    `P3atRemoteProtocolError`; otherwise it is dropped and counted in `stats.malformed`.
+    """
+
+    def __init__(self, *, strict: bool = False) -> None:
+        super().__init__(decode_robot_packet, strict=strict)
+
+    def next_packet(self) -> RobotPacket | _NeedData:
+        return self._next()
 
     def packets(self) -> list[RobotPacket]:
         """Every complete packet currently buffered."""
-        out: list[RobotPacket] = []
-        while not isinstance(packet := self.next_packet(), _NeedData):
-            out.append(packet)
-        return out
+        return self._all()
 
 
-class CommandParser:
+class CommandParser(_DecodingParser[ClientCommand]):
     """Incremental host->robot parser (used by the simulated robot), like `SipParser`."""
 
     def __init__(self, *, strict: bool = False) -> None:
-        self._framer = PacketFramer()
-        self.strict = strict
-
-    @property
-    def stats(self) -> ParserStats:
-        return self._framer.stats
-
-    def feed(self, data: bytes) -> None:
-        self._framer.feed(data)
+        super().__init__(decode_client_command, strict=strict)
 
     def next_command(self) -> ClientCommand | _NeedData:
-        while True:
-            raw = self._framer.next_raw()
-            if isinstance(raw, _NeedData):
-                return raw
-            try:
-                return decode_client_command(raw.body)
-            except P3atRemoteProtocolError:
-                self.stats.malformed += 1
-                if self.strict:
-                    raise
+        return self._next()
 
     def commands(self) -> list[ClientCommand]:
-        out: list[ClientCommand] = []
-        while not isinstance(command := self.next_command(), _NeedData):
-            out.append(command)
-        return out
+        """Every complete command currently buffered."""
+        return self._all()
 
 
 # --------------------------------------------------------------------------------------------
