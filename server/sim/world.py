@@ -384,17 +384,7 @@ class _Builder:
         tile: tuple[float, float],
     ) -> None:
         """A single-sided decorated wall (mural, shopfront) just outside a facade."""
-        self.walls.append(
-            (
-                np.array(a, np.float64),
-                np.array(b, np.float64),
-                height,
-                self.mat(material),
-                tile,
-                0.0,
-                False,
-            )
-        )
+        self._wall(a, b, height, material, tile, double_sided=False)
 
     def free_wall(
         self,
@@ -405,17 +395,20 @@ class _Builder:
         tile: tuple[float, float],
     ) -> None:
         """A double-sided wall (fence, hedge)."""
-        self.walls.append(
-            (
-                np.array(a, np.float64),
-                np.array(b, np.float64),
-                height,
-                self.mat(material),
-                tile,
-                0.0,
-                True,
-            )
-        )
+        self._wall(a, b, height, material, tile, double_sided=True)
+
+    def _wall(
+        self,
+        a: tuple[float, float],
+        b: tuple[float, float],
+        height: float,
+        material: str,
+        tile: tuple[float, float],
+        *,
+        double_sided: bool,
+    ) -> None:
+        wall = (np.array(a, np.float64), np.array(b, np.float64), height, self.mat(material))
+        self.walls.append((*wall, tile, 0.0, double_sided))
 
     def path(
         self,
