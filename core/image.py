@@ -225,11 +225,14 @@ def measurement_strip(normalised: F32, params: ImageParams) -> F32:
     return out
 
 
-def strip_source_cols(width: int, params: ImageParams) -> NDArray[np.intp]:
-    """Panorama columns (mod W) of the measurement strip plus half a patch either side."""
+def strip_source_cols(width: int, params: ImageParams, offset: int = 0) -> NDArray[np.intp]:
+    """Panorama columns (mod W) of the measurement strip plus half a patch either side.
+
+    `offset` (px) turns the strip: W // 2 centres it on the rear (`core.parallax`).
+    """
     g = strip_geometry(width, params)
     m = params.patch_px // 2
-    first = (g.template_cols[0] - g.search_px) - m
+    first = (g.template_cols[0] - g.search_px) - m + offset
     out: NDArray[np.intp] = np.arange(first, first + g.fft_len + 2 * m) % width
     return out
 

@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from core import localisation as loc
 from core import orientation as ori
+from core import parallax as par
 from core.camera import UnwarpMap
 from core.icc import (
     correlate_spectra,
@@ -36,6 +38,7 @@ from core.icc import (
     template_spectrum,
 )
 from core.image import (
+    StripGeometry,
     check_image,
     normalised_strip,
     strip_geometry,
@@ -63,6 +66,7 @@ class NavState:
     nearest_index : Matsumoto mode: index of the current nearest reference.
     poor_frames : consecutive frames of poor localisation quality.
     steps : steps taken since `initial_state`.
+    parallax_rad : smoothed front-minus-rear ICC shift (rad; `core.parallax`), 0 when off.
     """
 
     belief: Belief
@@ -71,6 +75,7 @@ class NavState:
     nearest_index: int = 0
     poor_frames: int = 0
     steps: int = 0
+    parallax_rad: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -95,6 +100,10 @@ class StepDiagnostics:
     sharp_turn : the robot is in a sharp turn (observation updates suspended).
     distance_m : along-route estimate (m); `concentration` the belief mass near the mode.
     best_score : the highest peak score among the compared references.
+    parallax_a_rad, parallax_b_rad : front-minus-rear shift against A / B this step (rad,
+        NaN when not measured: parallax off, no peak, or a sharp turn).
+    parallax_rad : the smoothed parallax after the step (rad; 0 when off).
+    steer_theta_rad : the angle the steering law zeroed, theta_delta + gain * parallax (rad).
     """
 
     belief: NDArray[np.float64]
@@ -120,6 +129,10 @@ class StepDiagnostics:
     distance_m: float
     concentration: float
     best_score: float
+    parallax_a_rad: float = math.nan
+    parallax_b_rad: float = math.nan
+    parallax_rad: float = 0.0
+    steer_theta_rad: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -150,13 +163,20 @@ class _SpectrumBank:
     consecutive references is a view. Memoisation only: results never depend on it.
     """
 
-    def __init__(self, route: Route, image_params: ImageParams, capacity: int = 40) -> None:
-        self._route = route
-        self._params = image_params
-        self._geom = strip_geometry(route.panorama_width, image_params)
-        self._capacity = min(capacity, route.n_references)
+    def __init__(
+        self,
+        n_references: int,
+        height: int,
+        geometry: StripGeometry,
+        template: Callable[[int], NDArray[np.float32]],
+        capacity: int = 40,
+    ) -> None:
+        self._n = n_references
+        self._template = template
+        self._geom = geometry
+        self._capacity = min(capacity, n_references)
         f = n_freqs(self._geom.fft_len)
-        self._data = np.empty((self._capacity, f, route.panorama_height), np.complex64)
+        self._data = np.empty((self._capacity, f, height), np.complex64)
         self._energy = np.ones(self._capacity)
         self._base = 0
         self._count = 0
@@ -165,7 +185,7 @@ class _SpectrumBank:
         self._count = 0
 
     def _compute(self, index: int, slot: int) -> None:
-        t = self._route.template(index, self._params)
+        t = self._template(index)
         self._data[slot] = template_spectrum(t, self._geom)
         self._energy[slot] = max(template_energy(t, self._geom), 1e-12)
 
@@ -175,7 +195,7 @@ class _SpectrumBank:
         if k > self._capacity:
             raise ValueError(f"spectrum window of {k} exceeds the bank capacity")
         if not (lo >= self._base and hi <= self._base + self._count):
-            n = self._route.n_references
+            n = self._n
             new_base = int(min(max(lo - (self._capacity - k) // 4, 0), n - self._capacity))
             new_end = new_base + self._capacity
             old_lo, old_hi = self._base, self._base + self._count
@@ -191,6 +211,16 @@ class _SpectrumBank:
             self._base, self._count = new_base, self._capacity
         a, b = lo - self._base, hi - self._base
         return self._data[a:b].transpose(1, 0, 2), self._energy[a:b]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Rear:
+    """The rear template's geometry, strip columns and spectrum bank (`core.parallax`)."""
+
+    params: ImageParams
+    geometry: StripGeometry
+    source_cols: NDArray[np.intp]
+    bank: _SpectrumBank
 
 
 _RAD2_PER_DEG2 = (math.pi / 180.0) ** 2
@@ -240,7 +270,27 @@ class Navigator:
             unwarp_map.select_columns(self._src_cols) if unwarp_map is not None else None
         )
         self._half_window = peak_half_window(params.icc, self._geom.deg_per_px)
-        self._bank = _SpectrumBank(route, ip, capacity=max(40, 2 * params.icc.n_references))
+        capacity = max(40, 2 * params.icc.n_references)
+        self._bank = _SpectrumBank(
+            route.n_references, route.panorama_height, self._geom,
+            lambda i: route.template(i, ip), capacity,
+        )
+        # the rear template (core.parallax): ZK only, when the route has rear strips
+        self._rear: _Rear | None = None
+        if params.method == "zk" and params.parallax.gain > 0 and route.rear_strips is not None:
+            rp = replace(ip, template_fov_deg=route.rear_fov_deg)
+            rg = strip_geometry(route.panorama_width, rp)
+            self._rear = _Rear(
+                params=rp,
+                geometry=rg,
+                source_cols=strip_source_cols(
+                    route.panorama_width, rp, par.rear_offset(route.panorama_width)
+                ),
+                bank=_SpectrumBank(
+                    route.n_references, route.panorama_height, rg,
+                    lambda i: route.rear_template(i, ip), 8,
+                ),
+            )
         d = route.distances_m
         # strictly increasing abscissae for interpolation (references may share a distance)
         self._ref_d = d + np.arange(d.shape[0]) * 1e-9
@@ -341,25 +391,37 @@ class Navigator:
         if not odom.is_finite():
             raise ValueError(f"odometry increment is not finite: {odom}")
         arr = check_image(image, "image")
-        if self._strip_map is not None and arr.shape[:2] == self._strip_map.raw_shape:
-            source = unwarp(image, self._strip_map)
-        elif arr.ndim == 2 and arr.shape == self._pano_shape:
-            source = image[:, self._src_cols]
-        else:
+        raw = self._strip_map is not None and arr.shape[:2] == self._strip_map.raw_shape
+        if not (raw or (arr.ndim == 2 and arr.shape == self._pano_shape)):
             raise ValueError(
                 f"image of shape {arr.shape} is neither a {self._pano_shape} panorama nor a "
                 + ("raw frame (no unwarp map given)" if self._strip_map is None
                    else f"raw frame of shape {self._strip_map.raw_shape}")
             )
+        rear_meas: NDArray[np.complex64] | None = None
+        if self._rear is None:
+            source = (
+                unwarp(image, self._strip_map) if raw and self._strip_map
+                else image[:, self._src_cols]
+            )
+        else:  # front and rear strips overlap: unwarp the whole panorama once
+            pano = unwarp(image, self.unwarp_map) if raw and self.unwarp_map else image
+            source = pano[:, self._src_cols]
+            rear_strip = normalised_strip(pano[:, self._rear.source_cols], self.params.image)
+            rear_meas = measurement_spectrum(rear_strip, self._rear.geometry)
         strip = normalised_strip(source, self.params.image)
         meas = measurement_spectrum(strip, self._geom)
         if self.params.method == "matsumoto":
             return self._step_matsumoto(state, meas, odom)
-        return self._step_zk(state, meas, odom)
+        return self._step_zk(state, meas, rear_meas, odom)
 
     # ------------------------------------------------------------------ ZK step
     def _step_zk(
-        self, state: NavState, meas: NDArray[np.complex64], odom: OdometryIncrement
+        self,
+        state: NavState,
+        meas: NDArray[np.complex64],
+        rear_meas: NDArray[np.complex64] | None,
+        odom: OdometryIncrement,
     ) -> tuple[NavState, StepOutput]:
         p = self.params
         route = self.route
@@ -411,10 +473,39 @@ class Navigator:
             shift_deg, _h, _a2, var_deg2 = fit_peak_at(ab_curves[k], peak, self._geom, p.icc)
             obs.append(ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2))
         sharp = bool(route.sharp_turn[a] or route.sharp_turn[b])
+        parallax = (math.nan, math.nan)
+        if rear_meas is not None and not sharp:
+            parallax = self._parallax(a, rear_meas, obs, state.parallax_rad)
         return self._finish(
             state, belief, orient, obs[0], obs[1], u, a, b, sharp, d_est, refs, curves,
-            scores, idx, state.nearest_index,
+            scores, idx, state.nearest_index, parallax, travel,
         )
+
+    def _parallax(
+        self,
+        a: int,
+        rear_meas: NDArray[np.complex64],
+        front: list[ori.Observation],
+        previous_rad: float,
+    ) -> tuple[float, float]:
+        """Front-minus-rear shifts (rad) against references A = a and B = a + 1: the rear
+        peak nearest to where the front shift and the previous parallax put it."""
+        rear = self._rear
+        assert rear is not None
+        spectra, energy = rear.bank.window(a, a + 2)
+        curves = correlate_spectra(spectra, rear_meas, rear.geometry) / energy[:, None]
+        mask = find_peaks(curves.astype(np.float32), self._half_window)
+        lag_per_rad = math.degrees(1.0) / rear.geometry.deg_per_px
+        out = []
+        for k, ob in enumerate(front):
+            if not math.isfinite(ob.theta_rad):
+                out.append(math.nan)
+                continue
+            pred = (ob.theta_rad - previous_rad) * lag_per_rad + rear.geometry.search_px
+            peak = nearest_peak(mask[k], pred)
+            shift_deg = fit_peak_at(curves[k], peak, rear.geometry, self.params.icc)[0]
+            out.append(ob.theta_rad - math.radians(shift_deg))
+        return out[0], out[1]
 
     # ----------------------------------------------------------- Matsumoto step
     def _step_matsumoto(
@@ -453,7 +544,7 @@ class Navigator:
         sharp = bool(route.sharp_turn[new_j])
         return self._finish(
             state, belief, orient, obs_a, ori.NO_OBSERVATION, 0.0, new_j, b, sharp, d, refs,
-            curves, scores, idx, new_j,
+            curves, scores, idx, new_j, (math.nan, math.nan), odom.distance_m,
         )
 
     # ------------------------------------------------------------------ common
@@ -474,6 +565,8 @@ class Navigator:
         scores: NDArray[np.float64],
         idx: NDArray[np.intp],
         nearest_index: int,
+        parallax_obs: tuple[float, float],
+        travel_m: float,
     ) -> tuple[NavState, StepOutput]:
         p = self.params
         if sharp:  # no observation updates in sharp turns (Section IV-F)
@@ -493,7 +586,15 @@ class Navigator:
         ok = poor_frames < q.lost_after_frames
         length = self.route.length_m
         at_end = d_est >= length - q.end_tolerance_m
-        command = STOP if at_end or not ok else steering_command(est.theta_rad, sharp, p.steering)
+        parallax = state.parallax_rad  # held through sharp turns and frames without a peak
+        steer = est.theta_rad
+        if self._rear is not None and not sharp:
+            weights = ((1.0 - u) if result.gate_a else 0.0, u if result.gate_b else 0.0)
+            parallax = par.smooth(
+                parallax, list(zip(parallax_obs, weights, strict=True)), travel_m, p.parallax
+            )
+            steer = par.steering_angle(est.theta_rad, parallax, p.parallax)
+        command = STOP if at_end or not ok else steering_command(steer, sharp, p.steering)
 
         lags = self._lags_deg
         shifts = np.where(
@@ -523,6 +624,10 @@ class Navigator:
             distance_m=d_est,
             concentration=concentration,
             best_score=best,
+            parallax_a_rad=parallax_obs[0],
+            parallax_b_rad=parallax_obs[1],
+            parallax_rad=parallax,
+            steer_theta_rad=steer,
         )
         new_state = NavState(
             belief=belief,
@@ -531,6 +636,7 @@ class Navigator:
             nearest_index=nearest_index,
             poor_frames=poor_frames,
             steps=state.steps + 1,
+            parallax_rad=parallax,
         )
         out = StepOutput(
             command=command,

@@ -160,6 +160,43 @@ class SteeringParams:
 
 
 @dataclass(frozen=True, slots=True)
+class ParallaxParams:
+    """Rear-parallax steering term (ours, beyond the paper; see `core.parallax`).
+
+    The frontal ICC shift mixes the heading error with the lateral offset (paper Fig. 3);
+    the rear 180 deg shifts the other way under a lateral offset and the same way under a
+    rotation, so front minus rear isolates the lateral part. The steering law gets
+    `gain` times its smoothed value on top of theta_delta. `gain = 0` is the paper's Eq. 16.
+    """
+
+    gain: float = 2.0
+    """Weight of the parallax term in the steering angle. Ours; 0 disables it. On the
+    simulator's campus a 0.3 m start offset halves in ~2 m at 2 (~9 m at 0); 3 is still
+    well damped."""
+    rear_fov_deg: float = 60.0
+    """Azimuth width of the rear template, centred on 180 deg (deg); 0 stores no rear
+    strips. Ours: 60 deg (the image weight's +/- 1 sigma) keeps the references, front and
+    rear, within the 12 MB/km budget."""
+    gate_deg: float = 4.0
+    """A front-minus-rear observation further than this from the smoothed value is
+    rejected (deg). Ours."""
+    smoothing_m: float = 0.3
+    """Distance constant of the exponential smoothing of the observations (m). Ours."""
+    max_deg: float = 6.0
+    """Clip on the smoothed parallax before it enters the steering angle (deg). Ours."""
+
+    def __post_init__(self) -> None:
+        _non_negative("parallax.gain", self.gain)
+        if not (isinstance(self.rear_fov_deg, int | float) and 0 <= self.rear_fov_deg <= 180):
+            raise ValueError(
+                f"parallax.rear_fov_deg must be in [0, 180], got {self.rear_fov_deg!r}"
+            )
+        _positive("parallax.gate_deg", self.gate_deg)
+        _positive("parallax.smoothing_m", self.smoothing_m)
+        _positive("parallax.max_deg", self.max_deg)
+
+
+@dataclass(frozen=True, slots=True)
 class SelectionParams:
     """Reference selection from the teaching log (Section IV-E)."""
 
@@ -214,6 +251,7 @@ _GROUPS: dict[str, type[Any]] = {
     "localisation": LocalisationParams,
     "orientation": OrientationParams,
     "steering": SteeringParams,
+    "parallax": ParallaxParams,
     "selection": SelectionParams,
     "quality": QualityParams,
 }
@@ -254,6 +292,7 @@ class NavParams:
     localisation: LocalisationParams = field(default_factory=LocalisationParams)
     orientation: OrientationParams = field(default_factory=OrientationParams)
     steering: SteeringParams = field(default_factory=SteeringParams)
+    parallax: ParallaxParams = field(default_factory=ParallaxParams)
     selection: SelectionParams = field(default_factory=SelectionParams)
     quality: QualityParams = field(default_factory=QualityParams)
 

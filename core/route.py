@@ -6,6 +6,8 @@ full panorama would be), not the Fourier coefficients: spectra are computed on d
 the few references near the robot (`core.navigator` caches them), so memory per reference
 is H x (W/2 + patch) bytes and the per-frame cost does not depend on route length.
 Deviation from the paper, which stores every template's Fourier coefficients on disk.
+Beyond the paper: with `parallax.rear_fov_deg` > 0 each reference also keeps the rear
+template region (`rear_strips`, for `core.parallax`).
 
 Along-route distance 0 is the first reference. The teaching heading profile (heading vs
 distance at every logged frame) feeds the Kalman prediction (Eq. 10).
@@ -13,17 +15,19 @@ distance at every logged frame) feeds the Kalman prediction (Eq. 10).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from core.errors import InvalidRoute
 from core.image import normalise_patches, strip_geometry
+from core.parallax import rear_image_params, rear_offset
 from core.params import ImageParams, NavParams
 from core.selection import ReferenceSelection, TeachingLog
 
-ROUTE_FORMAT_VERSION = 1
+ROUTE_FORMAT_VERSION = 2
+_READABLE_VERSIONS = (1, 2)  # 1: no rear strips
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -40,6 +44,8 @@ class Route:
     poses : (N, 3) teaching odometry x_m, y_m, theta_rad at each reference.
     sharp_turn : (N,) bool, reference lies in a sharp turn.
     profile_distance_m, profile_theta_rad : (M,) teaching heading vs distance, every frame.
+    rear_strips : (N, H, Wr + 2 m) uint8 rear template regions (`core.parallax`), or None.
+    rear_fov_deg : the rear template width they were cut for (deg; 0 without them).
     """
 
     strips: NDArray[np.uint8]
@@ -51,6 +57,8 @@ class Route:
     sharp_turn: NDArray[np.bool_]
     profile_distance_m: NDArray[np.float64]
     profile_theta_rad: NDArray[np.float64]
+    rear_strips: NDArray[np.uint8] | None = None
+    rear_fov_deg: float = 0.0
 
     def __post_init__(self) -> None:
         s = self.strips
@@ -76,14 +84,20 @@ class Route:
             raise InvalidRoute("heading profile must be two equal (M >= 2,) arrays")
         if np.any(np.diff(pd) < 0) or not np.all(np.isfinite(pt)):
             raise InvalidRoute("heading profile distances must be non-decreasing, finite")
-        g = strip_geometry(self.panorama_width, self._image_params())
-        if s.shape[2] != g.template_cols.shape[0] + 2 * (self.patch_px // 2):
+        if s.shape[2] != strip_width(self.panorama_width, self.patch_px, self.template_fov_deg):
             raise InvalidRoute(
                 f"strip width {s.shape[2]} does not match a {self.panorama_width}-px panorama"
             )
+        r = self.rear_strips
+        if r is not None:
+            if not isinstance(r, np.ndarray) or r.dtype != np.uint8 or r.ndim != 3:
+                raise InvalidRoute("route rear strips must be an (N, H, Wr) uint8 array")
+            if not 0 < self.rear_fov_deg <= 180:
+                raise InvalidRoute(f"rear_fov_deg must be in (0, 180], got {self.rear_fov_deg}")
+            width = strip_width(self.panorama_width, self.patch_px, self.rear_fov_deg)
+            if r.shape != (n, s.shape[1], width):
+                raise InvalidRoute(f"rear strips must have shape {(n, s.shape[1], width)}")
 
-    def _image_params(self) -> ImageParams:
-        return ImageParams(patch_px=self.patch_px, template_fov_deg=self.template_fov_deg)
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -95,6 +109,7 @@ class Route:
         if idx.min() < 0 or idx.max() >= log.n_frames:
             raise InvalidRoute("selection indices are outside the teaching log")
         strips = crop_strips(log.panoramas[idx], params.image)
+        rear, rear_fov = crop_rear_strips(log.panoramas[idx], params)
         d = log.distances_m()
         theta = np.unwrap(log.poses[:, 2])
         return cls(
@@ -107,6 +122,8 @@ class Route:
             sharp_turn=selection.sharp_turn.astype(bool),
             profile_distance_m=(d - selection.distances_m[0]).astype(np.float64),
             profile_theta_rad=theta.astype(np.float64),
+            rear_strips=rear,
+            rear_fov_deg=rear_fov,
         )
 
     @classmethod
@@ -136,6 +153,7 @@ class Route:
         x = np.cumsum(steps * np.cos(th))
         y = np.cumsum(steps * np.sin(th))
         sharp = np.zeros(n, bool) if sharp_turn is None else np.asarray(sharp_turn, bool)
+        rear, rear_fov = crop_rear_strips(pano, params)
         return cls(
             strips=crop_strips(pano, params.image),
             panorama_width=int(pano.shape[2]),
@@ -146,12 +164,14 @@ class Route:
             sharp_turn=sharp,
             profile_distance_m=d - d[0],
             profile_theta_rad=th.copy(),
+            rear_strips=rear,
+            rear_fov_deg=rear_fov,
         )
 
     # ---------------------------------------------------------------- serialisation
     def to_arrays(self) -> dict[str, NDArray[np.generic]]:
         """Plain arrays for storage (e.g. `numpy.savez_compressed`); see `from_arrays`."""
-        return {
+        out: dict[str, NDArray[np.generic]] = {
             "format_version": np.asarray([ROUTE_FORMAT_VERSION], dtype=np.int64),
             "strips": self.strips,
             "geometry": np.asarray([self.panorama_width, self.patch_px], dtype=np.int64),
@@ -162,15 +182,20 @@ class Route:
             "profile_distance_m": self.profile_distance_m,
             "profile_theta_rad": self.profile_theta_rad,
         }
+        if self.rear_strips is not None:
+            out["rear_strips"] = self.rear_strips
+            out["rear_fov_deg"] = np.asarray([self.rear_fov_deg], dtype=np.float64)
+        return out
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, NDArray[np.generic]]) -> Route:
         """Route from `to_arrays()` output (raises `InvalidRoute` on a bad mapping)."""
         try:
             version = int(np.asarray(arrays["format_version"]).ravel()[0])
-            if version != ROUTE_FORMAT_VERSION:
+            if version not in _READABLE_VERSIONS:
                 raise InvalidRoute(f"unsupported route format version {version}")
             geometry = np.asarray(arrays["geometry"]).ravel()
+            rear = arrays.get("rear_strips")
             return cls(
                 strips=np.ascontiguousarray(arrays["strips"], dtype=np.uint8),
                 panorama_width=int(geometry[0]),
@@ -181,6 +206,10 @@ class Route:
                 sharp_turn=np.asarray(arrays["sharp_turn"], dtype=bool),
                 profile_distance_m=np.asarray(arrays["profile_distance_m"], dtype=np.float64),
                 profile_theta_rad=np.asarray(arrays["profile_theta_rad"], dtype=np.float64),
+                rear_strips=None if rear is None else np.ascontiguousarray(rear, np.uint8),
+                rear_fov_deg=(
+                    0.0 if rear is None else float(np.asarray(arrays["rear_fov_deg"]).ravel()[0])
+                ),
             )
         except KeyError as error:
             raise InvalidRoute(f"route arrays lack {error}") from error
@@ -218,19 +247,57 @@ class Route:
                 "image parameters differ from those the route was built with "
                 f"(patch {self.patch_px}, template {self.template_fov_deg} deg)"
             )
+        return self._weighted(self.strips[index], params)
+
+    def rear_template(self, index: int, params: ImageParams) -> NDArray[np.float32]:
+        """(H, Wr) float32 weighted, normalised rear template of reference `index`.
+
+        `params` are the frontal image parameters; the width is the route's `rear_fov_deg`.
+        """
+        if self.rear_strips is None:
+            raise ValueError("the route has no rear strips")
+        if params.patch_px != self.patch_px:
+            raise ValueError(f"patch {params.patch_px} px differs from the route's {self.patch_px}")
+        rear = replace(params, template_fov_deg=self.rear_fov_deg)
+        return self._weighted(self.rear_strips[index], rear)
+
+    def _weighted(self, strip: NDArray[np.uint8], params: ImageParams) -> NDArray[np.float32]:
         m = self.patch_px // 2
-        norm = normalise_patches(self.strips[index], params, wrap=False)
+        norm = normalise_patches(strip, params, wrap=False)
         g = strip_geometry(self.panorama_width, params)
         out: NDArray[np.float32] = norm[:, m : norm.shape[1] - m] * g.weight[None, :]
         return out
 
 
-def crop_strips(panoramas: NDArray[np.uint8], params: ImageParams) -> NDArray[np.uint8]:
-    """(N, H, Wt + 2 m) template regions (+ normalisation margin) of (N, H, W) panoramas."""
+def strip_width(panorama_width: int, patch_px: int, fov_deg: float) -> int:
+    """Columns of a stored template region: the template's plus half a patch either side."""
+    g = strip_geometry(panorama_width, ImageParams(patch_px=patch_px, template_fov_deg=fov_deg))
+    return int(g.template_cols.shape[0]) + 2 * (patch_px // 2)
+
+
+def crop_strips(
+    panoramas: NDArray[np.uint8], params: ImageParams, offset: int = 0
+) -> NDArray[np.uint8]:
+    """(N, H, Wt + 2 m) template regions (+ normalisation margin) of (N, H, W) panoramas.
+
+    `offset` (px) turns the region: W // 2 cuts the rear template (`core.parallax`).
+    """
     if panoramas.ndim != 3 or panoramas.dtype != np.uint8:
         raise ValueError(f"panoramas must be (N, H, W) uint8, got {panoramas.dtype}")
     w = panoramas.shape[2]
     g = strip_geometry(w, params)
     m = params.patch_px // 2
-    cols = np.arange(g.template_cols[0] - m, g.template_cols[-1] + 1 + m) % w
+    cols = (np.arange(g.template_cols[0] - m, g.template_cols[-1] + 1 + m) + offset) % w
     return np.ascontiguousarray(panoramas[:, :, cols])
+
+
+def crop_rear_strips(
+    panoramas: NDArray[np.uint8], params: NavParams
+) -> tuple[NDArray[np.uint8] | None, float]:
+    """Rear template regions of (N, H, W) panoramas and their width (deg), or (None, 0.0)
+    when `params.parallax.rear_fov_deg` is 0."""
+    if params.parallax.rear_fov_deg <= 0:
+        return None, 0.0
+    rear = rear_image_params(params.image, params.parallax)
+    strips = crop_strips(panoramas, rear, rear_offset(panoramas.shape[2]))
+    return strips, rear.template_fov_deg

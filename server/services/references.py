@@ -1,10 +1,12 @@
 """Reference selection service: core selection on stored teaching frames -> stored reference set.
 
 A reference set stores, per selected frame, the grey template strip the navigator needs
-(`core.route.crop_strips`: the frontal `template_fov_deg` plus half a patch either side),
-encoded with `codec` (default lossy WebP at quality 90: deviation from the paper, which
-stored raw templates / Fourier coefficients at 36 MB/km; WebP strips cost ~10 MB/km at the
-paper's 35 cm spacing, and the coding error (~1.5 grey levels) is below the camera noise).
+(`core.route.crop_strips`: the frontal `template_fov_deg` plus half a patch either side;
+with `parallax.rear_fov_deg` > 0 the rear template region, `core.route.crop_rear_strips`,
+follows on the right of the same image and the set's params record its width), encoded
+with `codec` (default lossy WebP at quality 90: deviation from the paper, which stored raw
+templates / Fourier coefficients at 36 MB/km; WebP strips cost ~11 MB/km with the rear at
+the paper's 35 cm spacing; the coding error (~1.5 grey levels) is below the camera noise).
 The teaching frames themselves stay lossless, so selection can be re-run with other
 parameters at any time.
 
@@ -21,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from core.params import NavParams, SelectionParams
-from core.route import Route, crop_strips
+from core.route import Route, crop_rear_strips, crop_strips, strip_width
 from core.selection import ReferenceSelection, TeachingLog, select_references
 from server.services.errors import InvalidRequest, NotFound
 from server.services.models import ReferenceSummary
@@ -83,7 +85,11 @@ def select_and_store(
         chosen: ReferenceSelection = select_references(log, sel_params)
     except ValueError as error:  # includes core.errors.InvalidRoute
         raise InvalidRequest(f"reference selection failed: {error}") from error
-    strips = crop_strips(log.panoramas[chosen.indices], params.image)
+    chosen_panoramas = log.panoramas[chosen.indices]
+    strips = crop_strips(chosen_panoramas, params.image)
+    rear, rear_fov = crop_rear_strips(chosen_panoramas, params)
+    if rear is not None:  # one image per reference: front | rear
+        strips = np.concatenate([strips, rear], axis=2)
     frames_seq = store.teach_frames(route_id, images=False).seq
     entries = [
         ReferenceEntry(int(frames_seq[i]), float(d), bool(s))
@@ -94,6 +100,7 @@ def select_and_store(
         "selection": asdict(sel_params),
         "patch_px": params.image.patch_px,
         "template_fov_deg": params.image.template_fov_deg,
+        "rear_fov_deg": rear_fov,
         "panorama_width": int(log.panoramas.shape[2]),
         "panorama_height": int(log.panoramas.shape[1]),
         "codec": codec,
@@ -136,8 +143,14 @@ def load_route(store: RouteStore, set_id: int) -> Route:
     )
     d = log.distances_m()
     ref_d = np.asarray([e.distance_m for e in record.entries], dtype=np.float64)
+    rear_fov = float(meta.get("rear_fov_deg", 0.0))  # sets stored before the rear: none
+    front_width = strip_width(
+        int(meta["panorama_width"]), int(meta["patch_px"]), float(meta["template_fov_deg"])
+    )
     return Route(
-        strips=strips,
+        strips=np.ascontiguousarray(strips[:, :, :front_width]),
+        rear_strips=np.ascontiguousarray(strips[:, :, front_width:]) if rear_fov > 0 else None,
+        rear_fov_deg=rear_fov,
         panorama_width=int(meta["panorama_width"]),
         patch_px=int(meta["patch_px"]),
         template_fov_deg=float(meta["template_fov_deg"]),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +11,8 @@ import pytest
 
 from core.errors import InvalidRoute
 from core.image import normalise_patches, reference_template
-from core.params import NavParams, SelectionParams
-from core.route import Route
+from core.params import NavParams, ParallaxParams, SelectionParams
+from core.route import Route, crop_strips
 from core.selection import TeachingLog, select_references
 
 
@@ -95,9 +96,41 @@ def test_route_round_trips_through_arrays(tmp_path: Path) -> None:
         again = Route.from_arrays(dict(data))
     np.testing.assert_array_equal(again.strips, route.strips)
     np.testing.assert_array_equal(again.sharp_turn, route.sharp_turn)
+    assert route.rear_strips is not None and again.rear_strips is not None
+    np.testing.assert_array_equal(again.rear_strips, route.rear_strips)
+    assert again.rear_fov_deg == route.rear_fov_deg == params.parallax.rear_fov_deg
     assert again.length_m == route.length_m and again.nbytes == route.nbytes
-    # ~H x (W/2 + patch) bytes per reference: 30 x 196
-    assert route.nbytes < route.n_references * (30 * 196 + 200)
+    # ~H x (W/2 + patch) bytes per reference: 30 x 196 in front, 30 x 106 behind
+    assert route.nbytes < route.n_references * (30 * (196 + 106) + 200)
+
+
+def test_route_without_rear_strips_round_trips_and_reads_version_1() -> None:
+    params = replace(NavParams(), parallax=ParallaxParams(rear_fov_deg=0.0))
+    log = _log(_straight_then_turn(), h=30, w=360)
+    route = Route.build(log, select_references(log, params.selection), params)
+    assert route.rear_strips is None and route.rear_fov_deg == 0.0
+    arrays = route.to_arrays()
+    assert "rear_strips" not in arrays
+    arrays["format_version"] = np.asarray([1])  # routes saved before the rear strips
+    again = Route.from_arrays(arrays)
+    assert again.rear_strips is None
+    np.testing.assert_array_equal(again.strips, route.strips)
+    arrays["format_version"] = np.asarray([99])
+    with pytest.raises(InvalidRoute, match="version 99"):
+        Route.from_arrays(arrays)
+
+
+def test_rear_strips_are_the_front_strips_of_the_half_turned_panorama() -> None:
+    params = NavParams()
+    log = _log(_straight_then_turn(), h=30, w=360)
+    sel = select_references(log, params.selection)
+    route = Route.build(log, sel, params)
+    turned = np.roll(log.panoramas[sel.indices], 180, axis=2)
+    rear_image = replace(params.image, template_fov_deg=params.parallax.rear_fov_deg)
+    assert route.rear_strips is not None
+    np.testing.assert_array_equal(route.rear_strips, crop_strips(turned, rear_image))
+    with pytest.raises(InvalidRoute, match="rear strips must have shape"):
+        replace(route, rear_strips=route.rear_strips[:, :, 1:])
 
 
 def test_route_template_equals_the_full_panorama_template() -> None:

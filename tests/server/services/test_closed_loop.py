@@ -32,10 +32,11 @@ pytestmark = pytest.mark.slow
 
 TIME_SCALE = 50.0  # lockstep: as fast as the machine allows
 REPEAT_CONDITION = "09:38-sunny"  # Table II, experiment 8: the paper's worst (21.5 cm max)
-#: Waypoints count from here on: a 0.3 m start offset decays over ~9 m of travel (the ICC
-#: sees lateral offset only through the parallax of the features ahead), so the first
-#: waypoints measure the convergence, not the route following; see the convergence test.
-SETTLE_M = 15.0
+#: Waypoints (every 2 m) count from here on: at the first metres the 0.3 m start offset is
+#: still being corrected (with the rear-parallax term it halves in ~2 m; the frontal
+#: template alone needs ~9 m), so they measure the convergence, which the convergence test
+#: asserts, not the route following. The paper's waypoints were ~10 m apart.
+SETTLE_M = 4.0
 
 
 @dataclass
@@ -180,11 +181,11 @@ def test_start_offset_converges(taught: Taught, repeat: RunInfo) -> None:
     samples = store.run_samples(repeat.id, images=False)
     truth = np.array([[s.truth.x_m, s.truth.y_m] for s in samples if s.truth is not None])
     profile = gt.project(path, truth)
-    at = {d: abs(float(np.interp(d, profile.s_m, profile.lateral_m))) for d in (1.0, 10.0, 20.0)}
-    print(f"\n|lateral| at 1/10/20 m: {at}")
+    at = {d: abs(float(np.interp(d, profile.s_m, profile.lateral_m))) for d in (1.0, 5.0, 10.0)}
+    print(f"\n|lateral| at 1/5/10 m: {at}")
     assert at[1.0] > 0.2  # the run really started 0.3 m off the taught path
-    assert at[10.0] < 0.75 * at[1.0]
-    assert at[20.0] < 0.1
+    assert at[5.0] < 0.1
+    assert at[10.0] < 0.03
 
 
 def test_replay_reproduces_the_recorded_decisions(taught: Taught, repeat: RunInfo) -> None:
