@@ -584,6 +584,9 @@ def nav_summary(nav: Any) -> str:
     theta = _as_float(_get(diag, "theta_delta_rad"))
     if theta is not None:
         parts.append(f"**θδ** {math.degrees(theta):+.1f}°")
+    parallax = _as_float(_get(diag, "parallax_rad"))
+    if parallax:  # 0 / None: the rear-parallax term is off (or not yet measured)
+        parts.append(f"**parallax** {math.degrees(parallax):+.1f}°")
     a, b, u = _get(diag, "ref_a"), _get(diag, "ref_b"), _as_float(_get(diag, "u"))
     if a is not None and b is not None and u is not None:
         gate = "".join(("A" if _get(diag, "gate_a") else "a", "B" if _get(diag, "gate_b") else "b"))

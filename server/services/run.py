@@ -44,6 +44,10 @@ DIAGNOSTIC_SCALARS: tuple[str, ...] = (
     "distance_m",
     "concentration",
     "best_score",
+    "parallax_a_rad",
+    "parallax_b_rad",
+    "parallax_rad",
+    "steer_theta_rad",
 )
 
 

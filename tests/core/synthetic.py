@@ -66,3 +66,14 @@ class FeatureWorld:
             g = rng or np.random.default_rng(0)
             img += g.normal(0.0, noise, img.shape)
         return np.clip(img, 0, 255).astype(np.uint8)
+
+
+#: The straight test route of the navigator tests: references every 35 cm over 12 m.
+ROUTE_LENGTH_M = 12.0
+ROUTE_SPACING_M = 0.35
+
+
+def straight_route_panoramas(world: FeatureWorld) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+    """Reference panoramas (N, H, W) along y = 0 heading +x, and their distances (N,) (m)."""
+    d = np.arange(0.0, ROUTE_LENGTH_M + 1e-9, ROUTE_SPACING_M)
+    return np.stack([world.panorama(x, 0.0, 0.0) for x in d]), d

@@ -16,22 +16,9 @@ from core.navigator import Navigator, NavState
 from core.params import NavParams, QualityParams
 from core.route import Route
 from core.types import STOP, OdometryIncrement
+from tests.core.synthetic import ROUTE_LENGTH_M as LENGTH
+from tests.core.synthetic import ROUTE_SPACING_M as SPACING
 from tests.core.synthetic import FeatureWorld
-
-LENGTH = 12.0
-SPACING = 0.35
-
-
-@pytest.fixture(scope="module")
-def world() -> FeatureWorld:
-    return FeatureWorld.random(seed=4, length_m=LENGTH)
-
-
-@pytest.fixture(scope="module")
-def route(world: FeatureWorld) -> Route:
-    d = np.arange(0.0, LENGTH + 1e-9, SPACING)
-    panos = np.stack([world.panorama(x, 0.0, 0.0) for x in d])
-    return Route.from_panoramas(panos, d, NavParams())
 
 
 def _odom(distance: float, dtheta: float = 0.0) -> OdometryIncrement:

@@ -9,29 +9,17 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 
 from core import parallax as par
-from core.navigator import Navigator
+from core.navigator import Navigator, StepDiagnostics
 from core.params import NavParams, ParallaxParams
 from core.route import Route
 from core.types import OdometryIncrement
 from tests.core.synthetic import FeatureWorld
 
-LENGTH = 12.0
-SPACING = 0.35
 P = ParallaxParams()
 
-
-@pytest.fixture(scope="module")
-def world() -> FeatureWorld:
-    return FeatureWorld.random(seed=4, length_m=LENGTH)
-
-
-@pytest.fixture(scope="module")
-def route(world: FeatureWorld) -> Route:
-    d = np.arange(0.0, LENGTH + 1e-9, SPACING)
-    panos = np.stack([world.panorama(x, 0.0, 0.0) for x in d])
-    return Route.from_panoramas(panos, d, NavParams())
 
 
 def test_smoothing_is_exponential_in_distance() -> None:
@@ -71,7 +59,7 @@ def test_bad_parameters_raise() -> None:
         par.rear_image_params(NavParams().image, ParallaxParams(rear_fov_deg=0.0))
 
 
-def _step_at_reference(route: Route, pano: np.ndarray, params: NavParams):  # type: ignore[no-untyped-def]
+def _step_at_reference(route: Route, pano: NDArray[np.uint8], params: NavParams) -> StepDiagnostics:
     nav = Navigator(route, params)
     state = nav.initial_state(route.distances_m[10])
     _, out = nav.step(state, pano, OdometryIncrement(0.05, 0.05, 0.0))
@@ -148,7 +136,8 @@ def _lateral_after(world: FeatureWorld, route: Route, params: NavParams, metres:
 
 @pytest.mark.slow
 def test_parallax_speeds_up_the_lateral_convergence(world: FeatureWorld, route: Route) -> None:
-    paper = _lateral_after(world, route, replace(NavParams(), parallax=ParallaxParams(gain=0.0)), 6.0)
+    eq16 = replace(NavParams(), parallax=ParallaxParams(gain=0.0))
+    paper = _lateral_after(world, route, eq16, 6.0)
     ours = _lateral_after(world, route, NavParams(), 6.0)
     assert paper > 0.05  # the frontal template alone has not converged yet...
     assert ours < 0.6 * paper  # ...the parallax term closes much of the rest

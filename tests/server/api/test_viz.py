@@ -13,7 +13,14 @@ import pytest
 
 from core.navigator import StepDiagnostics
 from server.services.telemetry import Telemetry
-from server.viz import LiveView, RouteGeometry, belief_curve, icc_curves, relative_pose
+from server.viz import (
+    LiveView,
+    RouteGeometry,
+    belief_curve,
+    icc_curves,
+    nav_summary,
+    relative_pose,
+)
 
 
 def _diagnostics(shift: float = 4.0) -> StepDiagnostics:
@@ -76,6 +83,13 @@ def test_icc_and_belief_extraction_from_step_diagnostics() -> None:
     assert list(dist) == [1.0, 1.07, 1.14] and prob.argmax() == 1
     assert icc_curves({"icc_curves": None}) is None
     assert belief_curve({}) is None
+
+
+def test_the_summary_shows_the_parallax_term_only_when_it_is_on() -> None:
+    off = nav_summary({"progress": 0.5, "diagnostics": _diagnostics()})
+    assert "θδ** +2.5°" in off and "parallax" not in off
+    on = dataclasses.replace(_diagnostics(), parallax_rad=math.radians(-1.25))
+    assert "**parallax** -1.2°" in nav_summary({"progress": 0.5, "diagnostics": on})
 
 
 def test_relative_pose_is_the_inverse_transform() -> None:
