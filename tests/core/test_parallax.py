@@ -21,7 +21,6 @@ from tests.core.synthetic import FeatureWorld
 P = ParallaxParams()
 
 
-
 def test_smoothing_is_exponential_in_distance() -> None:
     rate = 1.0 - math.exp(-0.1 / P.smoothing_m)
     assert par.smooth(0.0, [(0.04, 1.0)], 0.1, P) == pytest.approx(rate * 0.04)
