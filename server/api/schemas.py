@@ -1,15 +1,15 @@
 """Pydantic request, response and WebSocket models of the console API.
 
 Kept apart from the services' frozen dataclasses (`server.services.models`); the `from_*`
-constructors translate. Units are SI unless a field name says `_deg`; times ending in
-`_unix_s` are wall-clock UNIX seconds, other `_s` times are the runtime's clock (simulated
-time on the simulator).
+constructors copy the same-named attributes and convert the rest. Units are SI unless a
+field name says `_deg`; times ending in `_unix_s` are wall-clock UNIX seconds, other `_s`
+times are the runtime's clock (simulated time on the simulator).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -80,35 +80,8 @@ class StatusPublic(BaseModel):
         robot: RobotPublic | dict[str, Any] = {}
         if status.robot is not None:
             r = status.robot
-            robot = RobotPublic(
-                x_m=r.x_m,
-                y_m=r.y_m,
-                theta_deg=math.degrees(r.theta_rad),
-                left_m=r.left_m,
-                right_m=r.right_m,
-                v_mps=r.v_mps,
-                omega_radps=r.omega_radps,
-                battery_v=r.battery_v,
-                motors_enabled=r.motors_enabled,
-                stalled=r.stalled,
-                bumpers=r.bumpers,
-                stamp_s=r.stamp_s,
-            )
-        return cls(
-            hardware=status.hardware,
-            mode=status.mode,
-            robot=robot,
-            link_ok=status.link_ok,
-            camera_fps=status.camera_fps,
-            localisation_confidence=status.localisation_confidence,
-            last_stop_reason=status.last_stop_reason,
-            teleop_holder=status.teleop_holder,
-            speed_limit_mps=status.speed_limit_mps,
-            teaching_route_id=status.teaching_route_id,
-            active_run_id=status.active_run_id,
-            sim_time_s=status.sim_time_s,
-            **extra,
-        )
+            robot = _from_attributes(RobotPublic, r, theta_deg=math.degrees(r.theta_rad))
+        return _from_attributes(cls, status, robot=robot, **extra)
 
 
 class EstopRequest(BaseModel):
@@ -147,7 +120,7 @@ class TeachSummaryPublic(BaseModel):
 
     @classmethod
     def from_summary(cls, s: TeachSummary) -> TeachSummaryPublic:
-        return cls(route_id=s.route_id, length_m=s.length_m, frames=s.frames)
+        return _from_attributes(cls, s)
 
 
 class TeachProgressPublic(BaseModel):
@@ -165,15 +138,7 @@ class TeachProgressPublic(BaseModel):
     def from_progress(cls, p: TeachProgress | None) -> TeachProgressPublic:
         if p is None:
             return cls(active=False)
-        return cls(
-            active=True,
-            route_id=p.route_id,
-            name=p.name,
-            frames=p.frames,
-            length_m=p.length_m,
-            elapsed_s=p.elapsed_s,
-            max_gap_m=p.max_gap_m,
-        )
+        return _from_attributes(cls, p, active=True)
 
 
 # --------------------------------------------------------------------------- routes
@@ -196,19 +161,7 @@ class RoutePublic(BaseModel):
 
     @classmethod
     def from_info(cls, r: RouteInfo) -> RoutePublic:
-        return cls(
-            id=r.id,
-            name=r.name,
-            created_unix_s=r.created_unix_s,
-            complete=r.complete,
-            frames=r.frames,
-            length_m=r.length_m,
-            reference_set_id=r.reference_set_id,
-            reference_count=r.reference_count,
-            reference_bytes=r.reference_bytes,
-            world=r.world,
-            thumbnail_url=f"/api/routes/{r.id}/thumbnail.png",
-        )
+        return _from_attributes(cls, r, thumbnail_url=f"/api/routes/{r.id}/thumbnail.png")
 
 
 class RouteRename(BaseModel):
@@ -243,16 +196,7 @@ class ReferencePublic(BaseModel):
 
     @classmethod
     def from_summary(cls, s: ReferenceSummary) -> ReferencePublic:
-        return cls(
-            route_id=s.route_id,
-            reference_set_id=s.reference_set_id,
-            count=s.count,
-            bytes=s.bytes,
-            bytes_per_km=s.bytes_per_km,
-            length_m=s.length_m,
-            sharp_turns=s.sharp_turns,
-            params=dict(s.params),
-        )
+        return _from_attributes(cls, s, params=dict(s.params))
 
 
 # --------------------------------------------------------------------------- runs
@@ -288,19 +232,12 @@ class RunPublic(BaseModel):
 
     @classmethod
     def from_info(cls, r: RunInfo) -> RunPublic:
-        return cls(
-            id=r.id,
+        return _from_attributes(
+            cls,
+            r,
             run_id=r.id,
-            route_id=r.route_id,
-            method=r.method,
-            state=r.state,
             progress=min(1.0, max(0.0, r.progress)),
-            stop_reason=r.stop_reason,
-            stop_code=r.stop_code,
             metrics=_jsonable(r.metrics),
-            started_unix_s=r.started_unix_s,
-            frames=r.frames,
-            condition=r.condition,
         )
 
 
@@ -350,6 +287,15 @@ class TeleopReply(BaseModel):
     w: float | None = None
     detail: str | None = None
     limits: dict[str, float] | None = None
+
+
+_M = TypeVar("_M", bound=BaseModel)
+
+
+def _from_attributes(model: type[_M], source: object, **override: Any) -> _M:
+    """`model` from the same-named attributes of a service dataclass, plus `override`."""
+    names = [name for name in model.model_fields if hasattr(source, name)]
+    return model(**({name: getattr(source, name) for name in names} | override))
 
 
 def _jsonable(value: Any) -> Any:
