@@ -240,6 +240,13 @@ class Route:
             dtype=np.float64,
         )
 
+    def turn_rate_at(self, distance_m: float, half_window_m: float = 0.25) -> float:
+        """Heading change per metre of the taught route around `distance_m` (rad/m)."""
+        a, b = self.heading_at(
+            np.array([distance_m - half_window_m, distance_m + half_window_m])
+        )
+        return float(b - a) / (2.0 * half_window_m)
+
     def template(self, index: int, params: ImageParams) -> NDArray[np.float32]:
         """(H, Wt) float32 weighted, normalised template of reference `index`."""
         if params.patch_px != self.patch_px or params.template_fov_deg != self.template_fov_deg:

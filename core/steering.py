@@ -43,3 +43,18 @@ def steering_command(
             raise ValueError(f"speed_limit_mps must be finite and >= 0, got {speed_limit_mps!r}")
         v = min(v, speed_limit_mps)
     return Twist(float(v), float(omega) + 0.0)
+
+
+def turn_feedforward(command: Twist, turn_rate_radpm: float) -> Twist:
+    """`command` plus the taught turn rate: omega + v * dtheta_ref/dd (rad/s).
+
+    Ours, beyond Eq. 16: a proportional law alone lags a turn by omega_ref / kappa (17 deg
+    in a 1 m radius turn at 0.45 m/s), which leaves the robot ~30 cm outside the taught
+    path after a 90 deg corner. Apply it to the speed actually sent (after any schedule);
+    a command that does not move forward gets none.
+    """
+    if not math.isfinite(turn_rate_radpm):
+        raise ValueError(f"turn_rate_radpm must be finite, got {turn_rate_radpm!r}")
+    if command.v_mps <= 0:
+        return command
+    return Twist(command.v_mps, command.omega_radps + command.v_mps * turn_rate_radpm)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from core.steering import turn_feedforward
 from core.types import STOP, OdometryIncrement, Pose2D, Twist
 from server.drivers.base import RobotState
 from server.services.models import StopCode
@@ -133,16 +134,9 @@ def decide(
         speed_limit_mps=speed_limit_mps,
         params=params,
     )
-    if params.turn_feedforward and route is not None and send.v_mps > 0:
-        rate = taught_turn_rate(route, distance)  # rad per metre of the taught route
-        send = Twist(send.v_mps, send.omega_radps + send.v_mps * rate)
+    if params.turn_feedforward and route is not None:
+        send = turn_feedforward(send, route.turn_rate_at(distance))
     return Decision(send, None, None)
-
-
-def taught_turn_rate(route: Route, distance_m: float, half_window_m: float = 0.25) -> float:
-    """Heading change per metre (rad/m) of the taught route around `distance_m`."""
-    a, b = route.heading_at(np.array([distance_m - half_window_m, distance_m + half_window_m]))
-    return float(b - a) / (2.0 * half_window_m)
 
 
 @dataclass

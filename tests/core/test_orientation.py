@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -16,8 +17,10 @@ from core.orientation import (
     predict,
     update,
 )
-from core.params import OrientationParams, SteeringParams
-from core.steering import steering_command
+from core.params import NavParams, OrientationParams, SteeringParams
+from core.route import Route
+from core.steering import steering_command, turn_feedforward
+from core.types import Twist
 
 OP = OrientationParams()
 SIMPLE = OrientationParams(modified_filter=False)
@@ -149,3 +152,22 @@ def test_steering_turns_towards_the_route_and_respects_a_speed_limit() -> None:
     assert steering_command(0.0, False, SP, speed_limit_mps=0.2).v_mps == 0.2
     with pytest.raises(ValueError, match="finite"):
         steering_command(math.nan, False, SP)
+
+
+def test_turn_feedforward_adds_the_taught_turn_rate_times_the_speed() -> None:
+    # a 1 m radius left turn (1 rad/m) at 0.45 m/s wants 0.45 rad/s on top of the law
+    assert turn_feedforward(Twist(0.45, -0.1), 1.0) == Twist(0.45, pytest.approx(0.35))
+    assert turn_feedforward(Twist(0.0, 0.2), 1.0) == Twist(0.0, 0.2)  # standing: none
+    with pytest.raises(ValueError, match="finite"):
+        turn_feedforward(Twist(0.3, 0.0), math.inf)
+
+
+def test_taught_turn_rate_of_a_route() -> None:
+    d = np.linspace(0.0, 4.0, 41)
+    theta = np.clip(d - 1.0, 0.0, math.pi / 2)  # straight 1 m, then 1 rad/m for ~1.57 m
+    route = Route.from_panoramas(
+        np.zeros((41, 8, 64), np.uint8), d, NavParams(), theta_rad=theta
+    )
+    assert route.turn_rate_at(0.5) == pytest.approx(0.0)
+    assert route.turn_rate_at(1.8) == pytest.approx(1.0)
+    assert route.turn_rate_at(3.5) == pytest.approx(0.0)
