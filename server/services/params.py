@@ -89,7 +89,7 @@ class ServiceParams:
     end_slow_m: float = 0.5
     end_min_mps: float = 0.15
     max_run_s: float = 3600.0
-    reference_codec: str = "webp:90"
+    reference_codec: str = "webp:85"
     waypoint_spacing_m: float = 2.0
     waypoint_settle_m: float = 0.0
     sim_time: Literal["lockstep", "free"] = "lockstep"

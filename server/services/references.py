@@ -4,9 +4,10 @@ A reference set stores, per selected frame, the grey template strip the navigato
 (`core.route.crop_strips`: the frontal `template_fov_deg` plus half a patch either side;
 with `parallax.rear_fov_deg` > 0 the rear template region, `core.route.crop_rear_strips`,
 follows on the right of the same image and the set's params record its width), encoded
-with `codec` (default lossy WebP at quality 90: deviation from the paper, which stored raw
-templates / Fourier coefficients at 36 MB/km; WebP strips cost ~11 MB/km with the rear at
-the paper's 35 cm spacing; the coding error (~1.5 grey levels) is below the camera noise).
+with `codec` (default lossy WebP at quality 85: deviation from the paper, which stored raw
+templates / Fourier coefficients at 36 MB/km; front and rear strips cost ~9.5 MB/km at the
+paper's 35 cm spacing (12.5 MB/km at quality 90, over the 12 MB/km budget); the coding
+error, 1.9 grey levels mean absolute (1.5 at 90), is below the camera noise).
 The teaching frames themselves stay lossless, so selection can be re-run with other
 parameters at any time.
 
@@ -30,7 +31,7 @@ from server.services.models import ReferenceSummary
 from server.store import RecordNotFound, ReferenceEntry, RouteStore
 from server.store.db import ReferenceSetRecord
 
-DEFAULT_REFERENCE_CODEC = "webp:90"
+DEFAULT_REFERENCE_CODEC = "webp:85"
 
 
 def teaching_log(store: RouteStore, route_id: int) -> TeachingLog:

@@ -61,6 +61,9 @@ def test_stored_lossless_set_rebuilds_route_build_exactly(tmp_path: Path) -> Non
     assert summary.length_m == pytest.approx(expected.length_m)
     assert summary.bytes_per_km == pytest.approx(summary.bytes / (summary.length_m / 1000))
     np.testing.assert_array_equal(got.strips, expected.strips)
+    assert got.rear_strips is not None and expected.rear_strips is not None
+    np.testing.assert_array_equal(got.rear_strips, expected.rear_strips)
+    assert got.rear_fov_deg == expected.rear_fov_deg == params.parallax.rear_fov_deg
     np.testing.assert_array_equal(got.distances_m, expected.distances_m)
     np.testing.assert_array_equal(got.poses, expected.poses)
     np.testing.assert_array_equal(got.sharp_turn, expected.sharp_turn)
