@@ -71,7 +71,12 @@ def test_openapi_document_lists_every_design_endpoint(client: TestClient) -> Non
 
 
 def test_status_reports_the_simulator_idle(client: TestClient) -> None:
+    # the robot's state is {} until the control loop has read the first SIP after start-up
+    deadline = time.monotonic() + 10.0
     body = client.get("/api/status").json()
+    while not body["robot"] and time.monotonic() < deadline:
+        time.sleep(0.05)
+        body = client.get("/api/status").json()
     assert body["hardware"] == "sim"
     assert body["mode"] == "idle"
     assert body["viser_path"] == "/viser/"
