@@ -48,7 +48,7 @@ from core.image import (
 from core.localisation import Belief
 from core.matsumoto import relocalise
 from core.orientation import OrientationEstimate
-from core.params import ImageParams, NavParams
+from core.params import NavParams
 from core.route import Route
 from core.steering import steering_command
 from core.types import STOP, OdometryIncrement, Twist
@@ -217,7 +217,6 @@ class _SpectrumBank:
 class _Rear:
     """The rear template's geometry, strip columns and spectrum bank (`core.parallax`)."""
 
-    params: ImageParams
     geometry: StripGeometry
     source_cols: NDArray[np.intp]
     bank: _SpectrumBank
@@ -281,7 +280,6 @@ class Navigator:
             rp = replace(ip, template_fov_deg=route.rear_fov_deg)
             rg = strip_geometry(route.panorama_width, rp)
             self._rear = _Rear(
-                params=rp,
                 geometry=rg,
                 source_cols=strip_source_cols(
                     route.panorama_width, rp, par.rear_offset(route.panorama_width)
@@ -366,6 +364,8 @@ class Navigator:
     def reset(self) -> NavState:
         """Drop cached spectra and return `initial_state()`."""
         self._bank.clear()
+        if self._rear is not None:
+            self._rear.bank.clear()
         return self.initial_state()
 
     def step(
