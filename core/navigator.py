@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -277,7 +277,7 @@ class Navigator:
         # the rear template (core.parallax): ZK only, when the route has rear strips
         self._rear: _Rear | None = None
         if params.method == "zk" and params.parallax.gain > 0 and route.rear_strips is not None:
-            rp = replace(ip, template_fov_deg=route.rear_fov_deg)
+            rp = route.rear_image_params(ip)
             rg = strip_geometry(route.panorama_width, rp)
             self._rear = _Rear(
                 geometry=rg,

@@ -256,16 +256,21 @@ class Route:
             )
         return self._weighted(self.strips[index], params)
 
+    def rear_image_params(self, params: ImageParams) -> ImageParams:
+        """The frontal image parameters `params` with the route's rear template width."""
+        if self.rear_strips is None:
+            raise ValueError("the route has no rear strips")
+        if params.patch_px != self.patch_px:
+            raise ValueError(f"patch {params.patch_px} px differs from the route's {self.patch_px}")
+        return replace(params, template_fov_deg=self.rear_fov_deg)
+
     def rear_template(self, index: int, params: ImageParams) -> NDArray[np.float32]:
         """(H, Wr) float32 weighted, normalised rear template of reference `index`.
 
         `params` are the frontal image parameters; the width is the route's `rear_fov_deg`.
         """
-        if self.rear_strips is None:
-            raise ValueError("the route has no rear strips")
-        if params.patch_px != self.patch_px:
-            raise ValueError(f"patch {params.patch_px} px differs from the route's {self.patch_px}")
-        rear = replace(params, template_fov_deg=self.rear_fov_deg)
+        rear = self.rear_image_params(params)
+        assert self.rear_strips is not None
         return self._weighted(self.rear_strips[index], rear)
 
     def _weighted(self, strip: NDArray[np.uint8], params: ImageParams) -> NDArray[np.float32]:
