@@ -27,6 +27,13 @@ def add_parser(subparsers: Any) -> None:
         "(default: ./eval-out with a temporary database)",
     )
     parser.add_argument(
+        "--keep-recordings",
+        action="store_true",
+        help="keep every run's recorded frames and diagnostics in DIR/routes_db for "
+        "`retrace replay` (~0.7 GB per km of repeat; the full matrix needs ~20 GB); by "
+        "default a run keeps only its record and metrics once measured",
+    )
+    parser.add_argument(
         "--json",
         action="store_true",
         help="print summary.json to stdout (progress stays on stderr)",
@@ -68,6 +75,7 @@ def options_from_args(args: argparse.Namespace) -> Any:
         seed=args.seed,
         out_dir=args.out if args.out is not None else Path("eval-out"),
         keep_db=args.out is not None,
+        keep_recordings=args.keep_recordings,
         workers=workers,
         time_scale=time_scale,
         groups=parse_groups(args.groups),

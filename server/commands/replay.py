@@ -37,7 +37,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from core.params import NavParams
-    from server.services.errors import NotFound
+    from server.services.errors import InvalidRequest, NotFound
     from server.services.replay import replay_run
     from server.store import DB_FILENAME, RouteStore
 
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     store = RouteStore(path)
     try:
         report = replay_run(store, args.run_id, nav_params=nav_params, tolerance=args.tolerance)
-    except NotFound as error:
+    except (NotFound, InvalidRequest) as error:
         raise ValueError(str(error)) from error
     finally:
         store.close()

@@ -64,12 +64,16 @@ class StackConfig:
     world, seed : simulator world and its seed.
     time_scale : simulated seconds per wall second.
     db_root : folder for the per-process route databases.
+    keep_recordings : keep every run's recorded steps (frames and diagnostics, ~0.7 GB per
+        km of repeat); otherwise each run keeps only its record (state, stop reason,
+        metrics) once its ground-truth errors are measured.
     """
 
     world: str
     seed: int
     time_scale: float
     db_root: Path
+    keep_recordings: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -343,6 +347,8 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         info = wait_for_run(runtime, run_id, max_sim_s=2.0 * expected_sim_s(taught))
         sim_s = clock.now() - t0
         samples = runtime.store.run_samples(run_id, images=False)
+        if not config.keep_recordings and info.state != "running":
+            runtime.store.drop_run_samples(run_id)
     finally:
         runtime.close()
     return measure(
@@ -422,6 +428,15 @@ def _run_job(args: tuple[StackConfig, TaughtRoute, Experiment]) -> ExperimentRes
     return run_experiment(*args)
 
 
+def compact_worker_dbs(db_root: Path) -> None:
+    """VACUUM the workers' databases (after `drop_run_samples` their free pages remain)."""
+    from server.store.db import RouteStore
+
+    for db_dir in sorted(db_root.glob("w*-*")):
+        with RouteStore.open_in(db_dir) as store:
+            store.vacuum()
+
+
 def run_experiments(
     experiments: Sequence[Experiment],
     config: StackConfig,
@@ -476,6 +491,8 @@ def run_experiments(
         on_result=on_result,
         on_error=lambda i, e: failed_result(jobs[i][2], f"{type(e).__name__}: {e}"),
     )
+    if not config.keep_recordings:
+        compact_worker_dbs(config.db_root)
     by_key = {r.experiment.key: r for r in [*ran, *failed]}
     results = tuple(by_key[e.key] for e in experiments)
     figures = closed_loop_figures(results, taught, out_dir)

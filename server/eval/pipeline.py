@@ -36,6 +36,8 @@ class EvalOptions:
         Where report.md, summary.json and the PNGs go.
     keep_db : bool
         Keep the route databases in ``out_dir/routes_db`` (else a temporary folder).
+    keep_recordings : bool
+        Keep every run's recorded steps in those databases (else only the run records).
     workers : int
         Worker processes for the closed-loop runs (one simulator stack each).
     time_scale : float
@@ -56,6 +58,7 @@ class EvalOptions:
     seed: int = 0
     out_dir: Path = Path("eval-out")
     keep_db: bool = False
+    keep_recordings: bool = False
     workers: int = field(default_factory=default_workers)
     time_scale: float = DEFAULT_TIME_SCALE
     groups: tuple[str, ...] | None = None
@@ -152,6 +155,7 @@ def run_eval(
                 seed=options.seed,
                 time_scale=options.time_scale,
                 db_root=db_root,
+                keep_recordings=options.keep_recordings,
             )
             bar = Progress(
                 len(experiments) + 1, title="eval", enabled=options.progress

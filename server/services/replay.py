@@ -17,7 +17,7 @@ from typing import Any
 
 from core.params import NavParams
 from core.types import OdometryIncrement
-from server.services.errors import NotFound
+from server.services.errors import InvalidRequest, NotFound
 from server.services.params import ServiceParams
 from server.services.references import load_route
 from server.services.run import Decision, decide
@@ -131,6 +131,11 @@ def replay_run(
         rec = store.run(run_id)
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
+    if rec.info.get("samples_dropped"):
+        raise InvalidRequest(
+            f"run {run_id}'s recorded steps were dropped ({rec.info['samples_dropped']} "
+            "steps; `retrace eval` keeps them only with --keep-recordings): nothing to replay"
+        )
     source = "recorded" if nav_params is None else "given"
     nav_params = nav_params if nav_params is not None else NavParams.from_dict(rec.params)
     if params is not None:

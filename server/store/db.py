@@ -738,6 +738,32 @@ class RouteStore:
                 (json.dumps(metrics, default=_json_default), run_id),
             )
 
+    def drop_run_samples(self, run_id: int) -> int:
+        """Delete a finished run's recorded steps (frames, diagnostics); keep the run record.
+
+        The run's `info` gains ``"samples_dropped": n`` so readers can tell an emptied run
+        from one that recorded nothing. Returns the number of steps deleted. The freed pages
+        are reused by later writes; `vacuum` returns them to the file system.
+        """
+        with self._tx() as conn:
+            row = conn.execute("SELECT state, info FROM runs WHERE id = ?", (run_id,)).fetchone()
+            if row is None:
+                raise RecordNotFound(f"no run {run_id}")
+            if row[0] == "running":
+                raise ValueError(f"run {run_id} is still running")
+            n = conn.execute("DELETE FROM run_samples WHERE run_id = ?", (run_id,)).rowcount
+            info = json.loads(row[1])
+            info["samples_dropped"] = int(info.get("samples_dropped", 0)) + n
+            conn.execute("UPDATE runs SET info = ? WHERE id = ?", (json.dumps(info), run_id))
+        return n
+
+    def vacuum(self) -> None:
+        """Rebuild the database file without its free pages (SQLite ``VACUUM``) and fold the
+        write-ahead log into it, so the file's size is what the data needs."""
+        conn = self._conn()
+        conn.execute("VACUUM")
+        conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+
     def run(self, run_id: int) -> RunRecord:
         row = self._conn().execute(_RUN_SELECT + " WHERE id = ?", (run_id,)).fetchone()
         if row is None:

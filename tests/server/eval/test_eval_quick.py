@@ -55,6 +55,16 @@ def test_quick_eval_writes_the_report_files(quick: tuple[dict[str, Any], Path]) 
     assert any(n.startswith("trajectories-") for n in pngs)
     assert any(n.startswith("error-") for n in pngs)
     assert (out / "routes_db").is_dir()
+    # without --keep-recordings every run keeps its record and metrics, not its steps
+    from server.store.db import RouteStore
+
+    runs = []
+    for db_dir in (out / "routes_db").glob("w*-*"):
+        with RouteStore.open_in(db_dir) as store:
+            runs += store.runs()
+            assert store._conn().execute("SELECT COUNT(*) FROM run_samples").fetchone()[0] == 0
+    assert len(runs) >= len(doc["experiments"])  # a run lost to the link is repeated
+    assert all(r.info["samples_dropped"] == r.frames > 0 for r in runs)
     # both methods ran every experiment under the same condition
     zk = {(e["name"], e["condition"]) for e in _runs(doc, "zk")}
     mat = {(e["name"], e["condition"]) for e in _runs(doc, "matsumoto")}

@@ -20,7 +20,9 @@ def test_cli_options() -> None:
     assert opts.quick and opts.seed == 7 and opts.out_dir == Path("x") and opts.keep_db
     assert opts.workers == 1 and opts.time_scale > 0
     default = options_from_args(build_parser().parse_args(["eval"]))
-    assert not default.keep_db and not default.quick
+    assert not default.keep_db and not default.quick and not default.keep_recordings
+    keep = options_from_args(build_parser().parse_args(["eval", "--out", "x", "--keep-recordings"]))
+    assert keep.keep_db and keep.keep_recordings
     with pytest.raises(ValueError, match="time-scale"):
         options_from_args(build_parser().parse_args(["eval", "--time-scale", "0"]))
 

@@ -48,6 +48,30 @@ def frame(i: int, truth: bool = True) -> TeachFrame:
     )
 
 
+def run_sample(i: int) -> RunSample:
+    return RunSample(
+        seq=i,
+        t_s=0.1 * i,
+        panorama=panorama(10 + i),
+        odo_left_m=0.01 * i,
+        odo_right_m=0.02,
+        odo_dtheta_rad=-0.001,
+        x_m=float(i),
+        y_m=0.5,
+        theta_rad=0.25,
+        cmd_v_mps=0.6,
+        cmd_omega_radps=-0.1 * i,
+        sent_v_mps=0.3,
+        sent_omega_radps=-0.1 * i,
+        progress=i / 3,
+        distance_m=0.1 * i,
+        localisation_ok=i != 1,
+        at_end=i == 2,
+        truth=None if i == 0 else Pose2D(1.0, 2.0, 3.0),
+        diagnostics={"theta_delta_rad": np.float64(0.5), "refs": np.arange(3)},
+    )
+
+
 @pytest.mark.parametrize("codec", ["png", "raw"])
 def test_image_codecs_are_lossless(codec: str) -> None:
     img = panorama(3, (13, 41))
@@ -109,30 +133,7 @@ def test_reference_sets_and_runs_round_trip(tmp_path: Path) -> None:
         assert got.shape == (2, 70, 180) and np.array_equal(got[1], imgs[1])
 
         run = store.create_run(rid, ref.id, method="zk", params={"k": 1}, condition="9:38-sunny")
-        samples = [
-            RunSample(
-                seq=i,
-                t_s=0.1 * i,
-                panorama=panorama(10 + i),
-                odo_left_m=0.01 * i,
-                odo_right_m=0.02,
-                odo_dtheta_rad=-0.001,
-                x_m=float(i),
-                y_m=0.5,
-                theta_rad=0.25,
-                cmd_v_mps=0.6,
-                cmd_omega_radps=-0.1 * i,
-                sent_v_mps=0.3,
-                sent_omega_radps=-0.1 * i,
-                progress=i / 3,
-                distance_m=0.1 * i,
-                localisation_ok=i != 1,
-                at_end=i == 2,
-                truth=None if i == 0 else Pose2D(1.0, 2.0, 3.0),
-                diagnostics={"theta_delta_rad": np.float64(0.5), "refs": np.arange(3)},
-            )
-            for i in range(3)
-        ]
+        samples = [run_sample(i) for i in range(3)]
         for s in samples:
             store.add_run_sample(run, s)
         rec = store.finish_run(
@@ -282,3 +283,51 @@ def test_sigkill_during_teaching_keeps_partial_route_and_other_routes(tmp_path: 
         assert all(np.array_equal(kept.panoramas[i], panorama(i)) for i in range(5))
         # The incomplete route can still be finished later by its owner.
         assert store.finish_route(partial).complete
+
+
+def _recorded_run(store: RouteStore, n: int) -> int:
+    rid = store.create_route("r")
+    store.add_teach_frame(rid, frame(0))
+    ref = store.add_reference_set(rid, {}, [ReferenceEntry(0, 0, False)], [panorama(0)], length_m=0)
+    run = store.create_run(rid, ref.id, method="zk", params={}, info={"start_distance_m": 0.0})
+    for i in range(n):
+        store.add_run_sample(run, run_sample(i))
+    return run
+
+
+def _db_bytes(store: RouteStore) -> int:
+    """The database file plus its write-ahead log (bytes)."""
+    wal = store.path.with_name(store.path.name + "-wal")
+    return store.path.stat().st_size + (wal.stat().st_size if wal.exists() else 0)
+
+
+def test_dropping_a_runs_samples_keeps_its_record_and_frees_the_space(tmp_path: Path) -> None:
+    with RouteStore.open_in(tmp_path) as store:
+        run = _recorded_run(store, 40)
+        with pytest.raises(ValueError, match="still running"):
+            store.drop_run_samples(run)
+        store.finish_run(run, state="completed", stop_code=None, stop_reason=None,
+                         metrics={"lateral_cm": 1.0})  # fmt: skip
+        full = _db_bytes(store)
+        assert store.drop_run_samples(run) == 40
+        rec = store.run(run)
+        assert rec.state == "completed" and rec.frames == 40
+        assert rec.metrics == {"lateral_cm": 1.0}
+        assert rec.info == {"start_distance_m": 0.0, "samples_dropped": 40}
+        assert store.run_samples(run) == []
+        store.vacuum()
+        assert _db_bytes(store) < full / 4, (_db_bytes(store), full)
+        with pytest.raises(RecordNotFound):
+            store.drop_run_samples(run + 1)
+
+
+def test_replaying_a_run_without_its_samples_says_why(tmp_path: Path) -> None:
+    from server.services.errors import InvalidRequest
+    from server.services.replay import replay_run
+
+    with RouteStore.open_in(tmp_path) as store:
+        run = _recorded_run(store, 3)
+        store.finish_run(run, state="completed", stop_code=None, stop_reason=None)
+        store.drop_run_samples(run)
+        with pytest.raises(InvalidRequest, match="--keep-recordings"):
+            replay_run(store, run)
