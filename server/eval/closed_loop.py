@@ -126,7 +126,8 @@ def make_runtime(
 
     The caller places the robot (`Runtime.sim_reset`) on the route start; `corruption`
     becomes the simulated robot's wheel-radius error (extra slip and a wrong wheel radius
-    give the same odometry error: the encoders count rim travel the ground did not give),
+    give the same odometry error: the encoders count rim travel the ground did not give)
+    and its rough-ground slip,
     `occluders` the renderer's dynamic occluders.
     """
     from server.config import Settings, SimSettings
@@ -143,6 +144,7 @@ def make_runtime(
     if corruption is not None and not corruption.is_identity:
         left, right = corruption.encoder_scale()
         model_kwargs["wheel_radius_error"] = (left - 1.0, right - 1.0)
+        model_kwargs["rough_slip"] = corruption.rough_slip
     sim = SimHardware(
         world_name=config.world,
         seed=config.seed,

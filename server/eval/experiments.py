@@ -126,12 +126,17 @@ class OdometryCorruption:
     left_radius_error, right_radius_error : float
         Fractional error of the wheel radius the odometry assumes (0.02 = encoders report
         2 % more travel than the wheel makes).
+    rough_slip : float
+        Rough ground: each wheel loses a random, half-normal fraction of its travel with this
+        scale, drawn anew per metre-square cell (`server.sim.robot_model`). Unlike the
+        constant errors above it is a random turn disturbance that changes every metre.
     """
 
     left_slip: float = 0.0
     right_slip: float = 0.0
     left_radius_error: float = 0.0
     right_radius_error: float = 0.0
+    rough_slip: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("left_slip", "right_slip"):
@@ -142,15 +147,24 @@ class OdometryCorruption:
             value = getattr(self, name)
             if not -0.2 < value < 0.2:
                 raise ValueError(f"{name} must be in (-0.2, 0.2), got {value}")
+        if not 0.0 <= self.rough_slip < 0.2:
+            raise ValueError(f"rough_slip must be in [0, 0.2), got {self.rough_slip}")
 
     @property
     def is_identity(self) -> bool:
         return not any(
-            (self.left_slip, self.right_slip, self.left_radius_error, self.right_radius_error)
+            (
+                self.left_slip,
+                self.right_slip,
+                self.left_radius_error,
+                self.right_radius_error,
+                self.rough_slip,
+            )
         )
 
     def encoder_scale(self) -> tuple[float, float]:
-        """Reported / true wheel travel for (left, right): the combined systematic error."""
+        """Reported / true wheel travel for (left, right): the combined systematic error
+        (without `rough_slip`, which varies along the way)."""
         left = (1.0 + self.left_radius_error) / (1.0 - self.left_slip)
         right = (1.0 + self.right_radius_error) / (1.0 - self.right_slip)
         return left, right
@@ -161,6 +175,8 @@ class OdometryCorruption:
             parts.append(f"slip L{self.left_slip:.0%} R{self.right_slip:.0%}")
         if self.left_radius_error or self.right_radius_error:
             parts.append(f"radius L{self.left_radius_error:+.0%} R{self.right_radius_error:+.0%}")
+        if self.rough_slip:
+            parts.append(f"rough ground {self.rough_slip:.0%}")
         return ", ".join(parts) or "none"
 
 
@@ -172,6 +188,8 @@ ODOMETRY_CASES: tuple[tuple[str, OdometryCorruption], ...] = (
     ("slip-left-3pct", OdometryCorruption(left_slip=0.03)),
     ("radius-right-2pct", OdometryCorruption(right_radius_error=0.02)),
     ("radius-both-3pct", OdometryCorruption(left_radius_error=0.03, right_radius_error=0.03)),
+    ("rough-1pct", OdometryCorruption(rough_slip=0.01)),
+    ("rough-3pct", OdometryCorruption(rough_slip=0.03)),
 )
 
 

@@ -8,7 +8,10 @@ The model keeps three views of the robot:
 * the *ground truth*: each wheel's true rim travel is the encoder travel divided by
   ``1 + wheel_radius_error`` (the robot believes a wrong radius), and the ground travel loses
   the surface's slip fraction at the current position, so the same place slips the same way
-  on every visit;
+  on every visit; on *rough ground* (`rough_slip`) each wheel also loses a random fraction of
+  its travel, half-normal with scale `rough_slip` and drawn anew per `ROUGH_CELL_M` cell
+  (again the same on every visit): a random turn disturbance of a skid-steer base on uneven
+  grass;
 * the *onboard odometry*: what the robot integrates from its reported wheel distances (what
   the ARCOS server reports in XPOS/YPOS/THPOS).
 
@@ -31,6 +34,7 @@ from core.types import Pose2D
 
 EFFECTIVE_TRACK_M = 2.0 / 0.0034 / 1000.0
 SLIP_CELL_M = 0.02
+ROUGH_CELL_M = 1.0
 NOISE_BLOCK = 4096
 
 
@@ -144,6 +148,9 @@ class SimRobotModel:
         distance = true rim travel * (1 + error).
     track_m:
         Effective skid-steer track (m).
+    rough_slip:
+        Scale of the rough-ground slip (fraction, 0 = flat ground; see the module docstring).
+        Its cells are drawn from `seed` and the cell's position only.
     """
 
     def __init__(
@@ -157,6 +164,7 @@ class SimRobotModel:
         encoder_noise_m: float = 2e-6,
         wheel_radius_error: tuple[float, float] = (0.0, 0.0),
         track_m: float = EFFECTIVE_TRACK_M,
+        rough_slip: float = 0.0,
     ) -> None:
         if encoder_noise_m < 0 or not math.isfinite(encoder_noise_m):
             raise ValueError(f"encoder_noise_m must be >= 0, got {encoder_noise_m}")
@@ -164,6 +172,8 @@ class SimRobotModel:
             raise ValueError(f"track_m must be positive, got {track_m}")
         if any(not (e > -1.0 and math.isfinite(e)) for e in wheel_radius_error):
             raise ValueError(f"wheel_radius_error must be > -1, got {wheel_radius_error}")
+        if not 0.0 <= rough_slip < 0.2:
+            raise ValueError(f"rough_slip must be in [0, 0.2), got {rough_slip}")
         self.world = world
         if surface_fn is None and world is not None:
             surface_fn = lambda x, y: float(world.surface_at(x, y).slip)  # noqa: E731
@@ -179,6 +189,9 @@ class SimRobotModel:
         self._noise_i = 0
         self._slip = 0.0
         self._slip_cell: tuple[int, int] | None = None
+        self.rough_slip = float(rough_slip)
+        self._rough = (0.0, 0.0)
+        self._rough_cell: tuple[int, int] | None = None
         start = pose or Pose2D(0.0, 0.0, 0.0)
         self._state = ModelState(t_s=0.0, truth=start, odometry=Pose2D(0.0, 0.0, 0.0))
 
@@ -223,6 +236,15 @@ class SimRobotModel:
             return 0.0
         slip = float(self._surface_fn(x_m, y_m))
         return min(max(slip, 0.0), 0.95)
+
+    def rough_slip_at(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """(left, right) rough-ground slip fractions of the cell holding (x_m, y_m)."""
+        if self.rough_slip == 0.0:
+            return (0.0, 0.0)
+        cx, cy = math.floor(x_m / ROUGH_CELL_M), math.floor(y_m / ROUGH_CELL_M)
+        draw = np.random.default_rng([self.seed, cx & 0xFFFFFFFF, cy & 0xFFFFFFFF, 0x7206])
+        left, right = np.abs(draw.standard_normal(2)) * self.rough_slip
+        return (min(float(left), 0.5), min(float(right), 0.5))
 
     # ------------------------------------------------------------------------- commands
 
@@ -350,9 +372,19 @@ class SimRobotModel:
             self._slip = self.slip_at((cell[0] + 0.5) * SLIP_CELL_M, (cell[1] + 0.5) * SLIP_CELL_M)
             self._slip_cell = cell
         slip = self._slip
+        rough_left, rough_right = 0.0, 0.0
+        if self.rough_slip:
+            rough_cell = (
+                math.floor(s.truth.x_m / ROUGH_CELL_M),
+                math.floor(s.truth.y_m / ROUGH_CELL_M),
+            )
+            if rough_cell != self._rough_cell:
+                self._rough = self.rough_slip_at(s.truth.x_m, s.truth.y_m)
+                self._rough_cell = rough_cell
+            rough_left, rough_right = self._rough
         el, er = self.wheel_radius_error
-        dl_true = dl_enc / (1.0 + el) * (1.0 - slip)
-        dr_true = dr_enc / (1.0 + er) * (1.0 - slip)
+        dl_true = dl_enc / (1.0 + el) * (1.0 - slip) * (1.0 - rough_left)
+        dr_true = dr_enc / (1.0 + er) * (1.0 - slip) * (1.0 - rough_right)
         truth = _integrate(s.truth, dl_true, dr_true, self.track_m)
         odometry = _integrate(s.odometry, dl_rep, dr_rep, self.track_m)
         self._state = replace(

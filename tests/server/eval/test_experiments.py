@@ -44,7 +44,7 @@ def test_full_matrix_groups_and_sizes() -> None:
         "ground_truth": 18,
         "occlusion": 4,
         "long": 14,
-        "odometry": 8,
+        "odometry": 12,
     }
     assert len({e.key for e in items}) == len(items)
     assert routes_needed(items) == ("medium", "long")
@@ -98,6 +98,11 @@ def test_corruption_scales_and_validation() -> None:
     assert OdometryCorruption().is_identity
     with pytest.raises(ValueError):
         OdometryCorruption(left_slip=0.7)
+    rough = OdometryCorruption(rough_slip=0.03)
+    assert not rough.is_identity and rough.encoder_scale() == (1.0, 1.0)
+    assert rough.label() == "rough ground 3%"
+    with pytest.raises(ValueError, match="rough_slip"):
+        OdometryCorruption(rough_slip=-0.01)
 
 
 def test_experiment_validation() -> None:

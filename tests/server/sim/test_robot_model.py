@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.types import Pose2D
-from server.sim.robot_model import EFFECTIVE_TRACK_M, ModelLimits, SimRobotModel
+from server.sim.robot_model import EFFECTIVE_TRACK_M, ROUGH_CELL_M, ModelLimits, SimRobotModel
 
 DT = 0.01
 
@@ -184,7 +184,49 @@ def test_property_deterministic_and_within_limits(
     assert a.state == b.state
 
 
+def test_rough_ground_is_a_random_turn_disturbance_fixed_in_space() -> None:
+    flat = SimRobotModel(encoder_noise_m=0.0)
+    rough = SimRobotModel(encoder_noise_m=0.0, rough_slip=0.03, seed=4)
+    for model in (flat, rough):
+        run(model, 0.5, 0.0, 40.0)  # 20 m straight on the encoders
+    assert flat.truth.theta_rad == 0.0 and rough.odometry == flat.odometry  # encoders agree
+    # the true heading wanders: ~20 cells of differential slip, each turning ~0.03 rad
+    assert abs(rough.truth.theta_rad) > 0.01
+    left_true, right_true = rough.truth_wheel_distances
+    left, right = rough.wheel_distances
+    # half-normal losses: mean scale * sqrt(2 / pi) ~ 2.4 %, never a gain
+    for true, reported in ((left_true, left), (right_true, right)):
+        assert 0.0 < 1.0 - true / reported < 0.06
+    assert left_true != right_true
+
+
+def test_rough_ground_cells_depend_on_seed_and_place_only() -> None:
+    a = SimRobotModel(rough_slip=0.02, seed=1)
+    b = SimRobotModel(rough_slip=0.02, seed=1)
+    c = SimRobotModel(rough_slip=0.02, seed=2)
+    assert a.rough_slip_at(3.2, -1.7) == b.rough_slip_at(3.9, -1.1)  # same 1 m cell
+    assert a.rough_slip_at(3.2, -1.7) != a.rough_slip_at(3.2 + ROUGH_CELL_M, -1.7)
+    assert a.rough_slip_at(3.2, -1.7) != c.rough_slip_at(3.2, -1.7)
+    draws = [a.rough_slip_at(float(i), 0.0) for i in range(400)]
+    lefts = [d[0] for d in draws]
+    assert min(lefts) >= 0.0 and sum(lefts) / len(lefts) == pytest.approx(
+        0.02 * math.sqrt(2.0 / math.pi), rel=0.15
+    )
+    assert SimRobotModel().rough_slip_at(3.0, 3.0) == (0.0, 0.0)
+    # revisiting a place repeats its slip: two passes over the same metres, same true path
+    a.reset(Pose2D(0.0, 0.0, 0.0), reset_odometry=True)
+    run(a, 0.5, 0.05, 10.0)
+    first = a.truth
+    a.reset(Pose2D(0.0, 0.0, 0.0), reset_odometry=True)
+    run(a, 0.5, 0.05, 10.0)
+    assert a.truth.x_m == pytest.approx(first.x_m, abs=0.01)
+    assert a.truth.theta_rad == pytest.approx(first.theta_rad, abs=0.01)
+
+
 def test_bad_input_is_rejected() -> None:
+    for rough in (-0.01, 0.2, math.nan):
+        with pytest.raises(ValueError, match="rough_slip"):
+            SimRobotModel(rough_slip=rough)
     with pytest.raises(ValueError):
         SimRobotModel(encoder_noise_m=-1.0)
     with pytest.raises(ValueError):
