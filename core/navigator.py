@@ -67,6 +67,7 @@ class NavState:
     poor_frames : consecutive frames of poor localisation quality.
     steps : steps taken since `initial_state`.
     parallax_rad : smoothed front-minus-rear ICC shift (rad; `core.parallax`), 0 when off.
+    straight_m : distance travelled since the last sharp turn (m; inf before the first).
     """
 
     belief: Belief
@@ -76,6 +77,7 @@ class NavState:
     poor_frames: int = 0
     steps: int = 0
     parallax_rad: float = 0.0
+    straight_m: float = math.inf
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -101,8 +103,8 @@ class StepDiagnostics:
     distance_m : along-route estimate (m); `concentration` the belief mass near the mode.
     best_score : the highest peak score among the compared references.
     parallax_a_rad, parallax_b_rad : front-minus-rear shift against A / B this step (rad,
-        NaN when not measured: parallax off, no peak, or a sharp turn).
-    parallax_rad : the smoothed parallax after the step (rad; 0 when off).
+        NaN when not measured: parallax off, no peak, a sharp turn or just after one).
+    parallax_rad : the smoothed parallax after the step (rad; 0 when off or in a turn).
     steer_theta_rad : the angle the steering law zeroed, theta_delta + gain * parallax (rad).
     """
 
@@ -473,12 +475,13 @@ class Navigator:
             shift_deg, _h, _a2, var_deg2 = fit_peak_at(ab_curves[k], peak, self._geom, p.icc)
             obs.append(ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2))
         sharp = bool(route.sharp_turn[a] or route.sharp_turn[b])
+        straight = par.straight_after(state.straight_m, sharp, travel)
         parallax = (math.nan, math.nan)
-        if rear_meas is not None and not sharp:
+        if rear_meas is not None and par.measuring(straight, p.parallax):
             parallax = self._parallax(a, rear_meas, obs, state.parallax_rad)
         return self._finish(
             state, belief, orient, obs[0], obs[1], u, a, b, sharp, d_est, refs, curves,
-            scores, idx, state.nearest_index, parallax, travel,
+            scores, idx, state.nearest_index, parallax, travel, straight,
         )
 
     def _parallax(
@@ -545,6 +548,7 @@ class Navigator:
         return self._finish(
             state, belief, orient, obs_a, ori.NO_OBSERVATION, 0.0, new_j, b, sharp, d, refs,
             curves, scores, idx, new_j, (math.nan, math.nan), odom.distance_m,
+            state.straight_m,
         )
 
     # ------------------------------------------------------------------ common
@@ -567,6 +571,7 @@ class Navigator:
         nearest_index: int,
         parallax_obs: tuple[float, float],
         travel_m: float,
+        straight_m: float,
     ) -> tuple[NavState, StepOutput]:
         p = self.params
         if sharp:  # no observation updates in sharp turns (Section IV-F)
@@ -586,7 +591,8 @@ class Navigator:
         ok = poor_frames < q.lost_after_frames
         length = self.route.length_m
         at_end = d_est >= length - q.end_tolerance_m
-        parallax = state.parallax_rad  # held through sharp turns and frames without a peak
+        # held through frames without a peak; a sharp turn resets it (core.parallax)
+        parallax = 0.0 if sharp else state.parallax_rad
         steer = est.theta_rad
         if self._rear is not None and not sharp:
             weights = ((1.0 - u) if result.gate_a else 0.0, u if result.gate_b else 0.0)
@@ -637,6 +643,7 @@ class Navigator:
             poor_frames=poor_frames,
             steps=state.steps + 1,
             parallax_rad=parallax,
+            straight_m=straight_m,
         )
         out = StepOutput(
             command=command,

@@ -14,6 +14,10 @@ convergence proof is unchanged (both terms push towards the route).
 
 The rear template is the same machinery as the frontal one on the panorama turned by half a
 turn: `rear_image_params` gives its width, `rear_offset` the column offset (W // 2).
+
+Sharp turns: no parallax in a turn, and it restarts from 0 after one (a lateral offset
+before a 90 deg corner is an along-route offset after it), measured again only
+`resume_after_turn_m` past the turn (`straight_after`, `measuring`).
 """
 
 from __future__ import annotations
@@ -35,6 +39,18 @@ def rear_image_params(image: ImageParams, parallax: ParallaxParams) -> ImagePara
     if parallax.rear_fov_deg <= 0:
         raise ValueError("parallax.rear_fov_deg is 0: no rear template")
     return replace(image, template_fov_deg=float(parallax.rear_fov_deg))
+
+
+def straight_after(straight_m: float, sharp_turn: bool, travel_m: float) -> float:
+    """Distance travelled since the last sharp turn after one step (m): 0 in a turn."""
+    if sharp_turn:
+        return 0.0
+    return straight_m + abs(travel_m) if math.isfinite(travel_m) else straight_m
+
+
+def measuring(straight_m: float, params: ParallaxParams) -> bool:
+    """Whether the parallax is measured this far past the last sharp turn (m)."""
+    return straight_m >= params.resume_after_turn_m
 
 
 def smooth(

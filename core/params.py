@@ -184,6 +184,11 @@ class ParallaxParams:
     """Distance constant of the exponential smoothing of the observations (m). Ours."""
     max_deg: float = 6.0
     """Clip on the smoothed parallax before it enters the steering angle (deg). Ours."""
+    resume_after_turn_m: float = 4.0
+    """A sharp turn resets the parallax to 0 (a lateral offset before the turn is an
+    along-route one after it); it is measured again only this far past the turn (m), once
+    the turn-exit transient has passed and the rear no longer looks into the corner. Ours:
+    on the 732 m route a parallax carried out of a corner held a 50 cm offset for 100 m."""
 
     def __post_init__(self) -> None:
         _non_negative("parallax.gain", self.gain)
@@ -194,6 +199,7 @@ class ParallaxParams:
         _positive("parallax.gate_deg", self.gate_deg)
         _positive("parallax.smoothing_m", self.smoothing_m)
         _positive("parallax.max_deg", self.max_deg)
+        _non_negative("parallax.resume_after_turn_m", self.resume_after_turn_m)
 
 
 @dataclass(frozen=True, slots=True)

@@ -140,3 +140,53 @@ def test_parallax_speeds_up_the_lateral_convergence(world: FeatureWorld, route: 
     ours = _lateral_after(world, route, NavParams(), 6.0)
     assert paper > 0.05  # the frontal template alone has not converged yet...
     assert ours < 0.6 * paper  # ...the parallax term closes much of the rest
+
+
+def test_distance_since_the_last_turn() -> None:
+    assert par.straight_after(math.inf, False, 0.1) == math.inf  # before the first turn
+    assert par.straight_after(2.0, True, 0.1) == 0.0
+    assert par.straight_after(2.0, False, -0.1) == pytest.approx(2.1)  # reversing counts
+    assert par.straight_after(2.0, False, math.nan) == 2.0
+    assert not par.measuring(P.resume_after_turn_m - 0.01, P)
+    assert par.measuring(P.resume_after_turn_m, P) and par.measuring(math.inf, P)
+    with pytest.raises(ValueError, match="resume_after_turn_m"):
+        ParallaxParams(resume_after_turn_m=-1.0)
+
+
+def test_a_sharp_turn_resets_the_parallax_until_past_the_turn(
+    world: FeatureWorld, route: Route
+) -> None:
+    """Open loop 0.2 m left of the route through references flagged as a sharp turn: the
+    parallax builds up before, is 0 and unmeasured in the turn and for
+    `resume_after_turn_m` after it, then builds up again."""
+    turn = np.zeros(route.n_references, dtype=bool)
+    turn[10:13] = True
+    turned = replace(route, sharp_turn=turn)
+    params = replace(NavParams(), parallax=ParallaxParams(resume_after_turn_m=2.0))
+    nav = Navigator(turned, params)
+    state = nav.initial_state()
+    turn_end_m = float(route.distances_m[13])
+    phases: dict[str, list[StepDiagnostics]] = {"before": [], "turn": [], "blank": [], "after": []}
+    step_m = 0.05
+    for i in range(int(9.0 / step_m)):
+        x = i * step_m
+        moved = step_m if i else 0.0
+        odom = OdometryIncrement(moved, moved, 0.0)
+        state, out = nav.step(state, world.panorama(x, 0.2, 0.0), odom)
+        d = out.diagnostics
+        if d.sharp_turn:
+            phases["turn"].append(d)
+        elif x < turn_end_m - 0.5:
+            phases["before"].append(d)
+        elif x < turn_end_m + 1.8:
+            phases["blank"].append(d)
+        elif x > turn_end_m + 2.5:
+            phases["after"].append(d)
+    assert all(len(v) > 5 for v in phases.values()), {k: len(v) for k, v in phases.items()}
+    assert abs(phases["before"][-1].parallax_rad) > math.radians(0.5)
+    for d in phases["turn"] + phases["blank"]:
+        assert d.parallax_rad == 0.0 and math.isnan(d.parallax_a_rad), d.distance_m
+        assert d.steer_theta_rad == d.theta_delta_rad
+    assert math.isfinite(phases["after"][0].parallax_a_rad)
+    assert abs(phases["after"][-1].parallax_rad) > math.radians(0.5)
+    assert np.sign(phases["after"][-1].parallax_rad) == np.sign(phases["before"][-1].parallax_rad)
