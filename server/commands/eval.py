@@ -30,7 +30,7 @@ def add_parser(subparsers: Any) -> None:
         "--keep-recordings",
         action="store_true",
         help="keep every run's recorded frames and diagnostics in DIR/routes_db for "
-        "`retrace replay` (~0.7 GB per km of repeat; the full matrix needs ~20 GB); by "
+        "`retrace replay` (~0.35 GB per km of repeat; the full matrix needs ~12 GB); by "
         "default a run keeps only its record and metrics once measured",
     )
     parser.add_argument(

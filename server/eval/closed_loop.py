@@ -64,8 +64,8 @@ class StackConfig:
     world, seed : simulator world and its seed.
     time_scale : simulated seconds per wall second.
     db_root : folder for the per-process route databases.
-    keep_recordings : keep every run's recorded steps (frames and diagnostics, ~0.7 GB per
-        km of repeat); otherwise each run keeps only its record (state, stop reason,
+    keep_recordings : keep every run's recorded steps (frames and diagnostics, ~0.35 GB
+        per km of repeat); otherwise each run keeps only its record (state, stop reason,
         metrics) once its ground-truth errors are measured.
     """
 
