@@ -217,10 +217,11 @@ class _SpectrumBank:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _Rear:
-    """The rear template's geometry, strip columns and spectrum bank (`core.parallax`)."""
+    """The rear template's geometry, strip columns, rows and spectrum bank (`core.parallax`)."""
 
     geometry: StripGeometry
     source_cols: NDArray[np.intp]
+    rows: slice
     bank: _SpectrumBank
 
 
@@ -281,14 +282,16 @@ class Navigator:
         if params.method == "zk" and params.parallax.gain > 0 and route.rear_strips is not None:
             rp = route.rear_image_params(ip)
             rg = strip_geometry(route.panorama_width, rp)
+            rows = par.rear_rows(route.panorama_height, params.parallax)
             self._rear = _Rear(
                 geometry=rg,
                 source_cols=strip_source_cols(
                     route.panorama_width, rp, par.rear_offset(route.panorama_width)
                 ),
+                rows=rows,
                 bank=_SpectrumBank(
-                    route.n_references, route.panorama_height, rg,
-                    lambda i: route.rear_template(i, ip), 8,
+                    route.n_references, rows.stop, rg,
+                    lambda i: route.rear_template(i, ip)[rows], 8,
                 ),
             )
         d = route.distances_m
@@ -410,7 +413,7 @@ class Navigator:
             pano = unwarp(image, self.unwarp_map) if raw and self.unwarp_map else image
             source = pano[:, self._src_cols]
             rear_strip = normalised_strip(pano[:, self._rear.source_cols], self.params.image)
-            rear_meas = measurement_spectrum(rear_strip, self._rear.geometry)
+            rear_meas = measurement_spectrum(rear_strip[self._rear.rows], self._rear.geometry)
         strip = normalised_strip(source, self.params.image)
         meas = measurement_spectrum(strip, self._geom)
         if self.params.method == "matsumoto":

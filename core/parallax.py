@@ -15,6 +15,9 @@ convergence proof is unchanged (both terms push towards the route).
 The rear template is the same machinery as the frontal one on the panorama turned by half a
 turn: `rear_image_params` gives its width, `rear_offset` the column offset (W // 2).
 
+The rear template keeps only the upper rows (`rear_rows`): the ground just behind the robot
+holds its own shadow when it drives towards the sun, a feature fixed to the robot.
+
 Sharp turns: no parallax in a turn, and it restarts from 0 after one (a lateral offset
 before a 90 deg corner is an along-route offset after it), measured again only
 `resume_after_turn_m` past the turn (`straight_after`, `measuring`).
@@ -39,6 +42,12 @@ def rear_image_params(image: ImageParams, parallax: ParallaxParams) -> ImagePara
     if parallax.rear_fov_deg <= 0:
         raise ValueError("parallax.rear_fov_deg is 0: no rear template")
     return replace(image, template_fov_deg=float(parallax.rear_fov_deg))
+
+
+def rear_rows(height: int, params: ParallaxParams) -> slice:
+    """Panorama rows the rear template uses: the top `params.rear_rows` (all when 0)."""
+    n = params.rear_rows
+    return slice(0, height if n == 0 else min(n, height))
 
 
 def straight_after(straight_m: float, sharp_turn: bool, travel_m: float) -> float:

@@ -184,6 +184,14 @@ class ParallaxParams:
     """Distance constant of the exponential smoothing of the observations (m). Ours."""
     max_deg: float = 6.0
     """Clip on the smoothed parallax before it enters the steering angle (deg). Ours."""
+    rear_rows: int = 50
+    """Rows from the top of the panorama that the rear template uses (px; 0 = all). Ours.
+    The default 360 x 70 panorama spans +20 deg to -50 deg, so 50 rows keep elevations
+    above -30 deg. Below that lies the robot's own shadow. It points backwards when the
+    robot drives towards the sun, and it turns with the sun between teaching and
+    repeating, so the rear ICC gets a peak fixed to the robot. On the 732 m route at 12:46
+    (taught 12:37) that made the parallax wrong-signed 0.3 m off the path at 12 % of the
+    places; with 50 rows it was wrong at none."""
     resume_after_turn_m: float = 4.0
     """A sharp turn resets the parallax to 0 (a lateral offset before the turn is an
     along-route one after it); it is measured again only this far past the turn (m), once
@@ -200,6 +208,8 @@ class ParallaxParams:
         _positive("parallax.smoothing_m", self.smoothing_m)
         _positive("parallax.max_deg", self.max_deg)
         _non_negative("parallax.resume_after_turn_m", self.resume_after_turn_m)
+        if not (isinstance(self.rear_rows, int) and self.rear_rows >= 0):
+            raise ValueError(f"parallax.rear_rows must be an int >= 0, got {self.rear_rows!r}")
 
 
 @dataclass(frozen=True, slots=True)

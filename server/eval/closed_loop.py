@@ -45,6 +45,7 @@ from server.eval.metrics import (
 from server.eval.parallel import map_jobs
 from server.eval.progress import Progress
 from server.eval.results import END_TOLERANCE_M, ExperimentResult, Trace, failed_result
+from server.store.db import RouteStore
 
 if TYPE_CHECKING:
     from server.eval.pipeline import Section
@@ -348,11 +349,14 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         run_id = runtime.start_run(taught.route_id, method=experiment.method)
         info = wait_for_run(runtime, run_id, max_sim_s=2.0 * expected_sim_s(taught))
         sim_s = clock.now() - t0
-        samples = runtime.store.run_samples(run_id, images=False)
-        if not config.keep_recordings and info.state != "running":
-            runtime.store.drop_run_samples(run_id)
     finally:
         runtime.close()
+    # read back once the runtime has closed: its writer has then committed every step and
+    # the run's final record (wait_run reports the end before the store has it)
+    with RouteStore.open_in(db_dir) as store:
+        samples = store.run_samples(run_id, images=False)
+        if not config.keep_recordings:
+            store.drop_run_samples(run_id)
     return measure(
         taught,
         experiment,
@@ -432,8 +436,6 @@ def _run_job(args: tuple[StackConfig, TaughtRoute, Experiment]) -> ExperimentRes
 
 def compact_worker_dbs(db_root: Path) -> None:
     """VACUUM the workers' databases (after `drop_run_samples` their free pages remain)."""
-    from server.store.db import RouteStore
-
     for db_dir in sorted(db_root.glob("w*-*")):
         with RouteStore.open_in(db_dir) as store:
             store.vacuum()

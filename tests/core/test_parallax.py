@@ -190,3 +190,29 @@ def test_a_sharp_turn_resets_the_parallax_until_past_the_turn(
     assert math.isfinite(phases["after"][0].parallax_a_rad)
     assert abs(phases["after"][-1].parallax_rad) > math.radians(0.5)
     assert np.sign(phases["after"][-1].parallax_rad) == np.sign(phases["before"][-1].parallax_rad)
+
+
+@pytest.mark.parametrize("rear_rows", [0, 30])
+def test_the_rear_template_ignores_the_ground_below_its_rows(
+    world: FeatureWorld, route: Route, rear_rows: int
+) -> None:
+    """Noise on the rear ground (the robot's own shadow, say) beyond the normalisation's
+    reach below `rear_rows` leaves the rear shift unchanged; with all rows it does not."""
+    x = float(route.distances_m[10])
+    pano = world.panorama(x, 0.1, 0.0)
+    h, w = pano.shape
+    cut = rear_rows + NavParams().image.patch_px // 2 if rear_rows else h // 2
+    rear_cols = np.abs(np.arange(w) + 0.5 - w / 2) > w / 4
+    noisy = pano.copy()
+    rng = np.random.default_rng(1)
+    noisy[cut:, rear_cols] = rng.integers(0, 256, (h - cut, int(rear_cols.sum())))
+    params = replace(NavParams(), parallax=ParallaxParams(rear_rows=rear_rows))
+    clean_d, noisy_d = (_step_at_reference(route, p, params) for p in (pano, noisy))
+    rear_clean = clean_d.theta_a_rad - clean_d.parallax_a_rad
+    rear_noisy = noisy_d.theta_a_rad - noisy_d.parallax_a_rad
+    if rear_rows:
+        assert rear_noisy == pytest.approx(rear_clean, abs=1e-6)
+    else:
+        assert abs(rear_noisy - rear_clean) > 1e-4
+    with pytest.raises(ValueError, match="rear_rows"):
+        ParallaxParams(rear_rows=-1)
