@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
@@ -24,6 +26,35 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+#: How often a worker checks that the process that started it is still alive (s).
+PARENT_POLL_S = 1.0
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Worker initializer: leave as soon as the parent process is gone.
+
+    A pool's workers otherwise outlive a parent killed by a signal (SIGTERM, SIGKILL, a
+    closed terminal), and finish or hang in their current simulator run for many minutes.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="retrace-parent-watch", daemon=True).start()
+
+
+def worker_pool(workers: int) -> ProcessPoolExecutor:
+    """A "spawn" process pool whose workers exit when this process dies."""
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )
 
 
 def map_jobs(
@@ -65,8 +96,7 @@ def map_jobs(
                 value = on_error(i, error)
             finish(i, value)
         return results
-    context = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=context) as pool:
+    with worker_pool(min(workers, len(items))) as pool:
         pending: dict[Future[R], int] = {pool.submit(fn, item): i for i, item in enumerate(items)}
         try:
             while pending:

@@ -128,10 +128,9 @@ def run_eval(
         say("eval: convergence analysis (Figs. 6-8) and ICC examples (Figs. 15-16)")
         if options.closed_loop and options.workers > 1:
             # overlap with teaching, which keeps only one worker busy
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
+            from server.eval.parallel import worker_pool
 
-            offline_pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
+            offline_pool = worker_pool(1)
             offline_future = offline_pool.submit(offline_sections, options)
         else:
             offline, offline_notes = offline_sections(options)
