@@ -37,11 +37,11 @@ def rear_offset(width: int) -> int:
     return width // 2
 
 
-def rear_image_params(image: ImageParams, parallax: ParallaxParams) -> ImageParams:
-    """Image parameters of the rear template: the frontal ones with the rear width."""
-    if parallax.rear_fov_deg <= 0:
-        raise ValueError("parallax.rear_fov_deg is 0: no rear template")
-    return replace(image, template_fov_deg=float(parallax.rear_fov_deg))
+def rear_image_params(image: ImageParams, rear_fov_deg: float) -> ImageParams:
+    """Image parameters of the rear template: the frontal ones with the rear width (deg)."""
+    if rear_fov_deg <= 0:
+        raise ValueError("rear_fov_deg is 0: no rear template")
+    return replace(image, template_fov_deg=float(rear_fov_deg))
 
 
 def rear_rows(height: int, params: ParallaxParams) -> slice:

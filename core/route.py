@@ -15,7 +15,7 @@ distance at every logged frame) feeds the Kalman prediction (Eq. 10).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -262,7 +262,7 @@ class Route:
             raise ValueError("the route has no rear strips")
         if params.patch_px != self.patch_px:
             raise ValueError(f"patch {params.patch_px} px differs from the route's {self.patch_px}")
-        return replace(params, template_fov_deg=self.rear_fov_deg)
+        return rear_image_params(params, self.rear_fov_deg)
 
     def rear_template(self, index: int, params: ImageParams) -> NDArray[np.float32]:
         """(H, Wr) float32 weighted, normalised rear template of reference `index`.
@@ -310,6 +310,6 @@ def crop_rear_strips(
     when `params.parallax.rear_fov_deg` is 0."""
     if params.parallax.rear_fov_deg <= 0:
         return None, 0.0
-    rear = rear_image_params(params.image, params.parallax)
+    rear = rear_image_params(params.image, params.parallax.rear_fov_deg)
     strips = crop_strips(panoramas, rear, rear_offset(panoramas.shape[2]))
     return strips, rear.template_fov_deg

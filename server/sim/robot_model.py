@@ -239,9 +239,12 @@ class SimRobotModel:
 
     def rough_slip_at(self, x_m: float, y_m: float) -> tuple[float, float]:
         """(left, right) rough-ground slip fractions of the cell holding (x_m, y_m)."""
+        return self._rough_slip_of(_cell(x_m, y_m, ROUGH_CELL_M))
+
+    def _rough_slip_of(self, cell: tuple[int, int]) -> tuple[float, float]:
         if self.rough_slip == 0.0:
             return (0.0, 0.0)
-        cx, cy = math.floor(x_m / ROUGH_CELL_M), math.floor(y_m / ROUGH_CELL_M)
+        cx, cy = cell
         draw = np.random.default_rng([self.seed, cx & 0xFFFFFFFF, cy & 0xFFFFFFFF, 0x7206])
         left, right = np.abs(draw.standard_normal(2)) * self.rough_slip
         return (min(float(left), 0.5), min(float(right), 0.5))
@@ -364,22 +367,16 @@ class SimRobotModel:
         dr_rep = dr_enc + n_right * math.sqrt(k * abs(dr_enc))
         # Ground truth: wrong assumed radius, then surface slip at the current place,
         # sampled at the centre of a SLIP_CELL_M grid cell (the same on every visit).
-        cell = (
-            math.floor(s.truth.x_m / SLIP_CELL_M),
-            math.floor(s.truth.y_m / SLIP_CELL_M),
-        )
+        cell = _cell(s.truth.x_m, s.truth.y_m, SLIP_CELL_M)
         if cell != self._slip_cell:
             self._slip = self.slip_at((cell[0] + 0.5) * SLIP_CELL_M, (cell[1] + 0.5) * SLIP_CELL_M)
             self._slip_cell = cell
         slip = self._slip
         rough_left, rough_right = 0.0, 0.0
         if self.rough_slip:
-            rough_cell = (
-                math.floor(s.truth.x_m / ROUGH_CELL_M),
-                math.floor(s.truth.y_m / ROUGH_CELL_M),
-            )
+            rough_cell = _cell(s.truth.x_m, s.truth.y_m, ROUGH_CELL_M)
             if rough_cell != self._rough_cell:
-                self._rough = self.rough_slip_at(s.truth.x_m, s.truth.y_m)
+                self._rough = self._rough_slip_of(rough_cell)
                 self._rough_cell = rough_cell
             rough_left, rough_right = self._rough
         el, er = self.wheel_radius_error
@@ -403,6 +400,11 @@ class SimRobotModel:
             slip=slip,
         )
         return self._state
+
+
+def _cell(x_m: float, y_m: float, size_m: float) -> tuple[int, int]:
+    """Index of the `size_m` grid cell holding (x_m, y_m)."""
+    return (math.floor(x_m / size_m), math.floor(y_m / size_m))
 
 
 def _integrate(pose: Pose2D, dl: float, dr: float, track: float) -> Pose2D:

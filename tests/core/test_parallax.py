@@ -55,7 +55,7 @@ def test_bad_parameters_raise() -> None:
         with pytest.raises(ValueError, match="parallax"):
             ParallaxParams(**bad)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="no rear template"):
-        par.rear_image_params(NavParams().image, ParallaxParams(rear_fov_deg=0.0))
+        par.rear_image_params(NavParams().image, 0.0)
 
 
 def _step_at_reference(route: Route, pano: NDArray[np.uint8], params: NavParams) -> StepDiagnostics:
