@@ -322,6 +322,25 @@ class ArcosServer:
             self.model.reset(pose, reset_odometry=reset_odometry, odometry=odometry)
             self._setpoint = ("vw", 0.0, 0.0)
 
+    def drain(self) -> None:
+        """Handle every byte the clients have sent so far, now (thread-safe).
+
+        Lockstep calls this before advancing time, so a command sent before a step acts
+        from that step on, however late the reader thread would have picked it up: sped-up
+        simulated time must not turn a few milliseconds of thread scheduling into a second
+        of driving on a stale command.
+        """
+        with self._lock:
+            for link in list(self._links):
+                if link.closed:
+                    continue
+                try:
+                    data = _read_nonblocking(link)
+                except OSError:
+                    continue  # the reader thread sees the same error and closes the link
+                if data:
+                    self._on_bytes(link, data)
+
     def advance_to(self, t_s: float) -> None:
         """Step the physics up to simulated time `t_s` (used by the thread; or manually)."""
         with self._lock:
@@ -361,16 +380,15 @@ class ArcosServer:
                 ready, _, _ = select.select([link.master], [], [], 0.05)
                 if not ready:
                     continue
-                data = os.read(link.master, 4096)
-            except BlockingIOError:
-                continue
+                with self._lock:  # read and handle as one step (see `drain`)
+                    data = _read_nonblocking(link)
+                    if data:
+                        self._on_bytes(link, data)
             except OSError as error:
                 if error.errno == errno.EIO:  # no slave open right now
                     time.sleep(0.02)
                     continue
                 return
-            if data:
-                self._on_bytes(link, data)
 
     def _accept_loop(self, listener: socket.socket) -> None:
         while not self._stopping.is_set():
@@ -391,17 +409,19 @@ class ArcosServer:
             self._spawn(f"arcos-tcp {link.name}", _bind(self._tcp_loop, link))
 
     def _tcp_loop(self, link: _TcpLink) -> None:
-        link.conn.settimeout(0.05)
         while not self._stopping.is_set() and not link.closed:
             try:
-                data = link.conn.recv(4096)
-            except TimeoutError:
-                continue
+                ready, _, _ = select.select([link.conn], [], [], 0.05)
+                if not ready:
+                    continue
+                with self._lock:  # read and handle as one step (see `drain`)
+                    data = _read_nonblocking(link)
+                    if data:
+                        self._on_bytes(link, data)
             except OSError:
                 break
-            if not data:
+            if data == b"":
                 break  # the client went away: like a pulled cable, the watchdog acts
-            self._on_bytes(link, data)
         with self._lock:
             link.close()
             if link in self._links:
@@ -622,6 +642,20 @@ class ArcosServer:
                 watchdog_ms=round(self.watchdog_s * 1000),
             )
         )
+
+
+def _read_nonblocking(link: _Link) -> bytes | None:
+    """What `link` has buffered: None if nothing, b"" if the peer closed (TCP)."""
+    try:
+        if isinstance(link, _PtyLink):
+            if not select.select([link.master], [], [], 0)[0]:
+                return None
+            return os.read(link.master, 4096) or None
+        if isinstance(link, _TcpLink):
+            return link.conn.recv(4096, socket.MSG_DONTWAIT)
+    except (BlockingIOError, InterruptedError):
+        return None
+    return None
 
 
 def _bind(fn: Callable[[_L], None], link: _L) -> Callable[[], None]:

@@ -280,7 +280,9 @@ class SimHardware(OpenCloseContext):
 
     def step_to(self, t_s: float) -> None:
         """Lockstep: advance simulated time and the robot physics to `t_s` now (the ARCOS
-        server emits the status packets due on the way)."""
+        server emits the status packets due on the way). Commands the driver has sent
+        before the call act from now on (`ArcosServer.drain`)."""
+        self.arcos.drain()
         self.clock.advance_to(t_s)
         self.arcos.advance_to(t_s)
 

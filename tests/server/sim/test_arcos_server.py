@@ -117,6 +117,24 @@ def test_vel_moves_and_sip_reports_it(rig: Rig) -> None:
     assert sip.thpos > 2048  # clockwise: heading wraps below 0 -> 4095 side
 
 
+def test_drain_handles_what_was_sent_before_the_step(rig: Rig) -> None:
+    """Lockstep calls `drain` before a step: a command already written acts from that step,
+    even while the reader thread is held up (here: it waits on the server's lock)."""
+    server, clock, client = rig
+    connect(server, client)
+    before = len(server.received())
+    with server._lock:  # the reader thread cannot hand the bytes over meanwhile
+        client.write(p.encode_vel(300))
+        client.flush()
+        time.sleep(0.05)  # the bytes cross the pty / socket
+        assert len(server.received()) == before
+        server.drain()
+        assert [r.command.command for r in server.received()[before:]] == [p.Command.VEL]
+    clock.t = 1.0
+    server.advance_to(clock.t)
+    assert server.model.velocity[0] > 0.25
+
+
 def test_motion_needs_the_motors_enabled(
     rig: Rig,
 ) -> None:
