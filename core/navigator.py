@@ -3,7 +3,7 @@
     nav = Navigator(route, params, unwarp_map)      # unwarp_map only for raw frames
     state = nav.initial_state()
     state, out = nav.step(state, frame, odometry_increment)
-    robot.send(out.command)
+    robot.send(add_curvature(out.command, out.curvature_radpm))  # core.steering
 
 State in, state out: `NavState` is a frozen value; the navigator holds only the route, the
 parameters and a bounded cache of reference spectra (pure memoisation), so one navigator
@@ -50,7 +50,7 @@ from core.matsumoto import relocalise
 from core.orientation import OrientationEstimate
 from core.params import NavParams
 from core.route import Route
-from core.steering import steering_command
+from core.steering import integrate_bias, steering_command
 from core.types import STOP, OdometryIncrement, Twist
 
 
@@ -68,6 +68,7 @@ class NavState:
     steps : steps taken since `initial_state`.
     parallax_rad : smoothed front-minus-rear ICC shift (rad; `core.parallax`), 0 when off.
     straight_m : distance travelled since the last sharp turn (m; inf before the first).
+    steer_bias_radpm : the steering law's integral curvature bias (rad/m; `core.steering`).
     """
 
     belief: Belief
@@ -78,6 +79,7 @@ class NavState:
     steps: int = 0
     parallax_rad: float = 0.0
     straight_m: float = math.inf
+    steer_bias_radpm: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -106,6 +108,7 @@ class StepDiagnostics:
         NaN when not measured: parallax off, no peak, a sharp turn or just after one).
     parallax_rad : the smoothed parallax after the step (rad; 0 when off or in a turn).
     steer_theta_rad : the angle the steering law zeroed, theta_delta + gain * parallax (rad).
+    steer_bias_radpm : the integral curvature bias after the step (rad/m; ZK only).
     """
 
     belief: NDArray[np.float64]
@@ -135,6 +138,7 @@ class StepDiagnostics:
     parallax_b_rad: float = math.nan
     parallax_rad: float = 0.0
     steer_theta_rad: float = 0.0
+    steer_bias_radpm: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -144,6 +148,9 @@ class StepOutput:
     Attributes
     ----------
     command : velocity command (never NaN); STOP at the end or when localisation is lost.
+        Without the curvature bias, which goes on at the speed actually sent.
+    curvature_radpm : curvature to add to the sent command, omega += v * curvature (rad/m;
+        the steering law's integral action, `core.steering.add_curvature`).
     progress : along-route progress, 0..1.
     at_end : the estimate has reached the end of the route.
     localisation_ok : False after `quality.lost_after_frames` consecutive poor frames (see
@@ -156,6 +163,7 @@ class StepOutput:
     at_end: bool
     localisation_ok: bool
     diagnostics: StepDiagnostics
+    curvature_radpm: float = 0.0
 
 
 class _SpectrumBank:
@@ -603,7 +611,14 @@ class Navigator:
                 parallax, list(zip(parallax_obs, weights, strict=True)), travel_m, p.parallax
             )
             steer = par.steering_angle(est.theta_rad, parallax, p.parallax)
-        command = STOP if at_end or not ok else steering_command(steer, sharp, p.steering)
+        stopped = at_end or not ok
+        command = STOP if stopped else steering_command(steer, sharp, p.steering)
+        # integral action (core.steering): ZK only; held in turns, while stopped and until
+        # the parallax is measured again after a turn
+        bias = state.steer_bias_radpm
+        learn = p.method == "zk" and not (sharp or stopped) and travel_m > 0
+        if learn and par.measuring(straight_m, p.parallax):
+            bias = integrate_bias(bias, steer, travel_m, p.steering)
 
         lags = self._lags_deg
         shifts = np.where(
@@ -637,6 +652,7 @@ class Navigator:
             parallax_b_rad=parallax_obs[1],
             parallax_rad=parallax,
             steer_theta_rad=steer,
+            steer_bias_radpm=bias,
         )
         new_state = NavState(
             belief=belief,
@@ -647,6 +663,7 @@ class Navigator:
             steps=state.steps + 1,
             parallax_rad=parallax,
             straight_m=straight_m,
+            steer_bias_radpm=bias,
         )
         out = StepOutput(
             command=command,
@@ -654,5 +671,6 @@ class Navigator:
             at_end=at_end,
             localisation_ok=ok,
             diagnostics=diagnostics,
+            curvature_radpm=0.0 if stopped else bias,
         )
         return new_state, out

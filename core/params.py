@@ -151,12 +151,29 @@ class SteeringParams:
     """Forward speed in sharp turns (m/s). Paper."""
     omega_max_radps: float = 0.8
     """Saturation of the turn rate (rad/s). Ours (the paper gives none)."""
+    integral_m: float = 4.0
+    """Reset distance of the integral action (m; 0 disables it): a steady steering angle
+    is matched by an equal curvature bias after this much travel (`core.steering`).
+    Ours, ZK only: a wheel imbalance or radius error is a constant curvature disturbance,
+    which the proportional law answers with a steady lateral offset (3 % slip on one
+    wheel: ~3 cm on straights, 12-17 cm after corners on the 322 m route)."""
+    integral_band_deg: float = 3.0
+    """The integral only accumulates while |steering angle| is below this (deg): it learns
+    the steady disturbance, not a start offset or a turn exit. Ours."""
+    integral_max_radpm: float = 0.15
+    """Clamp on the curvature bias (rad/m; ~9 deg/m). 3 % slip on one wheel needs ~0.06.
+    Ours."""
 
     def __post_init__(self) -> None:
         _positive("steering.gain", self.gain)
         _non_negative("steering.v_straight_mps", self.v_straight_mps)
         _non_negative("steering.v_turn_mps", self.v_turn_mps)
         _positive("steering.omega_max_radps", self.omega_max_radps)
+        _non_negative("steering.integral_m", self.integral_m)
+        _positive("steering.integral_band_deg", self.integral_band_deg)
+        _non_negative("steering.integral_max_radpm", self.integral_max_radpm)
+        if self.integral_m > 0 and self.v_straight_mps <= 0:
+            raise ValueError("steering.integral_m > 0 needs steering.v_straight_mps > 0")
 
 
 @dataclass(frozen=True, slots=True)

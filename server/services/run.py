@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from core.steering import turn_feedforward
+from core.steering import add_curvature, turn_feedforward
 from core.types import STOP, OdometryIncrement, Pose2D, Twist
 from server.drivers.base import RobotState
 from server.services.models import StopCode
@@ -49,6 +49,7 @@ DIAGNOSTIC_SCALARS: tuple[str, ...] = (
     "parallax_b_rad",
     "parallax_rad",
     "steer_theta_rad",
+    "steer_bias_radpm",
 )
 
 
@@ -136,6 +137,7 @@ def decide(
     )
     if params.turn_feedforward and route is not None:
         send = turn_feedforward(send, route.turn_rate_at(distance))
+    send = add_curvature(send, out.curvature_radpm)  # the steering law's integral action
     return Decision(send, None, None)
 
 
