@@ -646,16 +646,22 @@ class ArcosServer:
 
 def _read_nonblocking(link: _Link) -> bytes | None:
     """What `link` has buffered: None if nothing, b"" if the peer closed (TCP)."""
+    # poll first: a socket with a timeout waits up to that long inside recv, whatever the
+    # flags, before it tries to read
+    if isinstance(link, _PtyLink):
+        fd: int | socket.socket = link.master
+    elif isinstance(link, _TcpLink):
+        fd = link.conn
+    else:
+        return None
     try:
+        if not select.select([fd], [], [], 0)[0]:
+            return None
         if isinstance(link, _PtyLink):
-            if not select.select([link.master], [], [], 0)[0]:
-                return None
             return os.read(link.master, 4096) or None
-        if isinstance(link, _TcpLink):
-            return link.conn.recv(4096, socket.MSG_DONTWAIT)
+        return link.conn.recv(4096)
     except (BlockingIOError, InterruptedError):
         return None
-    return None
 
 
 def _bind(fn: Callable[[_L], None], link: _L) -> Callable[[], None]:

@@ -188,6 +188,8 @@ class SimHardware(OpenCloseContext):
             start_pose = self.world.routes["short"].start_pose
         self.obstacles: list[Obstacle] = []
         self._lock = threading.Lock()
+        # a lockstep step moves the clock, then the physics: truth() waits for both
+        self._step_lock = threading.Lock()
         self.model = SimRobotModel(self.world, seed=seed, pose=start_pose, **(model_kwargs or {}))
         self.arcos = FaultyArcosServer(
             self.model,
@@ -239,8 +241,10 @@ class SimHardware(OpenCloseContext):
         return self._condition
 
     def truth(self) -> Pose2D:
-        """The robot's true pose (world frame)."""
-        pose = self.arcos.truth()
+        """The robot's true pose (world frame), at the clock's time also in lockstep: a
+        reader woken by the clock waits for the physics half of the step."""
+        with self._step_lock:
+            pose = self.arcos.truth()
         assert isinstance(pose, Pose2D)
         return pose
 
@@ -282,9 +286,10 @@ class SimHardware(OpenCloseContext):
         """Lockstep: advance simulated time and the robot physics to `t_s` now (the ARCOS
         server emits the status packets due on the way). Commands the driver has sent
         before the call act from now on (`ArcosServer.drain`)."""
-        self.arcos.drain()
-        self.clock.advance_to(t_s)
-        self.arcos.advance_to(t_s)
+        with self._step_lock:
+            self.arcos.drain()
+            self.clock.advance_to(t_s)
+            self.arcos.advance_to(t_s)
 
     def end_lockstep(self) -> None:
         self.clock.end_lockstep()

@@ -15,6 +15,7 @@ from core.image import unwarp
 from core.navigator import Navigator, NavState
 from core.params import NavParams, QualityParams
 from core.route import Route
+from core.steering import add_curvature
 from core.types import STOP, OdometryIncrement
 from tests.core.synthetic import ROUTE_LENGTH_M as LENGTH
 from tests.core.synthetic import ROUTE_SPACING_M as SPACING
@@ -28,8 +29,11 @@ def _odom(distance: float, dtheta: float = 0.0) -> OdometryIncrement:
 def _drive(
     nav: Navigator, world: FeatureWorld, state: NavState, *, x0: float, y0: float, th0: float,
     steps: int, odo_scale: float = 1.0, closed_loop: bool = True, dt: float = 0.25,
+    disturbance_radpm: float = 0.0,
 ) -> list[tuple[float, float, float, object]]:
-    """Unicycle truth driven by the navigator's commands; odometry = truth x scale."""
+    """Unicycle truth driven by the navigator's commands (plus its curvature bias);
+    odometry = truth x scale. `disturbance_radpm` turns the truth but not the odometry
+    (a slipping wheel)."""
     x, y, th = x0, y0, th0
     log = []
     v, w = 0.6, 0.0
@@ -41,9 +45,9 @@ def _drive(
         if out.at_end:
             break
         if closed_loop:
-            v, w = out.command.v_mps, out.command.omega_radps
-        if closed_loop:
-            th += w * dt
+            sent = add_curvature(out.command, out.curvature_radpm)
+            v, w = sent.v_mps, sent.omega_radps
+            th += w * dt + disturbance_radpm * v * dt
             x += v * dt * math.cos(th)
             y += v * dt * math.sin(th)
         else:  # slide along the route with the heading held (no lateral drift)
@@ -103,6 +107,28 @@ def test_closed_loop_converges_towards_the_route(world: FeatureWorld, route: Rou
     d_err = [abs(out.diagnostics.distance_m - x) for x, _, _, out in log[:-1]]
     assert max(d_err) < 0.15
     assert xs[-1] > route.length_m - 0.3  # stops at the end, not before
+
+
+def test_integral_action_learns_a_wheel_imbalance(world: FeatureWorld, route: Route) -> None:
+    """A curvature disturbance the odometry does not see: the ZK navigator's bias grows
+    against it and the lateral offset at the end is smaller than without it; the
+    baseline keeps no bias."""
+    ends = {}
+    for name, params in {
+        "integral": NavParams(),
+        "proportional": NavParams(steering=replace(NavParams().steering, integral_m=0.0)),
+        "matsumoto": NavParams(method="matsumoto"),
+    }.items():
+        nav = Navigator(route, params)
+        log = _drive(nav, world, nav.initial_state(), x0=0.0, y0=0.0, th0=0.0, steps=120,
+                     disturbance_radpm=-0.06)
+        biases = [out.curvature_radpm for *_, out in log]
+        ends[name] = (abs(log[-2][1]), biases)
+    assert ends["integral"][1][-2] > 0.01  # against the clockwise disturbance
+    assert ends["integral"][0] < 0.7 * ends["proportional"][0]
+    assert all(b == 0.0 for b in ends["proportional"][1])
+    assert all(b == 0.0 for b in ends["matsumoto"][1])
+    assert ends["integral"][1][-1] == 0.0  # at the end: stopped, no curvature
 
 
 def test_matsumoto_baseline_relocalises_along_the_route(

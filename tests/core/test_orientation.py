@@ -19,7 +19,7 @@ from core.orientation import (
 )
 from core.params import NavParams, OrientationParams, SteeringParams
 from core.route import Route
-from core.steering import steering_command, turn_feedforward
+from core.steering import add_curvature, integrate_bias, steering_command, turn_feedforward
 from core.types import Twist
 
 OP = OrientationParams()
@@ -160,6 +160,73 @@ def test_turn_feedforward_adds_the_taught_turn_rate_times_the_speed() -> None:
     assert turn_feedforward(Twist(0.0, 0.2), 1.0) == Twist(0.0, 0.2)  # standing: none
     with pytest.raises(ValueError, match="finite"):
         turn_feedforward(Twist(0.3, 0.0), math.inf)
+
+
+def test_add_curvature_is_omega_plus_v_times_curvature() -> None:
+    assert add_curvature(Twist(0.6, 0.1), -0.05) == Twist(0.6, pytest.approx(0.07))
+    assert add_curvature(Twist(0.0, 0.1), 1.0) == Twist(0.0, 0.1)  # standing: none
+    with pytest.raises(ValueError, match="finite"):
+        add_curvature(Twist(0.3, 0.0), math.nan)
+
+
+def test_integral_bias_known_answer_band_saturation_and_clamp() -> None:
+    # steer 1 deg over 6 cm: the demand -1.5 * 0.01745 / 0.6 rad/m, times 0.06 / 4
+    steer = math.radians(1.0)
+    expected = -1.5 * steer / 0.6 * 0.06 / 4.0
+    assert integrate_bias(0.0, steer, 0.06, SP) == pytest.approx(expected)
+    assert integrate_bias(0.0, steer, -0.06, SP) == pytest.approx(expected)  # |travel|
+    assert integrate_bias(0.02, math.radians(3.5), 0.06, SP) == 0.02  # outside the band
+    saturating = SteeringParams(omega_max_radps=0.01)
+    assert integrate_bias(0.02, steer, 0.06, saturating) == 0.02  # P command saturated
+    assert integrate_bias(0.149, -steer, 10.0, SP) == SP.integral_max_radpm
+    assert integrate_bias(0.02, steer, 0.06, SteeringParams(integral_m=0.0)) == 0.0
+    assert integrate_bias(0.02, math.nan, 0.06, SP) == 0.02
+    with pytest.raises(ValueError, match="integral_m"):
+        SteeringParams(integral_m=-1.0)
+    with pytest.raises(ValueError, match="integral_band_deg"):
+        SteeringParams(integral_band_deg=0.0)
+
+
+@given(st.floats(-0.2, 0.2), st.floats(-0.1, 0.1), st.floats(0.0, 0.5))
+@settings(max_examples=200, deadline=None)
+def test_integral_bias_is_odd_bounded_and_opposes_the_angle(
+    bias: float, steer: float, travel: float
+) -> None:
+    bias = min(max(bias, -SP.integral_max_radpm), SP.integral_max_radpm)
+    out = integrate_bias(bias, steer, travel, SP)
+    assert integrate_bias(-bias, -steer, travel, SP) == pytest.approx(-out)
+    assert abs(out) <= SP.integral_max_radpm
+    if steer > 0:
+        assert out <= bias  # a CCW angle adds CW curvature, like the proportional term
+    elif steer < 0:
+        assert out >= bias
+
+
+def _lateral_offset_under_imbalance(params: SteeringParams, metres: float) -> list[float]:
+    """Lateral offset (m) along a straight route for a unicycle with a constant curvature
+    disturbance (3 % slip on one wheel of a 0.5 m track: -0.06 rad/m), steered by the law
+    on a steering angle that sees heading and offset (psi + 1.15 rad/m * y)."""
+    dt, disturbance = 0.1, -0.06
+    y, psi, bias = 0.0, 0.0, 0.0
+    ys = []
+    for _ in range(int(metres / (params.v_straight_mps * dt))):
+        steer = psi + 1.15 * y
+        command = add_curvature(steering_command(steer, False, params), bias)
+        travel = command.v_mps * dt
+        bias = integrate_bias(bias, steer, travel, params)
+        psi += command.omega_radps * dt + disturbance * travel
+        y += travel * math.sin(psi)
+        ys.append(y)
+    return ys
+
+
+def test_integral_action_removes_the_steady_offset_of_a_wheel_imbalance() -> None:
+    proportional = _lateral_offset_under_imbalance(SteeringParams(integral_m=0.0), 60.0)
+    integral = _lateral_offset_under_imbalance(SP, 60.0)
+    # P alone: a steady offset y = disturbance * v / (kappa * 1.15) = 2.1 cm
+    assert abs(proportional[-1]) == pytest.approx(0.06 * 0.6 / (1.5 * 1.15), rel=0.02)
+    assert abs(integral[-1]) < 0.001
+    assert max(abs(y) for y in integral) <= max(abs(y) for y in proportional) + 1e-9
 
 
 def test_taught_turn_rate_of_a_route() -> None:

@@ -108,8 +108,10 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float = 20.0) -> bool:
     return False
 
 
-def assert_robot_stopped(taught: Taught, settle_s: float = 1.0) -> None:
-    """The true robot stands still (within 1 cm over 1 s of simulated time)."""
+def assert_robot_stopped(taught: Taught, settle_s: float = 1.5) -> None:
+    """The true robot stands still (within 1 cm over 1 s of simulated time) `settle_s`
+    after the stop: 0.6 m/s at the 0.6 m/s^2 deceleration takes 1 s, plus the control
+    period (0.2 s when idle) until the stop reaches the robot."""
     clock = taught.sim.clock
     clock.sleep(settle_s)  # deceleration
     a = taught.sim.truth()
@@ -341,7 +343,7 @@ def test_safety_stop(taught: Taught, fault: FaultFn, code: StopCode) -> None:
         assert rt.status().last_stop_reason == info.stop_reason
         assert rt.status().mode == "idle"
         # With the link gone nothing can reach the robot: its own 2 s watchdog stops it.
-        assert_robot_stopped(taught, 3.0 if code is StopCode.LINK_LOST else 1.0)
+        assert_robot_stopped(taught, 3.0 if code is StopCode.LINK_LOST else 1.5)
     finally:
         _clear(taught)
         if rt.get_run(run_id).state == "running":
