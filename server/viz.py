@@ -575,7 +575,7 @@ def status_summary(status: Any) -> str:
 
 
 def nav_summary(nav: Any) -> str:
-    """One markdown line: progress, theta_delta, u, gates, references A/B."""
+    """One markdown line: progress, theta_delta, parallax, steering bias, u, gates, A/B."""
     diag = _get(nav, "diagnostics")
     parts = []
     progress = _as_float(_get(nav, "progress"))
@@ -587,6 +587,9 @@ def nav_summary(nav: Any) -> str:
     parallax = _as_float(_get(diag, "parallax_rad"))
     if parallax:  # 0 / None: the rear-parallax term is off (or not yet measured)
         parts.append(f"**parallax** {math.degrees(parallax):+.1f}°")
+    bias = _as_float(_get(diag, "steer_bias_radpm"))
+    if bias:  # 0 / None: no integral action (off, baseline, or nothing learnt yet)
+        parts.append(f"**bias** {math.degrees(bias):+.2f}°/m")
     a, b, u = _get(diag, "ref_a"), _get(diag, "ref_b"), _as_float(_get(diag, "u"))
     if a is not None and b is not None and u is not None:
         gate = "".join(("A" if _get(diag, "gate_a") else "a", "B" if _get(diag, "gate_b") else "b"))

@@ -92,6 +92,13 @@ def test_the_summary_shows_the_parallax_term_only_when_it_is_on() -> None:
     assert "**parallax** -1.2°" in nav_summary({"progress": 0.5, "diagnostics": on})
 
 
+def test_the_summary_shows_the_steering_bias_only_when_there_is_one() -> None:
+    off = nav_summary({"progress": 0.5, "diagnostics": _diagnostics()})
+    assert "bias" not in off
+    on = dataclasses.replace(_diagnostics(), steer_bias_radpm=math.radians(3.456))
+    assert "**bias** +3.46°/m" in nav_summary({"progress": 0.5, "diagnostics": on})
+
+
 def test_relative_pose_is_the_inverse_transform() -> None:
     x, y, th = relative_pose((1.0, 2.0, math.pi / 2), 1.0, 3.0, math.pi / 2)
     assert (x, y, th) == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
