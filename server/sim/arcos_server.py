@@ -374,16 +374,22 @@ class ArcosServer:
             except Exception:
                 log.exception("simulated robot physics failed")
 
+    def _pump(self, link: _Link, fd: int | socket.socket) -> bytes | None:
+        """Wait up to 50 ms for bytes on `link`, then read and handle them as one step under
+        the lock (see `drain`). Returns what was read: None if nothing, b"" if the TCP peer
+        closed."""
+        if not select.select([fd], [], [], 0.05)[0]:
+            return None
+        with self._lock:
+            data = _read_nonblocking(link)
+            if data:
+                self._on_bytes(link, data)
+        return data
+
     def _pty_loop(self, link: _PtyLink) -> None:
         while not self._stopping.is_set() and not link.closed:
             try:
-                ready, _, _ = select.select([link.master], [], [], 0.05)
-                if not ready:
-                    continue
-                with self._lock:  # read and handle as one step (see `drain`)
-                    data = _read_nonblocking(link)
-                    if data:
-                        self._on_bytes(link, data)
+                self._pump(link, link.master)
             except OSError as error:
                 if error.errno == errno.EIO:  # no slave open right now
                     time.sleep(0.02)
@@ -411,13 +417,7 @@ class ArcosServer:
     def _tcp_loop(self, link: _TcpLink) -> None:
         while not self._stopping.is_set() and not link.closed:
             try:
-                ready, _, _ = select.select([link.conn], [], [], 0.05)
-                if not ready:
-                    continue
-                with self._lock:  # read and handle as one step (see `drain`)
-                    data = _read_nonblocking(link)
-                    if data:
-                        self._on_bytes(link, data)
+                data = self._pump(link, link.conn)
             except OSError:
                 break
             if data == b"":
