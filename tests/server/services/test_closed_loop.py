@@ -252,6 +252,38 @@ def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
     assert rt.stop_run(run_id).state == "stopped"  # idempotent
 
 
+def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
+    """The left encoder counts 3 % more than the wheel rolls (the eval's 3 % left slip):
+    the robot really curves left of what its odometry says. The steering bias learns a
+    clockwise curvature of about that size and the run stays on the path."""
+    rt = taught.runtime
+    if rt.get_route(taught.route_id).reference_set_id is None:
+        rt.select_references(taught.route_id, 0.35, 5.0)
+    reset_to_start(taught, TEACHING_CONDITION)
+    model = taught.sim.model
+    model.wheel_radius_error = (0.03, 0.0)
+    try:
+        run_id = rt.start_run(taught.route_id, "zk")
+        info = rt.wait_run(run_id, timeout_s=240.0)
+        if info.state == "running":
+            info = rt.stop_run(run_id)
+    finally:
+        model.wheel_radius_error = (0.0, 0.0)
+    assert info.state == "completed", info.stop_reason
+    m = info.metrics
+    print(f"\nimbalance metrics: {m}")
+    assert m["lateral_cm"]["avg"] <= 3.0 and m["lateral_cm"]["max"] <= 10.0
+    samples = rt.store.run_samples(run_id, images=False)
+    bias = np.array([s.diagnostics.get("steer_bias_radpm", np.nan) for s in samples])
+    assert np.isfinite(bias).all()
+    # the left wheel rolls 1 / 1.03 of what it should: (1 - 1 / 1.03) / 0.588 m effective
+    # track = 0.050 rad/m to the left, which the bias must cancel
+    expected = -(1.0 - 1.0 / 1.03) / taught.sim.model.track_m
+    learnt = float(np.median(bias[-50:]))
+    print(f"learnt curvature bias {learnt:+.4f} rad/m (disturbance {-expected:+.4f})")
+    assert learnt == pytest.approx(expected, rel=0.3)
+
+
 def test_replay_command_line(taught: Taught, capsys: pytest.CaptureFixture[str]) -> None:
     """`retrace replay` on the short operator-stopped run of the previous test."""
     import json
