@@ -151,17 +151,21 @@ class SteeringParams:
     """Forward speed in sharp turns (m/s). Paper."""
     omega_max_radps: float = 0.8
     """Saturation of the turn rate (rad/s). Ours (the paper gives none)."""
-    integral_m: float = 4.0
+    integral_m: float = 10.0
     """Reset distance of the integral action (m; 0 disables it): a steady steering angle
     is matched by an equal curvature bias after this much travel (`core.steering`).
     Ours, ZK only: a wheel imbalance or radius error is a constant curvature disturbance,
     which the proportional law answers with a steady lateral offset (3 % slip on one
-    wheel: ~3 cm on straights, 12-17 cm after corners on the 322 m route)."""
+    wheel: ~3 cm on straights, 12-17 cm after corners on the 322 m route). At 4 m it also
+    learnt from a 1.5 deg transient before the last corner of the 732 m route at 12:46
+    (where the robot's shadow misleads the frontal template) and pushed the robot 10 cm
+    further off there; 10 m learns a disturbance within ~20 m and such transients 2.5x
+    less."""
     integral_band_deg: float = 3.0
     """The integral only accumulates while |steering angle| is below this (deg): it learns
     the steady disturbance, not a start offset or a turn exit. Ours."""
-    integral_max_radpm: float = 0.15
-    """Clamp on the curvature bias (rad/m; ~9 deg/m). 3 % slip on one wheel needs ~0.06.
+    integral_max_radpm: float = 0.1
+    """Clamp on the curvature bias (rad/m; ~6 deg/m). 3 % slip on one wheel needs ~0.05.
     Ours."""
 
     def __post_init__(self) -> None:

@@ -115,7 +115,8 @@ def test_integral_action_learns_a_wheel_imbalance(world: FeatureWorld, route: Ro
     baseline keeps no bias."""
     ends = {}
     for name, params in {
-        "integral": NavParams(),
+        # a 4 m reset distance: the default 10 m needs more than this 12 m route
+        "integral": NavParams(steering=replace(NavParams().steering, integral_m=4.0)),
         "proportional": NavParams(steering=replace(NavParams().steering, integral_m=0.0)),
         "matsumoto": NavParams(method="matsumoto"),
     }.items():

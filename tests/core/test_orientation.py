@@ -170,15 +170,16 @@ def test_add_curvature_is_omega_plus_v_times_curvature() -> None:
 
 
 def test_integral_bias_known_answer_band_saturation_and_clamp() -> None:
-    # steer 1 deg over 6 cm: the demand -1.5 * 0.01745 / 0.6 rad/m, times 0.06 / 4
+    # steer 1 deg over 6 cm: the demand -1.5 * 0.01745 / 0.6 rad/m, times 0.06 / 10
     steer = math.radians(1.0)
-    expected = -1.5 * steer / 0.6 * 0.06 / 4.0
+    expected = -1.5 * steer / 0.6 * 0.06 / SP.integral_m
+    assert SP.integral_m == 10.0
     assert integrate_bias(0.0, steer, 0.06, SP) == pytest.approx(expected)
     assert integrate_bias(0.0, steer, -0.06, SP) == pytest.approx(expected)  # |travel|
     assert integrate_bias(0.02, math.radians(3.5), 0.06, SP) == 0.02  # outside the band
     saturating = SteeringParams(omega_max_radps=0.01)
     assert integrate_bias(0.02, steer, 0.06, saturating) == 0.02  # P command saturated
-    assert integrate_bias(0.149, -steer, 10.0, SP) == SP.integral_max_radpm
+    assert integrate_bias(0.099, -steer, 10.0, SP) == SP.integral_max_radpm
     assert integrate_bias(0.02, steer, 0.06, SteeringParams(integral_m=0.0)) == 0.0
     assert integrate_bias(0.02, math.nan, 0.06, SP) == 0.02
     with pytest.raises(ValueError, match="integral_m"):
