@@ -151,16 +151,18 @@ class SteeringParams:
     """Forward speed in sharp turns (m/s). Paper."""
     omega_max_radps: float = 0.8
     """Saturation of the turn rate (rad/s). Ours (the paper gives none)."""
-    integral_m: float = 10.0
-    """Reset distance of the integral action (m; 0 disables it): a steady steering angle
-    is matched by an equal curvature bias after this much travel (`core.steering`).
-    Ours, ZK only: a wheel imbalance or radius error is a constant curvature disturbance,
-    which the proportional law answers with a steady lateral offset (3 % slip on one
-    wheel: ~3 cm on straights, 12-17 cm after corners on the 322 m route). At 4 m it also
-    learnt from a 1.5 deg transient before the last corner of the 732 m route at 12:46
-    (where the robot's shadow misleads the frontal template) and pushed the robot 10 cm
-    further off there; 10 m learns a disturbance within ~20 m and such transients 2.5x
-    less."""
+    integral_m: float = 0.0
+    """Reset distance of the integral action (m; 0, the default, disables it): a steady
+    steering angle is matched by an equal curvature bias after this much travel
+    (`core.steering`). Ours, ZK only, opt-in: a wheel imbalance or radius error is a
+    constant curvature disturbance, which the proportional law answers with a steady
+    lateral offset. At 10 m it brings 3 % slip on the left wheel from |x| avg 3.2 / max
+    8.8 cm to 0.6 / 2.3 and a +2 % right wheel radius from 1.7 / 4.3 to 0.5 / 2.1 (322 m
+    route). It is off because the 732 m route at 12:46 then failed twice (4 m and 10 m):
+    the robot's shadow misleads the frontal template before the last corner, the robot
+    comes out of it ~60 cm off, and while it recovers the along-route belief falls 2.5-4.6
+    m behind, so it drives past the end into an obstacle. Without the integral the same
+    run completes from 52 cm off; the corner is marginal either way (README)."""
     integral_band_deg: float = 3.0
     """The integral only accumulates while |steering angle| is below this (deg): it learns
     the steady disturbance, not a start offset or a turn exit. Ours."""

@@ -130,6 +130,7 @@ def test_update_rejects_u_outside_zero_one() -> None:
 
 # ------------------------------------------------------------------------- steering
 SP = SteeringParams()
+SPI = SteeringParams(integral_m=10.0)  # the integral action on (off by default)
 
 
 @given(st.floats(-3.0, 3.0), st.booleans())
@@ -172,16 +173,16 @@ def test_add_curvature_is_omega_plus_v_times_curvature() -> None:
 def test_integral_bias_known_answer_band_saturation_and_clamp() -> None:
     # steer 1 deg over 6 cm: the demand -1.5 * 0.01745 / 0.6 rad/m, times 0.06 / 10
     steer = math.radians(1.0)
-    expected = -1.5 * steer / 0.6 * 0.06 / SP.integral_m
-    assert SP.integral_m == 10.0
-    assert integrate_bias(0.0, steer, 0.06, SP) == pytest.approx(expected)
-    assert integrate_bias(0.0, steer, -0.06, SP) == pytest.approx(expected)  # |travel|
-    assert integrate_bias(0.02, math.radians(3.5), 0.06, SP) == 0.02  # outside the band
-    saturating = SteeringParams(omega_max_radps=0.01)
+    expected = -1.5 * steer / 0.6 * 0.06 / SPI.integral_m
+    assert SP.integral_m == 0.0  # off by default
+    assert integrate_bias(0.0, steer, 0.06, SPI) == pytest.approx(expected)
+    assert integrate_bias(0.0, steer, -0.06, SPI) == pytest.approx(expected)  # |travel|
+    assert integrate_bias(0.02, math.radians(3.5), 0.06, SPI) == 0.02  # outside the band
+    saturating = SteeringParams(integral_m=10.0, omega_max_radps=0.01)
     assert integrate_bias(0.02, steer, 0.06, saturating) == 0.02  # P command saturated
-    assert integrate_bias(0.099, -steer, 10.0, SP) == SP.integral_max_radpm
+    assert integrate_bias(0.099, -steer, 10.0, SPI) == SPI.integral_max_radpm
     assert integrate_bias(0.02, steer, 0.06, SteeringParams(integral_m=0.0)) == 0.0
-    assert integrate_bias(0.02, math.nan, 0.06, SP) == 0.02
+    assert integrate_bias(0.02, math.nan, 0.06, SPI) == 0.02
     with pytest.raises(ValueError, match="integral_m"):
         SteeringParams(integral_m=-1.0)
     with pytest.raises(ValueError, match="integral_band_deg"):
@@ -193,10 +194,10 @@ def test_integral_bias_known_answer_band_saturation_and_clamp() -> None:
 def test_integral_bias_is_odd_bounded_and_opposes_the_angle(
     bias: float, steer: float, travel: float
 ) -> None:
-    bias = min(max(bias, -SP.integral_max_radpm), SP.integral_max_radpm)
-    out = integrate_bias(bias, steer, travel, SP)
-    assert integrate_bias(-bias, -steer, travel, SP) == pytest.approx(-out)
-    assert abs(out) <= SP.integral_max_radpm
+    bias = min(max(bias, -SPI.integral_max_radpm), SPI.integral_max_radpm)
+    out = integrate_bias(bias, steer, travel, SPI)
+    assert integrate_bias(-bias, -steer, travel, SPI) == pytest.approx(-out)
+    assert abs(out) <= SPI.integral_max_radpm
     if steer > 0:
         assert out <= bias  # a CCW angle adds CW curvature, like the proportional term
     elif steer < 0:
@@ -223,7 +224,7 @@ def _lateral_offset_under_imbalance(params: SteeringParams, metres: float) -> li
 
 def test_integral_action_removes_the_steady_offset_of_a_wheel_imbalance() -> None:
     proportional = _lateral_offset_under_imbalance(SteeringParams(integral_m=0.0), 60.0)
-    integral = _lateral_offset_under_imbalance(SP, 60.0)
+    integral = _lateral_offset_under_imbalance(SPI, 60.0)
     # P alone: a steady offset y = disturbance * v / (kappa * 1.15) = 2.1 cm
     assert abs(proportional[-1]) == pytest.approx(0.06 * 0.6 / (1.5 * 1.15), rel=0.02)
     assert abs(integral[-1]) < 0.001

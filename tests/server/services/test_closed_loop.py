@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -254,14 +254,17 @@ def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
 
 def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
     """The left encoder counts 3 % more than the wheel rolls (the eval's 3 % left slip):
-    the robot really curves left of what its odometry says. The steering bias learns a
-    clockwise curvature of about that size and the run stays on the path."""
+    the robot really curves left of what its odometry says. With the (opt-in) integral
+    action the steering bias learns a clockwise curvature of about that size and the run
+    stays on the path."""
     rt = taught.runtime
     if rt.get_route(taught.route_id).reference_set_id is None:
         rt.select_references(taught.route_id, 0.35, 5.0)
     reset_to_start(taught, TEACHING_CONDITION)
     model = taught.sim.model
     model.wheel_radius_error = (0.03, 0.0)
+    defaults = rt.nav_params
+    rt.nav_params = replace(defaults, steering=replace(defaults.steering, integral_m=10.0))
     try:
         run_id = rt.start_run(taught.route_id, "zk")
         info = rt.wait_run(run_id, timeout_s=240.0)
@@ -269,6 +272,7 @@ def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
             info = rt.stop_run(run_id)
     finally:
         model.wheel_radius_error = (0.0, 0.0)
+        rt.nav_params = defaults
     assert info.state == "completed", info.stop_reason
     m = info.metrics
     print(f"\nimbalance metrics: {m}")
