@@ -158,11 +158,12 @@ class SteeringParams:
     constant curvature disturbance, which the proportional law answers with a steady
     lateral offset. At 10 m it brings 3 % slip on the left wheel from |x| avg 3.2 / max
     8.8 cm to 0.6 / 2.3 and a +2 % right wheel radius from 1.7 / 4.3 to 0.5 / 2.1 (322 m
-    route). It is off because the 732 m route at 12:46 then failed twice (4 m and 10 m):
+    route). It is off because the 732 m route at 12:46 then failed (at 4 m and at 10 m):
     the robot's shadow misleads the frontal template before the last corner, the robot
     comes out of it ~60 cm off, and while it recovers the along-route belief falls
-    ~4.6 m behind, so it drives past the end into an obstacle. Without the integral the same
-    run completes from 52 cm off; the corner is marginal either way (README)."""
+    ~4.6 m behind, so it drives past the end into an obstacle. That corner decides by
+    chance: the run also fails without the integral at this code and passed at e0a2638
+    (README, Known limitations)."""
     integral_band_deg: float = 3.0
     """The integral only accumulates while |steering angle| is below this (deg): it learns
     the steady disturbance, not a start offset or a turn exit. Ours."""
