@@ -99,6 +99,23 @@ def reset_to_start(
     taught.sim.clock.sleep(0.5)  # let the camera's auto-gain settle
 
 
+def ensure_references(taught: Taught) -> None:
+    """Select the route's references (35 cm / 5 deg) unless an earlier test did."""
+    rt = taught.runtime
+    if rt.get_route(taught.route_id).reference_set_id is None:
+        rt.select_references(taught.route_id, 0.35, 5.0)
+
+
+def run_to_end(taught: Taught) -> RunInfo:
+    """A ZK run of the taught route until it ends (stopped after 240 s wall if not)."""
+    rt = taught.runtime
+    run_id = rt.start_run(taught.route_id, "zk")
+    info = rt.wait_run(run_id, timeout_s=240.0)
+    if info.state == "running":
+        info = rt.stop_run(run_id)
+    return info
+
+
 def wait_until(predicate: Callable[[], bool], timeout_s: float = 20.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -145,16 +162,11 @@ def test_reference_storage_per_km(taught: Taught) -> None:
 
 @pytest.fixture(scope="module")
 def repeat(taught: Taught) -> RunInfo:
-    rt = taught.runtime
-    if rt.get_route(taught.route_id).reference_set_id is None:
-        rt.select_references(taught.route_id, 0.35, 5.0)
+    ensure_references(taught)
     taught.sim.set_occluders("pedestrians")
     try:
         reset_to_start(taught, REPEAT_CONDITION, lateral_m=0.3, heading_deg=10.0)
-        run_id = rt.start_run(taught.route_id, "zk")
-        info = rt.wait_run(run_id, timeout_s=240.0)
-        if info.state == "running":
-            info = rt.stop_run(run_id)
+        info = run_to_end(taught)
     finally:
         taught.sim.set_occluders("none")
     return info
@@ -236,8 +248,7 @@ def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
     from server.services.errors import Conflict
 
     rt = taught.runtime
-    if rt.get_route(taught.route_id).reference_set_id is None:
-        rt.select_references(taught.route_id, 0.35, 5.0)
+    ensure_references(taught)
     reset_to_start(taught, TEACHING_CONDITION)
     run_id = rt.start_run(taught.route_id)
     assert rt.status().mode == "repeating" and rt.status().active_run_id == run_id
@@ -258,18 +269,14 @@ def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
     action the steering bias learns a clockwise curvature of about that size and the run
     stays on the path."""
     rt = taught.runtime
-    if rt.get_route(taught.route_id).reference_set_id is None:
-        rt.select_references(taught.route_id, 0.35, 5.0)
+    ensure_references(taught)
     reset_to_start(taught, TEACHING_CONDITION)
     model = taught.sim.model
     model.wheel_radius_error = (0.03, 0.0)
     defaults = rt.nav_params
     rt.nav_params = replace(defaults, steering=replace(defaults.steering, integral_m=10.0))
     try:
-        run_id = rt.start_run(taught.route_id, "zk")
-        info = rt.wait_run(run_id, timeout_s=240.0)
-        if info.state == "running":
-            info = rt.stop_run(run_id)
+        info = run_to_end(taught)
     finally:
         model.wheel_radius_error = (0.0, 0.0)
         rt.nav_params = defaults
@@ -277,7 +284,7 @@ def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
     m = info.metrics
     print(f"\nimbalance metrics: {m}")
     assert m["lateral_cm"]["avg"] <= 3.0 and m["lateral_cm"]["max"] <= 10.0
-    samples = rt.store.run_samples(run_id, images=False)
+    samples = rt.store.run_samples(info.id, images=False)
     bias = np.array([s.diagnostics.get("steer_bias_radpm", np.nan) for s in samples])
     assert np.isfinite(bias).all()
     # the left wheel rolls 1 / 1.03 of what it should: (1 - 1 / 1.03) / 0.588 m effective
@@ -363,8 +370,7 @@ def _clear(t: Taught) -> None:
 )
 def test_safety_stop(taught: Taught, fault: FaultFn, code: StopCode) -> None:
     rt = taught.runtime
-    if rt.get_route(taught.route_id).reference_set_id is None:
-        rt.select_references(taught.route_id, 0.35, 5.0)
+    ensure_references(taught)
     assert wait_until(lambda: rt.status().link_ok, 15.0)  # after a previous link test
     reset_to_start(taught, TEACHING_CONDITION)
     run_id = rt.start_run(taught.route_id)
