@@ -100,11 +100,13 @@ class LocalisationParams:
     observation_constant: float = 1.0
     """Constant added to the normalised scores, in units of 1/(number of window states).
     Ours: the paper's value was "experimentally determined" and is not given."""
-    score_power: float = 20.0
+    score_power: float = 10.0
     """Exponent applied to the interpolated ICC scores before normalisation. Ours (1 is
     the paper's formula): ICC peaks of neighbouring references differ by ~1 %, so raw
-    scores barely localise; s**20 turns a 1 % score difference into ~20 %. The additive
-    constant still bounds how much one frame can say."""
+    scores barely localise; s**10 turns a 1 % score difference into ~10 %. The additive
+    constant still bounds how much one frame can say. 20 was sharper than the frames
+    deserve: on the 732 m route at 12:46 a few wrong frames after the last corner pulled
+    the belief 5.25 m behind the truth (open-loop replay; 1.7 m at 10, 3.7 m at 15)."""
     window_half_m: float = 1.75
     """Half-width of the local window kept around the mode (m); states outside hold zero
     probability. Ours: +/-1.75 m = the span of 11 references 35 cm apart."""
@@ -151,19 +153,14 @@ class SteeringParams:
     """Forward speed in sharp turns (m/s). Paper."""
     omega_max_radps: float = 0.8
     """Saturation of the turn rate (rad/s). Ours (the paper gives none)."""
-    integral_m: float = 0.0
-    """Reset distance of the integral action (m; 0, the default, disables it): a steady
-    steering angle is matched by an equal curvature bias after this much travel
-    (`core.steering`). Ours, ZK only, opt-in: a wheel imbalance or radius error is a
-    constant curvature disturbance, which the proportional law answers with a steady
-    lateral offset. At 10 m it brings 3 % slip on the left wheel from |x| avg 3.2 / max
-    8.8 cm to 0.6 / 2.3 and a +2 % right wheel radius from 1.7 / 4.3 to 0.5 / 2.1 (322 m
-    route). It is off because the 732 m route at 12:46 then failed (at 4 m and at 10 m):
-    the robot's shadow misleads the frontal template before the last corner, the robot
-    comes out of it ~60 cm off, and while it recovers the along-route belief falls
-    ~4.6 m behind, so it drives past the end into an obstacle. That corner decides by
-    chance: the run also fails without the integral at this code and passed at e0a2638
-    (README, Known limitations)."""
+    integral_m: float = 10.0
+    """Reset distance of the integral action (m; 0 disables it and restores Eq. 16): a
+    steady steering angle is matched by an equal curvature bias after this much travel
+    (`core.steering`). Ours, ZK only: a wheel imbalance or radius error is a constant
+    curvature disturbance, which the proportional law answers with a steady lateral
+    offset. At 10 m it brings 3 % slip on the left wheel from |x| avg 3.4 / max 10.5 cm
+    to 0.6 / 2.3 and a +2 % right wheel radius from 1.6 / 4.2 to 0.5 / 2.1 (322 m
+    route)."""
     integral_band_deg: float = 3.0
     """The integral only accumulates while |steering angle| is below this (deg): it learns
     the steady disturbance, not a start offset or a turn exit. Ours."""
