@@ -129,8 +129,8 @@ def test_update_rejects_u_outside_zero_one() -> None:
 
 
 # ------------------------------------------------------------------------- steering
-SP = SteeringParams()
-SPI = SteeringParams(integral_m=10.0)  # the integral action on (off by default)
+SP = SteeringParams(integral_m=0.0)  # Eq. 16 alone
+SPI = SteeringParams()  # the integral action on (the default, 10 m)
 
 
 @given(st.floats(-3.0, 3.0), st.booleans())
@@ -174,7 +174,7 @@ def test_integral_bias_known_answer_band_saturation_and_clamp() -> None:
     # steer 1 deg over 6 cm: the demand -1.5 * 0.01745 / 0.6 rad/m, times 0.06 / 10
     steer = math.radians(1.0)
     expected = -1.5 * steer / 0.6 * 0.06 / SPI.integral_m
-    assert SP.integral_m == 0.0  # off by default
+    assert SPI.integral_m == 10.0  # on by default
     assert integrate_bias(0.0, steer, 0.06, SPI) == pytest.approx(expected)
     assert integrate_bias(0.0, steer, -0.06, SPI) == pytest.approx(expected)  # |travel|
     assert integrate_bias(0.02, math.radians(3.5), 0.06, SPI) == 0.02  # outside the band

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -265,21 +265,19 @@ def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
 
 def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
     """The left encoder counts 3 % more than the wheel rolls (the eval's 3 % left slip):
-    the robot really curves left of what its odometry says. With the (opt-in) integral
-    action the steering bias learns a clockwise curvature of about that size and the run
+    the robot really curves left of what its odometry says. With the integral action (on
+    by default) the steering bias learns a clockwise curvature of about that size and the run
     stays on the path."""
     rt = taught.runtime
     ensure_references(taught)
     reset_to_start(taught, TEACHING_CONDITION)
     model = taught.sim.model
     model.wheel_radius_error = (0.03, 0.0)
-    defaults = rt.nav_params
-    rt.nav_params = replace(defaults, steering=replace(defaults.steering, integral_m=10.0))
+    assert rt.nav_params.steering.integral_m > 0
     try:
         info = run_to_end(taught)
     finally:
         model.wheel_radius_error = (0.0, 0.0)
-        rt.nav_params = defaults
     assert info.state == "completed", info.stop_reason
     m = info.metrics
     print(f"\nimbalance metrics: {m}")
