@@ -3,7 +3,8 @@
 The control loop hands each teaching frame or run sample to the writer and carries on, so a
 slow disk (an fsync, a WAL checkpoint) never stalls steering. Each write is still its own
 durable transaction; a crash loses at most the few frames still queued. `flush()` waits
-until everything submitted so far is committed (teach_stop and the end of a run call it).
+until everything submitted so far is committed (teach_stop and the end of a run call it);
+`close()` finishes the whole queue however long it takes, as long as writes keep finishing.
 """
 
 from __future__ import annotations
@@ -11,10 +12,13 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
 log = logging.getLogger(__name__)
+
+_STOP = threading.Event()  # the writer thread's last item (identity, never set)
 
 
 class BackgroundWriter:
@@ -37,6 +41,7 @@ class BackgroundWriter:
         self.written = 0
         self.dropped = 0
         self.failed = 0
+        self.abandoned = 0
         self.last_error: str | None = None
 
     def start(self) -> None:
@@ -66,23 +71,52 @@ class BackgroundWriter:
             return False
         return done.wait(timeout_s)
 
-    def close(self, timeout_s: float = 30.0) -> None:
-        """Finish the queued writes and stop the thread."""
-        if self._thread is None:
-            return
-        self.flush(timeout_s)
-        self._stopping = True
-        self._queue.put(threading.Event())
-        self._thread.join(timeout_s)
+    def close(self, stall_timeout_s: float = 30.0) -> bool:
+        """Finish every queued write, then stop the thread; False if writes were abandoned.
+
+        It waits as long as the writer makes progress (a long run recorded with images can
+        queue minutes of writes on a slow disk, and the run's final record comes last): it
+        gives up only when no write has finished for `stall_timeout_s` (a hung disk), and
+        then logs how many writes were left (`abandoned`).
+        """
+        thread = self._thread
+        if thread is None:
+            return True
+        drained = threading.Event()
+        self._queue.put(drained)  # blocks while full: the writer is draining it
+        if not self._wait_while_progressing(drained, stall_timeout_s):
+            self.abandoned = self._queue.qsize()
+            log.error(
+                "store writer stalled for %.0f s: %d queued writes abandoned",
+                stall_timeout_s, self.abandoned,
+            )
+            self._thread = None
+            return False
+        self._stopping = True  # from now on submits run inline
+        self._queue.put(_STOP)
+        thread.join(stall_timeout_s)
         self._thread = None
+        return True
+
+    def _wait_while_progressing(self, event: threading.Event, stall_timeout_s: float) -> bool:
+        """Wait for `event`; False once no write has finished for `stall_timeout_s`."""
+        progress = self.written + self.failed
+        last_change = time.monotonic()
+        while not event.wait(min(0.5, stall_timeout_s)):
+            now = self.written + self.failed
+            if now != progress:
+                progress, last_change = now, time.monotonic()
+            elif time.monotonic() - last_change >= stall_timeout_s:
+                return False
+        return True
 
     def _run(self) -> None:
         while True:
             item = self._queue.get()
+            if item is _STOP:
+                return
             if isinstance(item, threading.Event):
                 item.set()
-                if self._stopping:
-                    return
                 continue
             fn, args = item
             try:

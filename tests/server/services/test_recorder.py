@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 from server.services.recorder import BackgroundWriter
 
@@ -42,3 +43,37 @@ def test_not_started_runs_inline() -> None:
     out: list[int] = []
     writer.submit(out.append, 3)
     assert out == [3] and writer.flush()
+
+
+def test_close_finishes_a_long_queue_while_writes_progress() -> None:
+    """A queue that takes longer than the stall timeout to drain is still written in full
+    (a long recorded run's samples, then its final record)."""
+    writer = BackgroundWriter()
+    writer.start()
+    out: list[int] = []
+
+    def slow_append(i: int) -> None:
+        time.sleep(0.03)
+        out.append(i)
+
+    for i in range(40):  # ~1.2 s of writes against a 0.3 s stall timeout
+        writer.submit(slow_append, i)
+    assert writer.close(stall_timeout_s=0.3)
+    assert out == list(range(40)) and writer.abandoned == 0
+    writer.submit(out.append, 99)  # after close: inline
+    assert out[-1] == 99
+
+
+def test_close_gives_up_on_a_hung_write_and_counts_what_is_left() -> None:
+    writer = BackgroundWriter()
+    writer.start()
+    gate = threading.Event()
+    writer.submit(gate.wait, 10.0)
+    out: list[int] = []
+    for i in range(5):
+        writer.submit(out.append, i)
+    t0 = time.monotonic()
+    assert not writer.close(stall_timeout_s=0.3)
+    assert time.monotonic() - t0 < 3.0
+    assert writer.abandoned >= 5 and out == []
+    gate.set()
