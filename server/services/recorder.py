@@ -60,16 +60,17 @@ class BackgroundWriter:
             self.dropped += 1
             log.error("recorder queue full: a write was dropped")
 
-    def flush(self, timeout_s: float = 30.0) -> bool:
-        """Wait until every write submitted before this call is done; False on timeout."""
+    def flush(self, stall_timeout_s: float = 30.0) -> bool:
+        """Wait until every write submitted before this call is done; False once no write
+        has finished for `stall_timeout_s` (a long queue that keeps draining is waited for)."""
         if self._thread is None:
             return True
         done = threading.Event()
         try:
-            self._queue.put(done, timeout=timeout_s)
+            self._queue.put(done, timeout=stall_timeout_s)
         except queue.Full:
             return False
-        return done.wait(timeout_s)
+        return self._wait_while_progressing(done, stall_timeout_s)
 
     def close(self, stall_timeout_s: float = 30.0) -> bool:
         """Finish every queued write, then stop the thread; False if writes were abandoned.
@@ -82,9 +83,7 @@ class BackgroundWriter:
         thread = self._thread
         if thread is None:
             return True
-        drained = threading.Event()
-        self._queue.put(drained)  # blocks while full: the writer is draining it
-        if not self._wait_while_progressing(drained, stall_timeout_s):
+        if not self.flush(stall_timeout_s):
             self.abandoned = self._queue.qsize()
             log.error(
                 "store writer stalled for %.0f s: %d queued writes abandoned",

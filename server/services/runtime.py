@@ -207,6 +207,7 @@ class Runtime:
         self._stop_event.set()
         for thread in self._threads:
             thread.join(timeout=5.0)
+        self._wait_for_finishing_runs()
         if self._reconnect_thread is not None:
             self._reconnect_thread.join(timeout=5.0)
         if self._run is not None:
@@ -219,6 +220,19 @@ class Runtime:
                 self._hardware.close()
         self.writer.close()
         self.store.close()
+
+    def _wait_for_finishing_runs(self, max_s: float = 600.0) -> None:
+        """A run the control loop has just ended may still be flushing its recording
+        (`_finish_run`, which waits while the writer makes progress); closing the store
+        under it would lose the run's final record. `max_s` is a last-resort bound."""
+        deadline = time.monotonic() + max_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                finishing = bool(self._finishing)
+            if not finishing or not any(t.is_alive() for t in self._threads):
+                return
+            time.sleep(0.05)
+        log.error("closing while a run's recording is still being flushed")
 
     def __enter__(self) -> Runtime:
         self.start()

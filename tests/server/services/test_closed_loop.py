@@ -9,6 +9,7 @@ Simulated time runs faster than real time (`SimClock`, governed to keep 10 Hz si
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -388,6 +389,39 @@ def test_safety_stop(taught: Taught, fault: FaultFn, code: StopCode) -> None:
         _clear(taught)
         if rt.get_run(run_id).state == "running":
             rt.stop_run(run_id)
+
+
+def test_close_waits_for_a_finishing_run_to_record_its_end(taught: Taught) -> None:
+    """A run that has just ended may still be flushing its recording when the server shuts
+    down (a long recorded run on a slow disk): close must wait for the run's final record
+    rather than close the store under it. A second runtime on the same database, with its
+    writer held for longer than close's thread joins (5 s)."""
+    ensure_references(taught)
+    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=TIME_SCALE)
+    rt = Runtime(taught.runtime.settings, hardware=Hardware.from_sim(sim))
+    rt.start()
+    gate = threading.Event()
+    try:
+        start = sim.world.routes["short"].start_pose
+        rt.sim_reset(start.x_m, start.y_m, math.degrees(start.theta_rad), TEACHING_CONDITION)
+        assert wait_until(lambda: rt.status().link_ok, 15.0)
+        run_id = rt.start_run(taught.route_id)
+        assert wait_until(lambda: rt.get_run(run_id).progress > 0.01)
+        rt.writer.submit(gate.wait, 30.0)  # the disk stalls
+        stopper = threading.Thread(target=rt.stop_run, args=(run_id,))
+        stopper.start()
+        assert wait_until(lambda: rt.get_run(run_id).state == "stopped", 10.0)
+        threading.Timer(6.0, gate.set).start()
+    finally:
+        rt.close()
+        gate.set()
+    stopper.join(10.0)
+    from server.store import RouteStore
+
+    with RouteStore.open_in(taught.runtime.settings.routes_db) as store:
+        rec = store.run(run_id)
+    assert rec.state == "stopped" and rec.stop_code == StopCode.OPERATOR.value, rec.stop_reason
+    assert rec.metrics.get("completed") is False and rec.metrics.get("frames", 0) > 0
 
 
 def test_shutdown_during_a_run_stops_the_robot_and_closes_the_run(taught: Taught) -> None:

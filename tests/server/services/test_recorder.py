@@ -77,3 +77,15 @@ def test_close_gives_up_on_a_hung_write_and_counts_what_is_left() -> None:
     assert time.monotonic() - t0 < 3.0
     assert writer.abandoned >= 5 and out == []
     gate.set()
+
+
+def test_flush_waits_for_a_long_queue_while_writes_progress() -> None:
+    """The end of a run flushes before computing its metrics from the store."""
+    writer = BackgroundWriter()
+    writer.start()
+    out: list[int] = []
+    for i in range(30):
+        writer.submit(lambda i=i: (time.sleep(0.03), out.append(i)))
+    assert writer.flush(stall_timeout_s=0.3)
+    assert out == list(range(30))
+    writer.close()
