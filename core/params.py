@@ -159,8 +159,8 @@ class SteeringParams:
     (`core.steering`). Ours, ZK only: a wheel imbalance or radius error is a constant
     curvature disturbance, which the proportional law answers with a steady lateral
     offset. At 10 m it brings 3 % slip on the left wheel from |x| avg 3.4 / max 10.5 cm
-    to 0.6 / 2.3 and a +2 % right wheel radius from 1.6 / 4.2 to 0.5 / 2.1 (322 m
-    route)."""
+    to 0.5 / 2.4 and a +2 % right wheel radius from 1.6 / 4.2 to 0.5 / 2.0 (322 m
+    route, `retrace eval`)."""
     integral_band_deg: float = 3.0
     """The integral only accumulates while |steering angle| is below this (deg): it learns
     the steady disturbance, not a start offset or a turn exit. Ours."""
