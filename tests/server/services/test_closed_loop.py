@@ -294,9 +294,9 @@ def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
     late = s_m > s_m[-1] - 12.0  # the last 12 m: 8 m past the sharp turn (at ~29 m)
     print(f"|lateral| max before / over the last 12 m: {lateral_cm[~late].max():.1f} / "
           f"{lateral_cm[late].max():.1f} cm")
-    # Out of the sharp turn the robot is 7-11 cm off: in a turn the slipping wheel rolls
-    # less than the centre, so the curvature bias over-corrects by ~1.4 deg per 90 deg,
-    # and the parallax is blanked for 4 m after it. Away from the turn it is within ~1 cm.
+    # Out of the sharp turn the robot is 7-11 cm off: in a turn the two wheels roll
+    # different distances, so a bias learnt on the straight is off by ~1.4 deg per 90 deg
+    # of turn, and the parallax is blanked for 4 m after it. Elsewhere it is within ~1 cm.
     assert m["lateral_cm"]["avg"] <= 3.0 and m["lateral_cm"]["max"] <= 15.0
     assert lateral_cm[late].max() <= 3.0
     bias = np.array([s.diagnostics.get("steer_bias_radpm", np.nan) for s in samples])
