@@ -416,6 +416,7 @@ def test_close_waits_for_a_finishing_run_to_record_its_end(taught: Taught) -> No
     rt = Runtime(taught.runtime.settings, hardware=Hardware.from_sim(sim))
     rt.start()
     gate = threading.Event()
+    stopper: threading.Thread | None = None
     try:
         start = sim.world.routes["short"].start_pose
         rt.sim_reset(start.x_m, start.y_m, math.degrees(start.theta_rad), TEACHING_CONDITION)
@@ -430,7 +431,8 @@ def test_close_waits_for_a_finishing_run_to_record_its_end(taught: Taught) -> No
     finally:
         rt.close()
         gate.set()
-    stopper.join(10.0)
+        if stopper is not None:
+            stopper.join(10.0)
     from server.store import RouteStore
 
     with RouteStore.open_in(taught.runtime.settings.routes_db) as store:
