@@ -23,7 +23,6 @@ from fastapi.staticfiles import StaticFiles
 from server import __version__
 from server.api.errors import install_error_handlers
 from server.api.main import api_router
-from server.api.routes.ws import TeleopArbiter
 from server.api.security import AccessPolicy, SecurityMiddleware, resolve_token
 from server.config import Settings
 
@@ -71,7 +70,6 @@ def create_app(
         app.state.settings = settings
         app.state.started_monotonic = time.monotonic()
         app.state.access_token = token
-        app.state.teleop_arbiter = TeleopArbiter()
         app.state.live_view = None
         owned = runtime is None
         rt = runtime
@@ -92,12 +90,10 @@ def create_app(
             app.state.live_view = None
             if view is not None:
                 view.stop()
-            holder = app.state.teleop_arbiter.holder
-            if holder is not None:
-                try:
-                    rt.teleop_release(holder)
-                except Exception:
-                    log.exception("releasing teleop at shutdown failed")
+            try:
+                rt.teleop.drop("the console shut down")
+            except Exception:
+                log.exception("releasing teleop at shutdown failed")
             app.state.runtime = None
             if owned:
                 rt.close()

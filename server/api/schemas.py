@@ -70,6 +70,8 @@ class StatusPublic(BaseModel):
     teaching_route_id: int | None = None
     active_run_id: int | None = None
     sim_time_s: float | None = None
+    estop: bool = Field(False, description="the E-STOP is latched (POST /api/estop/release)")
+    estop_reason: str | None = None
     viser_path: str | None = Field(
         None, description="path of the embedded live view (served on this port), or null"
     )
@@ -82,10 +84,6 @@ class StatusPublic(BaseModel):
             r = status.robot
             robot = _from_attributes(RobotPublic, r, theta_deg=math.degrees(r.theta_rad))
         return _from_attributes(cls, status, robot=robot, **extra)
-
-
-class EstopRequest(BaseModel):
-    reason: str = Field("operator", max_length=80)
 
 
 class SpeedLimit(BaseModel):
@@ -276,16 +274,30 @@ class TeleopCommand(BaseModel):
     deadman: bool = True
 
 
-class TeleopReply(BaseModel):
-    """Server -> client on `WS /ws/teleop`: `hello`, `ack`, `busy` or `error`."""
+class TeleopTakeover(BaseModel):
+    """`{"takeover": true}` on `WS /ws/teleop`: take teleop from whoever holds it."""
 
-    type: Literal["hello", "ack", "busy", "error"]
+    model_config = ConfigDict(extra="forbid")
+
+    takeover: Literal[True]
+
+
+TeleopErrorCode = Literal["estop", "refused", "bad_command", "unavailable"]
+
+
+class TeleopReply(BaseModel):
+    """Server -> client on `WS /ws/teleop` (see `server.api.routes.ws`)."""
+
+    type: Literal["hello", "ack", "busy", "error", "holder", "revoked", "estop", "estop_released"]
     client_id: str | None = None
     holder: str | None = None
     seq: int | None = None
     v: float | None = None
     w: float | None = None
+    code: TeleopErrorCode | None = None
     detail: str | None = None
+    reason: str | None = None
+    estop: bool | None = None
     limits: dict[str, float] | None = None
 
 

@@ -40,7 +40,7 @@ ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 TOKEN_COOKIE = "retrace_token"
 TOKEN_HEADER = "x-retrace-token"
 UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
-RATE_EXEMPT_PATHS = frozenset({"/api/estop"})
+RATE_EXEMPT_PATHS = frozenset({"/api/estop", "/api/estop/release"})
 
 
 @dataclass(frozen=True, slots=True)

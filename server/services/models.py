@@ -49,6 +49,8 @@ class RuntimeStatus:
     teaching_route_id: int | None = None
     active_run_id: int | None = None
     sim_time_s: float | None = None
+    estop: bool = False
+    estop_reason: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

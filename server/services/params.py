@@ -14,7 +14,11 @@ class ServiceParams:
     Attributes
     ----------
     deadman_s:
-        Teleop silence (wall-clock s) after which the robot is stopped.
+        Teleop silence (wall-clock s) after which a moving robot is braked at its maximum
+        deceleration (the one dead-man setting: the WebSocket layer reads it from here).
+        0.4 s, so that the stop is commanded within 0.5 s of the last command.
+    holder_idle_s:
+        Teleop silence (wall-clock s) after which the holder loses the role.
     max_teleop_mps, max_teleop_radps:
         Teleop clamps.
     loop_hz:
@@ -71,7 +75,8 @@ class ServiceParams:
         which leaves the robot ~30 cm outside the taught path after a 90 deg corner.
     """
 
-    deadman_s: float = 0.5
+    deadman_s: float = 0.4
+    holder_idle_s: float = 2.0
     max_teleop_mps: float = 0.75
     max_teleop_radps: float = 1.2
     loop_hz: float = 10.0
@@ -112,6 +117,6 @@ class ServiceParams:
                 raise ValueError(f"ServiceParams.{f.name} must be finite and >= 0, got {value}")
         if self.sim_time not in ("lockstep", "free"):
             raise ValueError(f"ServiceParams.sim_time must be lockstep|free, got {self.sim_time!r}")
-        for name in ("deadman_s", "loop_hz", "idle_hz", "waypoint_spacing_m"):
+        for name in ("deadman_s", "holder_idle_s", "loop_hz", "idle_hz", "waypoint_spacing_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ServiceParams.{name} must be > 0")

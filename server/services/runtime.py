@@ -10,8 +10,8 @@ Threads: public methods may be called from any thread. `start()` runs two daemon
   simulator): read the camera and the robot, unwarp, publish telemetry, record a teaching
   frame or take one navigator step (frame -> core -> command -> driver), and apply the
   safety stops;
-- the teleop watchdog (wall clock): stops the robot when the teleop holder has been silent
-  for `deadman_s` (0.5 s), whether or not the API is still alive;
+- the teleop watchdog (`TeleopGate`, wall clock): brakes the robot when the teleop holder
+  has been silent for `deadman_s` (0.4 s), whether or not the API is still alive;
 
 plus the `BackgroundWriter` thread that commits teaching frames and run samples (so disk
 latency never stalls steering) and, while idle, a reconnect thread after a lost link.
@@ -24,8 +24,9 @@ frame, or the newest older than `camera_stale_s`), robot link lost (`LinkLost` f
 driver), bumper, stall (reported by the robot, or commanded but not moving), sonar obstacle
 in the stopping box ahead, operator stop, internal error, shutdown.
 
-Every motion command goes through `_cmd_lock`, so a stop or e-stop issued from another
-thread can never be overtaken by a command the loop computed just before.
+Every motion command goes through the `RobotGate` (`self.gate`) and its lock, so a stop or
+e-stop issued from another thread can never be overtaken by a command the loop computed just
+before; while its E-STOP is latched nothing moves the robot until `release_estop()`.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from core.types import Pose2D, Twist
 from server.drivers.base import CameraFrame, RobotState
 from server.drivers.errors import CameraStale, DriverError, LinkLost
 from server.services import references as refs
+from server.services.command import RobotGate
 from server.services.errors import (
     Conflict,
     HardwareUnavailable,
@@ -74,6 +76,7 @@ from server.services.run import RunSession
 from server.services.safety import SafetyStop, StallMonitor, check_bumpers, check_sonar
 from server.services.teach import TeachSession
 from server.services.telemetry import Telemetry
+from server.services.teleop import TeleopGate, TeleopLimits
 from server.store import RecordNotFound, RouteStore
 from server.store.db import RunRecord
 from server.store.images import encode_image
@@ -145,7 +148,8 @@ class Runtime:
         self._hardware = hardware
         self._time_scale = time_scale
         self._lock = threading.RLock()
-        self._cmd_lock = threading.RLock()
+        self.gate = RobotGate(self._robot_or_none)
+        self._cmd_lock = self.gate.lock
         self._stop_event = threading.Event()
         self._threads: list[threading.Thread] = []
         self._started = False
@@ -158,9 +162,22 @@ class Runtime:
         self._run_meta: dict[str, Any] = {}
         self._finishing: dict[int, tuple[str, str | None, str | None, float]] = {}
         self._stall: StallMonitor | None = None
-        self._teleop_holder: str | None = None
-        self._teleop_last = 0.0
         self._speed_limit = float(settings.robot.max_speed_mps)
+        self.teleop = TeleopGate(
+            self.gate,
+            TeleopLimits(
+                v_mps=self.params.max_teleop_mps,
+                w_radps=min(
+                    self.params.max_teleop_radps,
+                    math.radians(settings.robot.max_turn_rate_dps),
+                ),
+                deadman_s=self.params.deadman_s,
+                holder_idle_s=self.params.holder_idle_s,
+            ),
+            refusal=self._teleop_refusal,
+            speed_limit=lambda: self._speed_limit,
+            on_stop=self._note_stop,
+        )
         self._last_stop_reason: str | None = None
         self._robot_state: RobotState | None = None
         self._link_ok = False
@@ -190,13 +207,10 @@ class Runtime:
                 raise HardwareUnavailable(f"cannot open the hardware: {error}") from error
             self._started = True
         self.writer.start()
-        for name, target in (
-            ("retrace-control", self._control_loop),
-            ("retrace-watchdog", self._watchdog_loop),
-        ):
-            thread = threading.Thread(target=target, name=name, daemon=True)
-            thread.start()
-            self._threads.append(thread)
+        self.teleop.start()
+        thread = threading.Thread(target=self._control_loop, name="retrace-control", daemon=True)
+        thread.start()
+        self._threads.append(thread)
 
     def close(self) -> None:
         """Stop any run or teaching, stop the robot, close hardware and store. Idempotent."""
@@ -205,6 +219,7 @@ class Runtime:
                 return
             self._closed = True
         self._stop_event.set()
+        self.teleop.close()
         for thread in self._threads:
             thread.join(timeout=5.0)
         self._wait_for_finishing_runs()
@@ -267,9 +282,7 @@ class Runtime:
             out = self._run.last_output if self._run is not None else None
             conf = None if out is None else float(out.diagnostics.concentration)
             hw = self._hardware
-            holder = self._teleop_holder
-            if holder is not None and time.monotonic() - self._teleop_last > self.params.deadman_s:
-                holder = None
+            estop = self.gate.estop_state
             return RuntimeStatus(
                 hardware="sim" if self.settings.hardware == "sim" else "p3at",
                 mode=self.mode(),  # type: ignore[arg-type]
@@ -278,7 +291,7 @@ class Runtime:
                 camera_fps=self._camera_fps,
                 localisation_confidence=conf,
                 last_stop_reason=self._last_stop_reason,
-                teleop_holder=holder,
+                teleop_holder=self.teleop.holder,
                 speed_limit_mps=self._speed_limit,
                 teaching_route_id=None if self._teach is None else self._teach.route_id,
                 active_run_id=None if self._run is None else self._run.run_id,
@@ -287,70 +300,53 @@ class Runtime:
                     if hw is not None and hw.sim is not None and self._started
                     else None
                 ),
+                estop=estop.latched,
+                estop_reason=estop.reason,
             )
 
     # ------------------------------------------------------------------ teleop / safety
-    def teleop_command(self, client_id: str, v_mps: float, omega_radps: float) -> None:
-        """Drive by hand: clamped; the robot stops if no command arrives for `deadman_s`.
-
-        Raises `Conflict` while repeating or while another client holds teleop (a holder
-        that has been silent longer than `deadman_s` loses it); `InvalidRequest` for
-        non-finite values.
-        """
-        if not (math.isfinite(v_mps) and math.isfinite(omega_radps)):
-            raise InvalidRequest("teleop velocities must be finite numbers")
-        robot = self.hardware.robot
-        now = time.monotonic()
-        with self._lock:
-            if self._run is not None:
-                raise Conflict("an autonomous run is active; stop it before driving by hand")
-            holder = self._teleop_holder
-            if (
-                holder is not None
-                and holder != client_id
-                and now - self._teleop_last <= self.params.deadman_s
-            ):
-                raise Conflict(f"teleop is held by {holder}")
-            self._teleop_holder = client_id
-            self._teleop_last = now
-        vmax = min(self.params.max_teleop_mps, self._speed_limit)
-        wmax = min(
-            self.params.max_teleop_radps, math.radians(self.settings.robot.max_turn_rate_dps)
-        )
-        v = max(-vmax, min(vmax, v_mps))
-        w = max(-wmax, min(wmax, omega_radps))
-        with self._cmd_lock:
-            try:
-                robot.set_velocity(v, w)
-            except DriverError as error:
-                raise HardwareUnavailable(f"robot command failed: {error}") from error
+    def teleop_command(
+        self, client_id: str, v_mps: float, omega_radps: float
+    ) -> tuple[float, float]:
+        """Drive by hand (see `TeleopGate.command`); returns the clamped command sent."""
+        self.hardware  # noqa: B018 - HardwareUnavailable before start()
+        return self.teleop.command(client_id, v_mps, omega_radps)
 
     def teleop_release(self, client_id: str) -> None:
-        """Stop the robot and release teleop (no-op if `client_id` does not hold it)."""
-        with self._lock:
-            if self._teleop_holder != client_id:
-                return
-            self._teleop_holder = None
-        if self._run is None:
-            self._safe_stop()
+        """Brake the robot and release teleop (no-op if `client_id` does not hold it)."""
+        self.teleop.release(client_id)
 
     def estop(self, reason: str = "operator") -> None:
-        """Emergency stop: always works, stops any run; teaching keeps what it recorded."""
+        """Emergency stop: always works. Latches (nothing moves the robot until
+        `release_estop()`), brakes at maximum deceleration, drops every teleop holder and
+        stops any run; teaching keeps what it recorded."""
         stop = SafetyStop(StopCode.ESTOP, reason)
         with self._cmd_lock:
+            self.gate.latch(stop.reason)
             with self._lock:
-                self._teleop_holder = None
                 self._last_stop_reason = stop.reason
                 if self._run is not None and self._run_stop is None:
                     self._run_stop = stop
-            hw = self._hardware
-            if hw is not None and self._started:
-                try:
-                    hw.robot.estop()
-                except Exception:
-                    log.exception("robot e-stop failed; sending stop")
-                    self._safe_stop()
+        self.teleop.drop(stop.reason)
+        self.teleop.broadcast({"type": "estop", "detail": stop.reason})
         self._wait_run_finished(1.0)
+        self._publish_status()
+
+    def release_estop(self) -> None:
+        """Release a latched E-STOP; the robot stays at rest until it is commanded."""
+        self.gate.release()
+        self.teleop.broadcast({"type": "estop_released"})
+        self._publish_status()
+
+    def _teleop_refusal(self) -> str | None:
+        with self._lock:
+            if self._run is not None:
+                return "an autonomous run is active; stop it before driving by hand"
+        return None
+
+    def _note_stop(self, reason: str) -> None:
+        with self._lock:
+            self._last_stop_reason = reason
         self._publish_status()
 
     def set_speed_limit(self, mps: float) -> None:
@@ -504,6 +500,8 @@ class Runtime:
         if method not in METHODS:
             raise InvalidRequest(f"method must be one of {', '.join(METHODS)}, got {method!r}")
         hw = self.hardware
+        if self.gate.latched:
+            raise Conflict("the E-STOP is latched: release it before starting a run")
         with self._lock:
             if self._run is not None or self._teach is not None:
                 raise Conflict(f"cannot start a run while {self.mode()}")
@@ -540,7 +538,7 @@ class Runtime:
         with self._lock:
             if self._run is not None or self._teach is not None:
                 raise Conflict(f"cannot start a run while {self.mode()}")
-            self._teleop_holder = None
+            self._last_stop_reason = None
             run_id = self.store.create_run(
                 route_id,
                 ref_id,
@@ -563,6 +561,7 @@ class Runtime:
             self._run_stop = None
             self._stall = StallMonitor(self.params)
             self._run_meta = {"method": method, "condition": condition}
+        self.teleop.drop("an autonomous run started", brake=False)
         self._publish_status()
         return run_id
 
@@ -654,7 +653,7 @@ class Runtime:
         with self._lock:
             if self._run is not None or self._teach is not None:
                 raise Conflict(f"cannot reset the simulator while {self.mode()}")
-            self._teleop_holder = None
+        self.teleop.drop("the simulator was reset")
         self._safe_stop()
         with self._lock:
             try:
@@ -671,25 +670,6 @@ class Runtime:
         return hw.sim.truth()
 
     # ------------------------------------------------------------------ threads
-    def _watchdog_loop(self) -> None:
-        while not self._stop_event.wait(0.02):
-            try:
-                with self._cmd_lock:
-                    with self._lock:
-                        holder = self._teleop_holder
-                        expired = (
-                            holder is not None
-                            and time.monotonic() - self._teleop_last > self.params.deadman_s
-                        )
-                        if expired:
-                            self._teleop_holder = None
-                    if expired and self._run is None:
-                        self._safe_stop()
-                if expired:
-                    self._publish_status()
-            except Exception:  # the watchdog must never die
-                log.exception("teleop watchdog error")
-
     def _control_loop(self) -> None:
         hw = self.hardware
         clock = hw.clock
@@ -825,17 +805,21 @@ class Runtime:
                 log.exception("navigation step failed")
                 stop = SafetyStop(StopCode.ERROR, f"{type(error).__name__}: {error}")
             else:
+                self._publish_nav(t, run)  # before a finish publishes the run's final state
                 if decision.finish is None:
                     with self._cmd_lock:
                         with self._lock:
-                            cancelled = self._run_stop is not None or self._run is not run
+                            cancelled = (
+                                self._run_stop is not None
+                                or self._run is not run
+                                or self.gate.latched
+                            )
                         if not cancelled:
                             self._send(decision.send)
                 elif decision.finish == "completed":
                     self._finish_run(None)
                 elif isinstance(decision.finish, SafetyStop):
                     stop = decision.finish
-                self._publish_nav(t, run)
         if stop is not None:
             self._finish_run(stop)
 
@@ -843,9 +827,9 @@ class Runtime:
         """Stop the robot and close the active run (completed when `stop` is None)."""
         with self._cmd_lock:
             if stop is not None and stop.code in (StopCode.ESTOP,):
-                with contextlib.suppress(Exception):
-                    self.hardware.robot.estop()
-            self._safe_stop()
+                self.gate.brake()
+            else:
+                self._safe_stop()
             with self._lock:
                 run = self._run
                 if run is None:
@@ -853,8 +837,9 @@ class Runtime:
                 self._run = None
                 self._run_stop = None
                 self._stall = None
-                if stop is not None:
-                    self._last_stop_reason = stop.reason
+                self._last_stop_reason = (
+                    "completed: reached the end of the route" if stop is None else stop.reason
+                )
                 # visible at once through get_run while the recording is flushed
                 self._finishing[run.run_id] = (
                     "completed" if stop is None else "stopped",
@@ -956,18 +941,15 @@ class Runtime:
         return unwarp(image, self._unwarp)
 
     def _send(self, twist: Twist) -> None:
-        self.hardware.robot.set_velocity(twist.v_mps, twist.omega_radps)
+        self.gate.send(twist.v_mps, twist.omega_radps)
 
     def _safe_stop(self) -> None:
         """Command zero velocity; never raises."""
+        self.gate.stop()
+
+    def _robot_or_none(self) -> Any:
         hw = self._hardware
-        if hw is None or not self._started:
-            return
-        with self._cmd_lock:
-            try:
-                hw.robot.stop()
-            except Exception:
-                log.warning("robot stop failed", exc_info=True)
+        return hw.robot if hw is not None and self._started else None
 
     def _publish(self, topic: str, build: Callable[[], Any]) -> None:
         try:

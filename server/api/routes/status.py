@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 from fastapi import APIRouter, Request
+from starlette.concurrency import run_in_threadpool
 
 from server import __version__
 from server.api.deps import RuntimeDep
-from server.api.schemas import EstopRequest, Message, SpeedLimit, StatusPublic
+from server.api.schemas import Message, SpeedLimit, StatusPublic
 
 router = APIRouter(prefix="/api", tags=["status"])
 
@@ -27,12 +29,55 @@ def read_status(request: Request, runtime: RuntimeDep) -> StatusPublic:
     )
 
 
-@router.post("/estop", response_model=Message)
-def post_estop(runtime: RuntimeDep, body: EstopRequest | None = None) -> Message:
-    """Emergency stop: the robot halts and any active run stops. Always accepted."""
-    reason = body.reason if body is not None else "operator"
-    runtime.estop(reason)
+ESTOP_REASON_MAX = 80
+_ESTOP_BODY = {
+    "requestBody": {
+        "required": False,
+        "content": {
+            "application/json": {
+                "schema": {
+                    "type": "object",
+                    "properties": {"reason": {"type": "string"}},
+                    "description": "optional; any body (or none, or invalid JSON) is accepted",
+                }
+            }
+        },
+    }
+}
+
+
+@router.post("/estop", response_model=Message, openapi_extra=_ESTOP_BODY)
+async def post_estop(request: Request, runtime: RuntimeDep) -> Message:
+    """Emergency stop: brakes at once, latches until released, stops any run and drops every
+    teleop holder. Always accepted: any body, none, or a broken one; the body is read only
+    after the robot is braked, and only a string `reason` is kept (cut to 80 characters)."""
+    await run_in_threadpool(runtime.gate.brake)
+    try:
+        body = await request.body()
+    except Exception:  # a client that went away still stopped the robot
+        body = b""
+    await run_in_threadpool(runtime.estop, estop_reason(body))
     return Message(detail="stopped")
+
+
+def estop_reason(body: bytes) -> str:
+    """The operator's reason from an E-STOP body, whatever it holds ("operator" if none)."""
+    try:
+        data = json.loads(body) if body else None
+    except (ValueError, UnicodeDecodeError):
+        return "operator"
+    reason = data.get("reason") if isinstance(data, dict) else None
+    if not isinstance(reason, str) or not reason.strip():
+        return "operator"
+    return " ".join(reason.split())[:ESTOP_REASON_MAX]
+
+
+@router.post("/estop/release", response_model=Message)
+def post_estop_release(runtime: RuntimeDep) -> Message:
+    """Release a latched E-STOP: the robot stays at rest until someone drives or a run
+    starts."""
+    runtime.release_estop()
+    return Message(detail="released")
 
 
 @router.put("/speed_limit", response_model=SpeedLimit)

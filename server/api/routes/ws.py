@@ -1,19 +1,22 @@
 """`WS /ws/teleop` (drive by hand) and `WS /ws/telemetry` (live state for the page).
 
-Teleop protocol (JSON text frames):
+Teleop protocol (JSON text frames); who holds teleop, the clamps and the dead-man live in the
+runtime's `TeleopGate` (`server.services.teleop`), this layer only carries messages:
 
 * client -> server, ~20 Hz while a dead-man is held: ``{"v": m/s, "w": rad/s, "seq": int,
-  "deadman": bool}`` (`seq` and `deadman` optional). Values are clamped to the runtime's teleop
-  limits; ``deadman: false`` means stop.
-* server -> client: ``{"type": "hello", "client_id", "limits"}`` on connect, then
-  ``{"type": "ack", "seq", "v", "w"}`` per command, ``{"type": "error", "detail"}`` for a
-  refused or malformed command, ``{"type": "busy", "holder"}`` followed by close code 4409
-  when another operator holds teleop.
-* Stops: 0.5 s without a message stops the robot (here and, independently, in the
-  runtime's own watchdog); closing the socket stops it at once; so does an oversized
-  message (close 1009) or exceeding the rate limit (close 1008).
-
-One operator at a time: the first socket holds teleop until it closes.
+  "deadman": bool}`` (`seq` and `deadman` optional); ``deadman: false`` means stop.
+  ``{"takeover": true}`` takes teleop from whoever holds it (the page confirms first).
+* server -> client: ``{"type": "hello", "client_id", "holder", "estop", "limits"}`` on
+  connect; then ``{"type": "ack", "seq", "v", "w"}`` per command (the clamped values sent);
+  ``{"type": "busy", "holder"}`` while another client holds teleop (the socket stays open:
+  the holder loses the role after `holder_idle_s` of silence, or to a takeover);
+  ``{"type": "error", "code", "detail"}`` for a refused (``estop``, ``refused``,
+  ``unavailable``) or malformed (``bad_command``) command; ``{"type": "holder", "holder"}``
+  after a takeover; ``{"type": "revoked", "holder", "reason"}`` when this client lost the
+  role; ``{"type": "estop", "detail"}`` / ``{"type": "estop_released"}`` to every client.
+* Stops: `deadman_s` without a command brakes the robot (the runtime's watchdog); closing
+  the socket brakes it at once; so does an oversized message (close 1009) or exceeding the
+  rate limit (close 1008).
 """
 
 from __future__ import annotations
@@ -40,16 +43,20 @@ from server.api.limits import (
     TELEOP_RATE_PER_S,
     TokenBucket,
 )
-from server.api.schemas import TeleopCommand, TeleopReply, _jsonable
-from server.services.errors import ServiceError
+from server.api.schemas import (
+    TeleopCommand,
+    TeleopErrorCode,
+    TeleopReply,
+    TeleopTakeover,
+    _jsonable,
+)
+from server.services.command import EstopLatched
+from server.services.errors import Conflict, HardwareUnavailable, ServiceError
+from server.services.teleop import TeleopBusy
 
 log = logging.getLogger(__name__)
 router = APIRouter(tags=["websockets"])
 
-#: Silence after which the API itself commands zero (the runtime's watchdog does too), s.
-DEADMAN_S = 0.5
-#: Close code sent to a second operator while teleop is held.
-CLOSE_BUSY = 4409
 #: Telemetry push rate to each page (Hz).
 TELEMETRY_HZ = 10.0
 TELEMETRY_TOPICS = ("status", "pose", "nav", "teach", "run")
@@ -58,111 +65,73 @@ _ids = itertools.count(1)
 _NAME_OK = re.compile(r"[^A-Za-z0-9 _.\-]")
 
 
-class TeleopArbiter:
-    """Who holds teleop (one socket at a time). Used only from the event loop."""
-
-    def __init__(self) -> None:
-        self.holder: str | None = None
-
-    def acquire(self, client_id: str) -> bool:
-        if self.holder is None:
-            self.holder = client_id
-        return self.holder == client_id
-
-    def release(self, client_id: str) -> None:
-        if self.holder == client_id:
-            self.holder = None
-
-
 def _client_id(websocket: WebSocket) -> str:
     name = _NAME_OK.sub("", websocket.query_params.get("name", "operator"))[:32] or "operator"
     host = websocket.client.host if websocket.client is not None else "?"
     return f"{name}@{host}#{next(_ids)}"
 
 
-def _clamp(value: float, limit: float) -> float:
-    return max(-limit, min(limit, value))
+class _TeleopSender:
+    """Serialises sends on one socket: replies from the reader and events pushed by the
+    `TeleopGate` from other threads (handed over with `call_soon_threadsafe`)."""
+
+    def __init__(self, websocket: WebSocket) -> None:
+        self.websocket = websocket
+        self.loop = asyncio.get_running_loop()
+        self.events: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+        self._lock = asyncio.Lock()
+
+    def push(self, event: dict[str, Any]) -> None:
+        """Thread-safe: queue a gate event for this socket."""
+        self.loop.call_soon_threadsafe(self.events.put_nowait, event)
+
+    async def send(self, reply: TeleopReply) -> None:
+        async with self._lock:
+            await self.websocket.send_text(reply.model_dump_json(exclude_none=True))
+
+    async def forward_events(self) -> None:
+        while True:
+            event = await self.events.get()
+            await self.send(TeleopReply.model_validate(event))
 
 
 @router.websocket("/ws/teleop")
 async def teleop_socket(websocket: WebSocket) -> None:
     """Drive by hand (see the module docstring for the protocol)."""
-    state = websocket.app.state
-    runtime = getattr(state, "runtime", None)
+    runtime = getattr(websocket.app.state, "runtime", None)
     await websocket.accept()
     if runtime is None:
         await websocket.close(code=1013, reason="runtime not running")
         return
-    arbiter: TeleopArbiter = state.teleop_arbiter
+    gate = runtime.teleop
     client_id = _client_id(websocket)
-    if not arbiter.acquire(client_id):
-        await _send(websocket, TeleopReply(type="busy", holder=arbiter.holder))
-        await websocket.close(code=CLOSE_BUSY, reason=f"teleop held by {arbiter.holder}")
-        return
-    v_max = float(runtime.params.max_teleop_mps)
-    w_max = float(runtime.params.max_teleop_radps)
-    bucket = TokenBucket(TELEOP_RATE_PER_S, TELEOP_BURST)
-    last_seq = -math.inf
-    moving = False
+    sender = _TeleopSender(websocket)
+    unsubscribe = gate.subscribe(client_id, sender.push)
+    forwarder = asyncio.create_task(sender.forward_events())
+    limits = gate.limits
     try:
-        await _send(
-            websocket,
+        await sender.send(
             TeleopReply(
                 type="hello",
                 client_id=client_id,
-                holder=client_id,
-                limits={"v_mps": v_max, "w_radps": w_max, "deadman_s": DEADMAN_S},
-            ),
+                holder=gate.holder,
+                estop=runtime.gate.latched,
+                limits={
+                    "v_mps": limits.v_mps,
+                    "w_radps": limits.w_radps,
+                    "deadman_s": limits.deadman_s,
+                    "holder_idle_s": limits.holder_idle_s,
+                },
+            )
         )
-        while True:
-            try:
-                message = await asyncio.wait_for(websocket.receive(), timeout=DEADMAN_S)
-            except TimeoutError:
-                if moving:
-                    await _zero(runtime, client_id)
-                    moving = False
-                continue
-            if message["type"] == "websocket.disconnect":
-                return
-            raw = message.get("text")
-            if raw is None:
-                raw = (message.get("bytes") or b"").decode("utf-8", "replace")
-            if len(raw) > TELEOP_MAX_MESSAGE_BYTES:
-                await websocket.close(code=1009, reason="message too large")
-                return
-            if not bucket.take(time.monotonic()):
-                await websocket.close(code=1008, reason="message rate limit exceeded")
-                return
-            try:
-                command = TeleopCommand.model_validate_json(raw)
-            except ValidationError as error:
-                if moving:
-                    await _zero(runtime, client_id)
-                    moving = False
-                detail = "; ".join(e["msg"] for e in error.errors()[:3])
-                await _send(websocket, TeleopReply(type="error", detail=f"bad command: {detail}"))
-                continue
-            if command.seq is not None:
-                if command.seq <= last_seq:
-                    continue
-                last_seq = command.seq
-            v_lim = min(v_max, float(runtime.status().speed_limit_mps))
-            v = _clamp(command.v, v_lim) if command.deadman else 0.0
-            w = _clamp(command.w, w_max) if command.deadman else 0.0
-            try:
-                await asyncio.to_thread(runtime.teleop_command, client_id, v, w)
-            except ServiceError as error:
-                moving = False
-                await _send(
-                    websocket, TeleopReply(type="error", seq=command.seq, detail=str(error))
-                )
-                continue
-            moving = v != 0.0 or w != 0.0
-            await _send(websocket, TeleopReply(type="ack", seq=command.seq, v=v, w=w))
+        await _teleop_session(websocket, runtime, client_id, sender)
     except WebSocketDisconnect:
         pass
     finally:
-        arbiter.release(client_id)
+        unsubscribe()
+        forwarder.cancel()
+        with contextlib.suppress(Exception, asyncio.CancelledError):
+            await forwarder
         try:
             await asyncio.to_thread(runtime.teleop_release, client_id)
         except Exception:  # the runtime's watchdog still stops the robot
@@ -172,14 +141,74 @@ async def teleop_socket(websocket: WebSocket) -> None:
                 await websocket.close()
 
 
-async def _zero(runtime: Any, client_id: str) -> None:
-    """Command zero velocity for `client_id`; a refusal (e.g. a run started) is fine."""
-    with contextlib.suppress(ServiceError):
-        await asyncio.to_thread(runtime.teleop_command, client_id, 0.0, 0.0)
+async def _teleop_session(
+    websocket: WebSocket, runtime: Any, client_id: str, sender: _TeleopSender
+) -> None:
+    """Read commands until the client goes away; each gets one reply."""
+    bucket = TokenBucket(TELEOP_RATE_PER_S, TELEOP_BURST)
+    last_seq = -math.inf
+    while True:
+        message = await websocket.receive()
+        if message["type"] == "websocket.disconnect":
+            return
+        raw = message.get("text")
+        if raw is None:
+            raw = (message.get("bytes") or b"").decode("utf-8", "replace")
+        if len(raw) > TELEOP_MAX_MESSAGE_BYTES:
+            await websocket.close(code=1009, reason="message too large")
+            return
+        if not bucket.take(time.monotonic()):
+            await websocket.close(code=1008, reason="message rate limit exceeded")
+            return
+        if '"takeover"' in raw:
+            await _takeover(runtime, client_id, raw, sender)
+            continue
+        try:
+            command = TeleopCommand.model_validate_json(raw)
+        except ValidationError as error:
+            with contextlib.suppress(ServiceError):  # a garbled message stops the robot
+                await asyncio.to_thread(runtime.teleop_command, client_id, 0.0, 0.0)
+            detail = "; ".join(e["msg"] for e in error.errors()[:3])
+            await sender.send(_error("bad_command", f"bad command: {detail}"))
+            continue
+        if command.seq is not None:
+            if command.seq <= last_seq:
+                continue
+            last_seq = command.seq
+        v, w = (command.v, command.w) if command.deadman else (0.0, 0.0)
+        try:
+            v, w = await asyncio.to_thread(runtime.teleop_command, client_id, v, w)
+        except TeleopBusy as busy:
+            await sender.send(TeleopReply(type="busy", seq=command.seq, holder=busy.holder))
+            continue
+        except ServiceError as error:
+            await sender.send(_error(_code_of(error), str(error), seq=command.seq))
+            continue
+        await sender.send(TeleopReply(type="ack", seq=command.seq, v=v, w=w))
 
 
-async def _send(websocket: WebSocket, reply: TeleopReply) -> None:
-    await websocket.send_text(reply.model_dump_json(exclude_none=True))
+async def _takeover(runtime: Any, client_id: str, raw: str, sender: _TeleopSender) -> None:
+    try:
+        TeleopTakeover.model_validate_json(raw)
+    except ValidationError:
+        await sender.send(_error("bad_command", 'takeover is {"takeover": true}'))
+        return
+    await asyncio.to_thread(runtime.teleop.takeover, client_id)
+    await sender.send(TeleopReply(type="holder", holder=client_id))
+
+
+def _code_of(error: ServiceError) -> TeleopErrorCode:
+    if isinstance(error, EstopLatched):
+        return "estop"
+    if isinstance(error, Conflict):
+        return "refused"
+    if isinstance(error, HardwareUnavailable):
+        return "unavailable"
+    return "bad_command"
+
+
+def _error(code: TeleopErrorCode, detail: str, seq: int | None = None) -> TeleopReply:
+    return TeleopReply(type="error", code=code, detail=detail, seq=seq)
 
 
 def telemetry_message(changed: dict[str, Any]) -> dict[str, Any]:

@@ -123,13 +123,13 @@ def test_teleop_drives_clamps_and_a_second_operator_sees_who_holds_it(
         ws.send_json({"v": 50.0, "w": 0.0, "seq": 1})
         ack = ws.receive_json()
         assert ack == {"type": "ack", "seq": 1, "v": v_max, "w": 0.0}
-        # a second operator is told who holds teleop and closed with 4409
+        # a second operator is told who holds teleop, and its commands are refused as busy
         with client.websocket_connect("/ws/teleop?name=bob") as other:
+            greeting = other.receive_json()
+            assert greeting["type"] == "hello" and greeting["holder"] == hello["client_id"]
+            other.send_json({"v": 0.3, "w": 0.0, "seq": 1})
             busy = other.receive_json()
             assert busy["type"] == "busy" and busy["holder"] == hello["client_id"]
-            with pytest.raises(WebSocketDisconnect) as closed:
-                other.receive_json()
-            assert closed.value.code == 4409
         for seq in range(2, 22):
             ws.send_json({"v": 0.3, "w": 0.0, "seq": seq})
             assert ws.receive_json()["v"] == pytest.approx(0.3)
@@ -155,8 +155,8 @@ def test_teleop_silence_stops_the_robot_without_closing(client: TestClient) -> N
         assert _wait(lambda: _speed(client) > 0.05, timeout_s=2.0)
         silent = time.monotonic()
         assert _wait(lambda: _speed(client) < 1e-3, timeout_s=3.0)
-        # 0.5 s dead-man + deceleration from 0.2 m/s (0.33 s) + one status period
-        assert time.monotonic() - silent < 1.5
+        # 0.4 s dead-man + braking from 0.2 m/s (0.07 s at 3 m/s^2) + one status period
+        assert time.monotonic() - silent < 1.0
 
 
 def test_teleop_rejects_malformed_and_oversized_messages(client: TestClient) -> None:
@@ -180,10 +180,19 @@ def test_estop_always_works_and_is_reported(client: TestClient) -> None:
             ws.receive_json()
             time.sleep(0.05)
         assert client.post("/api/estop", json={"reason": "test"}).status_code == 200
+        assert ws.receive_json() == {"type": "revoked", "reason": "e-stop: test"}
+        assert ws.receive_json() == {"type": "estop", "detail": "e-stop: test"}
         assert _wait(lambda: _speed(client) < 1e-3, timeout_s=2.0)
+        # latched: the same socket cannot drive again
+        ws.send_json({"v": 0.3, "w": 0.0, "seq": 100})
+        refused = ws.receive_json()
+        assert refused["type"] == "error" and refused["code"] == "estop"
     status = client.get("/api/status").json()
     assert status["last_stop_reason"] is not None and "e-stop" in status["last_stop_reason"]
+    assert status["estop"] is True and status["estop_reason"] == "e-stop: test"
     assert client.post("/api/estop").status_code == 200  # also without a body, when idle
+    assert client.post("/api/estop/release").status_code == 200
+    assert client.get("/api/status").json()["estop"] is False
 
 
 def test_telemetry_pushes_status_and_pose(client: TestClient) -> None:

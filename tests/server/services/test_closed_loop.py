@@ -239,13 +239,20 @@ def test_teleop_deadman_stops_the_robot_and_holder_is_exclusive(taught: Taught) 
     rt = taught.runtime
     reset_to_start(taught, TEACHING_CONDITION)
     rt.teleop_command("alice", 0.3, 0.0)
+    last_command = time.monotonic()
     with pytest.raises(Conflict, match="alice"):
         rt.teleop_command("bob", 0.3, 0.0)
     assert rt.status().teleop_holder == "alice"
     assert wait_until(lambda: taught.sim.model.moving, 10.0)
-    # alice goes silent: the watchdog stops the robot after 0.5 s (wall clock)
+    # alice goes silent: the watchdog brakes the robot after 0.4 s (wall clock) ...
     assert wait_until(lambda: taught.sim.robot.command == (0.0, 0.0), 3.0)
-    assert rt.status().teleop_holder is None
+    assert rt.teleop.last_trip_s is not None
+    assert rt.params.deadman_s <= rt.teleop.last_trip_s - last_command < 0.5
+    assert "dead-man" in (rt.status().last_stop_reason or "")
+    # ... but holds teleop until 2 s of silence
+    if time.monotonic() - last_command < rt.params.holder_idle_s - 0.3:
+        assert rt.status().teleop_holder == "alice"
+    assert wait_until(lambda: rt.status().teleop_holder is None, 3.0)
     assert_robot_stopped(taught)
     rt.teleop_command("bob", 0.0, 0.0)  # the hold has lapsed: bob may drive now
     rt.teleop_release("bob")
