@@ -367,6 +367,7 @@ def _obstacle(t: Taught) -> None:
 
 
 def _clear(t: Taught) -> None:
+    t.runtime.release_estop()
     s = t.sim
     s.cover_camera(False)
     s.freeze_camera(False)
@@ -407,6 +408,15 @@ def test_safety_stop(taught: Taught, fault: FaultFn, code: StopCode) -> None:
         assert rt.status().mode == "idle"
         # With the link gone nothing can reach the robot: its own 2 s watchdog stops it.
         assert_robot_stopped(taught, 3.0 if code is StopCode.LINK_LOST else 1.5)
+        if code is StopCode.ESTOP:  # latched: no run and no teleop until released
+            from server.services.errors import Conflict
+
+            assert rt.status().estop is True
+            with pytest.raises(Conflict, match="E-STOP"):
+                rt.start_run(taught.route_id)
+            with pytest.raises(Conflict, match="E-STOP"):
+                rt.teleop_command("alice", 0.3, 0.0)
+            assert_robot_stopped(taught)
     finally:
         _clear(taught)
         if rt.get_run(run_id).state == "running":
