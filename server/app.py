@@ -23,7 +23,13 @@ from fastapi.staticfiles import StaticFiles
 from server import __version__
 from server.api.errors import install_error_handlers
 from server.api.main import api_router
-from server.api.security import AccessPolicy, SecurityMiddleware, resolve_token
+from server.api.security import (
+    WILDCARD_BINDS,
+    AccessPolicy,
+    SecurityMiddleware,
+    allowed_host_names,
+    resolve_token,
+)
 from server.config import Settings
 
 if TYPE_CHECKING:
@@ -63,7 +69,13 @@ def create_app(
     token, generated = resolve_token(
         settings.server.host, settings.server.token, loopback=settings.server.is_loopback
     )
-    policy = AccessPolicy(token=token, extra_origins=extra_origins)
+    server = settings.server
+    policy = AccessPolicy(
+        token=token,
+        extra_origins=extra_origins,
+        allowed_hosts=allowed_host_names(server.host, server.allowed_hosts),
+        allow_ip_hosts=server.host in WILDCARD_BINDS,
+    )
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

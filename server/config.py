@@ -54,6 +54,11 @@ class ServerSettings(BaseModel):
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
     token: str | None = None
+    allowed_hosts: list[str] = Field(
+        default_factory=list,
+        description="Host names the console answers to besides loopback and the bound address "
+        "(e.g. the robot's DNS name); any other Host header is refused (DNS rebinding)",
+    )
 
     @property
     def is_loopback(self) -> bool:

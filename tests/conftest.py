@@ -6,7 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from server.config import Settings
+from server.config import ServerSettings, Settings
+
+#: The `Host` that Starlette's TestClient always sends on WebSockets (and by default on
+#: HTTP): the console refuses unknown hosts, so the tests name it as an allowed one.
+TEST_CLIENT_HOST = "testserver"
 
 SHARED_DIR = Path(__file__).resolve().parents[2] / "shared"
 
@@ -15,4 +19,8 @@ SHARED_DIR = Path(__file__).resolve().parents[2] / "shared"
 def settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Settings:
     """Simulator settings whose data folder is a fresh temporary directory."""
     monkeypatch.delenv("RETRACE_CONFIG", raising=False)
-    return Settings(hardware="sim", routes_db=tmp_path / "routes_db")
+    return Settings(
+        hardware="sim",
+        routes_db=tmp_path / "routes_db",
+        server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST]),
+    )

@@ -13,6 +13,12 @@ teleop/telemetry sockets and the proxied viser view alike):
   carries an `Origin` header must come from the console's own origin (same host:port) or from
   `extra_origins`. Browsers always send `Origin` on these, so a foreign page cannot drive the
   robot (cross-site WebSocket hijacking, CSRF, DNS rebinding); non-browser clients send none.
+* **Host.** Every request and socket must name an allowed host in its `Host` header (421
+  otherwise): the loopback names, the bound address and the configured
+  `server.allowed_hosts`; on a wildcard bind (0.0.0.0, ::) also any IP literal and this
+  machine's host names. A page on a rebinding domain (a name of the attacker's that now
+  resolves to 127.0.0.1) sends its own name as Host and is refused before anything else,
+  even where its Origin matches its Host.
 * **Limits.** Request bodies over `max_body_bytes` are refused (413); each client address gets a
   token bucket for `/api` requests (429 when empty). `POST /api/estop` is never rate-limited.
   WebSocket message size and rate limits live in the socket handlers (`server.api.limits`).
@@ -20,8 +26,11 @@ teleop/telemetry sockets and the proxied viser view alike):
 
 from __future__ import annotations
 
+import contextlib
+import ipaddress
 import json
 import secrets
+import socket
 import time
 from collections.abc import Awaitable, Callable, MutableMapping
 from dataclasses import dataclass, field
@@ -53,6 +62,11 @@ class AccessPolicy:
         The access token, or None when none is needed (loopback without a configured token).
     extra_origins:
         Origins (``scheme://host:port``) allowed besides the console's own.
+    allowed_hosts:
+        Host names (lower case, no port) a request may name in its `Host` header; None
+        checks nothing (an app behind a trusted proxy). See `allowed_host_names`.
+    allow_ip_hosts:
+        Also allow any IP-literal `Host` (a wildcard bind, reached by address).
     max_body_bytes:
         Largest accepted HTTP request body (bytes).
     api_rate_per_s, api_burst:
@@ -61,6 +75,8 @@ class AccessPolicy:
 
     token: str | None = None
     extra_origins: frozenset[str] = field(default_factory=frozenset)
+    allowed_hosts: frozenset[str] | None = None
+    allow_ip_hosts: bool = False
     max_body_bytes: int = 64 * 1024
     api_rate_per_s: float = 40.0
     api_burst: int = 80
@@ -70,6 +86,46 @@ class AccessPolicy:
             raise ValueError("the access token must be at least 8 characters long")
         if self.max_body_bytes <= 0 or self.api_rate_per_s <= 0 or self.api_burst <= 0:
             raise ValueError("max_body_bytes, api_rate_per_s and api_burst must be positive")
+
+
+WILDCARD_BINDS = frozenset({"0.0.0.0", "::", ""})
+
+
+def allowed_host_names(
+    bind_host: str, configured: tuple[str, ...] | list[str] = ()
+) -> frozenset[str]:
+    """The `Host` names allowed for a console bound to `bind_host`: the loopback names, the
+    bound address, the `configured` names, and on a wildcard bind this machine's names."""
+    names = {"127.0.0.1", "localhost", "::1", bind_host.strip("[]").lower()}
+    names.update(name.strip().lower() for name in configured if name.strip())
+    if bind_host in WILDCARD_BINDS:
+        with contextlib.suppress(OSError):
+            names.update({socket.gethostname().lower(), socket.getfqdn().lower()})
+    names.discard("")
+    return frozenset(names)
+
+
+def host_allowed(host_header: str, policy: AccessPolicy) -> bool:
+    """True when the `Host` header (``name[:port]``, ``[v6]:port``) names an allowed host."""
+    if policy.allowed_hosts is None:
+        return True
+    name = _host_name(host_header)
+    if not name:
+        return False
+    if name in policy.allowed_hosts:
+        return True
+    try:
+        address = ipaddress.ip_address(name)
+    except ValueError:
+        return False
+    return policy.allow_ip_hosts or address.is_loopback
+
+
+def _host_name(host_header: str) -> str:
+    value = host_header.strip().lower()
+    if value.startswith("["):
+        return value[1 : value.find("]")] if "]" in value else ""
+    return value.rsplit(":", 1)[0] if value.count(":") == 1 else value
 
 
 def resolve_token(host: str, configured: str | None, *, loopback: bool) -> tuple[str | None, bool]:
@@ -154,6 +210,10 @@ class SecurityMiddleware:
         headers = _headers(scope)
         path: str = scope.get("path", "")
         method: str = scope.get("method", "GET") if kind == "http" else "GET"
+
+        if not host_allowed(headers.get("host", ""), self.policy):
+            await self._refuse(kind, send, 421, "unknown Host: not one of the console's names")
+            return
 
         origin = headers.get("origin")
         needs_origin = kind == "websocket" or method in UNSAFE_METHODS

@@ -128,14 +128,16 @@ async def teleop_socket(websocket: WebSocket) -> None:
     except WebSocketDisconnect:
         pass
     finally:
+        # First, and without awaiting (a cancelled handler must still brake): a few ms of
+        # serial write on the event loop is the price of never missing this stop.
+        try:
+            runtime.teleop_release(client_id)
+        except Exception:  # the runtime's watchdog still stops the robot
+            log.exception("teleop release for %s failed", client_id)
         unsubscribe()
         forwarder.cancel()
         with contextlib.suppress(Exception, asyncio.CancelledError):
             await forwarder
-        try:
-            await asyncio.to_thread(runtime.teleop_release, client_id)
-        except Exception:  # the runtime's watchdog still stops the robot
-            log.exception("teleop release for %s failed", client_id)
         if websocket.client_state == WebSocketState.CONNECTED:
             with contextlib.suppress(RuntimeError, WebSocketDisconnect):
                 await websocket.close()

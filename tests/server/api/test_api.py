@@ -15,13 +15,20 @@ from starlette.websockets import WebSocketDisconnect
 
 from server.app import create_app
 from server.config import ServerSettings, Settings
+from tests.conftest import TEST_CLIENT_HOST
 
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     os.environ.pop("RETRACE_CONFIG", None)
     data: Path = tmp_path_factory.mktemp("api") / "routes_db"
-    app = create_app(Settings(hardware="sim", routes_db=data))
+    app = create_app(
+        Settings(
+            hardware="sim",
+            routes_db=data,
+            server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST]),
+        )
+    )
     with TestClient(app) as test_client:
         yield test_client
 
@@ -174,11 +181,15 @@ def test_teleop_rejects_malformed_and_oversized_messages(client: TestClient) -> 
 
 def test_estop_always_works_and_is_reported(client: TestClient) -> None:
     with client.websocket_connect("/ws/teleop") as ws:
-        ws.receive_json()
-        for seq in range(1, 8):
+        me = ws.receive_json()["client_id"]
+        replies = []
+        for seq in range(1, 20):
             ws.send_json({"v": 0.3, "w": 0.0, "seq": seq})
-            ws.receive_json()
+            replies.append(ws.receive_json()["type"])
             time.sleep(0.05)
+        # a socket closed by the previous test may hold teleop for a moment: then busy
+        assert replies[-5:] == ["ack"] * 5, replies
+        assert client.get("/api/status").json()["teleop_holder"] == me
         assert client.post("/api/estop", json={"reason": "test"}).status_code == 200
         assert ws.receive_json() == {"type": "revoked", "reason": "e-stop: test"}
         assert ws.receive_json() == {"type": "estop", "detail": "e-stop: test"}
@@ -235,7 +246,9 @@ def test_binding_a_network_address_requires_the_token(client: TestClient, tmp_pa
     settings = Settings(
         hardware="sim",
         routes_db=tmp_path / "db",
-        server=ServerSettings(host="0.0.0.0", token="field-token-42"),
+        server=ServerSettings(
+            host="0.0.0.0", token="field-token-42", allowed_hosts=[TEST_CLIENT_HOST]
+        ),
     )
     app = create_app(settings, runtime=_runtime(client), live_view=False)
     with TestClient(app) as anonymous:
@@ -257,7 +270,9 @@ def test_a_generated_token_is_printed_when_none_is_configured(
     client: TestClient, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     settings = Settings(
-        hardware="sim", routes_db=tmp_path / "db", server=ServerSettings(host="0.0.0.0")
+        hardware="sim",
+        routes_db=tmp_path / "db",
+        server=ServerSettings(host="0.0.0.0", allowed_hosts=[TEST_CLIENT_HOST]),
     )
     app = create_app(settings, runtime=_runtime(client), live_view=False)
     with TestClient(app) as anonymous:

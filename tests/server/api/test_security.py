@@ -12,6 +12,8 @@ from server.api.security import (
     TOKEN_COOKIE,
     AccessPolicy,
     SecurityMiddleware,
+    allowed_host_names,
+    host_allowed,
     origin_allowed,
     resolve_token,
 )
@@ -166,3 +168,59 @@ def test_token_bucket_refills_at_its_rate() -> None:
 def test_short_tokens_are_rejected() -> None:
     with pytest.raises(ValueError, match="at least 8"):
         AccessPolicy(token="short")
+
+
+def test_allowed_host_names_cover_loopback_the_bind_and_configured_names() -> None:
+    loopback = allowed_host_names("127.0.0.1", ["Robot.Local "])
+    assert {"127.0.0.1", "localhost", "::1", "robot.local"} <= loopback
+    assert "evil.example" not in loopback
+    assert "10.0.0.7" in allowed_host_names("10.0.0.7")
+
+
+@pytest.mark.parametrize(
+    ("host", "allowed"),
+    [
+        ("127.0.0.1:8000", True),
+        ("localhost:8000", True),
+        ("LOCALHOST", True),
+        ("[::1]:8000", True),
+        ("127.0.0.2:8000", True),  # loopback addresses are never a rebinding
+        ("robot.local:8000", True),  # configured
+        ("rebind.attacker.example:8000", False),
+        ("localhost.attacker.example", False),
+        ("192.168.1.20:8000", False),  # loopback bind: no other address reaches it
+        ("", False),
+        ("[::1", False),
+    ],
+)
+def test_host_header_allow_list_on_a_loopback_bind(host: str, allowed: bool) -> None:
+    policy = AccessPolicy(allowed_hosts=allowed_host_names("127.0.0.1", ["robot.local"]))
+    assert host_allowed(host, policy) is allowed
+
+
+def test_a_wildcard_bind_allows_addresses_but_not_foreign_names() -> None:
+    policy = AccessPolicy(
+        token=TOKEN, allowed_hosts=allowed_host_names("0.0.0.0"), allow_ip_hosts=True
+    )
+    assert host_allowed("192.168.1.20:8000", policy)
+    assert host_allowed("[fe80::1]:8000", policy)
+    assert not host_allowed("rebind.attacker.example:8000", policy)
+
+
+def test_a_rebinding_host_is_refused_on_rest_and_websockets_even_with_its_own_origin() -> None:
+    """DNS rebinding: the attacker's page runs at http://rebind.example:8000, its name now
+    resolves to 127.0.0.1, so its Origin matches its Host and only the Host check stops it."""
+    policy = AccessPolicy(allowed_hosts=allowed_host_names("127.0.0.1"))
+    evil = TestClient(_app(policy), base_url="http://rebind.example:8000")
+    same_origin = {"Origin": "http://rebind.example:8000"}
+    assert evil.get("/api/ping").status_code == 421
+    assert evil.post("/api/echo", json={"a": "b"}, headers=same_origin).status_code == 421
+    assert evil.get("/page").status_code == 421
+    evil_ws = {**same_origin, "Host": "rebind.example:8000"}  # TestClient's WS default: testserver
+    with pytest.raises(WebSocketDisconnect), evil.websocket_connect("/ws", headers=evil_ws):
+        pass
+    good = TestClient(_app(policy), base_url="http://localhost:8000")
+    assert good.get("/api/ping").status_code == 200
+    good_ws = {"Origin": "http://localhost:8000", "Host": "localhost:8000"}
+    with good.websocket_connect("/ws", headers=good_ws) as ws:
+        assert ws.receive_text() == "hi"
