@@ -55,6 +55,8 @@ class RobotGate:
         self._robot = robot
         self.lock = threading.RLock()
         self._estop = EstopState(latched=False)
+        #: `time.monotonic()` of the last brake sent (the dead-man's and E-STOP's), or None
+        self.last_brake_s: float | None = None
 
     @property
     def estop_state(self) -> EstopState:
@@ -100,6 +102,7 @@ class RobotGate:
             robot = self._robot()
             if robot is None:
                 return
+            self.last_brake_s = time.monotonic()
             try:
                 robot.estop()
             except Exception:

@@ -24,7 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from server.services.command import RobotGate
+from server.services.command import EstopLatched, RobotGate
 from server.services.errors import Conflict, InvalidRequest
 
 log = logging.getLogger(__name__)
@@ -129,8 +129,9 @@ class TeleopGate:
         """Drive by hand; returns the clamped command sent (m/s, rad/s).
 
         Raises `InvalidRequest` for non-finite values, `Conflict` while teleop is not
-        allowed, `TeleopBusy` while another client holds it, `EstopLatched` for a motion
-        command while the E-STOP is latched (a zero command always brakes).
+        allowed, `EstopLatched` for a motion command while the E-STOP is latched (nobody
+        takes the role then; a zero command brakes), `TeleopBusy` while another client
+        holds it.
         """
         if not (math.isfinite(v_mps) and math.isfinite(omega_radps)):
             raise InvalidRequest("teleop velocities must be finite numbers")
@@ -140,6 +141,11 @@ class TeleopGate:
         v, w = self.clamp(v_mps, omega_radps)
         revoked: str | None = None
         with self.gate.lock:
+            if self.gate.latched:  # nobody takes the role while latched; a zero still brakes
+                self.gate.brake()
+                if v == 0.0 and w == 0.0:
+                    return v, w
+                raise EstopLatched("the E-STOP is latched: release it before driving")
             with self._lock:
                 holder = self._holder
                 if holder is not None and holder != client_id:

@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from tests.live_server import LiveConsole, serve_in_thread, stop_server
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -45,49 +43,6 @@ def _require_browser() -> None:
     if os.environ.get("CI") == "true":
         pytest.fail(message + " (CI=true: missing Chromium is an error)")
     pytest.skip(message)
-
-
-@dataclass
-class LiveConsole:
-    """The console served by uvicorn on an ephemeral loopback port, in a thread."""
-
-    app: Any
-    server: Any
-    thread: threading.Thread
-    port: int
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}/"
-
-    @property
-    def runtime(self) -> Any:
-        return self.app.state.runtime
-
-
-def serve_in_thread(app: Any) -> LiveConsole:
-    """Start uvicorn for `app` on 127.0.0.1:<ephemeral> in a daemon thread."""
-    import uvicorn
-
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
-    config = uvicorn.Config(app, log_level="warning", lifespan="on", timeout_graceful_shutdown=2)
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 60.0
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("the console did not start")
-        time.sleep(0.05)
-    return LiveConsole(app=app, server=server, thread=thread, port=port)
-
-
-def stop_server(console: LiveConsole) -> None:
-    console.server.should_exit = True
-    console.thread.join(timeout=15.0)
 
 
 @pytest.fixture(scope="session")
