@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Query, Request
 
+from server.api.schemas import MAX_ID
 from server.config import Settings
 from server.services.errors import HardwareUnavailable
 from server.services.runtime import Runtime
@@ -25,3 +26,8 @@ def get_runtime(request: Request) -> Runtime:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+
+#: Ids in paths and queries: SQLite's INTEGER range (a larger number is a 422, never a 500).
+RouteIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="a route id")]
+RunIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="a run id")]
+RouteIdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID, description="only this route's")]

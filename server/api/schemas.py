@@ -9,7 +9,7 @@ times are the runtime's clock (simulated time on the simulator).
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -31,6 +31,18 @@ class Message(BaseModel):
     """A plain acknowledgement."""
 
     detail: str
+
+
+class RequestBody(BaseModel):
+    """A request body: an unknown (e.g. misspelt) field is refused with a 422 that names it,
+    never silently replaced by a default."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+#: SQLite's INTEGER range: larger ids cannot name a row (and would overflow the driver).
+MAX_ID = 2**63 - 1
+RecordId = Annotated[int, Field(ge=1, le=MAX_ID)]
 
 
 # --------------------------------------------------------------------------- status
@@ -86,16 +98,16 @@ class StatusPublic(BaseModel):
         return _from_attributes(cls, status, robot=robot, **extra)
 
 
-class SpeedLimit(BaseModel):
+class SpeedLimit(RequestBody):
     """The autonomous and teleop speed cap (m/s)."""
 
-    max_speed_mps: float = Field(gt=0.0, le=1.5)
+    max_speed_mps: float = Field(gt=0.0, le=1.5, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- teaching
 
 
-class TeachStart(BaseModel):
+class TeachStart(RequestBody):
     name: str = Field(min_length=1, max_length=80)
 
     @field_validator("name")
@@ -162,7 +174,7 @@ class RoutePublic(BaseModel):
         return _from_attributes(cls, r, thumbnail_url=f"/api/routes/{r.id}/thumbnail.png")
 
 
-class RouteRename(BaseModel):
+class RouteRename(RequestBody):
     name: str = Field(min_length=1, max_length=80)
 
     @field_validator("name")
@@ -174,12 +186,12 @@ class RouteRename(BaseModel):
         return value
 
 
-class ReferenceRequest(BaseModel):
+class ReferenceRequest(RequestBody):
     """Reference selection parameters (paper defaults: 0.35 m, 5 deg)."""
 
     max_separation_m: float = Field(0.35, gt=0.0, le=20.0)
     max_rotation_deg: float = Field(5.0, gt=0.0, le=180.0)
-    sharp_turn_threshold: float | None = Field(None, gt=0.0)
+    sharp_turn_threshold: float | None = Field(None, gt=0.0, allow_inf_nan=False)
 
 
 class ReferencePublic(BaseModel):
@@ -200,13 +212,18 @@ class ReferencePublic(BaseModel):
 # --------------------------------------------------------------------------- runs
 
 
-class RunCreate(BaseModel):
-    route_id: int
+class RunCreate(RequestBody):
+    route_id: RecordId
     method: Method = "zk"
 
 
 class RunStarted(BaseModel):
+    """A run that started; `notice` says what the console did on the operator's behalf
+    (e.g. picked references with the default parameters)."""
+
     run_id: int
+    references_selected: bool = False
+    notice: str | None = None
 
 
 class RunPublic(BaseModel):
@@ -242,7 +259,7 @@ class RunPublic(BaseModel):
 # --------------------------------------------------------------------------- simulator
 
 
-class SimReset(BaseModel):
+class SimReset(RequestBody):
     x_m: float = Field(0.0, allow_inf_nan=False)
     y_m: float = Field(0.0, allow_inf_nan=False)
     theta_deg: float = Field(0.0, allow_inf_nan=False)

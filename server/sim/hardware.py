@@ -251,8 +251,15 @@ class SimHardware(OpenCloseContext):
     def reset(self, pose: Pose2D, condition: str | None = None) -> None:
         """Move the robot (stopped) to `pose`; odometry carries on (no jump in increments).
 
-        `condition` (a `CONDITIONS` name) changes the lighting from now on.
+        `condition` (a `CONDITIONS` name) changes the lighting from now on. Raises
+        `ValueError` for a pose outside the world's ground (or not finite).
         """
+        x0, y0, x1, y1 = self.world.bounds
+        if not (x0 <= pose.x_m <= x1 and y0 <= pose.y_m <= y1 and math.isfinite(pose.theta_rad)):
+            raise ValueError(
+                f"pose ({pose.x_m:.6g}, {pose.y_m:.6g}) m is outside the world "
+                f"{self.world.name!r}: x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] m"
+            )
         if condition is not None and condition != self._condition:
             from server.sim.conditions import condition as lookup
 

@@ -44,6 +44,9 @@ class StoreError(Exception):
 class RecordNotFound(StoreError, KeyError):
     """No row with that id."""
 
+    def __str__(self) -> str:  # KeyError's own would quote the message
+        return str(self.args[0]) if self.args else "not found"
+
 
 # ---------------------------------------------------------------------------- schema
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
-from server.api.deps import RuntimeDep
+from server.api.deps import RouteIdPath, RuntimeDep
 from server.api.schemas import ReferencePublic, ReferenceRequest, RoutePublic, RouteRename
 
 router = APIRouter(prefix="/api/routes", tags=["routes"])
@@ -18,17 +18,17 @@ def read_routes(runtime: RuntimeDep) -> list[RoutePublic]:
 
 
 @router.get("/{route_id}", response_model=RoutePublic)
-def read_route(route_id: int, runtime: RuntimeDep) -> RoutePublic:
+def read_route(route_id: RouteIdPath, runtime: RuntimeDep) -> RoutePublic:
     return RoutePublic.from_info(runtime.get_route(route_id))
 
 
 @router.patch("/{route_id}", response_model=RoutePublic)
-def rename_route(route_id: int, body: RouteRename, runtime: RuntimeDep) -> RoutePublic:
+def rename_route(route_id: RouteIdPath, body: RouteRename, runtime: RuntimeDep) -> RoutePublic:
     return RoutePublic.from_info(runtime.rename_route(route_id, body.name))
 
 
 @router.delete("/{route_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_route(route_id: int, runtime: RuntimeDep) -> Response:
+def delete_route(route_id: RouteIdPath, runtime: RuntimeDep) -> Response:
     """Delete a route with its frames, reference sets and runs (409 while in use)."""
     runtime.delete_route(route_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -39,7 +39,7 @@ def delete_route(route_id: int, runtime: RuntimeDep) -> Response:
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}},
 )
-def read_thumbnail(route_id: int, runtime: RuntimeDep) -> Response:
+def read_thumbnail(route_id: RouteIdPath, runtime: RuntimeDep) -> Response:
     """A PNG of the route's first panorama."""
     return Response(
         runtime.route_thumbnail(route_id),
@@ -50,7 +50,7 @@ def read_thumbnail(route_id: int, runtime: RuntimeDep) -> Response:
 
 @router.post("/{route_id}/references", response_model=ReferencePublic)
 def select_references(
-    route_id: int, body: ReferenceRequest, runtime: RuntimeDep
+    route_id: RouteIdPath, body: ReferenceRequest, runtime: RuntimeDep
 ) -> ReferencePublic:
     """Select references from the teaching frames; returns their count and storage."""
     summary = runtime.select_references(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.api.deps import RuntimeDep
+from server.api.deps import RouteIdQuery, RunIdPath, RuntimeDep
 from server.api.schemas import RunCreate, RunPublic, RunStarted
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -17,17 +17,17 @@ def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
 
 
 @router.get("", response_model=list[RunPublic])
-def read_runs(runtime: RuntimeDep, route_id: int | None = None) -> list[RunPublic]:
+def read_runs(runtime: RuntimeDep, route_id: RouteIdQuery = None) -> list[RunPublic]:
     """Run history (optionally of one route), newest first, with metrics."""
     runs = [RunPublic.from_info(r) for r in runtime.list_runs(route_id)]
     return sorted(runs, key=lambda r: r.started_unix_s, reverse=True)
 
 
 @router.get("/{run_id}", response_model=RunPublic)
-def read_run(run_id: int, runtime: RuntimeDep) -> RunPublic:
+def read_run(run_id: RunIdPath, runtime: RuntimeDep) -> RunPublic:
     return RunPublic.from_info(runtime.get_run(run_id))
 
 
 @router.post("/{run_id}/stop", response_model=RunPublic)
-def stop_run(run_id: int, runtime: RuntimeDep) -> RunPublic:
+def stop_run(run_id: RunIdPath, runtime: RuntimeDep) -> RunPublic:
     return RunPublic.from_info(runtime.stop_run(run_id))
