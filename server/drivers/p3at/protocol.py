@@ -12,7 +12,8 @@ body as 16-bit words (first byte high), keeps 16 bits, and XORs an odd last byte
 byte.
 
 Errors say who is at fault: `P3atLocalProtocolError` (we tried to encode something illegal)
-and `P3atRemoteProtocolError` (the peer sent something illegal).
+and `P3atRemoteProtocolError` (the peer sent something illegal), from `protocol_errors`. The
+CONFIGpac lives in `config_packet` and is re-exported here.
 """
 
 from __future__ import annotations
@@ -23,6 +24,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final, Generic, TypeVar
 
+from server.drivers.p3at.config_packet import CONFIG_PAC as CONFIG_PAC
+from server.drivers.p3at.config_packet import ConfigPacket as ConfigPacket
+from server.drivers.p3at.config_packet import decode_config as decode_config
+from server.drivers.p3at.config_packet import encode_config_body
+from server.drivers.p3at.protocol_errors import ConfigPacketError as ConfigPacketError
+from server.drivers.p3at.protocol_errors import P3atLocalProtocolError as P3atLocalProtocolError
+from server.drivers.p3at.protocol_errors import P3atProtocolError as P3atProtocolError
+from server.drivers.p3at.protocol_errors import (
+    P3atRemoteProtocolError as P3atRemoteProtocolError,
+)
+
 HEADER: Final = b"\xfa\xfb"
 ARG_INT: Final = 0x3B
 ARG_NINT: Final = 0x1B
@@ -31,18 +43,6 @@ MAX_SEND_COUNT: Final = 200
 MAX_RECV_COUNT: Final = 249
 MIN_COUNT: Final = 3
 INT_MAX: Final = 32767
-
-
-class P3atProtocolError(Exception):
-    """Base of the codec's errors."""
-
-
-class P3atLocalProtocolError(P3atProtocolError, ValueError):
-    """We tried to build an illegal packet (value out of range, string too long)."""
-
-
-class P3atRemoteProtocolError(P3atProtocolError):
-    """The peer sent something illegal (impossible count, bad checksum, malformed body)."""
 
 
 class Command(enum.IntEnum):
@@ -90,7 +90,6 @@ SYNC2: Final = 2
 SIP_STOPPED: Final = 0x32
 SIP_MOVING: Final = 0x33
 STANDARD_SIP_TYPES: Final = frozenset({0x30, 0x31, 0x32, 0x33, 0x34})
-CONFIG_PAC: Final = 0x20
 ENCODER_PAC: Final = 0x90
 
 # FLAGS bits (MAN Table 8).
@@ -379,32 +378,6 @@ class StandardSip:
 
 
 @dataclass(frozen=True, slots=True)
-class ConfigPacket:
-    """The leading fields of a CONFIGpac (type 0x20); the rest is kept raw."""
-
-    robot_type: str
-    subtype: str
-    serial_number: str
-    four_mots: int | None = None
-    rot_vel_top: int | None = None
-    trans_vel_top: int | None = None
-    rot_acc_top: int | None = None
-    trans_acc_top: int | None = None
-    pwm_max: int | None = None
-    name: str = ""
-    sip_cycle_ms: int | None = None
-    host_baud: int | None = None
-    aux1_baud: int | None = None
-    has_gripper: int | None = None
-    front_sonar: int | None = None
-    rear_sonar: int | None = None
-    low_battery: int | None = None
-    rev_count: int | None = None
-    watchdog_ms: int | None = None
-    rest: bytes = b""
-
-
-@dataclass(frozen=True, slots=True)
 class EncoderPacket:
     """ENCODERpac (type 0x90): raw left and right encoder ticks (s32)."""
 
@@ -448,6 +421,7 @@ class _NeedData:
 
 
 NEED_DATA: Final = _NeedData()
+NeedData = _NeedData  # the type of NEED_DATA, for isinstance checks
 
 
 # --------------------------------------------------------------------------------------------
@@ -534,43 +508,6 @@ def decode_standard_sip(body: bytes) -> StandardSip:
         sonar,
         extra=body[r.pos :],
         **tail,
-    )
-
-
-def decode_config(body: bytes) -> ConfigPacket:
-    """Decode the leading fields of a CONFIGpac body (by length)."""
-    r = _Reader(body, 1)
-    robot_type, subtype, serial = r.cstring(), r.cstring(), r.cstring()
-    values: dict[str, int | None] = {}
-    for name, fmt in (
-        ("four_mots", "B"),
-        ("rot_vel_top", "H"),
-        ("trans_vel_top", "H"),
-        ("rot_acc_top", "H"),
-        ("trans_acc_top", "H"),
-        ("pwm_max", "H"),
-    ):
-        values[name] = r.opt(fmt)
-    name_str = r.cstring() if r.remaining else ""
-    for name, fmt in (
-        ("sip_cycle_ms", "B"),
-        ("host_baud", "B"),
-        ("aux1_baud", "B"),
-        ("has_gripper", "B"),
-        ("front_sonar", "B"),
-        ("rear_sonar", "B"),
-        ("low_battery", "H"),
-        ("rev_count", "H"),
-        ("watchdog_ms", "H"),
-    ):
-        values[name] = r.opt(fmt)
-    return ConfigPacket(
-        robot_type=robot_type,
-        subtype=subtype,
-        serial_number=serial,
-        name=name_str,
-        rest=body[r.pos :],
-        **values,  # type: ignore[arg-type,unused-ignore]
     )
 
 
@@ -827,30 +764,5 @@ def encode_encoder_packet(packet: EncoderPacket) -> bytes:
 
 
 def encode_config_packet(packet: ConfigPacket) -> bytes:
-    """Encode the leading CONFIGpac fields (every int field must be set) plus `rest`."""
-    out = bytearray([CONFIG_PAC])
-    out += _cstr(packet.robot_type) + _cstr(packet.subtype) + _cstr(packet.serial_number)
-    for name, fmt in (
-        ("four_mots", "B"),
-        ("rot_vel_top", "H"),
-        ("trans_vel_top", "H"),
-        ("rot_acc_top", "H"),
-        ("trans_acc_top", "H"),
-        ("pwm_max", "H"),
-    ):
-        out += _pack(fmt, int(getattr(packet, name) or 0), name)
-    out += _cstr(packet.name)
-    for name, fmt in (
-        ("sip_cycle_ms", "B"),
-        ("host_baud", "B"),
-        ("aux1_baud", "B"),
-        ("has_gripper", "B"),
-        ("front_sonar", "B"),
-        ("rear_sonar", "B"),
-        ("low_battery", "H"),
-        ("rev_count", "H"),
-        ("watchdog_ms", "H"),
-    ):
-        out += _pack(fmt, int(getattr(packet, name) or 0), name)
-    out += packet.rest
-    return frame(bytes(out))
+    """A framed CONFIGpac: every field up to the first unset one (see `config_packet`)."""
+    return frame(encode_config_body(packet))
