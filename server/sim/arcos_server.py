@@ -38,6 +38,7 @@ from typing import Self, TypeVar
 from core.types import Pose2D
 from server.drivers.p3at import protocol as proto
 from server.drivers.p3at.params import RobotParams, params_for_subclass
+from server.sim.arcos_config import sim_config_packet
 from server.sim.robot_model import SimRobotModel
 
 log = logging.getLogger(__name__)
@@ -617,31 +618,22 @@ class ArcosServer:
         link.send(data)
         self.sips_sent += 1
 
-    def _config_packet(self) -> bytes:
-        lim = self.model.limits
-        return proto.encode_config_packet(
-            proto.ConfigPacket(
-                robot_type=self.robot_class,
-                subtype=self.subclass,
-                serial_number="RSIM",
-                four_mots=1,
-                rot_vel_top=round(math.degrees(lim.top_turn_rate_radps)),
-                trans_vel_top=round(lim.top_speed_mps * 1000),
-                rot_acc_top=round(math.degrees(lim.rot_accel_radps2)),
-                trans_acc_top=round(lim.accel_mps2 * 1000),
-                pwm_max=400,
-                name=self.name,
-                sip_cycle_ms=round(self.sip_period_s * 1000),
-                host_baud=0,
-                aux1_baud=0,
-                has_gripper=0,
-                front_sonar=1,
-                rear_sonar=1,
-                low_battery=110,
-                rev_count=16570,
-                watchdog_ms=round(self.watchdog_s * 1000),
-            )
+    def build_config(self) -> proto.ConfigPacket:
+        """The CONFIGpac for the model's current limits (every field, see `arcos_config`)."""
+        return sim_config_packet(
+            self.model.limits,
+            name=self.name,
+            robot_class=self.robot_class,
+            subclass=self.subclass,
+            sip_period_s=self.sip_period_s,
+            watchdog_s=self.watchdog_s,
+            ticks_mm=self.ticks_mm,
+            sonar_count=len(self.params.sonar),
+            sonar_per_sip=self.sonar_per_sip,
         )
+
+    def _config_packet(self) -> bytes:
+        return proto.encode_config_packet(self.build_config())
 
 
 def _read_nonblocking(link: _Link) -> bytes | None:

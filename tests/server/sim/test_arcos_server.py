@@ -16,7 +16,13 @@ import serial
 from server.drivers.p3at import protocol as p
 from server.sim.arcos_server import ArcosServer
 from server.sim.robot_model import SimRobotModel
-from tests.server.drivers.vectors import SIP_IDLE, SYNC2_REPLY
+from tests.server.drivers.vectors import (
+    CONFIG_ATTRIBUTES,
+    CONFIG_TABLE,
+    SIP_IDLE,
+    SYNC2_REPLY,
+    read_config_by_table,
+)
 
 
 class ManualClock:
@@ -250,3 +256,45 @@ def test_config_reply_and_sonar(rig: Rig) -> None:
     assert ranges[3] == ranges[4] == 1500  # the two forward-looking transducers (+-10 deg)
     assert ranges[0] == 5000 and ranges[12] == 5000
     assert sip.flags & p.FLAG_SONAR_ARRAYS
+
+
+def request_config(server: ArcosServer, client: serial.Serial, n_received: int) -> bytes:
+    client.write(p.encode_config())
+    wait_received(server, n_received)
+    return read_packet(client)
+
+
+def test_config_reply_is_the_whole_packet_with_the_models_values(rig: Rig) -> None:
+    server, _, client = rig
+    connect(server, client)
+    packet = request_config(server, client, 7)
+    # Read by the notes' table, independently of the project's decoder.
+    fields = read_config_by_table(packet[3:-2])
+    assert list(fields) == [name for name, _, _ in CONFIG_TABLE]  # all 67, nothing left over
+    expected = {
+        "Type": "Pioneer", "Subtype": "p3at", "SerialNumber": "RSIM", "Name": "AMRISim",
+        "FirmwareVersion": "RetraceSim 1", "FirmwareBootloaderVersion": "",
+        "4Mots": 1, "TransVelTop": 1200, "RotVelTop": 300, "TransAccTop": 3000,
+        "RotAccTop": 400, "TransVelMax": 750, "RotVelMax": 100, "TransAccel": 300,
+        "TransDecel": 600, "RotAccel": 100, "RotDecel": 100, "SipCycle": 100,
+        "Watchdog": 2000, "HostBaud": 0, "AutoBaud": 0, "HasGripper": 0, "FrontSonar": 1,
+        "RearSonar": 1, "SonarCycle": 25, "TicksMM": 128, "LowBattery": 110,
+        "RevCount": 16570, "LatVelTop": 0, "LatVelMax": 0, "KinematicsDelay": 0,
+        "HighTemperatureShutdown": -128, "ConfigFlags": 0, "GyroFWVersion": 0,
+    }  # fmt: skip
+    assert {name: fields[name] for name in expected} == expected
+    # The project's decoder agrees field by field, and re-encodes the packet byte-exact.
+    config = p.decode_config(packet[3:-2])
+    assert [getattr(config, a) for a in CONFIG_ATTRIBUTES] == list(fields.values())
+    assert config.extra == b"" and config.field_count == 67
+    assert p.encode_config_packet(config) == packet
+    assert config == server.build_config()
+
+
+def test_config_reply_reports_the_current_limits(rig: Rig) -> None:
+    server, _, client = rig
+    connect(server, client)
+    client.write(p.encode_setv(400) + p.encode_seta(-800) + p.encode_setrv(50))
+    config = p.decode_config(request_config(server, client, 10)[3:-2])
+    assert (config.trans_vel_max, config.trans_decel, config.rot_vel_max) == (400, 800, 50)
+    assert (config.trans_accel, config.trans_vel_top) == (300, 1200)  # unchanged
