@@ -10,6 +10,11 @@ the robot's 2 s watchdog never trips while we command it, and watches the link: 
 motors and sends CLOSE; it runs on normal exit (context manager), on exceptions, at
 interpreter exit (atexit) and, with `install_signal_handlers`, on SIGINT/SIGTERM.
 
+The robot's CONFIGpac, read at connect and logged, sets the limits commands are clamped to
+(never above the robot's own TransVelMax / RotVelMax, see `limits`), shortens the keep-alive
+to a quarter of its Watchdog when that is shorter, and gives the SIP cycle; a CONFIGpac that
+cannot be parsed fails the connect.
+
 Odometry: the robot's XPOS/YPOS (15 bits, wrapping) and THPOS (4096 per turn) are unwrapped
 into SI deltas and accumulated in the frame the robot had at connect (x forward, y left).
 Per-wheel distances integrate the SIP wheel velocities over the SIP cycle (trapezoid).
@@ -36,6 +41,8 @@ from typing import Literal
 from server.drivers.base import OpenCloseContext, RobotInfo, RobotState
 from server.drivers.errors import DriverError, DriverInitError, DriverIOError, LinkLost
 from server.drivers.p3at import protocol as proto
+from server.drivers.p3at.config_packet import describe_config
+from server.drivers.p3at.limits import MotionLimits, motion_limits
 from server.drivers.p3at.params import RobotParams, params_for_subclass
 from server.drivers.p3at.transport import SerialTransport
 
@@ -44,6 +51,9 @@ log = logging.getLogger(__name__)
 Phase = Literal["closed", "connecting", "ready", "lost"]
 
 BAUD_CYCLE = (9600, 38400, 115200, 19200, 57600)
+DEFAULT_SIP_CYCLE_S = 0.1
+CONFIG_TIMEOUT_S = 1.0  # ARIA waits 1 s for the CONFIGpac, re-requesting it
+CONFIG_RETRY_S = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,11 +84,17 @@ class P3atRobot(OpenCloseContext):
     baudrate:
         Initial serial speed (P3-AT host port: 9600). Ignored by sockets.
     max_speed_mps, max_turn_rate_dps:
-        Command limits (m/s, deg/s), further capped by the subclass limits.
+        Command limits (m/s, deg/s), further capped by the subclass limits and the robot's
+        own (CONFIGpac TransVelMax, RotVelMax): see `limits`.
+    accel_mps2, turn_accel_dps2:
+        Accelerations to set at connect (SETA, SETRA; m/s^2, deg/s^2), capped by the
+        robot's own; None keeps the robot's. Decelerations are never changed.
     link_timeout_s:
-        Wall-clock seconds without a SIP after which the link counts as lost.
+        Wall-clock seconds without a SIP after which the link counts as lost (at least three
+        of the robot's SIP cycles).
     keepalive_s:
-        Wall-clock period of the VEL/RVEL re-send (must be <= 0.5 s).
+        Wall-clock period of the VEL/RVEL re-send (must be <= 0.5 s); shortened to a quarter
+        of the robot's watchdog if that is shorter.
     sync_timeout_s, sync_attempts:
         Handshake: wait per reply (s) and total SYNC packets before giving up.
     sonar:
@@ -94,6 +110,8 @@ class P3atRobot(OpenCloseContext):
         baudrate: int = 9600,
         max_speed_mps: float = 0.75,
         max_turn_rate_dps: float = 100.0,
+        accel_mps2: float | None = None,
+        turn_accel_dps2: float | None = None,
         link_timeout_s: float = 0.5,
         keepalive_s: float = 0.2,
         sync_timeout_s: float = 1.0,
@@ -105,6 +123,8 @@ class P3atRobot(OpenCloseContext):
             raise ValueError("the robot URL is empty")
         if not (max_speed_mps > 0 and max_turn_rate_dps > 0):
             raise ValueError("speed limits must be positive")
+        if any(a is not None and not a > 0 for a in (accel_mps2, turn_accel_dps2)):
+            raise ValueError("accelerations must be positive (or None)")
         if not 0 < keepalive_s <= 0.5:
             raise ValueError(f"keepalive_s must be in (0, 0.5], got {keepalive_s}")
         if link_timeout_s <= 0 or sync_timeout_s <= 0 or sync_attempts < 3:
@@ -113,6 +133,8 @@ class P3atRobot(OpenCloseContext):
         self.baudrate = baudrate
         self.max_speed_mps = float(max_speed_mps)
         self.max_turn_rate_radps = math.radians(max_turn_rate_dps)
+        self.accel_mps2 = accel_mps2
+        self.turn_accel_radps2 = None if turn_accel_dps2 is None else math.radians(turn_accel_dps2)
         self.link_timeout_s = link_timeout_s
         self.keepalive_s = keepalive_s
         self.sync_timeout_s = sync_timeout_s
@@ -125,7 +147,7 @@ class P3atRobot(OpenCloseContext):
         self.config: proto.ConfigPacket | None = None
         self._phase: Phase = "closed"
         self._transport: SerialTransport | None = None
-        self._parser = proto.SipParser()
+        self._parser = proto.SipParser(strict=True)
         self._replies: queue.Queue[proto.RobotPacket] = queue.Queue()
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
@@ -174,7 +196,8 @@ class P3atRobot(OpenCloseContext):
             self._send(proto.encode_sonar(self.sonar_enabled))
             self._send(proto.encode_vel(0) + proto.encode_rvel(0))
             self._await_motors()
-            self._await_config(0.3)
+            self._await_config(CONFIG_TIMEOUT_S)
+            self._apply_config()
         except BaseException:
             self._abort_connect()
             raise
@@ -237,9 +260,9 @@ class P3atRobot(OpenCloseContext):
         if not (math.isfinite(v_mps) and math.isfinite(omega_radps)):
             raise ValueError(f"velocity command must be finite, got ({v_mps}, {omega_radps})")
         self._require_ready()
-        assert self.params is not None
-        v_max = min(self.max_speed_mps, self.params.max_speed_mps)
-        w_max = min(self.max_turn_rate_radps, self.params.max_turn_rate_radps)
+        assert self.limits is not None
+        v_max = self.limits.max_speed_mps
+        w_max = self.limits.max_turn_rate_radps
         v = max(-v_max, min(v_max, float(v_mps)))
         w = max(-w_max, min(w_max, float(omega_radps)))
         with self._cmd_lock:
@@ -315,6 +338,17 @@ class P3atRobot(OpenCloseContext):
                 self._cond.wait(remaining)
 
     @property
+    def sip_cycle_s(self) -> float:
+        """The robot's SIP period (s): its CONFIGpac SipCycle, else the 100 ms default."""
+        cycle_ms = self.config.sip_cycle_ms if self.config is not None else None
+        return cycle_ms / 1000.0 if cycle_ms else DEFAULT_SIP_CYCLE_S
+
+    @property
+    def keepalive_period_s(self) -> float:
+        """Wall-clock period of the VEL/RVEL re-send in force (s, <= 0.5)."""
+        return self._keepalive_period_s
+
+    @property
     def link_ok(self) -> bool:
         return self._phase == "ready" and self._fault is None
 
@@ -342,7 +376,7 @@ class P3atRobot(OpenCloseContext):
     # ---------------------------------------------------------------------------- internals
 
     def _reset_runtime(self) -> None:
-        self._parser = proto.SipParser()
+        self._parser = proto.SipParser(strict=True)
         self._replies = queue.Queue()
         self._state: RobotState | None = None
         self._last_sip: proto.StandardSip | None = None
@@ -360,6 +394,10 @@ class P3atRobot(OpenCloseContext):
         self._sips_at_tx = 0
         self.params = None
         self.config = None
+        self.limits: MotionLimits | None = None
+        self._config_error: proto.ConfigPacketError | None = None
+        self._keepalive_period_s = self.keepalive_s
+        self._link_timeout_s = self.link_timeout_s
         self.last_encoder: proto.EncoderPacket | None = None
         self.other_packets = 0
 
@@ -375,7 +413,7 @@ class P3atRobot(OpenCloseContext):
             raise LinkLost(str(fault)) from fault
         if self._phase == "ready" and self._last_sip_s is not None:
             silent = time.monotonic() - self._last_sip_s
-            if silent > self.link_timeout_s:
+            if silent > self._link_timeout_s:
                 self._mark_lost(LinkLost(f"no SIP from {self.url!r} for {silent:.2f} s"))
                 raise LinkLost(str(self._fault))
 
@@ -420,7 +458,8 @@ class P3atRobot(OpenCloseContext):
                 self._check_link()
             now = time.monotonic()
             due = (
-                now - self._last_tx_s >= self.keepalive_s or self._sip_count - self._sips_at_tx >= 2
+                now - self._last_tx_s >= self._keepalive_period_s
+                or self._sip_count - self._sips_at_tx >= 2
             )
             if not due:
                 continue
@@ -435,24 +474,37 @@ class P3atRobot(OpenCloseContext):
 
     def _on_data(self, data: bytes) -> None:
         self._parser.feed(data)
-        for packet in self._parser.packets():
-            if self.params is None:
-                self._replies.put(packet)  # handshake in progress
-            elif isinstance(packet, proto.StandardSip):
-                self._handle_sip(packet)
-            elif isinstance(packet, proto.ConfigPacket):
-                self.config = packet
-            elif isinstance(packet, proto.EncoderPacket):
-                self.last_encoder = packet
-            else:
-                self.other_packets += 1  # e.g. SIM_STAT or IO packets: not used
+        while True:
+            try:
+                packet = self._parser.next_packet()
+            except proto.ConfigPacketError as error:  # counted in stats.malformed
+                self._config_error = error
+                log.error("robot on %s sent a CONFIGpac that cannot be parsed: %s", self.url, error)
+                continue
+            except proto.P3atRemoteProtocolError:  # dropped, counted in stats.malformed
+                continue
+            if isinstance(packet, proto.NeedData):
+                return
+            self._dispatch(packet)
+
+    def _dispatch(self, packet: proto.RobotPacket) -> None:
+        if self.params is None:
+            self._replies.put(packet)  # handshake in progress
+        elif isinstance(packet, proto.StandardSip):
+            self._handle_sip(packet)
+        elif isinstance(packet, proto.ConfigPacket):
+            self.config = packet
+        elif isinstance(packet, proto.EncoderPacket):
+            self.last_encoder = packet
+        else:
+            self.other_packets += 1  # e.g. SIM_STAT or IO packets: not used
 
     def _handle_sip(self, sip: proto.StandardSip) -> None:
         params = self.params
         assert params is not None
         now = time.monotonic()
         raw = (sip.xpos & 0x7FFF, sip.ypos & 0x7FFF, sip.thpos)
-        cycle_s = (self.config.sip_cycle_ms or 100) / 1000.0 if self.config else 0.1
+        cycle_s = self.sip_cycle_s
         with self._cond:
             if self._last_raw is None:
                 self._theta0 = wrap_delta(raw[2], 4096) * params.angle_conv_rad
@@ -584,9 +636,65 @@ class P3atRobot(OpenCloseContext):
         raise DriverInitError("motors did not enable after ENABLE 1 (motor power switch off?)")
 
     def _await_config(self, timeout_s: float) -> None:
+        """Wait for the CONFIGpac (re-requested every 0.3 s, as ARIA does).
+
+        Raises `DriverInitError` if it cannot be parsed; a robot that sends none within
+        `timeout_s` is driven on the subclass limits (logged).
+        """
         deadline = time.monotonic() + timeout_s
-        while self.config is None and time.monotonic() < deadline:
+        retry = time.monotonic() + CONFIG_RETRY_S
+        while True:
+            error = self._config_error
+            if error is not None:
+                raise DriverInitError(
+                    f"robot on {self.url!r} sent a CONFIGpac that cannot be parsed: {error}"
+                ) from error
+            now = time.monotonic()
+            if self.config is not None or now >= deadline:
+                return
+            if now >= retry:
+                self._send(proto.encode_config())
+                retry = now + CONFIG_RETRY_S
             time.sleep(0.01)
+
+    def _apply_config(self) -> None:
+        """Limits, keep-alive and link timeout from the CONFIGpac; SETA/SETRA if asked; log."""
+        params = self.params
+        assert params is not None
+        config = self.config
+        self.limits = motion_limits(
+            params,
+            config,
+            max_speed_mps=self.max_speed_mps,
+            max_turn_rate_radps=self.max_turn_rate_radps,
+            accel_mps2=self.accel_mps2,
+            turn_accel_radps2=self.turn_accel_radps2,
+        )
+        if config is None:
+            log.warning(
+                "robot on %s sent no CONFIGpac within %.1f s: using the %s limits",
+                self.url,
+                CONFIG_TIMEOUT_S,
+                params.subclass,
+            )
+        else:
+            log.info("robot on %s reports %s", self.url, describe_config(config))
+        watchdog_ms = config.watchdog_ms if config is not None else None
+        if watchdog_ms:
+            self._keepalive_period_s = min(self.keepalive_s, watchdog_ms / 4000.0)
+        self._link_timeout_s = max(self.link_timeout_s, 3.0 * self.sip_cycle_s)
+        lim = self.limits
+        if self.accel_mps2 is not None and lim.accel_mps2 is not None:
+            self._send(proto.encode_seta(round(lim.accel_mps2 * 1000.0)))
+        if self.turn_accel_radps2 is not None and lim.turn_accel_radps2 is not None:
+            self._send(proto.encode_setra(round(math.degrees(lim.turn_accel_radps2))))
+        log.info(
+            "command limits %.3f m/s, %.1f deg/s; keep-alive every %.2f s; SIP cycle %.3f s",
+            lim.max_speed_mps,
+            math.degrees(lim.max_turn_rate_radps),
+            self._keepalive_period_s,
+            self.sip_cycle_s,
+        )
 
 
 # -------------------------------------------------------------------------------- signals

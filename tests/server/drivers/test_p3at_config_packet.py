@@ -12,6 +12,8 @@ import pytest
 
 from server.drivers.p3at import protocol as p
 from server.drivers.p3at.config_packet import CONFIG_FIELDS, describe_config
+from server.drivers.p3at.driver import P3atRobot
+from server.drivers.p3at.params import params_for_subclass
 from tests.server.drivers.vectors import (
     CONFIG_ATTRIBUTES,
     CONFIG_BODY,
@@ -113,6 +115,30 @@ def test_encoder_refuses_a_field_after_an_unknown_one() -> None:
         p.encode_config_packet(p.ConfigPacket(robot_type="Pioneer", trans_vel_max=700))
     with pytest.raises(p.P3atLocalProtocolError, match="does not fit"):
         p.encode_config_packet(p.ConfigPacket(**{**EXPECTED, "watchdog_ms": 70000}))  # type: ignore[arg-type]
+
+
+def _driver_receiving_config() -> P3atRobot:
+    robot = P3atRobot("loop://")
+    robot.params = params_for_subclass("p3at")  # past the handshake: packets are dispatched
+    return robot
+
+
+def test_every_split_of_the_packet_through_the_drivers_receiver() -> None:
+    for cut in range(len(CONFIG_PACKET) + 1):
+        robot = _driver_receiving_config()
+        robot._on_data(CONFIG_PACKET[:cut])
+        if cut < len(CONFIG_PACKET):
+            assert robot.config is None, cut
+        robot._on_data(CONFIG_PACKET[cut:])
+        assert robot.config == p.ConfigPacket(**EXPECTED), cut  # type: ignore[arg-type]
+        assert robot.stats().dropped_bytes == 0 and robot.stats().malformed == 0
+
+
+def test_the_drivers_receiver_records_an_unparseable_packet() -> None:
+    robot = _driver_receiving_config()
+    robot._on_data(arcos_frame(CONFIG_BODY[:-1]))
+    assert robot.config is None and robot.stats().malformed == 1
+    assert isinstance(robot._config_error, p.ConfigPacketError)
 
 
 def test_description_names_what_the_robot_reported() -> None:

@@ -7,6 +7,7 @@ link timeouts stay on the wall clock, exactly as against a real robot.
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 import socket
 import threading
@@ -20,10 +21,12 @@ import serial
 from core.types import Pose2D
 from server.drivers.base import Robot, RobotState
 from server.drivers.errors import DriverError, DriverInitError, LinkLost
+from server.drivers.p3at import protocol as proto
 from server.drivers.p3at.driver import P3atRobot
+from server.drivers.p3at.limits import MotionLimits
 from server.drivers.p3at.protocol import encode_open, encode_sync
 from server.sim.arcos_server import ArcosServer
-from server.sim.robot_model import SimRobotModel
+from server.sim.robot_model import ModelLimits, SimRobotModel
 
 TIME_SCALE = 5.0
 
@@ -41,9 +44,16 @@ class Sim:
         return [r.command.name for r in self.server.received()]
 
 
-def make_sim(link: str, **server_kwargs: object) -> Sim:
-    model = SimRobotModel(seed=3)
-    server = ArcosServer(model, time_scale=TIME_SCALE, **server_kwargs)  # type: ignore[arg-type]
+def make_sim(
+    link: str,
+    *,
+    limits: ModelLimits | None = None,
+    server_cls: type[ArcosServer] = ArcosServer,
+    **server_kwargs: object,
+) -> Sim:
+    model = SimRobotModel(seed=3, limits=limits)
+    server_kwargs.setdefault("time_scale", TIME_SCALE)
+    server = server_cls(model, **server_kwargs)  # type: ignore[arg-type]
     url = server.open_pty() if link == "pty" else f"socket://127.0.0.1:{server.serve_tcp()}"
     server.start()
     return Sim(server, model, url)
@@ -78,7 +88,8 @@ def settle(robot: P3atRobot, sim: Sim) -> RobotState:
     return state
 
 
-def test_handshake_identifies_and_enables(sim: Sim) -> None:
+def test_handshake_identifies_and_enables(sim: Sim, caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="server.drivers.p3at.driver")
     with sim.robot() as robot:
         assert isinstance(robot, Robot)
         assert robot.info is not None
@@ -88,7 +99,20 @@ def test_handshake_identifies_and_enables(sim: Sim) -> None:
             "p3at",
         )
         assert robot.params is not None and robot.params.dist_conv_mm == 0.465
-        assert robot.config is not None and robot.config.watchdog_ms == 2000
+        # The whole CONFIGpac, and the limits taken from it.
+        config = robot.config
+        assert config is not None and config.field_count == 67
+        assert (config.watchdog_ms, config.sip_cycle_ms) == (2000, 100)
+        assert (config.trans_vel_max, config.rot_vel_max) == (750, 100)
+        assert (config.trans_accel, config.trans_decel) == (300, 600)
+        assert robot.limits == pytest.approx(
+            MotionLimits(0.75, math.radians(100), 0.3, 0.6, math.radians(100), math.radians(100))
+        )
+        assert robot.sip_cycle_s == 0.1 and robot.keepalive_period_s == 0.2
+        reported = [r.getMessage() for r in caplog.records if "reports" in r.getMessage()]
+        assert len(reported) == 1
+        assert "TransVelMax 750 mm/s (top 1200), RotVelMax 100 deg/s (top 300)" in reported[0]
+        assert "SipCycle 100 ms, Watchdog 2000 ms" in reported[0]
         state = robot.wait_for_state()
         assert state.motors_enabled and state.battery_v == pytest.approx(13.0)
         for _ in range(4):  # four new readings per SIP
@@ -418,5 +442,117 @@ def test_encoder_packets_on_request() -> None:
                 )
 
             wait_until(matches, timeout_s=3.0)
+    finally:
+        s.server.stop()
+
+
+def test_commands_are_clamped_to_a_robots_lower_maxima() -> None:
+    # A robot whose own TransVelMax / RotVelMax (250 mm/s, 30 deg/s) are below the driver's
+    # limits (0.75 m/s, 100 deg/s): the CONFIGpac wins.
+    s = make_sim(
+        "pty", limits=ModelLimits(max_speed_mps=0.25, max_turn_rate_radps=math.radians(30))
+    )
+    try:
+        with s.robot() as robot:
+            assert robot.config is not None
+            assert (robot.config.trans_vel_max, robot.config.rot_vel_max) == (250, 30)
+            robot.set_velocity(0.6, -1.0)
+            assert robot.command == pytest.approx((0.25, -math.radians(30)))
+            wait_until(lambda: s.model.velocity[0] > 0.24)
+            t0 = s.server.sim_time_s
+            wait_until(lambda: s.server.sim_time_s - t0 > 1.0)
+            robot.stop()
+        sent = [r.command for r in s.server.received()]
+        vel = [c.int_arg for c in sent if c.name == "VEL"]
+        rvel = [c.int_arg for c in sent if c.name == "RVEL"]
+        assert max(vel) == 250 and min(rvel) == -30
+    finally:
+        s.server.stop()
+
+
+def test_keepalive_and_link_timeout_follow_the_robots_watchdog_and_sip_cycle() -> None:
+    # A robot with a 0.4 s watchdog and a SIP every 0.25 s, in real time: the driver re-sends
+    # every 0.1 s (a quarter of the watchdog, below its own 0.2 s), waits three SIP cycles
+    # (0.75 s, not the 0.2 s asked for: shorter than one cycle) before it calls the link
+    # lost, and integrates the wheels over 0.25 s cycles.
+    s = make_sim("tcp", time_scale=1.0, sip_period_s=0.25, watchdog_s=0.4)
+    try:
+        with s.robot(link_timeout_s=0.2) as robot:
+            assert robot.sip_cycle_s == 0.25
+            assert robot.keepalive_period_s == pytest.approx(0.1)
+            start = robot.wait_for_state()
+            truth0 = s.model.truth
+            robot.set_velocity(0.3, 0.0)
+            time.sleep(2.0)
+            assert robot.link_ok
+            robot.stop()
+            wait_until(lambda: not s.model.moving)
+            end = robot.wait_for_state(newer_than=robot.state().stamp_s)
+            assert s.server.watchdog_trips == 0
+        travelled = s.model.truth.x_m - truth0.x_m
+        assert travelled > 0.4
+        assert end.left_m - start.left_m == pytest.approx(travelled, rel=0.05)
+    finally:
+        s.server.stop()
+
+
+class _BrokenConfigServer(ArcosServer):
+    """Answers CONFIG with a packet that ends inside its last field."""
+
+    def _config_packet(self) -> bytes:
+        return proto.frame(proto.encode_config_packet(self.build_config())[3:-3])
+
+
+class _SilentConfigServer(ArcosServer):
+    """Never answers CONFIG (a robot whose firmware sends no CONFIGpac)."""
+
+    def _config_packet(self) -> bytes:
+        return b""
+
+
+def test_an_unparseable_config_packet_fails_the_connect() -> None:
+    s = make_sim("tcp", server_cls=_BrokenConfigServer)
+    try:
+        robot = s.robot()
+        with pytest.raises(
+            DriverInitError, match=r"CONFIGpac that cannot be parsed.*field 67 \(gyro_fw_version\)"
+        ):
+            robot.open()
+        assert robot.phase == "closed" and robot.limits is None
+        assert s.command_names()[-1] == "CLOSE"
+    finally:
+        s.server.stop()
+
+
+def test_a_robot_without_config_packet_is_driven_on_the_subclass_limits(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    s = make_sim("tcp", server_cls=_SilentConfigServer)
+    try:
+        with s.robot(max_speed_mps=2.0, max_turn_rate_dps=400.0) as robot:
+            assert robot.config is None
+            assert robot.limits == MotionLimits(1.2, math.radians(300.0))  # p3at absolutes
+            assert robot.sip_cycle_s == 0.1
+        assert s.command_names().count("CONFIG") >= 3  # re-requested, as ARIA does
+        assert any("sent no CONFIGpac" in r.getMessage() for r in caplog.records)
+    finally:
+        s.server.stop()
+
+
+def test_requested_accelerations_are_capped_by_the_robots_own() -> None:
+    s = make_sim("tcp")
+    try:
+        with s.robot(accel_mps2=1.0, turn_accel_dps2=50.0) as robot:
+            assert robot.limits is not None
+            assert robot.limits.accel_mps2 == pytest.approx(0.3)  # the robot's TransAccel
+            assert robot.limits.turn_accel_radps2 == pytest.approx(math.radians(50))
+            assert robot.limits.decel_mps2 == pytest.approx(0.6)  # never changed
+
+            def sent() -> list[tuple[str, object]]:
+                return [(r.command.name, r.command.arg) for r in s.server.received()]
+
+            wait_until(lambda: ("SETA", 300) in sent() and ("SETRA", 50) in sent())
+            assert [arg for name, arg in sent() if name in ("SETA", "SETRA")] == [300, 50]
+            assert s.model.limits.rot_accel_radps2 == pytest.approx(math.radians(50))
     finally:
         s.server.stop()
