@@ -135,8 +135,8 @@ class ArcosServer:
     name, robot_class, subclass:
         The SYNC2 identification (subclass must be a known P3-AT subclass).
     sip_period_s, watchdog_s, physics_dt_s:
-        Simulated seconds between SIPs, of silence before the watchdog stops the robot, and
-        per physics step.
+        Simulated seconds between SIPs (<= 0.255: the CONFIGpac's SipCycle is one byte of
+        ms), of silence before the watchdog stops the robot, and per physics step.
     battery_v:
         Reported battery voltage (V).
     sonar_max_range_m:
@@ -167,6 +167,8 @@ class ArcosServer:
             raise ValueError(f"time_scale must be positive, got {time_scale}")
         if not (0 < physics_dt_s <= sip_period_s):
             raise ValueError("need 0 < physics_dt_s <= sip_period_s")
+        if not (sip_period_s <= 0.255 and 0 <= watchdog_s <= 65.535):
+            raise ValueError("the CONFIGpac carries SipCycle <= 255 ms and Watchdog <= 65535 ms")
         self.model = model
         self.time_scale = float(time_scale)
         if clock_fn is None:

@@ -298,3 +298,8 @@ def test_config_reply_reports_the_current_limits(rig: Rig) -> None:
     config = p.decode_config(request_config(server, client, 10)[3:-2])
     assert (config.trans_vel_max, config.trans_decel, config.rot_vel_max) == (400, 800, 50)
     assert (config.trans_accel, config.trans_vel_top) == (300, 1200)  # unchanged
+
+
+def test_a_sip_period_the_config_packet_cannot_carry_is_refused() -> None:
+    with pytest.raises(ValueError, match="SipCycle <= 255 ms"):
+        ArcosServer(SimRobotModel(), sip_period_s=0.3)
