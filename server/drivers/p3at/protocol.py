@@ -317,7 +317,10 @@ class SonarReading:
 class StandardSip:
     """A Standard Server Information Packet, in robot units.
 
-    Optional tail fields are None when the robot did not send them (decode by length).
+    Optional tail fields are None when the robot did not send them (decode by length: they
+    are a prefix of grip_state ... flags3, as ARIA reads them). `uc_time_us` is the
+    controller's clock (us, u32), `flags3` a further flag word (u32); `extra` holds bytes
+    after the last known field.
     """
 
     type: int
@@ -344,6 +347,8 @@ class StandardSip:
     latvel: int | None = None
     temperature: int | None = None
     state_of_charge: int | None = None
+    uc_time_us: int | None = None
+    flags3: int | None = None
     extra: bytes = b""
 
     @property
@@ -472,6 +477,8 @@ _TAIL_FIELDS: Final = (
     ("latvel", "h"),
     ("temperature", "b"),
     ("state_of_charge", "B"),
+    ("uc_time_us", "I"),
+    ("flags3", "I"),
 )
 
 
@@ -492,7 +499,12 @@ def decode_standard_sip(body: bytes) -> StandardSip:
     if r.remaining < 3 * n_sonar:
         raise P3atRemoteProtocolError(f"SIP announces {n_sonar} sonar readings but is too short")
     sonar = tuple(SonarReading(r.take("B"), r.take("H")) for _ in range(n_sonar))
-    tail: dict[str, Any] = {name: r.opt(fmt) for name, fmt in _TAIL_FIELDS}
+    tail: dict[str, Any] = {}
+    for name, fmt in _TAIL_FIELDS:
+        value = r.opt(fmt)
+        if value is None:  # not carried in full: this field and the rest are absent
+            break
+        tail[name] = value
     return StandardSip(
         body[0],
         xpos,

@@ -196,6 +196,27 @@ def test_sip_tail_fields_are_optional() -> None:
     assert p.encode_standard_sip(mid) == p.frame(body[:28])
 
 
+def test_sip_microcontroller_time_and_flags3_are_read_like_aria() -> None:
+    # ARIA's processMotorPacket reads uC time (u32, us) and FLAGS3 (u32) after the state of
+    # charge when the SIP carries them; before, they ended up in `extra`.
+    body = SIP_IDLE[3:-2] + (123_456_789).to_bytes(4, "little") + bytes.fromhex("0100 0080")
+    sip = p.decode_standard_sip(body)
+    assert (sip.uc_time_us, sip.flags3, sip.extra) == (123_456_789, 0x80000001, b"")
+    assert p.encode_standard_sip(sip) == p.frame(body)
+    no_flags3 = p.decode_standard_sip(body[:-4])
+    assert (no_flags3.uc_time_us, no_flags3.flags3) == (123_456_789, None)
+
+
+def test_a_sip_field_carried_in_part_ends_the_tail() -> None:
+    # One byte after CHARGE STATE is half a ROTVEL: it and every later field are absent (the
+    # byte must not be read as TEMPERATURE, a one-byte field further on).
+    body = SIP_IDLE[3:-2][:28] + b"\x9c"
+    sip = p.decode_standard_sip(body)
+    assert sip.charge_state == 0 and sip.rotvel is None
+    assert sip.temperature is None and sip.state_of_charge is None
+    assert sip.extra == b"\x9c"
+
+
 def test_stall_and_bumper_bits() -> None:
     sip = p.decode_standard_sip(SIP_IDLE[3:-2])
     from dataclasses import replace
