@@ -679,6 +679,8 @@ class P3atRobot(OpenCloseContext):
             )
         else:
             log.info("robot on %s reports %s", self.url, describe_config(config))
+            if config.trans_vel_max == 0 or config.rot_vel_max == 0:
+                log.warning("robot on %s reports a maximum of 0: ignored (unknown)", self.url)
         watchdog_ms = config.watchdog_ms if config is not None else None
         if watchdog_ms:
             self._keepalive_period_s = min(self.keepalive_s, watchdog_ms / 4000.0)
