@@ -13,7 +13,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 
 import pytest
 import serial
@@ -105,8 +105,9 @@ def test_handshake_identifies_and_enables(sim: Sim, caplog: pytest.LogCaptureFix
         assert (config.watchdog_ms, config.sip_cycle_ms) == (2000, 100)
         assert (config.trans_vel_max, config.rot_vel_max) == (750, 100)
         assert (config.trans_accel, config.trans_decel) == (300, 600)
-        assert robot.limits == pytest.approx(
-            MotionLimits(0.75, math.radians(100), 0.3, 0.6, math.radians(100), math.radians(100))
+        assert robot.limits is not None
+        assert astuple(robot.limits) == pytest.approx(
+            (0.75, math.radians(100), 0.3, 0.6, math.radians(100), math.radians(100))
         )
         assert robot.sip_cycle_s == 0.1 and robot.keepalive_period_s == 0.2
         reported = [r.getMessage() for r in caplog.records if "reports" in r.getMessage()]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import astuple
 
 import pytest
 
@@ -33,8 +34,8 @@ def limits(config: ConfigPacket | None, **kwargs: float) -> MotionLimits:
 
 def test_the_robots_own_maxima_and_accelerations_cap_a_generous_caller() -> None:
     got = limits(ROBOT, accel_mps2=5.0, turn_accel_radps2=math.radians(500))
-    assert got == pytest.approx(
-        MotionLimits(0.7, math.radians(120), 0.25, 0.55, math.radians(110), math.radians(130))
+    assert astuple(got) == pytest.approx(
+        (0.7, math.radians(120), 0.25, 0.55, math.radians(110), math.radians(130))
     )
 
 
