@@ -12,10 +12,21 @@ with references sampled along the rest of the route, with the same ICC as the na
 - `elsewhere_peak` / `elsewhere_distance_m`: the best peak against references sampled every
   `sample_spacing_m` beyond `start_window_m + exclusion_m`.
 
-The robot is at the start when `start_peak >= min_peak` and the start matches at least as
-well as anywhere else, less `margin`. The ICC search range (+/- `ImageParams.search_deg`)
-bounds the heading it accepts: a robot turned further than that from the taught start
-heading does not match the start.
+- `reversed_peak`: the best peak near the start of the panorama turned by 180 deg (what the
+  robot would see facing the other way).
+
+The robot is at the start when `start_peak >= min_peak`, the start matches better than
+anywhere else by `margin`, and better than the turned panorama does (a robot facing
+backwards at the start can still score well against the start: surroundings are often
+alike both ways). The ICC search range (+/- `ImageParams.search_deg`) bounds the heading
+it accepts.
+
+Measured on the simulator's 50 m route taught at 12:37, over 8 lighting conditions (ICC
+scores, references sampled every 1 m): at the start 0.54-0.83 (elsewhere 0.33-0.61);
+0.3 m and 10 deg off it 0.35-0.42 (elsewhere 0.27-0.31, turned 0.12-0.16); facing
+backwards 0.19-0.36 against 0.55-0.81 turned; 3, 10 and 25 m along and at the end the
+start scores 0.08-0.40 and never beats elsewhere by the margin. Scores against unrelated
+places reach ~0.3 in that world, hence the relative tests.
 """
 
 from __future__ import annotations
@@ -47,7 +58,13 @@ class StartCheck:
     start_index: int
     elsewhere_peak: float
     elsewhere_distance_m: float
+    reversed_peak: float
     min_peak: float
+
+    @property
+    def facing_backwards(self) -> bool:
+        """The panorama turned by 180 deg matches the start better than the panorama."""
+        return self.reversed_peak > self.start_peak
 
 
 def reference_peaks(
@@ -81,7 +98,7 @@ def check_start(
     *,
     start_window_m: float = 1.0,
     exclusion_m: float = 2.0,
-    sample_spacing_m: float = 2.0,
+    sample_spacing_m: float = 1.0,
     min_peak: float = 0.25,
     margin: float = 0.05,
 ) -> StartCheck:
@@ -98,6 +115,10 @@ def check_start(
         sampled = np.unique(np.searchsorted(d, marks).clip(far[0], len(d) - 1)).astype(np.intp)
     peaks = reference_peaks(route, panorama, params, np.concatenate([start_idx, sampled]))
     start_peaks, far_peaks = peaks[: start_idx.size], peaks[start_idx.size :]
+    turned = np.roll(panorama, panorama.shape[1] // 2, axis=1)
+    reversed_peaks = reference_peaks(route, turned, params, start_idx)
+    finite = np.isfinite(reversed_peaks)
+    reversed_peak = float(np.max(reversed_peaks[finite])) if np.any(finite) else -1.0
     best = int(np.nanargmax(start_peaks)) if np.any(np.isfinite(start_peaks)) else 0
     start_peak = float(np.nan_to_num(start_peaks[best], nan=-1.0))
     if far_peaks.size and np.any(np.isfinite(far_peaks)):
@@ -105,12 +126,17 @@ def check_start(
         elsewhere_peak, elsewhere_d = float(far_peaks[k]), float(d[sampled[k]])
     else:
         elsewhere_peak, elsewhere_d = -1.0, float("nan")
-    at_start = start_peak >= min_peak and start_peak >= elsewhere_peak - margin
+    at_start = (
+        start_peak >= min_peak
+        and start_peak >= elsewhere_peak + margin
+        and start_peak > reversed_peak
+    )
     return StartCheck(
         at_start=bool(at_start),
         start_peak=start_peak,
         start_index=int(start_idx[best]),
         elsewhere_peak=elsewhere_peak,
         elsewhere_distance_m=elsewhere_d,
+        reversed_peak=reversed_peak,
         min_peak=min_peak,
     )

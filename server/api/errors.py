@@ -36,10 +36,11 @@ def http_status_for(error: Exception) -> int:
 
 async def _domain_error(request: Request, error: Exception) -> JSONResponse:
     del request
-    return JSONResponse(
-        {"detail": str(error) or type(error).__name__, "error": type(error).__name__},
-        status_code=http_status_for(error),
-    )
+    body = {"detail": str(error) or type(error).__name__, "error": type(error).__name__}
+    hint = getattr(error, "hint", None)
+    if isinstance(hint, str):
+        body["hint"] = hint
+    return JSONResponse(body, status_code=http_status_for(error))
 
 
 def install_error_handlers(app: FastAPI) -> None:

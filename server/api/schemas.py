@@ -266,6 +266,10 @@ class SimReset(RequestBody):
     condition: str | None = Field(None, max_length=40)
 
 
+class SimToRouteStart(RequestBody):
+    route_id: RecordId
+
+
 class SimTruth(BaseModel):
     x_m: float
     y_m: float

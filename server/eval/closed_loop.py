@@ -346,7 +346,7 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         clock = runtime.hardware.clock
         runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
         t0 = clock.now()
-        run_id = runtime.start_run(taught.route_id, method=experiment.method)
+        run_id = runtime.start_run(taught.route_id, method=experiment.method).run_id
         info = wait_for_run(runtime, run_id, max_sim_s=2.0 * expected_sim_s(taught))
         sim_s = clock.now() - t0
     finally:

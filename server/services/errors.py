@@ -24,3 +24,12 @@ class InvalidRequest(ServiceError):
 
 class HardwareUnavailable(ServiceError):
     """The robot or camera is missing, not open, or the request needs the simulator."""
+
+
+class NotAtStart(Conflict):
+    """A run was asked for where the robot is not at the route's start; `hint` says what to
+    do about it."""
+
+    def __init__(self, detail: str, hint: str) -> None:
+        super().__init__(detail)
+        self.hint = hint

@@ -108,6 +108,15 @@ class RouteInfo:
 
 
 @dataclass(frozen=True, slots=True)
+class RunStart:
+    """A run that started; `notice` says what was done on the operator's behalf."""
+
+    run_id: int
+    references_selected: bool = False
+    notice: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class RunInfo:
     """One autonomous run.
 

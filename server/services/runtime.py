@@ -65,6 +65,7 @@ from server.services.models import (
     ReferenceSummary,
     RouteInfo,
     RunInfo,
+    RunStart,
     RuntimeStatus,
     StopCode,
     TeachProgress,
@@ -73,6 +74,11 @@ from server.services.models import (
 from server.services.params import ServiceParams
 from server.services.recorder import BackgroundWriter
 from server.services.run import RunSession
+from server.services.run_start import (
+    TeachEnd,
+    require_camera_at_start,
+    require_not_at_teach_end,
+)
 from server.services.safety import SafetyStop, StallMonitor, check_bumpers, check_sonar
 from server.services.teach import TeachSession
 from server.services.telemetry import Telemetry
@@ -180,6 +186,8 @@ class Runtime:
         )
         self._last_stop_reason: str | None = None
         self._robot_state: RobotState | None = None
+        self._panorama: tuple[float, NDArray[np.uint8]] | None = None  # (clock s, newest)
+        self._teach_end: TeachEnd | None = None
         self._link_ok = False
         self._camera_fps = 0.0
         self._last_frame_seq: int | None = None
@@ -390,7 +398,10 @@ class Runtime:
         teach.close()  # a frame the control loop offers right now is dropped, not written late
         self.writer.flush()
         with self._lock:
+            state = self._robot_state
             record = self.store.finish_route(teach.route_id)
+            if state is not None:
+                self._teach_end = TeachEnd(record.id, state.x_m, state.y_m, record.length_m)
         self._publish_status()
         return TeachSummary(route_id=record.id, length_m=record.length_m, frames=record.frames)
 
@@ -492,10 +503,13 @@ class Runtime:
         )
 
     # ------------------------------------------------------------------ runs
-    def start_run(self, route_id: int, method: Method = "zk") -> int:
-        """Repeat a route autonomously from where the robot stands (its start).
+    def start_run(self, route_id: int, method: Method = "zk") -> RunStart:
+        """Repeat a route autonomously from its start, where the robot must stand.
 
-        Uses the route's newest reference set (selected with default parameters if none).
+        Uses the route's newest reference set (selected with default parameters if none,
+        which the result's `notice` says). Raises `NotAtStart` (a `Conflict`, with a hint)
+        when the camera image does not match the route's start, or the robot has not moved
+        since teaching ended there.
         """
         if method not in METHODS:
             raise InvalidRequest(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -509,8 +523,19 @@ class Runtime:
                 self.store.route(route_id)
             except RecordNotFound as error:
                 raise NotFound(str(error)) from error
+            state, teach_end = self._robot_state, self._teach_end
+        if state is not None:
+            sim = hw.sim is not None
+            require_not_at_teach_end(route_id, (state.x_m, state.y_m), teach_end, sim=sim)
         ref = self.store.latest_reference_set(route_id)
         ref_id = self.select_references(route_id).reference_set_id if ref is None else ref.id
+        notice = None
+        if ref is None:
+            notice = (
+                "the route had no references: selected them with the defaults "
+                f"({self.nav_params.selection.max_separation_m:g} m, "
+                f"{self.nav_params.selection.max_rotation_deg:g} deg)"
+            )
         route = refs.load_route(self.store, ref_id)
         params = self.nav_params.with_method(method)
         from core.navigator import Navigator  # lazy: the navigator pulls in the whole core
@@ -523,6 +548,8 @@ class Runtime:
             state0 = hw.robot.state()
         except DriverError as error:
             raise HardwareUnavailable(f"robot not available: {error}") from error
+        panorama = self._recent_panorama()
+        require_camera_at_start(route_id, route, panorama, params, sim=hw.sim is not None)
         t0 = hw.clock.now()
         info: dict[str, Any] = {
             "hardware": hw.kind,
@@ -563,7 +590,20 @@ class Runtime:
             self._run_meta = {"method": method, "condition": condition}
         self.teleop.drop("an autonomous run started", brake=False)
         self._publish_status()
-        return run_id
+        return RunStart(run_id=run_id, references_selected=ref is None, notice=notice)
+
+    def _recent_panorama(self, wait_s: float = 2.0) -> NDArray[np.uint8]:
+        """The newest panorama, waiting up to `wait_s` (wall clock) for one no older than
+        `camera_stale_s` (e.g. just after the simulator moved the robot)."""
+        deadline = time.monotonic() + wait_s
+        while True:
+            with self._lock:
+                latest = self._panorama
+            if latest is not None and self.clock_now - latest[0] <= self.params.camera_stale_s:
+                return latest[1]
+            if time.monotonic() >= deadline:
+                raise HardwareUnavailable("no recent camera image to check the start against")
+            time.sleep(0.02)
 
     def get_run(self, run_id: int) -> RunInfo:
         try:
@@ -661,6 +701,20 @@ class Runtime:
             except (KeyError, ValueError) as error:
                 raise InvalidRequest(str(error)) from error
             self._last_frame_seq = None
+            self._panorama = None
+            self._teach_end = None  # the robot moved without its odometry knowing
+
+    def sim_to_route_start(self, route_id: int) -> Pose2D:
+        """Simulator only: put the robot where teaching of `route_id` began (its true
+        pose then), at rest; the lighting stays. Returns that pose."""
+        if self.hardware.sim is None:
+            raise HardwareUnavailable("putting the robot somewhere needs the simulator")
+        truth = self.route_truth_path(route_id)
+        if truth.shape[0] == 0 or not np.all(np.isfinite(truth[0])):
+            raise InvalidRequest(f"route {route_id} has no simulator ground truth to return to")
+        x, y, theta = (float(v) for v in truth[0])
+        self.sim_reset(x, y, math.degrees(theta))
+        return Pose2D(x, y, theta)
 
     def sim_truth(self) -> Pose2D:
         """Ground-truth pose of the simulated robot (`HardwareUnavailable` on real hardware)."""
@@ -755,6 +809,9 @@ class Runtime:
             self._robot_state = state
             self._link_ok = link_error is None
         panorama = self._unwarp_frame(frame.image) if frame is not None and new_frame else None
+        if panorama is not None:
+            with self._lock:
+                self._panorama = (t, panorama)
         self._publish("pose", lambda: _pose_payload(t, state, truth))
         if panorama is not None:
             self.telemetry.publish("panorama", panorama)

@@ -69,7 +69,7 @@ def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
         page = context.new_page()
         page.goto(live.url + "?view=1")
         page.frame_locator("#viser").get_by_text("current panorama").wait_for(timeout=90_000)
-        run_id = runtime.start_run(summary.route_id, "zk")
+        run_id = runtime.start_run(summary.route_id, "zk").run_id
         deadline = time.monotonic() + 120
         page.evaluate(  # hide viser's "software WebGL" toast for the picture
             """() => { const d = document.getElementById('viser').contentDocument;

@@ -13,7 +13,12 @@ router = APIRouter(prefix="/api/runs", tags=["runs"])
 @router.post("", response_model=RunStarted)
 def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
     """Repeat a taught route from where the robot stands (409 if busy)."""
-    return RunStarted(run_id=runtime.start_run(body.route_id, body.method))
+    started = runtime.start_run(body.route_id, body.method)
+    return RunStarted(
+        run_id=started.run_id,
+        references_selected=started.references_selected,
+        notice=started.notice,
+    )
 
 
 @router.get("", response_model=list[RunPublic])

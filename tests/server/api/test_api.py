@@ -302,6 +302,19 @@ def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
     summary = client.post("/api/teach/stop").json()
     assert summary["route_id"] == route_id and summary["length_m"] > 1.5
 
+    # the robot stands where teaching ended: a run is refused with what to do, nothing moves
+    refused = client.post("/api/runs", json={"route_id": route_id})
+    assert refused.status_code == 409
+    assert "still where teaching ended" in refused.json()["detail"]
+    assert "Put robot at route start" in refused.json()["hint"]
+    assert client.get(f"/api/routes/{route_id}").json()["reference_count"] is None
+    back = client.post("/api/sim/to_route_start", json={"route_id": route_id})
+    assert back.status_code == 200 and abs(back.json()["x_m"]) < 0.05
+    assert client.post("/api/sim/to_route_start", json={"route_id": 10**6}).status_code == 404
+    started = client.post("/api/runs", json={"route_id": route_id}).json()
+    assert started["references_selected"] is True and "defaults" in started["notice"]
+    assert client.post(f"/api/runs/{started['run_id']}/stop").json()["state"] == "stopped"
+
     listed = {r["id"]: r for r in client.get("/api/routes").json()}
     assert listed[route_id]["name"] == "api route" and listed[route_id]["complete"]
     thumb = client.get(listed[route_id]["thumbnail_url"])
@@ -315,8 +328,10 @@ def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
     assert refs["count"] >= 3 and refs["bytes"] > 0
     assert client.get(f"/api/routes/{route_id}").json()["reference_count"] == refs["count"]
 
-    client.post("/api/sim/reset", json={"x_m": 0.0, "y_m": 0.0, "theta_deg": 0.0})
-    run_id = client.post("/api/runs", json={"route_id": route_id, "method": "zk"}).json()["run_id"]
+    client.post("/api/sim/to_route_start", json={"route_id": route_id})
+    started = client.post("/api/runs", json={"route_id": route_id, "method": "zk"}).json()
+    assert started["references_selected"] is False and started["notice"] is None
+    run_id = started["run_id"]
     assert client.get(f"/api/runs/{run_id}").json()["state"] == "running"
     assert client.delete(f"/api/routes/{route_id}").status_code == 409  # in use
     with client.websocket_connect("/ws/teleop") as ws:  # no teleop during a run

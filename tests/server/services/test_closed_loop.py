@@ -111,7 +111,7 @@ def ensure_references(taught: Taught) -> None:
 def run_to_end(taught: Taught) -> RunInfo:
     """A ZK run of the taught route until it ends (stopped after 240 s wall if not)."""
     rt = taught.runtime
-    run_id = rt.start_run(taught.route_id, "zk")
+    run_id = rt.start_run(taught.route_id, "zk").run_id
     info = rt.wait_run(run_id, timeout_s=240.0)
     if info.state == "running":
         info = rt.stop_run(run_id)
@@ -258,13 +258,40 @@ def test_teleop_deadman_stops_the_robot_and_holder_is_exclusive(taught: Taught) 
     rt.teleop_release("bob")
 
 
+def test_a_run_starts_only_where_the_route_starts(taught: Taught) -> None:
+    """Along the route or facing backwards at its start, a run is refused with a hint and
+    nothing moves; from the start (the simulator's "put robot at route start") it runs."""
+    from server.services.errors import NotAtStart
+
+    rt = taught.runtime
+    ensure_references(taught)
+    truth = rt.route_truth_path(taught.route_id)
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
+    x, y, theta = truth[int(np.searchsorted(along, 25.0))]
+    rt.sim_reset(float(x), float(y), math.degrees(theta), TEACHING_CONDITION)
+    with pytest.raises(NotAtStart, match="along the route|does not match") as refused:
+        rt.start_run(taught.route_id)
+    assert "Put robot at route start" in refused.value.hint
+    x0, y0, theta0 = truth[0]
+    rt.sim_reset(float(x0), float(y0), math.degrees(theta0) + 180.0, TEACHING_CONDITION)
+    with pytest.raises(NotAtStart, match="faces the wrong way"):
+        rt.start_run(taught.route_id)
+    assert rt.status().mode == "idle" and not taught.sim.model.moving
+    start = rt.sim_to_route_start(taught.route_id)
+    assert math.hypot(start.x_m - x0, start.y_m - y0) < 1e-9
+    started = rt.start_run(taught.route_id)
+    assert started.references_selected is False
+    assert wait_until(lambda: rt.get_run(started.run_id).progress > 0.01)
+    assert rt.stop_run(started.run_id).state == "stopped"
+
+
 def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
     from server.services.errors import Conflict
 
     rt = taught.runtime
     ensure_references(taught)
     reset_to_start(taught, TEACHING_CONDITION)
-    run_id = rt.start_run(taught.route_id)
+    run_id = rt.start_run(taught.route_id).run_id
     assert rt.status().mode == "repeating" and rt.status().active_run_id == run_id
     with pytest.raises(Conflict):
         rt.teleop_command("alice", 0.3, 0.0)
@@ -395,7 +422,7 @@ def test_safety_stop(taught: Taught, fault: FaultFn, code: StopCode) -> None:
     ensure_references(taught)
     assert wait_until(lambda: rt.status().link_ok, 15.0)  # after a previous link test
     reset_to_start(taught, TEACHING_CONDITION)
-    run_id = rt.start_run(taught.route_id)
+    run_id = rt.start_run(taught.route_id).run_id
     try:
         assert wait_until(lambda: rt.get_run(run_id).progress > 0.02)
         assert taught.sim.model.moving
@@ -438,7 +465,7 @@ def test_close_waits_for_a_finishing_run_to_record_its_end(taught: Taught) -> No
         start = sim.world.routes["short"].start_pose
         rt.sim_reset(start.x_m, start.y_m, math.degrees(start.theta_rad), TEACHING_CONDITION)
         assert wait_until(lambda: rt.status().link_ok, 15.0)
-        run_id = rt.start_run(taught.route_id)
+        run_id = rt.start_run(taught.route_id).run_id
         assert wait_until(lambda: rt.get_run(run_id).progress > 0.01)
         rt.writer.submit(gate.wait, 30.0)  # the disk stalls
         stopper = threading.Thread(target=rt.stop_run, args=(run_id,))
@@ -463,7 +490,7 @@ def test_shutdown_during_a_run_stops_the_robot_and_closes_the_run(taught: Taught
     rt = taught.runtime
     assert wait_until(lambda: rt.status().link_ok, 15.0)
     reset_to_start(taught, TEACHING_CONDITION)
-    run_id = rt.start_run(taught.route_id)
+    run_id = rt.start_run(taught.route_id).run_id
     assert wait_until(lambda: rt.get_run(run_id).progress > 0.02)
     rt.close()
     from server.store import RouteStore
