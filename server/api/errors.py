@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
+from typing import Any
+
 from fastapi import FastAPI, Request, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from core.errors import NavigationError
@@ -43,7 +47,33 @@ async def _domain_error(request: Request, error: Exception) -> JSONResponse:
     return JSONResponse(body, status_code=http_status_for(error))
 
 
+async def _validation_error(request: Request, error: Exception) -> JSONResponse:
+    """422 for a malformed request, naming each bad field; an input that JSON cannot carry
+    (NaN, Infinity, bytes) is shown as text rather than failing the answer with a 500."""
+    del request
+    assert isinstance(error, RequestValidationError)
+    details = [
+        {
+            "loc": list(e.get("loc", ())),
+            "msg": e.get("msg", ""),
+            "type": e.get("type", ""),
+            **({"input": _plain(e["input"])} if "input" in e else {}),
+        }
+        for e in error.errors()
+    ]
+    return JSONResponse({"detail": details}, status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)
+
+
+def _plain(value: Any) -> Any:
+    try:
+        json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError):
+        return repr(value)[:200]
+    return value
+
+
 def install_error_handlers(app: FastAPI) -> None:
-    """Register the domain-error handlers on `app`."""
+    """Register the domain-error and validation-error handlers on `app`."""
     for kind in (ServiceError, NavigationError, DriverError):
         app.add_exception_handler(kind, _domain_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)

@@ -59,6 +59,10 @@ def run_metrics(
         waypoints=int(waypoints.size),
         waypoints_reached=int(errors.reached.sum()),
         max_lateral_anywhere_cm=round(float(np.max(np.abs(profile.lateral_m))) * 100, 2),
+        lateral_route_cm={  # every step of the run, not only the waypoints (turns included)
+            "max": round(float(np.max(np.abs(profile.lateral_m))) * 100, 2),
+            "avg": round(float(np.mean(np.abs(profile.lateral_m))) * 100, 2),
+        },
         end_error_cm=round(float(math.hypot(*(final - end_xy))) * 100, 2),
         path_length_m=round(float(gt.arclength(path)[-1]), 3),
     )

@@ -19,6 +19,8 @@ class ServiceParams:
         0.4 s, so that the stop is commanded within 0.5 s of the last command.
     holder_idle_s:
         Teleop silence (wall-clock s) after which the holder loses the role.
+    min_route_m:
+        Shortest route teaching may save (m); a shorter one stays an incomplete route.
     max_teleop_mps, max_teleop_radps:
         Teleop clamps.
     loop_hz:
@@ -77,6 +79,7 @@ class ServiceParams:
 
     deadman_s: float = 0.4
     holder_idle_s: float = 2.0
+    min_route_m: float = 1.0
     max_teleop_mps: float = 0.75
     max_teleop_radps: float = 1.2
     loop_hz: float = 10.0

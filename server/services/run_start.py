@@ -25,7 +25,7 @@ from server.services.errors import NotAtStart
 #: A robot within this distance (m, odometry) of where teaching ended has not left the end.
 STILL_AT_END_M = 0.5
 #: Routes shorter than this (m) may start and end in the same place: the end test is moot.
-MIN_ROUTE_M = 2 * STILL_AT_END_M
+END_TEST_MIN_M = 2 * STILL_AT_END_M
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +51,7 @@ def require_not_at_teach_end(
     route_id: int, odometry_xy: tuple[float, float], teach_end: TeachEnd | None, *, sim: bool
 ) -> None:
     """Raise `NotAtStart` when the robot still stands where teaching of `route_id` ended."""
-    if teach_end is None or teach_end.route_id != route_id or teach_end.length_m < MIN_ROUTE_M:
+    if teach_end is None or teach_end.route_id != route_id or teach_end.length_m < END_TEST_MIN_M:
         return
     moved = math.hypot(odometry_xy[0] - teach_end.x_m, odometry_xy[1] - teach_end.y_m)
     if moved <= STILL_AT_END_M:

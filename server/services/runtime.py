@@ -389,7 +389,12 @@ class Runtime:
         return route_id
 
     def teach_stop(self) -> TeachSummary:
-        """Finish teaching: the route is marked complete. `Conflict` if not teaching."""
+        """Finish teaching: the route is marked complete. `Conflict` if not teaching.
+
+        A route shorter than `ServiceParams.min_route_m` is not saved as a route (it could
+        not be run): teaching ends, its frames stay as an incomplete route, and
+        `InvalidRequest` says so.
+        """
         with self._lock:
             teach = self._teach
             if teach is None:
@@ -399,6 +404,14 @@ class Runtime:
         self.writer.flush()
         with self._lock:
             state = self._robot_state
+            short = self.store.route(teach.route_id)
+            if short.length_m < self.params.min_route_m:
+                self._publish_status()
+                raise InvalidRequest(
+                    f"not saved as a route: only {short.length_m:.2f} m were taught (at least "
+                    f"{self.params.min_route_m:g} m are needed); its {short.frames} frames are "
+                    f"kept as incomplete route {short.id}, which you may delete"
+                )
             record = self.store.finish_route(teach.route_id)
             if state is not None:
                 self._teach_end = TeachEnd(record.id, state.x_m, state.y_m, record.length_m)
@@ -520,9 +533,14 @@ class Runtime:
             if self._run is not None or self._teach is not None:
                 raise Conflict(f"cannot start a run while {self.mode()}")
             try:
-                self.store.route(route_id)
+                record = self.store.route(route_id)
             except RecordNotFound as error:
                 raise NotFound(str(error)) from error
+            if not record.complete:
+                raise Conflict(
+                    f"route {route_id} is incomplete (its teaching was cut short or never "
+                    "stopped): teach it again"
+                )
             state, teach_end = self._robot_state, self._teach_end
         if state is not None:
             sim = hw.sim is not None

@@ -136,8 +136,48 @@ def _migrate_0_to_1(conn: sqlite3.Connection) -> None:
     conn.executescript("BEGIN;" + _SCHEMA_V1 + "PRAGMA user_version = 1; COMMIT;")
 
 
+#: Tables whose ids the console shows: rebuilt with AUTOINCREMENT in version 2.
+_NEVER_REUSED_IDS = ("routes", "reference_sets", "runs")
+
+
+def _migrate_1_to_2(conn: sqlite3.Connection) -> None:
+    """Ids are never reused: a deleted run's (route's, reference set's) id never names
+    another one (version 1 reused the highest id after a delete). Rebuilds each table with
+    ``INTEGER PRIMARY KEY AUTOINCREMENT``, keeping every row and id."""
+    conn.execute("PRAGMA foreign_keys = OFF")  # no cascades while tables are swapped
+    try:
+        script = ["BEGIN;"]
+        for table in _NEVER_REUSED_IDS:
+            sql, = conn.execute(
+                "SELECT sql FROM sqlite_master WHERE type = 'table' AND name = ?", (table,)
+            ).fetchone()
+            indexes = conn.execute(
+                "SELECT sql FROM sqlite_master WHERE type = 'index' AND tbl_name = ? "
+                "AND sql IS NOT NULL",
+                (table,),
+            ).fetchall()
+            new_sql = sql.replace(f"CREATE TABLE {table}", f"CREATE TABLE {table}_v2", 1)
+            new_sql = new_sql.replace(
+                "id INTEGER PRIMARY KEY,", "id INTEGER PRIMARY KEY AUTOINCREMENT,", 1
+            )
+            script += [
+                new_sql + ";",
+                f"INSERT INTO {table}_v2 SELECT * FROM {table};",
+                f"DROP TABLE {table};",
+                f"ALTER TABLE {table}_v2 RENAME TO {table};",
+                *(index_sql + ";" for (index_sql,) in indexes),
+            ]
+        script += ["PRAGMA user_version = 2;", "COMMIT;"]
+        conn.executescript("\n".join(script))
+        problems = conn.execute("PRAGMA foreign_key_check").fetchall()
+        if problems:
+            raise StoreError(f"foreign keys broken by the version 2 migration: {problems[:3]}")
+    finally:
+        conn.execute("PRAGMA foreign_keys = ON")
+
+
 #: MIGRATIONS[k] upgrades a version-k database to version k + 1.
-MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (_migrate_0_to_1,)
+MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (_migrate_0_to_1, _migrate_1_to_2)
 SCHEMA_VERSION = len(MIGRATIONS)
 
 

@@ -118,6 +118,48 @@ def test_unknown_ids_are_404_and_bad_parameters_422(client: TestClient) -> None:
     assert client.post("/api/teach/stop").status_code == 409  # not teaching
 
 
+def test_bad_input_gets_a_clear_4xx_never_a_500(client: TestClient) -> None:
+    huge = "99999999999999999999"
+    for method, path in (
+        ("get", f"/api/routes/{huge}"),
+        ("delete", f"/api/routes/{huge}"),
+        ("get", f"/api/runs/{huge}"),
+        ("get", "/api/runs?route_id=-2478000000000000000000"),
+        ("get", "/api/routes/0"),
+    ):
+        assert getattr(client, method)(path).status_code == 422, path
+    assert client.post("/api/runs", json={"route_id": 2**63}).status_code == 422
+    for bad in ("NaN", "Infinity", "-Infinity"):
+        response = client.put(
+            "/api/speed_limit",
+            content=f'{{"max_speed_mps": {bad}}}',
+            headers={"Content-Type": "application/json"},
+        )
+        assert response.status_code == 422, bad
+    far = client.post("/api/sim/reset", json={"x_m": 1e308, "y_m": 0.0, "theta_deg": 0.0})
+    assert far.status_code == 422 and "outside the world" in far.json()["detail"]
+    misspelt = client.post("/api/runs", json={"route_id": 1, "methd": "matsumoto"})
+    assert misspelt.status_code == 422 and "methd" in misspelt.text
+    missing = client.get("/api/routes/999999")
+    assert missing.status_code == 404 and missing.json()["detail"] == "no route 999999"
+
+
+@pytest.mark.slow
+def test_a_route_shorter_than_a_metre_is_not_saved_and_cannot_be_run(client: TestClient) -> None:
+    started = client.post("/api/teach/start", json={"name": "stub"}).json()
+    assert _wait(lambda: client.get("/api/teach").json()["frames"] >= 1, 5.0)
+    stopped = client.post("/api/teach/stop")
+    assert stopped.status_code == 422
+    detail = stopped.json()["detail"]
+    assert "not saved" in detail and f"incomplete route {started['route_id']}" in detail
+    assert client.get("/api/status").json()["mode"] == "idle"
+    route = client.get(f"/api/routes/{started['route_id']}").json()
+    assert route["complete"] is False and route["frames"] >= 1  # the frames are kept
+    refused = client.post("/api/runs", json={"route_id": started["route_id"]})
+    assert refused.status_code == 409 and "incomplete" in refused.json()["detail"]
+    assert client.delete(f"/api/routes/{started['route_id']}").status_code == 204
+
+
 def test_teleop_drives_clamps_and_a_second_operator_sees_who_holds_it(
     client: TestClient,
 ) -> None:

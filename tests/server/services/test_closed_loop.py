@@ -185,6 +185,10 @@ def test_repeat_from_offset_under_other_light_with_pedestrians(
     assert m["waypoints_reached"] == m["waypoints"] >= 10
     assert m["lateral_cm"]["avg"] <= 5.0
     assert m["lateral_cm"]["max"] <= 15.0
+    # every step counts in the route-wide figure: never below the waypoints' worst
+    assert m["lateral_route_cm"]["max"] >= m["lateral_cm"]["max"]
+    assert m["lateral_route_cm"]["max"] == m["max_lateral_anywhere_cm"]
+    assert 0.0 < m["lateral_route_cm"]["avg"] <= m["lateral_route_cm"]["max"]
     assert m["loop_hz"] >= 10.0 * 0.95
     assert m["end_error_cm"] < 50.0
 
@@ -269,7 +273,7 @@ def test_a_run_starts_only_where_the_route_starts(taught: Taught) -> None:
     along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
     x, y, theta = truth[int(np.searchsorted(along, 25.0))]
     rt.sim_reset(float(x), float(y), math.degrees(theta), TEACHING_CONDITION)
-    with pytest.raises(NotAtStart, match="along the route|does not match") as refused:
+    with pytest.raises(NotAtStart, match=r"along the route|does not match") as refused:
         rt.start_run(taught.route_id)
     assert "Put robot at route start" in refused.value.hint
     x0, y0, theta0 = truth[0]

@@ -331,3 +331,56 @@ def test_replaying_a_run_without_its_samples_says_why(tmp_path: Path) -> None:
         store.drop_run_samples(run)
         with pytest.raises(InvalidRequest, match="--keep-recordings"):
             replay_run(store, run)
+
+
+def _route_with_run(store: RouteStore) -> tuple[int, int]:
+    rid = store.create_route("r")
+    for i in range(4):
+        store.add_teach_frame(rid, frame(i))
+    store.finish_route(rid)
+    entries = [ReferenceEntry(0, 0.0, False), ReferenceEntry(3, 0.15, True)]
+    imgs = [panorama(0)[:, 90:270], panorama(3)[:, 90:270]]
+    ref = store.add_reference_set(rid, {}, entries, imgs, length_m=0.15)
+    run = store.create_run(rid, ref.id, method="zk", params={})
+    store.add_run_sample(run, run_sample(0))
+    return rid, run
+
+
+def test_ids_are_never_reused_after_a_delete(tmp_path: Path) -> None:
+    with RouteStore.open_in(tmp_path) as store:
+        first_route, first_run = _route_with_run(store)
+        store.delete_route(first_route)  # the highest ids go
+        second_route, second_run = _route_with_run(store)
+        assert second_route > first_route and second_run > first_run
+
+
+def test_a_version_1_database_migrates_keeping_rows_and_ids(tmp_path: Path) -> None:
+    from server.store.db import _SCHEMA_V1
+
+    conn = sqlite3.connect(tmp_path / "retrace.sqlite")
+    conn.executescript("BEGIN;" + _SCHEMA_V1 + "PRAGMA user_version = 1; COMMIT;")
+    conn.executescript(
+        """
+        INSERT INTO routes (id, name, created_unix_s, complete) VALUES (7, 'old', 1.0, 1);
+        INSERT INTO reference_sets (id, route_id, created_unix_s, params, count, bytes,
+            length_m) VALUES (3, 7, 1.0, '{}', 0, 0, 0.0);
+        INSERT INTO runs (id, route_id, reference_set_id, method, state, started_unix_s,
+            params) VALUES (41, 7, 3, 'zk', 'completed', 1.0, '{}');
+        """
+    )
+    conn.commit()
+    conn.close()
+    with RouteStore.open_in(tmp_path) as store:
+        assert store.schema_version == SCHEMA_VERSION
+        assert store.route(7).name == "old" and store.run(41).route_id == 7
+        for table in ("routes", "reference_sets", "runs"):
+            sql = store._conn().execute(
+                "SELECT sql FROM sqlite_master WHERE name = ?", (table,)
+            ).fetchone()[0]
+            assert "AUTOINCREMENT" in sql, table
+        _, run = _route_with_run(store)
+        assert run == 42
+        store.delete_route(7)  # cascades still work after the rebuild
+        with pytest.raises(RecordNotFound):
+            store.run(41)
+        assert store.integrity_check() == "ok"
