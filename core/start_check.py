@@ -25,8 +25,10 @@ Measured on the simulator's 50 m route taught at 12:37, over 8 lighting conditio
 scores, references sampled every 1 m): at the start 0.54-0.83 (elsewhere 0.33-0.61);
 0.3 m and 10 deg off it 0.35-0.42 (elsewhere 0.27-0.31, turned 0.12-0.16); facing
 backwards 0.19-0.36 against 0.55-0.81 turned; 3, 10 and 25 m along and at the end the
-start scores 0.08-0.40 and never beats elsewhere by the margin. Scores against unrelated
-places reach ~0.3 in that world, hence the relative tests.
+start scores 0.08-0.40 and beats elsewhere by at most 0.01. With pedestrians, 0.3 m and
+10 deg off the start under 4 other lights (48 frames): start 0.31-0.40, at least 0.062
+above elsewhere; hence `margin` 0.03, halfway. Scores against unrelated places reach ~0.3
+in that world, hence the relative tests.
 """
 
 from __future__ import annotations
@@ -100,7 +102,7 @@ def check_start(
     exclusion_m: float = 2.0,
     sample_spacing_m: float = 1.0,
     min_peak: float = 0.25,
-    margin: float = 0.05,
+    margin: float = 0.03,
 ) -> StartCheck:
     """Whether `panorama` was taken at the start of `route` (see the module docstring).
 
