@@ -22,6 +22,7 @@ from fastapi.staticfiles import StaticFiles
 
 from server import __version__
 from server.api.errors import install_error_handlers
+from server.api.fallback import install_api_fallback
 from server.api.main import api_router
 from server.api.security import (
     WILDCARD_BINDS,
@@ -119,6 +120,7 @@ def create_app(
     app.state.access_token = token
     install_error_handlers(app)
     app.include_router(api_router)
+    install_api_fallback(app)
     app.add_middleware(SecurityMiddleware, policy=policy)
     app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
     return app

@@ -33,6 +33,15 @@ class Message(BaseModel):
     detail: str
 
 
+class ErrorBody(BaseModel):
+    """Every 4xx/5xx body: `detail` is a sentence, or for 422 from validation the list of bad
+    fields (`loc`, `msg`, `type`, `input`); `hint` says what to do where there is advice."""
+
+    detail: str | list[dict[str, Any]]
+    error: str | None = None
+    hint: str | None = None
+
+
 class RequestBody(BaseModel):
     """A request body: an unknown (e.g. misspelt) field is refused with a 422 that names it,
     never silently replaced by a default."""

@@ -5,9 +5,10 @@ from __future__ import annotations
 from fastapi import APIRouter, Response, status
 
 from server.api.deps import RouteIdPath, RuntimeDep
+from server.api.responses import RUNTIME, errors
 from server.api.schemas import ReferencePublic, ReferenceRequest, RoutePublic, RouteRename
 
-router = APIRouter(prefix="/api/routes", tags=["routes"])
+router = APIRouter(prefix="/api/routes", tags=["routes"], responses=RUNTIME)
 
 
 @router.get("", response_model=list[RoutePublic])
@@ -17,17 +18,19 @@ def read_routes(runtime: RuntimeDep) -> list[RoutePublic]:
     return sorted(routes, key=lambda r: r.created_unix_s, reverse=True)
 
 
-@router.get("/{route_id}", response_model=RoutePublic)
+@router.get("/{route_id}", response_model=RoutePublic, responses=errors(404, 422))
 def read_route(route_id: RouteIdPath, runtime: RuntimeDep) -> RoutePublic:
     return RoutePublic.from_info(runtime.get_route(route_id))
 
 
-@router.patch("/{route_id}", response_model=RoutePublic)
+@router.patch("/{route_id}", response_model=RoutePublic, responses=errors(400, 404, 422))
 def rename_route(route_id: RouteIdPath, body: RouteRename, runtime: RuntimeDep) -> RoutePublic:
     return RoutePublic.from_info(runtime.rename_route(route_id, body.name))
 
 
-@router.delete("/{route_id}", status_code=status.HTTP_204_NO_CONTENT)
+@router.delete(
+    "/{route_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(404, 409, 422)
+)
 def delete_route(route_id: RouteIdPath, runtime: RuntimeDep) -> Response:
     """Delete a route with its frames, reference sets and runs (409 while in use)."""
     runtime.delete_route(route_id)
@@ -37,7 +40,7 @@ def delete_route(route_id: RouteIdPath, runtime: RuntimeDep) -> Response:
 @router.get(
     "/{route_id}/thumbnail.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}}},
+    responses={200: {"content": {"image/png": {}}}, **errors(404, 422)},
 )
 def read_thumbnail(route_id: RouteIdPath, runtime: RuntimeDep) -> Response:
     """A PNG of the route's first panorama."""
@@ -48,7 +51,9 @@ def read_thumbnail(route_id: RouteIdPath, runtime: RuntimeDep) -> Response:
     )
 
 
-@router.post("/{route_id}/references", response_model=ReferencePublic)
+@router.post(
+    "/{route_id}/references", response_model=ReferencePublic, responses=errors(400, 404, 409, 422)
+)
 def select_references(
     route_id: RouteIdPath, body: ReferenceRequest, runtime: RuntimeDep
 ) -> ReferencePublic:

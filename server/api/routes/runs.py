@@ -5,12 +5,13 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from server.api.deps import RouteIdQuery, RunIdPath, RuntimeDep
+from server.api.responses import RUNTIME, errors
 from server.api.schemas import RunCreate, RunPublic, RunStarted
 
-router = APIRouter(prefix="/api/runs", tags=["runs"])
+router = APIRouter(prefix="/api/runs", tags=["runs"], responses=RUNTIME)
 
 
-@router.post("", response_model=RunStarted)
+@router.post("", response_model=RunStarted, responses=errors(400, 404, 409, 422))
 def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
     """Repeat a taught route from where the robot stands (409 if busy)."""
     started = runtime.start_run(body.route_id, body.method)
@@ -21,18 +22,18 @@ def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
     )
 
 
-@router.get("", response_model=list[RunPublic])
+@router.get("", response_model=list[RunPublic], responses=errors(422))
 def read_runs(runtime: RuntimeDep, route_id: RouteIdQuery = None) -> list[RunPublic]:
     """Run history (optionally of one route), newest first, with metrics."""
     runs = [RunPublic.from_info(r) for r in runtime.list_runs(route_id)]
     return sorted(runs, key=lambda r: r.started_unix_s, reverse=True)
 
 
-@router.get("/{run_id}", response_model=RunPublic)
+@router.get("/{run_id}", response_model=RunPublic, responses=errors(404, 422))
 def read_run(run_id: RunIdPath, runtime: RuntimeDep) -> RunPublic:
     return RunPublic.from_info(runtime.get_run(run_id))
 
 
-@router.post("/{run_id}/stop", response_model=RunPublic)
+@router.post("/{run_id}/stop", response_model=RunPublic, responses=errors(404, 422))
 def stop_run(run_id: RunIdPath, runtime: RuntimeDep) -> RunPublic:
     return RunPublic.from_info(runtime.stop_run(run_id))

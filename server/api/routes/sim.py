@@ -7,19 +7,20 @@ import math
 from fastapi import APIRouter
 
 from server.api.deps import RuntimeDep
+from server.api.responses import RUNTIME, errors
 from server.api.schemas import Message, SimReset, SimToRouteStart, SimTruth
 
-router = APIRouter(prefix="/api/sim", tags=["simulator"])
+router = APIRouter(prefix="/api/sim", tags=["simulator"], responses=RUNTIME)
 
 
-@router.post("/reset", response_model=Message)
+@router.post("/reset", response_model=Message, responses=errors(400, 409, 422))
 def reset_sim(body: SimReset, runtime: RuntimeDep) -> Message:
     """Place the simulated robot (world frame) and set the lighting condition."""
     runtime.sim_reset(body.x_m, body.y_m, body.theta_deg, body.condition)
     return Message(detail="reset")
 
 
-@router.post("/to_route_start", response_model=SimTruth)
+@router.post("/to_route_start", response_model=SimTruth, responses=errors(400, 404, 409, 422))
 def to_route_start(body: SimToRouteStart, runtime: RuntimeDep) -> SimTruth:
     """Put the simulated robot where teaching of the route began (503 on real hardware)."""
     pose = runtime.sim_to_route_start(body.route_id)

@@ -10,9 +10,10 @@ from starlette.concurrency import run_in_threadpool
 
 from server import __version__
 from server.api.deps import RuntimeDep
+from server.api.responses import RUNTIME, errors
 from server.api.schemas import Message, SpeedLimit, StatusPublic
 
-router = APIRouter(prefix="/api", tags=["status"])
+router = APIRouter(prefix="/api", tags=["status"], responses=RUNTIME)
 
 
 @router.get("/status", response_model=StatusPublic)
@@ -36,9 +37,8 @@ _ESTOP_BODY = {
         "content": {
             "application/json": {
                 "schema": {
-                    "type": "object",
-                    "properties": {"reason": {"type": "string"}},
-                    "description": "optional; any body (or none, or invalid JSON) is accepted",
+                    "description": "any body, none or invalid JSON is accepted; a string "
+                    '`reason` is kept (e.g. {"reason": "person on the path"})',
                 }
             }
         },
@@ -80,7 +80,7 @@ def post_estop_release(runtime: RuntimeDep) -> Message:
     return Message(detail="released")
 
 
-@router.put("/speed_limit", response_model=SpeedLimit)
+@router.put("/speed_limit", response_model=SpeedLimit, responses=errors(400, 422))
 def put_speed_limit(body: SpeedLimit, runtime: RuntimeDep) -> SpeedLimit:
     """Cap the robot's speed (autonomous runs and teleop), m/s."""
     runtime.set_speed_limit(body.max_speed_mps)

@@ -1,0 +1,63 @@
+"""A bounded schemathesis run over every operation of the console's OpenAPI document,
+against a real server (uvicorn on loopback, the simulator behind it), with a fixed seed.
+
+It passes when no response is a server error and every response matches the document:
+status codes declared, bodies valid against their schemas, content types and `Allow` headers
+right, malformed requests refused. One check is left out: `positive_data_acceptance`, which
+expects every schema-valid request to succeed, while the console rightly refuses many of
+them in its current state (no such route, teaching not started, the E-STOP latched).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from server.app import create_app
+from server.config import Settings
+from tests.live_server import LiveConsole, serve_in_thread, stop_server
+
+pytestmark = pytest.mark.slow
+
+SEED = 0
+EXAMPLES_PER_OPERATION = 30
+MAX_SECONDS = 120
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveConsole]:
+    os.environ.pop("RETRACE_CONFIG", None)
+    data: Path = tmp_path_factory.mktemp("fuzz") / "routes_db"
+    console = serve_in_thread(create_app(Settings(hardware="sim", routes_db=data), live_view=False))
+    yield console
+    stop_server(console)
+
+
+def test_every_operation_answers_within_its_schema_and_never_with_a_server_error(
+    live: LiveConsole, tmp_path: Path
+) -> None:
+    cli = Path(sys.executable).with_name("schemathesis")
+    command = [
+        str(cli), "run", f"{live.url}openapi.json",
+        "--checks", "all", "--exclude-checks", "positive_data_acceptance",
+        "--seed", str(SEED), "--max-examples", str(EXAMPLES_PER_OPERATION),
+        "--workers", "1", "--rate-limit", "30/s", "--request-timeout", "10",
+        "--max-time", str(MAX_SECONDS), "--no-color",
+    ]  # fmt: skip
+    result = subprocess.run(
+        command, capture_output=True, text=True, timeout=MAX_SECONDS + 120, cwd=tmp_path
+    )
+    out = result.stdout + result.stderr
+    counts = re.search(r"(\d+) generated, (\d+) passed", out)
+    print(counts.group(0) if counts else out[-2000:])
+    assert result.returncode == 0, out[-6000:]
+    assert counts is not None and int(counts.group(1)) == int(counts.group(2)) > 300
+    selected = re.search(r"Selected: (\d+)/(\d+)", out)
+    assert selected is not None and selected.group(1) == selected.group(2)  # all operations
+    assert live.runtime.loop_errors == 0
