@@ -604,12 +604,19 @@ def fit_mirror(
         med = np.median(table, axis=0)
         dev = np.max(np.abs(table - med), axis=1)
         agree = [i for i, d in zip(ok, dev, strict=True) if d <= p.agree_tol_px]
-        if not agree and cue == "edges":
-            agree = [ok[int(np.argmin(dev))]]
     if cue == "auto" and n >= 3 and 2 * len(agree) < n:
         return _fit_motion(images, shape, p)
-    if not agree:  # auto with < 3 frames always raised above
-        raise errors[0]
+    if not agree:
+        found = "; ".join(
+            f"frame {i}: centre ({f.center_px[0]:.1f}, {f.center_px[1]:.1f}), radii "
+            f"{f.radius_px[0]:.1f} .. {f.radius_px[1]:.1f} px"
+            for i, f in enumerate(fits)
+            if f is not None
+        )
+        raise MirrorFitError(
+            f"the frames' fits disagree (by more than {p.agree_tol_px:g} px): {found}; "
+            "are they all from one camera?"
+        )
     outer_pts = np.concatenate([fits[i].outer.points for i in agree])  # type: ignore[union-attr]
     inner_pts = np.concatenate([fits[i].inner.points for i in agree])  # type: ignore[union-attr]
     return _combine(

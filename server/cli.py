@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "server.commands.sim",
     "server.commands.match",
     "server.commands.unwarp",
+    "server.commands.camera",
     "server.commands.bench",
 )
 

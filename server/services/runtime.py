@@ -151,6 +151,7 @@ class Runtime:
         self._started = False
         self._closed = False
         self._unwarp: UnwarpMap | None = None
+        self._camera_model: CameraModel | None = None  # None: read hardware.camera_file
         # live state (guarded by _lock)
         self._teach: TeachSession | None = None
         self._run: RunSession | None = None
@@ -949,11 +950,20 @@ class Runtime:
         self._reconnect_thread = thread
         thread.start()
 
+    def camera_model(self) -> CameraModel:
+        """The camera model frames are unwarped with (set one with `set_camera_model`)."""
+        return self._camera_model or CameraModel.from_toml(self.hardware.camera_file)
+
+    def set_camera_model(self, model: CameraModel | None) -> None:
+        """Unwarp with `model` from the next frame on (None: `hardware.camera_file` again)."""
+        self._camera_model = model
+        self._unwarp = None
+
     def _unwarp_frame(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        if self._unwarp is None or self._unwarp.raw_shape != image.shape[:2]:
-            model = CameraModel.from_toml(self.hardware.camera_file)
-            self._unwarp = build_unwarp_map(model, image.shape)
-        return unwarp(image, self._unwarp)
+        umap = self._unwarp
+        if umap is None or umap.raw_shape != image.shape[:2]:
+            umap = self._unwarp = build_unwarp_map(self.camera_model(), image.shape)
+        return unwarp(image, umap)
 
     def _send(self, twist: Twist) -> None:
         self.hardware.robot.set_velocity(twist.v_mps, twist.omega_radps)
