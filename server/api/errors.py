@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 from fastapi import FastAPI, Request, status
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from core.errors import NavigationError
@@ -42,7 +47,29 @@ async def _domain_error(request: Request, error: Exception) -> JSONResponse:
     )
 
 
+def _json_safe(value: Any) -> Any:
+    """Non-finite floats (a JSON body may hold NaN) as strings, so a 422 never turns 500."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+async def _validation_error(request: Request, error: Exception) -> JSONResponse:
+    """FastAPI's 422 body, also when the rejected input was NaN or infinite."""
+    del request
+    assert isinstance(error, RequestValidationError)
+    return JSONResponse(
+        {"detail": _json_safe(jsonable_encoder(error.errors()))},
+        status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
+    )
+
+
 def install_error_handlers(app: FastAPI) -> None:
-    """Register the domain-error handlers on `app`."""
+    """Register the domain-error handlers (and the NaN-safe 422) on `app`."""
     for kind in (ServiceError, NavigationError, DriverError):
         app.add_exception_handler(kind, _domain_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
