@@ -50,6 +50,9 @@ class MirrorCropped(MirrorFitError):
     """The mirror's rim lies too far outside the frame to fit it."""
 
 
+CROPPED_SUPPORT = 0.8  # a rim cut by the frame is reported as such only when it is clear
+
+
 @dataclass(frozen=True, slots=True)
 class FitParams:
     """Tunables of `fit_mirror`.
@@ -421,6 +424,11 @@ def _fit_outer(blurred: NDArray[np.float32], grey: NDArray[np.float32], p: FitPa
         support = int(_support(circle, cand, mask, p.inlier_tol_px)[0])
         outer = _refine(circle[0], cand, mask, p, support)
     visible = visible_fraction(outer.cx, outer.cy, outer.r, (h, w))
+    if visible < p.min_visible and outer.support < CROPPED_SUPPORT * visible:
+        raise MirrorNotFound(
+            "no mirror found: the best circular edge lies mostly outside the frame and is "
+            f"seen by only {100 * outer.support / visible:.0f}% of the rays inside it"
+        )
     if visible < p.min_visible:
         raise MirrorCropped(
             f"the mirror is cropped: only {100 * visible:.0f}% of its rim (centre "

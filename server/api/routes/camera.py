@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from core.camera import CameraModel
 from server.api.deps import RuntimeDep, SettingsDep
 from server.services.camera_setup import CameraSetup, model_from_fit
-from server.services.errors import InvalidRequest
+from server.services.errors import HardwareUnavailable, InvalidRequest
 
 router = APIRouter(prefix="/api/camera", tags=["camera"])
 
@@ -90,7 +90,7 @@ class FitRequest(BaseModel):
 class FitPublic(BaseModel):
     center_px: Pair
     radius_px: Pair
-    residual_px: float
+    residual_px: float | None
     frames_used: int
     rim_radius_px: float
     cue: str
@@ -138,10 +138,12 @@ NO_STORE = {"Cache-Control": "no-store"}
 @router.get("", response_model=CameraInfo)
 def read_camera(setup: CameraSetupDep) -> CameraInfo:
     """The camera model the console unwarps with, and the file Save writes."""
+    shape: tuple[int, int] | None = None
     try:
-        shape: tuple[int, int] | None = tuple(setup.raw_frame().shape[:2])  # type: ignore[assignment]
-    except Exception:
-        shape = None
+        h, w = setup.raw_frame().shape[:2]
+        shape = (int(h), int(w))
+    except HardwareUnavailable:
+        pass  # no frame yet: the panel shows the model anyway
     return CameraInfo(
         camera=CameraBody.from_model(setup.model()),
         camera_file=None if setup.camera_file is None else str(setup.camera_file),
@@ -175,7 +177,7 @@ def fit_camera(body: FitRequest, setup: CameraSetupDep) -> FitPublic:
     return FitPublic(
         center_px=fit.center_px,
         radius_px=fit.radius_px,
-        residual_px=fit.residual_px if math.isfinite(fit.residual_px) else -1.0,
+        residual_px=fit.residual_px if math.isfinite(fit.residual_px) else None,
         frames_used=len(fit.frames_used),
         rim_radius_px=fit.rim_radius_px,
         cue=fit.cue,
