@@ -35,6 +35,18 @@ from server.services.errors import Conflict, HardwareUnavailable, InvalidRequest
 if TYPE_CHECKING:
     from server.services.runtime import Runtime
 
+__all__ = [
+    "CameraModel",
+    "CameraSetup",
+    "TurnResult",
+    "TurnRig",
+    "fit_record",
+    "format_camera_file",
+    "model_from_fit",
+    "turn_check",
+    "write_camera_file",
+]
+
 U8 = NDArray[np.uint8]
 PENDING_NOTE = "STILL TO BE SET (retrace camera check, or the page's Camera panel)"
 CHECK_CLIENT = "camera-check"

@@ -19,9 +19,8 @@ import cv2
 from fastapi import APIRouter, Depends, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from core.camera import CameraModel
 from server.api.deps import RuntimeDep, SettingsDep
-from server.services.camera_setup import CameraSetup, model_from_fit
+from server.services.camera_setup import CameraModel, CameraSetup, model_from_fit
 from server.services.errors import HardwareUnavailable, InvalidRequest
 
 router = APIRouter(prefix="/api/camera", tags=["camera"])
