@@ -115,8 +115,8 @@ class FrameFit:
 
     @property
     def radius_px(self) -> tuple[float, float]:
-        """(inner, outer) radii about the outer circle's centre (px)."""
-        return _radius_about(self.inner.points, self.outer.cx, self.outer.cy), self.outer.r
+        """(inner, outer) radii (px); the inner edge is fitted about the outer's centre."""
+        return self.inner.r, self.outer.r
 
 
 @dataclass(frozen=True, slots=True)
@@ -303,7 +303,7 @@ def _ransac(
     *,
     r_range: tuple[float, float],
     center_near: tuple[float, float, float] | None = None,
-    prefer: str = "support",
+    prefer: Literal["support", "outer"] = "support",
 ) -> tuple[F64, int] | None:
     """The best circle hypothesis (cx, cy, r) among the `mask` candidates, and its support."""
     idx = np.flatnonzero(mask)
@@ -485,7 +485,7 @@ def _fit_inner(blurred: NDArray[np.float32], outer: Circle, p: FitParams) -> Cir
 def _fit_inner_static(motion: NDArray[np.float32], outer: Circle, p: FitParams) -> Circle:
     """Inner edge of a motion image: where the still middle (the camera's reflection)
     ends. Per ray the first radius whose motion reaches half the annulus' median; the
-    radius is the 90th percentile over rays, so the usable annulus clears it everywhere."""
+    radius is the 75th percentile over rays, so the usable annulus clears most of it."""
     h, w = motion.shape
     radii = np.arange(p.min_inner_px, 0.7 * outer.r, 0.5)
     a = np.arange(p.n_angles) * (2 * math.pi / p.n_angles)

@@ -179,7 +179,8 @@
       { camera: cam.draft, turn_deg: turn })).json();
     cam.lastCheck = res;
     $("camera-check-result").textContent = res.summary;
-    $("camera-check-result").classList.toggle("error", !(res.bearing_ok && res.scale_ok));
+    const good = res.bearing_ok && res.scale_ok && res.centre_ok !== false;
+    $("camera-check-result").classList.toggle("error", !good);
     $("camera-apply").hidden = res.bearing_ok;
     say(`check: commanded ${res.commanded_deg.toFixed(1)}°, measured ${res.measured_deg.toFixed(1)}°`,
         false);

@@ -15,10 +15,12 @@ which the scene changes (the "motion" cue, chosen automatically).
 
 `check` turns the robot on the spot by `--turn-deg` (odometry) and compares with the shift
 of the panorama unwarped through FILE: the sign says whether `bearing_clockwise` is right,
-the ratio whether the azimuth scale is. `--write` rewrites FILE corrected (`-o OUT` writes
-OUT instead). `--sim` runs it on the built-in simulator, whose camera is
-`server/data/sim_camera.toml` (so a FILE with the wrong bearing is caught). Exit status 0
-when FILE (as written) is right, 1 when the check found it wrong.
+the ratio whether the azimuth scale is; a shift that varies with the bearing hints at a
+wrong centre (its estimated error is reported). `--write` rewrites FILE with the bearing
+corrected (`-o OUT` writes OUT instead). `--sim`
+runs it on the built-in simulator, whose camera is `server/data/sim_camera.toml` (so a FILE
+with the wrong bearing is caught). Exit status 0 when FILE (as written) is right, 1 when
+the check found it wrong.
 """
 
 from __future__ import annotations
@@ -198,9 +200,14 @@ def run_check(args: argparse.Namespace) -> int:
         print(json.dumps(record))
     else:
         print(result.check.summary())
+        fix = "written" if written else "use --write to correct it"
         if not result.check.bearing_ok:
-            fix = "written" if written else "use --write to correct it"
             print(f"bearing_clockwise should be "
                   f"{'true' if result.corrected.bearing_clockwise else 'false'} ({fix})")
-    ok = (result.check.bearing_ok or written is not None) and result.check.scale_ok
+        elif result.suggested_center_px is not None:
+            cx, cy = result.suggested_center_px
+            print(f"hint: center_px may be about [{cx:.1f}, {cy:.1f}]; fit it again "
+                  "(`retrace camera fit`) and check again")
+    c = result.check
+    ok = (c.bearing_ok or written is not None) and c.scale_ok
     return 0 if ok else 1

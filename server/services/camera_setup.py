@@ -26,7 +26,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.camera import CameraModel, build_unwarp_map
-from core.camera_check import TurnCheck, corrected_model, judge_turn, rotation_shift_deg
+from core.camera_check import (
+    TurnCheck,
+    centre_error_px,
+    corrected_model,
+    judge_turn,
+    rotation_shift_deg,
+    sector_shifts_deg,
+    suggested_center_px,
+)
 from core.image import unwarp
 from core.mirror_fit import FitParams, MirrorFit, MirrorFitError, fit_mirror
 from server.drivers.errors import DriverError
@@ -175,6 +183,12 @@ class TurnResult:
     before: U8
     after: U8
 
+    @property
+    def suggested_center_px(self) -> list[float] | None:
+        """Where the check suggests the centre is, when it found it off (a hint)."""
+        hint = suggested_center_px(self.model, self.check)
+        return None if hint is None else list(hint)
+
     def record(self) -> dict[str, Any]:
         c = self.check
         return {
@@ -184,6 +198,11 @@ class TurnResult:
             "bearing_ok": c.bearing_ok,
             "scale": round(c.scale, 4),
             "scale_ok": c.scale_ok,
+            "centre_error_px": None
+            if c.centre_error_px is None
+            else [round(v, 2) for v in c.centre_error_px],
+            "centre_ok": c.centre_ok,
+            "suggested_center_px": self.suggested_center_px,
             "bearing_clockwise": self.model.bearing_clockwise,
             "corrected_bearing_clockwise": self.corrected.bearing_clockwise,
             "summary": c.summary(),
@@ -248,7 +267,10 @@ def turn_check(
     umap = build_unwarp_map(model, frame0.shape)
     before, after = unwarp(frame0, umap), unwarp(frame1, umap)
     measured, peak = rotation_shift_deg(before, after)
-    check = judge_turn(math.degrees(theta1 - theta0), measured, peak)
+    commanded = math.degrees(theta1 - theta0)
+    sectors = sector_shifts_deg(before, after, measured)
+    error = centre_error_px(sectors, measured, model)
+    check = judge_turn(commanded, measured, peak, centre_error=error)
     return TurnResult(check, model, corrected_model(model, check), before, after)
 
 

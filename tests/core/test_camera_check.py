@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from core.camera import CameraModel, build_unwarp_map
-from core.camera_check import corrected_model, judge_turn, rotation_shift_deg
+from core.camera_check import (
+    centre_error_px,
+    corrected_model,
+    judge_turn,
+    rotation_shift_deg,
+    sector_shifts_deg,
+    suggested_center_px,
+)
 from core.image import unwarp
 from core.types import Pose2D
 from server.sim.render import Renderer
@@ -55,3 +62,26 @@ def test_judge_turn_scale_and_bad_input() -> None:
         judge_turn(math.nan, 2.0, 1.0)
     with pytest.raises(ValueError, match="equal"):
         rotation_shift_deg(np.zeros((70, 360), np.uint8), np.zeros((70, 180), np.uint8))
+
+
+@pytest.mark.parametrize(("offset", "turn_deg"), [((6.0, 0.0), 30.0), ((-3.0, 4.0), -25.0)])
+def test_a_wrong_centre_shows_as_a_bearing_dependent_shift(
+    renderer: Renderer, offset: tuple[float, float], turn_deg: float
+) -> None:
+    before = renderer.render_raw(Pose2D(0, 0, 0.0), 0.0)
+    after = renderer.render_raw(Pose2D(0, 0, math.radians(turn_deg)), 0.0)
+    for error in ((0.0, 0.0), offset):
+        model = replace(CameraModel(), center_px=(322.0 + error[0], 242.0 + error[1]))
+        umap = build_unwarp_map(model, before.shape)
+        pb, pa = unwarp(before, umap), unwarp(after, umap)
+        shift, peak = rotation_shift_deg(pb, pa)
+        sectors = sector_shifts_deg(pb, pa, shift)
+        estimate = centre_error_px(sectors, shift, model)
+        assert estimate == pytest.approx(error, abs=1.0)
+        check = judge_turn(turn_deg, shift, peak, centre_error=estimate)
+        assert check.bearing_ok and check.centre_ok is (error == (0.0, 0.0))
+        hint = suggested_center_px(model, check)
+        assert (hint is None) is (error == (0.0, 0.0))
+        if hint is not None:
+            assert hint == pytest.approx((322.0, 242.0), abs=1.0)
+    assert "centre looks" in check.summary()

@@ -92,3 +92,4 @@ def test_check_on_the_simulator_catches_a_wrong_bearing(
     record = json.loads(capsys.readouterr().out)
     assert record["bearing_ok"] is True and record["scale_ok"] is True
     assert record["measured_deg"] == pytest.approx(record["commanded_deg"], abs=2.0)
+

@@ -112,8 +112,13 @@ class CheckPublic(BaseModel):
     bearing_ok: bool
     scale: float
     scale_ok: bool
+    centre_error_px: Pair | None = Field(
+        description="estimated model centre - true centre (px); null with a wrong bearing"
+    )
+    centre_ok: bool | None
+    suggested_center_px: Pair | None = Field(description="a hint when the centre looks off")
     summary: str
-    corrected: CameraBody
+    corrected: CameraBody = Field(description="the camera with the bearing corrected")
 
 
 class SavedPublic(BaseModel):
@@ -201,6 +206,9 @@ def check_camera(body: CheckRequest, setup: CameraSetupDep) -> CheckPublic:
         bearing_ok=c.bearing_ok,
         scale=c.scale,
         scale_ok=c.scale_ok,
+        centre_error_px=c.centre_error_px,
+        centre_ok=c.centre_ok,
+        suggested_center_px=result.suggested_center_px,
         summary=c.summary(),
         corrected=CameraBody.from_model(result.corrected),
     )
