@@ -36,7 +36,7 @@ from core.camera_check import (
     suggested_center_px,
 )
 from core.image import unwarp
-from core.mirror_fit import FitParams, MirrorFit, MirrorFitError, fit_mirror
+from core.mirror_fit import FitParams, MirrorFit, MirrorFitError, MirrorNotFound, fit_mirror
 from server.drivers.errors import DriverError
 from server.services.errors import Conflict, HardwareUnavailable, InvalidRequest
 
@@ -321,7 +321,10 @@ class CameraSetup:
         try:
             return fit_mirror(images, FitParams())
         except MirrorFitError as error:
-            raise InvalidRequest(str(error)) from error
+            hint = ""
+            if frames < 3 and isinstance(error, MirrorNotFound):
+                hint = " (a faint rim needs >= 3 frames in which the scene changes)"
+            raise InvalidRequest(f"{error}{hint}") from error
 
     def check(self, model: CameraModel, turn_deg: float = 30.0) -> TurnResult:
         """Turn the robot on the spot and judge `model` (idle console only)."""

@@ -119,6 +119,14 @@ def test_no_mirror_is_a_clear_error(world: World, kind: str) -> None:
         fit_mirror([image])
 
 
+def test_motion_cue_needs_frames_that_change(world: World) -> None:
+    frame = render(world, CameraModel())
+    with pytest.raises(MirrorNotFound, match="nothing changes"):
+        fit_mirror([frame, frame, frame], cue="motion")
+    with pytest.raises(MirrorFitError, match="at least 3 frames"):
+        fit_mirror([frame, frame], cue="motion")
+
+
 def test_cropped_mirror_is_a_clear_error(world: World) -> None:
     frame = render(world, CameraModel(center_px=(40.0, 240.0)))
     with pytest.raises(MirrorCropped, match="cropped"):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from core.camera import CameraModel
+from core.camera_check import rotation_shift_deg
 from server.app import create_app
 from server.config import CameraSettings, Settings
 from server.data import SIM_CAMERA_FILE
@@ -98,6 +100,25 @@ def test_check_by_turning_catches_a_wrong_bearing(client: TestClient) -> None:
     assert 20 < result["commanded_deg"] < 30
     assert result["measured_deg"] == pytest.approx(-result["commanded_deg"], abs=2.0)
     assert "WRONG" in result["summary"]
+
+
+def test_saved_camera_unwarps_the_next_frames(client: TestClient) -> None:
+    """Forward 90 -> 0 deg: the console's panoramas turn by -90 deg without a restart."""
+    runtime = _runtime(client)
+    old = runtime.telemetry.get("panorama")
+    assert old is not None and runtime.camera_model() == SIM
+    assert client.put("/api/camera", json={**BODY, "forward_deg": 0.0}).status_code == 200
+    try:
+        deadline = time.monotonic() + 5.0
+        shift = 0.0
+        while time.monotonic() < deadline:
+            shift, _ = rotation_shift_deg(old, runtime.telemetry.get("panorama"))
+            if abs(shift + 90.0) < 1.0:
+                break
+            time.sleep(0.05)
+        assert shift == pytest.approx(-90.0, abs=1.0)
+    finally:
+        assert client.put("/api/camera", json=BODY).status_code == 200
 
 
 def test_save_writes_the_file_and_the_console_uses_it(client: TestClient) -> None:
