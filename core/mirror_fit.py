@@ -513,9 +513,15 @@ def _fit_inner_static(motion: NDArray[np.float32], outer: Circle, p: FitParams) 
 
 
 def fit_frame(
-    image: NDArray[np.generic], params: FitParams | None = None, *, _motion: bool = False
+    image: NDArray[np.generic],
+    params: FitParams | None = None,
+    *,
+    inner: Literal["edge", "still"] = "edge",
 ) -> FrameFit:
     """Fit the mirror in one raw frame (grey or BGR) from its edges.
+
+    `inner` ``"edge"`` takes the best-supported circle about the rim's centre as the inner
+    edge; ``"still"`` (for a `motion_image`) the end of the still middle.
 
     Raises
     ------
@@ -531,9 +537,12 @@ def fit_frame(
         raise MirrorFitError(f"the image is too small ({w} x {h} px) to fit a mirror")
     blurred = np.asarray(cv2.GaussianBlur(grey, (0, 0), p.blur_sigma_px), np.float32)
     outer = _fit_outer(blurred, grey, p)
-    inner = _fit_inner_static(blurred, outer, p) if _motion else _fit_inner(blurred, outer, p)
+    if inner not in ("edge", "still"):
+        raise ValueError(f"inner must be 'edge' or 'still', got {inner!r}")
+    find_inner = _fit_inner_static if inner == "still" else _fit_inner
+    hole = find_inner(blurred, outer, p)
     visible = visible_fraction(outer.cx, outer.cy, outer.r, (h, w))
-    return FrameFit(outer=outer, inner=inner, visible=visible)
+    return FrameFit(outer=outer, inner=hole, visible=visible)
 
 
 def motion_image(images: Sequence[NDArray[np.generic]]) -> NDArray[np.uint8]:
@@ -595,7 +604,6 @@ def fit_mirror(
     if cue == "motion":
         return _fit_motion(images, shape, p)
     fits: list[FrameFit | None] = []
-    errors: list[MirrorFitError] = []
     for image in images:
         try:
             fits.append(fit_frame(image, p))
@@ -604,7 +612,6 @@ def fit_mirror(
                 prefix = f"frame {len(fits)}: " if n > 1 else ""
                 raise type(error)(f"{prefix}{error}") from error
             fits.append(None)
-            errors.append(error)
     ok = [i for i, f in enumerate(fits) if f is not None]
     agree: list[int] = []
     if ok:
@@ -647,7 +654,7 @@ def _fit_motion(
     if int(motion.max()) == 0:
         raise MirrorNotFound("no mirror found: nothing changes between the frames")
     try:
-        fit = fit_frame(motion, replace(p, blur_sigma_px=MOTION_BLUR_PX), _motion=True)
+        fit = fit_frame(motion, replace(p, blur_sigma_px=MOTION_BLUR_PX), inner="still")
     except MirrorFitError as error:
         raise type(error)(f"over {len(images)} frames (motion cue): {error}") from error
     return _combine(
