@@ -15,14 +15,19 @@ from core.types import Pose2D
 from server.cli import main
 from server.data import SIM_CAMERA_FILE
 from server.sim.render import Renderer
-from server.sim.world import build_world
+from server.sim.world import World, build_world
 
 
 @pytest.fixture(scope="module")
-def frames(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+def world() -> World:
+    return build_world("plaza", 0)
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory: pytest.TempPathFactory, world: World) -> list[Path]:
     folder = tmp_path_factory.mktemp("raw")
     model = CameraModel(center_px=(300.0, 250.0))
-    renderer = Renderer(build_world("plaza", 0), model, "12:37-sunny")
+    renderer = Renderer(world, model, "12:37-sunny")
     out = []
     for k in range(2):
         path = folder / f"raw{k}.png"
@@ -61,8 +66,14 @@ def test_fit_writes_a_camera_file_with_the_open_keys_flagged(
 
 
 def test_fit_errors_are_sentences(
-    frames: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    frames: list[Path], world: World, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    cropped = tmp_path / "cropped.png"
+    renderer = Renderer(world, CameraModel(center_px=(40.0, 240.0)), "12:37-sunny")
+    cv2.imwrite(str(cropped), renderer.render_raw(Pose2D(0, 0, 0)))
+    assert main(["camera", "fit", str(cropped), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "the mirror is cropped" in captured.err
     blank = tmp_path / "blank.png"
     cv2.imwrite(str(blank), np.full((480, 640), 90, np.uint8))
     assert main(["camera", "fit", str(blank)]) == 2
