@@ -81,6 +81,16 @@ def test_panel_shows_the_frame_with_overlays_and_nudges(page: Any) -> None:
     page.fill("#camera-fwd", "90")
     page.dispatch_event("#camera-fwd", "change")
     assert page.evaluate("window.retraceCamera.draft.forward_deg") == 90.0
+    # drag the centre marker 20 raw px to the left
+    s = box["width"] / 640
+    x0, y0 = box["x"] + 325 * s, box["y"] + 242 * s
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x0 - 10 * s, y0, steps=3)
+    page.mouse.move(x0 - 20 * s, y0, steps=3)
+    page.mouse.up()
+    assert abs(_value(page, "cx") - 305.0) <= 1.0 and abs(_value(page, "cy") - 242.0) <= 1.0
+    assert page.evaluate("window.retraceCamera.draft.forward_deg") == 90.0  # not moved
 
 
 def test_fit_check_and_save(page: Any, camera_console: LiveConsole) -> None:
