@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -21,8 +20,9 @@ from core.mirror_fit import (
 from core.types import Pose2D
 from server.sim.render import Renderer, RenderOptions
 from server.sim.world import World, build_world
+from tests.conftest import SHARED_DIR
 
-REAL_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "real-omni"
+REAL_DIR = SHARED_DIR / "data" / "real-omni"  # ../shared next to the repository
 
 
 @pytest.fixture(scope="module")
