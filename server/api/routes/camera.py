@@ -17,21 +17,36 @@ from typing import Annotated, Any
 
 import cv2
 from fastapi import APIRouter, Depends, Request, Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from server.api.deps import RuntimeDep, SettingsDep
+from server.api.responses import errors
 from server.services.camera_setup import CameraModel, CameraSetup, model_from_fit
 from server.services.errors import HardwareUnavailable, InvalidRequest
 
-router = APIRouter(prefix="/api/camera", tags=["camera"])
+# Every camera operation may meet a malformed body, a busy console or a missing camera.
+router = APIRouter(prefix="/api/camera", tags=["camera"], responses=errors(400, 409, 422, 503))
 
 Pair = tuple[float, float]
+#: Longest a fit request collects frames for (s, wall clock).
+MAX_FIT_WAIT_S = 4.0
 
 
 class CameraBody(BaseModel):
     """A camera file's contents (DESIGN section 2); pixels and degrees."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @field_validator(
+        "center_px", "radius_px", "elevation_deg", "forward_deg", "width_px", "height_px",
+        mode="before",
+    )
+    @classmethod
+    def _no_booleans(cls, value: Any) -> Any:
+        items = value if isinstance(value, list | tuple) else [value]
+        if any(isinstance(v, bool) for v in items):
+            raise ValueError("a number is needed, not true/false")
+        return value
 
     center_px: Annotated[Pair, Field(description="mirror centre x, y (px)")]
     radius_px: Annotated[Pair, Field(description="radii of elevation_deg[0], [1] (px)")]
@@ -80,10 +95,19 @@ class CameraInfo(BaseModel):
 
 
 class FitRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
-    frames: int = Field(1, ge=1, le=30, description="frames to fit")
-    interval_s: float = Field(0.25, ge=0.0, le=5.0, description="wall time between frames")
+    frames: int = Field(1, ge=1, le=15, description="frames to fit")
+    interval_s: float = Field(0.25, ge=0.0, le=1.0, description="wall time between frames")
+
+    @model_validator(mode="after")
+    def _bounded(self) -> FitRequest:
+        if self.frames * self.interval_s > MAX_FIT_WAIT_S:
+            raise ValueError(
+                f"frames x interval_s must be at most {MAX_FIT_WAIT_S:g} s (one request "
+                "collects the frames while the operator waits)"
+            )
+        return self
 
 
 class FitPublic(BaseModel):
@@ -103,6 +127,13 @@ class CheckRequest(BaseModel):
 
     camera: CameraBody
     turn_deg: float = Field(30.0, ge=-80.0, le=80.0, description="turn, deg CCW (5..80 either way)")
+
+    @field_validator("turn_deg", mode="before")
+    @classmethod
+    def _no_boolean(cls, value: Any) -> Any:
+        if isinstance(value, bool):
+            raise ValueError("a number is needed, not true/false")
+        return value
 
 
 class CheckPublic(BaseModel):

@@ -16,8 +16,9 @@ from fastapi.testclient import TestClient
 from core.camera import CameraModel
 from core.camera_check import rotation_shift_deg
 from server.app import create_app
-from server.config import CameraSettings, Settings
+from server.config import CameraSettings, ServerSettings, Settings
 from server.data import SIM_CAMERA_FILE
+from tests.conftest import TEST_CLIENT_HOST
 
 SIM = CameraModel.from_toml(SIM_CAMERA_FILE)
 BODY = {"center_px": [322.0, 242.0], "radius_px": [62.0, 210.0], "forward_deg": 90.0}
@@ -31,6 +32,7 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
         hardware="sim",
         routes_db=folder / "routes_db",
         camera=CameraSettings(camera_file=folder / "camera.toml"),
+        server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST]),
     )
     with TestClient(create_app(settings)) as test_client:
         yield test_client

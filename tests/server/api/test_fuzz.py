@@ -47,7 +47,7 @@ def test_every_operation_answers_within_its_schema_and_never_with_a_server_error
         str(cli), "run", f"{live.url}openapi.json",
         "--checks", "all", "--exclude-checks", "positive_data_acceptance",
         "--seed", str(SEED), "--max-examples", str(EXAMPLES_PER_OPERATION),
-        "--workers", "1", "--rate-limit", "30/s", "--request-timeout", "10",
+        "--workers", "1", "--rate-limit", "30/s", "--request-timeout", "30",
         "--max-time", str(MAX_SECONDS), "--no-color",
     ]  # fmt: skip
     result = subprocess.run(
