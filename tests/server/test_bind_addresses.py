@@ -64,9 +64,9 @@ def test_only_the_console_port_listens_beyond_loopback(tmp_path: Path) -> None:
         "RETRACE_SERVER__TOKEN": TOKEN,
     }
     env.pop("RETRACE_CONFIG", None)
+    command = [sys.executable, "-m", "server", "serve", "--sim", "--host", "0.0.0.0"]
     process = subprocess.Popen(
-        [sys.executable, "-m", "server", "serve", "--sim", "--host", "0.0.0.0",
-         "--port", str(port)],  # fmt: skip
+        [*command, "--port", str(port)],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
