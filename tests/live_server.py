@@ -6,10 +6,14 @@ over TCP, a client that goes away): no TestClient in between.
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 
@@ -54,3 +58,20 @@ def serve_in_thread(app: Any) -> LiveConsole:
 def stop_server(console: LiveConsole) -> None:
     console.server.should_exit = True
     console.thread.join(timeout=15.0)
+
+
+@contextmanager
+def sim_console(data_dir: Path) -> Iterator[LiveConsole]:
+    """The console on the simulator (no live view) with its data in `data_dir`, served by
+    uvicorn on loopback for the duration of the block."""
+    from server.app import create_app
+    from server.config import Settings
+
+    os.environ.pop("RETRACE_CONFIG", None)
+    console = serve_in_thread(
+        create_app(Settings(hardware="sim", routes_db=data_dir), live_view=False)
+    )
+    try:
+        yield console
+    finally:
+        stop_server(console)

@@ -10,7 +10,6 @@ them in its current state (no such route, teaching not started, the E-STOP latch
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -19,9 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from server.app import create_app
-from server.config import Settings
-from tests.live_server import LiveConsole, serve_in_thread, stop_server
+from tests.live_server import LiveConsole, sim_console
 
 pytestmark = pytest.mark.slow
 
@@ -32,11 +29,8 @@ MAX_SECONDS = 120
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveConsole]:
-    os.environ.pop("RETRACE_CONFIG", None)
-    data: Path = tmp_path_factory.mktemp("fuzz") / "routes_db"
-    console = serve_in_thread(create_app(Settings(hardware="sim", routes_db=data), live_view=False))
-    yield console
-    stop_server(console)
+    with sim_console(tmp_path_factory.mktemp("fuzz") / "routes_db") as console:
+        yield console
 
 
 def test_every_operation_answers_within_its_schema_and_never_with_a_server_error(

@@ -10,20 +10,16 @@ speed reached zero. Target (DESIGN section 5): commanded <= 0.5 s, at rest <= 1.
 from __future__ import annotations
 
 import json
-import os
 import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from server.app import create_app
-from server.config import Settings
-from tests.live_server import LiveConsole, serve_in_thread, stop_server
+from tests.live_server import LiveConsole, sim_console
 
 DRIVE_MPS = 0.5
 COMMANDED_MAX_S = 0.5
@@ -32,11 +28,8 @@ AT_REST_MAX_S = 1.0
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveConsole]:
-    os.environ.pop("RETRACE_CONFIG", None)
-    data: Path = tmp_path_factory.mktemp("live") / "routes_db"
-    console = serve_in_thread(create_app(Settings(hardware="sim", routes_db=data), live_view=False))
-    yield console
-    stop_server(console)
+    with sim_console(tmp_path_factory.mktemp("live") / "routes_db") as console:
+        yield console
 
 
 @pytest.fixture
