@@ -317,8 +317,10 @@ class Runtime:
     def teleop_command(
         self, client_id: str, v_mps: float, omega_radps: float
     ) -> tuple[float, float]:
-        """Drive by hand (see `TeleopGate.command`); returns the clamped command sent."""
-        self.hardware  # noqa: B018 - HardwareUnavailable before start()
+        """Drive by hand (see `TeleopGate.command`); returns the clamped command sent.
+        `HardwareUnavailable` before `start()`."""
+        if not self._started:
+            raise HardwareUnavailable("the runtime has not been started")
         return self.teleop.command(client_id, v_mps, omega_radps)
 
     def teleop_release(self, client_id: str) -> None:
