@@ -10,8 +10,10 @@ with references sampled along the rest of the route, with the same ICC as the na
 - `start_peak`: the best ICC peak against the references within `start_window_m` of the
   start;
 - `elsewhere_peak` / `elsewhere_distance_m`: the best peak against references sampled every
-  `sample_spacing_m` beyond `start_window_m + exclusion_m`.
-
+  `sample_spacing_m` beyond `start_window_m + exclusion_m` along the route and farther than
+  `exclusion_m` from the start's taught position (so a loop's last metres, which lie at its
+  start, do not count as elsewhere); references between `start_window_m` and that are in
+  neither set, so a robot up to ~2 m along may still pass;
 - `reversed_peak`: the best peak near the start of the panorama turned by 180 deg (what the
   robot would see facing the other way).
 
@@ -110,11 +112,13 @@ def check_start(
     """
     d = route.distances_m
     start_idx = np.flatnonzero(d <= d[0] + start_window_m).astype(np.intp)
-    far = np.flatnonzero(d > d[0] + start_window_m + exclusion_m)
+    away = np.hypot(*(route.poses[:, :2] - route.poses[0, :2]).T) > exclusion_m
+    far = np.flatnonzero((d > d[0] + start_window_m + exclusion_m) & away)
     sampled: NDArray[np.intp] = np.zeros(0, np.intp)
     if far.size:
-        marks = np.arange(d[far[0]], d[-1] + 1e-9, sample_spacing_m)
-        sampled = np.unique(np.searchsorted(d, marks).clip(far[0], len(d) - 1)).astype(np.intp)
+        marks = np.arange(d[far[0]], d[far[-1]] + 1e-9, sample_spacing_m)
+        nearest = far[np.searchsorted(d[far], marks).clip(0, far.size - 1)]
+        sampled = np.unique(nearest).astype(np.intp)
     peaks = reference_peaks(route, panorama, params, np.concatenate([start_idx, sampled]))
     start_peaks, far_peaks = peaks[: start_idx.size], peaks[start_idx.size :]
     turned = np.roll(panorama, panorama.shape[1] // 2, axis=1)

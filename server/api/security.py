@@ -20,7 +20,8 @@ teleop/telemetry sockets and the proxied viser view alike):
   resolves to 127.0.0.1) sends its own name as Host and is refused before anything else,
   even where its Origin matches its Host.
 * **Limits.** Request bodies over `max_body_bytes` are refused (413); each client address gets a
-  token bucket for `/api` requests (429 when empty). `POST /api/estop` is never rate-limited.
+  token bucket for `/api` requests (429 when empty). `POST /api/estop` is never rate-limited
+  and never refused for its size (it reads at most `max_body_bytes` of it, after stopping).
   WebSocket message size and rate limits live in the socket handlers (`server.api.limits`).
 """
 
@@ -258,8 +259,10 @@ class SecurityMiddleware:
 
         if kind == "http":
             length = headers.get("content-length")
-            if length is not None and (
-                not length.isdigit() or int(length) > self.policy.max_body_bytes
+            if (
+                length is not None
+                and path not in RATE_EXEMPT_PATHS  # an E-STOP stops with any body
+                and (not length.isdigit() or int(length) > self.policy.max_body_bytes)
             ):
                 await self._refuse(kind, send, 413, "request body too large")
                 return

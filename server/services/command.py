@@ -39,6 +39,7 @@ class EstopState:
     latched: bool
     reason: str | None = None
     since_unix_s: float | None = None
+    provisional: bool = False
 
 
 class RobotGate:
@@ -109,14 +110,17 @@ class RobotGate:
                 log.exception("robot emergency stop failed; sending stop")
                 self.stop()
 
-    def latch(self, reason: str) -> EstopState:
-        """Latch the E-STOP and brake; returns the state (the first reason is kept while
-        latched, so a second press does not overwrite why the robot stopped)."""
+    def latch(self, reason: str, *, provisional: bool = False) -> EstopState:
+        """Brake and latch the E-STOP; returns the state. The first reason is kept while
+        latched (a second press does not overwrite why the robot stopped), except a
+        `provisional` one: the API latches before it has read the operator's reason."""
         with self.lock:
-            if not self._estop.latched:
-                self._estop = EstopState(latched=True, reason=reason, since_unix_s=time.time())
-                log.warning("E-STOP latched: %s", reason)
             self.brake()
+            current = self._estop
+            if not current.latched or (current.provisional and not provisional):
+                since = current.since_unix_s if current.latched else time.time()
+                self._estop = EstopState(True, reason, since, provisional)
+                log.warning("E-STOP latched: %s", reason)
             return self._estop
 
     def release(self) -> EstopState:

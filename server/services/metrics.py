@@ -58,7 +58,6 @@ def run_metrics(
         along_cm=errors.along_stats_cm().to_json(),
         waypoints=int(waypoints.size),
         waypoints_reached=int(errors.reached.sum()),
-        max_lateral_anywhere_cm=round(float(np.max(np.abs(profile.lateral_m))) * 100, 2),
         lateral_route_cm={  # every step of the run, not only the waypoints (turns included)
             "max": round(float(np.max(np.abs(profile.lateral_m))) * 100, 2),
             "avg": round(float(np.mean(np.abs(profile.lateral_m))) * 100, 2),

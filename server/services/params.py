@@ -16,7 +16,8 @@ class ServiceParams:
     deadman_s:
         Teleop silence (wall-clock s) after which a moving robot is braked at its maximum
         deceleration (the one dead-man setting: the WebSocket layer reads it from here).
-        0.4 s, so that the stop is commanded within 0.5 s of the last command.
+        0.35 s, so that the stop is commanded within 0.5 s of the last command, with room
+        for a busy machine.
     holder_idle_s:
         Teleop silence (wall-clock s) after which the holder loses the role.
     min_route_m:
@@ -77,7 +78,7 @@ class ServiceParams:
         which leaves the robot ~30 cm outside the taught path after a 90 deg corner.
     """
 
-    deadman_s: float = 0.4
+    deadman_s: float = 0.35
     holder_idle_s: float = 2.0
     min_route_m: float = 1.0
     max_teleop_mps: float = 0.75

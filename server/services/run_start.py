@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from core.params import NavParams
 from core.route import Route
 from core.start_check import StartCheck, check_start
-from server.services.errors import NotAtStart
+from server.services.errors import Conflict, NotAtStart
 
 #: A robot within this distance (m, odometry) of where teaching ended has not left the end.
 STILL_AT_END_M = 0.5
@@ -30,12 +30,21 @@ END_TEST_MIN_M = 2 * STILL_AT_END_M
 
 @dataclass(frozen=True, slots=True)
 class TeachEnd:
-    """Where teaching of `route_id` ended, in the odometry frame it was taught in (m)."""
+    """Where teaching of `route_id` started and ended, in the odometry frame it was taught
+    in (m)."""
 
     route_id: int
     x_m: float
     y_m: float
     length_m: float
+    start_x_m: float
+    start_y_m: float
+
+    @property
+    def is_loop(self) -> bool:
+        """The route ends where it started: standing at its end is standing at its start."""
+        gap_m = math.hypot(self.x_m - self.start_x_m, self.y_m - self.start_y_m)
+        return gap_m <= 2 * STILL_AT_END_M
 
 
 def _hint(sim: bool) -> str:
@@ -51,7 +60,12 @@ def require_not_at_teach_end(
     route_id: int, odometry_xy: tuple[float, float], teach_end: TeachEnd | None, *, sim: bool
 ) -> None:
     """Raise `NotAtStart` when the robot still stands where teaching of `route_id` ended."""
-    if teach_end is None or teach_end.route_id != route_id or teach_end.length_m < END_TEST_MIN_M:
+    if (
+        teach_end is None
+        or teach_end.route_id != route_id
+        or teach_end.length_m < END_TEST_MIN_M
+        or teach_end.is_loop
+    ):
         return
     moved = math.hypot(odometry_xy[0] - teach_end.x_m, odometry_xy[1] - teach_end.y_m)
     if moved <= STILL_AT_END_M:
@@ -65,8 +79,15 @@ def require_not_at_teach_end(
 def require_camera_at_start(
     route_id: int, route: Route, panorama: NDArray[np.uint8], params: NavParams, *, sim: bool
 ) -> StartCheck:
-    """The start check's result when the camera sees the route's start; else `NotAtStart`."""
-    check = check_start(route, panorama, params)
+    """The start check's result when the camera sees the route's start; else `NotAtStart`
+    (or `Conflict` when the route was taught with another camera geometry)."""
+    try:
+        check = check_start(route, panorama, params)
+    except ValueError as error:
+        raise Conflict(
+            f"route {route_id} cannot be checked against this camera: {error} (the camera "
+            "file changed since the route was taught: teach it again)"
+        ) from error
     if check.at_start:
         return check
     if check.facing_backwards:

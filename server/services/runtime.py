@@ -11,7 +11,7 @@ Threads: public methods may be called from any thread. `start()` runs two daemon
   frame or take one navigator step (frame -> core -> command -> driver), and apply the
   safety stops;
 - the teleop watchdog (`TeleopGate`, wall clock): brakes the robot when the teleop holder
-  has been silent for `deadman_s` (0.4 s), whether or not the API is still alive;
+  has been silent for `deadman_s` (0.35 s), whether or not the API is still alive;
 
 plus the `BackgroundWriter` thread that commits teaching frames and run samples (so disk
 latency never stalls steering) and, while idle, a reconnect thread after a lost link.
@@ -155,7 +155,6 @@ class Runtime:
         self._time_scale = time_scale
         self._lock = threading.RLock()
         self.gate = RobotGate(self._robot_or_none)
-        self._cmd_lock = self.gate.lock
         self._stop_event = threading.Event()
         self._threads: list[threading.Thread] = []
         self._started = False
@@ -332,12 +331,13 @@ class Runtime:
         `release_estop()`), brakes at maximum deceleration, drops every teleop holder and
         stops any run; teaching keeps what it recorded."""
         stop = SafetyStop(StopCode.ESTOP, reason)
-        with self._cmd_lock:
-            self.gate.latch(stop.reason)
-            with self._lock:
-                self._last_stop_reason = stop.reason
-                if self._run is not None and self._run_stop is None:
-                    self._run_stop = stop
+        # latched first (the loop's send checks the latch), so no lock needs holding here
+        # while `_lock` may wait for store work
+        latched = self.gate.latch(stop.reason)
+        with self._lock:
+            self._last_stop_reason = latched.reason
+            if self._run is not None and self._run_stop is None:
+                self._run_stop = SafetyStop(StopCode.ESTOP, reason)
         self.teleop.drop(stop.reason)
         self.teleop.broadcast({"type": "estop", "detail": stop.reason})
         self._wait_run_finished(1.0)
@@ -350,9 +350,9 @@ class Runtime:
         self._publish_status()
 
     def _teleop_refusal(self) -> str | None:
-        with self._lock:
-            if self._run is not None:
-                return "an autonomous run is active; stop it before driving by hand"
+        # no lock: called under the gate's lock, which must never wait for store work
+        if self._run is not None:
+            return "an autonomous run is active; stop it before driving by hand"
         return None
 
     def _note_stop(self, reason: str) -> None:
@@ -417,7 +417,10 @@ class Runtime:
                 )
             record = self.store.finish_route(teach.route_id)
             if state is not None:
-                self._teach_end = TeachEnd(record.id, state.x_m, state.y_m, record.length_m)
+                x0, y0 = (float(v) for v in self.route_path(record.id)[0, :2])
+                self._teach_end = TeachEnd(
+                    record.id, state.x_m, state.y_m, record.length_m, x0, y0
+                )
         self._publish_status()
         return TeachSummary(route_id=record.id, length_m=record.length_m, frames=record.frames)
 
@@ -586,6 +589,8 @@ class Runtime:
         with self._lock:
             if self._run is not None or self._teach is not None:
                 raise Conflict(f"cannot start a run while {self.mode()}")
+            if self.gate.latched:  # pressed while this run was being prepared
+                raise Conflict("the E-STOP is latched: release it before starting a run")
             self._last_stop_reason = None
             run_id = self.store.create_run(
                 route_id,
@@ -635,7 +640,7 @@ class Runtime:
 
     def stop_run(self, run_id: int) -> RunInfo:
         """Stop a run (the robot stops); a finished run is returned unchanged."""
-        with self._cmd_lock:
+        with self.gate.lock:
             with self._lock:
                 active = self._run is not None and self._run.run_id == run_id
                 if active and self._run_stop is None:
@@ -885,7 +890,7 @@ class Runtime:
             else:
                 self._publish_nav(t, run)  # before a finish publishes the run's final state
                 if decision.finish is None:
-                    with self._cmd_lock:
+                    with self.gate.lock:
                         with self._lock:
                             cancelled = (
                                 self._run_stop is not None
@@ -903,7 +908,7 @@ class Runtime:
 
     def _finish_run(self, stop: SafetyStop | None) -> None:
         """Stop the robot and close the active run (completed when `stop` is None)."""
-        with self._cmd_lock:
+        with self.gate.lock:
             if stop is not None and stop.code in (StopCode.ESTOP,):
                 self.gate.brake()
             else:

@@ -6,7 +6,7 @@ One client at a time holds teleop. The rules, all on the wall clock (`time.monot
   nothing for `holder_idle_s` (2 s); otherwise the client is told who holds it (`TeleopBusy`);
 - `takeover()` takes the role at any time (the page asks the operator to confirm first);
 - the holder that loses the role, for any reason, is told (a ``revoked`` event);
-- the dead-man: `deadman_s` (0.4 s) after the holder's last command, a moving robot is braked
+- the dead-man: `deadman_s` (0.35 s) after the holder's last command, a moving robot is braked
   at its maximum deceleration; so is a zero command, a released holder and a dropped one;
 - `drop()` (E-STOP, a run starting, the simulator reset) takes the role from whoever has it.
 
@@ -158,12 +158,9 @@ class TeleopGate:
             if v == 0.0 and w == 0.0:
                 self.gate.brake()
             else:
-                try:
-                    self.gate.send(v, w)
-                except Exception:
-                    with self._lock:
-                        self._moving = False
-                    raise
+                # a send that fails leaves `_moving` set: the robot may still be moving on
+                # its previous command, so the dead-man must still brake it
+                self.gate.send(v, w)
         if revoked is not None:
             self._tell(revoked, {"type": "revoked", "holder": client_id,
                                  "reason": f"idle; taken over by {client_id}"})
@@ -177,8 +174,14 @@ class TeleopGate:
 
     def takeover(self, client_id: str) -> str | None:
         """Take teleop from whoever holds it (the robot is braked first); returns the
-        previous holder. Logged."""
+        previous holder. Logged. Refused (`EstopLatched`, `Conflict`) while the E-STOP is
+        latched or teleop is not allowed (an autonomous run)."""
+        refusal = self._refusal()
+        if refusal is not None:
+            raise Conflict(refusal)
         with self.gate.lock:
+            if self.gate.latched:
+                raise EstopLatched("the E-STOP is latched: release it before taking over")
             with self._lock:
                 previous = self._holder
                 self._holder = client_id

@@ -167,11 +167,13 @@ def _migrate_1_to_2(conn: sqlite3.Connection) -> None:
                 f"ALTER TABLE {table}_v2 RENAME TO {table};",
                 *(index_sql + ";" for (index_sql,) in indexes),
             ]
-        script += ["PRAGMA user_version = 2;", "COMMIT;"]
+        script.append("PRAGMA user_version = 2;")
         conn.executescript("\n".join(script))
         problems = conn.execute("PRAGMA foreign_key_check").fetchall()
-        if problems:
+        if problems:  # nothing is committed: the database stays at version 1
+            conn.execute("ROLLBACK")
             raise StoreError(f"foreign keys broken by the version 2 migration: {problems[:3]}")
+        conn.execute("COMMIT")
     finally:
         conn.execute("PRAGMA foreign_keys = ON")
 

@@ -57,3 +57,19 @@ def test_an_identical_panorama_scores_its_reference_at_about_one(
 def test_a_panorama_of_the_wrong_size_is_refused(route: Route) -> None:
     with pytest.raises(ValueError, match="panorama of shape"):
         check_start(route, np.zeros((10, 10), np.uint8), PARAMS)
+
+
+def test_on_a_loop_the_last_metres_at_the_start_do_not_count_as_elsewhere(
+    world: FeatureWorld,
+) -> None:
+    """A 12 m circle: its last references lie at its start and look like it."""
+    radius = 12.0 / (2 * math.pi)
+    d = np.arange(0.0, 12.0 + 1e-9, 0.35)
+    theta = d / radius
+    xs, ys = radius * np.sin(theta), radius * (1 - np.cos(theta))
+    panoramas = np.stack([world.panorama(x, y, t) for x, y, t in zip(xs, ys, theta, strict=True)])
+    loop = Route.from_panoramas(panoramas, d, PARAMS, theta_rad=theta)
+    check = check_start(loop, world.panorama(0.0, 0.0, 0.0), PARAMS)
+    assert check.at_start, check
+    halfway = check_start(loop, world.panorama(0.0, 2 * radius, math.pi), PARAMS)
+    assert not halfway.at_start, halfway

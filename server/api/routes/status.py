@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 
@@ -31,6 +32,8 @@ def read_status(request: Request, runtime: RuntimeDep) -> StatusPublic:
 
 
 ESTOP_REASON_MAX = 80
+#: How long the E-STOP waits for its body, once latched (s).
+ESTOP_BODY_WAIT_S = 1.0
 _ESTOP_BODY = {
     "requestBody": {
         "required": False,
@@ -48,13 +51,14 @@ _ESTOP_BODY = {
 
 @router.post("/estop", response_model=Message, openapi_extra=_ESTOP_BODY)
 async def post_estop(request: Request, runtime: RuntimeDep) -> Message:
-    """Emergency stop: brakes at once, latches until released, stops any run and drops every
-    teleop holder. Always accepted: any body, none, or a broken one; the body is read only
-    after the robot is braked, and only a string `reason` is kept (cut to 80 characters)."""
-    await run_in_threadpool(runtime.gate.brake)
+    """Emergency stop: brakes and latches at once, then stops any run and drops every teleop
+    holder. Always accepted: any body, none, or a broken one; the body is read only after
+    the latch (for at most 1 s), and only a string `reason` is kept (cut to 80 characters)."""
+    # on the event loop itself: no wait for a worker thread (a busy pool cannot delay it)
+    runtime.gate.latch("e-stop: operator", provisional=True)
     try:
-        body = await request.body()
-    except Exception:  # a client that went away still stopped the robot
+        body = await asyncio.wait_for(request.body(), timeout=ESTOP_BODY_WAIT_S)
+    except Exception:  # slow, broken or gone: the robot is stopped all the same
         body = b""
     await run_in_threadpool(runtime.estop, estop_reason(body))
     return Message(detail="stopped")

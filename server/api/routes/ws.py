@@ -162,7 +162,7 @@ async def _teleop_session(
         if not bucket.take(time.monotonic()):
             await websocket.close(code=1008, reason="message rate limit exceeded")
             return
-        if '"takeover"' in raw:
+        if _asks_takeover(raw):
             await _takeover(runtime, client_id, raw, sender)
             continue
         try:
@@ -189,13 +189,26 @@ async def _teleop_session(
         await sender.send(TeleopReply(type="ack", seq=command.seq, v=v, w=w))
 
 
+def _asks_takeover(raw: str) -> bool:
+    """The message is a JSON object whose `takeover` key is true."""
+    try:
+        message = json.loads(raw)
+    except ValueError:
+        return False
+    return isinstance(message, dict) and message.get("takeover") is True
+
+
 async def _takeover(runtime: Any, client_id: str, raw: str, sender: _TeleopSender) -> None:
     try:
         TeleopTakeover.model_validate_json(raw)
     except ValidationError:
-        await sender.send(_error("bad_command", 'takeover is {"takeover": true}'))
+        await sender.send(_error("bad_command", 'takeover is {"takeover": true} alone'))
         return
-    await asyncio.to_thread(runtime.teleop.takeover, client_id)
+    try:
+        await asyncio.to_thread(runtime.teleop.takeover, client_id)
+    except ServiceError as error:
+        await sender.send(_error(_code_of(error), str(error)))
+        return
     await sender.send(TeleopReply(type="holder", holder=client_id))
 
 

@@ -244,6 +244,8 @@ def test_estop_always_works_and_is_reported(client: TestClient) -> None:
     assert status["last_stop_reason"] is not None and "e-stop" in status["last_stop_reason"]
     assert status["estop"] is True and status["estop_reason"] == "e-stop: test"
     assert client.post("/api/estop").status_code == 200  # also without a body, when idle
+    huge = client.post("/api/estop", content=b"x" * 200_000)  # over the 64 KiB body limit
+    assert huge.status_code == 200
     assert client.post("/api/estop/release").status_code == 200
     assert client.get("/api/status").json()["estop"] is False
 

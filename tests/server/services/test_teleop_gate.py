@@ -63,14 +63,14 @@ def test_a_zero_command_brakes_and_a_refusal_refuses() -> None:
 
 
 def test_one_holder_until_it_is_silent_for_the_idle_time() -> None:
-    _, _, teleop, _ = _gates()
+    _, _, teleop, _ = _gates(holder_idle_s=0.5)
     told: list[dict[str, Any]] = []
     teleop.subscribe("a", told.append)
     teleop.command("a", 0.2, 0.0)
     with pytest.raises(TeleopBusy) as busy:
         teleop.command("b", 0.2, 0.0)
     assert busy.value.holder == "a" and teleop.holder == "a"
-    time.sleep(0.25)
+    time.sleep(0.6)
     assert teleop.holder is None  # lapsed, even before anyone checks
     teleop.command("b", 0.2, 0.0)
     assert teleop.holder == "b"
@@ -125,3 +125,46 @@ def test_a_gate_without_a_robot_never_raises_from_a_stop() -> None:
     gate.stop()
     gate.brake()
     assert gate.latch("x").latched
+
+
+class FailingRobot(RecordingRobot):
+    """Refuses velocity commands after the first (a transient serial error)."""
+
+    def set_velocity(self, v_mps: float, omega_radps: float) -> None:
+        if any(call[0] == "vel" for call in self.calls):
+            from server.drivers.errors import DriverIOError
+
+            raise DriverIOError("write failed")
+        super().set_velocity(v_mps, omega_radps)
+
+
+def test_a_failed_send_keeps_the_deadman_armed() -> None:
+    """The robot may still be moving on its previous command: silence must still brake."""
+    from server.services.errors import HardwareUnavailable
+
+    robot = FailingRobot()
+    gate = RobotGate(lambda: robot)  # type: ignore[arg-type, return-value]
+    teleop = TeleopGate(gate, TeleopLimits(0.75, 1.2, deadman_s=0.05, holder_idle_s=60.0))
+    teleop.command("a", 0.4, 0.0)
+    with pytest.raises(HardwareUnavailable):
+        teleop.command("a", 0.4, 0.0)
+    assert teleop.check_deadman(time.monotonic() + 0.1)
+    assert robot.calls[-1] == ("estop",)
+
+
+def test_takeover_is_refused_while_latched_or_during_a_run() -> None:
+    _, gate, teleop, _ = _gates()
+    gate.latch("e-stop: test")
+    with pytest.raises(EstopLatched):
+        teleop.takeover("b")
+    assert teleop.holder is None
+    _, _, running, _ = _gates(refusal="an autonomous run is active")
+    with pytest.raises(Conflict, match="autonomous run"):
+        running.takeover("b")
+
+
+def test_a_provisional_estop_reason_gives_way_to_the_operators() -> None:
+    _, gate, _, _ = _gates()
+    gate.latch("e-stop: operator", provisional=True)
+    assert gate.latch("e-stop: person on the path").reason == "e-stop: person on the path"
+    assert gate.latch("e-stop: later press").reason == "e-stop: person on the path"
