@@ -1,73 +1,43 @@
-// Retrace operator console. Plain browser JavaScript: no build step, no dependencies.
-// REST for discrete actions, WS /ws/teleop for driving (20 Hz while a dead-man is held),
+// Retrace operator console. Plain browser JavaScript (ES modules): no build step.
+// REST for discrete actions, WS /ws/teleop for driving (from a Web Worker, see teleop.js),
 // WS /ws/telemetry for live state. Every path that loses control sends a stop.
-"use strict";
+import { $, api, el, fmt, show, wrapDeg } from "./util.js";
+import { initTeleop } from "./teleop.js";
+import { initView } from "./view.js";
 
-const TELEOP_HZ = 20;
-const TURN_RATE = 0.8;          // rad/s at full turn input (keys / stick)
-const GAMEPAD_DEADZONE = 0.12;
 const wsBase = (location.protocol === "https:" ? "wss://" : "ws://") + location.host;
-const $ = (id) => document.getElementById(id);
 
 const state = {
-  keys: new Set(),          // held motion keys
-  stick: null,              // {x, y} in [-1, 1] while the on-screen stick is held
-  teleop: null,             // WebSocket
-  teleopOk: false,
-  wasMoving: false,
-  seq: 0,
-  holder: null,
   mode: "idle",
+  hardware: null,
+  estop: false,
+  runActive: false,
   activeRunId: null,
-  lastRunState: null,
+  run: null,                // the run shown in the Run panel (RunPublic-like)
+  lastRouteId: null,        // the route last asked to run
   speedLimit: 0.4,
+  speedEditedMs: -Infinity, // when the operator last moved the slider
   vMax: 0.75,
   wMax: 1.2,
   operator: "operator-" + Math.random().toString(36).slice(2, 6),
-  sent: 0,                  // teleop messages sent (shown to tests and the curious)
-  maxGapMs: 0,              // longest gap between two teleop messages while driving
-  lastSentMs: null,
+  sent: 0,                  // teleop messages sent (from the worker; for tests and the curious)
+  maxGapMs: 0,
   viserPath: null,
-  pointerOverView: false,
 };
 window.retrace = state;
 
-// ------------------------------------------------------------------ REST helpers
-
-async function api(method, path, body) {
-  const init = { method, headers: {} };
-  if (body !== undefined) {
-    init.headers["Content-Type"] = "application/json";
-    init.body = JSON.stringify(body);
-  }
-  const response = await fetch(path, init);
-  if (response.status === 204) return null;
-  const text = await response.text();
-  let data = null;
-  try { data = text ? JSON.parse(text) : null; } catch (e) { data = { detail: text }; }
-  if (!response.ok) {
-    let detail = data && data.detail;
-    if (Array.isArray(detail)) detail = detail.map((d) => d.msg).join("; ");
-    throw new Error(detail || response.statusText);
-  }
-  return data;
-}
-
-function show(id, text, isError) {
-  const el = $(id);
-  el.textContent = text;
-  el.classList.toggle("error", !!isError);
-}
-
-function fmt(x, digits, unit) {
-  return (x === null || x === undefined || !isFinite(x)) ? "–" : x.toFixed(digits) + (unit || "");
-}
+const view = initView(state);
+const teleop = initTeleop(state, {
+  onEstop: estop,
+  onSpace: spaceStop,
+  onEstopState: setEstop,
+});
 
 // ------------------------------------------------------------------ E-STOP
 
 async function estop() {
-  releaseAll();
-  sendTeleop(0, 0, false);
+  teleop.releaseAll();
+  setEstop(true, "operator e-stop");
   try {
     await api("POST", "api/estop", { reason: "operator e-stop" });
     show("run-message", "E-STOP sent", false);
@@ -77,187 +47,61 @@ async function estop() {
 }
 $("estop").addEventListener("click", estop);
 
-// ------------------------------------------------------------------ teleop
-
-const KEY_MAP = {
-  w: "fwd", arrowup: "fwd", s: "back", arrowdown: "back",
-  a: "left", arrowleft: "left", d: "right", arrowright: "right",
-};
-
-function isTyping(event) {
-  const t = event.target;
-  return t && (t.tagName === "INPUT" || t.tagName === "TEXTAREA" || t.tagName === "SELECT");
-}
-
-document.addEventListener("keydown", (event) => {
-  if (event.key === "Escape") { event.preventDefault(); estop(); return; }
-  if (isTyping(event)) return;
-  const key = event.key.toLowerCase();
-  if (key === " ") { event.preventDefault(); releaseAll(); sendTeleop(0, 0, false); return; }
-  if (KEY_MAP[key]) { event.preventDefault(); state.keys.add(KEY_MAP[key]); }
-});
-document.addEventListener("keyup", (event) => {
-  const key = event.key.toLowerCase();
-  if (KEY_MAP[key]) state.keys.delete(KEY_MAP[key]);
-});
-
-function releaseAll() {
-  state.keys.clear();
-  state.stick = null;
-  resetKnob();
-}
-
-function loseFocus() {
-  releaseAll();
-  sendTeleop(0, 0, false);
-  updateFocus();
-}
-window.addEventListener("blur", () => {
-  loseFocus();
-  // The viser page focuses itself when it loads: take the keys back unless the operator
-  // clicked into the view (the pointer is over it).
-  setTimeout(() => {
-    if (document.activeElement === $("viser") && !state.pointerOverView) focusPage();
-  }, 0);
-});
-$("viser").addEventListener("pointerenter", () => { state.pointerOverView = true; });
-$("viser").addEventListener("pointerleave", () => { state.pointerOverView = false; });
-$("viser").addEventListener("load", () => { if (!state.pointerOverView) focusPage(); });
-function focusPage() {
-  const target = $("controls");
-  target.focus({ preventScroll: true });
-  updateFocus();
-}
-document.addEventListener("visibilitychange", () => { if (document.hidden) loseFocus(); });
-window.addEventListener("focus", updateFocus);
-window.addEventListener("pagehide", () => { sendTeleop(0, 0, false); if (state.teleop) state.teleop.close(); });
-
-function updateFocus() {
-  const inView = document.activeElement === $("viser");
-  $("status-focus").textContent = inView ? "3-D view" : (document.hasFocus() ? "teleop" : "none");
-}
-setInterval(updateFocus, 500);
-
-function gamepadInput() {
-  const pads = navigator.getGamepads ? Array.from(navigator.getGamepads()) : [];
-  const pad = pads.find((p) => p && p.mapping === "standard");
-  if (!pad) { $("gamepad-state").textContent = "press any button"; return null; }
-  const enabled = pad.buttons[4] && pad.buttons[4].pressed;
-  $("gamepad-state").textContent = enabled ? "LB held" : "hold LB";
-  if (!enabled) return null;
-  const dz = (a) => (Math.abs(a) < GAMEPAD_DEADZONE ? 0 : (a - Math.sign(a) * GAMEPAD_DEADZONE) / (1 - GAMEPAD_DEADZONE));
-  return { fwd: -dz(pad.axes[1] || 0), turn: -dz(pad.axes[0] || 0) };
-}
-
-function currentCommand() {
-  // Returns {v, w, deadman}: deadman is true only while some input is actively held.
-  const vLim = Math.min(state.speedLimit, state.vMax);
-  const wLim = Math.min(TURN_RATE, state.wMax);
-  const pad = gamepadInput();
-  if (pad) return { v: pad.fwd * vLim, w: pad.turn * wLim, deadman: true };
-  if (state.stick) return { v: -state.stick.y * vLim, w: -state.stick.x * wLim, deadman: true };
-  if (state.keys.size) {
-    const k = state.keys;
-    const fwd = (k.has("fwd") ? 1 : 0) - (k.has("back") ? 1 : 0);
-    const turn = (k.has("left") ? 1 : 0) - (k.has("right") ? 1 : 0);
-    return { v: fwd * vLim, w: turn * wLim, deadman: true };
+async function releaseEstop() {
+  try {
+    await api("POST", "api/estop/release");
+    setEstop(false, null);
+    show("run-message", "E-STOP released", false);
+  } catch (error) {
+    show("run-message", "release failed: " + error.message, true);
   }
-  return { v: 0, w: 0, deadman: false };
+}
+$("estop-release").addEventListener("click", releaseEstop);
+
+/** Show (or clear) the latched E-STOP: banner, release button, teleop inputs dropped. */
+function setEstop(latched, reason) {
+  const changed = latched !== state.estop;
+  state.estop = latched;
+  if (reason) state.estopReason = reason;
+  document.body.classList.toggle("estopped", latched);
+  $("estop-banner").hidden = !latched;
+  $("estop-reason").textContent = latched ? (state.estopReason || "operator") : "";
+  if (changed) teleop.estopChanged(latched);
+  if (!latched) teleop.estopCleared();
 }
 
-function sendTeleop(v, w, deadman) {
-  const ws = state.teleop;
-  if (!ws || ws.readyState !== WebSocket.OPEN || !state.teleopOk) return false;
-  state.seq += 1;
-  const now = performance.now();
-  if (deadman && state.lastSentMs !== null && state.wasMoving) {
-    state.maxGapMs = Math.max(state.maxGapMs, now - state.lastSentMs);
-  }
-  state.lastSentMs = now;
-  state.sent += 1;
-  ws.send(JSON.stringify({ v, w, deadman, seq: state.seq, t_client_ms: Date.now() }));
-  return true;
+/** Space: stop the autonomous run if one is active (teleop has already been released). */
+async function spaceStop() {
+  if (!state.runActive || state.activeRunId === null) return;
+  try {
+    renderRun(await api("POST", `api/runs/${state.activeRunId}/stop`));
+    show("run-message", "run stopped (Space)", false);
+  } catch (error) { show("run-message", error.message, true); }
 }
 
-let lastTickMs = null;
-function teleopTick() {
-  const now = performance.now();
-  const late = lastTickMs !== null && now - lastTickMs > 250;
-  lastTickMs = now;
-  const cmd = currentCommand();
-  if (cmd.deadman && late) {
-    $("view-warning").textContent = "page too slow for smooth teleop" +
-      ($("view-toggle").checked ? ": turn the 3-D view off to drive" : "");
-  }
-  if (cmd.deadman) {
-    sendTeleop(cmd.v, cmd.w, true);
-    state.wasMoving = true;
-  } else if (state.wasMoving) {
-    sendTeleop(0, 0, false);   // one explicit stop when the dead-man is released
-    state.wasMoving = false;
-  }
-  $("teleop-command").textContent = cmd.v.toFixed(2) + " m/s, " + cmd.w.toFixed(2) + " rad/s";
-}
-setInterval(teleopTick, 1000 / TELEOP_HZ);
+// ------------------------------------------------------------------ speed limit
 
-function connectTeleop() {
-  const ws = new WebSocket(wsBase + "/ws/teleop?name=" + encodeURIComponent(state.operator));
-  state.teleop = ws;
-  state.teleopOk = false;
-  ws.onmessage = (event) => {
-    let msg;
-    try { msg = JSON.parse(event.data); } catch (e) { return; }
-    if (msg.type === "hello") {
-      state.teleopOk = true;
-      if (msg.limits) { state.vMax = msg.limits.v_mps; state.wMax = msg.limits.w_radps; }
-      $("teleop-state").textContent = "yours (" + msg.client_id + ")";
-    } else if (msg.type === "busy") {
-      state.holder = msg.holder;
-      $("teleop-state").textContent = "held by " + msg.holder;
-    } else if (msg.type === "error") {
-      $("teleop-state").textContent = "refused: " + msg.detail;
-    } else if (msg.type === "ack" && state.teleopOk) {
-      $("teleop-state").textContent = (msg.v || msg.w) ? "driving" : "yours (stopped)";
-    }
-  };
-  ws.onclose = (event) => {
-    state.teleopOk = false;
-    if (event.code !== 4409) $("teleop-state").textContent = "disconnected (" + event.code + ")";
-    setTimeout(connectTeleop, event.code === 4409 ? 1500 : 1000);
-  };
-}
-
-// on-screen stick (touch and mouse, via pointer events)
-const stick = $("stick");
-const knob = $("stick-knob");
-function resetKnob() { knob.style.transform = "translate(-50%, -50%)"; }
-function stickMove(event) {
-  const r = stick.getBoundingClientRect();
-  let x = (event.clientX - r.left - r.width / 2) / (r.width / 2);
-  let y = (event.clientY - r.top - r.height / 2) / (r.height / 2);
-  const n = Math.hypot(x, y);
-  if (n > 1) { x /= n; y /= n; }
-  state.stick = { x, y };
-  knob.style.transform = `translate(calc(-50% + ${x * r.width / 2}px), calc(-50% + ${y * r.height / 2}px))`;
-}
-stick.addEventListener("pointerdown", (e) => { stick.setPointerCapture(e.pointerId); stickMove(e); });
-stick.addEventListener("pointermove", (e) => { if (state.stick) stickMove(e); });
-for (const type of ["pointerup", "pointercancel", "lostpointercapture"]) {
-  stick.addEventListener(type, () => { state.stick = null; resetKnob(); });
-}
-
-// speed limit: scales teleop here and caps autonomous speed on the server
 const slider = $("speed-limit");
+function showSpeedLimit(mps) {
+  state.speedLimit = mps;
+  if (mps > parseFloat(slider.max)) slider.max = String(mps);
+  slider.value = String(mps);
+  $("speed-limit-value").textContent = mps.toFixed(2) + " m/s";
+}
 slider.addEventListener("input", () => {
+  state.speedEditedMs = performance.now();
   state.speedLimit = parseFloat(slider.value);
   $("speed-limit-value").textContent = state.speedLimit.toFixed(2) + " m/s";
 });
 slider.addEventListener("change", async () => {
-  try { await api("PUT", "api/speed_limit", { max_speed_mps: state.speedLimit }); }
-  catch (error) { show("run-message", "speed limit: " + error.message, true); }
+  state.speedEditedMs = performance.now();
+  try {
+    const r = await api("PUT", "api/speed_limit", { max_speed_mps: parseFloat(slider.value) });
+    showSpeedLimit(r.max_speed_mps);
+  } catch (error) { show("run-message", "speed limit: " + error.message, true); }
 });
 
-// ------------------------------------------------------------------ telemetry and status
+// ------------------------------------------------------------------ status
 
 function applyStatus(s) {
   state.mode = s.mode;
@@ -268,53 +112,57 @@ function applyStatus(s) {
   $("status-battery").textContent = fmt(robot.battery_v, 1, " V");
   $("status-camera").textContent = fmt(s.camera_fps, 1, " Hz");
   $("status-loc").textContent = fmt(s.localisation_confidence, 2, "");
-  $("status-stop").textContent = s.last_stop_reason || "none";
-  $("status-holder").textContent = s.teleop_holder || "free";
+  setText("status-stop", s.last_stop_reason || "none");
+  setText("status-holder", s.teleop_holder || "free");
   $("teach-start").disabled = s.mode !== "idle";
   $("teach-stop").disabled = s.mode !== "teaching";
-  $("run-stop").disabled = s.mode !== "repeating";
-  if (s.active_run_id !== undefined && s.active_run_id !== null && s.active_run_id !== state.activeRunId) {
-    state.activeRunId = s.active_run_id;   // a run started (here or from another page)
-    state.lastRunState = "running";
-  }
+  if (s.estop !== undefined) setEstop(!!s.estop, s.estop_reason || null);
+  if (s.speed_limit_mps !== undefined && s.speed_limit_mps !== null &&
+      performance.now() - state.speedEditedMs > 1500) showSpeedLimit(s.speed_limit_mps);
+  applyRunActivity(s);
   if (robot.v_mps !== undefined) $("run-speed").textContent = fmt(robot.v_mps, 2, " m/s");
-}
-
-function applyRun(run) {
-  if (!run) return;
-  // a late "running" snapshot must not overwrite the final state of the same run
-  if (run.state === "running" && run.id === state.activeRunId &&
-      state.lastRunState !== null && state.lastRunState !== "running") return;
-  if (run.id !== undefined) state.activeRunId = run.id;
-  // a completed run reached the end of the route: show it as 100 %
-  const p = run.state === "completed" ? 1 : Math.max(0, Math.min(1, run.progress || 0));
-  $("run-progress").value = p;
-  $("run-progress-text").textContent = Math.round(p * 100) + " %";
-  $("run-state").textContent = run.state + (run.stop_reason ? " (" + run.stop_reason + ")" : "");
-  if (run.state !== state.lastRunState) {
-    state.lastRunState = run.state;
-    if (run.state !== "running") refreshRuns();
+  if (robot.theta_deg !== undefined) {
+    $("robot-pose").textContent =
+      `${fmt(robot.x_m, 2)}, ${fmt(robot.y_m, 2)} m, ${fmt(wrapDeg(robot.theta_deg), 1, "°")}`;
   }
 }
 
-function applyTeach(t) {
-  if (!t) return;
-  $("teach-distance").textContent = fmt(t.length_m, 1, " m");
-  $("teach-frames").textContent = String(t.frames);
+/** A text that may be long: full text in the tooltip, ellipsis in the header. */
+function setText(id, text) {
+  $(id).textContent = text;
+  $(id).title = text;
 }
 
-function applyNav(nav) {
-  const d = (nav && nav.diagnostics) || {};
-  if (d.theta_delta_rad !== undefined && d.theta_delta_rad !== null) {
-    $("run-theta").textContent = fmt(d.theta_delta_rad * 180 / Math.PI, 1, "°");
+function applyRunActivity(s) {
+  const active = s.mode === "repeating" && s.active_run_id !== undefined && s.active_run_id !== null;
+  $("run-stop").disabled = !active;
+  if (active && s.active_run_id !== state.activeRunId) {
+    state.activeRunId = s.active_run_id;   // a run started (here or from another page)
+    loadRun(s.active_run_id);
   }
-  if (nav && nav.progress !== undefined && state.mode === "repeating" &&
-      state.lastRunState === "running") {
-    const p = Math.max(0, Math.min(1, nav.progress));
-    $("run-progress").value = p;
-    $("run-progress-text").textContent = Math.round(p * 100) + " %";
+  if (active !== state.runActive) {
+    state.runActive = active;
+    teleop.runChanged();
+    if (!active && state.activeRunId !== null) loadRun(state.activeRunId);
   }
 }
+
+async function refreshStatus() {
+  try {
+    const s = await api("GET", "api/status");
+    state.hardware = s.hardware;
+    $("status-hardware").textContent = s.hardware;
+    $("status-version").textContent = s.version;
+    $("sim-to-start").hidden = s.hardware !== "sim";
+    applyStatus(s);
+    state.viserPath = s.viser_path;
+    view.apply();
+  } catch (error) {
+    $("status-mode").textContent = "unreachable";
+  }
+}
+
+// ------------------------------------------------------------------ telemetry
 
 function connectTelemetry() {
   const ws = new WebSocket(wsBase + "/ws/telemetry");
@@ -323,43 +171,123 @@ function connectTelemetry() {
     try { msg = JSON.parse(event.data); } catch (e) { return; }
     if (msg.status) applyStatus(msg.status);
     if (msg.teach) applyTeach(msg.teach);
-    if (msg.run) applyRun(msg.run);
+    if (msg.run) applyRunTelemetry(msg.run);
     if (msg.nav) applyNav(msg.nav);
   };
   ws.onclose = () => setTimeout(connectTelemetry, 1000);
 }
 
-async function refreshStatus() {
-  try {
-    const s = await api("GET", "api/status");
-    $("status-hardware").textContent = s.hardware;
-    $("status-version").textContent = s.version;
-    applyStatus(s);
-    state.viserPath = s.viser_path;
-    applyView();
-  } catch (error) {
-    $("status-mode").textContent = "unreachable";
+function applyTeach(t) {
+  $("teach-distance").textContent = fmt(t.length_m, 1, " m");
+  $("teach-frames").textContent = String(t.frames);
+}
+
+function applyNav(nav) {
+  const d = (nav && nav.diagnostics) || {};
+  if (d.theta_delta_rad !== undefined && d.theta_delta_rad !== null) {
+    $("run-theta").textContent = fmt(wrapDeg(d.theta_delta_rad * 180 / Math.PI), 1, "°");
+  }
+  if (nav && nav.progress !== undefined && state.runActive && state.run &&
+      state.run.state === "running") {
+    renderProgress(nav.progress);
   }
 }
 
-// ------------------------------------------------------------------ live view toggle
+// ------------------------------------------------------------------ the Run panel
 
-(function initViewToggle() {
-  const param = new URLSearchParams(location.search).get("view");
-  const stored = localStorage.getItem("retrace.view");
-  $("view-toggle").checked = param !== null ? param !== "0" : stored !== "0";
-  $("view-toggle").addEventListener("change", () => {
-    localStorage.setItem("retrace.view", $("view-toggle").checked ? "1" : "0");
-    applyView();
-  });
-})();
-
-function applyView() {
-  const frame = $("viser");
-  const want = $("view-toggle").checked && state.viserPath ? state.viserPath : "about:blank";
-  if (frame.getAttribute("src") !== want) frame.setAttribute("src", want);
-  frame.style.visibility = want === "about:blank" ? "hidden" : "visible";
+/** Telemetry's `run` topic is a hint: only a run the status calls active is trusted as
+ * running; anything else is read from `GET /api/runs/{id}` (a fresh page may get the last
+ * snapshot of a run that has long finished). */
+function applyRunTelemetry(run) {
+  const id = run.id !== undefined ? run.id : run.run_id;
+  if (run.state === "running" && !(state.runActive && id === state.activeRunId)) {
+    if (id !== undefined && id !== null) loadRun(id);
+    return;
+  }
+  renderRun({ ...run, id });
 }
+
+const loading = new Set();
+async function loadRun(runId) {
+  if (loading.has(runId)) return;
+  loading.add(runId);
+  try { renderRun(await api("GET", "api/runs/" + runId)); } catch (e) { /* keep what is shown */ }
+  finally { loading.delete(runId); }
+}
+
+function renderProgress(progress) {
+  const p = Math.max(0, Math.min(1, progress || 0));
+  $("run-progress").value = p;
+  $("run-progress-text").textContent = Math.round(p * 100) + " %";
+}
+
+function renderRun(run) {
+  if (!run) return;
+  const id = run.id !== undefined ? run.id : run.run_id;
+  const shown = state.run;
+  // a late "running" snapshot must not overwrite the final state of the same run
+  if (shown && shown.id === id && shown.state !== "running" && run.state === "running") return;
+  state.run = { ...run, id };
+  // a completed run reached the end of the route: show it as 100 %
+  renderProgress(run.state === "completed" ? 1 : run.progress);
+  $("run-state").textContent = `#${id} ${run.state}` + (run.stop_reason ? ` (${run.stop_reason})` : "");
+  $("run-state").dataset.state = run.state;
+  if (!shown || shown.id !== id || shown.state !== run.state) {
+    if (run.state !== "running") refreshRuns();
+  }
+}
+
+async function pollRun() {
+  // Telemetry pushes progress; this poll is the fallback and fetches final metrics.
+  if (state.activeRunId === null) return;
+  await loadRun(state.activeRunId);
+  if (state.run && state.run.state === "running") setTimeout(pollRun, 500);
+}
+
+async function startRun(routeId) {
+  state.lastRouteId = routeId;
+  updateSimButton();
+  show("routes-message", "", false);
+  $("run-hint").textContent = "";
+  try {
+    const r = await api("POST", "api/runs", { route_id: routeId, method: $("run-method").value });
+    state.activeRunId = r.run_id;
+    renderRun({ id: r.run_id, state: "running", progress: 0, stop_reason: null });
+    show("run-message", `run ${r.run_id} started` + (r.notice ? ": " + r.notice : ""), false);
+    pollRun();
+  } catch (error) {
+    show("run-message", "run refused: " + error.message, true);
+    $("run-hint").textContent = error.hint || "";
+  }
+}
+
+$("run-stop").addEventListener("click", async () => {
+  if (state.activeRunId === null) return;
+  try { renderRun(await api("POST", `api/runs/${state.activeRunId}/stop`)); }
+  catch (error) { show("run-message", error.message, true); }
+});
+
+function selectedRouteId() {
+  if (state.lastRouteId !== null) return state.lastRouteId;
+  const v = $("references-route").value;
+  return v ? parseInt(v, 10) : null;
+}
+
+function updateSimButton() {
+  const id = selectedRouteId();
+  $("sim-to-start").textContent = "Put robot at route start" + (id !== null ? ` (route ${id})` : "");
+  $("sim-to-start").disabled = id === null;
+}
+
+$("sim-to-start").addEventListener("click", async () => {
+  const routeId = selectedRouteId();
+  if (routeId === null) return;
+  try {
+    await api("POST", "api/sim/to_route_start", { route_id: routeId });
+    show("run-message", `robot placed at the start of route ${routeId}`, false);
+    $("run-hint").textContent = "";
+  } catch (error) { show("run-message", error.message, true); }
+});
 
 // ------------------------------------------------------------------ teaching
 
@@ -377,58 +305,60 @@ $("teach-stop").addEventListener("click", async () => {
     show("teach-message", `route ${r.route_id}: ${r.length_m.toFixed(1)} m, ${r.frames} frames`, false);
     await refreshRoutes();
     $("references-route").value = String(r.route_id);
+    state.lastRouteId = r.route_id;
+    updateSimButton();
   } catch (error) { show("teach-message", error.message, true); }
 });
 
 // ------------------------------------------------------------------ routes and references
 
-function el(tag, attrs, text) {
-  const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, v);
-  if (text !== undefined) e.textContent = text;
-  return e;
+function routeRow(r) {
+  const tr = el("tr", { "data-route-id": r.id });
+  const thumb = el("td", { class: "thumb-cell" });
+  const img = el("img", { src: r.thumbnail_url, alt: "", class: "thumb", loading: "lazy" });
+  img.onerror = () => { img.remove(); };
+  thumb.append(img);
+  tr.append(thumb, el("td", { class: "route-name" }, r.name + (r.complete ? "" : " (incomplete)")),
+    el("td", {}, r.length_m.toFixed(1) + " m"),
+    el("td", { class: "route-refs" }, r.reference_count === null ? "–" : String(r.reference_count)),
+    el("td", { class: "date" }, new Date(r.created_unix_s * 1000).toLocaleString()));
+  const actions = el("td", { class: "actions" });
+  actions.append(
+    button("route-run", "Run", () => startRun(r.id)),
+    button("route-rename", "Rename", () => renameRoute(r)),
+    button("route-delete", "Delete", () => deleteRoute(r)));
+  tr.append(actions);
+  return tr;
+}
+
+function button(cls, text, onClick) {
+  const b = el("button", { class: cls, type: "button" }, text);
+  b.onclick = onClick;
+  return b;
+}
+
+async function renameRoute(r) {
+  const name = prompt("New name for route " + r.id, r.name);
+  if (!name) return;
+  try { await api("PATCH", "api/routes/" + r.id, { name }); await refreshRoutes(); }
+  catch (error) { show("routes-message", error.message, true); }
+}
+
+async function deleteRoute(r) {
+  if (!confirm("Delete route " + r.name + " with its runs?")) return;
+  try { await api("DELETE", "api/routes/" + r.id); await refreshRoutes(); await refreshRuns(); }
+  catch (error) { show("routes-message", error.message, true); }
 }
 
 async function refreshRoutes() {
   let routes;
   try { routes = await api("GET", "api/routes"); } catch (error) { show("routes-message", error.message, true); return; }
-  const body = $("routes-table").querySelector("tbody");
-  body.replaceChildren();
+  $("routes-table").querySelector("tbody").replaceChildren(...routes.map(routeRow));
   const select = $("references-route");
   const previous = select.value;
-  select.replaceChildren();
-  for (const r of routes) {
-    const tr = el("tr", { "data-route-id": r.id });
-    const thumb = el("td");
-    const img = el("img", { src: r.thumbnail_url, alt: "", class: "thumb", loading: "lazy" });
-    img.onerror = () => { img.remove(); };
-    thumb.append(img);
-    tr.append(thumb, el("td", { class: "route-name" }, r.name + (r.complete ? "" : " (incomplete)")),
-      el("td", {}, r.length_m.toFixed(1) + " m"),
-      el("td", { class: "route-refs" }, r.reference_count === null ? "–" : String(r.reference_count)),
-      el("td", {}, new Date(r.created_unix_s * 1000).toLocaleString()));
-    const actions = el("td", { class: "actions" });
-    const run = el("button", { class: "route-run", type: "button" }, "Run");
-    run.onclick = () => startRun(r.id);
-    const rename = el("button", { class: "route-rename", type: "button" }, "Rename");
-    rename.onclick = async () => {
-      const name = prompt("New name for route " + r.id, r.name);
-      if (!name) return;
-      try { await api("PATCH", "api/routes/" + r.id, { name }); await refreshRoutes(); }
-      catch (error) { show("routes-message", error.message, true); }
-    };
-    const del = el("button", { class: "route-delete", type: "button" }, "Delete");
-    del.onclick = async () => {
-      if (!confirm("Delete route " + r.name + " with its runs?")) return;
-      try { await api("DELETE", "api/routes/" + r.id); await refreshRoutes(); await refreshRuns(); }
-      catch (error) { show("routes-message", error.message, true); }
-    };
-    actions.append(run, rename, del);
-    tr.append(actions);
-    body.append(tr);
-    select.append(el("option", { value: r.id }, `${r.id}: ${r.name}`));
-  }
+  select.replaceChildren(...routes.map((r) => el("option", { value: r.id }, `${r.id}: ${r.name}`)));
   if (previous && routes.some((r) => String(r.id) === previous)) select.value = previous;
+  updateSimButton();
 }
 
 $("references-form").addEventListener("submit", async (event) => {
@@ -446,52 +376,49 @@ $("references-form").addEventListener("submit", async (event) => {
     await refreshRoutes();
   } catch (error) { show("references-result", error.message, true); }
 });
-
-// ------------------------------------------------------------------ runs
-
-async function startRun(routeId) {
-  try {
-    const r = await api("POST", "api/runs", { route_id: routeId, method: $("run-method").value });
-    state.activeRunId = r.run_id;
-    state.lastRunState = "running";
-    show("run-message", "run " + r.run_id + " started", false);
-    $("run-progress").value = 0;
-    $("run-progress-text").textContent = "0 %";
-    pollRun();
-  } catch (error) { show("routes-message", error.message, true); }
-}
-
-async function pollRun() {
-  // Telemetry pushes progress; this poll is the fallback and fetches final metrics.
-  if (state.activeRunId === null) return;
-  try { applyRun(await api("GET", "api/runs/" + state.activeRunId)); } catch (e) { /* keep polling */ }
-  if (state.lastRunState === "running") setTimeout(pollRun, 500);
-}
-
-$("run-stop").addEventListener("click", async () => {
-  if (state.activeRunId === null) return;
-  try { applyRun(await api("POST", `api/runs/${state.activeRunId}/stop`)); }
-  catch (error) { show("run-message", error.message, true); }
+$("references-route").addEventListener("change", () => {
+  state.lastRouteId = parseInt($("references-route").value, 10);
+  updateSimButton();
 });
+
+// ------------------------------------------------------------------ run history
+
+const pair = (x) => (!x || x.avg === undefined || x.avg === null ? "–" : `${fmt(x.avg, 1)} / ${fmt(x.max, 1)}`);
+
+/** Worst lateral error anywhere on the route (every sample), when the server measured it. */
+function routeLateral(m) {
+  if (m.lateral_route_cm && m.lateral_route_cm.max !== undefined) return fmt(m.lateral_route_cm.max, 1);
+  return fmt(m.max_lateral_anywhere_cm, 1);
+}
+
+function runRow(r) {
+  const m = r.metrics || {};
+  const tr = el("tr", { "data-run-id": r.id });
+  const result = r.state + (r.stop_reason ? ": " + r.stop_reason : "");
+  tr.append(el("td", {}, String(r.id)), el("td", {}, String(r.route_id)),
+    el("td", {}, r.method === "matsumoto" ? "mats." : r.method),
+    el("td", { class: "run-state", title: result }, result),
+    el("td", {}, Math.round(r.progress * 100) + " %"),
+    el("td", { class: "run-lateral" }, pair(m.lateral_cm)),
+    el("td", { class: "run-lateral-route" }, routeLateral(m)),
+    el("td", {}, pair(m.along_cm)),
+    el("td", { class: "run-end" }, r.state === "completed" ? fmt(m.end_error_cm, 1) : "–"),
+    el("td", {}, fmt(m.loop_hz, 0)),
+    el("td", { class: "date" }, shortDate(r.started_unix_s)));
+  return tr;
+}
+
+function shortDate(unixS) {
+  const d = new Date(unixS * 1000);
+  return d.toLocaleDateString(undefined, { month: "short", day: "numeric" }) + " " +
+    d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit" });
+}
 
 async function refreshRuns() {
   let runs;
   try { runs = await api("GET", "api/runs"); } catch (error) { return; }
-  const body = $("runs-table").querySelector("tbody");
-  body.replaceChildren();
-  for (const r of runs.slice(0, 30)) {
-    const m = r.metrics || {};
-    const lat = m.lateral_cm || {};
-    const along = m.along_cm || {};
-    const pair = (x) => (x.avg === undefined || x.avg === null ? "–" : `${fmt(x.avg, 1)} / ${fmt(x.max, 1)}`);
-    body.append(Object.assign(el("tr", { "data-run-id": r.id }), {}));
-    const tr = body.lastChild;
-    tr.append(el("td", {}, String(r.id)), el("td", {}, String(r.route_id)), el("td", {}, r.method),
-      el("td", { class: "run-state" }, r.state), el("td", {}, Math.round(r.progress * 100) + " %"),
-      el("td", {}, pair(lat)), el("td", {}, pair(along)), el("td", {}, fmt(m.end_error_cm, 1)),
-      el("td", {}, fmt(m.loop_hz, 1)),
-      el("td", {}, r.stop_reason || ""), el("td", {}, new Date(r.started_unix_s * 1000).toLocaleString()));
-  }
+  $("runs-table").querySelector("tbody").replaceChildren(...runs.slice(0, 30).map(runRow));
+  if (state.run === null && runs.length) renderRun(runs[0]);   // a fresh page: the latest run
 }
 
 // ------------------------------------------------------------------ start
@@ -500,5 +427,4 @@ refreshStatus();
 setInterval(refreshStatus, 2000);
 refreshRoutes();
 refreshRuns();
-connectTeleop();
 connectTelemetry();

@@ -63,7 +63,7 @@ def page(browser: Any, console: LiveConsole) -> Iterator[Any]:
     view starves the page's main thread (see the page's hint), which would trip the
     dead-man while driving."""
     context, pg = _open(browser, console, view=False)
-    pg.locator("#teleop-state").filter(has_text="yours").wait_for(timeout=10_000)
+    pg.locator("#teleop-state[data-ready='1']").wait_for(timeout=10_000)
     pg.locator("#status-mode").filter(has_text="idle").wait_for(timeout=10_000)
     yield pg
     context.close()
@@ -127,7 +127,7 @@ def test_gamepad_drives_only_while_the_enable_button_is_held(
     page = context.new_page()
     try:
         page.goto(console.url + "?view=0")
-        page.locator("#teleop-state").filter(has_text="yours").wait_for(timeout=10_000)
+        page.locator("#teleop-state[data-ready='1']").wait_for(timeout=10_000)
         before = _truth(console)
         page.evaluate("window.__pad.axes[1] = -1.0")  # stick fully forward, LB not held
         time.sleep(0.8)

@@ -1,0 +1,92 @@
+// The embedded 3-D live view (viser, same origin, in an iframe): on/off toggle, keyboard
+// focus, and a frame-rate governor that keeps the page responsive without a GPU.
+//
+// The iframe shares the page's main thread. A monitor measures how late a 100 ms timer fires
+// on that thread; when it runs late the view's requestAnimationFrame is capped (down to
+// 2 frames/s), and the cap is lifted again step by step once the thread keeps up.
+import { $ } from "./util.js";
+
+const MONITOR_MS = 100;
+const LATE_MS = 40;               // smoothed lateness above which the view is slowed down
+const RELAXED_MS = 10;            // ... and below which it may speed up again
+const FRAME_STEPS_MS = [0, 50, 100, 200, 500];
+
+export function initView(state) {
+  const frame = $("viser");
+  const gov = { lagMs: 0, step: 0, calm: 0, worstLagMs: 0 };
+  state.view = gov;
+
+  // ---------------------------------------------------------------- toggle
+  const param = new URLSearchParams(location.search).get("view");
+  const stored = localStorage.getItem("retrace.view");
+  $("view-toggle").checked = param !== null ? param !== "0" : stored !== "0";
+  $("view-toggle").addEventListener("change", () => {
+    localStorage.setItem("retrace.view", $("view-toggle").checked ? "1" : "0");
+    apply();
+  });
+
+  function apply() {
+    const want = $("view-toggle").checked && state.viserPath ? state.viserPath : "about:blank";
+    if (frame.getAttribute("src") !== want) frame.setAttribute("src", want);
+    frame.hidden = want === "about:blank";
+  }
+
+  // ---------------------------------------------------------------- focus
+  let pointerOverView = false;
+  function focusPage() { $("controls").focus({ preventScroll: true }); updateFocus(); }
+  function updateFocus() {
+    const inView = document.activeElement === frame;
+    $("status-focus").textContent = inView ? "3-D view" : (document.hasFocus() ? "teleop" : "none");
+  }
+  frame.addEventListener("pointerenter", () => { pointerOverView = true; });
+  frame.addEventListener("pointerleave", () => { pointerOverView = false; });
+  window.addEventListener("blur", () => {
+    updateFocus();
+    // viser focuses itself when it loads: take the keys back unless the operator clicked
+    // into the view (the pointer is over it)
+    setTimeout(() => { if (document.activeElement === frame && !pointerOverView) focusPage(); }, 0);
+  });
+  window.addEventListener("focus", updateFocus);
+  setInterval(updateFocus, 500);
+
+  // ---------------------------------------------------------------- frame-rate governor
+  function patchAnimationFrames() {
+    let win;
+    try { win = frame.contentWindow; } catch (e) { return; }
+    if (!win || win.__retraceGoverned) return;
+    const raf = win.requestAnimationFrame.bind(win);
+    win.requestAnimationFrame = (callback) => {
+      const wait = FRAME_STEPS_MS[gov.step];
+      if (!wait) return raf(callback);
+      return win.setTimeout(() => raf(callback), wait);
+    };
+    win.__retraceGoverned = true;
+  }
+  frame.addEventListener("load", () => {
+    patchAnimationFrames();
+    if (!pointerOverView) focusPage();
+  });
+
+  let expected = performance.now() + MONITOR_MS;
+  setInterval(() => {
+    const t = performance.now();
+    const late = Math.max(0, t - expected);
+    expected = t + MONITOR_MS;
+    gov.lagMs = 0.7 * gov.lagMs + 0.3 * late;
+    gov.worstLagMs = Math.max(gov.worstLagMs, late);
+    if (gov.lagMs > LATE_MS && gov.step < FRAME_STEPS_MS.length - 1) {
+      gov.step += 1;
+      gov.calm = 0;
+    } else if (gov.lagMs < RELAXED_MS && gov.step > 0 && ++gov.calm >= 30) {
+      gov.step -= 1;   // 3 s without lag: one step faster
+      gov.calm = 0;
+    }
+    patchAnimationFrames();
+    const slowed = gov.step > 0 && $("view-toggle").checked;
+    $("view-warning").textContent = slowed
+      ? `3-D view slowed to keep teleop responsive (no GPU?): ≤ ${Math.round(1000 / FRAME_STEPS_MS[gov.step])} frames/s`
+      : "";
+  }, MONITOR_MS);
+
+  return { apply };
+}
