@@ -7,9 +7,12 @@ skip with a message naming the package, except on CI (`CI=true`), where they fai
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -114,3 +117,93 @@ def console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveConsole]:
     live = serve_in_thread(app)
     yield live
     stop_server(live)
+
+
+@dataclass
+class Command:
+    t: float  # time.monotonic() when the robot driver was called
+    kind: str  # "velocity", "stop" or "estop"
+    v: float
+    w: float
+
+    @property
+    def is_stop(self) -> bool:
+        return self.kind != "velocity" or (self.v == 0.0 and self.w == 0.0)
+
+
+class CommandLog:
+    """Records every command the console sends to the robot driver (the server side of the
+    page's teleop: what the server received and acted on), with monotonic timestamps."""
+
+    def __init__(self, robot: Any) -> None:
+        self.robot = robot
+        self.commands: list[Command] = []
+        self._lock = threading.Lock()
+
+    def _wrap(self, name: str, kind: str) -> None:
+        original = getattr(self.robot, name)
+
+        def wrapper(*args: float) -> Any:
+            v, w = (float(args[0]), float(args[1])) if len(args) >= 2 else (0.0, 0.0)
+            with self._lock:
+                self.commands.append(Command(time.monotonic(), kind, v, w))
+            return original(*args)
+
+        setattr(self.robot, name, wrapper)
+
+    def __enter__(self) -> CommandLog:
+        self._wrap("set_velocity", "velocity")
+        self._wrap("stop", "stop")
+        self._wrap("estop", "estop")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for name in ("set_velocity", "stop", "estop"):
+            self.robot.__dict__.pop(name, None)
+
+    def snapshot(self) -> list[Command]:
+        with self._lock:
+            return list(self.commands)
+
+    def first_stop_after(self, t0: float) -> float | None:
+        """Seconds from `t0` to the first stop command at or after it (None: no stop)."""
+        for c in self.snapshot():
+            if c.t >= t0 and c.is_stop:
+                return c.t - t0
+        return None
+
+    def moving_between(self, t0: float, t1: float) -> list[Command]:
+        return [c for c in self.snapshot() if t0 <= c.t <= t1 and not c.is_stop]
+
+
+@contextlib.contextmanager
+def cpu_load(processes: int = 2, max_s: float = 60.0) -> Iterator[list[subprocess.Popen[bytes]]]:
+    """Busy-loop subprocesses beside the test (each ends by itself after `max_s`)."""
+    code = f"import time\nend = time.monotonic() + {max_s}\nwhile time.monotonic() < end: pass\n"
+    procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(processes)]
+    try:
+        yield procs
+    finally:
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.wait(timeout=10)
+
+
+PHONE = {"width": 390, "height": 844}
+DESKTOP = {"width": 1400, "height": 900}
+
+
+def open_page(
+    browser: Any,
+    console: LiveConsole,
+    *,
+    view: bool = False,
+    viewport: dict[str, int] | None = None,
+) -> tuple[Any, Any]:
+    """A new browser context and the console page in it, with its teleop socket ready."""
+    context = browser.new_context(viewport=viewport or DESKTOP)
+    page = context.new_page()
+    page.goto(console.url + ("?view=1" if view else "?view=0"))
+    page.locator("#teleop-state[data-ready='1']").wait_for(timeout=15_000)
+    return context, page

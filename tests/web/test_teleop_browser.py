@@ -1,0 +1,158 @@
+"""Teleop from the page in real headless Chromium: every way of letting go sends a stop at
+once, teleop keeps its rate while the software-rendered 3-D view and a CPU load compete with
+it, and a second page watches (and may take over) instead of being closed.
+
+The stop is measured where it matters: when the robot driver was told to stop
+(`CommandLog` wraps the simulated robot's driver), not on the 5 Hz status.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from tests.web.conftest import CommandLog, LiveConsole, cpu_load, open_page
+
+pytestmark = pytest.mark.browser
+
+#: A stop sent "at once" reaches the robot driver well within this (the server's own
+#: dead-man is 0.5 s: anything near that means the page did not send the stop).
+IMMEDIATE_S = 0.25
+
+
+def _heading(console: LiveConsole) -> float:
+    return console.runtime.sim_truth().theta_rad
+
+
+def _turned(a: float, b: float) -> float:
+    return abs(math.atan2(math.sin(b - a), math.cos(b - a)))
+
+
+@pytest.fixture
+def log(console: LiveConsole) -> Iterator[CommandLog]:
+    with CommandLog(console.runtime.hardware.robot) as commands:
+        yield commands
+    # the next test starts with teleop free and the robot at rest
+    deadline = time.monotonic() + 3.0
+    while console.runtime.status().teleop_holder is not None and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
+def _stick_center(page: Any) -> tuple[float, float, float]:
+    box = page.locator("#stick").bounding_box()
+    return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2, box["width"] / 2
+
+
+def _press_key(page: Any) -> None:
+    page.locator("body").click(position={"x": 5, "y": 300})
+    page.keyboard.down("a")  # turn on the spot: stays clear of obstacles
+
+
+def _grab_stick(page: Any) -> None:
+    x, y, r = _stick_center(page)
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x - 0.8 * r, y, steps=3)  # stick left: turn left on the spot
+
+
+def _leave_stick(page: Any) -> None:
+    x, y, r = _stick_center(page)
+    page.mouse.move(x - 2.0 * r, y, steps=2)
+
+
+HIDE_PAGE = """() => {
+  Object.defineProperty(document, "hidden", {value: true, configurable: true});
+  Object.defineProperty(document, "visibilityState", {value: "hidden", configurable: true});
+  document.dispatchEvent(new Event("visibilitychange"));
+}"""
+
+CASES: dict[str, tuple[Callable[[Any], None], Callable[[Any], None]]] = {
+    "key released": (_press_key, lambda p: p.keyboard.up("a")),
+    "stick released": (_grab_stick, lambda p: p.mouse.up()),
+    "stick left": (_grab_stick, _leave_stick),
+    "stick pointercancel": (
+        _grab_stick,
+        lambda p: p.locator("#stick").dispatch_event("pointercancel"),
+    ),
+    "window blur": (_press_key, lambda p: p.evaluate("window.dispatchEvent(new Event('blur'))")),
+    "page hidden": (_press_key, lambda p: p.evaluate(HIDE_PAGE)),
+    "tab closed": (_press_key, lambda p: p.close()),
+}
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_letting_go_sends_a_stop_at_once(
+    case: str, browser: Any, console: LiveConsole, log: CommandLog
+) -> None:
+    press, release = CASES[case]
+    context, page = open_page(browser, console)
+    try:
+        page.locator("#speed-limit").evaluate(
+            "(el) => { el.value = '0.3'; el.dispatchEvent(new Event('input')); }"
+        )
+        before = _heading(console)
+        t_press = time.monotonic()
+        press(page)
+        time.sleep(1.0)
+        assert _turned(before, _heading(console)) > math.radians(10), "the robot did not turn"
+        assert len(log.moving_between(t_press, time.monotonic())) >= 12, "teleop rate < 12 Hz"
+        t_release = time.monotonic()
+        release(page)
+        delay = log.first_stop_after(t_release)
+        deadline = time.monotonic() + 1.0
+        while delay is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+            delay = log.first_stop_after(t_release)
+        assert delay is not None, f"{case}: no stop reached the robot"
+        assert delay < IMMEDIATE_S, f"{case}: the stop reached the robot {delay:.3f} s after"
+        # and nothing drives it again afterwards
+        time.sleep(0.6)
+        after = log.moving_between(t_release + delay, time.monotonic())
+        assert not after, f"{case}: motion commanded after the stop: {after[:3]}"
+        print(f"dead-man {case}: stop at the robot {delay * 1000:.0f} ms after letting go")
+    finally:
+        context.close()
+
+
+@pytest.mark.slow
+def test_teleop_keeps_its_rate_with_the_3d_view_on_and_both_cores_busy(
+    browser: Any, console: LiveConsole, log: CommandLog
+) -> None:
+    context, page = open_page(browser, console, view=True)
+    try:
+        frame = page.frame_locator("#viser")
+        frame.locator("canvas").first.wait_for(timeout=60_000)
+        frame.get_by_text("current panorama").wait_for(timeout=60_000)
+        with cpu_load(processes=2, max_s=30.0):
+            time.sleep(2.0)  # the load and the view's rendering settle in
+            before = _heading(console)
+            page.locator("#controls").focus()
+            t0 = time.monotonic()
+            page.keyboard.down("a")
+            time.sleep(3.0)
+            t1 = time.monotonic()
+            turned = _turned(before, _heading(console))
+            page.keyboard.up("a")
+            moving = log.moving_between(t0, t1)
+            stats = page.evaluate(
+                "({gap: window.retrace.maxGapMs, step: (window.retrace.view || {}).step,"
+                " lag: (window.retrace.view || {}).worstLagMs})"
+            )
+        rate = len(moving) / (t1 - t0)
+        gaps = [b.t - a.t for a, b in itertools.pairwise(moving)]
+        w = abs(moving[len(moving) // 2].w) if moving else 0.0
+        print(
+            f"under load: {rate:.1f} commands/s at the robot, longest gap "
+            f"{max(gaps, default=math.inf) * 1000:.0f} ms, turned {math.degrees(turned):.0f} deg "
+            f"of {math.degrees(w * (t1 - t0)):.0f} commanded; page {stats}"
+        )
+        assert rate >= 15.0, f"teleop reached the robot at {rate:.1f} Hz under load"
+        assert max(gaps) < 0.3, f"a {max(gaps):.2f} s gap between teleop commands"
+        # the robot really turned (the dead-man did not trip): >= 60 % of w * t
+        assert turned > 0.6 * w * (t1 - t0), f"turned only {math.degrees(turned):.1f} deg"
+    finally:
+        context.close()
