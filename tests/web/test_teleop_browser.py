@@ -84,6 +84,7 @@ CASES: dict[str, tuple[Callable[[Any], None], Callable[[Any], None]]] = {
     "tab closed": (_press_key, lambda p: p.close()),
 }
 
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_letting_go_sends_a_stop_at_once(
     case: str, browser: Any, console: LiveConsole, log: CommandLog
