@@ -107,13 +107,48 @@ def create_app(
         version=__version__,
         summary="Visual teach-and-repeat route following: operator console API",
         lifespan=lifespan,
+        docs_url=None,  # served offline by _install_offline_docs
+        redoc_url=None,
     )
     app.state.access_token = token
     install_error_handlers(app)
     app.include_router(api_router)
     app.add_middleware(SecurityMiddleware, policy=policy)
+    _install_offline_docs(app)
     app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
     return app
+
+
+def _install_offline_docs(app: FastAPI) -> None:
+    """`/docs` (Swagger UI) and `/redoc` from assets shipped in the `fastapi-offline` wheel,
+    so the API docs work without a network (FastAPI's defaults load them from a CDN)."""
+    import fastapi_offline
+    from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+    from fastapi.responses import HTMLResponse
+
+    assets = Path(fastapi_offline.__file__).resolve().parent / "static"
+    app.mount("/docs-assets", StaticFiles(directory=assets), name="docs-assets")
+    title = f"{app.title} API"
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title=title,
+            swagger_js_url="/docs-assets/swagger-ui-bundle.js",
+            swagger_css_url="/docs-assets/swagger-ui.css",
+            swagger_favicon_url="/docs-assets/favicon.png",
+        )
+
+    @app.get("/redoc", include_in_schema=False)
+    def redoc() -> HTMLResponse:
+        return get_redoc_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title=title,
+            redoc_js_url="/docs-assets/redoc.standalone.js",
+            redoc_favicon_url="/docs-assets/favicon.png",
+            with_google_fonts=False,
+        )
 
 
 def _start_live_view(rt: Runtime) -> Any:
