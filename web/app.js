@@ -41,6 +41,7 @@ async function estop() {
   try {
     await api("POST", "api/estop", { reason: "operator e-stop" });
     show("run-message", "E-STOP sent", false);
+    refreshStatus();
   } catch (error) {
     show("run-message", "E-STOP failed: " + error.message, true);
   }
@@ -117,6 +118,7 @@ function applyStatus(s) {
   $("teach-start").disabled = s.mode !== "idle";
   $("teach-stop").disabled = s.mode !== "teaching";
   if (s.estop !== undefined) setEstop(!!s.estop, s.estop_reason || null);
+  else if (state.estop) setEstop(false, null);   // a server without a latching E-STOP
   if (s.speed_limit_mps !== undefined && s.speed_limit_mps !== null &&
       performance.now() - state.speedEditedMs > 1500) showSpeedLimit(s.speed_limit_mps);
   applyRunActivity(s);

@@ -1,0 +1,263 @@
+"""What the page shows about the console's state, in real headless Chromium against the
+simulator: the latched E-STOP, the server's speed limit, runs (start notice, refusal with a
+hint, Space to stop, a finished run on a fresh page), the run history and the header's last
+stop reason.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.web.conftest import CommandLog, LiveConsole, open_page
+
+pytestmark = pytest.mark.browser
+
+ROUTE_M = 3.0
+
+
+def _paths(console: LiveConsole) -> set[str]:
+    return set(console.app.openapi()["paths"])
+
+
+def _needs(console: LiveConsole, path: str) -> None:
+    # temporary, while the server side of issue 14 lands on main
+    if path not in _paths(console):
+        pytest.skip(f"the server has no {path} yet")
+
+
+def _start_pose(console: LiveConsole) -> tuple[float, float, float]:
+    route = console.runtime.hardware.sim.world.routes["short"]
+    start = np.asarray(route.waypoints[0], dtype=float)
+    ahead = np.asarray(route.waypoints[1], dtype=float) - start
+    return float(start[0]), float(start[1]), math.degrees(math.atan2(ahead[1], ahead[0]))
+
+
+def _put_at_start(console: LiveConsole) -> None:
+    console.runtime.sim_reset(*_start_pose(console), None)
+    time.sleep(0.3)
+
+
+@pytest.fixture(scope="module")
+def route_id(console: LiveConsole) -> int:
+    """A 3 m straight route taught by scripted teleop from the start of the simulator's
+    "short" route,
+    without references (the first run picks them with defaults)."""
+    from server.sim.scripted import teach_route
+
+    x, y, th = _start_pose(console)
+    heading = math.radians(th)
+    pts = [(x, y), (x + ROUTE_M * math.cos(heading), y + ROUTE_M * math.sin(heading))]
+    _put_at_start(console)
+    summary, _ = teach_route(console.runtime, "state test route", pts)
+    assert summary.length_m > 2.0
+    time.sleep(0.6)  # the scripted teleop's hold on teleop lapses
+    return summary.route_id
+
+
+@pytest.fixture
+def page(browser: Any, console: LiveConsole) -> Iterator[Any]:
+    context, pg = open_page(browser, console)
+    yield pg
+    context.close()
+
+
+def _wait_idle(console: LiveConsole, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while console.runtime.status().mode != "idle":
+        assert time.monotonic() < deadline, "the console did not return to idle"
+        time.sleep(0.1)
+
+
+# ------------------------------------------------------------------ E-STOP
+
+
+def test_estop_latches_on_every_page_until_released(
+    browser: Any, console: LiveConsole, page: Any
+) -> None:
+    _needs(console, "/api/estop/release")
+    other_ctx, other = open_page(browser, console)
+    try:
+        with CommandLog(console.runtime.hardware.robot) as log:
+            assert page.locator("#estop-banner").is_hidden()
+            assert page.locator("#estop-release").is_hidden()
+            page.locator("body").click(position={"x": 5, "y": 300})
+            page.keyboard.down("a")
+            time.sleep(0.6)
+            page.keyboard.press("Escape")  # Esc = E-STOP, the key still held
+            t_estop = time.monotonic()
+            for pg in (page, other):  # the banner and the release button, on both pages
+                pg.locator("#estop-banner").filter(has_text="E-STOP latched").wait_for(
+                    timeout=3_000
+                )
+                assert pg.locator("#estop-release").is_visible()
+            assert console.runtime.status().estop is True
+            time.sleep(1.0)  # A is still held: nothing may drive the robot
+            assert not log.moving_between(t_estop + 0.1, time.monotonic())
+            page.keyboard.up("a")
+            page.keyboard.down("a")  # pressed again while latched: still nothing
+            time.sleep(0.6)
+            page.keyboard.up("a")
+            assert not log.moving_between(t_estop + 0.1, time.monotonic())
+
+            other.click("#estop-release")
+            for pg in (page, other):
+                pg.locator("#estop-banner").wait_for(state="hidden", timeout=3_000)
+            assert console.runtime.status().estop is False
+            page.locator("body").click(position={"x": 5, "y": 300})
+            t_drive = time.monotonic()
+            page.keyboard.down("a")  # after the release, a fresh press drives again
+            time.sleep(0.8)
+            page.keyboard.up("a")
+            assert len(log.moving_between(t_drive, time.monotonic())) >= 8
+    finally:
+        other_ctx.close()
+
+
+def test_the_estop_button_posts_an_estop(console: LiveConsole, page: Any) -> None:
+    with CommandLog(console.runtime.hardware.robot) as log:
+        t0 = time.monotonic()
+        page.click("#estop")
+        page.locator("#run-message").filter(has_text="E-STOP sent").wait_for(timeout=3_000)
+        assert any(c.kind == "estop" and c.t >= t0 for c in log.snapshot())
+    if "/api/estop/release" in _paths(console):
+        page.click("#estop-release")
+        page.locator("#estop-banner").wait_for(state="hidden", timeout=3_000)
+
+
+# ------------------------------------------------------------------ speed limit
+
+
+def test_the_speed_slider_shows_the_servers_limit(console: LiveConsole, browser: Any) -> None:
+    runtime = console.runtime
+    runtime.set_speed_limit(0.75)
+    context, page = open_page(browser, console)
+    try:
+        page.locator("#speed-limit-value").filter(has_text="0.75 m/s").wait_for(timeout=5_000)
+        assert page.locator("#speed-limit").input_value() == "0.75"
+        page.locator("#speed-limit").evaluate(  # the operator drags it to 0.30
+            "(el) => { el.value = '0.3'; el.dispatchEvent(new Event('input'));"
+            " el.dispatchEvent(new Event('change')); }"
+        )
+        deadline = time.monotonic() + 3.0
+        while abs(runtime.status().speed_limit_mps - 0.3) > 1e-9:
+            assert time.monotonic() < deadline, "the slider did not set the server's limit"
+            time.sleep(0.05)
+        runtime.set_speed_limit(0.55)  # changed elsewhere (another page, the API)
+        page.locator("#speed-limit-value").filter(has_text="0.55 m/s").wait_for(timeout=5_000)
+    finally:
+        context.close()
+        runtime.set_speed_limit(0.4)
+
+
+# ------------------------------------------------------------------ runs
+
+
+def _start_run_from_page(page: Any, route_id: int) -> None:
+    page.locator(f"tr[data-route-id='{route_id}'] .route-run").click()
+
+
+def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
+    browser: Any, console: LiveConsole, page: Any, route_id: int
+) -> None:
+    runtime = console.runtime
+    _wait_idle(console)
+    _put_at_start(console)
+    page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
+    _start_run_from_page(page, route_id)
+    page.locator("#run-message").filter(has_text="started").wait_for(timeout=20_000)
+    run_id = runtime.status().active_run_id
+    assert run_id is not None
+    if "notice" in console.app.openapi()["components"]["schemas"]["RunStarted"]["properties"]:
+        # the route had no references: the page says they were picked with defaults
+        assert "reference" in page.locator("#run-message").text_content().lower()
+    info = runtime.wait_run(run_id, timeout_s=60)
+    assert info.state == "completed", info
+    page.locator("#run-state").filter(has_text="completed").wait_for(timeout=5_000)
+
+    context, fresh = open_page(browser, console)
+    try:
+        fresh.locator("#run-state").filter(has_text="completed").wait_for(timeout=5_000)
+        time.sleep(1.0)  # telemetry keeps arriving: it must not turn it back to "running"
+        assert "running" not in fresh.locator("#run-state").text_content()
+        assert fresh.locator("#run-progress-text").text_content() == "100 %"
+        row = fresh.locator(f"#runs-table tr[data-run-id='{run_id}']")
+        row.wait_for(timeout=5_000)
+        metrics = runtime.get_run(run_id).metrics
+        route_max = (metrics.get("lateral_route_cm") or {}).get("max")
+        if route_max is None:
+            route_max = metrics["max_lateral_anywhere_cm"]
+        assert row.locator(".run-lateral-route").text_content() == f"{route_max:.1f}"
+        assert row.locator(".run-end").text_content() == f"{metrics['end_error_cm']:.1f}"
+    finally:
+        context.close()
+
+
+def test_space_stops_a_run_without_a_stale_refusal_and_the_header_shows_why(
+    console: LiveConsole, page: Any, route_id: int
+) -> None:
+    runtime = console.runtime
+    _wait_idle(console)
+    _put_at_start(console)
+    page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
+    _start_run_from_page(page, route_id)
+    page.locator("#status-mode").filter(has_text="repeating").wait_for(timeout=20_000)
+    run_id = runtime.status().active_run_id
+    time.sleep(1.0)
+    page.locator("body").click(position={"x": 5, "y": 300})
+    page.keyboard.press(" ")
+    page.locator("#run-state").filter(has_text="stopped").wait_for(timeout=5_000)
+    info = runtime.get_run(run_id)
+    assert info.state == "stopped"
+    time.sleep(0.5)
+    assert "refused" not in page.locator("#teleop-state").text_content()
+    reason = runtime.status().last_stop_reason
+    assert reason, "the server recorded no stop reason"
+    page.locator("#status-stop").filter(has_text=reason[:20]).wait_for(timeout=5_000)
+    row = page.locator(f"#runs-table tr[data-run-id='{run_id}']")
+    row.wait_for(timeout=5_000)
+    assert row.locator(".run-end").text_content() == "–"  # end error: completed runs only
+
+
+def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it(
+    console: LiveConsole, page: Any, route_id: int
+) -> None:
+    _needs(console, "/api/sim/to_route_start")
+    runtime = console.runtime
+    _wait_idle(console)
+    x, y, th = _start_pose(console)
+    runtime.sim_reset(x - 6.0, y + 4.0, th + 90.0, None)  # well away from the route start
+    time.sleep(0.3)
+    page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
+    _start_run_from_page(page, route_id)
+    page.locator("#run-message").filter(has_text="refused").wait_for(timeout=20_000)
+    assert page.locator("#run-hint").text_content().strip(), "no hint shown with the refusal"
+    assert runtime.status().mode == "idle"
+    button = page.locator("#sim-to-start")
+    assert button.is_visible() and str(route_id) in button.text_content()
+    button.click()
+    page.locator("#run-message").filter(has_text="placed at the start").wait_for(timeout=5_000)
+    truth = runtime.sim_truth()
+    assert math.hypot(truth.x_m - x, truth.y_m - y) < 0.3
+    _start_run_from_page(page, route_id)
+    page.locator("#run-message").filter(has_text="started").wait_for(timeout=20_000)
+    run_id = runtime.status().active_run_id
+    runtime.stop_run(run_id)
+    _wait_idle(console)
+
+
+def test_headings_are_shown_wrapped_to_plus_minus_180(page: Any) -> None:
+    wrapped = page.evaluate(
+        "import('./util.js').then((m) => [540, 181, -190, 359.5, -180, 12].map(m.wrapDeg))"
+    )
+    assert wrapped == [180, -179, 170, -0.5, 180, 12]
+    pose = page.locator("#robot-pose")
+    pose.filter(has_text="°").wait_for(timeout=5_000)
+    heading = float(re.findall(r"(-?[\d.]+)°", pose.text_content())[0])
+    assert -180.0 <= heading <= 180.0
