@@ -158,7 +158,8 @@ export function initTeleop(state, hooks) {
     $("teleop-takeover").hidden = !other || state.estop;
   }
 
-  function setNotice(text, bad) { t.notice = text ? { text, bad } : null; renderHolder(); }
+  function setNotice(text, bad, code) { t.notice = text ? { text, bad, code } : null; renderHolder(); }
+  function clearNotice(codes) { if (t.notice && codes.includes(t.notice.code)) setNotice(null); }
 
   const handlers = {
     hello(msg) {
@@ -184,7 +185,7 @@ export function initTeleop(state, hooks) {
       setNotice("revoked: " + (msg.reason || "teleop taken") + who, true);
     },
     error(msg) {
-      setNotice(ERROR_TEXT[msg.code] || ("refused: " + (msg.detail || msg.code)), true);
+      setNotice(ERROR_TEXT[msg.code] || ("refused: " + (msg.detail || msg.code)), true, msg.code);
     },
     estop(msg) { releaseAll(); hooks.onEstopState(true, msg.detail || null); },
     estop_released() { hooks.onEstopState(false, null); setNotice(null); },
@@ -229,9 +230,9 @@ export function initTeleop(state, hooks) {
     },
     /** The server's status says a run started or ended; clears a stale "run active" refusal. */
     runChanged() {
-      if (t.notice && t.notice.text === ERROR_TEXT.repeating && !state.runActive) setNotice(null);
+      if (!state.runActive) clearNotice(["repeating", "refused"]);
       update(true);
     },
-    estopCleared() { if (t.notice && t.notice.text === ERROR_TEXT.estop) setNotice(null); },
+    estopCleared() { clearNotice(["estop"]); },
   };
 }

@@ -3,13 +3,14 @@
 //
 // The iframe shares the page's main thread. A monitor measures how late a 100 ms timer fires
 // on that thread; when it runs late the view's requestAnimationFrame is capped (down to
-// 2 frames/s), and the cap is lifted again step by step once the thread keeps up.
+// 1 frame/s; straight to that while the operator drives by hand), and the cap is lifted
+// again step by step once the thread keeps up.
 import { $ } from "./util.js";
 
 const MONITOR_MS = 100;
 const LATE_MS = 40;               // smoothed lateness above which the view is slowed down
 const RELAXED_MS = 10;            // ... and below which it may speed up again
-const FRAME_STEPS_MS = [0, 50, 100, 200, 500];
+const FRAME_STEPS_MS = [0, 50, 100, 200, 500, 1000];
 
 export function initView(state) {
   const frame = $("viser");
@@ -74,8 +75,9 @@ export function initView(state) {
     expected = t + MONITOR_MS;
     gov.lagMs = 0.7 * gov.lagMs + 0.3 * late;
     gov.worstLagMs = Math.max(gov.worstLagMs, late);
+    const driving = state.teleop && state.teleop.last.deadman;
     if (gov.lagMs > LATE_MS && gov.step < FRAME_STEPS_MS.length - 1) {
-      gov.step += 1;
+      gov.step = driving ? FRAME_STEPS_MS.length - 1 : gov.step + 1;
       gov.calm = 0;
     } else if (gov.lagMs < RELAXED_MS && gov.step > 0 && ++gov.calm >= 30) {
       gov.step -= 1;   // 3 s without lag: one step faster

@@ -99,12 +99,15 @@ def test_estop_latches_on_every_page_until_released(
                 assert pg.locator("#estop-release").is_visible()
             assert console.runtime.status().estop is True
             time.sleep(1.0)  # A is still held: nothing may drive the robot
-            assert not log.moving_between(t_estop + 0.1, time.monotonic())
+            latched = [c.t for c in log.snapshot() if c.kind == "estop"]
+            assert latched, "the robot driver got no E-STOP"
+            assert latched[0] - t_estop < 0.5
+            assert not log.moving_between(latched[0], time.monotonic())
             page.keyboard.up("a")
             page.keyboard.down("a")  # pressed again while latched: still nothing
             time.sleep(0.6)
             page.keyboard.up("a")
-            assert not log.moving_between(t_estop + 0.1, time.monotonic())
+            assert not log.moving_between(latched[0], time.monotonic())
 
             other.click("#estop-release")
             for pg in (page, other):
