@@ -115,6 +115,7 @@ function applyStatus(s) {
   $("status-loc").textContent = fmt(s.localisation_confidence, 2, "");
   setText("status-stop", s.last_stop_reason || "none");
   setText("status-holder", s.teleop_holder || "free");
+  teleop.holderFromStatus(s.teleop_holder === undefined ? undefined : s.teleop_holder);
   $("teach-start").disabled = s.mode !== "idle";
   $("teach-stop").disabled = s.mode !== "teaching";
   if (s.estop !== undefined) setEstop(!!s.estop, s.estop_reason || null);

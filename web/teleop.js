@@ -176,13 +176,13 @@ export function initTeleop(state, hooks) {
       t.holder = t.clientId;
       setNotice((msg.v || msg.w) ? "yours (driving)" : null, false);
     },
-    busy(msg) { t.holder = msg.holder; setNotice(null); },
+    busy(msg) { t.holder = msg.holder; clearNotice(["refused", "repeating", "estop"]); renderHolder(); },
     holder(msg) { t.holder = msg.holder; setNotice(null); },
     revoked(msg) {
       t.holder = msg.holder === undefined ? null : msg.holder;
       releaseAll();
       const who = msg.holder ? " (now " + msg.holder + ")" : "";
-      setNotice("revoked: " + (msg.reason || "teleop taken") + who, true);
+      setNotice("revoked: " + (msg.reason || "teleop taken") + who, true, "revoked");
     },
     error(msg) {
       setNotice(ERROR_TEXT[msg.code] || ("refused: " + (msg.detail || msg.code)), true, msg.code);
@@ -234,5 +234,11 @@ export function initTeleop(state, hooks) {
       update(true);
     },
     estopCleared() { clearNotice(["estop"]); },
+    /** The holder as the status (10 Hz) reports it: keeps a watching page up to date. */
+    holderFromStatus(holder) {
+      if (!t.socketOpen || holder === undefined || holder === t.holder) return;
+      t.holder = holder;
+      renderHolder();
+    },
   };
 }

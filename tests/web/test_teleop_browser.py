@@ -159,3 +159,53 @@ def test_teleop_keeps_its_rate_with_the_3d_view_on_and_both_cores_busy(
         assert turned > 0.6 * w * (t1 - t0), f"turned only {math.degrees(turned):.1f} deg"
     finally:
         context.close()
+
+
+def _drive_briefly(page: Any, seconds: float = 0.5) -> None:
+    page.locator("body").click(position={"x": 5, "y": 300})
+    page.keyboard.down("a")
+    time.sleep(seconds)
+    page.keyboard.up("a")
+
+
+def test_a_second_page_watches_takes_over_after_confirming_and_the_first_is_told(
+    browser: Any, console: LiveConsole, log: CommandLog
+) -> None:
+    ctx_a, a = open_page(browser, console)
+    ctx_b, b = open_page(browser, console)
+    try:
+        a.locator("body").click(position={"x": 5, "y": 300})
+        a.keyboard.down("a")  # A drives and holds teleop
+        a.locator("#teleop-state[data-holder='me']").wait_for(timeout=3_000)
+        # B is not closed: it stays connected, sees who drives, and is offered a takeover
+        b.locator("#teleop-state").filter(has_text="held by").wait_for(timeout=3_000)
+        assert b.locator("#teleop-state").get_attribute("data-ready") == "1"
+        takeover = b.locator("#teleop-takeover")
+        assert takeover.is_visible()
+        dialogs: list[str] = []
+        b.once("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
+        takeover.click()  # dismissed: nothing changes
+        time.sleep(0.5)
+        assert dialogs and "Take over" in dialogs[0]
+        assert a.locator("#teleop-state").get_attribute("data-holder") == "me"
+        b.once("dialog", lambda d: d.accept())
+        takeover.click()
+        b.locator("#teleop-state[data-holder='me']").wait_for(timeout=3_000)
+        a.locator("#teleop-state").filter(has_text="revoked").wait_for(timeout=3_000)
+        assert b.locator("#teleop-takeover").is_hidden()
+        t_taken = time.monotonic()
+        time.sleep(0.8)  # A still holds its key down: it must no longer drive
+        assert not log.moving_between(t_taken + 0.2, time.monotonic())
+        a.keyboard.up("a")
+
+        _drive_briefly(b)  # B drives, then goes quiet
+        b.locator("#teleop-state[data-holder='me']").wait_for(timeout=3_000)
+        time.sleep(2.3)  # > holder_idle_s: B loses the role, and is told
+        b.locator("#teleop-state").filter(has_text="revoked").wait_for(timeout=3_000)
+        t_a = time.monotonic()
+        _drive_briefly(a, 0.8)  # now A may drive again without a takeover
+        assert len(log.moving_between(t_a, time.monotonic())) >= 8
+        a.locator("#teleop-state[data-holder='me']").wait_for(timeout=3_000)
+    finally:
+        ctx_a.close()
+        ctx_b.close()
