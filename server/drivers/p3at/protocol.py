@@ -12,7 +12,8 @@ body as 16-bit words (first byte high), keeps 16 bits, and XORs an odd last byte
 byte.
 
 Errors say who is at fault: `P3atLocalProtocolError` (we tried to encode something illegal)
-and `P3atRemoteProtocolError` (the peer sent something illegal).
+and `P3atRemoteProtocolError` (the peer sent something illegal), from `protocol_errors`. The
+CONFIGpac lives in `config_packet` and is re-exported here.
 """
 
 from __future__ import annotations
@@ -23,6 +24,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final, Generic, TypeVar
 
+from server.drivers.p3at.config_packet import CONFIG_PAC as CONFIG_PAC
+from server.drivers.p3at.config_packet import ConfigPacket as ConfigPacket
+from server.drivers.p3at.config_packet import decode_config as decode_config
+from server.drivers.p3at.config_packet import encode_config_body
+from server.drivers.p3at.protocol_errors import ConfigPacketError as ConfigPacketError
+from server.drivers.p3at.protocol_errors import P3atLocalProtocolError as P3atLocalProtocolError
+from server.drivers.p3at.protocol_errors import P3atProtocolError as P3atProtocolError
+from server.drivers.p3at.protocol_errors import (
+    P3atRemoteProtocolError as P3atRemoteProtocolError,
+)
+
 HEADER: Final = b"\xfa\xfb"
 ARG_INT: Final = 0x3B
 ARG_NINT: Final = 0x1B
@@ -31,18 +43,6 @@ MAX_SEND_COUNT: Final = 200
 MAX_RECV_COUNT: Final = 249
 MIN_COUNT: Final = 3
 INT_MAX: Final = 32767
-
-
-class P3atProtocolError(Exception):
-    """Base of the codec's errors."""
-
-
-class P3atLocalProtocolError(P3atProtocolError, ValueError):
-    """We tried to build an illegal packet (value out of range, string too long)."""
-
-
-class P3atRemoteProtocolError(P3atProtocolError):
-    """The peer sent something illegal (impossible count, bad checksum, malformed body)."""
 
 
 class Command(enum.IntEnum):
@@ -90,7 +90,6 @@ SYNC2: Final = 2
 SIP_STOPPED: Final = 0x32
 SIP_MOVING: Final = 0x33
 STANDARD_SIP_TYPES: Final = frozenset({0x30, 0x31, 0x32, 0x33, 0x34})
-CONFIG_PAC: Final = 0x20
 ENCODER_PAC: Final = 0x90
 
 # FLAGS bits (MAN Table 8).
@@ -318,7 +317,10 @@ class SonarReading:
 class StandardSip:
     """A Standard Server Information Packet, in robot units.
 
-    Optional tail fields are None when the robot did not send them (decode by length).
+    Optional tail fields are None when the robot did not send them (decode by length: they
+    are a prefix of grip_state ... flags3, as ARIA reads them). `uc_time_us` is the
+    controller's clock (us, u32), `flags3` a further flag word (u32); `extra` holds bytes
+    after the last known field.
     """
 
     type: int
@@ -345,6 +347,8 @@ class StandardSip:
     latvel: int | None = None
     temperature: int | None = None
     state_of_charge: int | None = None
+    uc_time_us: int | None = None
+    flags3: int | None = None
     extra: bytes = b""
 
     @property
@@ -376,32 +380,6 @@ class StandardSip:
     def battery_decivolts(self) -> int:
         """Battery in decivolts, from BATTERYX10 when present."""
         return self.battery_x10 if self.battery_x10 is not None else self.battery_dv
-
-
-@dataclass(frozen=True, slots=True)
-class ConfigPacket:
-    """The leading fields of a CONFIGpac (type 0x20); the rest is kept raw."""
-
-    robot_type: str
-    subtype: str
-    serial_number: str
-    four_mots: int | None = None
-    rot_vel_top: int | None = None
-    trans_vel_top: int | None = None
-    rot_acc_top: int | None = None
-    trans_acc_top: int | None = None
-    pwm_max: int | None = None
-    name: str = ""
-    sip_cycle_ms: int | None = None
-    host_baud: int | None = None
-    aux1_baud: int | None = None
-    has_gripper: int | None = None
-    front_sonar: int | None = None
-    rear_sonar: int | None = None
-    low_battery: int | None = None
-    rev_count: int | None = None
-    watchdog_ms: int | None = None
-    rest: bytes = b""
 
 
 @dataclass(frozen=True, slots=True)
@@ -448,6 +426,7 @@ class _NeedData:
 
 
 NEED_DATA: Final = _NeedData()
+NeedData = _NeedData  # the type of NEED_DATA, for isinstance checks
 
 
 # --------------------------------------------------------------------------------------------
@@ -498,6 +477,8 @@ _TAIL_FIELDS: Final = (
     ("latvel", "h"),
     ("temperature", "b"),
     ("state_of_charge", "B"),
+    ("uc_time_us", "I"),
+    ("flags3", "I"),
 )
 
 
@@ -518,7 +499,12 @@ def decode_standard_sip(body: bytes) -> StandardSip:
     if r.remaining < 3 * n_sonar:
         raise P3atRemoteProtocolError(f"SIP announces {n_sonar} sonar readings but is too short")
     sonar = tuple(SonarReading(r.take("B"), r.take("H")) for _ in range(n_sonar))
-    tail: dict[str, Any] = {name: r.opt(fmt) for name, fmt in _TAIL_FIELDS}
+    tail: dict[str, Any] = {}
+    for name, fmt in _TAIL_FIELDS:
+        value = r.opt(fmt)
+        if value is None:  # not carried in full: this field and the rest are absent
+            break
+        tail[name] = value
     return StandardSip(
         body[0],
         xpos,
@@ -534,43 +520,6 @@ def decode_standard_sip(body: bytes) -> StandardSip:
         sonar,
         extra=body[r.pos :],
         **tail,
-    )
-
-
-def decode_config(body: bytes) -> ConfigPacket:
-    """Decode the leading fields of a CONFIGpac body (by length)."""
-    r = _Reader(body, 1)
-    robot_type, subtype, serial = r.cstring(), r.cstring(), r.cstring()
-    values: dict[str, int | None] = {}
-    for name, fmt in (
-        ("four_mots", "B"),
-        ("rot_vel_top", "H"),
-        ("trans_vel_top", "H"),
-        ("rot_acc_top", "H"),
-        ("trans_acc_top", "H"),
-        ("pwm_max", "H"),
-    ):
-        values[name] = r.opt(fmt)
-    name_str = r.cstring() if r.remaining else ""
-    for name, fmt in (
-        ("sip_cycle_ms", "B"),
-        ("host_baud", "B"),
-        ("aux1_baud", "B"),
-        ("has_gripper", "B"),
-        ("front_sonar", "B"),
-        ("rear_sonar", "B"),
-        ("low_battery", "H"),
-        ("rev_count", "H"),
-        ("watchdog_ms", "H"),
-    ):
-        values[name] = r.opt(fmt)
-    return ConfigPacket(
-        robot_type=robot_type,
-        subtype=subtype,
-        serial_number=serial,
-        name=name_str,
-        rest=body[r.pos :],
-        **values,  # type: ignore[arg-type,unused-ignore]
     )
 
 
@@ -827,30 +776,5 @@ def encode_encoder_packet(packet: EncoderPacket) -> bytes:
 
 
 def encode_config_packet(packet: ConfigPacket) -> bytes:
-    """Encode the leading CONFIGpac fields (every int field must be set) plus `rest`."""
-    out = bytearray([CONFIG_PAC])
-    out += _cstr(packet.robot_type) + _cstr(packet.subtype) + _cstr(packet.serial_number)
-    for name, fmt in (
-        ("four_mots", "B"),
-        ("rot_vel_top", "H"),
-        ("trans_vel_top", "H"),
-        ("rot_acc_top", "H"),
-        ("trans_acc_top", "H"),
-        ("pwm_max", "H"),
-    ):
-        out += _pack(fmt, int(getattr(packet, name) or 0), name)
-    out += _cstr(packet.name)
-    for name, fmt in (
-        ("sip_cycle_ms", "B"),
-        ("host_baud", "B"),
-        ("aux1_baud", "B"),
-        ("has_gripper", "B"),
-        ("front_sonar", "B"),
-        ("rear_sonar", "B"),
-        ("low_battery", "H"),
-        ("rev_count", "H"),
-        ("watchdog_ms", "H"),
-    ):
-        out += _pack(fmt, int(getattr(packet, name) or 0), name)
-    out += packet.rest
-    return frame(bytes(out))
+    """A framed CONFIGpac: every field up to the first unset one (see `config_packet`)."""
+    return frame(encode_config_body(packet))
