@@ -321,10 +321,11 @@ function routeRow(r) {
   const img = el("img", { src: r.thumbnail_url, alt: "", class: "thumb", loading: "lazy" });
   img.onerror = () => { img.remove(); };
   thumb.append(img);
-  tr.append(thumb, el("td", { class: "route-name" }, r.name + (r.complete ? "" : " (incomplete)")),
+  const name = r.name + (r.complete ? "" : " (incomplete)");
+  tr.append(thumb, el("td", { class: "route-name", title: name }, name),
     el("td", {}, r.length_m.toFixed(1) + " m"),
     el("td", { class: "route-refs" }, r.reference_count === null ? "–" : String(r.reference_count)),
-    el("td", { class: "date" }, new Date(r.created_unix_s * 1000).toLocaleString()));
+    el("td", { class: "date" }, shortDate(r.created_unix_s)));
   const actions = el("td", { class: "actions" });
   actions.append(
     button("route-run", "Run", () => startRun(r.id)),
@@ -411,10 +412,11 @@ function runRow(r) {
   return tr;
 }
 
+/** "MM-DD hh:mm", local time (the full date is in the tooltip of the row's cell). */
 function shortDate(unixS) {
   const d = new Date(unixS * 1000);
-  return d.toLocaleDateString(undefined, { month: "short", day: "numeric" }) + " " +
-    d.toLocaleTimeString(undefined, { hour: "2-digit", minute: "2-digit" });
+  const two = (n) => String(n).padStart(2, "0");
+  return `${two(d.getMonth() + 1)}-${two(d.getDate())} ${two(d.getHours())}:${two(d.getMinutes())}`;
 }
 
 async function refreshRuns() {

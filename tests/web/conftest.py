@@ -8,6 +8,7 @@ skip with a message naming the package, except on CI (`CI=true`), where they fai
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shutil
 import subprocess
@@ -165,3 +166,33 @@ def open_page(
     page.goto(console.url + ("?view=1" if view else "?view=0"))
     page.locator("#teleop-state[data-ready='1']").wait_for(timeout=15_000)
     return context, page
+
+
+def sim_start_pose(console: LiveConsole) -> tuple[float, float, float]:
+    """(x_m, y_m, theta_deg) at the start of the simulator's "short" route, facing along it."""
+    import numpy as np
+
+    route = console.runtime.hardware.sim.world.routes["short"]
+    start = np.asarray(route.waypoints[0], dtype=float)
+    ahead = np.asarray(route.waypoints[1], dtype=float) - start
+    return float(start[0]), float(start[1]), math.degrees(math.atan2(ahead[1], ahead[0]))
+
+
+def put_at_start(console: LiveConsole) -> None:
+    console.runtime.sim_reset(*sim_start_pose(console), None)
+    time.sleep(0.3)
+
+
+def teach_straight(console: LiveConsole, name: str, length_m: float) -> int:
+    """Teach a straight route of `length_m` from `sim_start_pose` by scripted teleop (no
+    references selected); returns its id."""
+    from server.sim.scripted import teach_route
+
+    x, y, th = sim_start_pose(console)
+    heading = math.radians(th)
+    points = [(x, y), (x + length_m * math.cos(heading), y + length_m * math.sin(heading))]
+    put_at_start(console)
+    summary, _ = teach_route(console.runtime, name, points)
+    assert summary.length_m > 0.7 * length_m, summary
+    time.sleep(0.6)  # the scripted teleop's hold on teleop lapses
+    return summary.route_id

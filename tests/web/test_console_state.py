@@ -12,10 +12,16 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
 import pytest
 
-from tests.web.conftest import CommandLog, LiveConsole, open_page
+from tests.web.conftest import (
+    CommandLog,
+    LiveConsole,
+    open_page,
+    put_at_start,
+    sim_start_pose,
+    teach_straight,
+)
 
 pytestmark = pytest.mark.browser
 
@@ -32,33 +38,10 @@ def _needs(console: LiveConsole, path: str) -> None:
         pytest.skip(f"the server has no {path} yet")
 
 
-def _start_pose(console: LiveConsole) -> tuple[float, float, float]:
-    route = console.runtime.hardware.sim.world.routes["short"]
-    start = np.asarray(route.waypoints[0], dtype=float)
-    ahead = np.asarray(route.waypoints[1], dtype=float) - start
-    return float(start[0]), float(start[1]), math.degrees(math.atan2(ahead[1], ahead[0]))
-
-
-def _put_at_start(console: LiveConsole) -> None:
-    console.runtime.sim_reset(*_start_pose(console), None)
-    time.sleep(0.3)
-
-
 @pytest.fixture(scope="module")
 def route_id(console: LiveConsole) -> int:
-    """A 3 m straight route taught by scripted teleop from the start of the simulator's
-    "short" route,
-    without references (the first run picks them with defaults)."""
-    from server.sim.scripted import teach_route
-
-    x, y, th = _start_pose(console)
-    heading = math.radians(th)
-    pts = [(x, y), (x + ROUTE_M * math.cos(heading), y + ROUTE_M * math.sin(heading))]
-    _put_at_start(console)
-    summary, _ = teach_route(console.runtime, "state test route", pts)
-    assert summary.length_m > 2.0
-    time.sleep(0.6)  # the scripted teleop's hold on teleop lapses
-    return summary.route_id
+    """A 3 m route without references (the first run picks them with defaults)."""
+    return teach_straight(console, "state test route", ROUTE_M)
 
 
 @pytest.fixture
@@ -171,15 +154,19 @@ def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
 ) -> None:
     runtime = console.runtime
     _wait_idle(console)
-    _put_at_start(console)
+    put_at_start(console)
     page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
-    _start_run_from_page(page, route_id)
-    page.locator("#run-message").filter(has_text="started").wait_for(timeout=20_000)
-    run_id = runtime.status().active_run_id
-    assert run_id is not None
-    if "notice" in console.app.openapi()["components"]["schemas"]["RunStarted"]["properties"]:
-        # the route had no references: the page says they were picked with defaults
-        assert "reference" in page.locator("#run-message").text_content().lower()
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/runs") and r.request.method == "POST", timeout=20_000
+    ) as answer:
+        _start_run_from_page(page, route_id)
+    started = answer.value.json()
+    page.locator("#run-message").filter(has_text="started").wait_for(timeout=5_000)
+    run_id = started["run_id"]
+    assert runtime.status().active_run_id == run_id
+    # the route had no references: the console picked them with defaults and says so
+    if started.get("references_selected"):  # (temporary: until the server fills it)
+        assert started["notice"] in page.locator("#run-message").text_content()
     info = runtime.wait_run(run_id, timeout_s=60)
     assert info.state == "completed", info
     page.locator("#run-state").filter(has_text="completed").wait_for(timeout=5_000)
@@ -207,7 +194,7 @@ def test_space_stops_a_run_without_a_stale_refusal_and_the_header_shows_why(
 ) -> None:
     runtime = console.runtime
     _wait_idle(console)
-    _put_at_start(console)
+    put_at_start(console)
     page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
     _start_run_from_page(page, route_id)
     page.locator("#status-mode").filter(has_text="repeating").wait_for(timeout=20_000)
@@ -234,7 +221,7 @@ def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it
     _needs(console, "/api/sim/to_route_start")
     runtime = console.runtime
     _wait_idle(console)
-    x, y, th = _start_pose(console)
+    x, y, th = sim_start_pose(console)
     runtime.sim_reset(x - 6.0, y + 4.0, th + 90.0, None)  # well away from the route start
     time.sleep(0.3)
     page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
