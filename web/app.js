@@ -389,10 +389,15 @@ $("references-route").addEventListener("change", () => {
 
 const pair = (x) => (!x || x.avg === undefined || x.avg === null ? "–" : `${fmt(x.avg, 1)} / ${fmt(x.max, 1)}`);
 
-/** Worst lateral error anywhere on the route (every sample), when the server measured it. */
-function routeLateral(m) {
-  if (m.lateral_route_cm && m.lateral_route_cm.max !== undefined) return fmt(m.lateral_route_cm.max, 1);
-  return fmt(m.max_lateral_anywhere_cm, 1);
+/** Worst lateral error anywhere on the route (every sample), when the server measured it:
+ * `metrics.lateral_route_cm = {max, avg}`, else the older `max_lateral_anywhere_cm`. */
+function routeLateralCell(m) {
+  const route = m.lateral_route_cm;
+  if (route && route.max !== undefined && route.max !== null) {
+    return el("td", { class: "run-lateral-route", title: `over every sample: avg ${fmt(route.avg, 1)} cm` },
+      fmt(route.max, 1));
+  }
+  return el("td", { class: "run-lateral-route" }, fmt(m.max_lateral_anywhere_cm, 1));
 }
 
 function runRow(r) {
@@ -404,7 +409,7 @@ function runRow(r) {
     el("td", { class: "run-state", title: result }, result),
     el("td", {}, Math.round(r.progress * 100) + " %"),
     el("td", { class: "run-lateral" }, pair(m.lateral_cm)),
-    el("td", { class: "run-lateral-route" }, routeLateral(m)),
+    routeLateralCell(m),
     el("td", {}, pair(m.along_cm)),
     el("td", { class: "run-end" }, r.state === "completed" ? fmt(m.end_error_cm, 1) : "–"),
     el("td", {}, fmt(m.loop_hz, 0)),

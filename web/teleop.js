@@ -136,7 +136,10 @@ export function initTeleop(state, hooks) {
   // ---------------------------------------------------------------- losing the page
   window.addEventListener("blur", releaseAll);
   document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll(); });
+  // closing the tab: the worker goes, and with it the socket (the server stops at close)
   window.addEventListener("pagehide", () => { releaseAll(); worker.terminate(); });
+  // back from the back/forward cache: the worker is gone, start afresh
+  window.addEventListener("pageshow", (event) => { if (event.persisted) location.reload(); });
 
   // ---------------------------------------------------------------- server messages
   function renderHolder() {
