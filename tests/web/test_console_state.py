@@ -28,16 +28,6 @@ pytestmark = pytest.mark.browser
 ROUTE_M = 3.0
 
 
-def _paths(console: LiveConsole) -> set[str]:
-    return set(console.app.openapi()["paths"])
-
-
-def _needs(console: LiveConsole, path: str) -> None:
-    # temporary, while the server side of issue 14 lands on main
-    if path not in _paths(console):
-        pytest.skip(f"the server has no {path} yet")
-
-
 @pytest.fixture(scope="module")
 def route_id(console: LiveConsole) -> int:
     """A 3 m route without references (the first run picks them with defaults)."""
@@ -64,7 +54,6 @@ def _wait_idle(console: LiveConsole, timeout_s: float = 60.0) -> None:
 def test_estop_latches_on_every_page_until_released(
     browser: Any, console: LiveConsole, page: Any
 ) -> None:
-    _needs(console, "/api/estop/release")
     other_ctx, other = open_page(browser, console)
     try:
         with CommandLog(console.runtime.hardware.robot) as log:
@@ -112,9 +101,9 @@ def test_the_estop_button_posts_an_estop(console: LiveConsole, page: Any) -> Non
         page.click("#estop")
         page.locator("#run-message").filter(has_text="E-STOP sent").wait_for(timeout=3_000)
         assert any(c.kind == "estop" and c.t >= t0 for c in log.snapshot())
-    if "/api/estop/release" in _paths(console):
-        page.click("#estop-release")
-        page.locator("#estop-banner").wait_for(state="hidden", timeout=3_000)
+    page.locator("#estop-banner").filter(has_text="E-STOP latched").wait_for(timeout=3_000)
+    page.click("#estop-release")
+    page.locator("#estop-banner").wait_for(state="hidden", timeout=3_000)
 
 
 # ------------------------------------------------------------------ speed limit
@@ -165,8 +154,8 @@ def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
     run_id = started["run_id"]
     assert runtime.status().active_run_id == run_id
     # the route had no references: the console picked them with defaults and says so
-    if started.get("references_selected"):  # (temporary: until the server fills it)
-        assert started["notice"] in page.locator("#run-message").text_content()
+    assert started["references_selected"] is True and started["notice"], started
+    assert started["notice"] in page.locator("#run-message").text_content()
     info = runtime.wait_run(run_id, timeout_s=60)
     assert info.state == "completed", info
     page.locator("#run-state").filter(has_text="completed").wait_for(timeout=5_000)
@@ -218,7 +207,6 @@ def test_space_stops_a_run_without_a_stale_refusal_and_the_header_shows_why(
 def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it(
     console: LiveConsole, page: Any, route_id: int
 ) -> None:
-    _needs(console, "/api/sim/to_route_start")
     runtime = console.runtime
     _wait_idle(console)
     x, y, th = sim_start_pose(console)
