@@ -36,7 +36,7 @@ def populated(console: LiveConsole) -> LiveConsole:
     runtime = console.runtime
     route_id = teach_straight(console, LONG_NAME[:80], 2.0)
     put_at_start(console)
-    run_id = runtime.start_run(route_id, "zk")
+    run_id = runtime.start_run(route_id, "zk").run_id
     assert runtime.wait_run(run_id, timeout_s=60).state == "completed"
     runtime.estop("operator pressed the E-STOP because a delivery van parked across the path")
     runtime.release_estop()

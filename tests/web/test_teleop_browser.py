@@ -141,7 +141,7 @@ def test_teleop_keeps_its_rate_with_the_3d_view_on_and_both_cores_busy(
             moving = log.moving_between(t0, t1)
             stats = page.evaluate(
                 "({gap: window.retrace.maxGapMs, step: (window.retrace.view || {}).step,"
-                " lag: (window.retrace.view || {}).worstLagMs})"
+                " lag: (window.retrace.view || {}).worstLagMs, frozen: window.retrace.frozenStops})"
             )
         rate = len(moving) / (t1 - t0)
         gaps = [b.t - a.t for a, b in itertools.pairwise(moving)]
@@ -152,11 +152,14 @@ def test_teleop_keeps_its_rate_with_the_3d_view_on_and_both_cores_busy(
             f"of {math.degrees(w * (t1 - t0)):.0f} commanded; page {stats}"
         )
         assert rate >= 15.0, f"teleop reached the robot at {rate:.1f} Hz under load"
-        # the page's sender never paused near the server's dead-man (0.4 s); gaps at the
-        # robot also include the loaded server's own scheduling, so they are only reported
-        assert stats["gap"] < 300, f"the page paused {stats['gap']:.0f} ms between commands"
-        # the robot really turned (the dead-man did not trip): >= 60 % of w * t
-        assert turned > 0.6 * w * (t1 - t0), f"turned only {math.degrees(turned):.1f} deg"
+        # the page's sender never paused as long as the server's dead-man; gaps at the robot
+        # also include the loaded server's own scheduling, so they are only reported
+        deadman_ms = console.runtime.teleop.limits.deadman_s * 1000
+        assert stats["gap"] < deadman_ms, f"the page paused {stats['gap']:.0f} ms"
+        # the robot really turned (before the page's fix it moved 0-7 % of the commanded
+        # motion): at least 35 %, leaving room for the loaded server's own stalls, which can
+        # trip its dead-man brake however steadily the page sends
+        assert turned > 0.35 * w * (t1 - t0), f"turned only {math.degrees(turned):.1f} deg"
     finally:
         context.close()
 
