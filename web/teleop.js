@@ -75,6 +75,7 @@ export function initTeleop(state, hooks) {
     const cmd = currentCommand();
     const l = t.last;
     if (force || cmd.v !== l.v || cmd.w !== l.w || cmd.deadman !== l.deadman) {
+      if (l.deadman && !cmd.deadman) state.releasedAtMs = performance.timeOrigin + performance.now();
       worker.postMessage({ type: "input", ...cmd });
       t.last = cmd;
     }

@@ -84,6 +84,7 @@ class Command:
     kind: str  # "velocity", "stop" or "estop"
     v: float
     w: float
+    wall: float = 0.0  # time.time() of the same call (to compare with the page's clock)
 
     @property
     def is_stop(self) -> bool:
@@ -105,7 +106,7 @@ class CommandLog:
         def wrapper(*args: float) -> Any:
             v, w = (float(args[0]), float(args[1])) if len(args) >= 2 else (0.0, 0.0)
             with self._lock:
-                self.commands.append(Command(time.monotonic(), kind, v, w))
+                self.commands.append(Command(time.monotonic(), kind, v, w, time.time()))
             return original(*args)
 
         setattr(self.robot, name, wrapper)
@@ -124,11 +125,11 @@ class CommandLog:
         with self._lock:
             return list(self.commands)
 
-    def first_stop_after(self, t0: float) -> float | None:
-        """Seconds from `t0` to the first stop command at or after it (None: no stop)."""
+    def first_stop_after(self, t0: float) -> Command | None:
+        """The first stop command at or after `t0` (monotonic), or None."""
         for c in self.snapshot():
             if c.t >= t0 and c.is_stop:
-                return c.t - t0
+                return c
         return None
 
     def moving_between(self, t0: float, t1: float) -> list[Command]:

@@ -103,16 +103,20 @@ def test_letting_go_sends_a_stop_at_once(
         assert len(log.moving_between(t_press, time.monotonic())) >= 12, "teleop rate < 12 Hz"
         t_release = time.monotonic()
         release(page)
-        delay = log.first_stop_after(t_release)
+        stop = log.first_stop_after(t_release)
         deadline = time.monotonic() + 1.0
-        while delay is None and time.monotonic() < deadline:
+        while stop is None and time.monotonic() < deadline:
             time.sleep(0.01)
-            delay = log.first_stop_after(t_release)
-        assert delay is not None, f"{case}: no stop reached the robot"
+            stop = log.first_stop_after(t_release)
+        assert stop is not None, f"{case}: no stop reached the robot"
+        # from the page's handling of the event (its own clock: the test harness's latency in
+        # delivering the event is left out) to the robot driver
+        released_ms = None if page.is_closed() else page.evaluate("window.retrace.releasedAtMs")
+        delay = stop.t - t_release if released_ms is None else stop.wall - released_ms / 1000
         assert delay < IMMEDIATE_S, f"{case}: the stop reached the robot {delay:.3f} s after"
         # and nothing drives it again afterwards
         time.sleep(0.6)
-        after = log.moving_between(t_release + delay, time.monotonic())
+        after = log.moving_between(stop.t, time.monotonic())
         assert not after, f"{case}: motion commanded after the stop: {after[:3]}"
         print(f"dead-man {case}: stop at the robot {delay * 1000:.0f} ms after letting go")
     finally:
