@@ -169,10 +169,10 @@ def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
         row = fresh.locator(f"#runs-table tr[data-run-id='{run_id}']")
         row.wait_for(timeout=5_000)
         metrics = runtime.get_run(run_id).metrics
-        route_max = (metrics.get("lateral_route_cm") or {}).get("max")
-        if route_max is None:
-            route_max = metrics["max_lateral_anywhere_cm"]
-        assert row.locator(".run-lateral-route").text_content() == f"{route_max:.1f}"
+        route = metrics["lateral_route_cm"]  # over every sample, beside the waypoint figures
+        cell = row.locator(".run-lateral-route")
+        assert cell.text_content() == f"{route['max']:.1f}"
+        assert f"avg {route['avg']:.1f} cm" in (cell.get_attribute("title") or "")
         assert row.locator(".run-end").text_content() == f"{metrics['end_error_cm']:.1f}"
     finally:
         context.close()
@@ -202,6 +202,14 @@ def test_space_stops_a_run_without_a_stale_refusal_and_the_header_shows_why(
     row = page.locator(f"#runs-table tr[data-run-id='{run_id}']")
     row.wait_for(timeout=5_000)
     assert row.locator(".run-end").text_content() == "–"  # end error: completed runs only
+    # a new run clears the stale reason from the header
+    _wait_idle(console)
+    put_at_start(console)
+    _start_run_from_page(page, route_id)
+    page.locator("#status-mode").filter(has_text="repeating").wait_for(timeout=20_000)
+    page.locator("#status-stop").filter(has_text="none").wait_for(timeout=5_000)
+    runtime.stop_run(runtime.status().active_run_id)
+    _wait_idle(console)
 
 
 def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it(
@@ -239,3 +247,47 @@ def test_headings_are_shown_wrapped_to_plus_minus_180(page: Any) -> None:
     pose.filter(has_text="°").wait_for(timeout=5_000)
     heading = float(re.findall(r"(-?[\d.]+)°", pose.text_content())[0])
     assert -180.0 <= heading <= 180.0
+
+
+def test_history_shows_the_worst_lateral_error_beside_the_waypoint_figures(
+    browser: Any, console: LiveConsole
+) -> None:
+    """The issue's case: waypoints 0.1 / 0.1 cm, worst anywhere 21.6 cm; the end error only
+    for the completed run (served to the page as-is)."""
+    import json
+
+    def run(run_id: int, state: str, end_cm: float) -> dict[str, Any]:
+        return {
+            "id": run_id, "run_id": run_id, "route_id": 7, "method": "zk", "state": state,
+            "progress": 1.0 if state == "completed" else 0.4,
+            "stop_reason": None if state == "completed" else "operator stop",
+            "stop_code": None, "frames": 100, "condition": None,
+            "started_unix_s": 1_797_000_000.0 + run_id,
+            "metrics": {
+                "lateral_cm": {"max": 0.1, "avg": 0.1, "std": 0.0},
+                "along_cm": {"max": 2.0, "avg": 1.0, "std": 0.5},
+                "lateral_route_cm": {"max": 21.6, "avg": 3.2},
+                "end_error_cm": end_cm, "loop_hz": 10.0,
+            },
+        }  # fmt: skip
+
+    runs = [run(902, "stopped", 130.0), run(901, "completed", 4.4)]
+    context = browser.new_context(viewport={"width": 1400, "height": 900})
+    context.route(
+        "**/api/runs",
+        lambda r: r.fulfill(content_type="application/json", body=json.dumps(runs)),
+    )
+    page = context.new_page()
+    try:
+        page.goto(console.url + "?view=0")
+        done = page.locator("#runs-table tr[data-run-id='901']")
+        done.wait_for(timeout=10_000)
+        assert done.locator(".run-lateral").text_content() == "0.1 / 0.1"
+        assert done.locator(".run-lateral-route").text_content() == "21.6"
+        assert done.locator(".run-end").text_content() == "4.4"
+        stopped = page.locator("#runs-table tr[data-run-id='902']")
+        assert stopped.locator(".run-lateral-route").text_content() == "21.6"
+        assert stopped.locator(".run-end").text_content() == "–"
+        assert "operator stop" in stopped.locator(".run-state").text_content()
+    finally:
+        context.close()
