@@ -83,8 +83,9 @@ def test_phone_has_no_horizontal_overflow_and_every_panel_and_button_fits(
         page.locator("#history-panel").scroll_into_view_if_needed()
         assert page.locator("#history-panel").is_visible()
         page.evaluate(HIDE_VIEWER_TOAST)
+        page.locator("#viser").scroll_into_view_if_needed()
+        time.sleep(3.0)  # the view renders at a capped frame rate without a GPU
         page.evaluate("window.scrollTo(0, 0)")
-        time.sleep(1.0)
         _save(page.screenshot(full_page=True, timeout=60_000), "console-phone.png", 390)
     finally:
         context.close()
