@@ -204,7 +204,7 @@ export function initTeleop(state, hooks) {
       t.socketOpen = m.open;
       if (!m.open) {
         t.holder = undefined;
-        setNotice(m.code === 4409 ? "held by another page" : "disconnected (" + m.code + ")", true);
+        setNotice("disconnected (" + m.code + "): reconnecting", true);
       } else {
         setNotice(null);
       }
