@@ -150,6 +150,13 @@ def cpu_load(processes: int = 2, max_s: float = 60.0) -> Iterator[list[subproces
             proc.wait(timeout=10)
 
 
+#: A standard-mapping gamepad for headless Chromium (which has none): mutate `window.__pad`.
+GAMEPAD_INIT = """
+window.__pad = {id: "test pad", index: 0, connected: true, mapping: "standard",
+  axes: [0, 0, 0, 0], buttons: Array.from({length: 17}, () => ({pressed: false, value: 0}))};
+navigator.getGamepads = () => [window.__pad];
+"""
+
 PHONE = {"width": 390, "height": 844}
 DESKTOP = {"width": 1400, "height": 900}
 

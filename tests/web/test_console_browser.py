@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.web.conftest import LiveConsole
+from tests.web.conftest import GAMEPAD_INIT, LiveConsole
 
 pytestmark = pytest.mark.browser
 
@@ -109,13 +109,6 @@ def test_closing_the_page_while_driving_stops_the_robot(page: Any, console: Live
     closed = time.monotonic()
     stopped = _wait_until_still(console)
     assert stopped - closed < 0.5, f"stopped {stopped - closed:.2f} s after the page closed"
-
-
-GAMEPAD_INIT = """
-window.__pad = {id: "test pad", index: 0, connected: true, mapping: "standard",
-  axes: [0, 0, 0, 0], buttons: Array.from({length: 17}, () => ({pressed: false, value: 0}))};
-navigator.getGamepads = () => [window.__pad];
-"""
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from tests.web.conftest import CommandLog, LiveConsole, cpu_load, open_page
+from tests.web.conftest import GAMEPAD_INIT, CommandLog, LiveConsole, cpu_load, open_page
 
 pytestmark = pytest.mark.browser
 
@@ -216,3 +216,35 @@ def test_a_second_page_watches_takes_over_after_confirming_and_the_first_is_told
     finally:
         ctx_a.close()
         ctx_b.close()
+
+
+def test_a_gamepad_held_through_an_estop_does_not_drive_until_rearmed(
+    browser: Any, console: LiveConsole, log: CommandLog
+) -> None:
+    context = browser.new_context(viewport={"width": 1400, "height": 900})
+    context.add_init_script(GAMEPAD_INIT)
+    page = context.new_page()
+    try:
+        page.goto(console.url + "?view=0")
+        page.locator("#teleop-state[data-ready='1']").wait_for(timeout=15_000)
+        page.evaluate("window.__pad.axes[0] = -1.0; window.__pad.buttons[4].pressed = true")
+        time.sleep(0.8)
+        assert log.moving_between(time.monotonic() - 0.5, time.monotonic()), "pad did not drive"
+        page.locator("body").click(position={"x": 5, "y": 300})
+        page.keyboard.press("Escape")
+        page.locator("#estop-banner").wait_for(timeout=3_000)
+        page.click("#estop-release")
+        page.locator("#estop-banner").wait_for(state="hidden", timeout=3_000)
+        t_released = time.monotonic()
+        time.sleep(0.8)  # LB and the stick still held: no motion until LB is let go
+        assert not log.moving_between(t_released, time.monotonic())
+        assert page.locator("#gamepad-state").text_content() == "release LB"
+        page.evaluate("window.__pad.buttons[4].pressed = false")
+        time.sleep(0.2)
+        page.evaluate("window.__pad.buttons[4].pressed = true")
+        t_rearmed = time.monotonic()
+        time.sleep(0.8)
+        assert len(log.moving_between(t_rearmed, time.monotonic())) >= 8
+        page.evaluate("window.__pad.buttons[4].pressed = false")
+    finally:
+        context.close()
