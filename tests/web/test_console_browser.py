@@ -59,9 +59,8 @@ def _open(browser: Any, console: LiveConsole, *, view: bool) -> tuple[Any, Any]:
 
 @pytest.fixture
 def page(browser: Any, console: LiveConsole) -> Iterator[Any]:
-    """The console page with the 3-D view off: in software-rendered headless Chromium the
-    view starves the page's main thread (see the page's hint), which would trip the
-    dead-man while driving."""
+    """The console page with the 3-D view off: software-rendered in headless Chromium it
+    costs CPU these tests do not need (test_teleop_browser drives with it on, under load)."""
     context, pg = _open(browser, console, view=False)
     pg.locator("#teleop-state[data-ready='1']").wait_for(timeout=10_000)
     pg.locator("#status-mode").filter(has_text="idle").wait_for(timeout=10_000)
