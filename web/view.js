@@ -2,15 +2,31 @@
 // focus, and a frame-rate governor that keeps the page responsive without a GPU.
 //
 // The iframe shares the page's main thread. A monitor measures how late a 100 ms timer fires
-// on that thread; when it runs late the view's requestAnimationFrame is capped (down to
-// 1 frame/s; straight to that while the operator drives by hand), and the cap is lifted
-// again step by step once the thread keeps up.
+// on that thread; when it runs late while the operator drives by hand, the view's
+// requestAnimationFrame is capped to 1 frame/s at once (see `nextStep`), and the cap is
+// lifted again step by step once the thread keeps up, or when driving ends.
 import { $ } from "./util.js";
 
 const MONITOR_MS = 100;
-const LATE_MS = 40;               // smoothed lateness above which the view is slowed down
-const RELAXED_MS = 10;            // ... and below which it may speed up again
+const LATE_MS = 40;               // smoothed lateness that slows the view while driving
+const RELAXED_MS = 10;            // lateness below which it may speed up again
+const CALM_TICKS = 30;            // monitor ticks (3 s) of calm per step faster
+const DRIVE_HOLD_MS = 3000;       // "driving" lasts this long after the last input
 const FRAME_STEPS_MS = [0, 50, 100, 200, 500, 1000];
+
+/** The governor's next frame-rate step. Only while the operator drives by hand (and for a
+ * few seconds after): any lag caps the view at once to the slowest step, and 3 s without lag
+ * lift the cap by one step. When nobody drives the view runs at its best (capped, it lowers
+ * its own resolution: viser adapts to the frame rate). */
+function nextStep(gov, driving) {
+  if (!driving) { gov.calm = 0; return 0; }
+  const slowest = FRAME_STEPS_MS.length - 1;
+  if (gov.lagMs > LATE_MS) { gov.calm = 0; return slowest; }
+  gov.calm = gov.lagMs < RELAXED_MS ? gov.calm + 1 : 0;
+  if (gov.step === 0 || gov.calm < CALM_TICKS) return gov.step;
+  gov.calm = 0;
+  return gov.step - 1;
+}
 
 export function initView(state) {
   const frame = $("viser");
@@ -69,20 +85,15 @@ export function initView(state) {
   });
 
   let expected = performance.now() + MONITOR_MS;
+  let drovePerfMs = -Infinity;
   setInterval(() => {
     const t = performance.now();
     const late = Math.max(0, t - expected);
     expected = t + MONITOR_MS;
     gov.lagMs = 0.7 * gov.lagMs + 0.3 * late;
     gov.worstLagMs = Math.max(gov.worstLagMs, late);
-    const driving = state.teleop && state.teleop.last.deadman;
-    if (gov.lagMs > LATE_MS && gov.step < FRAME_STEPS_MS.length - 1) {
-      gov.step = driving ? FRAME_STEPS_MS.length - 1 : gov.step + 1;
-      gov.calm = 0;
-    } else if (gov.lagMs < RELAXED_MS && gov.step > 0 && ++gov.calm >= 30) {
-      gov.step -= 1;   // 3 s without lag: one step faster
-      gov.calm = 0;
-    }
+    if (state.teleop && state.teleop.last.deadman) drovePerfMs = t;
+    gov.step = nextStep(gov, t - drovePerfMs < DRIVE_HOLD_MS);
     patchAnimationFrames();
     const slowed = gov.step > 0 && $("view-toggle").checked;
     $("view-warning").textContent = slowed
