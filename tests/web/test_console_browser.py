@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.web.conftest import LiveConsole
+from tests.web.conftest import GAMEPAD_INIT, LiveConsole
 
 pytestmark = pytest.mark.browser
 
@@ -59,11 +59,10 @@ def _open(browser: Any, console: LiveConsole, *, view: bool) -> tuple[Any, Any]:
 
 @pytest.fixture
 def page(browser: Any, console: LiveConsole) -> Iterator[Any]:
-    """The console page with the 3-D view off: in software-rendered headless Chromium the
-    view starves the page's main thread (see the page's hint), which would trip the
-    dead-man while driving."""
+    """The console page with the 3-D view off: software-rendered in headless Chromium it
+    costs CPU these tests do not need (test_teleop_browser drives with it on, under load)."""
     context, pg = _open(browser, console, view=False)
-    pg.locator("#teleop-state").filter(has_text="yours").wait_for(timeout=10_000)
+    pg.locator("#teleop-state[data-ready='1']").wait_for(timeout=10_000)
     pg.locator("#status-mode").filter(has_text="idle").wait_for(timeout=10_000)
     yield pg
     context.close()
@@ -111,13 +110,6 @@ def test_closing_the_page_while_driving_stops_the_robot(page: Any, console: Live
     assert stopped - closed < 0.5, f"stopped {stopped - closed:.2f} s after the page closed"
 
 
-GAMEPAD_INIT = """
-window.__pad = {id: "test pad", index: 0, connected: true, mapping: "standard",
-  axes: [0, 0, 0, 0], buttons: Array.from({length: 17}, () => ({pressed: false, value: 0}))};
-navigator.getGamepads = () => [window.__pad];
-"""
-
-
 @pytest.mark.slow
 def test_gamepad_drives_only_while_the_enable_button_is_held(
     browser: Any, console: LiveConsole
@@ -127,7 +119,7 @@ def test_gamepad_drives_only_while_the_enable_button_is_held(
     page = context.new_page()
     try:
         page.goto(console.url + "?view=0")
-        page.locator("#teleop-state").filter(has_text="yours").wait_for(timeout=10_000)
+        page.locator("#teleop-state[data-ready='1']").wait_for(timeout=10_000)
         before = _truth(console)
         page.evaluate("window.__pad.axes[1] = -1.0")  # stick fully forward, LB not held
         time.sleep(0.8)
