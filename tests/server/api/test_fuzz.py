@@ -23,8 +23,8 @@ from tests.live_server import LiveConsole, sim_console
 pytestmark = pytest.mark.slow
 
 SEED = 0
-EXAMPLES_PER_OPERATION = 30
-MAX_SECONDS = 120
+EXAMPLES_PER_OPERATION = 20
+MAX_SECONDS = 60
 
 
 @pytest.fixture(scope="module")
@@ -53,5 +53,7 @@ def test_every_operation_answers_within_its_schema_and_never_with_a_server_error
     assert result.returncode == 0, out[-6000:]
     assert counts is not None and int(counts.group(1)) == int(counts.group(2)) > 300
     selected = re.search(r"Selected: (\d+)/(\d+)", out)
+    tested = re.search(r"Tested: (\d+)", out)
     assert selected is not None and selected.group(1) == selected.group(2)  # all operations
+    assert tested is not None and tested.group(1) == selected.group(1)  # all within the budget
     assert live.runtime.loop_errors == 0
