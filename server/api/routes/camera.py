@@ -77,15 +77,7 @@ class CameraBody(BaseModel):
 
     @classmethod
     def from_model(cls, model: CameraModel) -> CameraBody:
-        return cls(
-            center_px=model.center_px,
-            radius_px=model.radius_px,
-            elevation_deg=model.elevation_deg,
-            forward_deg=model.forward_deg,
-            bearing_clockwise=model.bearing_clockwise,
-            width_px=model.width_px,
-            height_px=model.height_px,
-        )
+        return cls.model_validate(model, from_attributes=True)  # the same-named fields
 
 
 class CameraInfo(BaseModel):
