@@ -73,7 +73,10 @@ def unwarp(raw: NDArray[np.uint8], unwarp_map: UnwarpMap) -> U8:
 def _window_counts(n: int, patch: int) -> NDArray[np.float64]:
     half = patch // 2
     r = np.arange(n)
-    return (np.minimum(r + half, n - 1) - np.maximum(r - half, 0) + 1).astype(np.float64)
+    counts: NDArray[np.float64] = (
+        np.minimum(r + half, n - 1) - np.maximum(r - half, 0) + 1
+    ).astype(np.float64)
+    return counts
 
 
 @lru_cache(maxsize=16)

@@ -187,6 +187,7 @@ class Runtime:
         self._last_stop_reason: str | None = None
         self._robot_state: RobotState | None = None
         self._panorama: tuple[float, NDArray[np.uint8]] | None = None  # (clock s, newest)
+        self._scene_epoch = 0  # +1 at each simulator teleport: older frames show another place
         self._teach_end: TeachEnd | None = None
         self._link_ok = False
         self._camera_fps = 0.0
@@ -728,6 +729,7 @@ class Runtime:
                 raise InvalidRequest(str(error)) from error
             self._last_frame_seq = None
             self._panorama = None
+            self._scene_epoch += 1
             self._teach_end = None  # the robot moved without its odometry knowing
 
     def sim_to_route_start(self, route_id: int) -> Pose2D:
@@ -801,6 +803,7 @@ class Runtime:
     def _tick(self) -> None:
         hw = self.hardware
         t = hw.clock.now()
+        epoch = self._scene_epoch  # read before the camera: a teleport after it voids the frame
         frame: CameraFrame | None = None
         camera_error: str | None = None
         try:
@@ -837,7 +840,8 @@ class Runtime:
         panorama = self._unwarp_frame(frame.image) if frame is not None and new_frame else None
         if panorama is not None:
             with self._lock:
-                self._panorama = (t, panorama)
+                if self._scene_epoch == epoch:
+                    self._panorama = (t, panorama)
         self._publish("pose", lambda: _pose_payload(t, state, truth))
         if panorama is not None:
             self.telemetry.publish("panorama", panorama)

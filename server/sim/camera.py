@@ -61,6 +61,13 @@ class SimCamera(OpenCloseContext):
             self._last = None
             self._last_slot = None
 
+    def invalidate(self) -> None:
+        """Forget the cached frame: the next read renders anew (the robot was teleported, so
+        the frame of this period no longer shows where it is)."""
+        with self._lock:
+            self._last = None
+            self._last_slot = None
+
     @property
     def is_open(self) -> bool:
         return self._open

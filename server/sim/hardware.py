@@ -273,6 +273,7 @@ class SimHardware(OpenCloseContext):
             with contextlib.suppress(Exception):
                 old.close()
         self.arcos.reset_pose(pose)
+        self._sim_camera.invalidate()  # this frame period's image shows the old pose
 
     def set_occluders(self, occluders: str) -> None:
         """Change the dynamic occluders: "none", "pedestrians" (a crowd walking the

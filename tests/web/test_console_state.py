@@ -232,7 +232,11 @@ def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it
     truth = runtime.sim_truth()
     assert math.hypot(truth.x_m - x, truth.y_m - y) < 0.3
     _start_run_from_page(page, route_id)
-    page.locator("#run-message").filter(has_text="started").wait_for(timeout=20_000)
+    try:
+        page.locator("#run-message").filter(has_text="started").wait_for(timeout=20_000)
+    except Exception as error:  # say what the page said instead of only "timeout"
+        said = page.locator("#run-message").text_content()
+        raise AssertionError(f"the run at the start did not start: {said!r}") from error
     run_id = runtime.status().active_run_id
     runtime.stop_run(run_id)
     _wait_idle(console)

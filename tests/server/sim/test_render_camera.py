@@ -84,3 +84,19 @@ def test_cli_bad_condition_and_pose(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert "12:37-sunny" in capsys.readouterr().err
     assert main(["sim", "render", "--pose", "0,0", "-o", out]) == 2
     assert "X,Y,THETA_DEG" in capsys.readouterr().err
+
+
+def test_a_teleport_invalidates_the_frame_of_the_current_period(renderer: Renderer) -> None:
+    """Within one frame period a read reuses the frame; after `invalidate` (the simulator
+    moved the robot) it renders the new pose at once, so a start check never sees the old
+    place (the flaky "placed at the start, then refused" of the console test)."""
+    pose = [Pose2D(0.0, 0.0, 0.0)]
+    cam = SimCamera(renderer, lambda: pose[0], lambda: 0.05, frame_period_s=10.0)
+    with cam:
+        f1 = cam.read()
+        pose[0] = Pose2D(5.0, 0.0, 1.0)
+        assert cam.read() is f1
+        cam.invalidate()
+        f2 = cam.read()
+        assert f2.sequence == f1.sequence + 1 and f2.stamp_s == f1.stamp_s
+        assert not np.array_equal(f1.image, f2.image)
