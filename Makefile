@@ -22,6 +22,7 @@ run: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check core server tests scripts
+	$(BIN)/lint-imports
 
 typecheck: $(STAMP)
 	$(BIN)/mypy core
@@ -29,6 +30,7 @@ typecheck: $(STAMP)
 test: $(STAMP)
 	@bash scripts/ensure-chromium.sh
 	$(BIN)/ruff check core server tests scripts
+	$(BIN)/lint-imports
 	$(BIN)/mypy core
 	$(BIN)/python -m pytest
 

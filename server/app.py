@@ -34,7 +34,7 @@ from server.api.security import (
 from server.config import Settings
 
 if TYPE_CHECKING:
-    from server.services.hardware import Hardware
+    from server.services.ports import Hardware
     from server.services.runtime import Runtime
     from server.viz import RouteGeometry
 
@@ -87,9 +87,9 @@ def create_app(
         owned = runtime is None
         rt = runtime
         if rt is None:
-            from server.services.runtime import Runtime
+            from server.assembly import build_runtime
 
-            rt = Runtime(settings, hardware=hardware)
+            rt = build_runtime(settings, hardware=hardware)
             rt.start()
         app.state.runtime = rt
         try:

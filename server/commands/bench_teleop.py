@@ -171,19 +171,18 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
 
     from server.app import create_app
     from server.config import Settings
-    from server.services.hardware import Hardware
-    from server.sim.hardware import SimHardware
+    from server.hardware import build_sim, hardware_from_sim
 
     os.environ.pop("RETRACE_CONFIG", None)
     with tempfile.TemporaryDirectory() as tmp:
         settings = Settings(hardware="sim", routes_db=Path(tmp) / "routes_db")
-        sim = SimHardware.from_settings(settings)
+        sim = build_sim(settings)
         upstream_port = int(sim.url.rsplit(":", 1)[1])
         relay = TimestampingRelay(upstream_port)
         from server.drivers.p3at.driver import P3atRobot
 
         sim.robot = P3atRobot(relay.url)  # the driver now writes through the relay
-        hardware = Hardware.from_sim(sim)
+        hardware = hardware_from_sim(sim)
         app = create_app(settings, hardware=hardware, live_view=False)
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         sock.bind(("127.0.0.1", 0))

@@ -157,8 +157,8 @@ def run_check(args: argparse.Namespace) -> int:
             camera: Any = sim.camera
         else:
             from server.config import CameraSettings, RobotSettings, Settings
-            from server.drivers import make_robot
             from server.drivers.camera import OpenCvCamera
+            from server.hardware import make_robot
 
             settings = Settings(
                 hardware="p3at",

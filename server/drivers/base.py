@@ -63,6 +63,16 @@ class RobotState:
 
 
 @dataclass(frozen=True, slots=True)
+class SonarPose:
+    """One sonar transducer on the robot body: position (m, robot frame, x forward, y left)
+    and pointing angle (rad, CCW)."""
+
+    x_m: float
+    y_m: float
+    angle_rad: float
+
+
+@dataclass(frozen=True, slots=True)
 class RobotInfo:
     """Identity reported by the robot at connect (SYNC2)."""
 
@@ -73,9 +83,18 @@ class RobotInfo:
 
 @runtime_checkable
 class Robot(Protocol):
-    """A differential-drive robot base."""
+    """A differential-drive robot base.
+
+    `sonar_poses` is where the transducers of `RobotState.sonar_m` sit (same order), so the
+    services place echoes without knowing the robot model. Optional capabilities are
+    declared below (`Reconnectable`, `StatusWaiter`), not probed by name.
+    """
 
     info: RobotInfo | None
+
+    @property
+    def sonar_poses(self) -> tuple[SonarPose, ...]:
+        """The sonar ring's transducer poses, in `RobotState.sonar_m` order (may be empty)."""
 
     def open(self) -> None:
         """Connect, handshake and enable the motors. Raises `DriverInitError`."""
@@ -103,6 +122,24 @@ class Robot(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+@runtime_checkable
+class Reconnectable(Protocol):
+    """A robot whose lost link can be re-opened in place (the odometry frame restarts)."""
+
+    def reconnect(self) -> None:
+        """Close and re-open the link (full handshake). Raises `DriverInitError`."""
+
+
+@runtime_checkable
+class StatusWaiter(Protocol):
+    """A robot that can wait for its next status packet (lockstep on the simulator)."""
+
+    def wait_for_state(
+        self, *, newer_than: float | None = None, timeout_s: float = 1.0
+    ) -> RobotState:
+        """The first state stamped after `newer_than` (s); `LinkLost` after `timeout_s`."""
 
 
 @dataclass(frozen=True, slots=True)

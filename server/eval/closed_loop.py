@@ -131,9 +131,9 @@ def make_runtime(
     and its rough-ground slip,
     `occluders` the renderer's dynamic occluders.
     """
+    from server.assembly import build_runtime
     from server.config import Settings, SimSettings
-    from server.services.hardware import Hardware
-    from server.services.runtime import Runtime
+    from server.hardware import hardware_from_sim
     from server.sim.hardware import SimHardware
 
     settings = Settings(
@@ -154,15 +154,8 @@ def make_runtime(
         occluders=occluders,
         model_kwargs=model_kwargs,
     )
-    hardware = Hardware(
-        kind="sim",
-        robot=sim.robot,
-        camera=sim.camera,
-        clock=sim.clock,
-        camera_file=sim.camera_file,
-        sim=sim,
-    )
-    runtime = Runtime(settings, hardware=hardware)
+    hardware = hardware_from_sim(sim)
+    runtime = build_runtime(settings, hardware=hardware)
     try:
         runtime.start()
     except BaseException:

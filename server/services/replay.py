@@ -20,7 +20,7 @@ from core.types import OdometryIncrement
 from server.services.errors import InvalidRequest, NotFound
 from server.services.params import ServiceParams
 from server.services.references import load_route
-from server.services.run import Decision, decide
+from server.services.run import DECIDED_FINISHES, Decision, decide
 from server.services.safety import SafetyStop
 from server.store import RecordNotFound, RouteStore
 
@@ -198,10 +198,9 @@ def replay_run(
             replayed_finish = _finish_name(decision.finish)
     wall = time.perf_counter() - wall0
     recorded_finish = "completed" if rec.state == "completed" else rec.stop_code
-    # A run stopped from outside the navigator (e-stop, camera, link, bumper...) has no
-    # navigator finish to reproduce; only compare finishes the decision rules make.
-    navigator_finishes = {"completed", "localisation lost"}
-    if recorded_finish in navigator_finishes or replayed_finish is not None:
+    # A run stopped by `check_stops` or from outside (e-stop, camera, link, bumper...) has
+    # no navigator finish to reproduce; only compare the finishes `decide` makes.
+    if recorded_finish in DECIDED_FINISHES or replayed_finish is not None:
         finish_same = recorded_finish == replayed_finish
     else:
         finish_same = True

@@ -1,9 +1,12 @@
 """Autonomous run: one navigator step per camera frame, recorded for replay.
 
 `RunSession.step` turns (frame, robot state) into the command to send, and records the
-inputs and decisions of that step (`server.store.RunSample`). The decision rules after the
-navigator (`decide`) are a pure function shared with `server.services.replay`, so a replay
-re-makes exactly the same decisions from the recorded inputs.
+inputs and decisions of that step (`server.store.RunSample`). The stop rules are two pure
+functions: `check_stops` (the sensors and the operator: link, camera, bumpers, sonar, stall,
+a requested stop) runs before the navigator, `decide` (route end, localisation lost, the
+speed schedule) after it. `decide` is shared with `server.services.replay`, so a replay
+re-makes exactly the same decisions from the recorded inputs; the finishes it can make are
+`DECIDED_FINISHES`, the only ones a replay can reproduce.
 """
 
 from __future__ import annotations
@@ -18,10 +21,10 @@ from numpy.typing import NDArray
 
 from core.steering import add_curvature, turn_feedforward
 from core.types import STOP, OdometryIncrement, Pose2D, Twist
-from server.drivers.base import RobotState
+from server.drivers.base import RobotState, SonarPose
 from server.services.models import StopCode
 from server.services.params import ServiceParams
-from server.services.safety import SafetyStop, schedule_speed
+from server.services.safety import SafetyStop, check_bumpers, check_sonar, schedule_speed
 from server.store import RouteStore, RunSample
 
 if TYPE_CHECKING:
@@ -81,6 +84,45 @@ def odometry_increment(prev: RobotState, cur: RobotState) -> OdometryIncrement:
         right_m=cur.right_m - prev.right_m,
         dtheta_rad=cur.theta_rad - prev.theta_rad,
     )
+
+
+#: The finishes `decide` makes (from the navigator's output); every other stop comes from
+#: `check_stops` or from outside the run, which a replay of the recorded steps cannot see.
+DECIDED_FINISHES: frozenset[str] = frozenset({"completed", StopCode.LOCALISATION_LOST.value})
+
+
+def check_stops(
+    *,
+    requested: SafetyStop | None,
+    link_error: str | None,
+    camera_error: str | None,
+    frame_age_s: float | None,
+    since_new_frame_s: float,
+    state: RobotState | None,
+    stall: SafetyStop | None,
+    sonars: tuple[SonarPose, ...],
+    params: ServiceParams,
+) -> SafetyStop | None:
+    """The first reason to stop a run before its navigator step, in priority order.
+
+    `requested` (operator stop, e-stop), the robot link, the camera (an error, or the newest
+    frame `frame_age_s` old or no new frame for `since_new_frame_s`, beyond
+    `camera_stale_s`), bumpers, a sonar echo in the stopping box (`sonars`: the robot's
+    transducer poses), then `stall` (the `StallMonitor`'s verdict for this tick).
+    """
+    if requested is not None:
+        return requested
+    if link_error is not None:
+        return SafetyStop(StopCode.LINK_LOST, link_error)
+    if camera_error is not None:
+        return SafetyStop(StopCode.CAMERA_STALE, camera_error)
+    if frame_age_s is not None:
+        stale = max(frame_age_s, since_new_frame_s)
+        if stale > params.camera_stale_s:
+            return SafetyStop(StopCode.CAMERA_STALE, f"newest frame is {stale:.2f} s old")
+    if state is not None:
+        return check_bumpers(state) or check_sonar(state, params, sonars) or stall
+    return None
 
 
 @dataclass(frozen=True, slots=True)

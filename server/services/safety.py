@@ -11,19 +11,12 @@ import math
 from dataclasses import dataclass
 
 from core.types import Twist
-from server.drivers.base import RobotState
-from server.drivers.p3at.params import P3AT_SONAR
+from server.drivers.base import RobotState, SonarPose
 from server.services.models import StopCode
 from server.services.params import ServiceParams
 
-#: The P3-AT front sonar ring (sonars 0..7 in SIP order): transducer position on the body
-#: (m, robot frame, x forward, y left) and pointing angle (rad, CCW). The rear ring (8..15) is
-#: not used going forward.
-FRONT_SONARS: tuple[tuple[float, float, float], ...] = tuple(
-    (s.x_m, s.y_m, s.angle_rad) for s in P3AT_SONAR[:8]
-)
-#: The robot's front face (m ahead of its centre): the foremost front transducer.
-FRONT_X_M = max(x for x, _, _ in FRONT_SONARS)
+#: Sonars 0..7 are the front ring (ARCOS SIP order); the rear ring is not used going forward.
+FRONT_RING = 8
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,21 +39,28 @@ def check_bumpers(state: RobotState) -> SafetyStop | None:
     return None
 
 
-def sonar_obstacle(sonar_m: tuple[float, ...], params: ServiceParams) -> tuple[int, float] | None:
+def sonar_obstacle(
+    sonar_m: tuple[float, ...], params: ServiceParams, sonars: tuple[SonarPose, ...]
+) -> tuple[int, float] | None:
     """The nearest front-ring echo inside the stopping box, as (sonar index, range m).
 
-    Each echo is placed in the robot frame from its transducer's pose; the box spans from
-    the robot's front face `FRONT_X_M` to `obstacle_m` beyond it, `obstacle_half_width_m`
-    either side of the centre line. Non-finite and non-positive ranges are "no echo".
+    Each echo is placed in the robot frame from its transducer's pose (`sonars`, the robot's
+    `sonar_poses`); the box spans from the robot's front face (the foremost front
+    transducer) to `obstacle_m` beyond it, `obstacle_half_width_m` either side of the centre
+    line. Non-finite and non-positive ranges are "no echo".
     """
+    front = sonars[:FRONT_RING]
+    if not front:
+        return None
+    front_x = max(s.x_m for s in front)
     best: tuple[int, float] | None = None
-    for i, (r, (sx, sy, a)) in enumerate(zip(sonar_m[:8], FRONT_SONARS, strict=False)):
+    for i, (r, s) in enumerate(zip(sonar_m[:FRONT_RING], front, strict=False)):
         if not (math.isfinite(r) and r > 0):
             continue
-        x = sx + r * math.cos(a)
-        y = sy + r * math.sin(a)
+        x = s.x_m + r * math.cos(s.angle_rad)
+        y = s.y_m + r * math.sin(s.angle_rad)
         inside = (
-            FRONT_X_M - 0.05 <= x < FRONT_X_M + params.obstacle_m
+            front_x - 0.05 <= x < front_x + params.obstacle_m
             and abs(y) <= params.obstacle_half_width_m
         )
         if inside and (best is None or r < best[1]):
@@ -68,8 +68,10 @@ def sonar_obstacle(sonar_m: tuple[float, ...], params: ServiceParams) -> tuple[i
     return best
 
 
-def check_sonar(state: RobotState, params: ServiceParams) -> SafetyStop | None:
-    hit = sonar_obstacle(state.sonar_m, params)
+def check_sonar(
+    state: RobotState, params: ServiceParams, sonars: tuple[SonarPose, ...]
+) -> SafetyStop | None:
+    hit = sonar_obstacle(state.sonar_m, params, sonars)
     if hit is None:
         return None
     return SafetyStop(StopCode.OBSTACLE, f"echo at {hit[1]:.2f} m (sonar {hit[0]})")

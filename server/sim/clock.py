@@ -3,7 +3,8 @@
 `SimClock(time_scale)` runs simulated time `time_scale` times faster than the wall clock, so
 closed-loop tests and `retrace eval` can run faster than real time; every simulated component
 (ARCOS server physics, SimCamera stamps, the services loop) reads the same clock. `WallClock`
-is the real-hardware clock (`time.monotonic`).
+is the real-hardware clock (`time.monotonic`, in `server.drivers.clock` beside the
+`Clock` protocol).
 
 Lockstep: `SimClock.begin_lockstep()` hands simulated time to one driver (the services'
 control loop), which then moves it with `advance_to(t)`; `now()` stands still in between and
@@ -16,37 +17,6 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Protocol, runtime_checkable
-
-
-@runtime_checkable
-class Clock(Protocol):
-    """A monotonic time source in seconds, with a matching sleep."""
-
-    @property
-    def time_scale(self) -> float:
-        """Clock seconds per wall-clock second."""
-
-    def now(self) -> float:
-        """Seconds since an arbitrary origin; never decreases."""
-
-    def sleep(self, seconds: float) -> None:
-        """Block for `seconds` of this clock's time (no-op if <= 0)."""
-
-
-class WallClock:
-    """`time.monotonic()` time: the clock of real hardware."""
-
-    @property
-    def time_scale(self) -> float:
-        return 1.0
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep(self, seconds: float) -> None:
-        if seconds > 0.0:
-            time.sleep(seconds)
 
 
 class SimClock:

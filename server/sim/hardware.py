@@ -20,7 +20,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -32,10 +32,6 @@ from server.drivers.p3at import protocol as proto
 from server.sim.arcos_server import ArcosServer
 from server.sim.clock import SimClock
 from server.sim.robot_model import SimRobotModel
-
-if TYPE_CHECKING:
-    from server.config import Settings
-
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,15 +206,6 @@ class SimHardware(OpenCloseContext):
         self._sim_camera = self._build_camera(self._condition)
         self.camera = FaultyCamera(self._sim_camera)
         self._opened = False
-
-    @classmethod
-    def from_settings(cls, settings: Settings, *, time_scale: float = 1.0) -> SimHardware:
-        return cls(
-            world_name=settings.sim.world,
-            seed=settings.sim.seed,
-            condition=settings.sim.condition,
-            time_scale=time_scale,
-        )
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:

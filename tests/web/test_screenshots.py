@@ -50,12 +50,11 @@ def _prefix(points: Any, length_m: float) -> Any:
 def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
     from server.app import create_app
     from server.config import Settings
-    from server.services.hardware import Hardware
-    from server.sim.hardware import SimHardware
+    from server.hardware import build_sim, hardware_from_sim
     from server.sim.scripted import teach_route
 
     settings = Settings(hardware="sim", routes_db=tmp_path / "routes_db")
-    hardware = Hardware.from_sim(SimHardware.from_settings(settings, time_scale=2.0))
+    hardware = hardware_from_sim(build_sim(settings, time_scale=2.0))
     live = serve_in_thread(create_app(settings, hardware=hardware))
     try:
         runtime = live.runtime

@@ -35,6 +35,7 @@ from fastapi import APIRouter, WebSocket
 from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect, WebSocketState
 
+from server.api.deps import MaybeRuntimeDep
 from server.api.limits import (
     TELEMETRY_MAX_MESSAGE_BYTES,
     TELEMETRY_RATE_PER_S,
@@ -96,9 +97,8 @@ class _TeleopSender:
 
 
 @router.websocket("/ws/teleop")
-async def teleop_socket(websocket: WebSocket) -> None:
+async def teleop_socket(websocket: WebSocket, runtime: MaybeRuntimeDep) -> None:
     """Drive by hand (see the module docstring for the protocol)."""
-    runtime = getattr(websocket.app.state, "runtime", None)
     await websocket.accept()
     if runtime is None:
         await websocket.close(code=1013, reason="runtime not running")
@@ -271,9 +271,8 @@ def _plain(value: Any) -> Any:
 
 
 @router.websocket("/ws/telemetry")
-async def telemetry_socket(websocket: WebSocket) -> None:
+async def telemetry_socket(websocket: WebSocket, runtime: MaybeRuntimeDep) -> None:
     """Push pose, mode, run progress and localisation diagnostics at up to 10 Hz."""
-    runtime = getattr(websocket.app.state, "runtime", None)
     await websocket.accept()
     if runtime is None:
         await websocket.close(code=1013, reason="runtime not running")

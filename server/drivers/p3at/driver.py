@@ -38,12 +38,12 @@ from dataclasses import dataclass
 from types import FrameType
 from typing import Literal
 
-from server.drivers.base import OpenCloseContext, RobotInfo, RobotState
+from server.drivers.base import OpenCloseContext, RobotInfo, RobotState, SonarPose
 from server.drivers.errors import DriverError, DriverInitError, DriverIOError, LinkLost
 from server.drivers.p3at import protocol as proto
 from server.drivers.p3at.config_packet import describe_config
 from server.drivers.p3at.limits import MotionLimits, motion_limits
-from server.drivers.p3at.params import RobotParams, params_for_subclass
+from server.drivers.p3at.params import P3AT_SONAR, RobotParams, params_for_subclass
 from server.drivers.p3at.transport import SerialTransport
 
 log = logging.getLogger(__name__)
@@ -239,6 +239,11 @@ class P3atRobot(OpenCloseContext):
             with self._cond:
                 self._cond.notify_all()
             atexit.unregister(self.close)
+
+    @property
+    def sonar_poses(self) -> tuple[SonarPose, ...]:
+        """The sonar layout of the connected subclass (the P3-AT's before connecting)."""
+        return self.params.sonar if self.params is not None else P3AT_SONAR
 
     def reconnect(self) -> None:
         """Close (stopping the robot if it still listens) and open again."""

@@ -10,14 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-
-@dataclass(frozen=True, slots=True)
-class SonarPose:
-    """One sonar transducer on the robot body: position (m) and pointing angle (rad, CCW)."""
-
-    x_m: float
-    y_m: float
-    angle_rad: float
+from server.drivers.base import SonarPose
 
 
 def _sonar(x_mm: float, y_mm: float, angle_deg: float) -> SonarPose:

@@ -9,11 +9,11 @@ from pathlib import Path
 import pytest
 
 from server.config import CameraSettings, RobotSettings, Settings
-from server.drivers import DRIVERS, make_robot, open_robot
 from server.drivers.errors import DriverInitError, DriverIOError
 from server.drivers.p3at import protocol as p
 from server.drivers.p3at.driver import P3atRobot
 from server.drivers.p3at.transport import SerialTransport
+from server.hardware import DRIVERS, make_robot, open_robot
 from server.sim.arcos_server import ArcosServer
 from server.sim.robot_model import SimRobotModel
 

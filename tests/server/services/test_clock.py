@@ -6,7 +6,8 @@ import time
 
 import pytest
 
-from server.sim.clock import Clock, SimClock, WallClock
+from server.drivers.clock import Clock, WallClock
+from server.sim.clock import SimClock
 
 
 def test_sim_clock_runs_at_its_scale() -> None:

@@ -20,8 +20,9 @@ import numpy as np
 import pytest
 
 from core.types import Pose2D
+from server.assembly import build_runtime
 from server.config import Settings
-from server.services.hardware import Hardware
+from server.hardware import hardware_from_sim
 from server.services.models import RunInfo, StopCode
 from server.services.params import ServiceParams
 from server.services.replay import replay_run
@@ -58,8 +59,10 @@ def taught(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Taught]:
     db = tmp_path_factory.mktemp("closed_loop") / "routes_db"
     settings = Settings(hardware="sim", routes_db=Path(db))
     sim = SimHardware(condition=TEACHING_CONDITION, time_scale=TIME_SCALE)
-    hardware = Hardware.from_sim(sim)
-    runtime = Runtime(settings, hardware=hardware, params=ServiceParams(waypoint_settle_m=SETTLE_M))
+    hardware = hardware_from_sim(sim)
+    runtime = build_runtime(
+        settings, hardware=hardware, params=ServiceParams(waypoint_settle_m=SETTLE_M)
+    )
     runtime.start()
     try:
         route = sim.world.routes["short"]
@@ -358,7 +361,7 @@ def test_replay_command_line(taught: Taught, capsys: pytest.CaptureFixture[str])
         (r for r in rt.list_runs() if r.state != "running" and r.frames > 5),
         key=lambda r: r.frames,
     )
-    db = str(rt.settings.routes_db)
+    db = str(rt.routes_db)
     assert main(["replay", str(run.id), "--db", db, "--json", "--strict"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["identical"] is True and out["frames"] == run.frames
@@ -461,7 +464,10 @@ def test_close_waits_for_a_finishing_run_to_record_its_end(taught: Taught) -> No
     writer held for longer than close's thread joins (5 s)."""
     ensure_references(taught)
     sim = SimHardware(condition=TEACHING_CONDITION, time_scale=TIME_SCALE)
-    rt = Runtime(taught.runtime.settings, hardware=Hardware.from_sim(sim))
+    rt = build_runtime(
+        Settings(hardware="sim", routes_db=taught.runtime.routes_db),
+        hardware=hardware_from_sim(sim),
+    )
     rt.start()
     gate = threading.Event()
     stopper: threading.Thread | None = None
@@ -483,7 +489,7 @@ def test_close_waits_for_a_finishing_run_to_record_its_end(taught: Taught) -> No
             stopper.join(10.0)
     from server.store import RouteStore
 
-    with RouteStore.open_in(taught.runtime.settings.routes_db) as store:
+    with RouteStore.open_in(taught.runtime.routes_db) as store:
         rec = store.run(run_id)
     assert rec.state == "stopped" and rec.stop_code == StopCode.OPERATOR.value, rec.stop_reason
     assert rec.metrics.get("completed") is False and rec.metrics.get("frames", 0) > 0
@@ -499,7 +505,7 @@ def test_shutdown_during_a_run_stops_the_robot_and_closes_the_run(taught: Taught
     rt.close()
     from server.store import RouteStore
 
-    with RouteStore.open_in(rt.settings.routes_db) as store:
+    with RouteStore.open_in(rt.routes_db) as store:
         rec = store.run(run_id)
     assert rec.state == "stopped" and rec.stop_code == StopCode.SHUTDOWN.value
     assert taught.sim.robot.command == (0.0, 0.0)

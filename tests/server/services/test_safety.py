@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from core.types import Twist
 from server.drivers.base import RobotState
+from server.drivers.p3at.params import P3AT_SONAR
 from server.services.models import StopCode
 from server.services.params import ServiceParams
 from server.services.safety import (
@@ -21,6 +22,7 @@ from server.services.safety import (
 )
 
 P = ServiceParams()
+RING = P3AT_SONAR  # the robot's sonar_poses
 
 
 def state(**kw: object) -> RobotState:
@@ -44,14 +46,14 @@ FAR = (5.0,) * 16
 
 
 def test_no_echo_no_stop() -> None:
-    assert check_sonar(state(sonar_m=FAR), P) is None
-    assert sonar_obstacle((), P) is None
+    assert check_sonar(state(sonar_m=FAR), P, RING) is None
+    assert sonar_obstacle((), P, RING) is None
 
 
 def test_front_echo_inside_the_box_stops() -> None:
     ranges = list(FAR)
     ranges[3] = 0.30  # 10 deg left: 0.295 ahead, 0.05 aside
-    stop = check_sonar(state(sonar_m=tuple(ranges)), P)
+    stop = check_sonar(state(sonar_m=tuple(ranges)), P, RING)
     assert stop is not None and stop.code is StopCode.OBSTACLE
     assert "sonar 3" in stop.reason and stop.reason.startswith("sonar obstacle")
 
@@ -60,7 +62,7 @@ def test_side_echo_beside_the_path_does_not_stop() -> None:
     ranges = list(FAR)
     ranges[0] = 0.30  # 90 deg left: a wall alongside, not in the way
     ranges[1] = 0.60  # 50 deg: 0.39 ahead but 0.46 aside
-    assert sonar_obstacle(tuple(ranges), P) is None
+    assert sonar_obstacle(tuple(ranges), P, RING) is None
 
 
 def test_rear_ring_is_ignored_and_bad_readings_are_no_echo() -> None:
@@ -68,13 +70,13 @@ def test_rear_ring_is_ignored_and_bad_readings_are_no_echo() -> None:
     ranges[12] = 0.1
     ranges[4] = float("nan")
     ranges[5] = 0.0
-    assert sonar_obstacle(tuple(ranges), P) is None
+    assert sonar_obstacle(tuple(ranges), P, RING) is None
 
 
 def test_nearest_of_several_echoes_is_reported() -> None:
     ranges = list(FAR)
     ranges[3], ranges[4] = 0.40, 0.25
-    assert sonar_obstacle(tuple(ranges), P) == (4, 0.25)
+    assert sonar_obstacle(tuple(ranges), P, RING) == (4, 0.25)
 
 
 def test_bumpers() -> None:

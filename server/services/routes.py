@@ -1,0 +1,145 @@
+"""`RouteCatalog`: the taught routes and their reference sets, as the console sees them.
+
+Create happens in teaching (`TeachController`); here are read, rename, delete, thumbnails,
+paths and reference selection. A route in use (being taught or repeated) cannot be deleted
+or re-selected. Store "not found" errors become the services' `NotFound` in one place
+(`_found`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.params import NavParams
+from server.services import references as refs
+from server.services.activity import Activity
+from server.services.errors import Conflict, InvalidRequest, NotFound
+from server.services.models import ReferenceSummary, RouteInfo
+from server.services.params import ServiceParams
+from server.store import RecordNotFound, RouteStore
+from server.store.db import RouteRecord
+from server.store.images import encode_image
+
+
+@contextlib.contextmanager
+def _found() -> Iterator[None]:
+    """Translate the store's `RecordNotFound` into `NotFound` (HTTP 404)."""
+    try:
+        yield
+    except RecordNotFound as error:
+        raise NotFound(str(error)) from error
+
+
+class RouteCatalog:
+    """Routes in the store (see the module docstring)."""
+
+    def __init__(
+        self,
+        store: RouteStore,
+        activity: Activity,
+        nav_params: NavParams,
+        params: ServiceParams,
+    ) -> None:
+        self.store = store
+        self._activity = activity
+        self.nav_params = nav_params
+        self.params = params
+
+    def record(self, route_id: int) -> RouteRecord:
+        """The stored route (`NotFound` if there is none)."""
+        with _found():
+            return self.store.route(route_id)
+
+    def list_routes(self) -> list[RouteInfo]:
+        return [self.info(r.id) for r in self.store.routes()]
+
+    def info(self, route_id: int) -> RouteInfo:
+        rec = self.record(route_id)
+        ref = self.store.latest_reference_set(route_id)
+        return RouteInfo(
+            id=rec.id,
+            name=rec.name,
+            created_unix_s=rec.created_unix_s,
+            complete=rec.complete,
+            frames=rec.frames,
+            length_m=rec.length_m,
+            reference_set_id=None if ref is None else ref.id,
+            reference_count=None if ref is None else ref.count,
+            reference_bytes=None if ref is None else ref.bytes,
+            world=rec.world,
+        )
+
+    def path(self, route_id: int) -> NDArray[np.float64]:
+        """The taught odometry path, `(N, 3)` x_m, y_m, theta_rad (for display)."""
+        with _found():
+            return self.store.teach_frames(route_id, images=False).poses
+
+    def truth_path(self, route_id: int) -> NDArray[np.float64]:
+        """Simulator only: the taught true path `(N, 3)` (NaN rows on real hardware)."""
+        with _found():
+            return self.store.teach_frames(route_id, images=False).truth
+
+    def rename(self, route_id: int, name: str) -> RouteInfo:
+        with _found():
+            try:
+                self.store.rename_route(route_id, name)
+            except ValueError as error:
+                raise InvalidRequest(str(error)) from error
+        return self.info(route_id)
+
+    def delete(self, route_id: int) -> None:
+        """Delete a route with its frames, reference sets and runs. `Conflict` if in use."""
+        activity = self._activity
+        with activity.lock:
+            if activity.teach is not None and activity.teach.route_id == route_id:
+                raise Conflict("the route is being taught")
+            if activity.run is not None and activity.run.route_id == route_id:
+                raise Conflict("the route is being repeated")
+            with _found():
+                self.store.delete_route(route_id)
+
+    def thumbnail(self, route_id: int) -> bytes:
+        """A PNG of the route's first panorama."""
+        with _found():
+            self.store.route(route_id)
+            return encode_image(self.store.teach_image(route_id, 0), "png")
+
+    def select_references(
+        self,
+        route_id: int,
+        max_separation_m: float | None = None,
+        max_rotation_deg: float | None = None,
+        sharp_turn_threshold: float | None = None,
+    ) -> ReferenceSummary:
+        """Run the core's reference selection on the stored teaching frames; store the set.
+
+        `sharp_turn_threshold` is the curvature threshold in deg of heading per metre
+        (`core.params.SelectionParams.sharp_turn_deg_per_m`); None keeps the default.
+        """
+        activity = self._activity
+        with activity.lock:
+            if activity.teach is not None and activity.teach.route_id == route_id:
+                raise Conflict("the route is still being taught")
+        sel = refs.selection_params(
+            self.nav_params.selection, max_separation_m, max_rotation_deg, sharp_turn_threshold
+        )
+        return refs.select_and_store(
+            self.store, route_id, self.nav_params, sel, codec=self.params.reference_codec
+        )
+
+    def references_for_run(self, route_id: int) -> tuple[int, str | None]:
+        """The id of the reference set a run uses (the newest; selected with the defaults if
+        there is none) and the notice that says so (None when it existed)."""
+        ref = self.store.latest_reference_set(route_id)
+        if ref is not None:
+            return ref.id, None
+        ref_id = self.select_references(route_id).reference_set_id
+        sel = self.nav_params.selection
+        return ref_id, (
+            "the route had no references: selected them with the defaults "
+            f"({sel.max_separation_m:g} m, {sel.max_rotation_deg:g} deg)"
+        )

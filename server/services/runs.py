@@ -1,0 +1,465 @@
+"""`RunController`: start, step, stop and finish autonomous runs.
+
+A run starts only where the route starts (the start check on the camera image, and not
+where teaching of the route just ended), with the route's newest reference set. Each
+control tick with a run active goes through `tick`: the stop rules before the navigator
+(`check_stops`), one navigator step on a new frame (`RunSession.step`, whose `decide` makes
+the route-end, localisation and speed decisions), then the command through the `RobotGate`
+unless the run was cancelled meanwhile. `finish` stops the robot, records the outcome and
+the ground-truth metrics (simulator) and publishes the final state.
+
+Every motion command goes through the gate's lock, so a stop or e-stop from another thread
+can never be overtaken by a command computed just before it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.params import NavParams
+from server.drivers.base import SonarPose
+from server.drivers.errors import DriverError
+from server.services import references as refs
+from server.services.activity import Activity
+from server.services.command import RobotGate
+from server.services.control import Tick
+from server.services.errors import Conflict, HardwareUnavailable, InvalidRequest, NotFound
+from server.services.metrics import run_metrics
+from server.services.models import Method, RunInfo, RunStart, StopCode
+from server.services.params import ServiceParams
+from server.services.ports import Hardware
+from server.services.recorder import BackgroundWriter
+from server.services.routes import RouteCatalog
+from server.services.run import RunSession, check_stops
+from server.services.run_start import TeachEnd, require_camera_at_start, require_not_at_teach_end
+from server.services.safety import SafetyStop, StallMonitor
+from server.services.telemetry import Telemetry
+from server.store import RecordNotFound, RouteStore
+from server.store.db import RunRecord
+
+log = logging.getLogger(__name__)
+METHODS: tuple[str, ...] = ("zk", "matsumoto")
+#: How a finished run is shown while its recording is flushed: state, code, reason, progress.
+Finishing = tuple[str, str | None, str | None, float]
+
+
+class RunController:
+    """Autonomous runs (see the module docstring).
+
+    Parameters
+    ----------
+    store, activity, hardware, gate, writer, telemetry:
+        The shared parts: the route store, what the robot is doing, the hardware, the one
+        door to the robot, the background writer of run samples, the telemetry hub.
+    routes:
+        The route catalog (reference sets).
+    params, nav_params:
+        Services and navigation parameters.
+    speed_limit:
+        The operator's current speed cap (m/s).
+    on_stop_reason:
+        Records the operator-facing reason a run ended (the runtime's status line).
+    on_change:
+        Called after a run started or ended (the runtime publishes its status).
+    """
+
+    def __init__(
+        self,
+        store: RouteStore,
+        activity: Activity,
+        hardware: Hardware,
+        gate: RobotGate,
+        writer: BackgroundWriter,
+        telemetry: Telemetry,
+        routes: RouteCatalog,
+        params: ServiceParams,
+        nav_params: NavParams,
+        *,
+        speed_limit: Callable[[], float],
+        on_stop_reason: Callable[[str | None], None],
+        on_change: Callable[[], None],
+    ) -> None:
+        self.store = store
+        self._activity = activity
+        self.hardware = hardware
+        self.gate = gate
+        self._writer = writer
+        self.telemetry = telemetry
+        self._routes = routes
+        self.params = params
+        self.nav_params = nav_params
+        self._speed_limit = speed_limit
+        self._on_stop_reason = on_stop_reason
+        self._on_change = on_change
+        self._lock = threading.Lock()  # the fields below; never held across store work
+        self._requested: SafetyStop | None = None
+        self._finishing: dict[int, Finishing] = {}
+        self._stall: StallMonitor | None = None
+        self._sonars: tuple[SonarPose, ...] = ()
+
+    # ------------------------------------------------------------------ start
+    def start(
+        self,
+        route_id: int,
+        method: Method,
+        *,
+        teach_end: TeachEnd | None,
+        recent_panorama: Callable[[], NDArray[np.uint8]],
+        robot_state_xy: tuple[float, float] | None,
+    ) -> RunStart:
+        """Repeat a route autonomously from its start, where the robot must stand.
+
+        Uses the route's newest reference set (selected with default parameters if none,
+        which the result's `notice` says). Raises `NotAtStart` (a `Conflict`, with a hint)
+        when the camera image does not match the route's start, or the robot has not moved
+        since teaching ended there.
+        """
+        if method not in METHODS:
+            raise InvalidRequest(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        hw = self.hardware
+        sim = hw.sim is not None
+        if self.gate.latched:
+            raise Conflict("the E-STOP is latched: release it before starting a run")
+        self._activity.require_idle("start a run")
+        record = self._routes.record(route_id)
+        if not record.complete:
+            raise Conflict(
+                f"route {route_id} is incomplete (its teaching was cut short or never "
+                "stopped): teach it again"
+            )
+        if robot_state_xy is not None:
+            require_not_at_teach_end(route_id, robot_state_xy, teach_end, sim=sim)
+        ref_id, notice = self._routes.references_for_run(route_id)
+        route = refs.load_route(self.store, ref_id)
+        params = self.nav_params.with_method(method)
+        from core.navigator import Navigator  # lazy: the navigator pulls in the whole core
+
+        try:
+            navigator = Navigator(route, params)
+        except ValueError as error:
+            raise InvalidRequest(f"cannot navigate this route: {error}") from error
+        try:
+            state0 = hw.robot.state()
+        except DriverError as error:
+            raise HardwareUnavailable(f"robot not available: {error}") from error
+        require_camera_at_start(route_id, route, recent_panorama(), params, sim=sim)
+        t0 = hw.clock.now()
+        info: dict[str, Any] = {
+            "hardware": hw.kind,
+            "start_distance_m": 0.0,
+            "started_clock_s": t0,
+            "service_params": self.params.to_dict(),
+        }
+        condition = None
+        if hw.sim is not None:
+            truth = hw.sim.truth()
+            info["start_truth"] = [truth.x_m, truth.y_m, truth.theta_rad]
+            condition = hw.sim.condition
+        with self._activity.lock:
+            self._activity.require_idle("start a run")
+            if self.gate.latched:  # pressed while this run was being prepared
+                raise Conflict("the E-STOP is latched: release it before starting a run")
+            self._on_stop_reason(None)
+            run_id = self.store.create_run(
+                route_id,
+                ref_id,
+                method=method,
+                params=params.to_dict(),
+                condition=condition,
+                info=info,
+            )
+            with self._lock:
+                self._requested = None
+                self._stall = StallMonitor(self.params)
+                self._sonars = tuple(hw.robot.sonar_poses)
+            self._activity.run = RunSession(
+                store=self.store,
+                run_id=run_id,
+                route_id=route_id,
+                route=route,
+                navigator=navigator,
+                params=self.params,
+                started_s=t0,
+                start_state=state0,
+                submit=self._writer.submit,
+            )
+        self._on_change()
+        return RunStart(run_id=run_id, references_selected=notice is not None, notice=notice)
+
+    # ------------------------------------------------------------------ stop requests
+    def request_stop(self, stop: SafetyStop, run_id: int | None = None) -> bool:
+        """Ask the active run (or run `run_id` only) to stop at the next tick; the first
+        request wins. Returns whether that run is active."""
+        with self._activity.lock:
+            run = self._activity.run
+            active = run is not None and (run_id is None or run.run_id == run_id)
+            with self._lock:
+                if active and self._requested is None:
+                    self._requested = stop
+        return active
+
+    def stop(self, run_id: int) -> RunInfo:
+        """Stop a run (the robot stops); a finished run is returned unchanged."""
+        with self.gate.lock:
+            active = self.request_stop(SafetyStop(StopCode.OPERATOR, ""), run_id)
+            if active:
+                self.gate.stop()
+        if active:
+            self.wait_ended(5.0)
+        return self.get(run_id)
+
+    def wait_ended(self, timeout_s: float, *, running: Callable[[], bool] = lambda: True) -> None:
+        """Wait (wall clock) until no run is active, at most `timeout_s`, or while
+        `running()` says the control loop still runs."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self._activity.run is None or not running():
+                return
+            time.sleep(0.01)
+
+    # ------------------------------------------------------------------ the loop's part
+    def tick(self, tick: Tick, run: RunSession) -> None:
+        """One control tick of `run`: the stop rules, a navigator step on a new frame, the
+        command (unless cancelled meanwhile), or the finish."""
+        with self._lock:
+            requested, stall_monitor, sonars = self._requested, self._stall, self._sonars
+        state = tick.state
+        stall = None
+        if state is not None and stall_monitor is not None:
+            stall = stall_monitor.update(tick.t_s, state, run.last_sent.v_mps)
+        stop = check_stops(
+            requested=requested,
+            link_error=tick.link_error,
+            camera_error=tick.camera_error,
+            frame_age_s=None if tick.frame is None else tick.t_s - tick.frame.stamp_s,
+            since_new_frame_s=tick.since_new_frame_s,
+            state=state,
+            stall=stall,
+            sonars=sonars,
+            params=self.params,
+        )
+        if stop is None and state is not None and tick.panorama is None:
+            return  # no new frame yet: keep the last command (camera-stale check above)
+        if stop is None and state is not None and tick.panorama is not None:
+            try:
+                decision = run.step(tick.t_s, tick.panorama, state, tick.truth, self._speed_limit())
+            except Exception as error:
+                log.exception("navigation step failed")
+                stop = SafetyStop(StopCode.ERROR, f"{type(error).__name__}: {error}")
+            else:
+                self._publish_nav(tick.t_s, run)  # before a finish publishes the final state
+                if decision.finish is None:
+                    self._send_unless_cancelled(run, decision.send.v_mps, decision.send.omega_radps)
+                elif decision.finish == "completed":
+                    self.finish(None)
+                elif isinstance(decision.finish, SafetyStop):
+                    stop = decision.finish
+        if stop is not None:
+            self.finish(stop)
+
+    def _send_unless_cancelled(self, run: RunSession, v_mps: float, omega_radps: float) -> None:
+        with self.gate.lock:
+            with self._lock:
+                requested = self._requested is not None
+            cancelled = requested or self._activity.run is not run or self.gate.latched
+            if not cancelled:
+                self.gate.send(v_mps, omega_radps)
+
+    def finish(self, stop: SafetyStop | None) -> None:
+        """Stop the robot and close the active run (completed when `stop` is None)."""
+        with self.gate.lock:
+            if stop is not None and stop.code is StopCode.ESTOP:
+                self.gate.brake()
+            else:
+                self.gate.stop()
+            with self._activity.lock:
+                run = self._activity.run
+                if run is None:
+                    return
+                self._activity.run = None
+                with self._lock:
+                    self._requested = None
+                    self._stall = None
+                    # visible at once through get() while the recording is flushed
+                    self._finishing[run.run_id] = (
+                        "completed" if stop is None else "stopped",
+                        None if stop is None else stop.code.value,
+                        None if stop is None else stop.reason,
+                        run.progress,
+                    )
+                self._on_stop_reason(
+                    "completed: reached the end of the route" if stop is None else stop.reason
+                )
+        self._writer.flush()
+        try:
+            metrics = self._metrics(run, completed=stop is None)
+        except Exception:
+            log.exception("run metrics failed")
+            metrics = {"completed": stop is None}
+        self.store.finish_run(
+            run.run_id,
+            state="completed" if stop is None else "stopped",
+            stop_code=None if stop is None else stop.code.value,
+            stop_reason=None if stop is None else stop.reason,
+            metrics=metrics,
+        )
+        with self._lock:
+            self._finishing.pop(run.run_id, None)
+        self._publish("run", lambda: asdict(self.get(run.run_id)))
+        self._on_change()
+
+    # ------------------------------------------------------------------ reading runs
+    def get(self, run_id: int) -> RunInfo:
+        try:
+            rec = self.store.run(run_id)
+        except RecordNotFound as error:
+            raise NotFound(str(error)) from error
+        return self._info(rec)
+
+    def list(self, route_id: int | None = None) -> list[RunInfo]:
+        return [self._info(r) for r in self.store.runs(route_id)]
+
+    def wait(self, run_id: int, timeout_s: float | None = None) -> RunInfo:
+        """Block until the run has ended and its recording is complete in the store (or
+        wall-clock `timeout_s`); returns its `RunInfo`."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            info = self.get(run_id)
+            with self._lock:
+                flushing = run_id in self._finishing
+            if info.state != "running" and not flushing:
+                return info
+            if deadline is not None and time.monotonic() >= deadline:
+                return info
+            time.sleep(0.05)
+
+    def finishing(self) -> bool:
+        """A run has ended and its recording is still being flushed."""
+        with self._lock:
+            return bool(self._finishing)
+
+    def _info(self, rec: RunRecord) -> RunInfo:
+        progress = rec.progress
+        metrics = rec.metrics
+        state, code, reason = rec.state, rec.stop_code, rec.stop_reason
+        run = self._activity.run
+        if run is not None and run.run_id == rec.id and rec.state == "running":
+            progress = run.progress
+            metrics = {"loop_hz": _round(run.loop_hz()), "frames": run.seq}
+        with self._lock:
+            finishing = self._finishing.get(rec.id) if rec.state == "running" else None
+        if finishing is not None:  # finished; its recording is still being flushed
+            state, code, reason, progress = finishing
+        if state == "completed":
+            progress = 1.0  # the navigator declares the end a little before the last state
+        return RunInfo(
+            id=rec.id,
+            route_id=rec.route_id,
+            method=rec.method,  # type: ignore[arg-type]
+            state=state,  # type: ignore[arg-type]
+            progress=progress,
+            stop_reason=reason,
+            stop_code=code,
+            metrics=metrics,
+            started_unix_s=rec.started_unix_s,
+            frames=rec.frames,
+            condition=rec.condition,
+        )
+
+    # ------------------------------------------------------------------ metrics, telemetry
+    def _metrics(self, run: RunSession, *, completed: bool) -> dict[str, Any]:
+        ticks = np.asarray(run.tick_wall_s[1:] or [math.nan]) * 1000.0
+        base: dict[str, Any] = {
+            "completed": completed,
+            "loop_hz": _round(run.loop_hz()),
+            "tick_ms": {
+                "avg": _round(float(np.mean(ticks)), 2),
+                "p95": _round(float(np.percentile(ticks, 95)), 2),
+                "max": _round(float(np.max(ticks)), 2),
+            },
+            "frames": run.seq,
+            "duration_s": _round(run.duration_s),
+            "progress": _round(run.progress),
+        }
+        trace = run.trace
+        if not trace.truth:
+            return base
+        frames = self.store.teach_frames(run.route_id, images=False)
+        from core.selection import TeachingLog
+
+        log_ = TeachingLog(
+            panoramas=np.zeros((len(frames), 1, 1), dtype=np.uint8),
+            poses=frames.poses,
+            wheels=frames.wheels,
+            stamps=frames.stamps_s,
+        )
+        d0 = float(run.route.profile_distance_m[0])
+        teach_d = log_.distances_m() + d0  # route distance axis (0 at the first reference)
+        gt = run_metrics(
+            teach_truth=frames.truth,
+            teach_distance_m=teach_d,
+            run_truth=np.asarray(trace.truth, dtype=np.float64),
+            run_distance_m=np.asarray(trace.distance_m, dtype=np.float64),
+            completed=completed,
+            spacing_m=self.params.waypoint_spacing_m,
+            settle_m=self.params.waypoint_settle_m,
+        )
+        return {**gt, **base}
+
+    def _publish(self, topic: str, build: Callable[[], Any]) -> None:
+        try:
+            self.telemetry.publish(topic, build())
+        except Exception:
+            self.telemetry.errors += 1
+            log.debug("telemetry payload for %r failed", topic, exc_info=True)
+
+    def _publish_nav(self, t: float, run: RunSession) -> None:
+        out = run.last_output
+        if out is None:
+            return
+        d = out.diagnostics
+        self._publish(
+            "nav",
+            lambda: {
+                "t_s": t,
+                "run_id": run.run_id,
+                "progress": float(out.progress),
+                "distance_m": float(d.distance_m),
+                "localisation_ok": bool(out.localisation_ok),
+                "at_end": bool(out.at_end),
+                "command": {"v_mps": out.command.v_mps, "omega_radps": out.command.omega_radps},
+                "sent": {"v_mps": run.last_sent.v_mps, "omega_radps": run.last_sent.omega_radps},
+                "diagnostics": d,
+            },
+        )
+        try:
+            a, b = int(d.ref_a), int(d.ref_b)
+            strips = run.route.strips
+            self.telemetry.publish(
+                "references", {"a": strips[a], "b": strips[b], "index_a": a, "index_b": b}
+            )
+        except Exception:
+            self.telemetry.errors += 1
+        self._publish(
+            "run",
+            lambda: {
+                "id": run.run_id,
+                "route_id": run.route_id,
+                "state": "running",
+                "progress": run.progress,
+                "frames": run.seq,
+            },
+        )
+
+
+def _round(value: float, digits: int = 3) -> float | None:
+    return None if not math.isfinite(value) else round(value, digits)
