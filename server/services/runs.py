@@ -19,7 +19,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -43,6 +43,7 @@ from server.services.run import RunSession, check_stops
 from server.services.run_start import TeachEnd, require_camera_at_start, require_not_at_teach_end
 from server.services.safety import SafetyStop, StallMonitor
 from server.services.telemetry import Telemetry
+from server.services.topics import NavTopic, ReferencesTopic, RunTopic
 from server.store import RecordNotFound, RouteStore
 from server.store.db import RunRecord
 
@@ -105,6 +106,7 @@ class RunController:
         self._finishing: dict[int, Finishing] = {}
         self._stall: StallMonitor | None = None
         self._sonars: tuple[SonarPose, ...] = ()
+        self._started_info: RunInfo | None = None  # the active run as it started
 
     # ------------------------------------------------------------------ start
     def start(
@@ -192,6 +194,9 @@ class RunController:
                 start_state=state0,
                 submit=self._writer.submit,
             )
+        started = self.get(run_id)
+        with self._lock:
+            self._started_info = started
         self._on_change()
         return RunStart(run_id=run_id, references_selected=notice is not None, notice=notice)
 
@@ -314,7 +319,7 @@ class RunController:
         )
         with self._lock:
             self._finishing.pop(run.run_id, None)
-        self._publish("run", lambda: asdict(self.get(run.run_id)))
+        self.telemetry.publish_message(lambda: RunTopic(self.get(run.run_id)))
         self._on_change()
 
     # ------------------------------------------------------------------ reading runs
@@ -415,50 +420,41 @@ class RunController:
         )
         return {**gt, **base}
 
-    def _publish(self, topic: str, build: Callable[[], Any]) -> None:
-        try:
-            self.telemetry.publish(topic, build())
-        except Exception:
-            self.telemetry.errors += 1
-            log.debug("telemetry payload for %r failed", topic, exc_info=True)
-
     def _publish_nav(self, t: float, run: RunSession) -> None:
         out = run.last_output
         if out is None:
             return
         d = out.diagnostics
-        self._publish(
-            "nav",
-            lambda: {
-                "t_s": t,
-                "run_id": run.run_id,
-                "progress": float(out.progress),
-                "distance_m": float(d.distance_m),
-                "localisation_ok": bool(out.localisation_ok),
-                "at_end": bool(out.at_end),
-                "command": {"v_mps": out.command.v_mps, "omega_radps": out.command.omega_radps},
-                "sent": {"v_mps": run.last_sent.v_mps, "omega_radps": run.last_sent.omega_radps},
-                "diagnostics": d,
-            },
-        )
-        try:
-            a, b = int(d.ref_a), int(d.ref_b)
-            strips = run.route.strips
-            self.telemetry.publish(
-                "references", {"a": strips[a], "b": strips[b], "index_a": a, "index_b": b}
+        self.telemetry.publish_message(
+            lambda: NavTopic(
+                t_s=t,
+                run_id=run.run_id,
+                progress=float(out.progress),
+                distance_m=float(d.distance_m),
+                localisation_ok=bool(out.localisation_ok),
+                at_end=bool(out.at_end),
+                command=out.command,
+                sent=run.last_sent,
+                diagnostics=d,
             )
-        except Exception:
-            self.telemetry.errors += 1
-        self._publish(
-            "run",
-            lambda: {
-                "id": run.run_id,
-                "route_id": run.route_id,
-                "state": "running",
-                "progress": run.progress,
-                "frames": run.seq,
-            },
         )
+        self.telemetry.publish_message(lambda: _references(run, d.ref_a, d.ref_b))
+        with self._lock:
+            started = self._started_info
+        if started is not None and started.id == run.run_id:
+            live = replace(
+                started,
+                progress=run.progress,
+                frames=run.seq,
+                metrics={"loop_hz": _round(run.loop_hz()), "frames": run.seq},
+            )
+            self.telemetry.publish_message(lambda: RunTopic(live))
+
+
+def _references(run: RunSession, ref_a: Any, ref_b: Any) -> ReferencesTopic:
+    a, b = int(ref_a), int(ref_b)
+    strips = run.route.strips
+    return ReferencesTopic(strips[a], strips[b], a, b)
 
 
 def _round(value: float, digits: int = 3) -> float | None:

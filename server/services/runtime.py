@@ -37,9 +37,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,7 +45,7 @@ from numpy.typing import NDArray
 from core.camera import CameraModel
 from core.params import NavParams
 from core.types import Pose2D
-from server.drivers.base import Robot, RobotState
+from server.drivers.base import Robot
 from server.drivers.errors import DriverError
 from server.services.activity import Activity
 from server.services.command import RobotGate
@@ -80,6 +78,7 @@ from server.services.safety import SafetyStop
 from server.services.teaching import TeachController
 from server.services.telemetry import Telemetry
 from server.services.teleop import TeleopGate, TeleopLimits
+from server.services.topics import PanoramaTopic, PoseTopic, StatusTopic, TeachTopic
 from server.store import RouteStore
 
 __all__ = [
@@ -489,14 +488,16 @@ class Runtime:
     # ------------------------------------------------------------------ the control tick
     def _on_tick(self, tick: Tick) -> None:
         """Publish what the tick sensed; record a teaching frame or step the run."""
-        self._publish("pose", lambda: _pose_payload(tick.t_s, tick.state, tick.truth))
-        if tick.panorama is not None:
-            self.telemetry.publish("panorama", tick.panorama)
+        state, panorama = tick.state, tick.panorama
+        odom = None if state is None else Pose2D(state.x_m, state.y_m, state.theta_rad)
+        self.telemetry.publish_message(lambda: PoseTopic(tick.t_s, odom, tick.truth))
+        if panorama is not None:
+            self.telemetry.publish_message(lambda: PanoramaTopic(panorama))
         with self.activity.lock:
             teach, run = self.activity.teach, self.activity.run
-        if teach is not None and tick.panorama is not None and tick.state is not None:
-            teach.offer(tick.t_s, tick.panorama, tick.state, tick.truth)
-            self._publish("teach", lambda: asdict(teach.progress()))
+        if teach is not None and panorama is not None and state is not None:
+            teach.offer(tick.t_s, panorama, state, tick.truth)
+            self.telemetry.publish_message(lambda: TeachTopic(teach.progress()))
         if run is not None:
             self.runs.tick(tick, run)
         self._publish_status()
@@ -512,30 +513,5 @@ class Runtime:
     def _robot_or_none(self) -> Robot | None:
         return self._hardware.robot if self._started else None
 
-    def _publish(self, topic: str, build: Callable[[], Any]) -> None:
-        try:
-            self.telemetry.publish(topic, build())
-        except Exception:
-            self.telemetry.errors += 1
-
     def _publish_status(self) -> None:
-        self._publish("status", lambda: _status_payload(self.status()))
-
-
-def _pose_payload(t: float, state: RobotState | None, truth: Pose2D | None) -> dict[str, Any]:
-    return {
-        "t_s": t,
-        "odom": None
-        if state is None
-        else {"x_m": state.x_m, "y_m": state.y_m, "theta_rad": state.theta_rad},
-        "truth": None
-        if truth is None
-        else {"x_m": truth.x_m, "y_m": truth.y_m, "theta_rad": truth.theta_rad},
-    }
-
-
-def _status_payload(status: RuntimeStatus) -> dict[str, Any]:
-    out = asdict(status)
-    if status.robot is not None:
-        out["robot"]["sonar_m"] = list(status.robot.sonar_m)
-    return out
+        self.telemetry.publish_message(lambda: StatusTopic(self.status()))

@@ -4,7 +4,8 @@ The control loop publishes; the WebSocket fan-out and the viser view subscribe. 
 never raises into its caller (conventions section 12: telemetry can never break control):
 any failure is logged and counted in `Telemetry.errors`.
 
-Topics and their values (plain JSON-friendly dicts unless noted):
+The services publish typed records (`server.services.topics`, one per topic, through
+`publish_message`), each stored as its one payload shape:
 
 - ``"status"``: `RuntimeStatus` as a dict (`dataclasses.asdict`-like, robot state nested).
 - ``"pose"``: ``{"t_s", "odom": {"x_m","y_m","theta_rad"}, "truth": {...} | None}``.
@@ -13,7 +14,7 @@ Topics and their values (plain JSON-friendly dicts unless noted):
 - ``"panorama"``: the current unwarped panorama, `(H, W) uint8` numpy array.
 - ``"references"``: ``{"a": (H, W) uint8, "b": (H, W) uint8, "index_a": int, "index_b": int}``.
 - ``"teach"``: `TeachProgress` as a dict.
-- ``"run"``: `RunInfo` as a dict.
+- ``"run"``: `RunInfo` as a dict (while running and when finished).
 """
 
 from __future__ import annotations
@@ -22,13 +23,22 @@ import asyncio
 import contextlib
 import logging
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Protocol, Self
 
 log = logging.getLogger(__name__)
 
 TOPICS: tuple[str, ...] = ("status", "pose", "nav", "panorama", "references", "teach", "run")
+
+
+class TopicMessage(Protocol):
+    """A typed telemetry record: its topic name and its payload (what subscribers get)."""
+
+    @property
+    def topic(self) -> str: ...
+
+    def payload(self) -> Any: ...
 
 
 class Subscription:
@@ -133,6 +143,18 @@ class Telemetry:
         except Exception:  # pragma: no cover - defensive: never break the control loop
             self.errors += 1
             log.exception("telemetry publish on %r failed", topic)
+
+    def publish_message(self, build: Callable[[], TopicMessage]) -> None:
+        """Build a record and publish its payload on its topic. Never raises: a record that
+        cannot be built is counted in `errors` (telemetry can never break control)."""
+        try:
+            message = build()
+            topic, payload = message.topic, message.payload()
+        except Exception:
+            self.errors += 1
+            log.debug("telemetry record failed", exc_info=True)
+            return
+        self.publish(topic, payload)
 
     def get(self, topic: str, default: Any = None) -> Any:
         """The newest value on `topic`, or `default` if nothing was published."""
