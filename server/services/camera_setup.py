@@ -326,6 +326,13 @@ class CameraSetup:
                 hint = " (a faint rim needs >= 3 frames in which the scene changes)"
             raise InvalidRequest(f"{error}{hint}") from error
 
+    def _turn(self, omega_radps: float) -> None:
+        """Turn on the spot at `omega_radps` as the check's teleop client; 0 releases."""
+        if omega_radps:
+            self.runtime.teleop_command(CHECK_CLIENT, 0.0, omega_radps)
+        else:
+            self.runtime.teleop_release(CHECK_CLIENT)
+
     def check(self, model: CameraModel, turn_deg: float = 30.0) -> TurnResult:
         """Turn the robot on the spot and judge `model` (idle console only)."""
         rt = self.runtime
@@ -338,11 +345,7 @@ class CameraSetup:
             rig = TurnRig(
                 read_frame=lambda: np.asarray(hw.camera.read().image, np.uint8),
                 heading_rad=lambda: float(hw.robot.state().theta_rad),
-                turn=lambda w: (
-                    rt.teleop_command(CHECK_CLIENT, 0.0, w)
-                    if w
-                    else rt.teleop_release(CHECK_CLIENT)
-                ),
+                turn=lambda w: self._turn(w),
                 sleep=lambda s: time.sleep(s / hw.clock.time_scale),
             )
             try:

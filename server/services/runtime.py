@@ -51,10 +51,8 @@ from server.services.activity import Activity
 from server.services.command import RobotGate
 from server.services.control import ControlLoop, Tick
 from server.services.errors import (
-    Conflict,
     HardwareUnavailable,
     InvalidRequest,
-    NotFound,
     ServiceError,
 )
 from server.services.models import (
@@ -73,32 +71,13 @@ from server.services.params import ServiceParams
 from server.services.ports import Hardware
 from server.services.recorder import BackgroundWriter
 from server.services.routes import RouteCatalog
-from server.services.runs import METHODS, RunController
+from server.services.runs import RunController
 from server.services.safety import SafetyStop
 from server.services.teaching import TeachController
 from server.services.telemetry import Telemetry
 from server.services.teleop import TeleopGate, TeleopLimits
 from server.services.topics import PanoramaTopic, PoseTopic, StatusTopic, TeachTopic
 from server.store import RouteStore
-
-__all__ = [
-    "METHODS",
-    "Conflict",
-    "HardwareUnavailable",
-    "InvalidRequest",
-    "NotFound",
-    "ReferenceSummary",
-    "RouteInfo",
-    "RunInfo",
-    "Runtime",
-    "RuntimeStatus",
-    "ServiceError",
-    "ServiceParams",
-    "StopCode",
-    "TeachProgress",
-    "TeachSummary",
-]
-
 
 log = logging.getLogger(__name__)
 
@@ -360,14 +339,13 @@ class Runtime:
         return self.teaching.start(name)
 
     def teach_stop(self) -> TeachSummary:
-        """Finish teaching (see `TeachController.stop`). `Conflict` if not teaching."""
         return self.teaching.stop()
 
     def teach_progress(self) -> TeachProgress | None:
-        """Live counters, or None when not teaching."""
         return self.teaching.progress()
 
-    # ------------------------------------------------------------------ routes
+    # ------------------------------------------------------------------ delegated to the parts
+    # (their docstrings say what each does)
     def list_routes(self) -> list[RouteInfo]:
         return self.routes.list_routes()
 
@@ -375,22 +353,18 @@ class Runtime:
         return self.routes.info(route_id)
 
     def route_path(self, route_id: int) -> NDArray[np.float64]:
-        """The taught odometry path, `(N, 3)` x_m, y_m, theta_rad (for display)."""
         return self.routes.path(route_id)
 
     def route_truth_path(self, route_id: int) -> NDArray[np.float64]:
-        """Simulator only: the taught true path `(N, 3)` (NaN rows on real hardware)."""
         return self.routes.truth_path(route_id)
 
     def rename_route(self, route_id: int, name: str) -> RouteInfo:
         return self.routes.rename(route_id, name)
 
     def delete_route(self, route_id: int) -> None:
-        """Delete a route with its frames, reference sets and runs. `Conflict` if in use."""
         self.routes.delete(route_id)
 
     def route_thumbnail(self, route_id: int) -> bytes:
-        """A PNG of the route's first panorama."""
         return self.routes.thumbnail(route_id)
 
     def select_references(
@@ -400,7 +374,6 @@ class Runtime:
         max_rotation_deg: float | None = None,
         sharp_turn_threshold: float | None = None,
     ) -> ReferenceSummary:
-        """Select and store a reference set (see `RouteCatalog.select_references`)."""
         return self.routes.select_references(
             route_id, max_separation_m, max_rotation_deg, sharp_turn_threshold
         )
@@ -424,15 +397,12 @@ class Runtime:
         return self.runs.get(run_id)
 
     def stop_run(self, run_id: int) -> RunInfo:
-        """Stop a run (the robot stops); a finished run is returned unchanged."""
         return self.runs.stop(run_id)
 
     def list_runs(self, route_id: int | None = None) -> list[RunInfo]:
         return self.runs.list(route_id)
 
     def wait_run(self, run_id: int, timeout_s: float | None = None) -> RunInfo:
-        """Block until the run has ended and its recording is complete in the store (or
-        wall-clock `timeout_s`); returns its `RunInfo`."""
         return self.runs.wait(run_id, timeout_s)
 
     # ------------------------------------------------------------------ simulator
@@ -478,11 +448,9 @@ class Runtime:
 
     # ------------------------------------------------------------------ camera
     def camera_model(self) -> CameraModel:
-        """The camera model frames are unwarped with (set one with `set_camera_model`)."""
         return self.control.camera_model()
 
     def set_camera_model(self, model: CameraModel | None) -> None:
-        """Unwarp with `model` from the next frame on (None: `hardware.camera_file` again)."""
         self.control.set_camera_model(model)
 
     # ------------------------------------------------------------------ the control tick
