@@ -220,7 +220,7 @@ def teach_route(config: StackConfig, route: str) -> TaughtRoute:
 
 
 def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
-    from server.sim.scripted import drive_route
+    from server.eval.scripted import drive_route
 
     db_dir = config.db_root / f"teach-{route}"
     if db_dir.exists():

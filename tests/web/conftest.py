@@ -194,7 +194,7 @@ def put_at_start(console: LiveConsole) -> None:
 def teach_straight(console: LiveConsole, name: str, length_m: float) -> int:
     """Teach a straight route of `length_m` from `sim_start_pose` by scripted teleop (no
     references selected); returns its id."""
-    from server.sim.scripted import teach_route
+    from server.eval.scripted import teach_route
 
     x, y, th = sim_start_pose(console)
     heading = math.radians(th)

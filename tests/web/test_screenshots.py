@@ -50,9 +50,9 @@ def _prefix(points: Any, length_m: float) -> Any:
 def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
     from server.app import create_app
     from server.config import Settings
+    from server.eval.scripted import teach_route
     from server.services.hardware import Hardware
     from server.sim.hardware import SimHardware
-    from server.sim.scripted import teach_route
 
     settings = Settings(hardware="sim", routes_db=tmp_path / "routes_db")
     hardware = Hardware.from_sim(SimHardware.from_settings(settings, time_scale=2.0))

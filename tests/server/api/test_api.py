@@ -331,7 +331,7 @@ def test_a_generated_token_is_printed_when_none_is_configured(
 def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
     client: TestClient,
 ) -> None:
-    from server.sim.scripted import drive_polyline
+    from server.eval.scripted import drive_polyline
 
     runtime = _runtime(client)
     client.post("/api/sim/reset", json={"x_m": 0.0, "y_m": 0.0, "theta_deg": 0.0})

@@ -21,6 +21,7 @@ import pytest
 
 from core.types import Pose2D
 from server.config import Settings
+from server.eval.scripted import drive_route
 from server.services.hardware import Hardware
 from server.services.models import RunInfo, StopCode
 from server.services.params import ServiceParams
@@ -28,7 +29,6 @@ from server.services.replay import replay_run
 from server.services.runtime import Runtime
 from server.sim.conditions import TEACHING_CONDITION
 from server.sim.hardware import SimHardware
-from server.sim.scripted import drive_route
 
 pytestmark = pytest.mark.slow
 
