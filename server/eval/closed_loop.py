@@ -44,11 +44,11 @@ from server.eval.metrics import (
 )
 from server.eval.parallel import map_jobs
 from server.eval.progress import Progress
+from server.eval.report import Section
 from server.eval.results import END_TOLERANCE_M, ExperimentResult, Trace, failed_result
 from server.store.db import RouteStore
 
 if TYPE_CHECKING:
-    from server.eval.pipeline import Section
     from server.services.runtime import Runtime
 
 #: The paper's reference selection (35 cm / 5 deg).
@@ -450,7 +450,6 @@ def run_experiments(
     out_dir: Path,
 ) -> tuple[Section, tuple[ExperimentResult, ...]]:
     """Teach every route needed, run every experiment, plot; returns the report section."""
-    from server.eval.pipeline import Section
     from server.eval.trajectory_plots import closed_loop_figures
 
     routes = routes_needed(experiments)

@@ -15,7 +15,7 @@ import numpy as np
 
 from server.eval import plots
 from server.eval.experiments import METHODS
-from server.eval.report import Figure, fmt, markdown_table
+from server.eval.report import Figure, Section, fmt, markdown_table
 
 SEPARATION_M = 1.0
 RADII = np.linspace(0.25, 10.0, 157) * SEPARATION_M
@@ -57,9 +57,8 @@ def trajectory_stats(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray) 
 
 
 def convergence_section(out_dir: Path) -> Any:
-    """Compute, plot, tabulate; returns a `pipeline.Section`."""
+    """Compute, plot, tabulate; returns a `report.Section`."""
     from core import convergence as cv
-    from server.eval.pipeline import Section
 
     errors = cv.approximation_error_curve(RADII, separation_m=SEPARATION_M)
     at4 = float(np.interp(4.0 * SEPARATION_M, RADII, errors))

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from server.eval import plots
-from server.eval.report import Figure
+from server.eval.report import Figure, Section
 
 FIG15_CONDITIONS = (
     "09:14-sunny",
@@ -63,7 +63,7 @@ def _grey(image: NDArray[Any]) -> NDArray[np.uint8]:
 
 
 def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) -> Any:
-    """Render, correlate, plot; returns a `pipeline.Section` (`quick`: 2 conditions, no
+    """Render, correlate, plot; returns a `report.Section` (`quick`: 2 conditions, no
     market; each condition costs a renderer with its light maps, ~2 s)."""
     from core.camera import CameraModel, build_unwarp_map
     from core.image import (
@@ -76,7 +76,6 @@ def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) ->
     from core.params import NavParams
     from core.types import Pose2D
     from server.data import SIM_CAMERA_FILE
-    from server.eval.pipeline import Section
     from server.sim.conditions import condition as lookup
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer

@@ -14,7 +14,7 @@ from typing import Any
 from server.eval.experiments import Experiment, matrix
 from server.eval.parallel import default_workers
 from server.eval.progress import Progress
-from server.eval.report import Figure, render
+from server.eval.report import Section, render
 from server.eval.results import ExperimentResult, dumps, summary
 
 #: Simulated seconds per wall second. An upper bound: the services loop holds simulated time
@@ -79,17 +79,6 @@ class EvalOutcome:
     out_dir: Path
     report_path: Path
     summary_path: Path
-
-
-@dataclass(frozen=True, slots=True)
-class Section:
-    """A part of the report produced by an analysis step."""
-
-    title: str = ""
-    markdown: str = ""
-    figures: tuple[Figure, ...] = ()
-    data: dict[str, Any] = field(default_factory=dict)
-    notes: tuple[str, ...] = ()
 
 
 def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 from server.eval.experiments import GROUPS, METHODS
 from server.eval.metrics import Stats
@@ -204,6 +205,17 @@ class Figure:
     title: str
     filename: str
     caption: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Section:
+    """A part of the report produced by an analysis step."""
+
+    title: str = ""
+    markdown: str = ""
+    figures: tuple[Figure, ...] = ()
+    data: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 def render(
