@@ -34,18 +34,11 @@ from server.eval.experiments import (
     OdometryCorruption,
     routes_needed,
 )
-from server.eval.metrics import (
-    arclength,
-    odometric_to_path_s,
-    point_at,
-    project,
-    waypoint_distances,
-    waypoint_errors,
-)
 from server.eval.parallel import map_jobs
 from server.eval.progress import Progress
 from server.eval.report import Section
 from server.eval.results import END_TOLERANCE_M, ExperimentResult, Trace, failed_result
+from server.services.metrics import TaughtPath, path_errors, route_distances_m, taught_path
 from server.store.db import RouteStore
 
 if TYPE_CHECKING:
@@ -88,7 +81,8 @@ class TaughtRoute:
     route_id : id in that database.
     path_xy : (N, 2) true positions of the teaching frames (stationary repeats dropped).
     path_s_m : (N,) true arclength along `path_xy`.
-    odometric_s_m : (N,) the teaching odometry's along-route distance at the same frames.
+    odometric_s_m : (N,) the navigator's route distance (teaching odometry) at the same
+        frames (`server.services.metrics.TaughtPath`).
     length_m : route length reported by the services (odometric).
     frames, references, reference_bytes : teaching and selection counts.
     wall_s, sim_s : how long teaching took.
@@ -108,8 +102,12 @@ class TaughtRoute:
     sim_s: float
     attempts: int = 1
 
+    @property
+    def taught_path(self) -> TaughtPath:
+        return TaughtPath(self.path_xy, self.path_s_m, self.odometric_s_m)
+
     def waypoints(self, spacing_m: float) -> NDArray[np.float64]:
-        return waypoint_distances(self.path_xy, spacing_m)
+        return self.taught_path.waypoints(spacing_m)
 
 
 # ------------------------------------------------------------------------------ stack
@@ -238,20 +236,21 @@ def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
         refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
         sim_s = clock.now() - t0
         frames = runtime.store.teach_frames(route_id, images=False)
+        first_reference = runtime.store.reference_set(refs.reference_set_id).entries[0]
     finally:
         runtime.close()
-    truth = frames.truth[:, :2]
-    centre = 0.5 * (frames.wheels[:, 0] + frames.wheels[:, 1])
-    odometric = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(centre)))])
-    keep = _moving(truth)
-    path = truth[keep]
+    # the route distance axis starts at the first reference (Route.profile_distance_m)
+    d0 = -float(first_reference.distance_m)
+    path = taught_path(frames.truth, route_distances_m(frames.wheels, d0))
+    if path is None:
+        raise RuntimeError(f"teaching {route} recorded no ground-truth path")
     return TaughtRoute(
         route=route,
         db_dir=db_dir,
         route_id=route_id,
-        path_xy=path,
-        path_s_m=arclength(path),
-        odometric_s_m=odometric[keep],
+        path_xy=path.xy,
+        path_s_m=path.s_m,
+        odometric_s_m=path.route_distance_m,
         length_m=float(taught.length_m),
         frames=int(taught.frames),
         references=int(refs.count),
@@ -259,18 +258,6 @@ def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
         wall_s=time.monotonic() - started,
         sim_s=float(sim_s),
     )
-
-
-def _moving(xy: NDArray[np.float64], min_step_m: float = 1e-3) -> NDArray[np.bool_]:
-    """Mask keeping the first sample and every sample >= `min_step_m` from the last kept."""
-    keep = np.zeros(len(xy), dtype=bool)
-    keep[0] = True
-    last = xy[0]
-    for i in range(1, len(xy)):
-        if math.hypot(xy[i, 0] - last[0], xy[i, 1] - last[1]) >= min_step_m:
-            keep[i] = True
-            last = xy[i]
-    return keep
 
 
 # ------------------------------------------------------------------------------ runs
@@ -382,7 +369,6 @@ def measure(
 ) -> ExperimentResult:
     """Ground-truth errors of one run from its recorded samples (pure given the inputs)."""
     with_truth = [s for s in samples if s.truth is not None]
-    wp_s = taught.waypoints(experiment.waypoint_spacing_m)
     if len(with_truth) < 2:
         result = failed_result(experiment, f"run recorded {len(with_truth)} samples with truth")
         return ExperimentResult(
@@ -399,22 +385,26 @@ def measure(
     t = np.array([s.t_s for s in with_truth])
     xy = np.array([[s.truth.x_m, s.truth.y_m] for s in with_truth])
     est_odo = np.array([s.distance_m for s in with_truth])
-    profile = project(taught.path_xy, xy)
-    estimate = odometric_to_path_s(taught.odometric_s_m, taught.path_s_m, est_odo)
-    errors = waypoint_errors(profile, wp_s, estimate)
-    length = float(taught.path_s_m[-1])
-    end_xy = point_at(taught.path_xy, length)
-    end_error = float(np.hypot(*(xy[-1] - end_xy)))
-    completed = state == "completed" and end_error <= END_TOLERANCE_M
+    measured = path_errors(
+        taught.taught_path,
+        xy,
+        est_odo,
+        completed=state == "completed",
+        spacing_m=experiment.waypoint_spacing_m,
+    )
+    profile = measured.profile
+    length = measured.taught.length_m
+    end_error = measured.end_error_m
+    completed = measured.completed and end_error <= END_TOLERANCE_M
     progress = float(np.clip(profile.s_m[-1] / length, 0.0, 1.0)) if length > 0 else 0.0
-    trace = Trace(t, xy, profile.s_m, profile.lateral_m, estimate)
+    trace = Trace(t, xy, profile.s_m, profile.lateral_m, measured.estimate_s_m)
     return ExperimentResult(
         experiment,
         completed,
         state,
         progress,
         stop_reason,
-        errors,
+        measured.waypoints,
         end_error_m=end_error,
         wall_s=wall_s,
         sim_s=sim_s,

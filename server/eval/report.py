@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from server.eval.experiments import GROUPS, METHODS
-from server.eval.metrics import Stats
 from server.eval.results import ExperimentResult, check_targets, summarise_groups
+from server.services.ground_truth import Stats
 
 METHOD_TITLES = {"zk": "Zhang-Kleeman", "matsumoto": "Matsumoto baseline"}
 GROUP_TITLES = {

@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from server.eval.experiments import Experiment
-from server.eval.metrics import Stats, WaypointErrors, pooled, stats
+from server.eval.metrics import pooled
+from server.services.ground_truth import Stats, WaypointErrors, stats
 
 #: A run counts as completed when the service says so AND the robot truly ended this close
 #: to the end of the taught path (the navigator could believe it arrived elsewhere).

@@ -12,9 +12,9 @@ import numpy as np
 
 from server.eval import plots
 from server.eval.experiments import GROUPS
-from server.eval.metrics import point_at
 from server.eval.report import GROUP_TITLES, Figure
 from server.eval.results import ExperimentResult
+from server.services.ground_truth import point_at
 
 
 def _line(r: ExperimentResult, label: str = "") -> plots.RunLine | None:

@@ -1,22 +1,261 @@
-"""Ground-truth metrics of a simulated run (the paper's Table II), via `server.eval.metrics`.
+"""Ground-truth errors of a simulated run (the paper's Table II): one computation for all.
 
-Waypoints lie every `waypoint_spacing_m` along the *true* taught path (the teaching run's
-ground truth, what the paper marked on the ground), none in turns, none before
-`waypoint_settle_m`. When the repeat's true trajectory passes a waypoint, the lateral error
-is its perpendicular offset from the taught path and the along-route error is the
-navigator's along-route estimate minus the waypoint's distance. Deviation from the paper:
-the robot is not stopped at waypoints (see `server.eval.metrics`).
+`run_errors` is what both the live runtime (`RunInfo.metrics`) and `retrace eval`
+(`server.eval.closed_loop.measure`) measure a run with. Waypoints lie every `spacing_m` along
+the *true* taught path (the teaching run's ground truth, what the paper marked on the ground),
+none in turns, none before `settle_m`. When the repeat's true trajectory passes a waypoint,
+the lateral error is its perpendicular offset from the taught path and the along-route error
+is the navigator's along-route estimate minus the waypoint's distance. Deviation from the
+paper: the robot is not stopped at waypoints (see `server.services.ground_truth`).
+
+Two distance axes meet here. The navigator localises on the route's *odometric* axis: the
+cumulative travel of the robot centre over the teaching frames, |d(left + right) / 2|
+(`core.selection.TeachingLog.distances_m`), shifted so that the route's first reference is 0
+(`core.route.Route.profile_distance_m`). The waypoints live on the *true* arclength of the
+taught path. `TaughtPath` pairs the two at every teaching frame that moved, and
+`ground_truth.odometric_to_path_s` maps the navigator's estimates from one to the other.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from server.eval import metrics as gt
+from server.services.ground_truth import (
+    Profile,
+    WaypointErrors,
+    arclength,
+    distinct_mask,
+    odometric_to_path_s,
+    point_at,
+    project,
+    waypoint_distances,
+    waypoint_errors,
+)
+
+FloatArray = NDArray[np.float64]
+
+
+def route_distances_m(wheels_m: ArrayLike, d0_m: float = 0.0) -> FloatArray:
+    """(N,) route distance of each teaching frame: the navigator's along-route axis (m).
+
+    Cumulative |centre travel| from the cumulative wheel distances `wheels_m` (N, 2) (left,
+    right), as `core.selection.TeachingLog.distances_m` (0 at the first frame), plus `d0_m`,
+    the route distance of the first teaching frame (`core.route.Route.profile_distance_m[0]`:
+    minus the first reference's teaching distance, 0 when the first frame is the first
+    reference, as `core.selection.select_references` always makes it).
+    """
+    wheels = np.asarray(wheels_m, dtype=np.float64)
+    if wheels.ndim != 2 or wheels.shape[1] != 2:
+        raise ValueError(f"wheels_m must be (N, 2) metres, got shape {wheels.shape}")
+    centre = 0.5 * (wheels[:, 0] + wheels[:, 1])
+    travel: FloatArray = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(centre)))])
+    return travel + float(d0_m)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TaughtPath:
+    """The true taught path with the route distance of each of its points.
+
+    Attributes
+    ----------
+    xy : (K, 2) float
+        True positions of the teaching frames with ground truth, stationary repeats dropped
+        (each point is >= 1 mm from the previous one).
+    s_m : (K,) float
+        True arclength along `xy` (m, 0 at the first point).
+    route_distance_m : (K,) float
+        The navigator's route distance of the same frames (`route_distances_m`).
+    """
+
+    xy: FloatArray
+    s_m: FloatArray
+    route_distance_m: FloatArray
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s_m[-1])
+
+    def waypoints(self, spacing_m: float, settle_m: float = 0.0) -> FloatArray:
+        """Waypoint arclengths every `spacing_m`, none in turns, none before `settle_m`."""
+        wp = waypoint_distances(self.xy, spacing_m)
+        return wp[wp >= settle_m]
+
+    def to_path_s(self, route_distance_m: ArrayLike) -> FloatArray:
+        """Route distances (the navigator's axis) as true arclength along the taught path."""
+        return odometric_to_path_s(self.route_distance_m, self.s_m, route_distance_m)
+
+
+def taught_path(teach_truth: ArrayLike, route_distance_m: ArrayLike) -> TaughtPath | None:
+    """`TaughtPath` of the teaching frames' true poses (N, 3) and route distances (N,).
+
+    Rows whose true position is unknown (NaN) are skipped. None when fewer than two distinct
+    true positions remain (nothing to measure against).
+    """
+    truth = np.asarray(teach_truth, dtype=np.float64)
+    dist = np.asarray(route_distance_m, dtype=np.float64).ravel()
+    if truth.ndim != 2 or truth.shape[1] < 2 or truth.shape[0] != dist.shape[0]:
+        raise ValueError(
+            f"teach_truth {truth.shape} and route_distance_m {dist.shape} must be (N, 3), (N,)"
+        )
+    ok = np.all(np.isfinite(truth[:, :2]), axis=1)
+    if ok.sum() < 2:
+        return None
+    xy, dist = truth[ok, :2], dist[ok]
+    keep = distinct_mask(xy)
+    if keep.sum() < 2:
+        return None
+    path = xy[keep]
+    return TaughtPath(path, arclength(path), dist[keep])
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RunErrors:
+    """A run measured against its taught path.
+
+    Attributes
+    ----------
+    taught : TaughtPath
+        What the run was measured against.
+    profile : Profile
+        The run's true positions (M,) projected on the taught path (arclength, signed
+        lateral offset, positive left).
+    estimate_s_m : (M,) float
+        The navigator's along-route estimate at each step, as taught-path arclength.
+    waypoints : WaypointErrors
+        Lateral and along-route error at each waypoint (NaN where not reached).
+    end_error_m : float
+        Distance from the run's last true position to the taught path's end (m).
+    completed : bool
+        As given by the caller (the runtime: reached the route end without a safety stop).
+    """
+
+    taught: TaughtPath
+    profile: Profile
+    estimate_s_m: FloatArray
+    waypoints: WaypointErrors
+    end_error_m: float
+    completed: bool
+
+    def to_metrics(self) -> dict[str, Any]:
+        """The ground-truth part of `RunInfo.metrics` (JSON-ready, cm rounded to 0.01)."""
+        lateral = np.abs(self.profile.lateral_m)
+        return {
+            "completed": bool(self.completed),
+            "lateral_cm": self.waypoints.lateral_stats_cm().to_json(),
+            "along_cm": self.waypoints.along_stats_cm().to_json(),
+            "waypoints": int(self.waypoints.s_m.size),
+            "waypoints_reached": int(self.waypoints.reached.sum()),
+            # every step of the run, not only the waypoints (turns included)
+            "lateral_route_cm": {
+                "max": round(float(np.max(lateral)) * 100, 2),
+                "avg": round(float(np.mean(lateral)) * 100, 2),
+            },
+            "end_error_cm": round(self.end_error_m * 100, 2),
+            "path_length_m": round(self.taught.length_m, 3),
+        }
+
+
+def path_errors(
+    taught: TaughtPath,
+    run_truth: ArrayLike,
+    run_distance_m: ArrayLike,
+    *,
+    completed: bool,
+    spacing_m: float,
+    settle_m: float = 0.0,
+) -> RunErrors:
+    """`RunErrors` of a run against an already built `TaughtPath` (see `run_errors`).
+
+    Parameters
+    ----------
+    run_truth : (M, 2) or (M, 3) float
+        True poses of the run's steps (x_m, y_m[, theta_rad]), M >= 2.
+    run_distance_m : (M,) float
+        The navigator's along-route estimate at each step (route distance axis).
+    """
+    truth = np.asarray(run_truth, dtype=np.float64)
+    estimate = np.asarray(run_distance_m, dtype=np.float64).ravel()
+    if truth.ndim != 2 or truth.shape[1] < 2 or truth.shape[0] < 2:
+        raise ValueError(f"run_truth must be (M >= 2, 2 or 3), got shape {truth.shape}")
+    if estimate.shape != (truth.shape[0],):
+        raise ValueError(f"run_distance_m has shape {estimate.shape}, run_truth {truth.shape}")
+    xy = truth[:, :2]
+    profile = project(taught.xy, xy)
+    estimate_s = taught.to_path_s(estimate)
+    errors = waypoint_errors(profile, taught.waypoints(spacing_m, settle_m), estimate_s)
+    end = point_at(taught.xy, taught.length_m)
+    return RunErrors(
+        taught=taught,
+        profile=profile,
+        estimate_s_m=estimate_s,
+        waypoints=errors,
+        end_error_m=float(math.hypot(*(xy[-1] - end))),
+        completed=bool(completed),
+    )
+
+
+def run_errors(
+    *,
+    teach_wheels_m: ArrayLike,
+    teach_truth: ArrayLike,
+    d0_m: float,
+    run_truth: ArrayLike,
+    run_distance_m: ArrayLike,
+    completed: bool,
+    spacing_m: float,
+    settle_m: float = 0.0,
+) -> RunErrors | None:
+    """Ground-truth errors of one run, from the stored teaching frames and the run's steps.
+
+    Parameters
+    ----------
+    teach_wheels_m : (N, 2) float
+        Cumulative left / right wheel distance of each teaching frame (m), as stored.
+    teach_truth : (N, 3) float
+        True teaching poses (x_m, y_m, theta_rad), NaN where unknown.
+    d0_m : float
+        Route distance of the first teaching frame, `Route.profile_distance_m[0]` (see
+        `route_distances_m`; 0 for every route `select_references` made).
+    run_truth : (M, 3) float
+        True poses of the run's steps.
+    run_distance_m : (M,) float
+        The navigator's along-route estimate at each step.
+    completed : bool
+        The run reached the route end without a safety stop (reported as given).
+    spacing_m, settle_m : float
+        Waypoint spacing along the true taught path; no waypoint before `settle_m`.
+
+    Returns
+    -------
+    RunErrors, or None when there is no ground truth to measure with (fewer than two
+    distinct true teaching positions, or fewer than two run steps).
+
+    Notes
+    -----
+    The teaching frames' route distances are computed here (`route_distances_m`) on the
+    navigator's axis, so the live metrics and the eval cannot disagree on it; the eval
+    builds the `TaughtPath` once per route and calls `path_errors` for each run, which is
+    the same computation.
+    """
+    truth = np.asarray(run_truth, dtype=np.float64)
+    if truth.ndim != 2 or truth.shape[0] < 2:
+        return None
+    taught = taught_path(teach_truth, route_distances_m(teach_wheels_m, d0_m))
+    if taught is None:
+        return None
+    return path_errors(
+        taught,
+        truth,
+        run_distance_m,
+        completed=completed,
+        spacing_m=spacing_m,
+        settle_m=settle_m,
+    )
 
 
 def run_metrics(
@@ -29,7 +268,10 @@ def run_metrics(
     spacing_m: float,
     settle_m: float = 0.0,
 ) -> dict[str, Any]:
-    """Metrics dict for `RunInfo.metrics`.
+    """Metrics dict for `RunInfo.metrics` from precomputed teaching route distances.
+
+    Kept for `Runtime._metrics` until it calls `run_errors` (which computes
+    `teach_distance_m` itself); the same computation, `path_errors(...).to_metrics()`.
 
     Parameters
     ----------
@@ -40,29 +282,17 @@ def run_metrics(
     completed : the run reached the route end without a safety stop.
     """
     out: dict[str, Any] = {"completed": bool(completed)}
-    ok = np.all(np.isfinite(teach_truth[:, :2]), axis=1)
-    if ok.sum() < 2 or run_truth.shape[0] < 2:
+    if run_truth.shape[0] < 2:
         return out
-    path_all = teach_truth[ok, :2]
-    path = gt.dedupe(path_all)
-    teach_path_s = gt.arclength(path_all)
-    est_s = gt.odometric_to_path_s(teach_distance_m[ok], teach_path_s, run_distance_m)
-    waypoints = gt.waypoint_distances(path, spacing_m)
-    waypoints = waypoints[waypoints >= settle_m]
-    profile = gt.project(path, run_truth[:, :2])
-    errors = gt.waypoint_errors(profile, waypoints, est_s)
-    end_xy = path[-1]
-    final = run_truth[-1, :2]
-    out.update(
-        lateral_cm=errors.lateral_stats_cm().to_json(),
-        along_cm=errors.along_stats_cm().to_json(),
-        waypoints=int(waypoints.size),
-        waypoints_reached=int(errors.reached.sum()),
-        lateral_route_cm={  # every step of the run, not only the waypoints (turns included)
-            "max": round(float(np.max(np.abs(profile.lateral_m))) * 100, 2),
-            "avg": round(float(np.mean(np.abs(profile.lateral_m))) * 100, 2),
-        },
-        end_error_cm=round(float(math.hypot(*(final - end_xy))) * 100, 2),
-        path_length_m=round(float(gt.arclength(path)[-1]), 3),
+    taught = taught_path(teach_truth, teach_distance_m)
+    if taught is None:
+        return out
+    errors = path_errors(
+        taught,
+        run_truth,
+        run_distance_m,
+        completed=completed,
+        spacing_m=spacing_m,
+        settle_m=settle_m,
     )
-    return out
+    return errors.to_metrics()

@@ -10,7 +10,7 @@ import pytest
 from core.types import Pose2D
 from server.eval.closed_loop import TaughtRoute, measure
 from server.eval.experiments import Condition, Experiment
-from server.eval.metrics import arclength
+from server.services.ground_truth import arclength
 from server.store import RunSample
 
 

@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from server.eval.metrics import (
+from server.eval.metrics import pooled
+from server.services.ground_truth import (
     arclength,
     dedupe,
     odometric_to_path_s,
-    pooled,
     project,
     stats,
     waypoint_distances,

@@ -8,7 +8,6 @@ import math
 import numpy as np
 
 from server.eval.experiments import Condition, Experiment
-from server.eval.metrics import WaypointErrors
 from server.eval.report import Figure, render, table_ii
 from server.eval.results import (
     ExperimentResult,
@@ -18,6 +17,7 @@ from server.eval.results import (
     summarise_groups,
     summary,
 )
+from server.services.ground_truth import WaypointErrors
 
 
 def result(

@@ -193,8 +193,8 @@ def test_repeat_from_offset_under_other_light_with_pedestrians(
 
 
 def _lateral_profile(taught: Taught, samples: Any) -> Any:
-    """The recorded true poses projected onto the taught path (`server.eval.metrics`)."""
-    from server.eval import metrics as gt
+    """The recorded true poses projected onto the taught path (`server.services.ground_truth`)."""
+    from server.services import ground_truth as gt
 
     store = taught.runtime.store
     path = gt.dedupe(store.teach_frames(taught.route_id, images=False).truth[:, :2])
