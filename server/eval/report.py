@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 from server.eval.experiments import GROUPS, METHODS
-from server.eval.metrics import Stats
 from server.eval.results import ExperimentResult, check_targets, summarise_groups
+from server.services.ground_truth import Stats
 
 METHOD_TITLES = {"zk": "Zhang-Kleeman", "matsumoto": "Matsumoto baseline"}
 GROUP_TITLES = {
@@ -204,6 +205,17 @@ class Figure:
     title: str
     filename: str
     caption: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Section:
+    """A part of the report produced by an analysis step."""
+
+    title: str = ""
+    markdown: str = ""
+    figures: tuple[Figure, ...] = ()
+    data: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 def render(

@@ -33,7 +33,7 @@ from server.services.activity import Activity
 from server.services.command import RobotGate
 from server.services.control import Tick
 from server.services.errors import Conflict, HardwareUnavailable, InvalidRequest, NotFound
-from server.services.metrics import run_metrics
+from server.services.metrics import run_errors
 from server.services.models import Method, RunInfo, RunStart, StopCode
 from server.services.params import ServiceParams
 from server.services.ports import Hardware
@@ -399,25 +399,17 @@ class RunController:
         if not trace.truth:
             return base
         frames = self.store.teach_frames(run.route_id, images=False)
-        from core.selection import TeachingLog
-
-        log_ = TeachingLog(
-            panoramas=np.zeros((len(frames), 1, 1), dtype=np.uint8),
-            poses=frames.poses,
-            wheels=frames.wheels,
-            stamps=frames.stamps_s,
-        )
-        d0 = float(run.route.profile_distance_m[0])
-        teach_d = log_.distances_m() + d0  # route distance axis (0 at the first reference)
-        gt = run_metrics(
+        errors = run_errors(
+            teach_wheels_m=frames.wheels,
             teach_truth=frames.truth,
-            teach_distance_m=teach_d,
+            d0_m=float(run.route.profile_distance_m[0]),
             run_truth=np.asarray(trace.truth, dtype=np.float64),
             run_distance_m=np.asarray(trace.distance_m, dtype=np.float64),
             completed=completed,
             spacing_m=self.params.waypoint_spacing_m,
             settle_m=self.params.waypoint_settle_m,
         )
+        gt = {"completed": completed} if errors is None else errors.to_metrics()
         return {**gt, **base}
 
     def _publish_nav(self, t: float, run: RunSession) -> None:

@@ -50,8 +50,8 @@ def _prefix(points: Any, length_m: float) -> Any:
 def test_screenshots_while_repeating(browser: Any, tmp_path: Path) -> None:
     from server.app import create_app
     from server.config import Settings
+    from server.eval.scripted import teach_route
     from server.hardware import build_sim, hardware_from_sim
-    from server.sim.scripted import teach_route
 
     settings = Settings(hardware="sim", routes_db=tmp_path / "routes_db")
     hardware = hardware_from_sim(build_sim(settings, time_scale=2.0))

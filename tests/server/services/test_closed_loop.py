@@ -22,6 +22,7 @@ import pytest
 from core.types import Pose2D
 from server.assembly import build_runtime
 from server.config import Settings
+from server.eval.scripted import drive_route
 from server.hardware import hardware_from_sim
 from server.services.models import RunInfo, StopCode
 from server.services.params import ServiceParams
@@ -29,7 +30,6 @@ from server.services.replay import replay_run
 from server.services.runtime import Runtime
 from server.sim.conditions import TEACHING_CONDITION
 from server.sim.hardware import SimHardware
-from server.sim.scripted import drive_route
 
 pytestmark = pytest.mark.slow
 
@@ -196,8 +196,8 @@ def test_repeat_from_offset_under_other_light_with_pedestrians(
 
 
 def _lateral_profile(taught: Taught, samples: Any) -> Any:
-    """The recorded true poses projected onto the taught path (`server.eval.metrics`)."""
-    from server.eval import metrics as gt
+    """The recorded true poses projected onto the taught path (`server.services.ground_truth`)."""
+    from server.services import ground_truth as gt
 
     store = taught.runtime.store
     path = gt.dedupe(store.teach_frames(taught.route_id, images=False).truth[:, :2])
