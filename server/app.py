@@ -9,6 +9,7 @@ robot) on shutdown. Tests may inject a prebuilt `Runtime` (which they then own) 
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import time
 from collections.abc import AsyncIterator
@@ -19,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
+from starlette.responses import Response
+from starlette.types import Scope
 
 from server import __version__
 from server.api.errors import install_error_handlers
@@ -125,8 +128,27 @@ def create_app(
     install_api_fallback(app)
     app.add_middleware(SecurityMiddleware, policy=policy)
     _install_offline_docs(app)
-    app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
+    app.mount("/", PageFiles(directory=WEB_DIR, html=True), name="web")
     return app
+
+
+class PageFiles(StaticFiles):
+    """The page's files (`web/`), revalidated on every load.
+
+    `Cache-Control: no-cache` (answered by 304 while a file is unchanged) means a browser
+    never runs a mix of old and new ES modules after the console is updated.
+    """
+
+    def file_response(
+        self,
+        full_path: str | os.PathLike[str],
+        stat_result: os.stat_result,
+        scope: Scope,
+        status_code: int = 200,
+    ) -> Response:
+        response = super().file_response(full_path, stat_result, scope, status_code)
+        response.headers["Cache-Control"] = "no-cache"
+        return response
 
 
 def _install_offline_docs(app: FastAPI) -> None:

@@ -2,6 +2,9 @@
 // posts every change to the teleop worker (web/teleop-worker.js), which owns the socket and
 // the 20 Hz sender. Every way of losing control (last key up, stick released or left, blur,
 // page hidden, page closed) posts a release at once, so the worker sends the stop at once.
+// Owns `state` (held inputs, holder, the server's limits) and `stats` (the worker's counts);
+// reads the speed limit, the E-STOP latch and whether a run is active from their owners.
+import { wsUrl } from "./api.js";
 import { $ } from "./util.js";
 
 const TURN_RATE = 0.8;          // rad/s at full turn input (keys / stick)
@@ -17,10 +20,15 @@ const ERROR_TEXT = {
   repeating: "refused: an autonomous run is active",
 };
 
-export function initTeleop(state, hooks) {
+/** reads: `speed.limitMps`, `estop.latched`, `run.active` (state objects of their panels).
+ * hooks: `onEstop()` (Esc), `onSpace()` (Space, after the release), `onEstopState(latched,
+ * reason)` (the teleop socket reports the E-STOP). */
+export function initTeleop({ speed, estop, run }, hooks) {
   const worker = new Worker("teleop-worker.js");
-  const wsBase = (location.protocol === "https:" ? "wss://" : "ws://") + location.host;
   const t = {
+    operator: "operator-" + Math.random().toString(36).slice(2, 6),
+    vMax: 0.75,                // the server's limits (from its hello)
+    wMax: 1.2,
     keys: new Set(),
     stick: null,               // {x, y} in [-1, 1] while the on-screen stick is held
     padArmed: true,            // false after an E-STOP until LB is released
@@ -30,13 +38,19 @@ export function initTeleop(state, hooks) {
     socketOpen: false,
     notice: null,              // {text, bad} shown instead of the holder state (errors, revoked)
   };
-  state.teleop = t;
+  const stats = {
+    sent: 0,                   // teleop messages sent (from the worker; for tests and the curious)
+    sentMoving: 0,
+    maxGapMs: 0,
+    frozenStops: 0,
+    releasedAtMs: undefined,   // wall-clock ms of the last release of every input
+  };
 
   // ---------------------------------------------------------------- command and worker
   function limits() {
     return {
-      v: Math.min(state.speedLimit, state.vMax),
-      w: Math.min(TURN_RATE, state.wMax),
+      v: Math.min(speed.limitMps, t.vMax),
+      w: Math.min(TURN_RATE, t.wMax),
     };
   }
 
@@ -57,7 +71,7 @@ export function initTeleop(state, hooks) {
     // {v, w, deadman}: deadman is true only while some input is actively held
     const lim = limits();
     const stop = { v: 0, w: 0, deadman: false };
-    if (state.estop || state.runActive) return stop;
+    if (estop.latched || run.active) return stop;
     const pad = gamepadInput();
     if (pad) return { v: pad.fwd * lim.v, w: pad.turn * lim.w, deadman: true };
     if (t.stick) return { v: -t.stick.y * lim.v, w: -t.stick.x * lim.w, deadman: true };
@@ -75,7 +89,7 @@ export function initTeleop(state, hooks) {
     const cmd = currentCommand();
     const l = t.last;
     if (force || cmd.v !== l.v || cmd.w !== l.w || cmd.deadman !== l.deadman) {
-      if (l.deadman && !cmd.deadman) state.releasedAtMs = performance.timeOrigin + performance.now();
+      if (l.deadman && !cmd.deadman) stats.releasedAtMs = performance.timeOrigin + performance.now();
       worker.postMessage({ type: "input", ...cmd });
       t.last = cmd;
     }
@@ -125,7 +139,7 @@ export function initTeleop(state, hooks) {
     update(false);
   }
   stick.addEventListener("pointerdown", (e) => {
-    if (state.estop) return;
+    if (estop.latched) return;
     stick.setPointerCapture(e.pointerId);
     stickMove(e);
   });
@@ -159,7 +173,7 @@ export function initTeleop(state, hooks) {
     label.classList.toggle("bad", bad);
     label.dataset.ready = t.socketOpen && t.holder !== undefined ? "1" : "0";
     label.dataset.holder = t.holder === me && me ? "me" : (t.holder ? "other" : "none");
-    $("teleop-takeover").hidden = !other || state.estop;
+    $("teleop-takeover").hidden = !other || estop.latched;
   }
 
   function setNotice(text, bad, code) { t.notice = text ? { text, bad, code } : null; renderHolder(); }
@@ -170,8 +184,8 @@ export function initTeleop(state, hooks) {
       t.clientId = msg.client_id;
       t.holder = msg.holder === undefined ? null : msg.holder;
       if (msg.limits) {
-        state.vMax = msg.limits.v_mps;
-        state.wMax = msg.limits.w_radps;
+        t.vMax = msg.limits.v_mps;
+        t.wMax = msg.limits.w_radps;
       }
       if (msg.estop !== undefined) hooks.onEstopState(!!msg.estop, null);
       setNotice(null);
@@ -209,15 +223,15 @@ export function initTeleop(state, hooks) {
         setNotice(null);
       }
     } else if (m.type === "stats") {
-      state.sent = m.sent;
-      state.sentMoving = m.sentMoving;
-      state.maxGapMs = m.maxGapMs;
-      state.frozenStops = m.frozenStops;
+      stats.sent = m.sent;
+      stats.sentMoving = m.sentMoving;
+      stats.maxGapMs = m.maxGapMs;
+      stats.frozenStops = m.frozenStops;
     }
   };
   worker.postMessage({
     type: "connect",
-    url: wsBase + "/ws/teleop?name=" + encodeURIComponent(state.operator),
+    url: wsUrl("/ws/teleop?name=" + encodeURIComponent(t.operator)),
   });
 
   $("teleop-takeover").addEventListener("click", () => {
@@ -226,7 +240,11 @@ export function initTeleop(state, hooks) {
   });
 
   return {
+    state: t,
+    stats,
     releaseAll,
+    /** The operator drives by hand right now (some input is held). */
+    driving() { return t.last.deadman; },
     /** E-STOP latched or released: inputs are dropped; a held gamepad must re-arm. */
     estopChanged(latched) {
       if (latched) { t.padArmed = false; releaseAll(); }
@@ -234,7 +252,7 @@ export function initTeleop(state, hooks) {
     },
     /** The server's status says a run started or ended; clears a stale "run active" refusal. */
     runChanged() {
-      if (!state.runActive) clearNotice(["repeating", "refused"]);
+      if (!run.active) clearNotice(["repeating", "refused"]);
       update(true);
     },
     estopCleared() { clearNotice(["estop"]); },

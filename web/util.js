@@ -1,36 +1,7 @@
-// Small DOM and REST helpers shared by the page's modules.
+// Small DOM and formatting helpers shared by the page's modules (REST lives in api.js).
+// Owns no state.
 
 export const $ = (id) => document.getElementById(id);
-
-/** An error from the REST API, with the server's `detail` and optional `hint`. */
-export class ApiError extends Error {
-  constructor(status, detail, hint) {
-    super(detail);
-    this.status = status;
-    this.hint = hint || null;
-  }
-}
-
-export async function api(method, path, body) {
-  const init = { method, headers: {} };
-  if (body !== undefined) {
-    init.headers["Content-Type"] = "application/json";
-    init.body = JSON.stringify(body);
-  }
-  const response = await fetch(path, init);
-  if (response.status === 204) return null;
-  const text = await response.text();
-  let data = null;
-  try { data = text ? JSON.parse(text) : null; } catch (e) { data = { detail: text }; }
-  if (!response.ok) {
-    let detail = data && data.detail;
-    if (Array.isArray(detail)) detail = detail.map((d) => d.msg).join("; ");
-    if (detail && typeof detail === "object") detail = detail.detail || JSON.stringify(detail);
-    const hint = (data && data.hint) || (data && data.detail && data.detail.hint);
-    throw new ApiError(response.status, detail || response.statusText, hint);
-  }
-  return data;
-}
 
 export function show(id, text, isError) {
   const node = $(id);
@@ -55,4 +26,11 @@ export function el(tag, attrs, text) {
   for (const [k, v] of Object.entries(attrs || {})) node.setAttribute(k, v);
   if (text !== undefined) node.textContent = text;
   return node;
+}
+
+/** "MM-DD hh:mm", local time. */
+export function shortDate(unixS) {
+  const d = new Date(unixS * 1000);
+  const two = (n) => String(n).padStart(2, "0");
+  return `${two(d.getMonth() + 1)}-${two(d.getDate())} ${two(d.getHours())}:${two(d.getMinutes())}`;
 }

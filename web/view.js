@@ -5,6 +5,8 @@
 // on that thread; when it runs late while the operator drives by hand, the view's
 // requestAnimationFrame is capped to 1 frame/s at once (see `nextStep`), and the cap is
 // lifted again step by step once the thread keeps up, or when driving ends.
+// Owns `state` (the governor: lag, step); reads the live-view path and whether the operator
+// drives through the functions it is given.
 import { $ } from "./util.js";
 
 const MONITOR_MS = 100;
@@ -28,10 +30,11 @@ function nextStep(gov, driving) {
   return gov.step - 1;
 }
 
-export function initView(state) {
+/** `viserPath()`: the live view's path from the status, or null; `driving()`: the operator
+ * drives by hand right now. */
+export function initView({ viserPath, driving }) {
   const frame = $("viser");
   const gov = { lagMs: 0, step: 0, calm: 0, worstLagMs: 0 };
-  state.view = gov;
 
   // ---------------------------------------------------------------- toggle
   const param = new URLSearchParams(location.search).get("view");
@@ -43,7 +46,8 @@ export function initView(state) {
   });
 
   function apply() {
-    const want = $("view-toggle").checked && state.viserPath ? state.viserPath : "about:blank";
+    const path = viserPath();
+    const want = $("view-toggle").checked && path ? path : "about:blank";
     if (frame.getAttribute("src") !== want) frame.setAttribute("src", want);
     frame.hidden = want === "about:blank";
   }
@@ -92,7 +96,7 @@ export function initView(state) {
     expected = t + MONITOR_MS;
     gov.lagMs = 0.7 * gov.lagMs + 0.3 * late;
     gov.worstLagMs = Math.max(gov.worstLagMs, late);
-    if (state.teleop && state.teleop.last.deadman) drovePerfMs = t;
+    if (driving()) drovePerfMs = t;
     gov.step = nextStep(gov, t - drovePerfMs < DRIVE_HOLD_MS);
     patchAnimationFrames();
     const slowed = gov.step > 0 && $("view-toggle").checked;
@@ -101,5 +105,5 @@ export function initView(state) {
       : "";
   }, MONITOR_MS);
 
-  return { apply };
+  return { state: gov, apply };
 }

@@ -1,0 +1,129 @@
+// The Run panel: progress, state, θδ and speed of the run shown, "Stop run", the method and
+// starting a run. Owns `state` = {active, activeRunId, run}: whether the status calls a run
+// active (teleop reads `active`), its id, and the run shown (RunPublic-like).
+import { api } from "./api.js";
+import { $, fmt, wrapDeg } from "./util.js";
+import { hint, say } from "./messages.js";
+
+const POLL_MS = 500;
+
+/** hooks: `activeChanged()` (a run started or ended), `routeChosen(routeId)` (a run was
+ * asked for), `refreshHistory()` (returns the runs, newest first, or null). */
+export function initRun(hooks) {
+  const state = { active: false, activeRunId: null, run: null };
+  const loading = new Set();
+
+  /** The status says whether a run is active (here or from another page). */
+  function fromStatus(s) {
+    const active = s.mode === "repeating" && s.active_run_id !== undefined && s.active_run_id !== null;
+    $("run-stop").disabled = !active;
+    if (active && s.active_run_id !== state.activeRunId) {
+      state.activeRunId = s.active_run_id;   // a run started (here or from another page)
+      load(s.active_run_id);
+    }
+    if (active !== state.active) {
+      state.active = active;
+      hooks.activeChanged();
+      if (!active && state.activeRunId !== null) load(state.activeRunId);
+    }
+    const robot = s.robot || {};
+    if (robot.v_mps !== undefined) $("run-speed").textContent = fmt(robot.v_mps, 2, " m/s");
+  }
+
+  /** Telemetry's `run` topic is a hint: only a run the status calls active is trusted as
+   * running; anything else is read from `GET /api/runs/{id}` (a fresh page may get the last
+   * snapshot of a run that has long finished). */
+  function fromTelemetry(run) {
+    const id = run.id !== undefined ? run.id : run.run_id;
+    if (run.state === "running" && !(state.active && id === state.activeRunId)) {
+      if (id !== undefined && id !== null) load(id);
+      return;
+    }
+    render({ ...run, id });
+  }
+
+  function fromNav(nav) {
+    const d = (nav && nav.diagnostics) || {};
+    if (d.theta_delta_rad !== undefined && d.theta_delta_rad !== null) {
+      $("run-theta").textContent = fmt(wrapDeg(d.theta_delta_rad * 180 / Math.PI), 1, "°");
+    }
+    if (nav && nav.progress !== undefined && state.active && state.run &&
+        state.run.state === "running") {
+      renderProgress(nav.progress);
+    }
+  }
+
+  async function load(runId) {
+    if (loading.has(runId)) return;
+    loading.add(runId);
+    try { render(await api("GET", "api/runs/" + runId)); } catch (e) { /* keep what is shown */ }
+    finally { loading.delete(runId); }
+  }
+
+  function renderProgress(progress) {
+    const p = Math.max(0, Math.min(1, progress || 0));
+    $("run-progress").value = p;
+    $("run-progress-text").textContent = Math.round(p * 100) + " %";
+  }
+
+  function render(run) {
+    if (!run) return;
+    const id = run.id !== undefined ? run.id : run.run_id;
+    const shown = state.run;
+    // a late "running" snapshot must not overwrite the final state of the same run
+    if (shown && shown.id === id && shown.state !== "running" && run.state === "running") return;
+    state.run = { ...run, id };
+    // a completed run reached the end of the route: show it as 100 %
+    renderProgress(run.state === "completed" ? 1 : run.progress);
+    $("run-state").textContent = `#${id} ${run.state}` + (run.stop_reason ? ` (${run.stop_reason})` : "");
+    $("run-state").dataset.state = run.state;
+    if (!shown || shown.id !== id || shown.state !== run.state) {
+      if (run.state !== "running") refreshHistory();
+    }
+  }
+
+  /** The history table, and on a fresh page (no run shown yet) the latest run. */
+  async function refreshHistory() {
+    const runs = await hooks.refreshHistory();
+    if (runs && state.run === null && runs.length) render(runs[0]);
+  }
+
+  async function poll() {
+    // Telemetry pushes progress; this poll is the fallback and fetches final metrics.
+    if (state.activeRunId === null) return;
+    await load(state.activeRunId);
+    if (state.run && state.run.state === "running") setTimeout(poll, POLL_MS);
+  }
+
+  async function start(routeId) {
+    hooks.routeChosen(routeId);
+    hint("");
+    try {
+      const r = await api("POST", "api/runs", { route_id: routeId, method: $("run-method").value });
+      state.activeRunId = r.run_id;
+      render({ id: r.run_id, state: "running", progress: 0, stop_reason: null });
+      say(`run ${r.run_id} started` + (r.notice ? ": " + r.notice : ""), false);
+      poll();
+    } catch (error) {
+      say("run refused: " + error.message, true);
+      hint(error.hint);
+    }
+  }
+
+  /** Stop the active run, if any; true when a stop was asked for. */
+  async function stop() {
+    if (state.activeRunId === null) return false;
+    try { render(await api("POST", `api/runs/${state.activeRunId}/stop`)); }
+    catch (error) { say(error.message, true); return false; }
+    return true;
+  }
+
+  /** Space: stop the autonomous run if one is active (teleop has already been released). */
+  async function spaceStop() {
+    if (!state.active || state.activeRunId === null) return;
+    if (await stop()) say("run stopped (Space)", false);
+  }
+
+  $("run-stop").addEventListener("click", stop);
+  return { state, fromStatus, fromTelemetry, fromNav, refreshHistory, start, spaceStop };
+}
