@@ -1,10 +1,12 @@
 """The page's layout in real headless Chromium, on a phone (390 x 844) and a desktop
-(1400 x 900), with a taught route, a finished run and long names; saves the README's
-screenshots `docs/img/console-desktop.png` and `docs/img/console-phone.png`.
+(1400 x 900), with a taught route, a finished run and long names; with RETRACE_SCREENSHOTS=1
+it also saves the README's screenshots `docs/img/console-desktop.png` and
+`docs/img/console-phone.png`.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -44,6 +46,10 @@ def populated(console: LiveConsole) -> LiveConsole:
 
 
 def _save(png: bytes, name: str, width: int) -> None:
+    """Refresh the README screenshot only when asked (RETRACE_SCREENSHOTS=1): a test run
+    must not rewrite tracked files."""
+    if os.environ.get("RETRACE_SCREENSHOTS") != "1":
+        return
     from tests.web.test_screenshots import _save_small
 
     _save_small(png, DOCS_IMG / name, width)
