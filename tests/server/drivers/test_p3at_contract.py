@@ -229,6 +229,8 @@ def test_shutdown_sends_stop_disable_close(sim: Sim) -> None:
     with sim.robot() as robot:
         robot.set_velocity(0.3, 0.2)
         wait_until(lambda: sim.model.moving)
+    # the driver has written CLOSE; the server reads it on its own thread
+    wait_until(lambda: sim.command_names()[-1:] == ["CLOSE"])
     tail = [(r.command.name, r.command.arg) for r in sim.server.received()[-4:]]
     assert tail == [("VEL", 0), ("RVEL", 0), ("ENABLE", 0), ("CLOSE", None)]
     assert sim.server.conn_state == "idle" and not sim.server.motors_enabled
@@ -240,6 +242,7 @@ def test_shutdown_on_exception_still_stops(sim: Sim) -> None:
         robot.set_velocity(0.3, 0.0)
         wait_until(lambda: sim.model.moving)
         raise RuntimeError("boom")
+    wait_until(lambda: sim.command_names()[-1:] == ["CLOSE"])
     names = sim.command_names()
     assert names[-4:] == ["VEL", "RVEL", "ENABLE", "CLOSE"]
     assert sim.server.conn_state == "idle"
