@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -231,6 +231,86 @@ class _Rear:
     source_cols: NDArray[np.intp]
     rows: slice
     bank: _SpectrumBank
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Localised:
+    """What localisation produced in one step.
+
+    Attributes
+    ----------
+    belief : the posterior belief; `distance_m` its along-route estimate (m).
+    nearest_index : Matsumoto mode: the nearest reference after the step (ZK: carried over).
+    refs : (R,) route indices of the compared references; `curves` (R, L) their ICC scores.
+    scores : (R,) score of the peak nearest the prediction (0 if none).
+    peaks : (R,) lag index of that peak (-1 if none).
+    """
+
+    belief: Belief
+    distance_m: float
+    nearest_index: int
+    refs: NDArray[np.intp]
+    curves: NDArray[np.float32]
+    scores: NDArray[np.float64]
+    peaks: NDArray[np.intp]
+
+
+@dataclass(frozen=True, slots=True)
+class _Sighting:
+    """What references A and B showed of the relative orientation (the inputs of Eq. 7).
+
+    Attributes
+    ----------
+    prior : the predicted Kalman estimate theta_delta (rad, rad^2).
+    ref_a, ref_b : route indices of the references behind / in front; u in [0, 1].
+    obs_a, obs_b : their observations (NaN theta when no peak).
+    sharp : a sharp turn at A or B (observation updates suspended).
+    parallax : front-minus-rear shifts against A / B (rad, NaN when not measured).
+    travel_m : distance travelled this step (m); `straight_m` since the last sharp turn (m).
+    """
+
+    prior: OrientationEstimate
+    ref_a: int
+    ref_b: int
+    u: float
+    obs_a: ori.Observation
+    obs_b: ori.Observation
+    sharp: bool
+    parallax: tuple[float, float]
+    travel_m: float
+    straight_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Judgement:
+    """How good localisation is: the best peak score, the belief concentration, the count
+    of consecutive poor frames, whether localisation holds and whether the end is reached."""
+
+    best_score: float
+    concentration: float
+    poor_frames: int
+    ok: bool
+    at_end: bool
+
+
+@dataclass(frozen=True, slots=True)
+class _Decision:
+    """What the controller decided.
+
+    Attributes
+    ----------
+    command : the velocity command (STOP when `stopped`), without the curvature bias.
+    stopped : at the end or lost.
+    parallax_rad : the smoothed parallax after the step (rad).
+    steer_theta_rad : the angle the steering law zeroed (rad).
+    bias_radpm : the integral curvature bias after the step (rad/m).
+    """
+
+    command: Twist
+    stopped: bool
+    parallax_rad: float
+    steer_theta_rad: float
+    bias_radpm: float
 
 
 _RAD2_PER_DEG2 = (math.pi / 180.0) ** 2
@@ -490,10 +570,9 @@ class Navigator:
         parallax = (math.nan, math.nan)
         if rear_meas is not None and par.measuring(straight, p.parallax):
             parallax = self._parallax(a, rear_meas, obs, state.parallax_rad)
-        return self._finish(
-            state, belief, orient, obs[0], obs[1], u, a, b, sharp, d_est, refs, curves,
-            scores, idx, state.nearest_index, parallax, travel, straight,
-        )
+        located = _Localised(belief, d_est, state.nearest_index, refs, curves, scores, idx)
+        sighting = _Sighting(orient, a, b, u, obs[0], obs[1], sharp, parallax, travel, straight)
+        return self._finish(state, located, sighting)
 
     def _parallax(
         self,
@@ -556,121 +635,140 @@ class Navigator:
         belief = loc.initial_belief(route.length_m, p.localisation, d)
         b = min(new_j + 1, n - 1)
         sharp = bool(route.sharp_turn[new_j])
-        return self._finish(
-            state, belief, orient, obs_a, ori.NO_OBSERVATION, 0.0, new_j, b, sharp, d, refs,
-            curves, scores, idx, new_j, (math.nan, math.nan), odom.distance_m,
-            state.straight_m,
+        located = _Localised(belief, d, new_j, refs, curves, scores, idx)
+        sighting = _Sighting(
+            orient, new_j, b, 0.0, obs_a, ori.NO_OBSERVATION, sharp, (math.nan, math.nan),
+            odom.distance_m, state.straight_m,
         )
+        return self._finish(state, located, sighting)
 
     # ------------------------------------------------------------------ common
     def _finish(
-        self,
-        state: NavState,
-        belief: Belief,
-        orient: OrientationEstimate,
-        obs_a: ori.Observation,
-        obs_b: ori.Observation,
-        u: float,
-        a: int,
-        b: int,
-        sharp: bool,
-        d_est: float,
-        refs: NDArray[np.intp],
-        curves: NDArray[np.float32],
-        scores: NDArray[np.float64],
-        idx: NDArray[np.intp],
-        nearest_index: int,
-        parallax_obs: tuple[float, float],
-        travel_m: float,
-        straight_m: float,
+        self, state: NavState, located: _Localised, sighting: _Sighting
     ) -> tuple[NavState, StepOutput]:
-        p = self.params
-        if sharp:  # no observation updates in sharp turns (Section IV-F)
-            result = ori.UpdateResult(orient, False, False, math.nan, math.nan, False)
-        else:
-            result = ori.update(orient, obs_a, obs_b, u, p.orientation)
-        est = result.estimate
-        if not (math.isfinite(est.theta_rad) and math.isfinite(est.var_rad2)):
-            est = OrientationEstimate(0.0, orient.var_rad2 if math.isfinite(orient.var_rad2)
-                                      else 1.0)
+        """Orientation update, quality judgement and control on top of localisation."""
+        update = self._orient(sighting)
+        judged = self._judge(state, located)
+        decision = self._decide(state, sighting, update, judged)
+        new_state = NavState(
+            belief=located.belief,
+            orientation=update.estimate,
+            distance_m=located.distance_m,
+            nearest_index=located.nearest_index,
+            poor_frames=judged.poor_frames,
+            steps=state.steps + 1,
+            parallax_rad=decision.parallax_rad,
+            straight_m=sighting.straight_m,
+            steer_bias_radpm=decision.bias_radpm,
+        )
+        out = StepOutput(
+            command=decision.command,
+            progress=float(min(max(located.distance_m / self.route.length_m, 0.0), 1.0)),
+            at_end=judged.at_end,
+            localisation_ok=judged.ok,
+            diagnostics=self._diagnostics(located, sighting, update, judged, decision),
+            curvature_radpm=0.0 if decision.stopped else decision.bias_radpm,
+        )
+        return new_state, out
 
-        q = p.quality
-        best = float(scores.max()) if scores.size else 0.0
-        concentration = belief.concentration(q.concentration_radius_m)
+    def _orient(self, sighting: _Sighting) -> ori.UpdateResult:
+        """The Kalman observation update (Eq. 7), skipped in sharp turns (Section IV-F); a
+        non-finite posterior falls back to theta_delta 0 with the prior's variance (or 1)."""
+        prior = sighting.prior
+        if sighting.sharp:
+            result = ori.UpdateResult(prior, False, False, math.nan, math.nan, False)
+        else:
+            result = ori.update(
+                prior, sighting.obs_a, sighting.obs_b, sighting.u, self.params.orientation
+            )
+        est = result.estimate
+        if math.isfinite(est.theta_rad) and math.isfinite(est.var_rad2):
+            return result
+        var = prior.var_rad2 if math.isfinite(prior.var_rad2) else 1.0
+        return replace(result, estimate=OrientationEstimate(0.0, var))
+
+    def _judge(self, state: NavState, located: _Localised) -> _Judgement:
+        """Localisation quality (`core.params.QualityParams`) and the end-of-route test."""
+        q = self.params.quality
+        best = float(located.scores.max()) if located.scores.size else 0.0
+        concentration = located.belief.concentration(q.concentration_radius_m)
         poor = best < q.min_peak_score or concentration < q.min_concentration
         poor_frames = state.poor_frames + 1 if poor else 0
-        ok = poor_frames < q.lost_after_frames
-        length = self.route.length_m
-        at_end = d_est >= length - q.end_tolerance_m
+        at_end = located.distance_m >= self.route.length_m - q.end_tolerance_m
+        return _Judgement(best, concentration, poor_frames, poor_frames < q.lost_after_frames,
+                          at_end)
+
+    def _decide(
+        self,
+        state: NavState,
+        sighting: _Sighting,
+        update: ori.UpdateResult,
+        judged: _Judgement,
+    ) -> _Decision:
+        """Parallax smoothing, the steering law and its integral bias (`core.steering`)."""
+        p = self.params
+        sharp, travel_m, u = sighting.sharp, sighting.travel_m, sighting.u
+        theta = update.estimate.theta_rad
         # held through frames without a peak; a sharp turn resets it (core.parallax)
         parallax = 0.0 if sharp else state.parallax_rad
-        steer = est.theta_rad
+        steer = theta
         if self._rear is not None and not sharp:
-            weights = ((1.0 - u) if result.gate_a else 0.0, u if result.gate_b else 0.0)
+            weights = ((1.0 - u) if update.gate_a else 0.0, u if update.gate_b else 0.0)
             parallax = par.smooth(
-                parallax, list(zip(parallax_obs, weights, strict=True)), travel_m, p.parallax
+                parallax, list(zip(sighting.parallax, weights, strict=True)), travel_m,
+                p.parallax,
             )
-            steer = par.steering_angle(est.theta_rad, parallax, p.parallax)
-        stopped = at_end or not ok
+            steer = par.steering_angle(theta, parallax, p.parallax)
+        stopped = judged.at_end or not judged.ok
         command = STOP if stopped else steering_command(steer, sharp, p.steering)
         # integral action (core.steering): ZK only; held in turns, while stopped and until
         # the parallax is measured again after a turn
         bias = state.steer_bias_radpm
         learn = p.method == "zk" and not (sharp or stopped) and travel_m > 0
-        if learn and par.measuring(straight_m, p.parallax):
+        if learn and par.measuring(sighting.straight_m, p.parallax):
             bias = integrate_bias(bias, steer, travel_m, p.steering)
+        return _Decision(command, stopped, parallax, steer, bias)
 
-        lags = self._lags_deg
+    def _diagnostics(
+        self,
+        located: _Localised,
+        sighting: _Sighting,
+        update: ori.UpdateResult,
+        judged: _Judgement,
+        decision: _Decision,
+    ) -> StepDiagnostics:
+        idx = located.peaks
         shifts = np.where(
             idx >= 0, (idx - self._geom.search_px) * self._geom.deg_per_px, np.nan
         ).astype(np.float64)
-        diagnostics = StepDiagnostics(
-            belief=belief.p,
-            state_distances_m=belief.distances_m(),
-            ref_indices=refs,
-            icc_curves=curves,
-            lags_deg=lags,
-            peak_scores=scores,
+        obs_a, obs_b = sighting.obs_a, sighting.obs_b
+        return StepDiagnostics(
+            belief=located.belief.p,
+            state_distances_m=located.belief.distances_m(),
+            ref_indices=located.refs,
+            icc_curves=located.curves,
+            lags_deg=self._lags_deg,
+            peak_scores=located.scores,
             peak_shifts_deg=shifts,
-            ref_a=a,
-            ref_b=b,
-            u=u,
+            ref_a=sighting.ref_a,
+            ref_b=sighting.ref_b,
+            u=sighting.u,
             theta_a_rad=obs_a.theta_rad,
             theta_b_rad=obs_b.theta_rad,
             var_a_rad2=obs_a.var_rad2,
             var_b_rad2=obs_b.var_rad2,
-            gate_a=result.gate_a,
-            gate_b=result.gate_b,
-            observed=result.applied,
-            theta_delta_rad=est.theta_rad,
-            theta_var_rad2=est.var_rad2,
-            sharp_turn=sharp,
-            distance_m=d_est,
-            concentration=concentration,
-            best_score=best,
-            parallax_a_rad=parallax_obs[0],
-            parallax_b_rad=parallax_obs[1],
-            parallax_rad=parallax,
-            steer_theta_rad=steer,
-            steer_bias_radpm=bias,
+            gate_a=update.gate_a,
+            gate_b=update.gate_b,
+            observed=update.applied,
+            theta_delta_rad=update.estimate.theta_rad,
+            theta_var_rad2=update.estimate.var_rad2,
+            sharp_turn=sighting.sharp,
+            distance_m=located.distance_m,
+            concentration=judged.concentration,
+            best_score=judged.best_score,
+            parallax_a_rad=sighting.parallax[0],
+            parallax_b_rad=sighting.parallax[1],
+            parallax_rad=decision.parallax_rad,
+            steer_theta_rad=decision.steer_theta_rad,
+            steer_bias_radpm=decision.bias_radpm,
         )
-        new_state = NavState(
-            belief=belief,
-            orientation=est,
-            distance_m=d_est,
-            nearest_index=nearest_index,
-            poor_frames=poor_frames,
-            steps=state.steps + 1,
-            parallax_rad=parallax,
-            straight_m=straight_m,
-            steer_bias_radpm=bias,
-        )
-        out = StepOutput(
-            command=command,
-            progress=float(min(max(d_est / length, 0.0), 1.0)),
-            at_end=at_end,
-            localisation_ok=ok,
-            diagnostics=diagnostics,
-            curvature_radpm=0.0 if stopped else bias,
-        )
-        return new_state, out
