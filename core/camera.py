@@ -1,6 +1,7 @@
 """Catadioptric camera model and precomputed unwarp (remap) tables.
 
-The camera file (TOML, DESIGN section 2)::
+The camera file (TOML, DESIGN section 2; the shell reads it with
+`server.formats.read_camera_model`, `CameraModel.from_dict` takes its mapping)::
 
     [mirror]
     center_px = [322.0, 242.0]      # mirror centre in the raw image, x then y (px)
@@ -21,7 +22,7 @@ or a = forward + b, and at radius linear in e; raw pixel = (cx + rho cos a, cy -
 from __future__ import annotations
 
 import math
-import tomllib
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -109,7 +110,18 @@ class CameraModel:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> CameraModel:
-        """Model from a camera file (TOML)."""
+        """Deprecated: use `server.formats.read_camera_model` (core reads no files).
+
+        Kept only until `server/services/runtime.py` and `server/sim/hardware.py` have
+        switched; same errors.
+        """
+        import tomllib
+
+        warnings.warn(
+            "CameraModel.from_toml is deprecated; use server.formats.read_camera_model",
+            DeprecationWarning,
+            stacklevel=2,
+        )
         with Path(path).open("rb") as handle:
             return cls.from_dict(tomllib.load(handle))
 

@@ -2,8 +2,9 @@
 
 `NavParams()` gives the values of Zhang & Kleeman (2009) where the paper states them; where
 it gives none (it calls them "experimentally determined") the default is ours and the field
-comment says so. Load overrides from TOML with `NavParams.from_toml(path)`; the file holds
-one table per group, e.g.::
+comment says so. Overrides come from a nested mapping (`NavParams.from_dict`); the shell
+reads them from a TOML parameter file (`server.formats.read_nav_params`) holding one table
+per group, e.g.::
 
     method = "zk"
     [selection]
@@ -17,7 +18,7 @@ Unknown keys raise `ValueError` (a typo must not silently fall back to a default
 from __future__ import annotations
 
 import math
-import tomllib
+import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal, TypeVar, cast
@@ -355,7 +356,17 @@ class NavParams:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> NavParams:
-        """Parameters from a TOML file (see the module docstring for the layout)."""
+        """Deprecated: use `server.formats.read_nav_params` (core reads no files).
+
+        Kept only until `server/services/runtime.py` has switched; same errors.
+        """
+        import tomllib
+
+        warnings.warn(
+            "NavParams.from_toml is deprecated; use server.formats.read_nav_params",
+            DeprecationWarning,
+            stacklevel=2,
+        )
         with Path(path).open("rb") as handle:
             return cls.from_dict(tomllib.load(handle))
 

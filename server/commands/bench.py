@@ -99,6 +99,7 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
     from core.params import NavParams
     from core.route import Route
     from core.types import OdometryIncrement
+    from server.formats import read_camera_model
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
@@ -108,7 +109,7 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
         try:
             from server.data import SIM_CAMERA_FILE
 
-            model = CameraModel.from_toml(SIM_CAMERA_FILE)
+            model = read_camera_model(SIM_CAMERA_FILE)
         except (ImportError, OSError):
             model = CameraModel()
         # a textured 640 x 480 BGR donut frame and a route of panoramas from its texture

@@ -40,9 +40,9 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
     """Time `frames` raw renders at poses spread along the long route (one core)."""
     import cv2
 
-    from core.camera import CameraModel
     from core.types import Pose2D
     from server.data import SIM_CAMERA_FILE
+    from server.formats import read_camera_model
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer
     from server.sim.world import build_world
@@ -53,7 +53,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
     cv2.setNumThreads(1)
     try:
         world = build_world("campus", seed=seed)
-        model = CameraModel.from_toml(SIM_CAMERA_FILE)
+        model = read_camera_model(SIM_CAMERA_FILE)
         route = world.routes["long"]
         people = crowd(world, 30, seed=seed)
         r = Renderer(

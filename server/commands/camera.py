@@ -133,7 +133,7 @@ def run_fit(args: argparse.Namespace) -> int:
 def run_check(args: argparse.Namespace) -> int:
     import time
 
-    from core.camera import CameraModel
+    from server.formats import read_camera_model
     from server.services.camera_setup import (
         TurnRig,
         format_camera_file,
@@ -141,7 +141,7 @@ def run_check(args: argparse.Namespace) -> int:
         write_camera_file,
     )
 
-    model = CameraModel.from_toml(args.camera)
+    model = read_camera_model(args.camera)
     if args.robot and not args.video:
         raise ValueError("--robot needs --video SOURCE (the camera)")
     closers: list[Any] = []

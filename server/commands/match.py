@@ -53,18 +53,19 @@ def _read(path: str, grey: bool) -> Any:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from core.camera import CameraModel, UnwarpMap, build_unwarp_map
+    from core.camera import UnwarpMap, build_unwarp_map
     from core.icc import match_panoramas
     from core.image import unwarp
     from core.params import NavParams
+    from server.formats import read_camera_model, read_nav_params
 
-    params = NavParams.from_toml(args.params) if args.params else NavParams()
+    params = read_nav_params(args.params) if args.params else NavParams()
     image_params = params.image
     if args.search_deg is not None:
         image_params = replace(image_params, search_deg=float(args.search_deg))
     from server.data import SIM_CAMERA_FILE
 
-    model = None if args.unwarped else CameraModel.from_toml(args.camera or SIM_CAMERA_FILE)
+    model = None if args.unwarped else read_camera_model(args.camera or SIM_CAMERA_FILE)
     maps: dict[tuple[int, ...], UnwarpMap] = {}
 
     def panorama(path: str) -> Any:

@@ -36,7 +36,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from core.params import NavParams
+    from server.formats import read_nav_params
     from server.services.errors import InvalidRequest, NotFound
     from server.services.replay import replay_run
     from server.store import DB_FILENAME, RouteStore
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     path = folder / DB_FILENAME
     if not path.is_file():
         raise FileNotFoundError(f"no route database at {path}")
-    nav_params = NavParams.from_toml(args.params) if args.params else None
+    nav_params = read_nav_params(args.params) if args.params else None
     store = RouteStore(path)
     try:
         report = replay_run(store, args.run_id, nav_params=nav_params, tolerance=args.tolerance)

@@ -92,15 +92,16 @@ def run_render(args: argparse.Namespace) -> int:
 
     import cv2
 
-    from core.camera import CameraModel, build_unwarp_map
+    from core.camera import build_unwarp_map
     from core.image import unwarp
     from core.types import Pose2D
+    from server.formats import read_camera_model
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer
     from server.sim.world import build_world
 
     world = build_world(args.world, seed=args.seed)
-    model = CameraModel.from_toml(args.camera)
+    model = read_camera_model(args.camera)
     people = crowd(world, args.pedestrians, seed=args.seed, near=(x, y), radius_m=30.0)
     renderer = Renderer(
         world,

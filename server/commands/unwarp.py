@@ -31,11 +31,12 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from core.camera import CameraModel, build_unwarp_map
+    from core.camera import build_unwarp_map
     from core.image import normalise_patches, unwarp
     from core.params import ImageParams
+    from server.formats import read_camera_model
 
-    model = CameraModel.from_toml(args.camera)
+    model = read_camera_model(args.camera)
     raw = cv2.imread(args.image, cv2.IMREAD_COLOR)
     if raw is None:
         raise FileNotFoundError(f"cannot read image {args.image!r}")

@@ -65,7 +65,7 @@ def _grey(image: NDArray[Any]) -> NDArray[np.uint8]:
 def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) -> Any:
     """Render, correlate, plot; returns a `pipeline.Section` (`quick`: 2 conditions, no
     market; each condition costs a renderer with its light maps, ~2 s)."""
-    from core.camera import CameraModel, build_unwarp_map
+    from core.camera import build_unwarp_map
     from core.image import (
         measurement_strip,
         normalise_patches,
@@ -77,6 +77,7 @@ def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) ->
     from core.types import Pose2D
     from server.data import SIM_CAMERA_FILE
     from server.eval.pipeline import Section
+    from server.formats import read_camera_model
     from server.sim.conditions import condition as lookup
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer
@@ -87,7 +88,7 @@ def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) ->
     place = w.routes["medium"].point_at(PLACE_S_M)
     turned = Pose2D(place.x_m, place.y_m, place.theta_rad + math.radians(TRUE_SHIFT_DEG))
 
-    camera = CameraModel.from_toml(SIM_CAMERA_FILE)
+    camera = read_camera_model(SIM_CAMERA_FILE)
     maps: dict[tuple[int, ...], Any] = {}
 
     def panorama(cond: str, pose: Pose2D, occluders: Any = None) -> NDArray[np.uint8]:

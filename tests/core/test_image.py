@@ -23,6 +23,7 @@ from core.image import (
     unwarp,
 )
 from core.params import ImageParams
+from server.formats import read_camera_model
 
 
 def _oracle_normalise(img: np.ndarray, patch: int, floor: float, wrap: bool) -> np.ndarray:
@@ -191,7 +192,7 @@ def test_camera_file_round_trip_and_errors(tmp_path: Path) -> None:
     )
     path = tmp_path / "cam.toml"
     path.write_text(text)
-    model = CameraModel.from_toml(path)
+    model = read_camera_model(path)
     assert model.center_px == (322.0, 242.0) and model.width_px == 360
     with pytest.raises(ValueError, match="unknown camera-file key"):
         CameraModel.from_dict({"mirror": {**cam.to_dict()["mirror"], "centre_px": [1, 2]}})

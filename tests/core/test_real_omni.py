@@ -16,10 +16,11 @@ import cv2
 import numpy as np
 import pytest
 
-from core.camera import CameraModel, build_unwarp_map
+from core.camera import build_unwarp_map
 from core.icc import match_panoramas
 from core.image import unwarp
 from core.params import IccParams, ImageParams
+from server.formats import read_camera_model
 from tests.conftest import SHARED_DIR
 
 DATA = Path(__file__).parent / "data"
@@ -53,7 +54,7 @@ def test_rotated_real_donut_is_recovered_within_half_a_degree(
         pytest.skip(f"{name}: image not available")
     raw = cv2.imread(str(image), cv2.IMREAD_COLOR)
     assert raw is not None
-    model = CameraModel.from_toml(camera)
+    model = read_camera_model(camera)
     umap = build_unwarp_map(model, raw.shape)
     reference = unwarp(raw, umap)
     errors = []

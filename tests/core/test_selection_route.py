@@ -14,6 +14,7 @@ from core.image import normalise_patches, reference_template
 from core.params import NavParams, ParallaxParams, SelectionParams
 from core.route import Route, crop_strips
 from core.selection import TeachingLog, select_references
+from server.formats import read_nav_params
 
 
 def _log(poses: np.ndarray, h: int = 20, w: int = 72) -> TeachingLog:
@@ -168,7 +169,7 @@ def test_params_from_toml_and_errors(tmp_path: Path) -> None:
     path.write_text(
         'method = "matsumoto"\n[steering]\ngain = 2\n[selection]\nmax_rotation_deg = 3\n'
     )
-    p = NavParams.from_toml(path)
+    p = read_nav_params(path)
     assert p.method == "matsumoto" and p.steering.gain == 2.0
     assert p.selection.max_rotation_deg == 3.0 and p.selection.max_separation_m == 0.35
     assert NavParams.from_dict(p.to_dict()) == p

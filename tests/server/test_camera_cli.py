@@ -14,6 +14,7 @@ from core.camera import CameraModel
 from core.types import Pose2D
 from server.cli import main
 from server.data import SIM_CAMERA_FILE
+from server.formats import read_camera_model
 from server.sim.render import Renderer
 from server.sim.world import World, build_world
 
@@ -53,13 +54,13 @@ def test_fit_writes_a_camera_file_with_the_open_keys_flagged(
     out = tmp_path / "camera.toml"
     assert main(["camera", "fit", str(frames[0]), "-o", str(out)]) == 0
     text = out.read_text()
-    model = CameraModel.from_toml(out)
+    model = read_camera_model(out)
     assert model.center_px == pytest.approx((300.0, 250.0), abs=1.0)
     assert model.elevation_deg == (-50.0, 20.0) and model.width_px == 360
     flagged = [ln.split("=")[0].strip() for ln in text.splitlines() if "STILL TO BE SET" in ln]
     assert flagged == ["forward_deg", "bearing_clockwise"]
     assert main(["camera", "fit", str(frames[0]), "-o", str(out), "--forward-deg", "-30"]) == 0
-    assert CameraModel.from_toml(out).forward_deg == 330.0
+    assert read_camera_model(out).forward_deg == 330.0
     assert "forward_deg" not in [
         line.split("=")[0].strip() for line in out.read_text().splitlines() if "STILL" in line
     ]

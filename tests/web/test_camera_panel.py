@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from core.camera import CameraModel
+from server.formats import read_camera_model
 from tests.web.conftest import LiveConsole, _require_browser, serve_in_thread, stop_server
 
 pytestmark = pytest.mark.browser
@@ -115,7 +115,7 @@ def test_fit_check_and_save(page: Any, camera_console: LiveConsole) -> None:
     page.wait_for_function(
         "document.getElementById('camera-message').textContent.startsWith('saved')"
     )
-    saved = CameraModel.from_toml(camera_console.app.state.settings.camera.camera_file)
+    saved = read_camera_model(camera_console.app.state.settings.camera.camera_file)
     assert saved.bearing_clockwise is True and abs(saved.center_px[0] - 322.0) <= 1.0
     assert camera_console.runtime.camera_model() == saved  # the console uses it, no restart
     page.screenshot(path=str(Path(os.environ.get("RETRACE_SHOTS", "/tmp")) / "camera-panel.png"))

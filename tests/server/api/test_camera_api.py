@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from core.camera import CameraModel
 from core.camera_check import rotation_shift_deg
 from server.app import create_app
 from server.config import CameraSettings, ServerSettings, Settings
 from server.data import SIM_CAMERA_FILE
+from server.formats import read_camera_model
 from tests.conftest import TEST_CLIENT_HOST
 
-SIM = CameraModel.from_toml(SIM_CAMERA_FILE)
+SIM = read_camera_model(SIM_CAMERA_FILE)
 BODY = {"center_px": [322.0, 242.0], "radius_px": [62.0, 210.0], "forward_deg": 90.0}
 
 
@@ -129,7 +129,7 @@ def test_save_writes_the_file_and_the_console_uses_it(client: TestClient) -> Non
     saved = client.put("/api/camera", json=moved)
     assert saved.status_code == 200, saved.text
     path = Path(saved.json()["camera_file"])
-    model = CameraModel.from_toml(path)
+    model = read_camera_model(path)
     assert model.center_px == (320.5, 243.0) and model.forward_deg == 80.0
     assert runtime.camera_model() == model  # no restart
     assert client.get("/api/camera").json()["camera"]["forward_deg"] == 80.0

@@ -9,10 +9,10 @@ from pathlib import Path
 import cv2
 import pytest
 
-from core.camera import CameraModel
 from core.types import Pose2D
 from server.cli import main
 from server.data import SIM_CAMERA_FILE
+from server.formats import read_camera_model
 from server.sim.render import Renderer
 from server.sim.world import build_world
 
@@ -22,7 +22,7 @@ def test_match_recovers_a_known_turn_between_two_raw_frames(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], turn_deg: float
 ) -> None:
     renderer = Renderer(
-        build_world("campus", seed=0), CameraModel.from_toml(SIM_CAMERA_FILE), "12:37-sunny", seed=3
+        build_world("campus", seed=0), read_camera_model(SIM_CAMERA_FILE), "12:37-sunny", seed=3
     )
     reference, current = tmp_path / "ref.png", tmp_path / "cur.png"
     cv2.imwrite(str(reference), renderer.render_raw(Pose2D(5.0, 0.0, 0.0), 0.0))

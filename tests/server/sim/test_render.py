@@ -13,6 +13,7 @@ from core.icc import match_panoramas
 from core.image import unwarp
 from core.params import IccParams, ImageParams
 from core.types import Pose2D
+from server.formats import read_camera_model
 from server.sim.render import Renderer, RenderOptions
 from server.sim.textures import build_atlas
 from server.sim.world import Billboards, RoutePath, Walls, World, build_world
@@ -22,7 +23,7 @@ CAMERA_FILE = Path(__file__).resolve().parents[3] / "server" / "data" / "sim_cam
 
 @pytest.fixture(scope="module")
 def model() -> CameraModel:
-    return CameraModel.from_toml(CAMERA_FILE)
+    return read_camera_model(CAMERA_FILE)
 
 
 @pytest.fixture(scope="module")

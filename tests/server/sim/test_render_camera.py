@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from core.camera import CameraModel
 from core.types import Pose2D
 from server.cli import main
 from server.drivers.base import Camera
 from server.drivers.errors import DriverIOError
+from server.formats import read_camera_model
 from server.sim.camera import SimCamera
 from server.sim.render import Renderer
 from server.sim.world import build_world
@@ -22,7 +22,7 @@ CAMERA_FILE = Path(__file__).resolve().parents[3] / "server" / "data" / "sim_cam
 
 @pytest.fixture(scope="module")
 def renderer() -> Renderer:
-    return Renderer(build_world("plaza", 0), CameraModel.from_toml(CAMERA_FILE), "12:37-sunny")
+    return Renderer(build_world("plaza", 0), read_camera_model(CAMERA_FILE), "12:37-sunny")
 
 
 def test_sim_camera_renders_at_the_true_pose_and_clock(renderer: Renderer) -> None:

@@ -10,6 +10,7 @@ import pytest
 
 from core.camera import CameraModel
 from core.types import Pose2D
+from server.formats import read_camera_model
 from server.sim.occluders import Occluders, Pedestrian, crowd, market_stalls
 from server.sim.render import Renderer, RenderOptions
 from server.sim.world import World, build_world, point_segment_distances
@@ -20,7 +21,7 @@ QUIET = RenderOptions(noise=False, jpeg_quality=None, wobble_px=0.0)
 
 @pytest.fixture(scope="module")
 def model() -> CameraModel:
-    return CameraModel.from_toml(CAMERA_FILE)
+    return read_camera_model(CAMERA_FILE)
 
 
 @pytest.fixture(scope="module")
