@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from core.camera import CameraModel
 from core.types import Pose2D
 from server.sim.conditions import Condition, condition
-from server.sim.occluders import Occluders, market_stalls
+from server.sim.occluders import Occluders, Pedestrian, market_stalls
 from server.sim.textures import SPRITE, TILE, mirror_index
 from server.sim.world import Walls, World
 
@@ -150,6 +150,44 @@ class _GeomCache:
     ground_lvl_off: NDArray[np.int32]  # (H - hb, 1) mip-level offsets into the atlas
 
 
+@dataclass(eq=False)
+class _Surfaces:
+    """What each pixel of a frame sees before shading, (H, W) each.
+
+    tex : flat index into the opaque atlas; direct, ambient : direct-sun and ambient
+    factors; depth : distance along the ray (m, inf = sky); wall : which of the K nearest
+    wall hits of its column covers the pixel (-1: none).
+    """
+
+    tex: NDArray[np.int32]
+    direct: F32
+    ambient: F32
+    depth: F32
+    wall: NDArray[np.int8]
+
+    @staticmethod
+    def empty(height: int, width: int) -> _Surfaces:
+        shape = (height, width)
+        return _Surfaces(
+            np.zeros(shape, np.int32),
+            np.zeros(shape, np.float32),
+            np.ones(shape, np.float32),
+            np.full(shape, np.inf, np.float32),
+            np.full(shape, -1, np.int8),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class _WallHits:
+    """The K nearest wall hits of every column ray, nearest first, (K, W) each: `t` the
+    distance along the ray (m, inf = no hit), `s` the position along the wall (0..1),
+    `wall` the wall ids."""
+
+    t: F32
+    s: F32
+    wall: NDArray[np.int64]
+
+
 def _mirror_bits(q: NDArray[np.int32]) -> NDArray[np.int32]:
     """Mirror tiling of texel coordinates into [0, TILE) with bit operations (TILE = 2**k)."""
     m = q & (2 * TILE - 1)
@@ -197,7 +235,7 @@ class Renderer:
         cond = self.condition
         o = self.options
         walls = self.world.walls
-        shoppers: tuple = ()
+        shoppers: tuple[Pedestrian, ...] = ()
         if self.occluders.market:
             stall_walls, shoppers = market_stalls(self.world, seed=self.occluders.market_seed)
             walls = walls.concat(stall_walls)
@@ -319,8 +357,9 @@ class Renderer:
             roi = self._add_noise(roi, sigma, rng)
         if o.jpeg_quality is not None:  # JPEG blocks stay on the full frame's 8 x 8 grid
             ok, buf = cv2.imencode(".jpg", roi, [cv2.IMWRITE_JPEG_QUALITY, int(o.jpeg_quality)])
-            if ok:
-                roi = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+            if decoded is not None:
+                roi = np.asarray(decoded, np.uint8)
         return self._donut.place(roi)
 
     def sun_visibility(self, x_m: float, y_m: float) -> float:
@@ -340,6 +379,8 @@ class Renderer:
     # ------------------------------------------------------------------ baking
 
     def _bake_lighting(self) -> _Lighting:
+        """The light maps of this condition: ground sun visibility (cast shadows), per-wall
+        Lambert factors and shadow heights, and the visibility at each billboard's foot."""
         cond = self.cond
         world = self.world
         walls = self._walls
@@ -360,70 +401,11 @@ class Renderer:
         sh = np.full(int(sh_n.sum()), 1e3, np.float32)
         bills = world.billboards
         if cond.casts_shadows:
-            tan_el = math.tan(el)
-            shift = -s / max(tan_el, 1e-3)  # ground offset per metre of height
-
-            def px(pts: F64) -> NDArray[np.int32]:
-                q = (pts - np.array([x0, y0])) / SHADOW_RES_M * 16.0
-                return np.round(q).astype(np.int32)
-
-            # trees, posts (partial occlusion), drawn first
-            for k in range(bills.count):
-                p = bills.pos[k]
-                cz, cr = bills.crown[k]
-                if cr > 0:
-                    c = p + shift * cz
-                    ax_along = cr / max(math.sin(el), 0.05)
-                    ang = math.degrees(math.atan2(s[1], s[0]))
-                    cc = px(c[None])[0]
-                    cv2.ellipse(
-                        occl,
-                        (int(cc[0]), int(cc[1])),
-                        (int(cr / SHADOW_RES_M * 16), int(min(ax_along, 60) / SHADOW_RES_M * 16)),
-                        ang + 90.0,
-                        0,
-                        360,
-                        0.8,
-                        -1,
-                        cv2.LINE_AA,
-                        4,
-                    )
-                    end = p + shift * cz * 0.7
-                    width = 0.25
-                else:
-                    end = p + shift * bills.height[k]
-                    width = max(0.12, min(bills.radius[k], 0.6))
-                pts = px(np.stack([p, end]))
-                cv2.line(
-                    occl,
-                    tuple(int(v) for v in pts[0]),
-                    tuple(int(v) for v in pts[1]),
-                    0.9,
-                    max(1, round(width / SHADOW_RES_M)),
-                    cv2.LINE_AA,
-                    4,
-                )
-            # walls: full shadow quads
-            length = np.minimum(walls.height / max(tan_el, 1e-3), 300.0)
-            for k in range(s_count):
-                a, b = walls.a[k], walls.b[k]
-                d = -s * length[k]
-                quad = px(np.stack([a, b, b + d, a + d]))
-                cv2.fillPoly(occl, [quad], 1.0, cv2.LINE_AA, 4)
+            self._draw_billboard_shadows(occl, (x0, y0))  # partial occlusion, drawn first
+            self._draw_wall_shadows(occl, (x0, y0))
             soft = max(cond.shadow_softness_m / SHADOW_RES_M, 0.3)
-            occl = cv2.GaussianBlur(occl, (0, 0), soft)
-            # per-wall shadow heights from other walls, sampled every 0.5 m
-            lit = np.nonzero((lam > 0) | walls.double_sided)[0]
-            for k in lit:
-                m = int(sh_n[k])
-                f = (np.arange(m) + 0.5) / m
-                side = 1.0 if lam[k] > 0 else -1.0
-                q = walls.a[k] + f[:, None] * (walls.b[k] - walls.a[k]) + side * n[k] * 0.02
-                tt = _rays_from_points(q, s, walls.a, walls.b)  # (m, S)
-                tt[:, k] = np.inf
-                hgt = walls.height[None, :] - tt * tan_el
-                shade = np.where(np.isfinite(tt), hgt, -1.0).max(axis=1)
-                sh[sh_off[k] : sh_off[k] + m] = np.maximum(shade, 0.0).astype(np.float32)
+            occl = np.asarray(cv2.GaussianBlur(occl, (0, 0), soft), np.float32)
+            self._wall_shadow_heights(sh, lam, sh_off, sh_n)
             lam_side = np.where(walls.double_sided, np.abs(n @ s) * math.cos(el), lam)
         else:
             lam_side = np.zeros(s_count)
@@ -434,6 +416,81 @@ class Renderer:
         )
         lighting.bill_vis = self._vis_at(lighting, bills.pos)
         return lighting
+
+    def _draw_billboard_shadows(self, occl: F32, origin: tuple[float, float]) -> None:
+        """Rasterise into `occl` the shadows of trees (crown ellipse, 0.8; trunk) and of
+        posts and props (a line, 0.9)."""
+        bills = self.world.billboards
+        s = self._sun_dir
+        el = self.cond.sun_elevation
+        shift = -s / max(math.tan(el), 1e-3)  # ground offset per metre of height
+        for k in range(bills.count):
+            p = bills.pos[k]
+            cz, cr = bills.crown[k]
+            if cr > 0:
+                c = p + shift * cz
+                ax_along = cr / max(math.sin(el), 0.05)
+                ang = math.degrees(math.atan2(s[1], s[0]))
+                cc = _shadow_px(c[None], origin)[0]
+                cv2.ellipse(
+                    occl,
+                    (int(cc[0]), int(cc[1])),
+                    (int(cr / SHADOW_RES_M * 16), int(min(ax_along, 60) / SHADOW_RES_M * 16)),
+                    ang + 90.0,
+                    0,
+                    360,
+                    0.8,
+                    -1,
+                    cv2.LINE_AA,
+                    4,
+                )
+                end = p + shift * cz * 0.7
+                width = 0.25
+            else:
+                end = p + shift * bills.height[k]
+                width = max(0.12, min(bills.radius[k], 0.6))
+            pts = _shadow_px(np.stack([p, end]), origin)
+            cv2.line(
+                occl,
+                tuple(int(v) for v in pts[0]),
+                tuple(int(v) for v in pts[1]),
+                0.9,
+                max(1, round(width / SHADOW_RES_M)),
+                cv2.LINE_AA,
+                4,
+            )
+
+    def _draw_wall_shadows(self, occl: F32, origin: tuple[float, float]) -> None:
+        """Rasterise into `occl` every wall's full shadow quad (length capped at 300 m)."""
+        walls = self._walls
+        s = self._sun_dir
+        length = np.minimum(walls.height / max(math.tan(self.cond.sun_elevation), 1e-3), 300.0)
+        for k in range(walls.count):
+            a, b = walls.a[k], walls.b[k]
+            d = -s * length[k]
+            quad = _shadow_px(np.stack([a, b, b + d, a + d]), origin)
+            cv2.fillPoly(occl, [quad], 1.0, cv2.LINE_AA, 4)
+
+    def _wall_shadow_heights(
+        self, sh: F32, lam: F64, sh_off: NDArray[np.int64], sh_n: NDArray[np.int64]
+    ) -> None:
+        """Fill `sh` with the height (m) up to which other walls shade each lit wall, sampled
+        every 0.5 m along it (wall k's samples are `sh[sh_off[k] : sh_off[k] + sh_n[k]]`)."""
+        walls = self._walls
+        n = self._wall_normal
+        s = self._sun_dir
+        tan_el = math.tan(self.cond.sun_elevation)
+        lit = np.nonzero((lam > 0) | walls.double_sided)[0]
+        for k in lit:
+            m = int(sh_n[k])
+            f = (np.arange(m) + 0.5) / m
+            side = 1.0 if lam[k] > 0 else -1.0
+            q = walls.a[k] + f[:, None] * (walls.b[k] - walls.a[k]) + side * n[k] * 0.02
+            tt = _rays_from_points(q, s, walls.a, walls.b)  # (m, S)
+            tt[:, k] = np.inf
+            hgt = walls.height[None, :] - tt * tan_el
+            shade = np.where(np.isfinite(tt), hgt, -1.0).max(axis=1)
+            sh[sh_off[k] : sh_off[k] + m] = np.maximum(shade, 0.0).astype(np.float32)
 
     def _vis_at(self, light: _Lighting, pos: F64) -> F32:
         if pos.shape[0] == 0:
@@ -544,26 +601,41 @@ class Renderer:
         return gc
 
     def _render_linear(self, pose: Pose2D, t_s: float, geom: _Geometry) -> F32:
-        """(H, W, 3) float32 linear BGR radiance."""
+        """(H, W, 4) float32 linear radiance, B, G, R and a zero pad."""
         x, y, th = float(pose.x_m), float(pose.y_m), float(pose.theta_rad)
         if not all(math.isfinite(v) for v in (x, y, th, t_s)):
             raise ValueError(f"pose and time must be finite, got {pose}, t={t_s}")
-        o = self.options
-        cam_h = o.camera_height_m
-        W, H = geom.width, geom.height
         gc = self._geom_cache(geom)
-        hb = gc.hb
-        ah, aw = self._opq_shape
         ct, st = math.cos(th), math.sin(th)
         cphi = (ct * geom.cos_b + st * geom.sin_b).astype(np.float32)  # world ray dir (W,)
         sphi = (st * geom.cos_b - ct * geom.sin_b).astype(np.float32)
+        frame = _Surfaces.empty(geom.height, geom.width)
+        self._draw_ground(frame, geom, gc, x, y, cphi, sphi)
+        if self._robot_shadow is not None:
+            self._cast_robot_shadow(frame.direct, geom, cphi, sphi)
+        p = np.array([x, y])
+        hits = self._wall_hits(p, cphi, sphi)
+        if hits is not None:
+            self._draw_walls(frame, geom, hits)
+        img = self._shade(frame)
+        if gc.hb:
+            self._draw_sky(img, frame.wall, gc, cphi, sphi)
+        self._billboards(img, frame.depth, geom, p, th, t_s)
+        return img
 
-        tex = np.zeros((H, W), np.int32)  # flat index into the opaque atlas
-        direct = np.zeros((H, W), np.float32)  # direct-sun factor
-        ambf = np.ones((H, W), np.float32)  # ambient factor
-        depth = np.full((H, W), np.inf, np.float32)
-
-        # ground: every pixel below the horizon (walls overwrite theirs below)
+    def _draw_ground(
+        self,
+        frame: _Surfaces,
+        geom: _Geometry,
+        gc: _GeomCache,
+        x: float,
+        y: float,
+        cphi: F32,
+        sphi: F32,
+    ) -> None:
+        """Every pixel below the horizon sees the ground (walls overwrite theirs later)."""
+        hb = gc.hb
+        aw = self._opq_shape[1]
         tg = geom.ground_t[hb:, None]
         gx = x + tg * cphi[None, :]
         gy = y + tg * sphi[None, :]
@@ -577,111 +649,133 @@ class Renderer:
         scale = np.float32(TILE / GROUND_TILE_M)
         ix = _mirror_bits((gx * scale).astype(np.int32))
         iy = _mirror_bits((gy * scale).astype(np.int32))
-        tex[hb:] = self._ground_base[packed >> 8] + gc.ground_lvl_off + iy * aw + ix
+        frame.tex[hb:] = self._ground_base[packed >> 8] + gc.ground_lvl_off + iy * aw + ix
         sun_h = math.sin(max(self.cond.sun_elevation, 0.0))
-        direct[hb:] = (packed & 255).astype(np.float32) * np.float32(sun_h / 255.0)
-        depth[hb:] = tg
-        if self._robot_shadow is not None:
-            self._cast_robot_shadow(direct, geom, cphi, sphi)
+        frame.direct[hb:] = (packed & 255).astype(np.float32) * np.float32(sun_h / 255.0)
+        frame.depth[hb:] = tg
 
-        # walls: cull, intersect every column ray with every remaining wall, keep K nearest
+    def _wall_hits(self, p: F64, cphi: F32, sphi: F32) -> _WallHits | None:
+        """Cull the walls (range, facing side), intersect every column ray with the rest and
+        keep the `k_hits` nearest per column; None when no wall is left."""
+        o = self.options
         walls = self._walls
-        p = np.array([x, y])
-        win = np.full((H, W), -1, np.int8)
-        if walls.count:
-            rel_a = walls.a - p
-            near = _segment_point_dist(walls.a, walls.b, p) < o.wall_range_m
-            front = (np.einsum("ij,ij->i", self._wall_normal, -rel_a) > 0) | walls.double_sided
-            idx = np.nonzero(near & front)[0]
+        if not walls.count:
+            return None
+        rel_a = walls.a - p
+        near = _segment_point_dist(walls.a, walls.b, p) < o.wall_range_m
+        front = (np.einsum("ij,ij->i", self._wall_normal, -rel_a) > 0) | walls.double_sided
+        idx = np.nonzero(near & front)[0]
+        if not idx.size:
+            return None
+        a = (walls.a[idx] - p).astype(np.float32)
+        e = (walls.b[idx] - walls.a[idx]).astype(np.float32)
+        den: F32 = cphi[:, None] * e[None, :, 1] - sphi[:, None] * e[None, :, 0]
+        num_t: F32 = (a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0])[None, :]
+        num_s: F32 = a[None, :, 0] * sphi[:, None] - a[None, :, 1] * cphi[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.float32(1.0) / den  # float32 throughout
+            t = num_t * inv
+            s = num_s * inv
+        t[~((t > 0.05) & (s >= 0) & (s <= 1))] = np.inf
+        K = min(o.k_hits, idx.size)
+        if idx.size > K:
+            part = np.argpartition(t, K - 1, axis=1)[:, :K]
         else:
-            idx = np.zeros(0, np.int64)
-        if idx.size:
-            a = (walls.a[idx] - p).astype(np.float32)
-            e = (walls.b[idx] - walls.a[idx]).astype(np.float32)
-            den = cphi[:, None] * e[None, :, 1] - sphi[:, None] * e[None, :, 0]
-            num_t = (a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0])[None, :]
-            num_s = a[None, :, 0] * sphi[:, None] - a[None, :, 1] * cphi[:, None]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                inv = 1.0 / den
-                t = num_t * inv
-                s = num_s * inv
-            t[~((t > 0.05) & (s >= 0) & (s <= 1))] = np.inf
-            K = min(o.k_hits, idx.size)
-            if idx.size > K:
-                part = np.argpartition(t, K - 1, axis=1)[:, :K]
-            else:
-                part = np.broadcast_to(np.arange(idx.size), (W, idx.size))
-            tk = np.take_along_axis(t, part, axis=1)
-            order = np.argsort(tk, axis=1)
-            part = np.take_along_axis(part, order, axis=1)
-            tk = np.take_along_axis(tk, order, axis=1).T  # (K, W)
-            sk = np.take_along_axis(s, part, axis=1).T
-            wid = idx[part.T]  # (K, W) wall ids
-            valid = np.isfinite(tk)
-            hk = walls.height[wid].astype(np.float32)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                top = np.where(valid, (hk - cam_h) / tk, -np.inf)
-                bot = np.where(valid, -cam_h / tk, np.inf)
-            te = geom.tan_el[:, None]
-            for k in range(K - 1, -1, -1):
-                win[(te <= top[k][None, :]) & (te >= bot[k][None, :])] = k
-            # per (hit, column) attributes
-            lt = self._light
-            u_loc = np.where(valid, sk, 0) * self._wall_len[wid]
-            u = u_loc + walls.u0[wid]
-            tile_u = walls.tile_m[wid, 0]
-            mat = walls.material[wid]
-            wix = np.mod((u / tile_u * TILE).astype(np.int64), 2 * TILE)
-            wix = np.where(wix < TILE, wix, 2 * TILE - 1 - wix)
-            fp = np.where(valid, tk, 1.0) * (2 * math.pi / W) / (tile_u / TILE)
-            lvl = np.clip(np.log2(np.maximum(fp, 1e-6)) + 0.5, 0, self._atlas.opaque.shape[0] - 1)
-            base = (
-                (
-                    (lvl.astype(np.int64) * ah + self._opq_y0[mat] + TILE - 1) * aw
-                    + self._opq_x0[mat]
-                    + wix
-                )
-                .astype(np.int32)
-                .ravel()
-            )
-            vscale = (TILE / walls.tile_m[wid, 1]).astype(np.float32).ravel()
-            si = lt.wall_sh_off[wid] + np.minimum(
-                (u_loc / 0.5).astype(np.int64), lt.wall_sh_n[wid] - 1
-            )
-            shade_h = lt.wall_sh[si].ravel()
-            lam = lt.wall_lambert[wid].astype(np.float32).ravel()
-            tkf = tk.ravel()
-            rr, cc = np.nonzero(win >= 0)
-            if rr.size:
-                kc = win[rr, cc].astype(np.int32) * W + cc.astype(np.int32)
-                tp = tkf[kc]
-                v = cam_h + tp * geom.tan_el[rr]
-                wiy = (v * vscale[kc]).astype(np.int32) & (TILE - 1)
-                tex[rr, cc] = base[kc] - wiy * aw
-                direct[rr, cc] = lam[kc] * np.clip(
-                    (v - shade_h[kc]) * np.float32(1 / 0.3) + 0.5, 0, 1
-                )
-                ambf[rr, cc] = 0.65 + 0.35 * np.clip(v * np.float32(1 / 1.2), 0, 1)
-                depth[rr, cc] = tp
+            part = np.broadcast_to(np.arange(idx.size), (cphi.shape[0], idx.size))
+        tk = np.take_along_axis(t, part, axis=1)
+        order = np.argsort(tk, axis=1)
+        part = np.take_along_axis(part, order, axis=1)
+        return _WallHits(
+            t=np.take_along_axis(tk, order, axis=1).T,
+            s=np.take_along_axis(s, part, axis=1).T,
+            wall=idx[part.T],
+        )
 
-        # shade every opaque pixel at once
-        alb = self._opq32[tex.ravel()].view(np.uint8).reshape(-1, 4).astype(np.float32)
-        light = np.stack([ambf.ravel(), direct.ravel()], axis=1) @ self._light_m
+    def _draw_walls(self, frame: _Surfaces, geom: _Geometry, hits: _WallHits) -> None:
+        """Each pixel takes the nearest hit whose wall spans its elevation: texel, lighting
+        (Lambert, shadow height, a darker foot) and depth."""
+        cam_h = self.options.camera_height_m
+        W = geom.width
+        aw = self._opq_shape[1]
+        tk = hits.t
+        valid = np.isfinite(tk)
+        hk = self._walls.height[hits.wall].astype(np.float32)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            top = np.where(valid, (hk - cam_h) / tk, -np.inf)
+            bot = np.where(valid, -cam_h / tk, np.inf)
+        te = geom.tan_el[:, None]
+        win = frame.wall
+        for k in range(tk.shape[0] - 1, -1, -1):
+            win[(te <= top[k][None, :]) & (te >= bot[k][None, :])] = k
+        base, vscale, shade_h, lam = self._wall_texels(hits, valid, W)
+        tkf = tk.ravel()
+        rr, cc = np.nonzero(win >= 0)
+        if rr.size:
+            kc = win[rr, cc].astype(np.int32) * W + cc.astype(np.int32)
+            tp = tkf[kc]
+            v = cam_h + tp * geom.tan_el[rr]
+            wiy = (v * vscale[kc]).astype(np.int32) & (TILE - 1)
+            frame.tex[rr, cc] = base[kc] - wiy * aw
+            frame.direct[rr, cc] = lam[kc] * np.clip(
+                (v - shade_h[kc]) * np.float32(1 / 0.3) + 0.5, 0, 1
+            )
+            frame.ambient[rr, cc] = 0.65 + 0.35 * np.clip(v * np.float32(1 / 1.2), 0, 1)
+            frame.depth[rr, cc] = tp
+
+    def _wall_texels(
+        self, hits: _WallHits, valid: NDArray[np.bool_], W: int
+    ) -> tuple[NDArray[np.int32], F32, F32, F32]:
+        """Per (hit, column), flattened (K * W,): the atlas index of the texel column at the
+        wall's foot (mip level by footprint), texels per metre of height, the shadow height
+        (m) there and the wall's Lambert factor."""
+        walls = self._walls
+        lt = self._light
+        ah, aw = self._opq_shape
+        wid, tk = hits.wall, hits.t
+        u_loc = np.where(valid, hits.s, 0) * self._wall_len[wid]
+        u = u_loc + walls.u0[wid]
+        tile_u = walls.tile_m[wid, 0]
+        mat = walls.material[wid]
+        wix = np.mod((u / tile_u * TILE).astype(np.int64), 2 * TILE)
+        wix = np.where(wix < TILE, wix, 2 * TILE - 1 - wix)
+        fp = np.where(valid, tk, 1.0) * (2 * math.pi / W) / (tile_u / TILE)
+        lvl = np.clip(np.log2(np.maximum(fp, 1e-6)) + 0.5, 0, self._atlas.opaque.shape[0] - 1)
+        base = (
+            (
+                (lvl.astype(np.int64) * ah + self._opq_y0[mat] + TILE - 1) * aw
+                + self._opq_x0[mat]
+                + wix
+            )
+            .astype(np.int32)
+            .ravel()
+        )
+        vscale = (TILE / walls.tile_m[wid, 1]).astype(np.float32).ravel()
+        si = lt.wall_sh_off[wid] + np.minimum(
+            (u_loc / 0.5).astype(np.int64), lt.wall_sh_n[wid] - 1
+        )
+        shade_h = lt.wall_sh[si].ravel()
+        lam = lt.wall_lambert[wid].astype(np.float32).ravel()
+        return base, vscale, shade_h, lam
+
+    def _shade(self, frame: _Surfaces) -> F32:
+        """(H, W, 4) linear radiance of every opaque pixel: albedo x (ambient, direct) light."""
+        alb = self._opq32[frame.tex.ravel()].view(np.uint8).reshape(-1, 4).astype(np.float32)
+        light = np.stack([frame.ambient.ravel(), frame.direct.ravel()], axis=1) @ self._light_m
         alb *= light
-        img = alb.reshape(H, W, 4)
+        return alb.reshape(*frame.tex.shape, 4)
 
-        # sky and far skyline, by world azimuth, above the horizon where no wall is
-        if hb:
-            phi = np.arctan2(sphi, cphi)
-            ws = gc.sky_width
-            jcol = (np.mod(phi, 2 * np.pi) * (ws / (2 * np.pi))).astype(np.int64) % ws
-            flat_j = (np.arange(hb)[:, None] * ws + jcol[None, :]).reshape(-1)
-            sky = gc.sky_flat.view(np.complex128).ravel()[flat_j].view(np.float32).reshape(hb, W, 4)
-            sky_m = win[:hb] < 0
-            np.copyto(img[:hb], sky, where=sky_m[..., None])
-
-        self._billboards(img, depth, geom, p, th, t_s)
-        return img
+    def _draw_sky(
+        self, img: F32, wall: NDArray[np.int8], gc: _GeomCache, cphi: F32, sphi: F32
+    ) -> None:
+        """Sky and far skyline, by world azimuth, above the horizon where no wall is."""
+        hb = gc.hb
+        phi = np.arctan2(sphi, cphi)
+        ws = gc.sky_width
+        jcol = (np.mod(phi, 2 * np.pi) * (ws / (2 * np.pi))).astype(np.int64) % ws
+        flat_j = (np.arange(hb)[:, None] * ws + jcol[None, :]).reshape(-1)
+        sky = gc.sky_flat.view(np.complex128).ravel()[flat_j].view(np.float32)
+        sky_m = wall[:hb] < 0
+        np.copyto(img[:hb], sky.reshape(hb, cphi.shape[0], 4), where=sky_m[..., None])
 
     def _cast_robot_shadow(self, direct: F32, geom: _Geometry, cphi: F32, sphi: F32) -> None:
         """Darken the ground where the robot's own body and camera mast cast their shadow."""
@@ -703,22 +797,11 @@ class Renderer:
     def _billboards(
         self, img: F32, depth: F32, geom: _Geometry, p: F64, th: float, t_s: float
     ) -> None:
+        """Draw the billboards in range, depth-tested against `depth`, into `img`: small
+        ones all at once, large ones one by one from far to near."""
         o = self.options
         cam_h = o.camera_height_m
-        bills = self.world.billboards
-        pos_list = [bills.pos]
-        w_list = [bills.width]
-        h_list = [bills.height]
-        spr_list = [bills.sprite.astype(np.int64)]
-        vis_list = [self._light.bill_vis]
-        if self._people.pedestrians:
-            ppos, var, size = self._people.positions_at(t_s)
-            pos_list.append(ppos)
-            w_list.append(size[:, 0])
-            h_list.append(size[:, 1])
-            spr_list.append(self._person_sprites[var])
-            vis_list.append(self._vis_at(self._light, ppos))
-        pos = np.concatenate(pos_list)
+        pos, width, height, spr, vis = self._billboard_instances(t_s)
         if pos.shape[0] == 0:
             return
         rel = pos - p
@@ -728,11 +811,8 @@ class Renderer:
             return
         ids = np.nonzero(keep)[0]
         rel, dist = rel[ids], dist[ids]
-        width = np.concatenate(w_list)[ids]
-        height = np.concatenate(h_list)[ids]
-        spr = np.concatenate(spr_list)[ids]
-        vis = np.concatenate(vis_list)[ids]
-        W, _H = geom.width, geom.height
+        width, height, spr, vis = width[ids], height[ids], spr[ids], vis[ids]
+        W = geom.width
         bearing = np.angle(np.exp(1j * (th - np.arctan2(rel[:, 1], rel[:, 0]))))
         cc = (bearing + np.pi) / (2 * np.pi) * W - 0.5
         hw = np.arctan(width / 2 / dist) / (2 * np.pi) * W
@@ -746,20 +826,8 @@ class Renderer:
         nc = np.maximum(c_hi - c_lo + 1, 0)
         nr = np.maximum(r_hi - r_lo + 1, 0)
         size = nc * nr
-        # lighting per billboard: ambient + sun, brighter when the camera sees the sunlit side
-        cond = self.cond
-        view = -rel / np.maximum(dist, 1e-6)[:, None]  # from billboard towards camera
-        facing = 0.55 + 0.45 * (view @ self._sun_dir)
-        direct = (vis * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(
-            np.float32
-        )
-        light_b = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_m  # (B, 4)
-        n_lvl = self._atlas.sprites.shape[0] - 1
-        fp_b = dist * (2 * math.pi / W) / (width / SPRITE)
-        lvl_b = np.clip(np.log2(np.maximum(fp_b, 1e-6)) + 0.5, 0, n_lvl).astype(np.int64)
-        base_b = (lvl_b * self._spr_shape[0] + self._spr_y0[spr]) * self._spr_shape[
-            1
-        ] + self._spr_x0[spr]
+        light_b = self._billboard_light(rel, dist, vis)
+        base_b = self._sprite_base(dist, width, spr, W)
         small = np.nonzero((size > 0) & (size <= _BIG_BILLBOARD_PX))[0]
         if small.size:
             self._billboards_batch(
@@ -784,6 +852,55 @@ class Renderer:
                 base_b,
                 light_b,
             )
+
+    def _billboard_instances(self, t_s: float) -> tuple[F64, F64, F64, NDArray[np.int64], F32]:
+        """Every billboard at time `t_s`, the world's then the pedestrians: (B, 2) foot
+        positions (m), (B,) widths and heights (m), sprite tiles, sun visibility at the foot."""
+        bills = self.world.billboards
+        pos_list = [bills.pos]
+        w_list = [bills.width]
+        h_list = [bills.height]
+        spr_list = [bills.sprite.astype(np.int64)]
+        vis_list = [self._light.bill_vis]
+        if self._people.pedestrians:
+            ppos, var, size = self._people.positions_at(t_s)
+            pos_list.append(ppos)
+            w_list.append(size[:, 0])
+            h_list.append(size[:, 1])
+            spr_list.append(self._person_sprites[var])
+            vis_list.append(self._vis_at(self._light, ppos))
+        return (
+            np.concatenate(pos_list),
+            np.concatenate(w_list),
+            np.concatenate(h_list),
+            np.concatenate(spr_list),
+            np.concatenate(vis_list),
+        )
+
+    def _billboard_light(self, rel: F64, dist: F64, vis: F32) -> F32:
+        """(B, 4) light per billboard: ambient + sun, brighter when the camera sees the
+        sunlit side (`rel` (B, 2) billboard minus camera, `dist` (B,) its length, m)."""
+        cond = self.cond
+        view = -rel / np.maximum(dist, 1e-6)[:, None]  # from billboard towards camera
+        facing = 0.55 + 0.45 * (view @ self._sun_dir)
+        direct = (vis * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(
+            np.float32
+        )
+        light: F32 = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_m
+        return light
+
+    def _sprite_base(
+        self, dist: F64, width: F64, spr: NDArray[np.int64], W: int
+    ) -> NDArray[np.int64]:
+        """(B,) flat index of each billboard's sprite tile in the sprite atlas, at the mip
+        level of its texel footprint at `dist` (m) in a `W`-column panorama."""
+        n_lvl = self._atlas.sprites.shape[0] - 1
+        fp_b = dist * (2 * math.pi / W) / (width / SPRITE)
+        lvl_b = np.clip(np.log2(np.maximum(fp_b, 1e-6)) + 0.5, 0, n_lvl).astype(np.int64)
+        base: NDArray[np.int64] = (
+            lvl_b * self._spr_shape[0] + self._spr_y0[spr]
+        ) * self._spr_shape[1] + self._spr_x0[spr]
+        return base
 
     def _billboards_batch(
         self,
@@ -1030,6 +1147,13 @@ def _sprite_meta(sprites: U8) -> F64:
 _BIG_BILLBOARD_PX = 600  # billboards covering more pixels are drawn one by one
 
 
+def _shadow_px(pts: F64, origin: tuple[float, float]) -> NDArray[np.int32]:
+    """(N, 2) shadow-map coordinates of world points (m) in 1/16 px (cv2 drawing, shift 4)."""
+    q = (pts - np.array(origin)) / SHADOW_RES_M * 16.0
+    out: NDArray[np.int32] = np.round(q).astype(np.int32)
+    return out
+
+
 def _time_key(t_s: float) -> int:
     return round(t_s * 1000.0) & 0x7FFFFFFFFFFFFFFF
 
@@ -1122,10 +1246,12 @@ class _DonutWarp:
         if ox or oy:
             mc = self.grid_c - ox * self.dcol_dx - oy * self.dcol_dy
             mr = self.grid_r - ox * self.drow_dx - oy * self.drow_dy
-            pano = cv2.remap(pano, mc, mr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            pano = np.asarray(
+                cv2.remap(pano, mc, mr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP), np.uint8
+            )
         p = self.PAD
         padded = cv2.copyMakeBorder(pano, 0, 0, p, p, cv2.BORDER_WRAP)
-        return cv2.remap(
+        roi = cv2.remap(
             padded,
             self.map1,
             self.map2,
@@ -1133,6 +1259,7 @@ class _DonutWarp:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=0,
         )
+        return np.asarray(roi, np.uint8)
 
     def place(self, roi: U8) -> U8:
         """The full raw frame: black outside the donut's bounding box."""

@@ -34,6 +34,8 @@ TILE = 256
 SPRITE = 128
 LEVELS = 6
 
+U8 = NDArray[np.uint8]
+
 # name -> (tile row, tile col) in the opaque atlas
 _OPAQUE_TILES: tuple[str, ...] = (
     "grass",
@@ -138,10 +140,12 @@ def _photo(
             if path.is_file():
                 img = cv2.imread(str(path), cv2.IMREAD_COLOR)
                 if img is not None:
-                    return cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_AREA), True
+                    size = (shape[1], shape[0])
+                    resized = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+                    return np.asarray(resized, np.uint8), True
     noise = _smooth_noise(shape, rng, scales=(4, 16, 64))
     grey = (noise * 255).astype(np.uint8)
-    return cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), False
+    return np.asarray(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), np.uint8), False
 
 
 def _smooth_noise(
@@ -168,15 +172,20 @@ def _tint(
     """Colourise a grey texture: mean maps to `bgr` (0..255), detail scaled by `contrast`."""
     g = grey.astype(np.float32)
     if g.ndim == 3:
-        g = g.mean(axis=2)
+        g = g.mean(axis=2, dtype=np.float32)
     g = g / max(float(g.mean()), 1.0)
-    g = 1.0 + (g - 1.0) * contrast
-    out = g[..., None] * np.asarray(bgr, np.float32)[None, None, :]
+    g = np.float32(1.0) + (g - np.float32(1.0)) * np.float32(contrast)  # float32 throughout
+    out: NDArray[np.float32] = g[..., None] * np.asarray(bgr, np.float32)[None, None, :]
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def _grey_of(img: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+def _grey_of(img: U8) -> U8:
+    return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), np.uint8) if img.ndim == 3 else img
+
+
+def _gaussian(img: U8, sigma_px: float) -> U8:
+    """Gaussian blur of standard deviation `sigma_px` (OpenCV's default reflected borders)."""
+    return np.asarray(cv2.GaussianBlur(img, (0, 0), sigma_px), np.uint8)
 
 
 def _facade(
@@ -358,6 +367,21 @@ def _pad4(bgr: NDArray[np.uint8]) -> NDArray[np.uint8]:
     return out
 
 
+# photo name -> (h, w) it is resized to
+_PHOTOS: dict[str, tuple[int, int]] = {
+    "brick": (TILE, TILE),
+    "gravel": (TILE, TILE),
+    "grass": (TILE, TILE),
+    "astronaut": (TILE, TILE),
+    "coffee": (TILE, TILE),
+    "chelsea": (TILE, TILE),
+    "rocket": (TILE, TILE),
+    "hubble_deep_field": (TILE, TILE),
+    "camera": (TILE, TILE),
+    "text": (TILE // 2, TILE),
+}
+
+
 @functools.lru_cache(maxsize=4)
 def build_atlas(seed: int = 0) -> TextureAtlas:
     """Build (and cache per process) the texture atlases for `seed`.
@@ -365,31 +389,43 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     The photo textures are the same for every seed; the seed only varies procedural detail
     (window reflections, noise, sprite colours). Deterministic for a given seed.
     """
-    rng = np.random.default_rng([seed, 0x7E57])
+    rng = np.random.default_rng([seed, 0x7E57])  # drawn from in this order: photos, tiles, sprites
+    photos: dict[str, U8] = {}
     found: dict[str, bool] = {}
+    for name, shape in _PHOTOS.items():
+        photos[name], found[name] = _photo(name, shape, rng)
+    opaque0 = _pack(_opaque_tiles(photos, rng), _OPAQUE_TILES, TILE, _OPAQUE_COLS, 3)
+    sprite0 = _pack(_sprite_tiles(photos, rng, seed), _SPRITE_TILES, SPRITE, _SPRITE_COLS, 4)
+    return TextureAtlas(
+        opaque=_pad4(_level_stack(opaque0, TILE, _OPAQUE_COLS)),
+        sprites=_level_stack(sprite0, SPRITE, _SPRITE_COLS),
+        opaque_index={n: i for i, n in enumerate(_OPAQUE_TILES)},
+        sprite_index={n: i for i, n in enumerate(_SPRITE_TILES)},
+        photo_sources=found,
+    )
 
-    def photo(name: str, shape: tuple[int, int] = (TILE, TILE)) -> NDArray[np.uint8]:
-        img, ok = _photo(name, shape, rng)
-        found[name] = ok
-        return img
 
-    brick = photo("brick")
-    gravel = photo("gravel")
-    grass = photo("grass")
-    astronaut = photo("astronaut", (TILE, TILE))
-    coffee = photo("coffee", (TILE, TILE))
-    chelsea = photo("chelsea", (TILE, TILE))
-    rocket = photo("rocket", (TILE, TILE))
-    hubble = photo("hubble_deep_field", (TILE, TILE))
-    camera = photo("camera", (TILE, TILE))
-    text = photo("text", (TILE // 2, TILE))
+def _pack(tiles: dict[str, U8], names: tuple[str, ...], size: int, cols: int, channels: int) -> U8:
+    """Tiles `names` laid out row-major, `cols` to a row, in one `(rows * size, cols * size,
+    channels)` image (unused slots zero)."""
+    rows = -(-len(names) // cols)
+    out = np.zeros((rows * size, cols * size, channels), np.uint8)
+    for i, name in enumerate(names):
+        r, c = divmod(i, cols)
+        out[r * size : (r + 1) * size, c * size : (c + 1) * size] = tiles[name]
+    return out
 
-    tiles: dict[str, NDArray[np.uint8]] = {}
+
+def _opaque_tiles(photos: dict[str, U8], rng: np.random.Generator) -> dict[str, U8]:
+    """The opaque tiles by name: ground, facades, stalls, skyline, hedge and fence."""
+    brick, gravel, grass = photos["brick"], photos["gravel"], photos["grass"]
+    astronaut, coffee, text = photos["astronaut"], photos["coffee"], photos["text"]
+    tiles: dict[str, U8] = {}
     tiles["grass"] = _tint(_grey_of(grass), (60, 125, 85), contrast=1.3)
     tiles["gravel"] = _tint(_grey_of(gravel), (140, 165, 180), contrast=1.1)
-    concrete = cv2.GaussianBlur(_grey_of(gravel), (0, 0), 2.0)
+    concrete = _gaussian(_grey_of(gravel), 2.0)
     tiles["path"] = _tint(concrete, (165, 168, 170), contrast=0.6)
-    pav = cv2.rotate(_grey_of(brick), cv2.ROTATE_90_CLOCKWISE)
+    pav = np.asarray(cv2.rotate(_grey_of(brick), cv2.ROTATE_90_CLOCKWISE), np.uint8)
     tiles["paving"] = _tint(pav, (125, 140, 165), contrast=0.9)
     red_brick = _tint(_grey_of(brick), (60, 80, 150), contrast=1.2)
     tiles["facade_brick"] = _facade(
@@ -398,9 +434,9 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
         windows=(2, 1),
         window_frac=(0.55, 0.55),
         glass_bgr=(95, 80, 70),
-        reflection=hubble,
+        reflection=photos["hubble_deep_field"],
     )
-    conc = _tint(cv2.GaussianBlur(_grey_of(gravel), (0, 0), 1.0), (175, 180, 185), contrast=0.5)
+    conc = _tint(_gaussian(_grey_of(gravel), 1.0), (175, 180, 185), contrast=0.5)
     tiles["facade_concrete"] = _facade(
         conc, rng, windows=(3, 1), window_frac=(0.7, 0.5), glass_bgr=(110, 95, 80)
     )
@@ -411,7 +447,7 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
         windows=(4, 2),
         window_frac=(0.92, 0.85),
         glass_bgr=(150, 120, 90),
-        reflection=camera,
+        reflection=photos["camera"],
     )
     sand = _tint(_grey_of(gravel), (150, 190, 215), contrast=0.7)
     tiles["facade_sandstone"] = _facade(
@@ -420,34 +456,33 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     mural = np.concatenate(
         [astronaut[:, : TILE // 2], coffee[:, TILE // 4 : 3 * TILE // 4]], axis=1
     )
-    mural = cv2.addWeighted(mural, 0.85, red_brick, 0.15, 0)
-    tiles["facade_mural"] = mural
+    tiles["facade_mural"] = np.asarray(cv2.addWeighted(mural, 0.85, red_brick, 0.15, 0), np.uint8)
     shop = conc.copy()
-    shop[TILE // 3 :, 10 : TILE - 10] = cv2.resize(chelsea, (TILE - 20, TILE - TILE // 3))
+    shop[TILE // 3 :, 10 : TILE - 10] = cv2.resize(photos["chelsea"], (TILE - 20, TILE - TILE // 3))
     shop[TILE // 12 : TILE // 12 + TILE // 6, 10 : TILE - 10] = cv2.resize(
         text, (TILE - 20, TILE // 6)
     )
     tiles["facade_shopfront"] = shop
     tiles["stall_red"] = _stall((40, 40, 200), coffee)
-    tiles["stall_blue"] = _stall((180, 90, 30), rocket)
+    tiles["stall_blue"] = _stall((180, 90, 30), photos["rocket"])
     tiles["stall_green"] = _stall((50, 160, 60), astronaut)
-    sky_trees = _tint(cv2.GaussianBlur(_grey_of(grass), (0, 0), 3.0), (70, 95, 80), contrast=2.0)
-    tiles["skyline"] = sky_trees
+    tiles["skyline"] = _tint(_gaussian(_grey_of(grass), 3.0), (70, 95, 80), contrast=2.0)
     tiles["hedge"] = _tint(_grey_of(grass), (35, 95, 50), contrast=1.8)
     fence = np.full((TILE, TILE, 3), (90, 95, 95), np.uint8)
     fence[:, ::32] = (40, 40, 40)
     fence[:: TILE // 3, :] = (40, 40, 40)
     tiles["fence"] = fence
+    return tiles
 
-    ar = -(-len(_OPAQUE_TILES) // _OPAQUE_COLS)
-    opaque0 = np.zeros((ar * TILE, _OPAQUE_COLS * TILE, 3), np.uint8)
-    for i, name in enumerate(_OPAQUE_TILES):
-        r, c = divmod(i, _OPAQUE_COLS)
-        opaque0[r * TILE : (r + 1) * TILE, c * TILE : (c + 1) * TILE] = tiles[name]
 
-    leaves = _grey_of(grass)
-    leaves = cv2.resize(leaves, (SPRITE, SPRITE), interpolation=cv2.INTER_AREA)
-    sprites: dict[str, NDArray[np.uint8]] = {
+def _sprite_tiles(photos: dict[str, U8], rng: np.random.Generator, seed: int) -> dict[str, U8]:
+    """The sprite tiles by name: trees and bushes, props, and two walking frames of each of
+    the eight pedestrians (their colours from their own `seed`-derived generator)."""
+    leaves = np.asarray(
+        cv2.resize(_grey_of(photos["grass"]), (SPRITE, SPRITE), interpolation=cv2.INTER_AREA),
+        np.uint8,
+    )
+    sprites: dict[str, U8] = {
         "tree_round": _tree_sprite(
             rng, leaves, crown=(0.48, 0.36), crown_centre=0.38, trunk_w=0.07
         ),
@@ -475,16 +510,4 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     for i in range(8):
         for f in (0, 1):  # same colours in both walking frames
             sprites[f"person{i}_{f}"] = _person_sprite(np.random.default_rng([seed, 0xFEE7, i]), f)
-    sr = -(-len(_SPRITE_TILES) // _SPRITE_COLS)
-    sprite0 = np.zeros((sr * SPRITE, _SPRITE_COLS * SPRITE, 4), np.uint8)
-    for i, name in enumerate(_SPRITE_TILES):
-        r, c = divmod(i, _SPRITE_COLS)
-        sprite0[r * SPRITE : (r + 1) * SPRITE, c * SPRITE : (c + 1) * SPRITE] = sprites[name]
-
-    return TextureAtlas(
-        opaque=_pad4(_level_stack(opaque0, TILE, _OPAQUE_COLS)),
-        sprites=_level_stack(sprite0, SPRITE, _SPRITE_COLS),
-        opaque_index={n: i for i, n in enumerate(_OPAQUE_TILES)},
-        sprite_index={n: i for i, n in enumerate(_SPRITE_TILES)},
-        photo_sources=found,
-    )
+    return sprites
