@@ -34,7 +34,16 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from core.camera import UnwarpMap
+    from core.params import NavParams
+    from core.route import Route
 
 BENCHMARKS: tuple[tuple[str, str], ...] = (
     ("core", "server.commands.bench:core_benchmarks"),
@@ -82,118 +91,181 @@ def _load(spec: str) -> Callable[[], dict[str, Any]]:
     return func
 
 
+_N_REFS = 200  # references in the benchmark route, 0.35 m apart
+
+
 def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
     """The core figures of issue 3 (see the module docstring); `quick` = few repeats."""
     import cv2
-    import numpy as np
-
-    from core.camera import CameraModel, build_unwarp_map
-    from core.icc import correlate_spectra, icc_numpy_fft, icc_spatial, measurement_spectrum
-    from core.image import (
-        measurement_strip,
-        normalise_patches,
-        strip_geometry,
-        unwarp,
-    )
-    from core.navigator import Navigator
-    from core.params import NavParams
-    from core.route import Route
-    from core.types import OdometryIncrement
-    from server.formats import read_camera_model
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
-        rng = np.random.default_rng(0)
-        params = NavParams()
-        try:
-            from server.data import SIM_CAMERA_FILE
-
-            model = read_camera_model(SIM_CAMERA_FILE)
-        except (ImportError, OSError):
-            model = CameraModel()
-        # a textured 640 x 480 BGR donut frame and a route of panoramas from its texture
-        raw = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 2)
-        umap = build_unwarp_map(model, raw.shape)
-        base = unwarp(raw, umap)
-        n_refs = 200
-        shifts = np.round(4 * np.sin(np.arange(n_refs) / 9.0)).astype(int)
-        panos = np.stack([np.roll(base, int(k), axis=1) for k in shifts])
-        noise = rng.integers(-6, 7, panos.shape)
-        panos = np.clip(panos.astype(np.int16) + noise, 0, 255).astype(np.uint8)
-        route = Route.from_panoramas(panos, np.arange(n_refs) * 0.35, params)
-
-        preprocess_ms, preprocess_cpu = _medians_ms(
-            lambda: normalise_patches(unwarp(raw, umap), params.image), repeats=30 if quick else 300
-        )
-
-        g = strip_geometry(route.panorama_width, params.image)
-        templates = np.stack([route.template(i, params.image) for i in range(11)])
-        from core.icc import template_energy, template_spectrum
-
-        bank = np.stack([template_spectrum(t, g) for t in templates])  # (11, F, H)
-        spectra = bank.transpose(1, 0, 2)
-        energy = np.array([template_energy(t, g) for t in templates])
-        strip = measurement_strip(normalise_patches(base, params.image), params.image)
-
-        def icc11() -> object:
-            lam = correlate_spectra(spectra, measurement_spectrum(strip, g), g)
-            return lam / energy[:, None]
-
-        icc11_ms, icc11_cpu = _medians_ms(icc11, repeats=50 if quick else 500)
-        spatial_ms = _median_ms(
-            lambda: [icc_spatial(t, strip) for t in templates],
-            repeats=1 if quick else 5,
-            warmup=0 if quick else 1,
-        )
-        numpy_fft_ms = _median_ms(
-            lambda: icc_numpy_fft(templates, strip), repeats=10 if quick else 100
-        )
-
-        nav = Navigator(route, params, umap)
-        odom = OdometryIncrement(0.15, 0.15, 0.0)
-        state = nav.initial_state()
-        times, cpu_times = [], []
-        for _ in range(40 if quick else 300):
-            c0 = time.thread_time()
-            t0 = time.perf_counter()
-            state, _out = nav.step(state, raw, odom)
-            times.append(time.perf_counter() - t0)
-            cpu_times.append(time.thread_time() - c0)
-            if state.distance_m > route.length_m - 2.0:
-                state = nav.initial_state()
-        update_ms = statistics.median(times[5:]) * 1e3
-        update_cpu = statistics.median(cpu_times[5:]) * 1e3
-
-        replay = Navigator(route, params)
-        state = replay.initial_state()
-        n_frames = (n_refs - 3) * 35 // 15  # 15 cm steps over references 35 cm apart
-        if quick:
-            n_frames //= 8
-        frames = [panos[min(i * 15 // 35, n_refs - 1)] for i in range(n_frames)]
-        c0 = time.thread_time()
-        t0 = time.perf_counter()
-        for frame in frames:
-            state, _out = replay.step(state, frame, odom)
-        replay_fps = n_frames / (time.perf_counter() - t0)
-        replay_cpu_fps = n_frames / max(time.thread_time() - c0, 1e-9)
+        inputs = _core_inputs()
+        stages = _stage_timings(inputs, quick)
+        update_ms, update_cpu = _update_timings(inputs, quick)
+        replay_fps, replay_cpu_fps = _replay_timings(inputs, quick)
     finally:
         cv2.setNumThreads(threads)
     return {
-        "preprocess_ms": round(preprocess_ms, 4),
-        "icc11_ms": round(icc11_ms, 4),
+        "preprocess_ms": round(stages["preprocess_ms"], 4),
+        "icc11_ms": round(stages["icc11_ms"], 4),
         "update_ms": round(update_ms, 4),
         "replay_fps": round(replay_fps, 1),
         # the same runs in thread CPU time (robust when other processes share the cores)
-        "preprocess_cpu_ms": round(preprocess_cpu, 4),
-        "icc11_cpu_ms": round(icc11_cpu, 4),
+        "preprocess_cpu_ms": round(stages["preprocess_cpu_ms"], 4),
+        "icc11_cpu_ms": round(stages["icc11_cpu_ms"], 4),
         "update_cpu_ms": round(update_cpu, 4),
         "replay_cpu_fps": round(replay_cpu_fps, 1),
         "baselines": {
-            "icc11_spatial_ms": round(spatial_ms, 3),
-            "icc11_numpy_fft_ms": round(numpy_fft_ms, 4),
+            "icc11_spatial_ms": round(stages["icc11_spatial_ms"], 3),
+            "icc11_numpy_fft_ms": round(stages["icc11_numpy_fft_ms"], 4),
         },
     }
+
+
+@dataclass(frozen=True, eq=False)
+class _CoreInputs:
+    """What the core benchmarks run on.
+
+    Attributes
+    ----------
+    params : default navigation parameters.
+    raw : (480, 640, 3) uint8 textured BGR donut frame; `umap` its unwarp map.
+    base : (H, W) uint8 panorama unwarped from `raw`.
+    panos : (N, H, W) uint8 route panoramas: `base` rolled a few px, plus noise.
+    route : the route of `panos`, references 0.35 m apart.
+    """
+
+    params: NavParams
+    raw: NDArray[np.uint8]
+    umap: UnwarpMap
+    base: NDArray[np.uint8]
+    panos: NDArray[np.uint8]
+    route: Route
+
+
+def _core_inputs() -> _CoreInputs:
+    """Seeded inputs: the sim camera model (the default model without `server.data`)."""
+    import cv2
+    import numpy as np
+
+    from core.camera import CameraModel, build_unwarp_map
+    from core.image import unwarp
+    from core.params import NavParams
+    from core.route import Route
+
+    rng = np.random.default_rng(0)
+    params = NavParams()
+    try:
+        from server.data import SIM_CAMERA_FILE
+        from server.formats import read_camera_model
+
+        model = read_camera_model(SIM_CAMERA_FILE)
+    except (ImportError, OSError):
+        model = CameraModel()
+    # a textured 640 x 480 BGR donut frame and a route of panoramas from its texture
+    texture = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    raw = np.asarray(cv2.GaussianBlur(texture, (0, 0), 2), np.uint8)
+    umap = build_unwarp_map(model, raw.shape)
+    base = unwarp(raw, umap)
+    shifts = np.round(4 * np.sin(np.arange(_N_REFS) / 9.0)).astype(int)
+    panos = np.stack([np.roll(base, int(k), axis=1) for k in shifts])
+    noise = rng.integers(-6, 7, panos.shape)
+    panos = np.clip(panos.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+    route = Route.from_panoramas(panos, np.arange(_N_REFS, dtype=np.float64) * 0.35, params)
+    return _CoreInputs(params, raw, umap, base, panos, route)
+
+
+def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
+    """Pre-processing and the 11-reference ICC (wall and CPU ms), and the two ICC
+    baselines (wall ms), under the keys of the output."""
+    import numpy as np
+
+    from core.icc import (
+        correlate_spectra,
+        icc_numpy_fft,
+        icc_spatial,
+        measurement_spectrum,
+        template_energy,
+        template_spectrum,
+    )
+    from core.image import measurement_strip, normalise_patches, strip_geometry, unwarp
+
+    params, route = inputs.params, inputs.route
+    preprocess_ms, preprocess_cpu = _medians_ms(
+        lambda: normalise_patches(unwarp(inputs.raw, inputs.umap), params.image),
+        repeats=30 if quick else 300,
+    )
+    g = strip_geometry(route.panorama_width, params.image)
+    templates = np.stack([route.template(i, params.image) for i in range(11)])
+    bank = np.stack([template_spectrum(t, g) for t in templates])  # (11, F, H)
+    spectra = bank.transpose(1, 0, 2)
+    energy = np.array([template_energy(t, g) for t in templates])
+    strip = measurement_strip(normalise_patches(inputs.base, params.image), params.image)
+
+    def icc11() -> object:
+        lam = correlate_spectra(spectra, measurement_spectrum(strip, g), g)
+        return lam / energy[:, None]
+
+    icc11_ms, icc11_cpu = _medians_ms(icc11, repeats=50 if quick else 500)
+    spatial_ms = _median_ms(
+        lambda: [icc_spatial(t, strip) for t in templates],
+        repeats=1 if quick else 5,
+        warmup=0 if quick else 1,
+    )
+    numpy_fft_ms = _median_ms(
+        lambda: icc_numpy_fft(templates, strip), repeats=10 if quick else 100
+    )
+    return {
+        "preprocess_ms": preprocess_ms,
+        "preprocess_cpu_ms": preprocess_cpu,
+        "icc11_ms": icc11_ms,
+        "icc11_cpu_ms": icc11_cpu,
+        "icc11_spatial_ms": spatial_ms,
+        "icc11_numpy_fft_ms": numpy_fft_ms,
+    }
+
+
+def _update_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:
+    """Median (wall, CPU) ms of a navigator step from the raw frame (first 5 steps out)."""
+    from core.navigator import Navigator
+    from core.types import OdometryIncrement
+
+    route = inputs.route
+    nav = Navigator(route, inputs.params, inputs.umap)
+    odom = OdometryIncrement(0.15, 0.15, 0.0)
+    state = nav.initial_state()
+    times, cpu_times = [], []
+    for _ in range(40 if quick else 300):
+        c0 = time.thread_time()
+        t0 = time.perf_counter()
+        state, _out = nav.step(state, inputs.raw, odom)
+        times.append(time.perf_counter() - t0)
+        cpu_times.append(time.thread_time() - c0)
+        if state.distance_m > route.length_m - 2.0:
+            state = nav.initial_state()
+    return statistics.median(times[5:]) * 1e3, statistics.median(cpu_times[5:]) * 1e3
+
+
+def _replay_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:
+    """(wall, CPU) navigator steps per second over the stored panoramas, 15 cm a step."""
+    from core.navigator import Navigator
+    from core.types import OdometryIncrement
+
+    replay = Navigator(inputs.route, inputs.params)
+    odom = OdometryIncrement(0.15, 0.15, 0.0)
+    state = replay.initial_state()
+    n_frames = (_N_REFS - 3) * 35 // 15  # 15 cm steps over references 35 cm apart
+    if quick:
+        n_frames //= 8
+    frames = [inputs.panos[min(i * 15 // 35, _N_REFS - 1)] for i in range(n_frames)]
+    c0 = time.thread_time()
+    t0 = time.perf_counter()
+    for frame in frames:
+        state, _out = replay.step(state, frame, odom)
+    replay_fps = n_frames / (time.perf_counter() - t0)
+    return replay_fps, n_frames / max(time.thread_time() - c0, 1e-9)
 
 
 def collect(only: list[str] | None = None) -> tuple[dict[str, Any], bool]:
