@@ -28,8 +28,8 @@ class RobotSettings(BaseModel):
 
     url: str = "/dev/ttyUSB0"
     baud: int = 9600
-    max_speed_mps: float = Field(0.75, gt=0, le=1.5)
-    max_turn_rate_dps: float = Field(100.0, gt=0, le=300)
+    max_speed_mps: float = Field(default=0.75, gt=0, le=1.5)
+    max_turn_rate_dps: float = Field(default=100.0, gt=0, le=300)
 
 
 class CameraSettings(BaseModel):
@@ -37,7 +37,7 @@ class CameraSettings(BaseModel):
 
     source: str = "0"
     camera_file: Path | None = None
-    max_frame_age_s: float = Field(0.5, gt=0)
+    max_frame_age_s: float = Field(default=0.5, gt=0)
 
 
 class SimSettings(BaseModel):
@@ -52,7 +52,7 @@ class ServerSettings(BaseModel):
     """Where the console listens, and who may use it."""
 
     host: str = "127.0.0.1"
-    port: int = Field(8000, ge=0, le=65535)
+    port: int = Field(default=8000, ge=0, le=65535)
     token: str | None = None
     allowed_hosts: list[str] = Field(
         default_factory=list,

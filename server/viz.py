@@ -97,7 +97,7 @@ def _display_image(image: Any) -> NDArray[np.uint8] | None:
     if arr.ndim == 2:
         import cv2
 
-        return cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_GRAY2RGB)
+        return np.asarray(cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_GRAY2RGB), np.uint8)
     return np.ascontiguousarray(arr[:, :, :3])
 
 

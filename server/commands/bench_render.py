@@ -82,7 +82,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
             roi = r._donut.warp_roi(fixed, r._wobble(0.25 * i))
             roi = r._add_noise(roi, 2.0, rng)
             _ok, buf = cv2.imencode(".jpg", roi, [cv2.IMWRITE_JPEG_QUALITY, 80])
-            r._donut.place(cv2.imdecode(buf, cv2.IMREAD_COLOR))
+            r._donut.place(np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR), np.uint8))
             cam_t.append(time.perf_counter() - t0)
     finally:
         cv2.setNumThreads(threads)

@@ -37,9 +37,10 @@ def run(args: argparse.Namespace) -> int:
     from server.formats import read_camera_model
 
     model = read_camera_model(args.camera)
-    raw = cv2.imread(args.image, cv2.IMREAD_COLOR)
-    if raw is None:
+    image = cv2.imread(args.image, cv2.IMREAD_COLOR)
+    if image is None:
         raise FileNotFoundError(f"cannot read image {args.image!r}")
+    raw = np.asarray(image, np.uint8)
     pano = unwarp(raw, build_unwarp_map(model, raw.shape))
     if args.normalised:
         norm = normalise_patches(pano, ImageParams())

@@ -462,15 +462,16 @@ def run_experiments(
         progress.advance(f"teaching {routes[i]} FAILED: {error}")
         return None
 
+    def report_taught(i: int, t: TaughtRoute | None) -> None:
+        if t is not None:
+            progress.advance(f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs")
+
     maybe_taught = map_jobs(
         _teach_job,
         [(config, r) for r in routes],
         workers=max(1, min(workers, len(routes))),
-        on_result=lambda i, t: (
-            t is not None
-            and progress.advance(f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs")
-        ),
-        on_error=teach_failed,  # type: ignore[arg-type]
+        on_result=report_taught,
+        on_error=teach_failed,
     )
     taught_list = [t for t in maybe_taught if t is not None]
     taught = {t.route: t for t in taught_list}

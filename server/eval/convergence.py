@@ -9,13 +9,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from server.eval import plots
 from server.eval.experiments import METHODS
 from server.eval.report import Figure, fmt, markdown_table
+
+if TYPE_CHECKING:
+    from server.eval.pipeline import Section
 
 SEPARATION_M = 1.0
 RADII = np.linspace(0.25, 10.0, 157) * SEPARATION_M
@@ -56,7 +59,7 @@ def trajectory_stats(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray) 
     )
 
 
-def convergence_section(out_dir: Path) -> Any:
+def convergence_section(out_dir: Path) -> Section:
     """Compute, plot, tabulate; returns a `pipeline.Section`."""
     from core import convergence as cv
     from server.eval.pipeline import Section

@@ -25,6 +25,7 @@ from server.eval.report import Figure
 if TYPE_CHECKING:
     from core.params import ImageParams
     from core.types import Pose2D
+    from server.eval.pipeline import Section
     from server.sim.occluders import Occluders
     from server.sim.world import World
 
@@ -69,7 +70,7 @@ def _grey(image: NDArray[Any]) -> NDArray[np.uint8]:
     return np.asarray(image, dtype=np.uint8)
 
 
-def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) -> Any:
+def icc_section(out_dir: Path, *, seed: int, world: str, quick: bool = False) -> Section:
     """Render, correlate, plot; returns a `pipeline.Section` (`quick`: 2 conditions, no
     market; each condition costs a renderer with its light maps, ~2 s)."""
     from core.image import strip_geometry

@@ -130,7 +130,8 @@ def waypoint_distances(
     before = heading_at(xy, candidates - turn_half_window_m, 0.25)
     after = heading_at(xy, candidates + turn_half_window_m, 0.25)
     turn = np.abs(np.angle(np.exp(1j * (after - before))))
-    return candidates[turn <= math.radians(max_turn_deg)]
+    straight: NDArray[np.float64] = candidates[turn <= math.radians(max_turn_deg)]
+    return straight
 
 
 @dataclass(frozen=True, slots=True)

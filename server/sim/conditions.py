@@ -147,8 +147,9 @@ def _clear_sky_sun(el: float) -> float:
     """Direct normal irradiance of a clear-sky sun at elevation `el` (relative)."""
     if el <= 0:
         return 0.0
-    air_mass = 1.0 / (math.sin(el) + 0.50572 * (math.degrees(el) + 6.07995) ** -1.6364)
-    return 1.8 * 0.7 ** (air_mass**0.678)
+    air_mass: float = 1.0 / (math.sin(el) + 0.50572 * (math.degrees(el) + 6.07995) ** -1.6364)
+    transmitted: float = 0.7 ** (air_mass**0.678)  # a real power of positive reals
+    return 1.8 * transmitted
 
 
 def make_condition(hour: int, minute: int, sky: str) -> Condition:

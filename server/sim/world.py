@@ -208,7 +208,7 @@ class RoutePath:
         seg = np.hypot(d[:, 0], d[:, 1])
         cum = np.concatenate([[0.0], np.cumsum(seg)])
         s = float(np.clip(s_m, 0.0, cum[-1]))
-        i = int(min(np.searchsorted(cum, s, side="right") - 1, len(seg) - 1))
+        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
         f = (s - cum[i]) / max(seg[i], 1e-12)
         p = self.waypoints[i] + f * d[i]
         return Pose2D(float(p[0]), float(p[1]), math.atan2(float(d[i, 1]), float(d[i, 0])))
@@ -496,7 +496,8 @@ def _rasterise_ground(b: _Builder, bounds: tuple[float, float, float, float]) ->
 
     def to_px(pts: F64) -> NDArray[np.int32]:
         q = (pts - np.array([x0, y0])) / GROUND_RES_M * 8.0  # 3 fractional bits
-        return np.round(q).astype(np.int32)
+        px: NDArray[np.int32] = np.round(q).astype(np.int32)
+        return px
 
     for poly, surface in b.areas:
         cv2.fillPoly(grid, [to_px(poly)], SURFACE_CODE[surface], lineType=cv2.LINE_8, shift=3)
@@ -537,7 +538,8 @@ def _skyline(rng: np.random.Generator, n: int = 2048) -> F64:
         h = math.radians(rng.uniform(3.0, 7.0))
         inside = np.abs(np.angle(np.exp(1j * (az - c)))) < w
         el = np.where(inside, np.maximum(el, h), el)
-    return np.tan(np.maximum(el, math.radians(0.3)))
+    tan_el: F64 = np.tan(np.maximum(el, math.radians(0.3)))
+    return tan_el
 
 
 def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[float, ...]]:
@@ -600,8 +602,8 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
     b.scatter_trees(210, -40, 260, 120, 30)  # open field east
     b.scatter_trees(-75, -90, -50, 120, 30)
     b.scatter_trees(80, -48, 135, -30, 10)
-    for x in range(-20, 200, 11):
-        b.bush(float(x) + h(-2, 2), 95.5 + h(-0.5, 0.5))
+    for bush_x in range(-20, 200, 11):
+        b.bush(float(bush_x) + h(-2, 2), 95.5 + h(-0.5, 0.5))
 
     # --- props ----------------------------------------------------------------------
     b.props_along((-40, 0), (78, 0), -2.6, 15.0, ("lamp_post", "bench", "lamp_post", "bin"))

@@ -34,7 +34,7 @@ def encode_image(image: NDArray[np.uint8], codec: str = "png") -> bytes:
             raise ValueError("PNG encoding failed")
         return bytes(buf.tobytes())
     if codec == "raw":
-        h, w = arr.shape
+        h, w = (int(n) for n in arr.shape)
         return h.to_bytes(4, "big") + w.to_bytes(4, "big") + np.ascontiguousarray(arr).tobytes()
     kind, quality = _quality(codec)
     flag = cv2.IMWRITE_JPEG_QUALITY if kind == "jpeg" else cv2.IMWRITE_WEBP_QUALITY

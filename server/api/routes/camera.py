@@ -151,11 +151,12 @@ class SavedPublic(BaseModel):
 
 def get_camera_setup(request: Request, runtime: RuntimeDep, settings: SettingsDep) -> CameraSetup:
     """One `CameraSetup` per app and runtime (made on first use)."""
-    setup: Any = getattr(request.app.state, "camera_setup", None)
-    if not isinstance(setup, CameraSetup) or setup.runtime is not runtime:
-        setup = CameraSetup(runtime, settings.camera.camera_file)
-        request.app.state.camera_setup = setup
-    return setup
+    setup = getattr(request.app.state, "camera_setup", None)
+    if isinstance(setup, CameraSetup) and setup.runtime is runtime:
+        return setup
+    fresh = CameraSetup(runtime, settings.camera.camera_file)
+    request.app.state.camera_setup = fresh
+    return fresh
 
 
 CameraSetupDep = Annotated[CameraSetup, Depends(get_camera_setup)]
@@ -222,6 +223,7 @@ def check_camera(body: CheckRequest, setup: CameraSetupDep) -> CheckPublic:
         raise InvalidRequest("turn_deg must be 5..80 deg either way")
     result = setup.check(body.camera.to_model(), body.turn_deg)
     c = result.check
+    hint = result.suggested_center_px
     return CheckPublic(
         commanded_deg=c.commanded_deg,
         measured_deg=c.measured_deg,
@@ -231,7 +233,7 @@ def check_camera(body: CheckRequest, setup: CameraSetupDep) -> CheckPublic:
         scale_ok=c.scale_ok,
         centre_error_px=c.centre_error_px,
         centre_ok=c.centre_ok,
-        suggested_center_px=result.suggested_center_px,
+        suggested_center_px=None if hint is None else (hint[0], hint[1]),
         summary=c.summary(),
         corrected=CameraBody.from_model(result.corrected),
     )

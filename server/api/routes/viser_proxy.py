@@ -71,7 +71,7 @@ async def viser_socket(websocket: WebSocket) -> None:
     try:
         upstream = await websockets.connect(
             f"ws://127.0.0.1:{view.port}",
-            subprotocols=offered or None,  # type: ignore[arg-type]
+            subprotocols=offered or None,
             max_size=None,
             compression=None,
             open_timeout=5,
