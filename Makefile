@@ -25,13 +25,13 @@ lint: $(STAMP)
 	$(BIN)/lint-imports
 
 typecheck: $(STAMP)
-	$(BIN)/mypy core
+	$(BIN)/mypy core server
 
 test: $(STAMP)
 	@bash scripts/ensure-chromium.sh
 	$(BIN)/ruff check core server tests scripts
 	$(BIN)/lint-imports
-	$(BIN)/mypy core
+	$(BIN)/mypy core server
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -1,6 +1,7 @@
 """Catadioptric camera model and precomputed unwarp (remap) tables.
 
-The camera file (TOML, DESIGN section 2)::
+The camera file (TOML, DESIGN section 2; the shell reads it with
+`server.formats.read_camera_model`, `CameraModel.from_dict` takes its mapping)::
 
     [mirror]
     center_px = [322.0, 242.0]      # mirror centre in the raw image, x then y (px)
@@ -21,9 +22,7 @@ or a = forward + b, and at radius linear in e; raw pixel = (cx + rho cos a, cy -
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import cv2
@@ -106,12 +105,6 @@ class CameraModel:
             width_px=unwarp.get("width_px", 360),
             height_px=unwarp.get("height_px", 70),
         )
-
-    @classmethod
-    def from_toml(cls, path: str | Path) -> CameraModel:
-        """Model from a camera file (TOML)."""
-        with Path(path).open("rb") as handle:
-            return cls.from_dict(tomllib.load(handle))
 
     def to_dict(self) -> dict[str, Any]:
         """The camera-file mapping (round-trips through `from_dict`)."""

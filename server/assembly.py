@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from core.camera import CameraModel
 from core.params import NavParams
+from server.formats import read_camera_model, read_nav_params
 from server.services.params import ServiceParams
 from server.services.runtime import Runtime
 
@@ -41,7 +41,7 @@ def build_runtime(
         Simulated seconds per wall second when the simulator is built here.
     """
     if nav_params is None and settings.nav_params_file is not None:
-        nav_params = NavParams.from_toml(settings.nav_params_file)
+        nav_params = read_nav_params(settings.nav_params_file)
     owned = hardware is None
     if hardware is None:
         from server.hardware import build_hardware
@@ -53,7 +53,7 @@ def build_runtime(
             hardware,
             max_speed_mps=settings.robot.max_speed_mps,
             max_turn_rate_dps=settings.robot.max_turn_rate_dps,
-            camera_model=CameraModel.from_toml,
+            camera_model=read_camera_model,
             params=params,
             nav_params=nav_params,
         )

@@ -40,9 +40,9 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
     """Time `frames` raw renders at poses spread along the long route (one core)."""
     import cv2
 
-    from core.camera import CameraModel
     from core.types import Pose2D
     from server.data import SIM_CAMERA_FILE
+    from server.formats import read_camera_model
     from server.sim.occluders import Occluders, crowd
     from server.sim.render import Renderer
     from server.sim.world import build_world
@@ -53,7 +53,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
     cv2.setNumThreads(1)
     try:
         world = build_world("campus", seed=seed)
-        model = CameraModel.from_toml(SIM_CAMERA_FILE)
+        model = read_camera_model(SIM_CAMERA_FILE)
         route = world.routes["long"]
         people = crowd(world, 30, seed=seed)
         r = Renderer(
@@ -82,7 +82,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
             roi = r._donut.warp_roi(fixed, r._wobble(0.25 * i))
             roi = r._add_noise(roi, 2.0, rng)
             _ok, buf = cv2.imencode(".jpg", roi, [cv2.IMWRITE_JPEG_QUALITY, 80])
-            r._donut.place(cv2.imdecode(buf, cv2.IMREAD_COLOR))
+            r._donut.place(np.asarray(cv2.imdecode(buf, cv2.IMREAD_COLOR), np.uint8))
             cam_t.append(time.perf_counter() - t0)
     finally:
         cv2.setNumThreads(threads)

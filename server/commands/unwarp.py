@@ -31,14 +31,16 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from core.camera import CameraModel, build_unwarp_map
+    from core.camera import build_unwarp_map
     from core.image import normalise_patches, unwarp
     from core.params import ImageParams
+    from server.formats import read_camera_model
 
-    model = CameraModel.from_toml(args.camera)
-    raw = cv2.imread(args.image, cv2.IMREAD_COLOR)
-    if raw is None:
+    model = read_camera_model(args.camera)
+    image = cv2.imread(args.image, cv2.IMREAD_COLOR)
+    if image is None:
         raise FileNotFoundError(f"cannot read image {args.image!r}")
+    raw = np.asarray(image, np.uint8)
     pano = unwarp(raw, build_unwarp_map(model, raw.shape))
     if args.normalised:
         norm = normalise_patches(pano, ImageParams())

@@ -170,8 +170,10 @@ def sim_condition(condition: Condition) -> str:
 
 
 def _world(runtime: Runtime) -> Any:
+    from server.sim.hardware import SimHardware
+
     sim = runtime.hardware.sim
-    if sim is None:
+    if not isinstance(sim, SimHardware):
         raise RuntimeError("the eval needs simulator hardware")
     return sim.world
 
@@ -444,15 +446,16 @@ def run_experiments(
         progress.advance(f"teaching {routes[i]} FAILED: {error}")
         return None
 
+    def report_taught(i: int, t: TaughtRoute | None) -> None:
+        if t is not None:
+            progress.advance(f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs")
+
     maybe_taught = map_jobs(
         _teach_job,
         [(config, r) for r in routes],
         workers=max(1, min(workers, len(routes))),
-        on_result=lambda i, t: (
-            t is not None
-            and progress.advance(f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs")
-        ),
-        on_error=teach_failed,  # type: ignore[arg-type]
+        on_result=report_taught,
+        on_error=teach_failed,
     )
     taught_list = [t for t in maybe_taught if t is not None]
     taught = {t.route: t for t in taught_list}

@@ -56,7 +56,7 @@ def trajectory_stats(x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray) 
     )
 
 
-def convergence_section(out_dir: Path) -> Any:
+def convergence_section(out_dir: Path) -> Section:
     """Compute, plot, tabulate; returns a `report.Section`."""
     from core import convergence as cv
 

@@ -86,8 +86,8 @@ class Polyline:
 
     def project(self, x: float, y: float, s_hint: float, window_m: float = 3.0) -> float:
         """Arclength of the nearest point, searching near `s_hint` (monotone progress)."""
-        lo = int(max(np.searchsorted(self.s, s_hint - window_m) - 1, 0))
-        hi = int(min(np.searchsorted(self.s, s_hint + window_m) + 1, len(self.seg)))
+        lo = max(int(np.searchsorted(self.s, s_hint - window_m)) - 1, 0)
+        hi = min(int(np.searchsorted(self.s, s_hint + window_m)) + 1, len(self.seg))
         a = self.xy[lo:hi]
         d = self.seg[lo:hi]
         q = np.array([x, y]) - a

@@ -349,12 +349,12 @@ class SimHardware(OpenCloseContext):
         return Occluders(pedestrians=walkers, market=kind == "market", market_seed=self.seed)
 
     def _build_camera(self, condition: str) -> Any:
-        from core.camera import CameraModel
+        from server.formats import read_camera_model
         from server.sim.camera import SimCamera
         from server.sim.conditions import condition as lookup
         from server.sim.render import Renderer
 
-        model = CameraModel.from_toml(self.camera_file)
+        model = read_camera_model(self.camera_file)
         kwargs: dict[str, Any] = {}
         if self.render_options is not None:
             kwargs["options"] = self.render_options
