@@ -62,6 +62,9 @@ def test_estop_latches_on_every_page_until_released(
             page.locator("body").click(position={"x": 5, "y": 300})
             page.keyboard.down("a")
             time.sleep(0.6)
+            # a dead-man brake before the press (a page stalled by load) also reaches the
+            # driver as `estop`: the E-STOP is the first one from the press on
+            t_press = time.monotonic()
             page.keyboard.press("Escape")  # Esc = E-STOP, the key still held
             t_estop = time.monotonic()
             for pg in (page, other):  # the banner and the release button, on both pages
@@ -71,7 +74,7 @@ def test_estop_latches_on_every_page_until_released(
                 assert pg.locator("#estop-release").is_visible()
             assert console.runtime.status().estop is True
             time.sleep(1.0)  # A is still held: nothing may drive the robot
-            latched = [c.t for c in log.snapshot() if c.kind == "estop"]
+            latched = [c.t for c in log.snapshot() if c.kind == "estop" and c.t >= t_press]
             assert latched, "the robot driver got no E-STOP"
             assert latched[0] - t_estop < 0.5
             assert not log.moving_between(latched[0], time.monotonic())
