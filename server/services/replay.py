@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from core.params import NavParams
 from core.types import OdometryIncrement
@@ -22,7 +22,11 @@ from server.services.params import ServiceParams
 from server.services.references import load_route
 from server.services.run import DECIDED_FINISHES, Decision, decide
 from server.services.safety import SafetyStop
-from server.store import RecordNotFound, RouteStore
+from server.store import RecordNotFound, RouteStore, RunSample
+from server.store.db import RunRecord
+
+if TYPE_CHECKING:
+    from core.navigator import StepOutput
 
 #: Compared per step: (name, recorded sample attribute).
 COMPARED: tuple[str, ...] = (
@@ -105,6 +109,68 @@ def _finish_name(finish: str | SafetyStop | None) -> str | None:
     return finish
 
 
+@dataclass
+class _Comparison:
+    """Step-by-step comparison of recorded and replayed decisions."""
+
+    tolerance: float
+    max_listed: int
+    diffs: list[Difference] = field(default_factory=list)
+    differing: int = 0
+    max_abs: dict[str, float] = field(default_factory=dict)
+
+    def add(self, sample: RunSample, replayed: dict[str, Any]) -> None:
+        step_differs = False
+        for name in COMPARED:
+            a, b = getattr(sample, name), replayed[name]
+            if isinstance(a, bool):
+                same = a == b
+            else:
+                delta = abs(float(a) - float(b))
+                self.max_abs[name] = max(self.max_abs.get(name, 0.0), delta)
+                same = delta <= self.tolerance
+            if not same:
+                step_differs = True
+                if len(self.diffs) < self.max_listed:
+                    self.diffs.append(Difference(sample.seq, name, a, b))
+        self.differing += step_differs
+
+
+def _replayed(out: StepOutput, decision: Decision) -> dict[str, Any]:
+    """The compared quantities of one replayed step (names as in `COMPARED`)."""
+    return {
+        "cmd_v_mps": out.command.v_mps,
+        "cmd_omega_radps": out.command.omega_radps,
+        "sent_v_mps": decision.send.v_mps,
+        "sent_omega_radps": decision.send.omega_radps,
+        "progress": float(out.progress),
+        "distance_m": float(out.diagnostics.distance_m),
+        "localisation_ok": bool(out.localisation_ok),
+        "at_end": bool(out.at_end),
+    }
+
+
+def _load(store: RouteStore, run_id: int) -> RunRecord:
+    try:
+        rec = store.run(run_id)
+    except RecordNotFound as error:
+        raise NotFound(str(error)) from error
+    if rec.info.get("samples_dropped"):
+        raise InvalidRequest(
+            f"run {run_id}'s recorded steps were dropped ({rec.info['samples_dropped']} "
+            "steps; `retrace eval` keeps them only with --keep-recordings): nothing to replay"
+        )
+    return rec
+
+
+def _finishes_agree(recorded: str | None, replayed: str | None) -> bool:
+    """A run stopped by `check_stops` or from outside (e-stop, camera, link, bumper...) has
+    no navigator finish to reproduce; only the finishes `decide` makes are compared."""
+    if recorded in DECIDED_FINISHES or replayed is not None:
+        return recorded == replayed
+    return True
+
+
 def replay_run(
     store: RouteStore,
     run_id: int,
@@ -127,90 +193,51 @@ def replay_run(
     """
     from core.navigator import Navigator
 
-    try:
-        rec = store.run(run_id)
-    except RecordNotFound as error:
-        raise NotFound(str(error)) from error
-    if rec.info.get("samples_dropped"):
-        raise InvalidRequest(
-            f"run {run_id}'s recorded steps were dropped ({rec.info['samples_dropped']} "
-            "steps; `retrace eval` keeps them only with --keep-recordings): nothing to replay"
-        )
+    rec = _load(store, run_id)
     source = "recorded" if nav_params is None else "given"
     nav_params = nav_params if nav_params is not None else NavParams.from_dict(rec.params)
-    if params is not None:
-        sparams = params
-    else:
-        sparams = ServiceParams.from_dict(rec.info.get("service_params", {}))
+    sparams = (
+        params
+        if params is not None
+        else ServiceParams.from_dict(rec.info.get("service_params", {}))
+    )
     route = load_route(store, rec.reference_set_id)
     nav = Navigator(route, nav_params)
     state = nav.initial_state(float(rec.info.get("start_distance_m", 0.0)))
-    started_s = rec.info.get("started_clock_s")
     samples = store.run_samples(run_id)
+    started_s = rec.info.get("started_clock_s")
     if started_s is None:
         started_s = samples[0].t_s if samples else 0.0
-    diffs: list[Difference] = []
-    differing = 0
-    max_abs: dict[str, float] = {}
+    comparison = _Comparison(tolerance, max_listed)
     loc_bad: float | None = None
     replayed_finish: str | None = None
     wall0 = time.perf_counter()
     for sample in samples:
         odom = OdometryIncrement(sample.odo_left_m, sample.odo_right_m, sample.odo_dtheta_rad)
         state, out = nav.step(state, sample.panorama, odom)
-        limit = float(sample.diagnostics.get("speed_limit_mps", float("inf")))
-        decision: Decision = decide(
+        decision = decide(
             out,
             t_s=sample.t_s,
             started_s=float(started_s),
             route_length_m=route.length_m,
-            speed_limit_mps=limit,
+            speed_limit_mps=float(sample.diagnostics.get("speed_limit_mps", float("inf"))),
             loc_bad_since_s=loc_bad,
             params=sparams,
             route=route,
         )
         loc_bad = decision.loc_bad_since_s
-        replayed = {
-            "cmd_v_mps": out.command.v_mps,
-            "cmd_omega_radps": out.command.omega_radps,
-            "sent_v_mps": decision.send.v_mps,
-            "sent_omega_radps": decision.send.omega_radps,
-            "progress": float(out.progress),
-            "distance_m": float(out.diagnostics.distance_m),
-            "localisation_ok": bool(out.localisation_ok),
-            "at_end": bool(out.at_end),
-        }
-        step_differs = False
-        for name in COMPARED:
-            a, b = getattr(sample, name), replayed[name]
-            if isinstance(a, bool):
-                same = a == b
-            else:
-                delta = abs(float(a) - float(b))
-                max_abs[name] = max(max_abs.get(name, 0.0), delta)
-                same = delta <= tolerance
-            if not same:
-                step_differs = True
-                if len(diffs) < max_listed:
-                    diffs.append(Difference(sample.seq, name, a, b))
-        differing += step_differs
+        comparison.add(sample, _replayed(out, decision))
         if decision.finish is not None and replayed_finish is None:
             replayed_finish = _finish_name(decision.finish)
     wall = time.perf_counter() - wall0
     recorded_finish = "completed" if rec.state == "completed" else rec.stop_code
-    # A run stopped by `check_stops` or from outside (e-stop, camera, link, bumper...) has
-    # no navigator finish to reproduce; only compare the finishes `decide` makes.
-    if recorded_finish in DECIDED_FINISHES or replayed_finish is not None:
-        finish_same = recorded_finish == replayed_finish
-    else:
-        finish_same = True
     return ReplayReport(
         run_id=run_id,
         frames=len(samples),
-        identical=differing == 0 and finish_same,
-        differing_steps=differing,
-        first=tuple(diffs),
-        max_abs_diff=max_abs,
+        identical=comparison.differing == 0 and _finishes_agree(recorded_finish, replayed_finish),
+        differing_steps=comparison.differing,
+        first=tuple(comparison.diffs),
+        max_abs_diff=comparison.max_abs,
         recorded_finish=recorded_finish,
         replayed_finish=replayed_finish,
         frames_per_s=len(samples) / wall if wall > 0 else float("inf"),
