@@ -72,13 +72,6 @@ def make_camera(settings: Settings) -> Camera:
     return OpenCvCamera(settings.camera.source, max_frame_age_s=settings.camera.max_frame_age_s)
 
 
-def open_camera(settings: Settings) -> Camera:
-    """Open the OpenCV camera of `settings.camera`."""
-    camera = make_camera(settings)
-    camera.open()
-    return camera
-
-
 def build_sim(settings: Settings, *, time_scale: float = 1.0) -> SimHardware:
     """The simulator of `settings.sim` (world, seed, lighting), unopened."""
     from server.sim.hardware import SimHardware

@@ -26,6 +26,7 @@ class Activity:
         self.lock = threading.RLock()
         self.teach: TeachSession | None = None
         self.run: RunSession | None = None
+        self.deleting: set[int] = set()  # routes whose deletion is in progress
 
     def mode(self) -> Mode:
         with self.lock:
@@ -41,7 +42,7 @@ class Activity:
             return self.run is not None or self.teach is not None
 
     def require_idle(self, action: str) -> None:
-        """`Conflict` ("cannot <action> while teaching") unless idle; call under `lock`."""
+        """`Conflict` ("cannot <action> while teaching") unless idle."""
         with self.lock:
             if self.run is not None or self.teach is not None:
                 raise Conflict(f"cannot {action} while {self.mode()}")

@@ -99,8 +99,9 @@ class ControlLoop:
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
-        self._camera_model: CameraModel | None = None
+        self._camera_model: CameraModel | None = None  # guarded by _lock, with the map
         self._unwarp: UnwarpMap | None = None
+        self._model_version = 0  # +1 at each set_camera_model
         self.robot_state: RobotState | None = None
         self.link_ok = False
         self.camera_fps = 0.0
@@ -158,16 +159,25 @@ class ControlLoop:
             time.sleep(0.02)
 
     def camera_model(self) -> CameraModel:
-        """The camera model frames are unwarped with."""
-        model = self._camera_model
-        if model is None:
-            model = self._camera_model = self._load_camera_model()
-        return model
+        """The camera model frames are unwarped with (the camera file's, read once, unless
+        one was set)."""
+        with self._lock:
+            model, version = self._camera_model, self._model_version
+        if model is not None:
+            return model
+        loaded = self._load_camera_model()
+        with self._lock:
+            if self._model_version == version:  # no model was set while the file was read
+                self._camera_model = loaded
+            return self._camera_model or loaded
 
     def set_camera_model(self, model: CameraModel | None) -> None:
-        """Unwarp with `model` from the next frame on (None: `hardware.camera_file` again)."""
-        self._camera_model = model
-        self._unwarp = None
+        """Unwarp with `model` from the next frame on (None: read `hardware.camera_file`
+        again)."""
+        with self._lock:
+            self._camera_model = model
+            self._unwarp = None
+            self._model_version += 1
 
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
@@ -265,9 +275,13 @@ class ControlLoop:
         )
 
     def _unwarp_frame(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        umap = self._unwarp
+        with self._lock:
+            umap, version = self._unwarp, self._model_version
         if umap is None or umap.raw_shape != image.shape[:2]:
-            umap = self._unwarp = build_unwarp_map(self.camera_model(), image.shape)
+            umap = build_unwarp_map(self.camera_model(), image.shape)
+            with self._lock:
+                if self._model_version == version:  # a map of the model still in use
+                    self._unwarp = umap
         return unwarp(image, umap)
 
     def _maybe_reconnect(self) -> None:

@@ -99,8 +99,15 @@ class RouteCatalog:
                 raise Conflict("the route is being taught")
             if activity.run is not None and activity.run.route_id == route_id:
                 raise Conflict("the route is being repeated")
+            if route_id in activity.deleting:
+                raise Conflict("the route is already being deleted")
+            activity.deleting.add(route_id)  # no run starts on it meanwhile
+        try:  # the store work, outside the lock (a large route takes a while)
             with _found():
                 self.store.delete_route(route_id)
+        finally:
+            with activity.lock:
+                activity.deleting.discard(route_id)
 
     def thumbnail(self, route_id: int) -> bytes:
         """A PNG of the route's first panorama."""

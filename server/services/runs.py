@@ -67,6 +67,8 @@ class RunController:
         Services and navigation parameters.
     speed_limit:
         The operator's current speed cap (m/s).
+    loop_running:
+        Whether the control loop still runs (waiting for a run to end is pointless if not).
     on_stop_reason:
         Records the operator-facing reason a run ended (the runtime's status line).
     on_change:
@@ -86,6 +88,7 @@ class RunController:
         nav_params: NavParams,
         *,
         speed_limit: Callable[[], float],
+        loop_running: Callable[[], bool],
         on_stop_reason: Callable[[str | None], None],
         on_change: Callable[[], None],
     ) -> None:
@@ -99,10 +102,12 @@ class RunController:
         self.params = params
         self.nav_params = nav_params
         self._speed_limit = speed_limit
+        self._loop_running = loop_running
         self._on_stop_reason = on_stop_reason
         self._on_change = on_change
         self._lock = threading.Lock()  # the fields below; never held across store work
         self._requested: SafetyStop | None = None
+        self._ending = False  # the active run is being finished: send nothing more
         self._finishing: dict[int, Finishing] = {}
         self._stall: StallMonitor | None = None
         self._sonars: tuple[SonarPose, ...] = ()
@@ -153,6 +158,9 @@ class RunController:
             state0 = hw.robot.state()
         except DriverError as error:
             raise HardwareUnavailable(f"robot not available: {error}") from error
+        sonars = tuple(hw.robot.sonar_poses)
+        if not sonars:
+            log.warning("run on a robot without sonar poses: no sonar obstacle stop")
         require_camera_at_start(route_id, route, recent_panorama(), params, sim=sim)
         t0 = hw.clock.now()
         info: dict[str, Any] = {
@@ -168,6 +176,8 @@ class RunController:
             condition = hw.sim.condition
         with self._activity.lock:
             self._activity.require_idle("start a run")
+            if route_id in self._activity.deleting:
+                raise Conflict(f"route {route_id} is being deleted")
             if self.gate.latched:  # pressed while this run was being prepared
                 raise Conflict("the E-STOP is latched: release it before starting a run")
             self._on_stop_reason(None)
@@ -181,8 +191,9 @@ class RunController:
             )
             with self._lock:
                 self._requested = None
+                self._ending = False
                 self._stall = StallMonitor(self.params)
-                self._sonars = tuple(hw.robot.sonar_poses)
+                self._sonars = sonars
             self._activity.run = RunSession(
                 store=self.store,
                 run_id=run_id,
@@ -222,12 +233,12 @@ class RunController:
             self.wait_ended(5.0)
         return self.get(run_id)
 
-    def wait_ended(self, timeout_s: float, *, running: Callable[[], bool] = lambda: True) -> None:
-        """Wait (wall clock) until no run is active, at most `timeout_s`, or while
-        `running()` says the control loop still runs."""
+    def wait_ended(self, timeout_s: float) -> None:
+        """Wait (wall clock) until no run is active, at most `timeout_s`, and only while the
+        control loop (which ends runs) still runs."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if self._activity.run is None or not running():
+            if self._activity.run is None or not self._loop_running():
                 return
             time.sleep(0.01)
 
@@ -274,36 +285,40 @@ class RunController:
     def _send_unless_cancelled(self, run: RunSession, v_mps: float, omega_radps: float) -> None:
         with self.gate.lock:
             with self._lock:
-                requested = self._requested is not None
+                requested = self._requested is not None or self._ending
             cancelled = requested or self._activity.run is not run or self.gate.latched
             if not cancelled:
                 self.gate.send(v_mps, omega_radps)
 
     def finish(self, stop: SafetyStop | None) -> None:
         """Stop the robot and close the active run (completed when `stop` is None)."""
-        with self.gate.lock:
+        with self.gate.lock:  # the stop, and no run command after it
             if stop is not None and stop.code is StopCode.ESTOP:
                 self.gate.brake()
             else:
                 self.gate.stop()
-            with self._activity.lock:
-                run = self._activity.run
-                if run is None:
-                    return
-                self._activity.run = None
-                with self._lock:
-                    self._requested = None
-                    self._stall = None
-                    # visible at once through get() while the recording is flushed
-                    self._finishing[run.run_id] = (
-                        "completed" if stop is None else "stopped",
-                        None if stop is None else stop.code.value,
-                        None if stop is None else stop.reason,
-                        run.progress,
-                    )
-                self._on_stop_reason(
-                    "completed: reached the end of the route" if stop is None else stop.reason
+            with self._lock:
+                self._ending = True
+        # the gate's lock is not held here: an E-STOP never waits for the activity's lock,
+        # which may be held across store work
+        with self._activity.lock:
+            run = self._activity.run
+            if run is None:
+                return
+            self._activity.run = None
+            with self._lock:
+                self._requested = None
+                self._stall = None
+                # visible at once through get() while the recording is flushed
+                self._finishing[run.run_id] = (
+                    "completed" if stop is None else "stopped",
+                    None if stop is None else stop.code.value,
+                    None if stop is None else stop.reason,
+                    run.progress,
                 )
+            self._on_stop_reason(
+                "completed: reached the end of the route" if stop is None else stop.reason
+            )
         self._writer.flush()
         try:
             metrics = self._metrics(run, completed=stop is None)

@@ -169,6 +169,7 @@ class Runtime:
             self.params,
             self.nav_params,
             speed_limit=lambda: self._speed_limit,
+            loop_running=self._loop_running,
             on_stop_reason=self._set_stop_reason,
             on_change=self._publish_status,
         )
@@ -255,13 +256,14 @@ class Runtime:
 
     def status(self) -> RuntimeStatus:
         hw = self._hardware
-        with self.activity.lock:
+        with self.activity.lock:  # one read: mode and the active ids always agree
             run, teach = self.activity.run, self.activity.teach
+        mode: Mode = "repeating" if run is not None else "teaching" if teach else "idle"
         out = run.last_output if run is not None else None
         estop = self.gate.estop_state
         return RuntimeStatus(
             hardware="sim" if hw.kind == "sim" else "p3at",
-            mode=self.mode(),
+            mode=mode,
             robot=self.control.robot_state,
             link_ok=self.control.link_ok,
             camera_fps=self.control.camera_fps,
@@ -302,7 +304,7 @@ class Runtime:
         self.runs.request_stop(stop)
         self.teleop.drop(stop.reason)
         self.teleop.broadcast({"type": "estop", "detail": stop.reason})
-        self.runs.wait_ended(1.0, running=self._loop_running)
+        self.runs.wait_ended(1.0)
         self._publish_status()
 
     def release_estop(self) -> None:
@@ -391,6 +393,7 @@ class Runtime:
             robot_state_xy=None if state is None else (state.x_m, state.y_m),
         )
         self.teleop.drop("an autonomous run started", brake=False)
+        self._publish_status()
         return start
 
     def get_run(self, run_id: int) -> RunInfo:

@@ -90,12 +90,13 @@ class TeachController:
                 f"{self.params.min_route_m:g} m are needed); its {short.frames} frames are "
                 f"kept as incomplete route {short.id}, which you may delete"
             )
-        record = self.store.finish_route(teach.route_id)
-        if state is not None:
-            first = self.store.teach_frames(record.id, images=False).poses[0]
-            self.teach_end = TeachEnd(
-                record.id, state.x_m, state.y_m, record.length_m, float(first[0]), float(first[1])
+        if state is not None:  # known before the route is complete, so before any run of it
+            x0, y0 = (
+                float(v) for v in self.store.teach_frames(short.id, images=False).poses[0, :2]
             )
+            with self._activity.lock:
+                self.teach_end = TeachEnd(short.id, state.x_m, state.y_m, short.length_m, x0, y0)
+        record = self.store.finish_route(teach.route_id)
         self._on_change()
         return TeachSummary(route_id=record.id, length_m=record.length_m, frames=record.frames)
 
