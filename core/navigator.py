@@ -431,14 +431,22 @@ class Navigator:
 
     # --------------------------------------------------------------------- API
     def initial_state(
-        self, start_distance_m: float = 0.0, *, start_sigma_m: float = 0.0
+        self,
+        start_distance_m: float = 0.0,
+        *,
+        start_sigma_m: float = 0.0,
+        theta_delta_rad: float = 0.0,
     ) -> NavState:
-        """State at `start_distance_m` along the route, heading aligned (theta_delta 0).
+        """State at `start_distance_m` along the route, relative orientation
+        `theta_delta_rad` (default 0: heading aligned, as the paper's repeat starts).
 
         `start_sigma_m` > 0 spreads the initial belief as a Gaussian (an uncertain start).
+        A measured `theta_delta_rad` (`core.global_localisation`) is ours.
         """
         if not (isinstance(start_distance_m, int | float) and math.isfinite(start_distance_m)):
             raise ValueError(f"start_distance_m must be finite, got {start_distance_m!r}")
+        if not (isinstance(theta_delta_rad, int | float) and math.isfinite(theta_delta_rad)):
+            raise ValueError(f"theta_delta_rad must be finite, got {theta_delta_rad!r}")
         start = float(min(max(start_distance_m, 0.0), self.route.length_m))
         belief = loc.initial_belief(
             self.route.length_m, self.params.localisation, start, start_sigma_m
@@ -449,7 +457,7 @@ class Navigator:
             start = belief.mode_distance_m()
         return NavState(
             belief=belief,
-            orientation=OrientationEstimate(0.0, var),
+            orientation=OrientationEstimate(float(theta_delta_rad), var),
             distance_m=start,
             nearest_index=a,
         )

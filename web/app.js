@@ -27,7 +27,7 @@ const estop = initEstop({
 });
 const routes = initRoutes({
   run: (routeId) => run.start(routeId),
-  picked: (routeId) => sim.choose(routeId),
+  picked: (routeId) => { sim.choose(routeId); run.locate(routeId); },
   deleted: () => run.refreshHistory(),
   listed: () => sim.update(),
 });

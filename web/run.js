@@ -95,14 +95,28 @@ export function initRun(hooks) {
     if (state.run && state.run.state === "running") setTimeout(poll, POLL_MS);
   }
 
+  /** Where the robot is on the route (`POST /api/routes/{id}/localise`), said in the run
+   * message (with the hint when a run could not start there); the found text or null. */
+  async function locate(routeId, { quiet = false } = {}) {
+    if (state.active) return null;
+    let r;
+    try { r = await api("POST", `api/routes/${routeId}/localise`); }
+    catch (error) { if (!quiet) say("where is the robot? " + error.message, true); return null; }
+    const found = foundText(r);
+    say(found + (r.detail && !r.on_route ? ` (${r.detail})` : ""), !r.can_start);
+    hint(r.hint);
+    return found;
+  }
+
   async function start(routeId) {
     hooks.routeChosen(routeId);
     hint("");
+    const found = await locate(routeId, { quiet: true });
     try {
       const r = await api("POST", "api/runs", { route_id: routeId, method: $("run-method").value });
       state.activeRunId = r.run_id;
       render({ id: r.run_id, state: "running", progress: 0, stop_reason: null });
-      say(`run ${r.run_id} started` + (r.notice ? ": " + r.notice : ""), false);
+      say(`run ${r.run_id} started` + (found ? ` (${found})` : "") + (r.notice ? ": " + r.notice : ""), false);
       poll();
     } catch (error) {
       say("run refused: " + error.message, true);
@@ -125,5 +139,13 @@ export function initRun(hooks) {
   }
 
   $("run-stop").addEventListener("click", stop);
-  return { state, fromStatus, fromTelemetry, fromNav, refreshHistory, start, spaceStop };
+  return { state, fromStatus, fromTelemetry, fromNav, refreshHistory, start, spaceStop, locate };
+}
+
+/** "found at 12.3 m, heading +4°" (or "not on the route ...") from a localise answer. */
+export function foundText(r) {
+  if (!r.on_route) return `not on the route (best match ${r.peak.toFixed(2)})`;
+  const sign = r.heading_deg >= 0 ? "+" : "";
+  const facing = r.direction === "reverse" ? ", facing back along the route" : "";
+  return `found at ${r.distance_m.toFixed(1)} m, heading ${sign}${Math.round(r.heading_deg)}°${facing}`;
 }

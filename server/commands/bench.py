@@ -49,6 +49,7 @@ BENCHMARKS: tuple[tuple[str, str], ...] = (
     ("core", "server.commands.bench:core_benchmarks"),
     ("render", "server.commands.bench_render:render_benchmarks"),
     ("teleop", "server.commands.bench_teleop:teleop_benchmarks"),
+    ("localise", "server.commands.bench_localise:localise_benchmarks"),
 )
 
 

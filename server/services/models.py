@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Literal
 
+from core.global_localisation import Localisation
 from server.drivers.base import RobotState
 
 Mode = Literal["idle", "teaching", "repeating"]
@@ -113,6 +114,19 @@ class RunStart:
 
     run_id: int
     references_selected: bool = False
+    notice: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Localised:
+    """Where the robot was found on a route (`core.global_localisation.Localisation`) and
+    whether a run may start there: `hint` (with `detail`, the reason) when it may not.
+    `length_m` is the route's length; `notice` what was done on the operator's behalf."""
+
+    found: Localisation
+    length_m: float
+    hint: str | None = None
+    detail: str | None = None
     notice: str | None = None
 
 

@@ -144,7 +144,10 @@ def replay_run(
         sparams = ServiceParams.from_dict(rec.info.get("service_params", {}))
     route = load_route(store, rec.reference_set_id)
     nav = Navigator(route, nav_params)
-    state = nav.initial_state(float(rec.info.get("start_distance_m", 0.0)))
+    state = nav.initial_state(
+        float(rec.info.get("start_distance_m", 0.0)),
+        theta_delta_rad=float(rec.info.get("start_theta_delta_rad", 0.0)),
+    )
     started_s = rec.info.get("started_clock_s")
     samples = store.run_samples(run_id)
     if started_s is None:

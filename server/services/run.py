@@ -207,6 +207,7 @@ class RunSession:
         started_s: float,
         start_state: RobotState,
         start_distance_m: float = 0.0,
+        start_theta_delta_rad: float = 0.0,
         record: bool = True,
         submit: Callable[..., None] | None = None,
     ) -> None:
@@ -218,7 +219,9 @@ class RunSession:
         self.navigator = navigator
         self.params = params
         self.started_s = started_s
-        self.nav_state: NavState = navigator.initial_state(start_distance_m)
+        self.nav_state: NavState = navigator.initial_state(
+            start_distance_m, theta_delta_rad=start_theta_delta_rad
+        )
         self.prev_state = start_state
         self.seq = 0
         self.progress = 0.0

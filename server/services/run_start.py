@@ -1,10 +1,15 @@
-"""The checks before a run moves: is the robot at the route's start?
+"""The checks before a run moves: where on the route is the robot, and may it start there?
 
 - `require_not_at_teach_end`: the odometry tells for sure when the robot has not moved since
   teaching ended (same odometry frame, same process): it is still at the route's end. Cheap,
   so it runs first (before any reference selection).
-- `require_camera_at_start`: the panorama against the route's references
-  (`core.start_check`).
+- `RouteLocaliser` + `require_startable`: the panorama localised along the whole route
+  (`core.global_localisation`; not in the paper, whose repeat starts where teaching
+  started). A run starts wherever the robot is found on the route, facing along it within
+  `MAX_START_HEADING_DEG`; not on the route, facing back along it, turned further, or at its
+  end, it is refused. (Turning on the spot and reverse following are not there yet.)
+- `require_camera_at_start`: the older rule (the robot must stand at the start,
+  `core.start_check`); runs no longer use it.
 
 Each raises `NotAtStart` with a hint the console shows.
 """
@@ -12,11 +17,19 @@ Each raises `NotAtStart` with a hint the console shows.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from core.global_localisation import (
+    Localisation,
+    LocaliseParams,
+    RouteIndex,
+    localise,
+    wrap_deg,
+)
 from core.params import NavParams
 from core.route import Route
 from core.start_check import StartCheck, check_start
@@ -26,6 +39,15 @@ from server.services.errors import Conflict, NotAtStart
 STILL_AT_END_M = 0.5
 #: Routes shorter than this (m) may start and end in the same place: the end test is moot.
 END_TEST_MIN_M = 2 * STILL_AT_END_M
+#: A robot found turned more than this (deg) from the route's direction is refused.
+MAX_START_HEADING_DEG = 30.0
+#: A robot found within this distance (m) of the route's end is "at the end" (no run).
+AT_END_M = 1.0
+#: A robot found within this distance (m) of the start starts at 0: the taught start (one
+#: reference spacing is 0.35 m by default), as every run did before localisation.
+START_SNAP_M = 0.5
+#: First and last taught positions closer than this (m): the route is a loop.
+LOOP_GAP_M = 2 * STILL_AT_END_M
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,3 +130,117 @@ def require_camera_at_start(
             f"elsewhere on the route, {check.elsewhere_peak:.2f})"
         )
     raise NotAtStart(f"not at the start of route {route_id}: {where}", hint=_hint(sim))
+
+
+# --------------------------------------------------------------------- localisation
+class RouteLocaliser:
+    """Localises panoramas along routes, keeping the coarse index of the last reference set
+    (`core.global_localisation.RouteIndex`, ~12 MB per km) for the next query on it."""
+
+    def __init__(self, settings: LocaliseParams | None = None) -> None:
+        self.settings = settings if settings is not None else LocaliseParams()
+        self._lock = threading.Lock()
+        self._cached: tuple[int, RouteIndex] | None = None
+
+    def localise(
+        self,
+        route_id: int,
+        reference_set_id: int,
+        route: Route,
+        panorama: NDArray[np.uint8],
+        params: NavParams,
+    ) -> Localisation:
+        """Where `panorama` is on `route` (`Conflict` when the camera geometry differs)."""
+        with self._lock:
+            cached = self._cached
+        try:
+            if cached is not None and cached[0] == reference_set_id and cached[1].route is route:
+                index = cached[1]
+            else:
+                index = RouteIndex(route, params, self.settings)
+            found = localise(route, panorama, params, index=index, settings=self.settings)
+        except ValueError as error:
+            raise Conflict(
+                f"route {route_id} cannot be localised with this camera: {error} (the camera "
+                "file changed since the route was taught: teach it again)"
+            ) from error
+        with self._lock:
+            self._cached = (reference_set_id, index)
+        return found
+
+
+def is_loop(route: Route) -> bool:
+    """The route ends where it started (taught odometry)."""
+    gap = float(np.hypot(*(route.poses[-1, :2] - route.poses[0, :2])))
+    return gap <= LOOP_GAP_M and route.length_m >= END_TEST_MIN_M
+
+
+def _move_hint(sim: bool, what: str) -> str:
+    move = (
+        f"Use \u201cPut robot at route start\u201d or {what} by hand"
+        if sim
+        else f"{what[0].upper()}{what[1:]} by hand"
+    )
+    return f"{move}; then start the run."
+
+
+def not_on_route_hint(sim: bool) -> str:
+    return _move_hint(sim, "drive it onto the route, facing the way it was taught")
+
+
+def turn_hint(sim: bool, heading_deg: float) -> str:
+    way = "clockwise" if heading_deg > 0 else "counter-clockwise"
+    turn = (
+        f"Turn the robot on the spot by about {abs(heading_deg):.0f}\u00b0 {way} to face "
+        "along the route (within "
+        f"{MAX_START_HEADING_DEG:.0f}\u00b0), e.g. with teleop"
+    )
+    also = " or use \u201cPut robot at route start\u201d" if sim else ""
+    return (
+        f"{turn}{also}; then start the run. (Runs do not turn on the spot or follow a route "
+        "in reverse yet.)"
+    )
+
+
+def require_startable(
+    route_id: int, route: Route, found: Localisation, *, sim: bool
+) -> float:
+    """The along-route distance (m) a run starts from where `found` put the robot; else
+    `NotAtStart` with a hint: not on the route, facing back along it, turned more than
+    `MAX_START_HEADING_DEG`, or at its end (a loop's end is its start: distance 0)."""
+    d, length = found.distance_m, route.length_m
+    if not found.on_route:
+        where = (
+            f"the camera image matches no place on it clearly enough (best {found.peak:.2f} "
+            f"at {d:.1f} m"
+            + (
+                f", {found.second_peak:.2f} at {found.second_distance_m:.1f} m"
+                if math.isfinite(found.second_distance_m)
+                else ""
+            )
+            + ")"
+        )
+        raise NotAtStart(f"not on route {route_id}: {where}", hint=not_on_route_hint(sim))
+    if found.direction == "reverse":
+        raise NotAtStart(
+            f"the robot faces the wrong way: found {d:.1f} m along route {route_id} facing "
+            "back along it",
+            hint=turn_hint(sim, wrap_deg(found.heading_deg + 180.0)),
+        )
+    if abs(found.heading_deg) > MAX_START_HEADING_DEG:
+        raise NotAtStart(
+            f"the robot is turned {found.heading_deg:+.0f}\u00b0 from route {route_id}'s "
+            f"direction at {d:.1f} m (at most \u00b1{MAX_START_HEADING_DEG:.0f}\u00b0)",
+            hint=turn_hint(sim, found.heading_deg),
+        )
+    if d <= START_SNAP_M:
+        return 0.0
+    if d >= length - AT_END_M:
+        if is_loop(route):
+            return 0.0
+        raise NotAtStart(
+            f"the robot is at the end of route {route_id}: found at {d:.1f} m of "
+            f"{length:.1f} m",
+            hint=_move_hint(sim, "drive it back to where the route should start"),
+        )
+    return d

@@ -1,7 +1,8 @@
 """`RunController`: start, step, stop and finish autonomous runs.
 
-A run starts only where the route starts (the start check on the camera image, and not
-where teaching of the route just ended), with the route's newest reference set. Each
+A run starts where the robot is found on the route (the camera image localised along it,
+facing along it, not at its end nor where teaching of the route just ended), with the
+route's newest reference set. Each
 control tick with a run active goes through `tick`: the stop rules before the navigator
 (`check_stops`), one navigator step on a new frame (`RunSession.step`, whose `decide` makes
 the route-end, localisation and speed decisions), then the command through the `RobotGate`
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from core.global_localisation import Localisation
 from core.params import NavParams
 from server.drivers.base import SonarPose
 from server.drivers.errors import DriverError
@@ -32,15 +34,26 @@ from server.services import references as refs
 from server.services.activity import Activity
 from server.services.command import RobotGate
 from server.services.control import Tick
-from server.services.errors import Conflict, HardwareUnavailable, InvalidRequest, NotFound
+from server.services.errors import (
+    Conflict,
+    HardwareUnavailable,
+    InvalidRequest,
+    NotAtStart,
+    NotFound,
+)
 from server.services.metrics import run_errors
-from server.services.models import Method, RunInfo, RunStart, StopCode
+from server.services.models import Localised, Method, RunInfo, RunStart, StopCode
 from server.services.params import ServiceParams
 from server.services.ports import Hardware
 from server.services.recorder import BackgroundWriter
 from server.services.routes import RouteCatalog
 from server.services.run import RunSession, check_stops
-from server.services.run_start import TeachEnd, require_camera_at_start, require_not_at_teach_end
+from server.services.run_start import (
+    RouteLocaliser,
+    TeachEnd,
+    require_not_at_teach_end,
+    require_startable,
+)
 from server.services.safety import SafetyStop, StallMonitor
 from server.services.telemetry import Telemetry
 from server.services.topics import NavTopic, ReferencesTopic, RunTopic
@@ -107,6 +120,7 @@ class RunController:
         self._stall: StallMonitor | None = None
         self._sonars: tuple[SonarPose, ...] = ()
         self._started_info: RunInfo | None = None  # the active run as it started
+        self.localiser = RouteLocaliser()
 
     # ------------------------------------------------------------------ start
     def start(
@@ -118,12 +132,14 @@ class RunController:
         recent_panorama: Callable[[], NDArray[np.uint8]],
         robot_state_xy: tuple[float, float] | None,
     ) -> RunStart:
-        """Repeat a route autonomously from its start, where the robot must stand.
+        """Repeat a route autonomously from where the robot stands on it.
 
         Uses the route's newest reference set (selected with default parameters if none,
-        which the result's `notice` says). Raises `NotAtStart` (a `Conflict`, with a hint)
-        when the camera image does not match the route's start, or the robot has not moved
-        since teaching ended there.
+        which the result's `notice` says). The camera image is localised along the route
+        first (`server.services.run_start`); the run starts there, the orientation filter
+        from the measured heading. Raises `NotAtStart` (a `Conflict`, with a hint) when the
+        robot is not on the route, faces back along it or is turned more than 30 deg, is
+        at its end, or has not moved since teaching ended there.
         """
         if method not in METHODS:
             raise InvalidRequest(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -153,11 +169,15 @@ class RunController:
             state0 = hw.robot.state()
         except DriverError as error:
             raise HardwareUnavailable(f"robot not available: {error}") from error
-        require_camera_at_start(route_id, route, recent_panorama(), params, sim=sim)
+        found = self.localiser.localise(route_id, ref_id, route, recent_panorama(), params)
+        start_m = require_startable(route_id, route, found, sim=sim)
+        theta0 = math.radians(found.heading_deg)
         t0 = hw.clock.now()
         info: dict[str, Any] = {
             "hardware": hw.kind,
-            "start_distance_m": 0.0,
+            "start_distance_m": start_m,
+            "start_theta_delta_rad": theta0,
+            "localisation": _localisation_info(found),
             "started_clock_s": t0,
             "service_params": self.params.to_dict(),
         }
@@ -192,6 +212,8 @@ class RunController:
                 params=self.params,
                 started_s=t0,
                 start_state=state0,
+                start_distance_m=start_m,
+                start_theta_delta_rad=theta0,
                 submit=self._writer.submit,
             )
         started = self.get(run_id)
@@ -199,6 +221,29 @@ class RunController:
             self._started_info = started
         self._on_change()
         return RunStart(run_id=run_id, references_selected=notice is not None, notice=notice)
+
+    def localise(
+        self, route_id: int, recent_panorama: Callable[[], NDArray[np.uint8]]
+    ) -> Localised:
+        """Where the robot is on route `route_id` (the camera image localised along it) and
+        whether a run could start there: `hint` says what to do when not (None when it
+        could). Uses the route's newest reference set, selecting one with the defaults if
+        there is none (the result's `notice` says so)."""
+        record = self._routes.record(route_id)
+        if not record.complete:
+            raise Conflict(f"route {route_id} is incomplete: teach it again")
+        ref_id, notice = self._routes.references_for_run(route_id)
+        route = refs.load_route(self.store, ref_id)
+        found = self.localiser.localise(
+            route_id, ref_id, route, recent_panorama(), self.nav_params
+        )
+        hint = None
+        detail = None
+        try:
+            require_startable(route_id, route, found, sim=self.hardware.sim is not None)
+        except NotAtStart as refusal:
+            hint, detail = refusal.hint, str(refusal)
+        return Localised(found, route.length_m, hint=hint, detail=detail, notice=notice)
 
     # ------------------------------------------------------------------ stop requests
     def request_stop(self, stop: SafetyStop, run_id: int | None = None) -> bool:
@@ -451,3 +496,17 @@ def _references(run: RunSession, ref_a: Any, ref_b: Any) -> ReferencesTopic:
 
 def _round(value: float, digits: int = 3) -> float | None:
     return None if not math.isfinite(value) else round(value, digits)
+
+
+def _localisation_info(found: Localisation) -> dict[str, Any]:
+    """What the start's localisation found, for the run's record (JSON-able)."""
+    return {
+        "distance_m": found.distance_m,
+        "direction": found.direction,
+        "heading_deg": found.heading_deg,
+        "peak": found.peak,
+        "margin": found.margin,
+        "second_distance_m": (
+            found.second_distance_m if math.isfinite(found.second_distance_m) else None
+        ),
+    }

@@ -56,6 +56,7 @@ from server.services.errors import (
     ServiceError,
 )
 from server.services.models import (
+    Localised,
     Method,
     Mode,
     ReferenceSummary,
@@ -380,7 +381,8 @@ class Runtime:
 
     # ------------------------------------------------------------------ runs
     def start_run(self, route_id: int, method: Method = "zk") -> RunStart:
-        """Repeat a route autonomously from its start (see `RunController.start`)."""
+        """Repeat a route autonomously from where the robot is on it (see
+        `RunController.start`)."""
         self._require_started()
         state = self.control.robot_state
         start = self.runs.start(
@@ -392,6 +394,11 @@ class Runtime:
         )
         self.teleop.drop("an autonomous run started", brake=False)
         return start
+
+    def localise(self, route_id: int) -> Localised:
+        """Where the robot is on route `route_id` (see `RunController.localise`)."""
+        self._require_started()
+        return self.runs.localise(route_id, self.control.recent_panorama)
 
     def get_run(self, run_id: int) -> RunInfo:
         return self.runs.get(run_id)

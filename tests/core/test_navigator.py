@@ -68,6 +68,24 @@ def test_markov_localisation_converges_to_the_true_state(
     assert all(out.localisation_ok for *_, out in log[-15:])
 
 
+def test_a_start_along_the_route_with_a_measured_heading(
+    world: FeatureWorld, route: Route
+) -> None:
+    """`initial_state(d, theta_delta_rad=...)` (a localised start, `core.global_localisation`):
+    the belief starts at d, the Kalman estimate at the measured heading, and a run from there
+    turns back onto the route."""
+    nav = Navigator(route, NavParams())
+    state = nav.initial_state(4.2, theta_delta_rad=math.radians(8.0))
+    assert state.distance_m == pytest.approx(4.2, abs=0.04)
+    assert state.orientation.theta_rad == pytest.approx(math.radians(8.0))
+    with pytest.raises(ValueError, match="theta_delta_rad"):
+        nav.initial_state(1.0, theta_delta_rad=math.nan)
+    log = _drive(nav, world, state, x0=4.2, y0=0.0, th0=math.radians(8.0), steps=40)
+    *_, last = log[-1]
+    assert abs(last.diagnostics.theta_delta_rad) < math.radians(2.0)
+    assert abs(last.diagnostics.distance_m - log[-1][0]) < 0.15
+
+
 def test_markov_localisation_corrects_an_odometry_scale_error(
     world: FeatureWorld, route: Route
 ) -> None:

@@ -240,6 +240,8 @@ def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it
     except Exception as error:  # say what the page said instead of only "timeout"
         said = page.locator("#run-message").text_content()
         raise AssertionError(f"the run at the start did not start: {said!r}") from error
+    # the page localised the robot first and says where it was found
+    assert "found at 0." in page.locator("#run-message").text_content()
     run_id = runtime.status().active_run_id
     runtime.stop_run(run_id)
     _wait_idle(console)

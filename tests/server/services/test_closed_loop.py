@@ -265,31 +265,44 @@ def test_teleop_deadman_stops_the_robot_and_holder_is_exclusive(taught: Taught) 
     rt.teleop_release("bob")
 
 
-def test_a_run_starts_only_where_the_route_starts(taught: Taught) -> None:
-    """Along the route or facing backwards at its start, a run is refused with a hint and
-    nothing moves; from the start (the simulator's "put robot at route start") it runs."""
+def test_a_run_starts_where_the_robot_is_on_the_route(taught: Taught) -> None:
+    """Every run localises first (`core.global_localisation`). Facing backwards at the start
+    or standing at the route's end, a run is refused with a hint and nothing moves; 3 m into
+    the route (under other light), it starts there and completes with the usual accuracy."""
     from server.services.errors import NotAtStart
 
     rt = taught.runtime
     ensure_references(taught)
     truth = rt.route_truth_path(taught.route_id)
     along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
-    x, y, theta = truth[int(np.searchsorted(along, 25.0))]
-    rt.sim_reset(float(x), float(y), math.degrees(theta), TEACHING_CONDITION)
-    with pytest.raises(NotAtStart, match=r"along the route|does not match") as refused:
-        rt.start_run(taught.route_id)
-    assert "Put robot at route start" in refused.value.hint
     x0, y0, theta0 = truth[0]
     rt.sim_reset(float(x0), float(y0), math.degrees(theta0) + 180.0, TEACHING_CONDITION)
-    with pytest.raises(NotAtStart, match="faces the wrong way"):
+    with pytest.raises(NotAtStart, match="faces the wrong way") as refused:
         rt.start_run(taught.route_id)
+    assert "Turn the robot" in refused.value.hint
+    xe, ye, thetae = truth[-1]
+    rt.sim_reset(float(xe), float(ye), math.degrees(thetae), TEACHING_CONDITION)
+    with pytest.raises(NotAtStart, match="at the end of route") as refused:
+        rt.start_run(taught.route_id)
+    assert "Put robot at route start" in refused.value.hint
     assert rt.status().mode == "idle" and not taught.sim.model.moving
-    start = rt.sim_to_route_start(taught.route_id)
-    assert math.hypot(start.x_m - x0, start.y_m - y0) < 1e-9
-    started = rt.start_run(taught.route_id)
-    assert started.references_selected is False
-    assert wait_until(lambda: rt.get_run(started.run_id).progress > 0.01)
-    assert rt.stop_run(started.run_id).state == "stopped"
+    x, y, theta = truth[int(np.searchsorted(along, 3.0))]
+    rt.sim_reset(float(x), float(y), math.degrees(theta), REPEAT_CONDITION)
+    taught.sim.clock.sleep(0.5)  # let the camera's auto-gain settle
+    found = rt.localise(taught.route_id)
+    print(f"\nlocalised 3 m in: {found.found}")
+    assert found.hint is None and found.found.on_route
+    assert found.found.distance_m == pytest.approx(3.0, abs=0.35)
+    assert abs(found.found.heading_deg) < 3.0
+    info = run_to_end(taught)
+    m = info.metrics
+    start_m = rt.store.run(info.id).info["start_distance_m"]
+    print(f"3 m-in run: start {start_m:.2f} m, metrics {m}")
+    assert start_m == pytest.approx(3.0, abs=0.35)
+    assert info.state == "completed", info.stop_reason
+    assert m["completed"] is True and m["waypoints"] >= 10
+    assert m["lateral_cm"]["avg"] <= 5.0 and m["lateral_cm"]["max"] <= 15.0
+    assert m["end_error_cm"] < 50.0
 
 
 def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
