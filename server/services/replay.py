@@ -203,7 +203,10 @@ def replay_run(
     )
     route = load_route(store, rec.reference_set_id)
     nav = Navigator(route, nav_params)
-    state = nav.initial_state(float(rec.info.get("start_distance_m", 0.0)))
+    state = nav.initial_state(
+        float(rec.info.get("start_distance_m", 0.0)),
+        theta_delta_rad=float(rec.info.get("start_theta_delta_rad", 0.0)),
+    )
     samples = store.run_samples(run_id)
     started_s = rec.info.get("started_clock_s")
     if started_s is None:
