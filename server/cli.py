@@ -18,6 +18,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "server.commands.serve",
     "server.commands.eval",
     "server.commands.replay",
+    "server.commands.export",
+    "server.commands.importing",
     "server.commands.robot",
     "server.commands.sim",
     "server.commands.match",

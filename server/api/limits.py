@@ -51,3 +51,10 @@ class TokenBucket:
             self._tokens -= 1.0
             return True
         return False
+
+#: Largest recording `POST /api/routes/import` accepts (bytes): ~25 min of 640x480 raw
+#: frames at 2 Hz, or hours of unwarped panoramas. Other request bodies stay at
+#: `AccessPolicy.max_body_bytes` (64 KiB).
+IMPORT_MAX_BYTES = 512 * 1024 * 1024
+#: Paths whose request bodies may be up to `IMPORT_MAX_BYTES` (uploads).
+UPLOAD_PATHS = frozenset({"/api/routes/import"})

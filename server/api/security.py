@@ -19,7 +19,8 @@ teleop/telemetry sockets and the proxied viser view alike):
   machine's host names. A page on a rebinding domain (a name of the attacker's that now
   resolves to 127.0.0.1) sends its own name as Host and is refused before anything else,
   even where its Origin matches its Host.
-* **Limits.** Request bodies over `max_body_bytes` are refused (413); each client address gets a
+* **Limits.** Request bodies over `max_body_bytes` are refused (413), uploads to
+  `server.api.limits.UPLOAD_PATHS` over `max_upload_bytes`; each client address gets a
   token bucket for `/api` requests (429 when empty). `POST /api/estop` is never rate-limited
   and never refused for its size (it reads at most `max_body_bytes` of it, after stopping).
   WebSocket message size and rate limits live in the socket handlers (`server.api.limits`).
@@ -39,7 +40,7 @@ from http.cookies import SimpleCookie
 from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
-from server.api.limits import TokenBucket
+from server.api.limits import IMPORT_MAX_BYTES, UPLOAD_PATHS, TokenBucket
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -70,6 +71,8 @@ class AccessPolicy:
         Also allow any IP-literal `Host` (a wildcard bind, reached by address).
     max_body_bytes:
         Largest accepted HTTP request body (bytes).
+    max_upload_bytes:
+        The same for the upload paths (`server.api.limits.UPLOAD_PATHS`).
     api_rate_per_s, api_burst:
         Token bucket per client address for `/api` requests (requests/s, bucket size).
     """
@@ -79,6 +82,7 @@ class AccessPolicy:
     allowed_hosts: frozenset[str] | None = None
     allow_ip_hosts: bool = False
     max_body_bytes: int = 64 * 1024
+    max_upload_bytes: int = IMPORT_MAX_BYTES
     api_rate_per_s: float = 40.0
     api_burst: int = 80
 
@@ -259,10 +263,13 @@ class SecurityMiddleware:
 
         if kind == "http":
             length = headers.get("content-length")
+            limit = (
+                self.policy.max_upload_bytes if path in UPLOAD_PATHS else self.policy.max_body_bytes
+            )
             if (
                 length is not None
                 and path not in RATE_EXEMPT_PATHS  # an E-STOP stops with any body
-                and (not length.isdigit() or int(length) > self.policy.max_body_bytes)
+                and (not length.isdigit() or int(length) > limit)
             ):
                 await self._refuse(kind, send, 413, "request body too large")
                 return
@@ -274,16 +281,15 @@ class SecurityMiddleware:
                 await send(message)
 
             try:
-                await self.app(scope, self._limited_receive(receive), tracking_send)
+                await self.app(scope, self._limited_receive(receive, limit), tracking_send)
             except _BodyTooLarge:
                 if not started:
                     await self._refuse(kind, send, 413, "request body too large")
             return
         await self.app(scope, receive, send)
 
-    def _limited_receive(self, receive: Receive) -> Receive:
+    def _limited_receive(self, receive: Receive, limit: int) -> Receive:
         seen = 0
-        limit = self.policy.max_body_bytes
 
         async def wrapped() -> Message:
             nonlocal seen

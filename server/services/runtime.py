@@ -55,6 +55,7 @@ from server.services.errors import (
     InvalidRequest,
     ServiceError,
 )
+from server.services.exchange.service import DataExchange
 from server.services.models import (
     Method,
     Mode,
@@ -157,6 +158,9 @@ class Runtime:
             self.writer,
             robot_state=lambda: self.control.robot_state,
             on_change=self._publish_status,
+        )
+        self.exchange = DataExchange(
+            self.store, self.params, self.nav_params, camera_model=self.control.camera_model
         )
         self.runs = RunController(
             self.store,

@@ -75,7 +75,8 @@ def test_turn_check_on_a_scripted_robot(turn_deg: float) -> None:
     assert robot.commands[-1] == 0.0 and robot.omega == 0.0  # always stopped at the end
     assert all(math.copysign(1, w) == math.copysign(1, turn_deg) for w in robot.commands if w)
     wrong = turn_check(
-        ScriptedRobot(renderer).rig(), replace(CameraModel(), bearing_clockwise=False),
+        ScriptedRobot(renderer).rig(),
+        replace(CameraModel(), bearing_clockwise=False),
         turn_deg=turn_deg,
     )
     assert not wrong.check.bearing_ok and wrong.corrected.bearing_clockwise is True

@@ -333,8 +333,10 @@ def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
     profile = _lateral_profile(taught, samples)
     lateral_cm, s_m = 100 * np.abs(profile.lateral_m), profile.s_m
     late = s_m > s_m[-1] - 12.0  # the last 12 m: 8 m past the sharp turn (at ~29 m)
-    print(f"|lateral| max before / over the last 12 m: {lateral_cm[~late].max():.1f} / "
-          f"{lateral_cm[late].max():.1f} cm")
+    print(
+        f"|lateral| max before / over the last 12 m: {lateral_cm[~late].max():.1f} / "
+        f"{lateral_cm[late].max():.1f} cm"
+    )
     # Out of the sharp turn the robot is 7-11 cm off: in a turn the two wheels roll
     # different distances, so a bias learnt on the straight is off by ~1.4 deg per 90 deg
     # of turn, and the parallax is blanked for 4 m after it. Elsewhere it is within ~1 cm.
