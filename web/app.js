@@ -7,6 +7,7 @@
 // that state for tests and the curious.
 import { initEstop } from "./estop.js";
 import { refreshHistory } from "./history.js";
+import { initImport } from "./import.js";
 import { initRoutes } from "./routes.js";
 import { initRun } from "./run.js";
 import { initSim } from "./sim.js";
@@ -15,6 +16,7 @@ import { initStatus } from "./status.js";
 import { initTeach } from "./teach.js";
 import { connectTelemetry } from "./telemetry.js";
 import { initTeleop } from "./teleop.js";
+import { initTrajectory } from "./trajectory.js";
 import { initView } from "./view.js";
 
 // The hooks below call into modules built after them; none is called before the start.
@@ -44,6 +46,13 @@ const teach = initTeach({
     sim.choose(routeId);
   },
 });
+const trajectory = initTrajectory();
+initImport({
+  async imported(routeId) {
+    await routes.refresh();
+    routes.pick(routeId);
+  },
+});
 const view = initView({
   viserPath: () => status.state.viserPath,
   driving: () => teleop.driving(),
@@ -69,7 +78,7 @@ const status = initStatus({
 
 const debug = {
   status: status.state, estop: estop.state, speed: speed.state, run: run.state,
-  sim: sim.state, teleop: teleop.state, view: view.state,
+  sim: sim.state, teleop: teleop.state, view: view.state, trajectory: trajectory.state,
 };
 for (const key of Object.keys(teleop.stats)) {
   Object.defineProperty(debug, key, { get: () => teleop.stats[key], enumerable: true });

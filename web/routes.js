@@ -23,7 +23,8 @@ export function initRoutes(hooks) {
     actions.append(
       button("route-run", "Run", () => { show("routes-message", "", false); hooks.run(r.id); }),
       button("route-rename", "Rename", () => rename(r)),
-      button("route-delete", "Delete", () => remove(r)));
+      button("route-delete", "Delete", () => remove(r)),
+      el("a", { class: "route-export", href: `api/routes/${r.id}/export.mcap`, download: "" }, "MCAP"));
     tr.append(actions);
     return tr;
   }

@@ -15,5 +15,6 @@ from server.api.routes import (
 )
 
 api_router = APIRouter()
-for module in (status, teach, routes, runs, exchange, sim, ws, viser_proxy, camera):
+# exchange before routes: its /api/routes/import must not be read as /api/routes/{route_id}
+for module in (status, teach, exchange, routes, runs, sim, ws, viser_proxy, camera):
     api_router.include_router(module.router)

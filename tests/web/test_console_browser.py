@@ -185,6 +185,18 @@ def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: L
     end = _truth(console)
     assert end[0] > 1.0, f"the repeat ended at x = {end[0]:.2f} m"
 
+    # the run's trajectory: picked in the history, plotted over the taught route
+    page.locator(f"#runs-table tr[data-run-id='{run_id}']").click()
+    page.locator("#trajectory-message").filter(has_text="steps on route").wait_for(timeout=10_000)
+    points = page.locator("#trajectory-top polyline.run-path").get_attribute("points") or ""
+    assert len(points.split()) == len(runtime.store.run_samples(run_id, images=False))
+    assert page.locator("#trajectory-top polyline.taught").count() == 1
+    assert page.locator("#trajectory-lateral polyline.lateral").count() == 1
+    assert page.locator("#trajectory-peak .stop-mark").count() >= 1  # the stop is marked
+    href = page.locator("#trajectory-mcap").get_attribute("href")
+    assert href == f"api/runs/{run_id}/export.mcap"
+    assert page.request.get(console.url + href).body()[:5] == b"\x89MCAP"
+
 
 @pytest.mark.slow
 def test_the_live_view_renders_a_non_blank_scene(browser: Any, console: LiveConsole) -> None:
@@ -217,3 +229,32 @@ def test_the_live_view_renders_a_non_blank_scene(browser: Any, console: LiveCons
         assert frame.locator("img[src^='blob:']").count() >= 1
     finally:
         context.close()
+
+
+def test_a_recorded_drive_uploaded_on_the_page_becomes_a_route(
+    page: Any, console: LiveConsole, tmp_path: Path
+) -> None:
+    from core.camera import CameraModel
+    from server.sim.conditions import TEACHING_CONDITION, condition
+    from server.sim.hardware import SIM_CAMERA_FILE
+    from tests.server.services import bags
+
+    sim = console.runtime.hardware.sim
+    drive = bags.render_drive(
+        sim.world, CameraModel.from_toml(SIM_CAMERA_FILE), condition(TEACHING_CONDITION),
+        length_m=2.0, step_m=0.2, panoramas=True,
+    )
+    bag = bags.write_ros1(tmp_path / "drive.bag", drive)
+    page.set_input_files("#import-file", str(bag))
+    page.check("#import-unwarped")
+    page.fill("#import-name", "uploaded drive")
+    page.click("#import-submit")
+    page.locator("#import-result").filter(has_text="frames").wait_for(timeout=20_000)
+    route_id = int(page.locator("#import-result").text_content().split(":")[0].split()[-1])
+    assert console.runtime.get_route(route_id).frames == len(drive.images)
+    page.locator(f"tr[data-route-id='{route_id}'] .route-name").filter(
+        has_text="uploaded drive"
+    ).wait_for(timeout=5_000)
+    page.fill("#import-odom-topic", "/nope")
+    page.click("#import-submit")
+    page.locator("#import-result.error").filter(has_text="/odom").wait_for(timeout=10_000)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import IO, Annotated, Any
 
 from fastapi import APIRouter, Query, Request, Response
-from fastapi.responses import StreamingResponse
+from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import RouteIdPath, RunIdPath, RuntimeDep
@@ -118,6 +118,21 @@ def export_route(route_id: RouteIdPath, runtime: RuntimeDep) -> StreamingRespons
     return _streamed(
         lambda out: runtime.exchange.export_route(route_id, out),  # type: ignore[arg-type]
         f"retrace-route-{route_id}.mcap",
+    )
+
+
+@router.api_route(
+    "/api/routes/import",
+    methods=["GET", "HEAD", "PUT", "PATCH", "DELETE", "OPTIONS"],
+    include_in_schema=False,
+)
+def import_wrong_method(request: Request) -> JSONResponse:
+    """405 for other methods: without it `/api/routes/{route_id}` takes "import" for an id
+    (422). This router is included before the routes router."""
+    return JSONResponse(
+        {"detail": f"{request.method} is not allowed here", "error": "MethodNotAllowed"},
+        status_code=405,
+        headers={"Allow": "POST"},
     )
 
 

@@ -456,3 +456,9 @@ def test_export_cli_writes_a_file_and_refuses_unknown_ids(
     )
     assert "no route 999" in capsys.readouterr().err
     assert not (tmp_path / "r.mcap").exists() and not (tmp_path / "r.mcap.partial").exists()
+
+
+def test_other_methods_on_the_import_path_are_405_not_a_route_id(env: Env) -> None:
+    for method in ("GET", "PATCH", "DELETE"):
+        r = env.client.request(method, "/api/routes/import")
+        assert r.status_code == 405 and r.headers["allow"] == "POST"
