@@ -4,6 +4,7 @@ from fastapi import APIRouter
 
 from server.api.routes import (
     camera,
+    exchange,
     localise,
     routes,
     runs,
@@ -15,5 +16,6 @@ from server.api.routes import (
 )
 
 api_router = APIRouter()
-for module in (status, teach, routes, localise, runs, sim, ws, viser_proxy, camera):
+# exchange before routes: its /api/routes/import must not be read as /api/routes/{route_id}
+for module in (status, teach, exchange, routes, localise, runs, sim, ws, viser_proxy, camera):
     api_router.include_router(module.router)
