@@ -101,7 +101,10 @@ export function initRun(hooks) {
     if (state.active) return null;
     let r;
     try { r = await api("POST", `api/routes/${routeId}/localise`); }
-    catch (error) { if (!quiet) say("where is the robot? " + error.message, true); return null; }
+    catch (error) {  // 409: nothing to localise against yet (no references): not a fault
+      if (!quiet) say("where is the robot? " + error.message, error.status !== 409);
+      return null;
+    }
     const found = foundText(r);
     say(found + (r.detail && !r.on_route ? ` (${r.detail})` : ""), !r.can_start);
     hint(r.hint);
@@ -111,9 +114,11 @@ export function initRun(hooks) {
   async function start(routeId) {
     hooks.routeChosen(routeId);
     hint("");
-    const found = await locate(routeId, { quiet: true });
     try {
       const r = await api("POST", "api/runs", { route_id: routeId, method: $("run-method").value });
+      const found = r.start_distance_m === null || r.start_distance_m === undefined ? null
+        : foundText({ on_route: true, distance_m: r.start_distance_m,
+                      heading_deg: r.start_heading_deg || 0, direction: "forward" });
       state.activeRunId = r.run_id;
       render({ id: r.run_id, state: "running", progress: 0, stop_reason: null });
       say(`run ${r.run_id} started` + (found ? ` (${found})` : "") + (r.notice ? ": " + r.notice : ""), false);

@@ -233,6 +233,12 @@ class RunStarted(BaseModel):
     run_id: int
     references_selected: bool = False
     notice: str | None = None
+    start_distance_m: float | None = Field(
+        None, description="where on the route the run started (m), from the localisation"
+    )
+    start_heading_deg: float | None = Field(
+        None, description="the robot's heading relative to the route there (deg)"
+    )
 
 
 class RunPublic(BaseModel):

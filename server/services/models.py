@@ -115,6 +115,8 @@ class RunStart:
     run_id: int
     references_selected: bool = False
     notice: str | None = None
+    start_distance_m: float | None = None  # where the run started on the route (m)
+    start_heading_deg: float | None = None  # the robot's heading to the route there (deg)
 
 
 @dataclass(frozen=True, slots=True)

@@ -231,19 +231,32 @@ class RunController:
         with self._lock:
             self._started_info = started
         self._on_change()
-        return RunStart(run_id=run_id, references_selected=notice is not None, notice=notice)
+        return RunStart(
+            run_id=run_id,
+            references_selected=notice is not None,
+            notice=notice,
+            start_distance_m=start_m,
+            start_heading_deg=found.heading_deg,
+        )
 
     def localise(
         self, route_id: int, recent_panorama: Callable[[], NDArray[np.uint8]]
     ) -> Localised:
         """Where the robot is on route `route_id` (the camera image localised along it) and
         whether a run could start there: `hint` says what to do when not (None when it
-        could). Uses the route's newest reference set, selecting one with the defaults if
-        there is none (the result's `notice` says so)."""
+        could). Uses the route's newest reference set; a route without one is a `Conflict`
+        (asking where the robot is changes nothing: a run selects them with the defaults,
+        and says so)."""
         record = self._routes.record(route_id)
         if not record.complete:
             raise Conflict(f"route {route_id} is incomplete: teach it again")
-        ref_id, notice = self._routes.references_for_run(route_id)
+        latest = self.store.latest_reference_set(route_id)
+        if latest is None:
+            raise Conflict(
+                f"route {route_id} has no references yet: select them, or press Run (which "
+                "selects them with the defaults)"
+            )
+        ref_id, notice = latest.id, None
         route = refs.load_route(self.store, ref_id)
         found = self.localiser.localise(
             route_id, ref_id, route, recent_panorama(), self.nav_params

@@ -71,6 +71,7 @@ def test_estop_latches_on_every_page_until_released(
                 pg.locator("#estop-banner").filter(has_text="E-STOP latched").wait_for(
                     timeout=3_000
                 )
+                pg.locator("#estop-release").wait_for(state="visible", timeout=3_000)
                 assert pg.locator("#estop-release").is_visible()
             assert console.runtime.status().estop is True
             time.sleep(1.0)  # A is still held: nothing may drive the robot

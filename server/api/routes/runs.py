@@ -19,6 +19,8 @@ def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
         run_id=started.run_id,
         references_selected=started.references_selected,
         notice=started.notice,
+        start_distance_m=started.start_distance_m,
+        start_heading_deg=started.start_heading_deg,
     )
 
 
