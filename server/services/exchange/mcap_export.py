@@ -227,6 +227,7 @@ class _Writer:
         self.context = foxglove.Context()
         self.mcap = foxglove.open_mcap(out, context=self.context)
         self._channels: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}  # messages written per topic
 
     def channel(self, topic: str, kind: Any) -> Any:
         ch = self._channels.get(topic)
@@ -251,6 +252,7 @@ class _Writer:
         if isinstance(kind, str):
             message = json.dumps(json_safe(message)).encode()
         self.channel(topic, kind).log(message, log_time=ns)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def close(self) -> None:
         self.mcap.close()
@@ -314,7 +316,6 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
     clock = _UnixClock(rec.started_unix_s, clock0)
     start_m = float(rec.info.get("start_distance_m", 0.0))
     diags, identical = _replayed(store, rec.reference_set_id, rec.params, start_m, samples)
-    counts: dict[str, int] = {}
     frame = traj.frame
     ref_png: dict[int, bytes] = {}
 
@@ -327,9 +328,7 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
 
     with _writer(out) as w:
 
-        def log(topic: str, kind: Any, message: Any, ns: int) -> None:
-            w.log(topic, kind, message, ns)
-            counts[topic] = counts.get(topic, 0) + 1
+        log = w.log
 
         w.mcap.write_metadata(
             "retrace",
@@ -484,7 +483,7 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
                 fm.Log(timestamp=_stamp(ns), level=level, message=text, name="retrace"),
                 ns,
             )
-    return counts
+    return w.counts
 
 
 def export_route(store: RouteStore, route_id: int, out: BinaryIO) -> dict[str, int]:
@@ -502,12 +501,9 @@ def export_route(store: RouteStore, route_id: int, out: BinaryIO) -> dict[str, i
         raise InvalidRequest(f"route {route_id} has no frames: nothing to export")
     clock = _UnixClock(route.created_unix_s, float(frames.stamps_s[0]))
     ref_set = store.latest_reference_set(route_id)
-    counts: dict[str, int] = {}
     with _writer(out) as w:
 
-        def log(topic: str, kind: Any, message: Any, ns: int) -> None:
-            w.log(topic, kind, message, ns)
-            counts[topic] = counts.get(topic, 0) + 1
+        log = w.log
 
         w.mcap.write_metadata(
             "retrace",
@@ -595,4 +591,4 @@ def export_route(store: RouteStore, route_id: int, out: BinaryIO) -> dict[str, i
                     },
                     ns,
                 )
-    return counts
+    return w.counts
