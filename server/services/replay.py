@@ -26,7 +26,7 @@ from server.store import RecordNotFound, RouteStore, RunSample
 from server.store.db import RunRecord
 
 if TYPE_CHECKING:
-    from core.navigator import StepOutput
+    from core.navigator import Navigator, NavState, StepOutput
 
 #: Compared per step: (name, recorded sample attribute).
 COMPARED: tuple[str, ...] = (
@@ -101,6 +101,15 @@ class ReplayReport:
             "frames_per_s": round(self.frames_per_s, 1),
             "params_source": self.params_source,
         }
+
+
+def recorded_start(nav: Navigator, info: dict[str, Any]) -> NavState:
+    """The navigator state a recorded run started from (its `info`: where on the route and
+    at which heading to it), so every re-run of its steps begins where the run did."""
+    return nav.initial_state(
+        float(info.get("start_distance_m", 0.0)),
+        theta_delta_rad=float(info.get("start_theta_delta_rad", 0.0)),
+    )
 
 
 def _finish_name(finish: str | SafetyStop | None) -> str | None:
@@ -203,10 +212,7 @@ def replay_run(
     )
     route = load_route(store, rec.reference_set_id)
     nav = Navigator(route, nav_params)
-    state = nav.initial_state(
-        float(rec.info.get("start_distance_m", 0.0)),
-        theta_delta_rad=float(rec.info.get("start_theta_delta_rad", 0.0)),
-    )
+    state = recorded_start(nav, rec.info)
     samples = store.run_samples(run_id)
     started_s = rec.info.get("started_clock_s")
     if started_s is None:

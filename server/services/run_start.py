@@ -154,11 +154,13 @@ class RouteLocaliser:
         with self._lock:
             cached = self._cached
         try:
-            if cached is not None and cached[0] == reference_set_id and cached[1].route is route:
+            same = cached is not None and cached[0] == reference_set_id
+            if cached is not None and same and cached[1].params.image == params.image:
+                # a reference set never changes: its route as loaded before is this one
                 index = cached[1]
             else:
                 index = RouteIndex(route, params, self.settings)
-            found = localise(route, panorama, params, index=index, settings=self.settings)
+            found = localise(index.route, panorama, params, index=index, settings=self.settings)
         except ValueError as error:
             raise Conflict(
                 f"route {route_id} cannot be localised with this camera: {error} (the camera "

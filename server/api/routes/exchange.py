@@ -176,7 +176,8 @@ async def import_route(
                 size += len(block)
                 if size > IMPORT_MAX_BYTES:
                     raise InvalidRequest(f"the upload is over {IMPORT_MAX_BYTES} bytes")
-                out.write(block)
+                # off the event loop: a slow disk must not stall the E-STOP and teleop
+                await run_in_threadpool(out.write, block)
         if size == 0:
             raise InvalidRequest("the request body is empty: send the recording's bytes")
         result = await run_in_threadpool(

@@ -68,5 +68,5 @@ class LocalisePublic(BaseModel):
 )
 def localise_robot(route_id: RouteIdPath, runtime: RuntimeDep) -> LocalisePublic:
     """Localise the camera image along the route: distance, direction, heading, confidence
-    and, when a run could not start there, a hint (selects references if there are none)."""
+    and, when a run could not start there, a hint (409 when the route has no references yet)."""
     return LocalisePublic.from_localised(runtime.localise(route_id))

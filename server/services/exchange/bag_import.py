@@ -64,6 +64,9 @@ _MCAP_MAGIC = b"\x89MCAP"
 _ZIP_MAGIC = b"PK\x03\x04"
 
 
+#: The most a zipped ROS 2 bag folder may unpack to (bytes): 4 GiB.
+MAX_UNZIPPED_BYTES = 4 * 1024**3
+
 class BagError(InvalidRequest):
     """The recording cannot be made into a route (says what is wrong, and what is there)."""
 
@@ -124,7 +127,11 @@ class Recording(contextlib.AbstractContextManager["Recording"]):
             raise FileNotFoundError(f"no such file or folder: {self.path}")
         kind = _detect(self.path)
         if kind == "zip":
-            self.path, kind = self._unzip(self.path)
+            try:
+                self.path, kind = self._unzip(self.path)
+            except BaseException:
+                self._stack.close()  # the unpacked folder goes at once
+                raise
         self.format = kind
         self.topics: dict[str, str] = {}
         try:
@@ -140,6 +147,12 @@ class Recording(contextlib.AbstractContextManager["Recording"]):
         folder = Path(self._stack.enter_context(tempfile.TemporaryDirectory(prefix="retrace-")))
         try:
             with zipfile.ZipFile(path) as archive:
+                unpacked = sum(info.file_size for info in archive.infolist())
+                if unpacked > MAX_UNZIPPED_BYTES:  # a zip bomb must not fill the disk
+                    raise BagError(
+                        f"{path.name} unpacks to {unpacked} bytes, over the "
+                        f"{MAX_UNZIPPED_BYTES}-byte limit"
+                    )
                 archive.extractall(folder)
         except (zipfile.BadZipFile, OSError) as error:
             raise BagError(f"{path.name} is not a readable zip archive: {error}") from error
@@ -187,7 +200,16 @@ class Recording(contextlib.AbstractContextManager["Recording"]):
         return "topics there: " + ", ".join(f"{t} ({m})" for t, m in sorted(self.topics.items()))
 
     def messages(self, topic: str) -> Iterator[_Message]:
-        """The messages of `topic`, deserialised, in log-time order."""
+        """The messages of `topic`, deserialised, in log-time order; a damaged message is a
+        `BagError` (a 422 that names the topic), never an unhandled library error."""
+        try:
+            yield from self._messages(topic)
+        except BagError:
+            raise
+        except Exception as error:  # rosbags serde / mcap chunk, CRC or schema errors
+            raise BagError(f"{topic}: a message cannot be read: {error}") from error
+
+    def _messages(self, topic: str) -> Iterator[_Message]:
         msgtype = self.topics[topic]
         if self.format == "mcap":
             yield from self._mcap_messages(topic, msgtype)

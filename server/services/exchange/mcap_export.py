@@ -16,7 +16,7 @@ Run (`export_run`), topic → schema:
 | `/retrace/odometry` | foxglove.PoseInFrame (odom) | step |
 | `/retrace/estimate` | foxglove.PoseInFrame (world|route): the taught pose at the estimate | step |
 | `/retrace/taught_path` | foxglove.PosesInFrame (world|route) | once |
-| `/retrace/trail` | foxglove.PosesInFrame (odom): the run so far | every `TRAIL_EVERY` steps |
+| `/retrace/trail` | foxglove.PosesInFrame (odom): the run so far (at most `TRAIL_MAX_POSES`, thinned) | every `TRAIL_EVERY` steps |
 | `/retrace/command` | retrace.Command (JSON) | step |
 | `/retrace/diagnostics` | retrace.Diagnostics (JSON): peaks, θδ, gates, parallax, lateral | step |
 | `/retrace/icc` | retrace.Icc (JSON): ICC curves per compared reference | step |
@@ -55,6 +55,7 @@ from core.params import NavParams
 from server.services.errors import InvalidRequest, NotFound
 from server.services.exchange.trajectory import RunTrajectory, run_trajectory
 from server.services.references import load_route
+from server.services.replay import recorded_start
 from server.store import RecordNotFound, RouteStore, RunSample
 from server.store.images import encode_image
 
@@ -62,6 +63,9 @@ from server.store.images import encode_image
 PROFILE = ""
 #: The trail (`/retrace/trail`) is re-sent every this many steps (and at the last step).
 TRAIL_EVERY = 10
+#: ... with at most this many poses (evenly thinned, the newest kept), so a long run's file
+#: grows linearly with its length, not with its square.
+TRAIL_MAX_POSES = 1000
 
 _NUMBER = {"type": ["number", "null"]}
 _NUMBERS = {"type": "array", "items": _NUMBER}
@@ -272,11 +276,19 @@ def _writer(out: BinaryIO) -> Iterator[_Writer]:
         w.close()
 
 
+def _thinned(poses: list[Any], limit: int = TRAIL_MAX_POSES) -> list[Any]:
+    """At most `limit` of `poses`, evenly spaced, the last one always kept."""
+    if len(poses) <= limit:
+        return list(poses)
+    step = len(poses) / (limit - 1)
+    return [poses[int(i * step)] for i in range(limit - 1)] + [poses[-1]]
+
+
 def _replayed(
     store: RouteStore,
     reference_set_id: int,
     params: dict[str, Any],
-    start_m: float,
+    info: dict[str, Any],
     samples: Sequence[RunSample],
 ) -> tuple[list[Any], bool]:
     """The navigator's diagnostics of each recorded step, replayed with the recorded
@@ -285,7 +297,7 @@ def _replayed(
     from core.types import OdometryIncrement
 
     nav = Navigator(load_route(store, reference_set_id), NavParams.from_dict(params))
-    state = nav.initial_state(start_m)
+    state = recorded_start(nav, info)
     out: list[Any] = []
     identical = True
     for s in samples:
@@ -310,12 +322,13 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
         ref_images = store.reference_images(rec.reference_set_id)
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
+    # a running run records on: export the steps the trajectory was built from
+    samples = samples[: len(traj)]
     if not samples:
         raise InvalidRequest(f"run {run_id} recorded no steps: nothing to export")
     clock0 = float(rec.info.get("started_clock_s", samples[0].t_s))
     clock = _UnixClock(rec.started_unix_s, clock0)
-    start_m = float(rec.info.get("start_distance_m", 0.0))
-    diags, identical = _replayed(store, rec.reference_set_id, rec.params, start_m, samples)
+    diags, identical = _replayed(store, rec.reference_set_id, rec.params, rec.info, samples)
     frame = traj.frame
     ref_png: dict[int, bytes] = {}
 
@@ -395,7 +408,7 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
                 log(
                     "/retrace/trail",
                     fc.PosesInFrameChannel,
-                    fm.PosesInFrame(timestamp=_stamp(ns), frame_id="odom", poses=list(trail)),
+                    fm.PosesInFrame(timestamp=_stamp(ns), frame_id="odom", poses=_thinned(trail)),
                     ns,
                 )
             log(

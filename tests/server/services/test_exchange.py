@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import given
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -463,3 +465,15 @@ def test_other_methods_on_the_import_path_are_405_not_a_route_id(env: Env) -> No
     for method in ("GET", "PATCH", "DELETE"):
         r = env.client.request(method, "/api/routes/import")
         assert r.status_code == 405 and r.headers["allow"] == "POST"
+
+
+@given(st.integers(min_value=0, max_value=5000), st.integers(min_value=2, max_value=300))
+def test_the_trail_is_thinned_evenly_and_keeps_its_newest_pose(n: int, limit: int) -> None:
+    from server.services.exchange.mcap_export import _thinned
+
+    poses = list(range(n))
+    thinned = _thinned(poses, limit)
+    assert len(thinned) == min(n, limit)
+    assert thinned == sorted(set(thinned))  # in order, no pose twice
+    if n:
+        assert thinned[0] == 0 and thinned[-1] == n - 1

@@ -47,10 +47,12 @@ def test_near_the_start_it_starts_at_the_taught_start() -> None:
     [
         (_found(5.0, on_route=False), "not on route 1", "Put robot at route start"),
         (_found(5.0, direction="reverse"), "faces the wrong way", "Turn the robot"),
-        (_found(5.0, heading_deg=-45.0), "turned -45", "clockwise"),
+        # heading = current - route, counter-clockwise positive (DESIGN): turn back the other way
+        (_found(5.0, heading_deg=-45.0), "turned -45", "45\u00b0 counter-clockwise"),
+        (_found(5.0, heading_deg=45.0), r"turned \+45", "45\u00b0 clockwise"),
         (_found(19.6), "at the end of route 1", "Put robot at route start"),
     ],
-    ids=["not-on-route", "reverse", "turned", "at-end"],
+    ids=["not-on-route", "reverse", "turned-right", "turned-left", "at-end"],
 )
 def test_refusals_say_why_and_what_to_do(found: Localisation, match: str, hint: str) -> None:
     with pytest.raises(NotAtStart, match=match) as refused:
