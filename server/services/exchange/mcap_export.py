@@ -16,7 +16,7 @@ Run (`export_run`), topic → schema:
 | `/retrace/odometry` | foxglove.PoseInFrame (odom) | step |
 | `/retrace/estimate` | foxglove.PoseInFrame (world|route): the taught pose at the estimate | step |
 | `/retrace/taught_path` | foxglove.PosesInFrame (world|route) | once |
-| `/retrace/trail` | foxglove.PosesInFrame (odom): the run so far (at most `TRAIL_MAX_POSES`, thinned) | every `TRAIL_EVERY` steps |
+| `/retrace/trail` | foxglove.PosesInFrame (odom): the run so far, thinned | every `TRAIL_EVERY` |
 | `/retrace/command` | retrace.Command (JSON) | step |
 | `/retrace/diagnostics` | retrace.Diagnostics (JSON): peaks, θδ, gates, parallax, lateral | step |
 | `/retrace/icc` | retrace.Icc (JSON): ICC curves per compared reference | step |
