@@ -176,9 +176,9 @@ class RouteIndex:
         d = route.distances_m
         marks = np.arange(0.0, route.length_m + 1e-9, spacing_m)
         idx = np.unique(np.searchsorted(d, marks).clip(0, d.shape[0] - 1))
-        self.indices: NDArray[np.intp] = np.unique(
-            np.concatenate([idx, [d.shape[0] - 1]])
-        ).astype(np.intp)
+        self.indices: NDArray[np.intp] = np.unique(np.concatenate([idx, [d.shape[0] - 1]])).astype(
+            np.intp
+        )
         self.width = route.panorama_width // 2  # circular FFT length (half resolution)
         w = geom.weight.astype(np.float32)
         safe = np.where(w > 0, w, 1.0).astype(np.float32)
@@ -248,11 +248,23 @@ def localise(
         shift_px = (2 * lag + w // 2) % w - w // 2  # half-resolution lag -> full px, signed
         results.append(_fine(route, panorama, params, int(index.indices[c]), shift_px, s))
     results.sort(key=lambda r: -r[1])
-    dist, peak, ref, shift_deg = results[0]
-    others = [r for r in results[1:] if _apart(route, r[2], ref, s.separation_m)]
+    best = results[0]
+    if abs(_relative_deg(route, best)) > 90.0:
+        # Where a route comes back along itself, the robot sees the same place facing
+        # forward on one leg and backward on the other: the forward reading wins a near tie.
+        forward = [
+            r for r in results[1:]
+            if _twins(route, r[2], best[2], s.separation_m) and abs(_relative_deg(route, r)) <= 90
+        ]  # fmt: skip
+        if forward and forward[0][1] >= best[1] - s.min_margin:
+            best = forward[0]
+    dist, peak, ref, _ = best
+    others = [
+        r for r in results
+        if _apart(route, r[2], ref, s.separation_m) and not _twins(route, r[2], ref, s.separation_m)
+    ]  # fmt: skip
     second_peak, second_d = (others[0][1], others[0][0]) if others else (-1.0, math.nan)
-    virtual = math.degrees(float(np.interp(dist, route.distances_m, route.poses[:, 2])))
-    relative = wrap_deg(shift_deg + math.degrees(float(route.poses[ref, 2])) - virtual)
+    relative = _relative_deg(route, best)
     direction: Direction = "forward" if abs(relative) <= 90.0 else "reverse"
     heading = relative if direction == "forward" else wrap_deg(relative - 180.0)
     margin = peak - second_peak
@@ -275,12 +287,32 @@ def _rows(height: int, s: LocaliseParams) -> slice:
     return slice(0, max(2, round(height * s.rows_fraction) // 2 * 2))
 
 
+def _relative_deg(route: Route, result: tuple[float, float, int, float]) -> float:
+    """The robot's heading relative to the route's direction at the found distance (deg,
+    counter-clockwise positive) for one fine result (distance, peak, reference, shift)."""
+    dist, _, ref, shift_deg = result
+    virtual = math.degrees(float(np.interp(dist, route.distances_m, route.poses[:, 2])))
+    return wrap_deg(shift_deg + math.degrees(float(route.poses[ref, 2])) - virtual)
+
+
+def _twins(route: Route, i: int, j: int, separation_m: float) -> bool:
+    """References i and j are one place passed twice in opposite directions: far apart
+    along the route, close where they were taught, taught facing more than 90° apart."""
+    d = route.distances_m
+    along = abs(float(d[i] - d[j])) >= separation_m
+    close = math.hypot(*(route.poses[i, :2] - route.poses[j, :2])) < separation_m
+    turned = abs(wrap_deg(math.degrees(float(route.poses[i, 2] - route.poses[j, 2])))) > 90.0
+    return along and close and turned
+
+
 def _apart(route: Route, i: int, j: int, separation_m: float) -> bool:
-    """References i and j are different places: far apart along the route and taught."""
+    """References i and j are worth localising at separately: far apart along the route,
+    and either far apart where they were taught or one place passed the other way
+    (`_twins`; a loop's end and start are the same place, passed the same way)."""
     d = route.distances_m
     along = abs(float(d[i] - d[j])) >= separation_m
     taught = math.hypot(*(route.poses[i, :2] - route.poses[j, :2])) >= separation_m
-    return along and taught
+    return along and (taught or _twins(route, i, j, separation_m))
 
 
 def _candidates(

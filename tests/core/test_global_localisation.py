@@ -139,3 +139,37 @@ def test_property_wrap_deg_lands_in_half_open_range(angle: float) -> None:
     w = wrap_deg(angle)
     assert -180.0 < w <= 180.0
     assert math.isclose(math.cos(math.radians(w)), math.cos(math.radians(angle)), abs_tol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def out_and_back(world: FeatureWorld) -> tuple[Route, float]:
+    """8 m out along y = 0 heading +x, a half turn, 8 m back along y = 0.3 heading -x;
+    returns the route and where the return leg starts (m along the route)."""
+    out = np.arange(0.0, 8.0 + 1e-9, 0.35)
+    turn = np.linspace(0.0, math.pi, 6)[1:-1]
+    r = 0.15
+    poses = [(x, 0.0, 0.0) for x in out]
+    poses += [(8.0 + r * math.sin(a), r - r * math.cos(a), a) for a in turn]
+    back = [(x, 2 * r, math.pi) for x in out[::-1]]
+    poses += back
+    xy = np.array([(x, y) for x, y, _ in poses])
+    d = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    panos = np.stack([world.panorama(x, y, th) for x, y, th in poses])
+    theta = np.array([th for _, _, th in poses])
+    route = Route.from_panoramas(panos, d, PARAMS, theta_rad=theta)
+    return route, float(d[len(out) + len(turn)])
+
+
+@pytest.mark.parametrize("facing", ["out", "back"])
+def test_on_an_out_and_back_route_the_leg_the_robot_faces_along_wins(
+    world: FeatureWorld, out_and_back: tuple[Route, float], facing: str
+) -> None:
+    """Between the two legs at x = 4 m the robot sees one place, forward on one leg and
+    backward on the other: it is found on the leg it faces along, forward."""
+    route, back_start = out_and_back
+    theta = 0.0 if facing == "out" else math.pi
+    found = localise(route, world.panorama(4.0, 0.15, theta), PARAMS)
+    assert found.direction == "forward", found
+    expected = 4.0 if facing == "out" else back_start + 4.0
+    assert found.distance_m == pytest.approx(expected, abs=0.5), found
+    assert abs(found.heading_deg) < 5.0, found
