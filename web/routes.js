@@ -42,10 +42,20 @@ export function initRoutes(hooks) {
     catch (error) { show("routes-message", error.message, true); }
   }
 
+  /** The first hour: an empty table says what to do first. */
+  function emptyRow() {
+    const tr = el("tr", { class: "empty" });
+    tr.append(el("td", { colspan: 6 },
+      "No routes yet: teach one in the Teach panel (a name, Start teaching, drive with " +
+      "W/A/S/D or the stick, Stop teaching)."));
+    return tr;
+  }
+
   async function refresh() {
     let routes;
     try { routes = await api("GET", "api/routes"); } catch (error) { show("routes-message", error.message, true); return; }
-    $("routes-table").querySelector("tbody").replaceChildren(...routes.map(routeRow));
+    const rows = routes.length ? routes.map(routeRow) : [emptyRow()];
+    $("routes-table").querySelector("tbody").replaceChildren(...rows);
     const previous = select.value;
     select.replaceChildren(...routes.map((r) => el("option", { value: r.id }, `${r.id}: ${r.name}`)));
     if (previous && routes.some((r) => String(r.id) === previous)) select.value = previous;

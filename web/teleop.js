@@ -200,7 +200,8 @@ export function initTeleop({ speed, estop, run }, hooks) {
       t.holder = msg.holder === undefined ? null : msg.holder;
       releaseAll();
       const who = msg.holder ? " (now " + msg.holder + ")" : "";
-      setNotice("revoked: " + (msg.reason || "teleop taken") + who, true, "revoked");
+      // taken by another page: a warning; lapsed after silence (nobody took it): a note
+      setNotice("revoked: " + (msg.reason || "teleop taken") + who, Boolean(msg.holder), "revoked");
     },
     error(msg) {
       setNotice(ERROR_TEXT[msg.code] || ("refused: " + (msg.detail || msg.code)), true, msg.code);
