@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,18 @@ from server.config import ServerSettings, Settings
 TEST_CLIENT_HOST = "testserver"
 
 SHARED_DIR = Path(__file__).resolve().parents[2] / "shared"
+
+
+def require_shared(path: Path) -> Path:
+    """`path` (under `SHARED_DIR`) for a test that needs it: skipped on a user's machine,
+    where ../shared is absent, but a failure under ``CI=true`` (CI has it: a test that
+    silently stops running there is a test lost)."""
+    if path.exists():
+        return path
+    message = f"{path} is not present (../shared next to the repository)"
+    if os.environ.get("CI") == "true":
+        pytest.fail(message + ": CI must have it")
+    pytest.skip(message)
 
 
 @pytest.fixture

@@ -7,13 +7,18 @@ const SHOWN_RUNS = 30;
 
 const pair = (x) => (!x || x.avg === undefined || x.avg === null ? "–" : `${fmt(x.avg, 1)} / ${fmt(x.max, 1)}`);
 
-/** Worst lateral error anywhere on the route (every sample), when the server measured it:
- * `metrics.lateral_route_cm = {max, avg}`, else the older `max_lateral_anywhere_cm`. */
+/** Worst lateral error anywhere on the route (every step), when the server measured it:
+ * `metrics.lateral_all_cm = {max, avg, p95, skipped_start_m}` (records before it:
+ * `lateral_route_cm = {max, avg}`, or `max_lateral_anywhere_cm`). */
 function routeLateralCell(m) {
-  const route = m.lateral_route_cm;
+  const route = m.lateral_all_cm || m.lateral_route_cm;
   if (route && route.max !== undefined && route.max !== null) {
-    return el("td", { class: "run-lateral-route", title: `over every sample: avg ${fmt(route.avg, 1)} cm` },
-      fmt(route.max, 1));
+    const exit = m.turn_exit_cm && m.turn_exit_cm.max !== null && m.turn_exit_cm.max !== undefined
+      ? `; turn exits max ${fmt(m.turn_exit_cm.max, 1)} cm` : "";
+    const skipped = route.skipped_start_m ? `; first ${fmt(route.skipped_start_m, 0)} m left out (started off the path)` : "";
+    const p95 = route.p95 !== undefined && route.p95 !== null ? `, p95 ${fmt(route.p95, 1)}` : "";
+    return el("td", { class: "run-lateral-route",
+      title: `over every step: avg ${fmt(route.avg, 1)}${p95} cm${exit}${skipped}` }, fmt(route.max, 1));
   }
   return el("td", { class: "run-lateral-route" }, fmt(m.max_lateral_anywhere_cm, 1));
 }

@@ -404,6 +404,7 @@ def measure(
         wall_s=wall_s,
         sim_s=sim_s,
         service_metrics=service_metrics,
+        samples=measured.samples,
         trace=trace,
     )
 

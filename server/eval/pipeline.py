@@ -122,9 +122,7 @@ def run_eval(
             offline_pool = worker_pool(1)
             offline_future = offline_pool.submit(offline_sections, options)
         else:
-            offline, offline_notes = offline_sections(options)
-            sections += offline
-            notes += offline_notes
+            sections += offline_sections(options)
     results: tuple[ExperimentResult, ...] = ()
     if options.closed_loop:
         from server.eval.closed_loop import StackConfig, run_experiments
@@ -160,10 +158,10 @@ def run_eval(
             if tmp is not None:
                 shutil.rmtree(tmp, ignore_errors=True)
     if offline_future is not None and offline_pool is not None:
-        offline, offline_notes = offline_future.result()
-        offline_pool.shutdown()
-        sections = offline + sections
-        notes += offline_notes
+        try:
+            sections = offline_future.result() + sections  # an analysis that failed raises
+        finally:
+            offline_pool.shutdown()
     elapsed = time.monotonic() - started
     extra: dict[str, Any] = {
         "wall_s": round(elapsed, 1),
@@ -194,15 +192,15 @@ def run_eval(
     return EvalOutcome(tuple(results), doc, out_dir, report_path, summary_path)
 
 
-def offline_sections(options: EvalOptions) -> tuple[list[Section], list[str]]:
-    """The analyses that need no closed loop: convergence (Figs. 6-8), ICC (Figs. 15-16)."""
+def offline_sections(options: EvalOptions) -> list[Section]:
+    """The analyses that need no closed loop: convergence (Figs. 6-8), ICC (Figs. 15-16).
+    One that fails fails the evaluation (no report without it)."""
     sections: list[Section] = []
-    notes: list[str] = []
     if options.convergence:
-        sections.append(_guard("convergence", lambda: _convergence(options.out_dir), notes))
+        sections.append(_convergence(options.out_dir))
     if options.icc:
-        sections.append(_guard("icc", lambda: _icc(options.out_dir, options), notes))
-    return sections, notes
+        sections.append(_icc(options.out_dir, options))
+    return sections
 
 
 def _convergence(out_dir: Path) -> Section:
@@ -218,15 +216,6 @@ def _icc(out_dir: Path, options: EvalOptions) -> Section:
         out_dir, seed=options.seed, world=options.world, quick=options.quick
     )
     return section
-
-
-def _guard(name: str, fn: Callable[[], Section], notes: list[str]) -> Section:
-    """Run one analysis; an ImportError (a module not built yet) becomes a report note."""
-    try:
-        return fn()
-    except ImportError as error:
-        notes.append(f"{name} analysis unavailable: {error}")
-        return Section()
 
 
 def parse_groups(text: str | None) -> tuple[str, ...] | None:

@@ -110,10 +110,18 @@ def side_by_side(results: Sequence[ExperimentResult], group: str) -> str:
         for method in METHODS:
             r = index.get((name, method))
             if r is None:
-                row += ["–"] * 4
+                row += ["–"] * 6
                 continue
             lat = r.lateral_cm
-            row += [_outcome(r), fmt(lat.avg), fmt(lat.max), fmt(r.along_cm.avg)]
+            every = r.samples
+            row += [
+                _outcome(r),
+                fmt(lat.avg),
+                fmt(lat.max),
+                fmt(every.max_cm) if every is not None else "–",
+                fmt(every.turn_exit_max_cm) if every is not None else "–",
+                fmt(r.along_cm.avg),
+            ]
         rows.append(row)
     header = ["Exp.", "Time", "Weather"]
     if group == "occlusion":
@@ -126,6 +134,8 @@ def side_by_side(results: Sequence[ExperimentResult], group: str) -> str:
             f"{short} completed",
             f"{short} \\|x\\| avg",
             f"{short} \\|x\\| max",
+            f"{short} \\|x\\| max, every step",
+            f"{short} \\|x\\| max, turn exits",
             f"{short} \\|y\\| avg",
         ]
     return markdown_table(header, rows)
@@ -176,8 +186,9 @@ def groups_table(results: Sequence[ExperimentResult]) -> str:
 def targets_section(results: Sequence[ExperimentResult]) -> str:
     """DESIGN section 5 targets: met or missed, per method."""
     lines = [
-        "Targets (DESIGN section 5): lateral error at waypoints avg <= 3 cm in every run, "
-        "max <= 10 cm, every run completed.",
+        "Targets (DESIGN section 5): lateral error avg <= 3 cm in every run, max <= 10 cm, "
+        "every run completed. They apply to the error over every step (a run that started "
+        "off the path leaves out its first 5 m); the paper's waypoint figures are beside them.",
         "",
         "",
     ]
@@ -190,11 +201,20 @@ def targets_section(results: Sequence[ExperimentResult]) -> str:
             [
                 METHOD_TITLES[method],
                 f"{t.completed}/{t.runs}" + (" ✔" if t.all_completed else " ✘"),
-                fmt(t.lateral_avg_cm) + (" ✔" if t.avg_ok else " ✘"),
-                fmt(t.lateral_max_cm) + (" ✔" if t.max_ok else " ✘"),
+                fmt(t.all_avg_cm) + (" ✔" if t.all_avg_ok else " ✘"),
+                fmt(t.all_max_cm) + (" ✔" if t.all_max_ok else " ✘"),
+                fmt(t.lateral_avg_cm),
+                fmt(t.lateral_max_cm),
             ]
         )
-    header = ["method", "completed", "worst run \\|x\\| avg (cm)", "\\|x\\| max (cm)"]
+    header = [
+        "method",
+        "completed",
+        "worst run \\|x\\| avg, every step (cm)",
+        "\\|x\\| max, every step (cm)",
+        "at waypoints: worst run avg",
+        "at waypoints: max",
+    ]
     return "\n".join(lines) + markdown_table(header, rows)
 
 
@@ -235,7 +255,9 @@ def render(
         f"World seed {seed}. Every route taught once at 12:37, sunny; each experiment run with "
         "both the Zhang-Kleeman method (ZK) and the Matsumoto single-nearest-reference "
         "baseline on the same world and conditions. |x| = lateral offset from the taught "
-        "path, |y| = along-route localisation error, both at waypoints (cm).",
+        "path, |y| = along-route localisation error, both at the paper's waypoints (every 10 m, "
+        "none in turns) unless the column says every step or turn exits (the 10 m after each "
+        "sharp turn) (cm).",
         "",
     ]
     out += [*header_lines, ""] if header_lines else []

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from server.eval.experiments import Experiment
 from server.eval.metrics import pooled
 from server.services.ground_truth import Stats, WaypointErrors, stats
+from server.services.sample_errors import SampleErrors
 
 #: A run counts as completed when the service says so AND the robot truly ended this close
 #: to the end of the taught path (the navigator could believe it arrived elsewhere).
@@ -68,7 +69,9 @@ class ExperimentResult:
     wall_s, sim_s : float
         Wall-clock and simulated duration of the run.
     service_metrics : dict
-        `RunInfo.metrics` as reported by the services layer (all-sample statistics).
+        `RunInfo.metrics` as reported by the services layer.
+    samples : SampleErrors | None
+        Lateral error over every step and at the turn exits (None when not measured).
     trace : Trace | None
         Kept in memory for plots; not written to the summary.
     error : str | None
@@ -87,6 +90,7 @@ class ExperimentResult:
     wall_s: float = math.nan
     sim_s: float = math.nan
     service_metrics: Mapping[str, Any] = field(default_factory=dict)
+    samples: SampleErrors | None = None
     trace: Trace | None = None
     error: str | None = None
     attempts: int = 1
@@ -109,6 +113,7 @@ class ExperimentResult:
             "completed": bool(self.completed),
             "lateral_cm": self.lateral_cm.to_json(),
             "along_cm": self.along_cm.to_json(),
+            **_sample_json(self.samples),
             "group": e.group,
             "route": e.route,
             "label": e.label,
@@ -126,6 +131,15 @@ class ExperimentResult:
             "error": self.error,
             "attempts": self.attempts,
         }
+
+
+def _sample_json(samples: SampleErrors | None) -> dict[str, Any]:
+    if samples is not None:
+        return samples.to_json()
+    return {
+        "lateral_all_cm": {"max": None, "avg": None, "p95": None, "steps": 0},
+        "turn_exit_cm": {"max": None, "turns": None},
+    }
 
 
 def failed_result(experiment: Experiment, error: str) -> ExperimentResult:
@@ -189,7 +203,9 @@ def summarise_groups(results: Sequence[ExperimentResult]) -> list[GroupSummary]:
 
 @dataclass(frozen=True, slots=True)
 class TargetCheck:
-    """DESIGN section 5 targets for one method over all runs."""
+    """DESIGN section 5 targets for one method over all runs: at the waypoints
+    (`lateral_*`, the paper's layout) and over every step (`all_*`, what the targets apply
+    to since issue #17). The averages are the worst run's."""
 
     method: str
     runs: int
@@ -198,6 +214,10 @@ class TargetCheck:
     lateral_max_cm: float
     avg_ok: bool
     max_ok: bool
+    all_avg_cm: float = math.nan
+    all_max_cm: float = math.nan
+    all_avg_ok: bool = False
+    all_max_ok: bool = False
 
     @property
     def all_completed(self) -> bool:
@@ -220,6 +240,9 @@ def check_targets(
     per_run = [r.lateral_cm for r in items if r.lateral_cm.n]
     worst_avg = max((s.avg for s in per_run), default=math.nan)
     worst_max = max((s.max for s in per_run), default=math.nan)
+    every = [r.samples for r in items if r.samples is not None and r.samples.steps]
+    all_avg = max((s.avg_cm for s in every), default=math.nan)
+    all_max = max((s.max_cm for s in every), default=math.nan)
     return TargetCheck(
         method,
         len(items),
@@ -228,6 +251,10 @@ def check_targets(
         worst_max,
         math.isfinite(worst_avg) and worst_avg <= avg_cm,
         math.isfinite(worst_max) and worst_max <= max_cm,
+        all_avg,
+        all_max,
+        math.isfinite(all_avg) and all_avg <= avg_cm,
+        math.isfinite(all_max) and all_max <= max_cm,
     )
 
 

@@ -36,6 +36,7 @@ from server.services.ground_truth import (
     waypoint_distances,
     waypoint_errors,
 )
+from server.services.sample_errors import SampleErrors, sample_errors
 
 FloatArray = NDArray[np.float64]
 
@@ -128,6 +129,8 @@ class RunErrors:
         The navigator's along-route estimate at each step, as taught-path arclength.
     waypoints : WaypointErrors
         Lateral and along-route error at each waypoint (NaN where not reached).
+    samples : SampleErrors
+        Lateral error over every step and at the turn exits (`sample_errors`).
     end_error_m : float
         Distance from the run's last true position to the taught path's end (m).
     completed : bool
@@ -138,23 +141,20 @@ class RunErrors:
     profile: Profile
     estimate_s_m: FloatArray
     waypoints: WaypointErrors
+    samples: SampleErrors
     end_error_m: float
     completed: bool
 
     def to_metrics(self) -> dict[str, Any]:
         """The ground-truth part of `RunInfo.metrics` (JSON-ready, cm rounded to 0.01)."""
-        lateral = np.abs(self.profile.lateral_m)
         return {
             "completed": bool(self.completed),
             "lateral_cm": self.waypoints.lateral_stats_cm().to_json(),
             "along_cm": self.waypoints.along_stats_cm().to_json(),
             "waypoints": int(self.waypoints.s_m.size),
             "waypoints_reached": int(self.waypoints.reached.sum()),
-            # every step of the run, not only the waypoints (turns included)
-            "lateral_route_cm": {
-                "max": round(float(np.max(lateral)) * 100, 2),
-                "avg": round(float(np.mean(lateral)) * 100, 2),
-            },
+            # every step of the run and the turn exits, not only the waypoints
+            **self.samples.to_json(),
             "end_error_cm": round(self.end_error_m * 100, 2),
             "path_length_m": round(self.taught.length_m, 3),
         }
@@ -194,6 +194,7 @@ def path_errors(
         profile=profile,
         estimate_s_m=estimate_s,
         waypoints=errors,
+        samples=sample_errors(taught.xy, profile),
         end_error_m=float(math.hypot(*(xy[-1] - end))),
         completed=bool(completed),
     )

@@ -20,7 +20,7 @@ from core.mirror_fit import (
 from core.types import Pose2D
 from server.sim.render import Renderer, RenderOptions
 from server.sim.world import World, build_world
-from tests.conftest import SHARED_DIR
+from tests.conftest import SHARED_DIR, require_shared
 
 REAL_DIR = SHARED_DIR / "data" / "real-omni"  # ../shared next to the repository
 
@@ -143,10 +143,10 @@ def test_frames_of_different_sizes_are_an_error(world: World) -> None:
         fit_mirror([frame], cue="colour")  # type: ignore[arg-type]
 
 
-@pytest.mark.skipif(not REAL_DIR.is_dir(), reason="../shared/data/real-omni is not present")
 def test_real_frames_give_a_consistent_fit() -> None:
     """MiniOmni: one fixed camera, the scene changes. The rim is a faint line, so the fit
     uses the motion cue; halves of the frames must agree with all of them to 2 px."""
+    require_shared(REAL_DIR)
     paths = sorted(REAL_DIR.glob("MiniOmni*.jpg"), key=lambda p: int(p.stem[8:]))
     frames = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
     assert len(frames) == 15

@@ -21,7 +21,7 @@ from core.icc import match_panoramas
 from core.image import unwarp
 from core.params import IccParams, ImageParams
 from server.formats import read_camera_model
-from tests.conftest import SHARED_DIR
+from tests.conftest import SHARED_DIR, require_shared
 
 DATA = Path(__file__).parent / "data"
 ANGLES = (-25.0, -10.0, -3.0, 3.0, 10.0, 25.0)
@@ -50,8 +50,9 @@ def _cases() -> list[tuple[str, Path | None, Path]]:
 def test_rotated_real_donut_is_recovered_within_half_a_degree(
     name: str, image: Path | None, camera: Path
 ) -> None:
-    if image is None or not image.exists():
-        pytest.skip(f"{name}: image not available")
+    if image is None:
+        pytest.skip(f"{name}: pyomniunwarp ships no example image")
+    require_shared(image)
     raw = cv2.imread(str(image), cv2.IMREAD_COLOR)
     assert raw is not None
     model = read_camera_model(camera)

@@ -173,10 +173,11 @@ def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
         row = fresh.locator(f"#runs-table tr[data-run-id='{run_id}']")
         row.wait_for(timeout=5_000)
         metrics = runtime.get_run(run_id).metrics
-        route = metrics["lateral_route_cm"]  # over every sample, beside the waypoint figures
+        route = metrics["lateral_all_cm"]  # over every step, beside the waypoint figures
         cell = row.locator(".run-lateral-route")
         assert cell.text_content() == f"{route['max']:.1f}"
-        assert f"avg {route['avg']:.1f} cm" in (cell.get_attribute("title") or "")
+        title = cell.get_attribute("title") or ""
+        assert f"avg {route['avg']:.1f}, p95 {route['p95']:.1f} cm" in title
         assert row.locator(".run-end").text_content() == f"{metrics['end_error_cm']:.1f}"
     finally:
         context.close()

@@ -28,7 +28,6 @@ def test_never_halved_is_nan() -> None:
 
 
 def test_section_reports_fig6_and_both_methods(tmp_path: Path) -> None:
-    pytest.importorskip("core.convergence")
     from server.eval.convergence import convergence_section
 
     section = convergence_section(tmp_path)

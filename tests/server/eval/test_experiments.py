@@ -113,7 +113,6 @@ def test_experiment_validation() -> None:
 
 
 def test_every_condition_of_the_matrices_exists_in_the_simulator() -> None:
-    pytest.importorskip("server.sim.conditions")
     from server.eval.closed_loop import sim_condition
     from server.eval.experiments import TEACH_CONDITION
 

@@ -53,3 +53,22 @@ def test_offline_only_run_writes_report_and_strict_json(tmp_path: Path) -> None:
     doc = json.loads(outcome.summary_path.read_text())
     assert doc["seed"] == 5 and doc["experiments"] == []
     assert outcome.report_path.read_text().startswith("# Retrace evaluation")
+
+
+def test_a_failing_analysis_fails_the_evaluation(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No report that silently lacks a section: an analysis that cannot run (here a missing
+    module) is an error of `retrace eval`, not a note in its report."""
+    import server.eval.convergence as convergence
+
+    def missing(out_dir: Path) -> None:
+        raise ImportError("No module named 'core.convergence'")
+
+    monkeypatch.setattr(convergence, "convergence_section", missing)
+    opts = EvalOptions(
+        out_dir=tmp_path, convergence=True, icc=False, closed_loop=False, progress=False
+    )
+    with pytest.raises(ImportError, match="core.convergence"):
+        run_eval(opts)
+    assert not (tmp_path / "summary.json").exists()

@@ -118,3 +118,29 @@ def test_report_contains_sections_figures_and_failure_reason() -> None:
     assert "localisation lost" in md
     assert "![Trajectories](traj.png)" in md
     assert "## Convergence analysis\n\nFig. 6 ..." in md
+
+
+def test_targets_apply_to_every_step_and_the_tables_show_both() -> None:
+    """Waypoints at 1-2 cm while a turn exit reached 14 cm: the target is missed, and the
+    summary and the report say so beside the waypoint figures."""
+    from dataclasses import replace
+
+    from server.eval.report import side_by_side, targets_section
+    from server.services.sample_errors import SampleErrors
+
+    every = SampleErrors(14.0, 2.5, 9.0, 400, 0.0, 14.0, 2)
+    results = [replace(result("zk", [1.0, 2.0], [0.0, 0.0]), samples=every)]
+    zk = check_targets(results, "zk")
+    assert zk.max_ok and not zk.all_max_ok and zk.all_avg_ok
+    assert (zk.all_max_cm, zk.all_avg_cm) == (14.0, 2.5)
+    doc = json.loads(dumps(summary(results, 0, quick=True)))
+    first = doc["experiments"][0]
+    assert first["lateral_all_cm"] == {
+        "max": 14.0, "avg": 2.5, "p95": 9.0, "steps": 400, "skipped_start_m": 0.0
+    }  # fmt: skip
+    assert first["turn_exit_cm"] == {"max": 14.0, "turns": 2}
+    assert "| 14.0 ✘ |" in targets_section(results)
+    row = side_by_side(results, "ground_truth").splitlines()[2]
+    assert "| 2.0 | 14.0 | 14.0 |" in row  # waypoint max, every step, turn exits
+    unmeasured = json.loads(dumps(summary([result("zk", [1.0], [0.0])], 0, quick=True)))
+    assert unmeasured["experiments"][0]["lateral_all_cm"]["max"] is None

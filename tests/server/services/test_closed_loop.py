@@ -189,8 +189,13 @@ def test_repeat_from_offset_under_other_light_with_pedestrians(
     assert m["lateral_cm"]["avg"] <= 5.0
     assert m["lateral_cm"]["max"] <= 15.0
     # every step counts in the route-wide figure: never below the waypoints' worst
-    assert m["lateral_route_cm"]["max"] >= m["lateral_cm"]["max"]
-    assert 0.0 < m["lateral_route_cm"]["avg"] <= m["lateral_route_cm"]["max"]
+    every = m["lateral_all_cm"]
+    assert every["max"] >= m["lateral_cm"]["max"]
+    assert 0.0 < every["avg"] <= every["p95"] <= every["max"]
+    assert every["steps"] > m["waypoints"]
+    assert every["skipped_start_m"] == 5.0  # it started 30 cm off the path: still converging
+    exits = m["turn_exit_cm"]  # the route's 90 degree corner
+    assert exits["turns"] >= 1 and 0.0 < exits["max"] <= every["max"]
     assert m["loop_hz"] >= 10.0 * 0.95
     assert m["end_error_cm"] < 50.0
 

@@ -226,7 +226,7 @@ def test_trajectory_is_the_store_and_the_one_lateral_computation(env: Env) -> No
     # the per-step lateral error is the metric the run reported
     metrics = store.run(env.run_id).metrics
     assert round(float(np.max(np.abs(traj.lateral_m))) * 100, 2) == pytest.approx(
-        metrics["lateral_route_cm"]["max"]
+        metrics["lateral_all_cm"]["max"]
     )
     # on a straight taught line along +x the lateral error is the true y (left positive)
     assert traj.lateral_m[-1] == pytest.approx(traj.truth[-1, 1], abs=0.01)
