@@ -43,6 +43,7 @@ from server.store.db import RouteStore
 
 if TYPE_CHECKING:
     from server.services.runtime import Runtime
+    from server.sim.hardware import SimHardware
 
 #: The paper's reference selection (35 cm / 5 deg).
 MAX_SEPARATION_M = 0.35
@@ -169,13 +170,17 @@ def sim_condition(condition: Condition) -> str:
     return lookup(condition.name).name
 
 
-def _world(runtime: Runtime) -> Any:
+def _sim(runtime: Runtime) -> SimHardware:
     from server.sim.hardware import SimHardware
 
     sim = runtime.hardware.sim
     if not isinstance(sim, SimHardware):
         raise RuntimeError("the eval needs simulator hardware")
-    return sim.world
+    return sim
+
+
+def _world(runtime: Runtime) -> Any:
+    return _sim(runtime).world
 
 
 def _start_pose(runtime: Runtime, route: str) -> tuple[float, float, float]:
@@ -223,13 +228,15 @@ def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
     runtime = make_runtime(config, db_dir, condition=condition)
     try:
         clock = runtime.hardware.clock
-        t0 = clock.now()
         runtime.sim_reset(*_start_pose(runtime, route), condition)
-        route_id = runtime.teach_start(route)
-        drive_route(runtime, _world(runtime).routes[route])
+        # the operator's commands land on the same simulated steps on every invocation
+        with _sim(runtime).scripted() as steps:
+            t0 = clock.now()
+            route_id = runtime.teach_start(route)
+            drive_route(runtime, _world(runtime).routes[route], wait=steps.sleep)
+            sim_s = clock.now() - t0
         taught = runtime.teach_stop()
         refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
-        sim_s = clock.now() - t0
         frames = runtime.store.teach_frames(route_id, images=False)
         first_reference = runtime.store.reference_set(refs.reference_set_id).entries[0]
     finally:
@@ -276,23 +283,6 @@ def _worker_db(config: StackConfig, taught: TaughtRoute) -> Path:
 MAX_RUN_WALL_S = 1800.0
 
 
-def wait_for_run(runtime: Runtime, run_id: int, *, max_sim_s: float) -> Any:
-    """Poll until the run ends; stop it after `max_sim_s` of simulated time.
-
-    The limit is in simulated time because the services loop holds the simulator's clock
-    while it processes a frame: wall time per simulated second depends on the machine's load.
-    """
-    clock = runtime.hardware.clock
-    t0 = clock.now()
-    wall0 = time.monotonic()
-    while True:
-        info = runtime.wait_run(run_id, timeout_s=0.5)
-        if info.state != "running":
-            return info
-        if clock.now() - t0 > max_sim_s or time.monotonic() - wall0 > MAX_RUN_WALL_S:
-            return runtime.stop_run(run_id)
-
-
 def expected_sim_s(taught: TaughtRoute, speed_mps: float = 0.45) -> float:
     """A generous simulated duration for one repeat."""
     return taught.length_m / speed_mps + 30.0
@@ -327,10 +317,20 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
     try:
         clock = runtime.hardware.clock
         runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
-        t0 = clock.now()
-        run_id = runtime.start_run(taught.route_id, method=experiment.method).run_id
-        info = wait_for_run(runtime, run_id, max_sim_s=2.0 * expected_sim_s(taught))
-        sim_s = clock.now() - t0
+        runtime.localise(taught.route_id)  # builds the route's localisation index
+        with _sim(runtime).scripted() as steps:  # the same steps on every invocation
+            steps.step()  # a frame at the start, at the restarted time
+            t0 = clock.now()
+            run_id = runtime.start_run(taught.route_id, method=experiment.method).run_id
+            steps.run_until(
+                lambda: runtime.get_run(run_id).state != "running",
+                max_s=2.0 * expected_sim_s(taught),
+                wall_timeout_s=MAX_RUN_WALL_S,
+            )
+            sim_s = clock.now() - t0
+        info = runtime.get_run(run_id)
+        if info.state == "running":
+            info = runtime.stop_run(run_id)
     finally:
         runtime.close()
     # read back once the runtime has closed: its writer has then committed every step and

@@ -9,6 +9,7 @@ exercised as in real use. Steering is pure pursuit on the true pose.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -126,14 +127,19 @@ def drive_polyline(
     params: PursuitParams | None = None,
     client_id: str = "scripted-operator",
     timeout_s: float | None = None,
+    wait: Callable[[float], None] | None = None,
 ) -> DriveResult:
     """Drive the simulated robot along `points` by teleop; stops at the end.
 
     `timeout_s` is runtime-clock seconds (default: 3x the path length at the slow speed).
+    `wait(seconds)` passes the time between commands: the clock's `sleep` by default (the
+    operator acts whenever its thread wakes), or a `server.sim.stepping.Stepper.sleep`
+    for commands that land on the same simulated steps on every invocation.
     """
     p = params or PursuitParams()
     path = Polyline(points)
     clock = runtime.hardware.clock
+    pause = wait if wait is not None else clock.sleep
     limit = timeout_s if timeout_s is not None else 3.0 * path.length_m / p.turn_speed_mps + 10
     t0 = clock.now()
     s = 0.0
@@ -153,11 +159,11 @@ def drive_polyline(
             v, w = pursuit_command(path, pose, s, p)
             runtime.teleop_command(client_id, v, w)
             commands += 1
-            clock.sleep(period)
+            pause(period)
     finally:
         runtime.teleop_release(client_id)
     # let the robot come to rest (deceleration) before the caller stops teaching
-    clock.sleep(0.8)
+    pause(0.8)
     pose = runtime.sim_truth()
     end = path.xy[-1]
     return DriveResult(commands, clock.now() - t0, math.hypot(end[0] - pose.x_m, end[1] - pose.y_m))
@@ -169,9 +175,10 @@ def drive_route(
     *,
     params: PursuitParams | None = None,
     client_id: str = "scripted-operator",
+    wait: Callable[[float], None] | None = None,
 ) -> DriveResult:
     """`drive_polyline` along a world route (`server.sim.world.RoutePath`, `.waypoints`)."""
-    return drive_polyline(runtime, route.waypoints, params=params, client_id=client_id)
+    return drive_polyline(runtime, route.waypoints, params=params, client_id=client_id, wait=wait)
 
 
 def teach_route(

@@ -65,6 +65,7 @@ class _Link:
         self.severed = False
         self.closed = False
         self.dropped_writes = 0
+        self.rx_bytes = 0  # read from the client so far
         self.parser = proto.CommandParser()
 
     def send(self, data: bytes) -> None:
@@ -325,13 +326,15 @@ class ArcosServer:
             self.model.reset(pose, reset_odometry=reset_odometry, odometry=odometry)
             self._setpoint = ("vw", 0.0, 0.0)
 
-    def drain(self) -> None:
+    def drain(self, *, sent_bytes: int | None = None, timeout_s: float = 0.05) -> None:
         """Handle every byte the clients have sent so far, now (thread-safe).
 
         Lockstep calls this before advancing time, so a command sent before a step acts
         from that step on, however late the reader thread would have picked it up: sped-up
         simulated time must not turn a few milliseconds of thread scheduling into a second
-        of driving on a stale command.
+        of driving on a stale command. `sent_bytes` is what the client says it has written
+        on its connection (the newest link): the bytes still on their way (a TCP stack
+        holding a small write back) are waited for, up to `timeout_s` of wall time.
         """
         with self._lock:
             for link in list(self._links):
@@ -342,7 +345,35 @@ class ArcosServer:
                 except OSError:
                     continue  # the reader thread sees the same error and closes the link
                 if data:
-                    self._on_bytes(link, data)
+                    self._take_bytes(link, data)
+            open_links = [link for link in self._links if not link.closed]
+            if sent_bytes is None or not open_links:
+                return
+            link = open_links[-1]
+            deadline = time.monotonic() + timeout_s
+            while link.rx_bytes < sent_bytes and time.monotonic() < deadline:
+                try:
+                    data = _read_nonblocking(link, wait_s=deadline - time.monotonic())
+                except OSError:
+                    return
+                if data:
+                    self._take_bytes(link, data)
+                elif data == b"":
+                    return  # the client went away
+
+    def _take_bytes(self, link: _Link, data: bytes) -> None:
+        link.rx_bytes += len(data)
+        self._on_bytes(link, data)
+
+    def skip_to(self, t_s: float) -> None:
+        """Move the server's time to `t_s` without stepping the physics (the robot must be
+        at rest): the next status packet is due one cycle later, and the watchdog counts
+        from there. For a script that restarts simulated time on a round number
+        (`SimHardware.scripted`)."""
+        with self._lock:
+            self._t = float(t_s)
+            self._last_rx = self._t
+            self._next_sip = self._t + self.sip_period_s
 
     def advance_to(self, t_s: float) -> None:
         """Step the physics up to simulated time `t_s` (used by the thread; or manually)."""
@@ -386,7 +417,7 @@ class ArcosServer:
         with self._lock:
             data = _read_nonblocking(link)
             if data:
-                self._on_bytes(link, data)
+                self._take_bytes(link, data)
         return data
 
     def _pty_loop(self, link: _PtyLink) -> None:
@@ -638,8 +669,9 @@ class ArcosServer:
         return proto.encode_config_packet(self.build_config())
 
 
-def _read_nonblocking(link: _Link) -> bytes | None:
-    """What `link` has buffered: None if nothing, b"" if the peer closed (TCP)."""
+def _read_nonblocking(link: _Link, wait_s: float = 0.0) -> bytes | None:
+    """What `link` has buffered (waiting up to `wait_s` for something): None if nothing,
+    b"" if the peer closed (TCP)."""
     # poll first: a socket with a timeout waits up to that long inside recv, whatever the
     # flags, before it tries to read
     if isinstance(link, _PtyLink):
@@ -649,7 +681,7 @@ def _read_nonblocking(link: _Link) -> bytes | None:
     else:
         return None
     try:
-        if not select.select([fd], [], [], 0)[0]:
+        if not select.select([fd], [], [], max(wait_s, 0.0))[0]:
             return None
         if isinstance(link, _PtyLink):
             return os.read(link.master, 4096) or None

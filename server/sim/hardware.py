@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -32,6 +32,10 @@ from server.drivers.p3at import protocol as proto
 from server.sim.arcos_server import ArcosServer
 from server.sim.clock import SimClock
 from server.sim.robot_model import SimRobotModel
+from server.sim.stepping import StepGate, Stepper
+
+#: `SimHardware.scripted` restarts simulated time on a multiple of this (s).
+SCRIPT_EPOCH_S = 1000.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,6 +190,7 @@ class SimHardware(OpenCloseContext):
         self._lock = threading.Lock()
         # a lockstep step moves the clock, then the physics: truth() waits for both
         self._step_lock = threading.Lock()
+        self._gate = StepGate()
         self.model = SimRobotModel(self.world, seed=seed, pose=start_pose, **(model_kwargs or {}))
         self.arcos = FaultyArcosServer(
             self.model,
@@ -280,14 +285,42 @@ class SimHardware(OpenCloseContext):
     def step_to(self, t_s: float) -> None:
         """Lockstep: advance simulated time and the robot physics to `t_s` now (the ARCOS
         server emits the status packets due on the way). Commands the driver has sent
-        before the call act from now on (`ArcosServer.drain`)."""
+        before the call act from now on (`ArcosServer.drain`). While a script holds the
+        steps (`scripted`), waits here for its grant. The time is rounded to the
+        microsecond, so the same steps from the same start give the same floats."""
+        t_s = round(t_s + self._gate.pass_through(), 6)
         with self._step_lock:
-            self.arcos.drain()
+            self.arcos.drain(sent_bytes=self.robot.stats().bytes_tx)
             self.clock.advance_to(t_s)
             self.arcos.advance_to(t_s)
 
     def end_lockstep(self) -> None:
         self.clock.end_lockstep()
+
+    @contextlib.contextmanager
+    def scripted(self, epoch_s: float = SCRIPT_EPOCH_S) -> Iterator[Stepper]:
+        """Lockstep: hold the control loop's steps for a script (`server.sim.stepping`).
+
+        On entry the loop waits at its next step with the robot at rest; the world then
+        restarts on the next multiple of `epoch_s` of simulated time (the time, the status
+        packet cycle, the encoder noise and the camera's exposure), so what the script does
+        next gives the same run on every invocation whatever came before. Inside, the loop
+        steps only when the `Stepper` says; on exit it runs free again.
+        """
+        self._gate.take()
+        try:
+            with self._step_lock:
+                before = self.clock.now()
+                start = (math.floor(before / epoch_s) + 1) * epoch_s
+                self.arcos.skip_to(start)  # first: its physics thread must not step up to it
+                self.clock.advance_to(start)
+                self.model.reseed()
+                self._sim_camera.renderer.reset_exposure()
+                self._sim_camera.invalidate()
+            self._gate.moved_clock(start - before)
+            yield Stepper(self._gate, self.clock.now)
+        finally:
+            self._gate.release()
 
     # ------------------------------------------------------------------ faults
     def sever_link(self) -> None:

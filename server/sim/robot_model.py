@@ -327,6 +327,13 @@ class SimRobotModel:
             estopped=False,
         )
 
+    def reseed(self) -> None:
+        """Restart the encoder-noise stream from `seed` (what came before no longer
+        matters: a script's run is the same whatever the robot did before it)."""
+        self._rng = np.random.default_rng(self.seed)
+        self._noise_buf = self._rng.standard_normal(NOISE_BLOCK)
+        self._noise_i = 0
+
     def reset_odometry(self) -> None:
         """SETO: onboard odometry back to (0, 0, 0)."""
         self._state = replace(self._state, odometry=Pose2D(0.0, 0.0, 0.0))

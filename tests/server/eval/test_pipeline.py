@@ -69,6 +69,6 @@ def test_a_failing_analysis_fails_the_evaluation(
     opts = EvalOptions(
         out_dir=tmp_path, convergence=True, icc=False, closed_loop=False, progress=False
     )
-    with pytest.raises(ImportError, match="core.convergence"):
+    with pytest.raises(ImportError, match=r"core\.convergence"):
         run_eval(opts)
     assert not (tmp_path / "summary.json").exists()

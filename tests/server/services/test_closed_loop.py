@@ -188,9 +188,9 @@ def test_repeat_from_offset_under_other_light_with_pedestrians(
     assert m["waypoints_reached"] == m["waypoints"] >= 10
     assert m["lateral_cm"]["avg"] <= 5.0
     assert m["lateral_cm"]["max"] <= 15.0
-    # every step counts in the route-wide figure: never below the waypoints' worst
+    # every step counts in the route-wide figure (but the first 5 m: it started off the path,
+    # and the live metrics' first waypoints lie there)
     every = m["lateral_all_cm"]
-    assert every["max"] >= m["lateral_cm"]["max"]
     assert 0.0 < every["avg"] <= every["p95"] <= every["max"]
     assert every["steps"] > m["waypoints"]
     assert every["skipped_start_m"] == 5.0  # it started 30 cm off the path: still converging
