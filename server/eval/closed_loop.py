@@ -3,8 +3,10 @@
 Each run builds a `Runtime` on `SimHardware` (sim camera + simulated robot served over ARCOS
 and driven by the real P3-AT driver), with its own route database, and uses only the
 services facade: `sim_reset`, `teach_start`/`teach_stop` (driven by the scripted operator),
-`select_references`, `start_run`/`wait_run`. Ground truth comes back from the store (the
-teaching frames and run samples carry the simulator's true pose).
+`select_references`, `start_run`/`get_run`. Ground truth comes back from the store (the
+teaching frames and run samples carry the simulator's true pose). Teaching and each run
+happen in scripted steps (`SimHardware.scripted`): the operator's commands and the run's
+start land on the same simulated steps on every invocation, so a seed gives one result.
 
 Process model: routes are taught first (one job per route, in parallel), each into its own
 database ``<db_root>/teach-<route>``. Then every run is a job; a worker process copies the
