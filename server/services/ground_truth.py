@@ -110,6 +110,16 @@ def heading_at(path: ArrayLike, s_m: ArrayLike, half_window_m: float = 0.5) -> F
     return np.arctan2(d[..., 1], d[..., 0])
 
 
+def direction_change(path: ArrayLike, s_m: ArrayLike, half_window_m: float) -> FloatArray:
+    """|Change of path direction| (rad, 0..pi) across [s - `half_window_m`,
+    s + `half_window_m`] at each `s_m`: between the chords (±0.25 m) at either end."""
+    s = np.asarray(s_m, dtype=np.float64)
+    before = heading_at(path, s - half_window_m, 0.25)
+    after = heading_at(path, s + half_window_m, 0.25)
+    change: FloatArray = np.abs(np.angle(np.exp(1j * (after - before))))
+    return change
+
+
 def waypoint_distances(
     path: ArrayLike,
     spacing_m: float,
@@ -131,9 +141,7 @@ def waypoint_distances(
     candidates = np.arange(spacing_m, length - end_margin_m + 1e-9, spacing_m)
     if candidates.size == 0:
         return candidates
-    before = heading_at(xy, candidates - turn_half_window_m, 0.25)
-    after = heading_at(xy, candidates + turn_half_window_m, 0.25)
-    turn = np.abs(np.angle(np.exp(1j * (after - before))))
+    turn = direction_change(xy, candidates, turn_half_window_m)
     straight: NDArray[np.float64] = candidates[turn <= math.radians(max_turn_deg)]
     return straight
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from server.services.ground_truth import Profile, arclength, heading_at
+from server.services.ground_truth import Profile, arclength, direction_change
 
 FloatArray = NDArray[np.float64]
 
@@ -62,9 +62,7 @@ def sharp_turn_ends(
     s = np.arange(margin, length - margin + 1e-9, _SCAN_STEP_M)
     if s.size == 0:
         return np.empty(0)
-    before = heading_at(xy, s - half_window_m, 0.25)
-    after = heading_at(xy, s + half_window_m, 0.25)
-    turning = np.abs(np.angle(np.exp(1j * (after - before)))) > math.radians(min_turn_deg)
+    turning = direction_change(xy, s, half_window_m) > math.radians(min_turn_deg)
     last = np.flatnonzero(turning & ~np.append(turning[1:], False))  # last point of each turn
     ends: FloatArray = np.clip(s[last] - half_window_m, 0.0, length)
     return ends
