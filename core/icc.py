@@ -85,12 +85,21 @@ def template_spectrum(template: F32, geometry: StripGeometry) -> C64:
     return out
 
 
+@lru_cache(maxsize=16)
+def _energy_weights(geometry: StripGeometry) -> tuple[F64, F64]:
+    """(1, Wt) float64 azimuth weight w and the divisor (w, or 1 where w = 0)."""
+    w = geometry.weight.astype(np.float64)[None, :]
+    safe = np.where(w > 0, w, 1.0)
+    return w, safe
+
+
 def template_energy(template: F32, geometry: StripGeometry) -> float:
     """sum_ij w_j T_ij^2 for a weighted template R = w T (the self-match coefficient)."""
-    w = geometry.weight.astype(np.float64)
-    safe = np.where(w > 0, w, 1.0)
-    t = template.astype(np.float64) / safe[None, :]
-    return float(np.sum(w[None, :] * t * t))
+    w, safe = _energy_weights(geometry)
+    t = np.divide(template, safe)  # float64
+    wt2 = np.multiply(w, t)
+    wt2 *= t
+    return float(np.sum(wt2))
 
 
 def measurement_spectrum(strip: F32, geometry: StripGeometry) -> C64:

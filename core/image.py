@@ -132,14 +132,17 @@ def normalise_patches(
         src = img
         cols = slice(0, w)
         inv = _inv_counts(h, w, patch)
+    # box sums of I and I^2 (boxFilter of the squares: faster than sqrBoxFilter, and
+    # exact either way, since every partial sum is an integer below 2^24)
     s1 = cv2.boxFilter(
         src, cv2.CV_32F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
     )[:, cols]
-    s2 = cv2.sqrBoxFilter(
-        src, cv2.CV_32F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
+    s2 = cv2.boxFilter(
+        np.multiply(src, src), cv2.CV_32F, (patch, patch), normalize=False,
+        borderType=cv2.BORDER_CONSTANT,
     )[:, cols]
-    mean = s1 * inv
-    var = s2 * inv
+    mean = np.multiply(s1, inv)
+    var = np.multiply(s2, inv)
     var -= mean * mean
     np.maximum(var, np.float32(params.sigma_floor**2), out=var)
     np.sqrt(var, out=var)

@@ -31,7 +31,6 @@ from core.icc import (
     fit_peak_at,
     measurement_spectrum,
     n_freqs,
-    nearest_peak,
     nearest_peaks,
     peak_half_window,
     template_energy,
@@ -40,6 +39,7 @@ from core.icc import (
 from core.image import (
     StripGeometry,
     check_image,
+    normalise_patches,
     normalised_strip,
     strip_geometry,
     strip_source_cols,
@@ -190,11 +190,18 @@ class _SpectrumBank:
         self._energy = np.ones(self._capacity)
         self._base = 0
         self._count = 0
+        self.built = 0  # spectra computed so far (a cache statistic)
+
+    @property
+    def capacity(self) -> int:
+        """The most references held (a window may span at most this many)."""
+        return self._capacity
 
     def clear(self) -> None:
         self._count = 0
 
     def _compute(self, index: int, slot: int) -> None:
+        self.built += 1
         t = self._template(index)
         self._data[slot] = template_spectrum(t, self._geom)
         self._energy[slot] = max(template_energy(t, self._geom), 1e-12)
@@ -225,10 +232,11 @@ class _SpectrumBank:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _Rear:
-    """The rear template's geometry, strip columns, rows and spectrum bank (`core.parallax`)."""
+    """The rear template's geometry, measurement strip columns (panorama columns), rows and
+    spectrum bank (`core.parallax`)."""
 
     geometry: StripGeometry
-    source_cols: NDArray[np.intp]
+    strip_cols: NDArray[np.intp]
     rows: slice
     bank: _SpectrumBank
 
@@ -315,6 +323,9 @@ class _Decision:
 
 _RAD2_PER_DEG2 = (math.pi / 180.0) ** 2
 
+#: References beyond the compared window whose spectra `Navigator.prefetch` builds.
+PREFETCH_AHEAD = 8
+
 
 def _ref_window(centre: int, k: int, n: int) -> tuple[int, int]:
     lo = int(min(max(centre - k // 2, 0), max(n - k, 0)))
@@ -373,13 +384,12 @@ class Navigator:
             rows = par.rear_rows(route.panorama_height, params.parallax)
             self._rear = _Rear(
                 geometry=rg,
-                source_cols=strip_source_cols(
-                    route.panorama_width, rp, par.rear_offset(route.panorama_width)
-                ),
+                strip_cols=(rg.strip_cols + par.rear_offset(route.panorama_width))
+                % route.panorama_width,
                 rows=rows,
                 bank=_SpectrumBank(
                     route.n_references, rows.stop, rg,
-                    lambda i: route.rear_template(i, ip)[rows], 8,
+                    lambda i: route.rear_template(i, ip)[rows], 2 + 2 * PREFETCH_AHEAD,
                 ),
             )
         d = route.distances_m
@@ -462,6 +472,32 @@ class Navigator:
             nearest_index=a,
         )
 
+    @property
+    def spectra_built(self) -> int:
+        """Template spectra computed so far, front and rear (a cache statistic)."""
+        rear = 0 if self._rear is None else self._rear.bank.built
+        return self._bank.built + rear
+
+    def prefetch(self, state: NavState, ahead: int = PREFETCH_AHEAD) -> None:
+        """Build the template spectra the next steps from `state` will need: the compared
+        window and `ahead` references beyond it, front and rear.
+
+        Memoisation only (results never depend on it); call it between frames, after the
+        command went out, so that the step itself seldom builds a spectrum.
+        """
+        n = self.route.n_references
+        if self.params.method == "matsumoto":
+            j = state.nearest_index
+            self._bank.window(j, min(j + 2 + ahead, n))
+            return
+        centre = bisect_right(self._ref_d_list, state.distance_m)
+        lo, hi = _ref_window(centre, self.params.icc.n_references, n)
+        self._bank.window(lo, min(hi + ahead, n, lo + self._bank.capacity))
+        if self._rear is not None:
+            a, _b, _u = self._segment(state.distance_m)
+            bank = self._rear.bank
+            bank.window(a, min(a + 2 + ahead, n, a + bank.capacity))
+
     def reset(self) -> NavState:
         """Drop cached spectra and return `initial_state()`."""
         self._bank.clear()
@@ -505,13 +541,14 @@ class Navigator:
                 unwarp(image, self._strip_map) if raw and self._strip_map
                 else image[:, self._src_cols]
             )
-        else:  # front and rear strips overlap: unwarp the whole panorama once
+        else:  # front and rear strips cover the panorama: unwarp and normalise it once
             pano = unwarp(image, self.unwarp_map) if raw and self.unwarp_map else image
-            source = pano[:, self._src_cols]
-            rear_strip = normalised_strip(pano[:, self._rear.source_cols], self.params.image)
-            rear_meas = measurement_spectrum(rear_strip[self._rear.rows], self._rear.geometry)
-        strip = normalised_strip(source, self.params.image)
-        meas = measurement_spectrum(strip, self._geom)
+            norm = normalise_patches(pano, self.params.image)
+            rear = self._rear
+            rear_meas = measurement_spectrum(norm[rear.rows, rear.strip_cols], rear.geometry)
+            meas = measurement_spectrum(norm[:, self._geom.strip_cols], self._geom)
+        if rear_meas is None:
+            meas = measurement_spectrum(normalised_strip(source, self.params.image), self._geom)
         if self.params.method == "matsumoto":
             return self._step_matsumoto(state, meas, odom)
         return self._step_zk(state, meas, rear_meas, odom)
@@ -566,12 +603,13 @@ class Navigator:
         else:  # the estimate left the compared window (rare): correlate A and B too
             ab_curves = self._curves(a, b + 1, meas)
             ab_mask = find_peaks(ab_curves, self._half_window)
-        virtual = self.virtual_heading(d_est)
+        ab = np.array([a, b], np.intp)
+        ab_peaks = nearest_peaks(ab_mask, self._predicted_lags(orient.theta_rad, d_est, ab))
         obs = []
-        for k, ref in enumerate((a, b)):
-            pred = (orient.theta_rad + virtual - self._ref_theta_list[ref]) * self._lag_per_rad
-            peak = nearest_peak(ab_mask[k], pred + self._lag_centre)
-            shift_deg, _h, _a2, var_deg2 = fit_peak_at(ab_curves[k], peak, self._geom, p.icc)
+        for k in range(2):
+            shift_deg, _h, _a2, var_deg2 = fit_peak_at(
+                ab_curves[k], int(ab_peaks[k]), self._geom, p.icc
+            )
             obs.append(ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2))
         sharp = bool(route.sharp_turn[a] or route.sharp_turn[b])
         straight = par.straight_after(state.straight_m, sharp, travel)
@@ -597,14 +635,15 @@ class Navigator:
         curves = correlate_spectra(spectra, rear_meas, rear.geometry) / energy[:, None]
         mask = find_peaks(curves.astype(np.float32), self._half_window)
         lag_per_rad = math.degrees(1.0) / rear.geometry.deg_per_px
+        front_rad = np.array([ob.theta_rad for ob in front])
+        preds = (front_rad - previous_rad) * lag_per_rad + rear.geometry.search_px
+        peaks = nearest_peaks(mask, np.where(np.isfinite(preds), preds, 0.0))
         out = []
         for k, ob in enumerate(front):
             if not math.isfinite(ob.theta_rad):
                 out.append(math.nan)
                 continue
-            pred = (ob.theta_rad - previous_rad) * lag_per_rad + rear.geometry.search_px
-            peak = nearest_peak(mask[k], pred)
-            shift_deg = fit_peak_at(curves[k], peak, rear.geometry, self.params.icc)[0]
+            shift_deg = fit_peak_at(curves[k], int(peaks[k]), rear.geometry, self.params.icc)[0]
             out.append(ob.theta_rad - math.radians(shift_deg))
         return out[0], out[1]
 

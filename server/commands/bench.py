@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     from core.camera import UnwarpMap
+    from core.image import StripGeometry
     from core.params import NavParams
     from core.route import Route
 
@@ -93,6 +94,8 @@ def _load(spec: str) -> Callable[[], dict[str, Any]]:
 
 
 _N_REFS = 200  # references in the benchmark route, 0.35 m apart
+#: Baselines that implement `correlate_spectra`'s maths (`_same_maths_icc`).
+_SAME_MATHS = ("icc11_scipy_fft_ms", "icc11_pyfftw_ms")
 
 
 def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
@@ -104,10 +107,11 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
     try:
         inputs = _core_inputs()
         stages = _stage_timings(inputs, quick)
-        update_ms, update_cpu = _update_timings(inputs, quick)
+        update_ms, update_cpu, prefetch_ms = _update_timings(inputs, quick)
         replay_fps, replay_cpu_fps = _replay_timings(inputs, quick)
     finally:
         cv2.setNumThreads(threads)
+    same = {k: v for k, v in stages.items() if k in _SAME_MATHS}
     return {
         "preprocess_ms": round(stages["preprocess_ms"], 4),
         "icc11_ms": round(stages["icc11_ms"], 4),
@@ -118,9 +122,13 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
         "icc11_cpu_ms": round(stages["icc11_cpu_ms"], 4),
         "update_cpu_ms": round(update_cpu, 4),
         "replay_cpu_fps": round(replay_cpu_fps, 1),
+        "prefetch_ms": round(prefetch_ms, 4),
+        # ours over the fastest other implementation of the same maths, same run
+        "icc11_ratio_to_best": round(stages["icc11_ms"] / min(same.values()), 3),
         "baselines": {
             "icc11_spatial_ms": round(stages["icc11_spatial_ms"], 3),
             "icc11_numpy_fft_ms": round(stages["icc11_numpy_fft_ms"], 4),
+            **{name: round(ms, 4) for name, ms in same.items()},
         },
     }
 
@@ -218,6 +226,12 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
     numpy_fft_ms = _median_ms(
         lambda: icc_numpy_fft(templates, strip), repeats=10 if quick else 100
     )
+    ours = np.asarray(icc11())
+    same_maths = {}
+    for name, fn in _same_maths_icc(spectra, energy, strip, g).items():
+        if not np.allclose(np.asarray(fn()), ours, rtol=1e-4, atol=1e-4):
+            raise RuntimeError(f"baseline {name} does not compute the same ICC")
+        same_maths[name] = _median_ms(fn, repeats=50 if quick else 500)
     return {
         "preprocess_ms": preprocess_ms,
         "preprocess_cpu_ms": preprocess_cpu,
@@ -225,11 +239,53 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
         "icc11_cpu_ms": icc11_cpu,
         "icc11_spatial_ms": spatial_ms,
         "icc11_numpy_fft_ms": numpy_fft_ms,
+        **same_maths,
     }
 
 
-def _update_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:
-    """Median (wall, CPU) ms of a navigator step from the raw frame (first 5 steps out)."""
+def _same_maths_icc(
+    spectra: NDArray[np.complex64],
+    energy: NDArray[np.float64],
+    strip: NDArray[np.float32],
+    geometry: StripGeometry,
+) -> dict[str, Callable[[], object]]:
+    """Other implementations of `correlate_spectra` on the same stored spectra: the row
+    FFT by scipy.fft and, when installed, by a planned pyFFTW transform (FFTW_MEASURE, one
+    thread), then the same batched multiply-sum and 77-lag inverse. Keyed by metric name."""
+    import numpy as np
+    import scipy.fft
+
+    from core.icc import _inverse_basis
+
+    basis = _inverse_basis(geometry.fft_len, geometry.n_lags)
+    f, k, _h = spectra.shape
+
+    def rest(meas: NDArray[np.complex64]) -> object:  # meas (F, H)
+        prod = np.matmul(spectra, meas[:, :, None]).reshape(f, k)
+        stacked = np.ascontiguousarray(prod.T).view(np.float32)  # (K, 2F): Re, Im pairs
+        return (stacked @ basis) / energy[:, None]
+
+    out: dict[str, Callable[[], object]] = {
+        "icc11_scipy_fft_ms": lambda: rest(scipy.fft.rfft(strip, axis=1).T),
+    }
+    try:
+        import pyfftw
+    except ImportError:
+        return out
+    buf = pyfftw.empty_aligned(strip.shape, dtype="float32")
+    plan = pyfftw.builders.rfft(buf, axis=1, threads=1, planner_effort="FFTW_MEASURE")
+
+    def with_fftw() -> object:
+        buf[:] = strip
+        return rest(plan().T)
+
+    out["icc11_pyfftw_ms"] = with_fftw
+    return out
+
+
+def _update_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float, float]:
+    """Median (wall, CPU) ms of a navigator step from the raw frame, and the median wall ms
+    of the `prefetch` that follows each step as in a run (first 5 steps out)."""
     from core.navigator import Navigator
     from core.types import OdometryIncrement
 
@@ -237,7 +293,7 @@ def _update_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:
     nav = Navigator(route, inputs.params, inputs.umap)
     odom = OdometryIncrement(0.15, 0.15, 0.0)
     state = nav.initial_state()
-    times, cpu_times = [], []
+    times, cpu_times, prefetch = [], [], []
     for _ in range(40 if quick else 300):
         c0 = time.thread_time()
         t0 = time.perf_counter()
@@ -246,7 +302,14 @@ def _update_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:
         cpu_times.append(time.thread_time() - c0)
         if state.distance_m > route.length_m - 2.0:
             state = nav.initial_state()
-    return statistics.median(times[5:]) * 1e3, statistics.median(cpu_times[5:]) * 1e3
+        t0 = time.perf_counter()
+        nav.prefetch(state)
+        prefetch.append(time.perf_counter() - t0)
+    return (
+        statistics.median(times[5:]) * 1e3,
+        statistics.median(cpu_times[5:]) * 1e3,
+        statistics.median(prefetch[5:]) * 1e3,
+    )
 
 
 def _replay_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:

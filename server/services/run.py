@@ -234,6 +234,10 @@ class RunSession:
         self._t_first: float | None = None
         self._t_last = started_s
 
+    def prefetch(self) -> None:
+        """Build the template spectra of the next steps (`Navigator.prefetch`)."""
+        self.navigator.prefetch(self.nav_state)
+
     def step(
         self,
         t_s: float,

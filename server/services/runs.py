@@ -333,6 +333,7 @@ class RunController:
                 self._publish_nav(tick.t_s, run)  # before a finish publishes the final state
                 if decision.finish is None:
                     self._send_unless_cancelled(run, decision.send.v_mps, decision.send.omega_radps)
+                    run.prefetch()  # after the command: the next frames' template spectra
                 elif decision.finish == "completed":
                     self.finish(None)
                 elif isinstance(decision.finish, SafetyStop):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -118,11 +119,18 @@ def test_bench_registry_merges_entries_and_reports_failures(
     assert main(["bench", "--only", "nope"]) == 2
 
 
+def _has(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
+
+
 def test_core_bench_reports_the_issue_figures() -> None:
     result = bench.core_benchmarks(quick=True)
     required = {"preprocess_ms", "icc11_ms", "update_ms", "replay_fps", "baselines"}
     assert required <= set(result)
-    assert set(result["baselines"]) == {"icc11_spatial_ms", "icc11_numpy_fft_ms"}
+    same_maths = {"icc11_scipy_fft_ms"} | ({"icc11_pyfftw_ms"} if _has("pyfftw") else set())
+    assert set(result["baselines"]) == {"icc11_spatial_ms", "icc11_numpy_fft_ms"} | same_maths
     assert all(v > 0 for k, v in result.items() if k != "baselines")
+    fastest = min(result["baselines"][k] for k in same_maths)
+    assert result["icc11_ratio_to_best"] == pytest.approx(result["icc11_ms"] / fastest, rel=0.01)
     # the spatial baseline does ~40x the arithmetic of the FFT path
     assert result["baselines"]["icc11_spatial_ms"] > result["icc11_ms"]

@@ -275,3 +275,31 @@ def test_per_step_work_does_not_grow_with_route_length() -> None:
         sizes[length] = (out.diagnostics.belief.shape, out.diagnostics.ref_indices.shape)
         assert abs(out.diagnostics.distance_m - length / 2) < 1.0
     assert sizes[10.0] == sizes[10_000.0] == ((51,), (11,))
+
+
+@pytest.mark.parametrize("method", ["zk", "matsumoto"])
+def test_prefetch_changes_no_result_and_leaves_the_step_no_spectra_to_build(
+    world: FeatureWorld, route: Route, method: str
+) -> None:
+    params = replace(NavParams(), method=method)
+    plain, fetched = Navigator(route, params), Navigator(route, params)
+    s_plain, s_fetched = plain.initial_state(), fetched.initial_state()
+    fetched.prefetch(s_fetched)
+    built_in_steps = 0
+    for i in range(60):
+        pano = world.panorama(0.2 * i, 0.0, 0.0, rng=np.random.default_rng(i), noise=2.0)
+        odom = _odom(0.2 if i else 0.0)
+        s_plain, out_plain = plain.step(s_plain, pano, odom)
+        before = fetched.spectra_built
+        s_fetched, out_fetched = fetched.step(s_fetched, pano, odom)
+        built_in_steps += fetched.spectra_built - before
+        fetched.prefetch(s_fetched)
+        assert out_fetched.command == out_plain.command
+        assert out_fetched.diagnostics.distance_m == out_plain.diagnostics.distance_m
+        np.testing.assert_array_equal(
+            out_fetched.diagnostics.icc_curves, out_plain.diagnostics.icc_curves
+        )
+        if out_plain.at_end:
+            break
+    assert plain.spectra_built > 20  # the plain navigator built its spectra in its steps
+    assert built_in_steps == 0
