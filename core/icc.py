@@ -52,7 +52,9 @@ def n_freqs(fft_len: int) -> int:
 def _rfft_rows(x: F32, n: int) -> C64:
     """(F, H) complex64 real FFT of each row of x (H, <=n), zero-padded to n.
 
-    Uses OpenCV's row DFT (packed CCS output), unpacked to complex bins.
+    Uses OpenCV's row DFT, which writes its packed CCS output (Re0, Re1, Im1, ...) one
+    float to the right in the unpacked buffer; moving Re0 and zeroing the imaginary parts
+    that CCS leaves out unpacks it in place.
     """
     h = x.shape[0]
     if x.shape[1] < n:
@@ -60,17 +62,15 @@ def _rfft_rows(x: F32, n: int) -> C64:
             cv2.copyMakeBorder(x, 0, 0, 0, n - x.shape[1], cv2.BORDER_CONSTANT, value=0),
             dtype=np.float32,
         )
-    ccs = cv2.dft(np.ascontiguousarray(x, dtype=np.float32), flags=cv2.DFT_ROWS)
-    f = n_freqs(n)
-    buf = np.empty((h, 2 * f), np.float32)
-    buf[:, 0] = ccs[:, 0]
+    buf = np.empty((h, 2 * n_freqs(n)), np.float32)
+    ccs = buf[:, 1 : n + 1]
+    written = cv2.dft(np.ascontiguousarray(x, dtype=np.float32), dst=ccs, flags=cv2.DFT_ROWS)
+    if written is not ccs and not np.shares_memory(written, buf):  # pragma: no cover
+        ccs[:] = written  # an OpenCV that allocates its own output
+    buf[:, 0] = buf[:, 1]
     buf[:, 1] = 0.0
     if n % 2 == 0:
-        buf[:, 2:n] = ccs[:, 1 : n - 1]
-        buf[:, n] = ccs[:, n - 1]
         buf[:, n + 1] = 0.0
-    else:
-        buf[:, 2 : n + 1] = ccs[:, 1:n]
     out: C64 = np.ascontiguousarray(buf.view(np.complex64).T)
     return out
 

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.icc import (
+    _rfft_rows,
     correlate_spectra,
     find_peaks,
     fit_peaks,
@@ -173,3 +174,18 @@ def test_odd_fft_lengths_match_the_oracle(width: int) -> None:
     fast = icc(template[None], strip, g, normalise=False)[0]
     oracle = icc_spatial(template, strip)
     np.testing.assert_allclose(fast, oracle, atol=2e-5 * np.abs(oracle).max())
+
+
+@given(
+    h=st.integers(1, 9), w=st.integers(2, 40), pad=st.integers(0, 9), seed=st.integers(0, 99)
+)
+@settings(max_examples=60, deadline=None)
+def test_row_spectra_equal_numpy_rfft_for_any_length_and_padding(
+    h: int, w: int, pad: int, seed: int
+) -> None:
+    x = np.random.default_rng(seed).standard_normal((h, w)).astype(np.float32)
+    n = w + pad
+    got = _rfft_rows(x, n)
+    want = np.fft.rfft(x.astype(np.float64), n=n, axis=1).T
+    assert got.shape == want.shape and got.dtype == np.complex64
+    np.testing.assert_allclose(got, want, rtol=0, atol=2e-5 * max(1.0, float(np.abs(want).max())))
