@@ -19,8 +19,11 @@ Odometry: the robot's XPOS/YPOS (15 bits, wrapping) and THPOS (4096 per turn) ar
 into SI deltas and accumulated in the frame the robot had at connect (x forward, y left).
 Per-wheel distances integrate the SIP wheel velocities over the SIP cycle (trapezoid).
 
-Beyond ARIA: RVEL has 1 deg/s resolution, so small turn rates are sigma-delta dithered over the
-re-sends (the mean commanded rate equals the requested one).
+Beyond ARIA: RVEL has 1 deg/s resolution, so small turn rates are sigma-delta dithered over
+successive `set_velocity` calls (the mean commanded rate equals the requested one; a caller
+holds a command by repeating it, as teleop and the control loop do). A keep-alive re-send
+repeats the bytes last sent and never moves the setpoint, so when re-sends happen (on the
+wall clock) cannot change where the robot goes.
 """
 
 from __future__ import annotations
@@ -395,6 +398,7 @@ class P3atRobot(OpenCloseContext):
         self._fault: DriverError | None = None
         self._cmd = (0.0, 0.0)
         self._rvel_residual = 0.0
+        self._motion = proto.encode_vel(0) + proto.encode_rvel(0)  # the bytes last sent
         self._last_tx_s = 0.0
         self._sips_at_tx = 0
         self.params = None
@@ -450,12 +454,20 @@ class P3atRobot(OpenCloseContext):
         self._sips_at_tx = self._sip_count
 
     def _send_motion_locked(self) -> None:
+        """Send the current command: VEL, and RVEL with the next dithering step."""
         v, w = self._cmd
         vel = round(v * 1000.0)
         target = math.degrees(w) + self._rvel_residual
         rvel = round(target)
         self._rvel_residual = max(-1.0, min(1.0, target - rvel)) if w != 0.0 else 0.0
-        self._send(proto.encode_vel(vel) + proto.encode_rvel(rvel))
+        self._motion = proto.encode_vel(vel) + proto.encode_rvel(rvel)
+        self._send(self._motion)
+
+    def _resend_motion_locked(self) -> None:
+        """Keep-alive: the VEL + RVEL bytes last sent, again (zero after a lost link)."""
+        if self._cmd == (0.0, 0.0):
+            self._motion = proto.encode_vel(0) + proto.encode_rvel(0)
+        self._send(self._motion)
 
     def _keepalive_loop(self) -> None:
         while not self._stop_keepalive.wait(0.02):
@@ -470,7 +482,7 @@ class P3atRobot(OpenCloseContext):
                 continue
             try:
                 with self._cmd_lock:
-                    self._send_motion_locked()
+                    self._resend_motion_locked()
             except DriverIOError as error:
                 self._mark_lost(error)
 

@@ -407,19 +407,38 @@ def test_a_vanished_port_is_reported_at_once(sim: Sim) -> None:
 
 def test_small_turn_rates_are_dithered_to_the_right_mean() -> None:
     # RVEL has 1 deg/s resolution; 0.3 deg/s must not round to 0 (the steering law's small
-    # corrections would vanish).
+    # corrections would vanish). The command is held by repeating it, as callers do.
     s = make_sim("tcp")
     try:
         with s.robot() as robot:
             robot.set_velocity(0.2, math.radians(0.3))
             n0 = len(s.server.received())
             th0, t0 = s.model.truth.theta_rad, s.server.sim_time_s
-            wait_until(lambda: s.server.sim_time_s - t0 > 6.0)
+            while s.server.sim_time_s - t0 < 6.0:
+                robot.set_velocity(0.2, math.radians(0.3))
+                time.sleep(0.05)
             th1, t1 = s.model.truth.theta_rad, s.server.sim_time_s
             sent = [r.command.int_arg for r in s.server.received()[n0:] if r.command.name == "RVEL"]
         assert set(sent) <= {0, 1} and len(sent) >= 10
         assert sum(sent) / len(sent) == pytest.approx(0.3, abs=0.1)
         assert math.degrees(th1 - th0) / (t1 - t0) == pytest.approx(0.3, abs=0.1)
+    finally:
+        s.server.stop()
+
+
+def test_a_keepalive_resend_repeats_the_last_bytes_and_never_moves_the_setpoint() -> None:
+    s = make_sim("tcp")
+    try:
+        with s.robot() as robot:
+            robot.set_velocity(0.2, math.radians(0.3))  # rounds to RVEL 0, residual 0.3
+            n0 = len(s.server.received())
+            t0 = s.server.sim_time_s
+            wait_until(lambda: s.server.sim_time_s - t0 > 3.0)  # keep-alive re-sends only
+            sent = [r.command for r in s.server.received()[n0:]]
+        rvel = [c.int_arg for c in sent if c.name == "RVEL"]
+        vel = [c.int_arg for c in sent if c.name == "VEL"]
+        assert len(rvel) >= 5
+        assert set(rvel) == {0} and set(vel) == {200}  # the same bytes, never the dither
     finally:
         s.server.stop()
 
