@@ -39,7 +39,7 @@ from core.types import Pose2D
 from server.drivers.p3at import protocol as proto
 from server.drivers.p3at.params import RobotParams, params_for_subclass
 from server.sim.arcos_config import sim_config_packet
-from server.sim.robot_model import SimRobotModel
+from server.sim.robot_model import ModelState, SimRobotModel
 
 log = logging.getLogger(__name__)
 
@@ -203,6 +203,7 @@ class ArcosServer:
         self._received: deque[Received] = deque(maxlen=50_000)
         self._t = float(self.clock_fn())
         self._next_sip = self._t
+        self._bumps = 0  # STALL+BUMPERS bits seen since the last SIP
         self._last_rx = self._t
         self.conn_state = "idle"  # idle | sync0 | sync1 | ready | open
         self.motors_enabled = False
@@ -380,7 +381,7 @@ class ArcosServer:
         with self._lock:
             dt = self.physics_dt_s
             while self._t + dt <= t_s + 1e-12:
-                self.model.step(dt)
+                self._bumps |= stall_bumper_bits(self.model.step(dt))
                 self._t += dt
                 if self.conn_state == "open":
                     if not self.watchdog_tripped and self._t - self._last_rx > self.watchdog_s:
@@ -596,7 +597,7 @@ class ArcosServer:
             left_vel=_clamp16(s.left_mps * 1000.0 / p.vel_conv),
             right_vel=_clamp16(s.right_mps * 1000.0 / p.vel_conv),
             battery_dv=min(255, battery_dv),
-            stall_bumpers=0,
+            stall_bumpers=self._bumps | stall_bumper_bits(s),
             control=0,
             flags=flags,
             compass=0,
@@ -640,6 +641,7 @@ class ArcosServer:
         if link is None:
             return
         data = proto.encode_standard_sip(self.build_sip())
+        self._bumps = 0  # contacts and stalls since the last SIP were reported in this one
         if self.encoder_mode:
             left, right = self.model.wheel_distances
             ticks_per_m = 1000.0 * self.ticks_mm
@@ -699,3 +701,13 @@ def _bind(fn: Callable[[_L], None], link: _L) -> Callable[[], None]:
 
 def _clamp16(value: float) -> int:
     return max(-32767, min(32767, round(value)))
+
+
+def stall_bumper_bits(state: ModelState) -> int:
+    """The SIP's STALL+BUMPERS word for a model state: bits 0 / 8 the left / right wheel
+    stall, bits 1-7 the rear and 9-15 the front bumper segments (ARIA's numbering)."""
+    bits = 0x0101 if state.stalled else 0
+    contact = state.contact
+    if contact is not None:
+        bits |= 1 << ((9 if contact.front else 1) + contact.segment)
+    return bits

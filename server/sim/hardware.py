@@ -31,6 +31,7 @@ from server.drivers.errors import CameraStale
 from server.drivers.p3at import protocol as proto
 from server.sim.arcos_server import ArcosServer
 from server.sim.clock import SimClock
+from server.sim.collision import Obstacles, world_obstacles
 from server.sim.robot_model import SimRobotModel
 from server.sim.stepping import StepGate, Stepper
 
@@ -40,7 +41,7 @@ SCRIPT_EPOCH_S = 1000.0
 
 @dataclass(frozen=True, slots=True)
 class Obstacle:
-    """A vertical cylinder seen by the sonar (not by the camera): centre and radius (m)."""
+    """A solid vertical cylinder seen by the sonar (not by the camera): centre and radius (m)."""
 
     x_m: float
     y_m: float
@@ -191,7 +192,13 @@ class SimHardware(OpenCloseContext):
         # a lockstep step moves the clock, then the physics: truth() waits for both
         self._step_lock = threading.Lock()
         self._gate = StepGate()
-        self.model = SimRobotModel(self.world, seed=seed, pose=start_pose, **(model_kwargs or {}))
+        self._solid = world_obstacles(
+            self.world.walls.a, self.world.walls.b, self.world.billboards.pos,
+            self.world.billboards.radius,
+        )
+        self.model = SimRobotModel(
+            self.world, seed=seed, pose=start_pose, obstacles=self._solid, **(model_kwargs or {})
+        )
         self.arcos = FaultyArcosServer(
             self.model,
             clock_fn=self.clock.now,
@@ -354,11 +361,26 @@ class SimHardware(OpenCloseContext):
         obstacle = Obstacle(x_m, y_m, radius_m)
         with self._lock:
             self.obstacles.append(obstacle)
+            self._update_solid()
         return obstacle
 
     def clear_obstacles(self) -> None:
         with self._lock:
             self.obstacles.clear()
+            self._update_solid()
+
+    def _update_solid(self) -> None:
+        """The robot's solid things: the world's and the placed obstacles (caller holds
+        `_lock`)."""
+        placed = self.obstacles
+        self.model.obstacles = Obstacles(
+            self._solid.a,
+            self._solid.b,
+            np.concatenate([self._solid.centres, [[o.x_m, o.y_m] for o in placed]])
+            if placed else self._solid.centres,
+            np.concatenate([self._solid.radii, [o.radius_m for o in placed]])
+            if placed else self._solid.radii,
+        )
 
     # ------------------------------------------------------------------ internals
     def _range(self, x: float, y: float, bearing: float, max_range_m: float) -> float:

@@ -15,6 +15,12 @@ The model keeps three views of the robot:
 * the *onboard odometry*: what the robot integrates from its reported wheel distances (what
   the ARCOS server reports in XPOS/YPOS/THPOS).
 
+With `obstacles` (`server.sim.collision`), solid things stop the robot: a step that would
+take the footprint into a wall, trunk or post is not made; the wheels stall (the encoders
+stand still, the servo reports zero speed) and the contact presses a bumper segment, both
+reported in the SIP as on a real P3-AT, until a command drives the robot away from it. A
+robot placed inside something (a teleport) may drive out of it.
+
 Both truth and odometry use the skid-steer effective track of ARIA's DiffConvFactor
 (2 / 0.0034 mm = 0.588 m), so with no noise, slip or radius error they agree exactly.
 Deterministic given the seed, the command sequence and the step sizes. Pure (no clock, no
@@ -31,6 +37,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from core.types import Pose2D
+from server.sim.collision import Contact, ContactChecker, Obstacles
 
 EFFECTIVE_TRACK_M = 2.0 / 0.0034 / 1000.0
 SLIP_CELL_M = 0.02
@@ -93,6 +100,9 @@ class ModelState:
         Cumulative true ground travel of each wheel (m).
     slip:
         Slip fraction at the truth position during the last step.
+    contact, stalled:
+        The bumper contact that blocked the last step (None: it moved freely), and whether
+        the wheels stalled against it (commanded but blocked).
     """
 
     t_s: float
@@ -110,6 +120,8 @@ class ModelState:
     v_cmd_mps: float = 0.0
     omega_cmd_radps: float = 0.0
     estopped: bool = False
+    contact: Contact | None = None
+    stalled: bool = False
 
 
 def _ramp(current: float, target: float, accel: float, decel: float, dt: float) -> float:
@@ -165,6 +177,7 @@ class SimRobotModel:
         wheel_radius_error: tuple[float, float] = (0.0, 0.0),
         track_m: float = EFFECTIVE_TRACK_M,
         rough_slip: float = 0.0,
+        obstacles: Obstacles | None = None,
     ) -> None:
         if encoder_noise_m < 0 or not math.isfinite(encoder_noise_m):
             raise ValueError(f"encoder_noise_m must be >= 0, got {encoder_noise_m}")
@@ -194,8 +207,19 @@ class SimRobotModel:
         self._rough_cell: tuple[int, int] | None = None
         start = pose or Pose2D(0.0, 0.0, 0.0)
         self._state = ModelState(t_s=0.0, truth=start, odometry=Pose2D(0.0, 0.0, 0.0))
+        self._checker = ContactChecker(obstacles or Obstacles.none())
+        self._inside = self._checker.contact(start) is not None
 
     # ------------------------------------------------------------------------ read-outs
+
+    @property
+    def obstacles(self) -> Obstacles:
+        """The solid things the robot cannot drive into."""
+        return self._checker.obstacles
+
+    @obstacles.setter
+    def obstacles(self, obstacles: Obstacles) -> None:
+        self._checker = ContactChecker(obstacles)
 
     @property
     def state(self) -> ModelState:
@@ -325,7 +349,10 @@ class SimRobotModel:
             v_cmd_mps=0.0,
             omega_cmd_radps=0.0,
             estopped=False,
+            contact=None,
+            stalled=False,
         )
+        self._inside = self._checker.contact(pose) is not None
 
     def reseed(self) -> None:
         """Restart the encoder-noise stream from `seed` (what came before no longer
@@ -390,6 +417,14 @@ class SimRobotModel:
         dl_true = dl_enc / (1.0 + el) * (1.0 - slip) * (1.0 - rough_left)
         dr_true = dr_enc / (1.0 + er) * (1.0 - slip) * (1.0 - rough_right)
         truth = _integrate(s.truth, dl_true, dr_true, self.track_m)
+        contact = None
+        if dl_true or dr_true:
+            contact = self._checker.contact(truth)
+            if self._inside:  # placed inside something: free to drive out
+                self._inside, contact = contact is not None, None
+        if contact is not None:  # blocked: no travel, the wheels stall against it
+            truth, v1, w1 = s.truth, 0.0, 0.0
+            dl_rep = dr_rep = dl_true = dr_true = 0.0
         odometry = _integrate(s.odometry, dl_rep, dr_rep, self.track_m)
         self._state = replace(
             s,
@@ -405,6 +440,8 @@ class SimRobotModel:
             truth_left_m=s.truth_left_m + dl_true,
             truth_right_m=s.truth_right_m + dr_true,
             slip=slip,
+            contact=contact,
+            stalled=contact is not None,
         )
         return self._state
 
