@@ -66,17 +66,21 @@ class Obstacles:
         """No solid things (an open plain)."""
         return Obstacles(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
 
-    def near(self, x_m: float, y_m: float, within_m: float) -> Obstacles:
-        """The things that come within `within_m` of (x_m, y_m)."""
+    def near(self, x_m: float, y_m: float, within_m: float) -> tuple[Obstacles, float]:
+        """The things that come within `within_m` of (x_m, y_m), and the distance to the
+        nearest of them (m; inf when there is none)."""
         p = np.array([x_m, y_m])
         e = self.b - self.a
         t = np.clip(
             np.einsum("ij,ij->i", p - self.a, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12),
             0.0, 1.0,
         )
-        seg = np.hypot(*(self.a + t[:, None] * e - p).T) <= within_m
-        circ = np.hypot(*(self.centres - p).T) - self.radii <= within_m
-        return Obstacles(self.a[seg], self.b[seg], self.centres[circ], self.radii[circ])
+        seg_d = np.hypot(*(self.a + t[:, None] * e - p).T)
+        circ_d = np.hypot(*(self.centres - p).T) - np.where(self.radii > 0, self.radii, -np.inf)
+        seg, circ = seg_d <= within_m, circ_d <= within_m
+        nearest = float(min(seg_d.min(initial=math.inf), circ_d.min(initial=math.inf)))
+        near = Obstacles(self.a[seg], self.b[seg], self.centres[circ], self.radii[circ])
+        return near, nearest
 
     def contact(self, pose: Pose2D) -> Contact | None:
         """The contact of the footprint at `pose` with the nearest solid thing, or None."""
@@ -159,14 +163,17 @@ class ContactChecker:
         self.obstacles = obstacles
         self._centre: tuple[float, float] | None = None
         self._near = obstacles
+        self._nearest_m = 0.0  # distance from the centre to the nearest thing
 
     def contact(self, pose: Pose2D) -> Contact | None:
         """The contact of the footprint at `pose`, or None (as `Obstacles.contact`)."""
         c = self._centre
-        if c is None or math.hypot(pose.x_m - c[0], pose.y_m - c[1]) > NEAR_MARGIN_M:
-            self._centre = (pose.x_m, pose.y_m)
-            self._near = self.obstacles.near(pose.x_m, pose.y_m, REACH_M + NEAR_MARGIN_M)
-        near = self._near
-        if near.a.shape[0] == 0 and near.centres.shape[0] == 0:
+        moved = math.inf if c is None else math.hypot(pose.x_m - c[0], pose.y_m - c[1])
+        if moved > NEAR_MARGIN_M:
+            self._centre, moved = (pose.x_m, pose.y_m), 0.0
+            self._near, self._nearest_m = self.obstacles.near(
+                pose.x_m, pose.y_m, REACH_M + NEAR_MARGIN_M
+            )
+        if self._nearest_m - moved > REACH_M:  # nothing can reach the footprint
             return None
-        return near.contact(pose)
+        return self._near.contact(pose)
