@@ -199,6 +199,8 @@ class SimHardware(OpenCloseContext):
         self.model = SimRobotModel(
             self.world, seed=seed, pose=start_pose, obstacles=self._solid, **(model_kwargs or {})
         )
+        if occluders == "market":
+            self._update_solid()
         self.arcos = FaultyArcosServer(
             self.model,
             clock_fn=self.clock.now,
@@ -279,6 +281,8 @@ class SimHardware(OpenCloseContext):
         footpaths near the short route) or "market" (stalls + shoppers); rebuilds the
         renderer."""
         self.occluders = occluders
+        with self._lock:
+            self._update_solid()  # the market's stalls are solid too
         camera = self._build_camera(self._condition)
         camera.open()
         self._sim_camera = camera
@@ -370,12 +374,18 @@ class SimHardware(OpenCloseContext):
             self._update_solid()
 
     def _update_solid(self) -> None:
-        """The robot's solid things: the world's and the placed obstacles (caller holds
-        `_lock`)."""
+        """The robot's solid things: the world's, the market's stalls when it is up, and the
+        placed obstacles (caller holds `_lock`)."""
         placed = self.obstacles
+        a, b = self._solid.a, self._solid.b
+        if self.occluders == "market":
+            from server.sim.occluders import market_stalls
+
+            stalls, _shoppers = market_stalls(self.world, seed=self.seed)
+            a, b = np.concatenate([a, stalls.a]), np.concatenate([b, stalls.b])
         self.model.obstacles = Obstacles(
-            self._solid.a,
-            self._solid.b,
+            a,
+            b,
             np.concatenate([self._solid.centres, [[o.x_m, o.y_m] for o in placed]])
             if placed else self._solid.centres,
             np.concatenate([self._solid.radii, [o.radius_m for o in placed]])

@@ -178,3 +178,31 @@ def test_the_bumpers_and_the_stall_reach_the_driver_and_clear_when_backing_off()
     finally:
         bot.close()
         server.stop()
+
+
+def test_the_market_stalls_are_solid_while_the_market_is_up() -> None:
+    from server.sim.conditions import TEACHING_CONDITION
+    from server.sim.hardware import SimHardware
+    from server.sim.occluders import market_stalls
+
+    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=10.0)
+    try:
+        walls = sim.world.walls.count
+        stalls = market_stalls(sim.world, seed=sim.seed)[0]
+        assert sim.model.obstacles.a.shape[0] == walls
+        sim.set_occluders("market")
+        assert sim.model.obstacles.a.shape[0] == walls + stalls.count > walls
+        # a robot turned to face a stall's wall from 0.5 m stops short of it
+        mid = (stalls.a[0] + stalls.b[0]) / 2
+        normal = stalls.normal[0]
+        start = mid + 0.8 * normal
+        facing = math.atan2(-normal[1], -normal[0])
+        sim.model.reset(Pose2D(float(start[0]), float(start[1]), facing))
+        sim.model.command(0.3, 0.0)
+        for _ in range(round(5.0 / DT)):
+            sim.model.step(DT)
+        assert sim.model.state.contact is not None and sim.model.state.contact.front
+        sim.set_occluders("none")
+        assert sim.model.obstacles.a.shape[0] == walls
+    finally:
+        sim.close()
