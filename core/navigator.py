@@ -367,7 +367,7 @@ class Navigator:
         )
         # the rear template (core.parallax): ZK only, when the route has rear strips
         self._rear: _Rear | None = None
-        if params.method == "zk" and params.parallax.gain > 0 and route.rear_strips is not None:
+        if params.method == "zk" and params.parallax.gain > 0 and route.has_rear:
             rp = route.rear_image_params(ip)
             rg = strip_geometry(route.panorama_width, rp)
             rows = par.rear_rows(route.panorama_height, params.parallax)

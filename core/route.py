@@ -9,6 +9,11 @@ Deviation from the paper, which stores every template's Fourier coefficients on 
 Beyond the paper: with `parallax.rear_fov_deg` > 0 each reference also keeps the rear
 template region (`rear_strips`, for `core.parallax`).
 
+The strips come from the route's `references`, a `core.references.ReferenceSource`: all in
+memory (`ArraySource`, what `build`, `from_panoramas` and `from_arrays` make) or read by
+window from the route database, so that a route's memory does not grow with its length
+either (issue 19). Everything else (distances, poses, heading profile) is in memory.
+
 Along-route distance 0 is the first reference. The teaching heading profile (heading vs
 distance at every logged frame) feeds the Kalman prediction (Eq. 10).
 """
@@ -24,6 +29,7 @@ from core.errors import InvalidRoute
 from core.image import normalise_patches, strip_geometry
 from core.parallax import rear_image_params, rear_offset
 from core.params import ImageParams, NavParams
+from core.references import ArraySource, ReferenceSource
 from core.selection import ReferenceSelection, TeachingLog
 
 ROUTE_FORMAT_VERSION = 2
@@ -36,19 +42,19 @@ class Route:
 
     Attributes
     ----------
-    strips : (N, H, Wt + 2 m) uint8 grey template regions of the references, where Wt is
-        the template width and m = patch // 2 the normalisation margin.
+    references : the source of the strips: per reference an (H, Wt + 2 m) uint8 grey
+        template region, where Wt is the template width and m = patch // 2 the
+        normalisation margin, and with rear templates an (H, Wr + 2 m) rear region.
     panorama_width : W of the panoramas the references were cut from (px = 360 deg).
     patch_px, template_fov_deg : the image parameters the strips were cut for.
     distances_m : (N,) along-route distance of each reference (m), non-decreasing, [0] = 0.
     poses : (N, 3) teaching odometry x_m, y_m, theta_rad at each reference.
     sharp_turn : (N,) bool, reference lies in a sharp turn.
     profile_distance_m, profile_theta_rad : (M,) teaching heading vs distance, every frame.
-    rear_strips : (N, H, Wr + 2 m) uint8 rear template regions (`core.parallax`), or None.
-    rear_fov_deg : the rear template width they were cut for (deg; 0 without them).
+    rear_fov_deg : the rear template width the rear strips were cut for (deg; 0 without).
     """
 
-    strips: NDArray[np.uint8]
+    references: ReferenceSource
     panorama_width: int
     patch_px: int
     template_fov_deg: float
@@ -57,14 +63,12 @@ class Route:
     sharp_turn: NDArray[np.bool_]
     profile_distance_m: NDArray[np.float64]
     profile_theta_rad: NDArray[np.float64]
-    rear_strips: NDArray[np.uint8] | None = None
     rear_fov_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        s = self.strips
-        if not isinstance(s, np.ndarray) or s.dtype != np.uint8 or s.ndim != 3:
-            raise InvalidRoute("route strips must be an (N, H, Ws) uint8 array")
-        n = s.shape[0]
+        src = self.references
+        n = src.n_references
+        height, front_width = src.front_shape
         if n < 2:
             raise InvalidRoute(f"a route needs at least 2 references, got {n}")
         for name, arr, shape in (
@@ -84,20 +88,17 @@ class Route:
             raise InvalidRoute("heading profile must be two equal (M >= 2,) arrays")
         if np.any(np.diff(pd) < 0) or not np.all(np.isfinite(pt)):
             raise InvalidRoute("heading profile distances must be non-decreasing, finite")
-        if s.shape[2] != strip_width(self.panorama_width, self.patch_px, self.template_fov_deg):
+        if front_width != strip_width(self.panorama_width, self.patch_px, self.template_fov_deg):
             raise InvalidRoute(
-                f"strip width {s.shape[2]} does not match a {self.panorama_width}-px panorama"
+                f"strip width {front_width} does not match a {self.panorama_width}-px panorama"
             )
-        r = self.rear_strips
-        if r is not None:
-            if not isinstance(r, np.ndarray) or r.dtype != np.uint8 or r.ndim != 3:
-                raise InvalidRoute("route rear strips must be an (N, H, Wr) uint8 array")
+        rear = src.rear_shape
+        if rear is not None:
             if not 0 < self.rear_fov_deg <= 180:
                 raise InvalidRoute(f"rear_fov_deg must be in (0, 180], got {self.rear_fov_deg}")
             width = strip_width(self.panorama_width, self.patch_px, self.rear_fov_deg)
-            if r.shape != (n, s.shape[1], width):
-                raise InvalidRoute(f"rear strips must have shape {(n, s.shape[1], width)}")
-
+            if rear != (height, width):
+                raise InvalidRoute(f"rear strips must have shape {(n, height, width)}")
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -113,7 +114,7 @@ class Route:
         d = log.distances_m()
         theta = np.unwrap(log.poses[:, 2])
         return cls(
-            strips=strips,
+            references=ArraySource(strips, rear),
             panorama_width=int(log.panoramas.shape[2]),
             patch_px=params.image.patch_px,
             template_fov_deg=params.image.template_fov_deg,
@@ -122,7 +123,6 @@ class Route:
             sharp_turn=selection.sharp_turn.astype(bool),
             profile_distance_m=(d - selection.distances_m[0]).astype(np.float64),
             profile_theta_rad=theta.astype(np.float64),
-            rear_strips=rear,
             rear_fov_deg=rear_fov,
         )
 
@@ -155,7 +155,7 @@ class Route:
         sharp = np.zeros(n, bool) if sharp_turn is None else np.asarray(sharp_turn, bool)
         rear, rear_fov = crop_rear_strips(pano, params)
         return cls(
-            strips=crop_strips(pano, params.image),
+            references=ArraySource(crop_strips(pano, params.image), rear),
             panorama_width=int(pano.shape[2]),
             patch_px=params.image.patch_px,
             template_fov_deg=params.image.template_fov_deg,
@@ -164,13 +164,14 @@ class Route:
             sharp_turn=sharp,
             profile_distance_m=d - d[0],
             profile_theta_rad=th.copy(),
-            rear_strips=rear,
             rear_fov_deg=rear_fov,
         )
 
     # ---------------------------------------------------------------- serialisation
     def to_arrays(self) -> dict[str, NDArray[np.generic]]:
-        """Plain arrays for storage (e.g. `numpy.savez_compressed`); see `from_arrays`."""
+        """Plain arrays for storage (e.g. `numpy.savez_compressed`); see `from_arrays`.
+
+        Holds every strip: reads the whole route from a windowed source."""
         out: dict[str, NDArray[np.generic]] = {
             "format_version": np.asarray([ROUTE_FORMAT_VERSION], dtype=np.int64),
             "strips": self.strips,
@@ -182,8 +183,9 @@ class Route:
             "profile_distance_m": self.profile_distance_m,
             "profile_theta_rad": self.profile_theta_rad,
         }
-        if self.rear_strips is not None:
-            out["rear_strips"] = self.rear_strips
+        rear = self.rear_strips
+        if rear is not None:
+            out["rear_strips"] = rear
             out["rear_fov_deg"] = np.asarray([self.rear_fov_deg], dtype=np.float64)
         return out
 
@@ -197,7 +199,10 @@ class Route:
             geometry = np.asarray(arrays["geometry"]).ravel()
             rear = arrays.get("rear_strips")
             return cls(
-                strips=np.ascontiguousarray(arrays["strips"], dtype=np.uint8),
+                references=ArraySource(
+                    np.ascontiguousarray(arrays["strips"], dtype=np.uint8),
+                    None if rear is None else np.ascontiguousarray(rear, np.uint8),
+                ),
                 panorama_width=int(geometry[0]),
                 patch_px=int(geometry[1]),
                 template_fov_deg=float(np.asarray(arrays["template_fov_deg"]).ravel()[0]),
@@ -206,7 +211,6 @@ class Route:
                 sharp_turn=np.asarray(arrays["sharp_turn"], dtype=bool),
                 profile_distance_m=np.asarray(arrays["profile_distance_m"], dtype=np.float64),
                 profile_theta_rad=np.asarray(arrays["profile_theta_rad"], dtype=np.float64),
-                rear_strips=None if rear is None else np.ascontiguousarray(rear, np.uint8),
                 rear_fov_deg=(
                     0.0 if rear is None else float(np.asarray(arrays["rear_fov_deg"]).ravel()[0])
                 ),
@@ -217,7 +221,7 @@ class Route:
     # ------------------------------------------------------------------- properties
     @property
     def n_references(self) -> int:
-        return int(self.strips.shape[0])
+        return self.references.n_references
 
     @property
     def length_m(self) -> float:
@@ -226,12 +230,36 @@ class Route:
 
     @property
     def panorama_height(self) -> int:
-        return int(self.strips.shape[1])
+        return self.references.front_shape[0]
+
+    @property
+    def has_rear(self) -> bool:
+        """The references have rear strips (`core.parallax`)."""
+        return self.references.rear_shape is not None
+
+    @property
+    def strips(self) -> NDArray[np.uint8]:
+        """(N, H, Wt + 2 m) every front strip: reads the whole route from a windowed source
+        (for small routes, tests and export; the navigator reads by window)."""
+        return self.references.front(0, self.n_references)
+
+    @property
+    def rear_strips(self) -> NDArray[np.uint8] | None:
+        """(N, H, Wr + 2 m) every rear strip, or None (reads the whole route, as `strips`)."""
+        return self.references.rear(0, self.n_references) if self.has_rear else None
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the route's arrays (uncompressed)."""
-        return int(sum(a.nbytes for a in self.to_arrays().values()))
+        """Bytes of the route's arrays (uncompressed, as `to_arrays` would hold them)."""
+        n = self.n_references
+        shapes = [self.references.front_shape, self.references.rear_shape]
+        strips = sum(n * s[0] * s[1] for s in shapes if s is not None)
+        meta = (
+            self.distances_m, self.poses, self.sharp_turn, self.profile_distance_m,
+            self.profile_theta_rad,
+        )
+        header = 8 * (5 if self.has_rear else 4)  # version, geometry (2), fov(s)
+        return int(strips + sum(a.nbytes for a in meta) + header)
 
     def heading_at(self, distance_m: float | NDArray[np.float64]) -> NDArray[np.float64]:
         """Teaching odometry heading (rad) at along-route distance(s), interpolated."""
@@ -249,16 +277,27 @@ class Route:
 
     def template(self, index: int, params: ImageParams) -> NDArray[np.float32]:
         """(H, Wt) float32 weighted, normalised template of reference `index`."""
+        self._check_params(params)
+        return self._weighted(self.references.front(index, index + 1)[0], params)
+
+    def templates_at(
+        self, indices: NDArray[np.intp], params: ImageParams
+    ) -> list[NDArray[np.float32]]:
+        """`template` of each of the increasing `indices`, read in one pass (a scan over
+        part of the route: `core.references.ReferenceSource.front_at`)."""
+        self._check_params(params)
+        return [self._weighted(s, params) for s in self.references.front_at(indices)]
+
+    def _check_params(self, params: ImageParams) -> None:
         if params.patch_px != self.patch_px or params.template_fov_deg != self.template_fov_deg:
             raise ValueError(
                 "image parameters differ from those the route was built with "
                 f"(patch {self.patch_px}, template {self.template_fov_deg} deg)"
             )
-        return self._weighted(self.strips[index], params)
 
     def rear_image_params(self, params: ImageParams) -> ImageParams:
         """The frontal image parameters `params` with the route's rear template width."""
-        if self.rear_strips is None:
+        if not self.has_rear:
             raise ValueError("the route has no rear strips")
         if params.patch_px != self.patch_px:
             raise ValueError(f"patch {params.patch_px} px differs from the route's {self.patch_px}")
@@ -270,8 +309,7 @@ class Route:
         `params` are the frontal image parameters; the width is the route's `rear_fov_deg`.
         """
         rear = self.rear_image_params(params)
-        assert self.rear_strips is not None
-        return self._weighted(self.rear_strips[index], rear)
+        return self._weighted(self.references.rear(index, index + 1)[0], rear)
 
     def _weighted(self, strip: NDArray[np.uint8], params: ImageParams) -> NDArray[np.float32]:
         m = self.patch_px // 2

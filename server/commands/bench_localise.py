@@ -28,6 +28,7 @@ def localise_benchmarks(*, quick: bool = False) -> dict[str, Any]:
     from core.global_localisation import RouteIndex, localise
     from core.image import strip_geometry
     from core.params import NavParams
+    from core.references import ArraySource
     from core.route import Route, strip_width
     from core.start_check import reference_peaks
     from server.commands.bench import _medians_ms
@@ -50,7 +51,7 @@ def localise_benchmarks(*, quick: bool = False) -> dict[str, Any]:
         del keys
         d = np.arange(_N_REFS, dtype=np.float64) * _SPACING_M
         route = Route(
-            strips=strips, panorama_width=w, patch_px=ip.patch_px,
+            references=ArraySource(strips), panorama_width=w, patch_px=ip.patch_px,
             template_fov_deg=ip.template_fov_deg, distances_m=d,
             poses=np.column_stack([d, np.zeros_like(d), np.zeros_like(d)]),
             sharp_turn=np.zeros(_N_REFS, bool), profile_distance_m=d.copy(),

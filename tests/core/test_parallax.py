@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from core import parallax as par
 from core.navigator import Navigator, StepDiagnostics
 from core.params import NavParams, ParallaxParams
+from core.references import ArraySource
 from core.route import Route
 from core.types import OdometryIncrement
 from tests.core.synthetic import FeatureWorld
@@ -109,7 +110,7 @@ def test_off_without_gain_rear_strips_or_for_the_baseline(
     pano = world.panorama(x, 0.2, 0.0)
     for params, r in (
         (replace(NavParams(), parallax=ParallaxParams(gain=0.0)), route),
-        (NavParams(), replace(route, rear_strips=None, rear_fov_deg=0.0)),
+        (NavParams(), replace(route, references=ArraySource(route.strips), rear_fov_deg=0.0)),
         (NavParams(method="matsumoto"), route),
     ):
         d = _step_at_reference(r, pano, params)

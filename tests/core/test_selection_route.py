@@ -12,6 +12,7 @@ import pytest
 from core.errors import InvalidRoute
 from core.image import normalise_patches, reference_template
 from core.params import NavParams, ParallaxParams, SelectionParams
+from core.references import ArraySource
 from core.route import Route, crop_strips
 from core.selection import TeachingLog, select_references
 from server.formats import read_nav_params
@@ -131,7 +132,7 @@ def test_rear_strips_are_the_front_strips_of_the_half_turned_panorama() -> None:
     assert route.rear_strips is not None
     np.testing.assert_array_equal(route.rear_strips, crop_strips(turned, rear_image))
     with pytest.raises(InvalidRoute, match="rear strips must have shape"):
-        replace(route, rear_strips=route.rear_strips[:, :, 1:])
+        replace(route, references=ArraySource(route.strips, route.rear_strips[:, :, 1:]))
 
 
 def test_route_template_equals_the_full_panorama_template() -> None:
