@@ -14,7 +14,8 @@ Only the top rows count (`LocaliseParams.rows_fraction`: the ground repeats).
    the patch-normalised pixels: 4 times fewer products and a quarter of the storage). A
    robot facing backwards sees the reference rolled by 180 deg, so one all-shift curve
    holds both directions. The spectra of the coarse references are built once per route
-   (`RouteIndex`, reused for every query on that route).
+   (`RouteIndex`, reused for every query on that route), chunk by chunk from the route's
+   reference source, and kept up to a memory budget: beyond it, streamed on every query.
 2. **Fine**: for the best `n_candidates` places (at least `separation_m` apart, taught
    positions included so that a loop's end is not "another place" than its start), every
    reference within `fine_window_m` against the panorama turned by the coarse shift, with
@@ -80,6 +81,8 @@ class LocaliseParams:
     and repeats (paving, lawn): on the simulator's "short" route a frame 0.1 m from the
     start matched a place 5 m on better than the start with all rows (0.59 against 0.46
     under the 09:38 light), but the start by 0.18 with the top half (0.82 against 0.64).
+    `index_budget_mb`: memory a `RouteIndex` keeps for coarse spectra (MB; ours, issue 19):
+    16 MB holds a 1.3 km route's, longer routes build the rest again on every query.
     """
 
     coarse_spacing_m: float = 1.0
@@ -89,8 +92,12 @@ class LocaliseParams:
     min_peak: float = 0.40
     min_margin: float = 0.05
     rows_fraction: float = 0.5
+    index_budget_mb: float = 16.0
 
     def __post_init__(self) -> None:
+        budget = self.index_budget_mb
+        if not (math.isfinite(budget) and budget >= 0):
+            raise ValueError(f"index_budget_mb must be finite and >= 0, got {budget!r}")
         for name in ("coarse_spacing_m", "fine_window_m", "separation_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -149,18 +156,27 @@ def _halve(image: F32) -> F32:
     return out
 
 
+#: Coarse references per chunk of a `RouteIndex`: the unit it builds, keeps or streams.
+INDEX_CHUNK = 256
+
+
 class RouteIndex:
     """The coarse references of a route with their circular half-resolution spectra.
 
-    Build once per route (cost ~0.1 ms per coarse reference) and reuse for every
-    `localise` on it. Memory: (W/4 + 1) x H/4 complex64 per coarse reference (~12 KB for
-    360 x 70 panoramas: ~12 MB per km at 1 m).
+    Build once per route and reuse for every `localise` on it. The coarse references are
+    handled in chunks of `INDEX_CHUNK`, read from the route's reference source one chunk
+    at a time (never the whole route at once): the index keeps the spectra of the first
+    chunks up to `LocaliseParams.index_budget_mb` and builds the others again on every
+    query (cost ~0.1 ms per coarse reference, plus reading its strip), so its memory is
+    bounded whatever the route's length. Memory per kept coarse reference: (W/4 + 1) x H/4
+    complex64 (~12 KB for 360 x 70 panoramas: ~12 MB per km at 1 m). Results do not
+    depend on what is kept.
 
     Parameters
     ----------
     route : the route.
     params : navigation parameters (image parameters as the route was built with).
-    spacing_m : distance between coarse references (m).
+    settings : `LocaliseParams` (`coarse_spacing_m` between coarse references, m).
     """
 
     def __init__(
@@ -168,11 +184,10 @@ class RouteIndex:
     ) -> None:
         self.settings = settings if settings is not None else LocaliseParams()
         spacing_m = self.settings.coarse_spacing_m
-        ip = params.image
         self.route = route
         self.params = params
         self.rows = _rows(route.panorama_height, self.settings)
-        geom = strip_geometry(route.panorama_width, ip)
+        geom = strip_geometry(route.panorama_width, params.image)
         d = route.distances_m
         marks = np.arange(0.0, route.length_m + 1e-9, spacing_m)
         idx = np.unique(np.searchsorted(d, marks).clip(0, d.shape[0] - 1))
@@ -181,24 +196,49 @@ class RouteIndex:
         )
         self.width = route.panorama_width // 2  # circular FFT length (half resolution)
         w = geom.weight.astype(np.float32)
-        safe = np.where(w > 0, w, 1.0).astype(np.float32)
+        self._safe = np.where(w > 0, w, 1.0).astype(np.float32)
         self._first_col = int(geom.template_cols[0]) // 2
+        k = self.indices.shape[0]
+        self._bounds = [(a, min(a + INDEX_CHUNK, k)) for a in range(0, k, INDEX_CHUNK)]
+        per_ref = (self.width // 2 + 1) * (self.rows.stop // 2) * 8 + 8  # complex64 + energy
+        budget = int(self.settings.index_budget_mb * 1e6)
+        self._kept: list[tuple[C64, F64]] = []
+        for a, b in self._bounds:
+            if (b - a) * per_ref > budget:
+                break
+            budget -= (b - a) * per_ref
+            self._kept.append(self._chunk(a, b))
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the kept spectra and energies (and the coarse indices)."""
+        kept = sum(s.nbytes + e.nbytes for s, e in self._kept)
+        return int(kept + self.indices.nbytes)
+
+    @property
+    def streamed(self) -> int:
+        """Coarse references whose spectra are built again on every query."""
+        kept = self._bounds[len(self._kept) - 1][1] if self._kept else 0
+        return int(self.indices.shape[0] - kept)
+
+    def _chunk(self, a: int, b: int) -> tuple[C64, F64]:
+        """(F, b - a, H/2) conjugated spectra and (b - a,) self-match energies of coarse
+        references a..b-1 (positions into `indices`), read in one pass."""
+        templates = self.route.templates_at(self.indices[a:b], self.params.image)
         spectra = []
         energy = []
-        for i in self.indices:
-            weighted = route.template(int(i), ip)[self.rows]  # (H', Wt) = w * T
+        for template in templates:
+            weighted = template[self.rows]  # (H', Wt) = w * T
             r = _halve(weighted)
-            t = _halve(weighted / safe[None, :])
+            t = _halve(weighted / self._safe[None, :])
             padded = np.zeros((r.shape[0], self.width), np.float32)
             padded[:, : r.shape[1]] = r
             spectra.append(np.conj(np.fft.rfft(padded, axis=1)).T.astype(np.complex64))
             energy.append(max(float(np.sum(r * t)), 1e-12))
-        self._spectra: C64 = np.ascontiguousarray(np.stack(spectra, axis=1))  # (F, K, H/2)
-        self._energy: F64 = np.asarray(energy, dtype=np.float64)
-
-    @property
-    def nbytes(self) -> int:
-        return int(self._spectra.nbytes + self._energy.nbytes + self.indices.nbytes)
+        return (
+            np.ascontiguousarray(np.stack(spectra, axis=1)),
+            np.asarray(energy, dtype=np.float64),
+        )
 
     def coarse_scores(self, panorama: NDArray[np.uint8]) -> F32:
         """(K, W/2) normalised ICC of every coarse reference at every shift (lag n = shift
@@ -206,12 +246,15 @@ class RouteIndex:
         norm = normalise_patches(panorama, self.params.image, wrap=True)
         half = _halve(norm[self.rows])
         meas = np.fft.rfft(half, axis=1).T.astype(np.complex64)  # (F, H/2)
-        f, k, _ = self._spectra.shape
-        prod = np.matmul(self._spectra, meas[:, :, None]).reshape(f, k)  # (F, K)
-        lam = np.fft.irfft(prod.T, n=self.width, axis=1)  # (K, W/2)
-        # the template sits at half-resolution columns first_col..; roll so lag 0 = no shift
-        lam = np.roll(lam, -self._first_col, axis=1)
-        out: F32 = (lam / self._energy[:, None]).astype(np.float32)
+        out: F32 = np.empty((self.indices.shape[0], self.width), np.float32)
+        for c, (a, b) in enumerate(self._bounds):
+            spectra, energy = self._kept[c] if c < len(self._kept) else self._chunk(a, b)
+            f, k, _ = spectra.shape
+            prod = np.matmul(spectra, meas[:, :, None]).reshape(f, k)  # (F, K)
+            lam = np.fft.irfft(prod.T, n=self.width, axis=1)  # (K, W/2)
+            # the template sits at half-resolution columns first_col..; roll: lag 0 = no shift
+            lam = np.roll(lam, -self._first_col, axis=1)
+            out[a:b] = lam / energy[:, None]
         return out
 
 
