@@ -17,12 +17,13 @@ in one transaction. A database newer than this code raises `StoreError`.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sqlite3
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -469,9 +470,7 @@ class RouteStore:
             seq = 0 if last is None else int(last[0]) + 1
             step = 0.0 if last is None else math.hypot(frame.x_m - last[1], frame.y_m - last[2])
             conn.execute(
-                "INSERT INTO teach_frames (route_id, seq, stamp_s, x_m, y_m, theta_rad, "
-                "left_m, right_m, truth_x_m, truth_y_m, truth_theta_rad, codec, image) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                _INSERT_TEACH_FRAME,
                 (
                     route_id,
                     seq,
@@ -493,6 +492,52 @@ class RouteStore:
                 (step, route_id),
             )
             return seq
+
+    def add_teach_frames(
+        self, route_id: int, frames: Iterable[TeachFrame], *, batch: int = 1024
+    ) -> int:
+        """Append many frames in one transaction (imports, synthetic routes); returns how
+        many. Encodes and inserts `batch` frames at a time, so memory stays bounded."""
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
+        count = 0
+        length = 0.0
+        with self._tx() as conn:
+            row = conn.execute("SELECT complete FROM routes WHERE id = ?", (route_id,)).fetchone()
+            if row is None:
+                raise RecordNotFound(f"no route {route_id}")
+            if row[0]:
+                raise StoreError(f"route {route_id} is complete; it takes no more frames")
+            last = conn.execute(
+                "SELECT seq, x_m, y_m FROM teach_frames WHERE route_id = ? "
+                "ORDER BY seq DESC LIMIT 1",
+                (route_id,),
+            ).fetchone()
+            seq = 0 if last is None else int(last[0]) + 1
+            prev = None if last is None else (float(last[1]), float(last[2]))
+            rows: list[tuple[Any, ...]] = []
+            for f in frames:
+                if prev is not None:
+                    length += math.hypot(f.x_m - prev[0], f.y_m - prev[1])
+                prev = (f.x_m, f.y_m)
+                t = f.truth
+                rows.append((
+                    route_id, seq + count, f.stamp_s, f.x_m, f.y_m, f.theta_rad, f.left_m,
+                    f.right_m, None if t is None else t.x_m, None if t is None else t.y_m,
+                    None if t is None else t.theta_rad, self.image_codec,
+                    encode_image(f.panorama, self.image_codec),
+                ))
+                count += 1
+                if len(rows) == batch:
+                    conn.executemany(_INSERT_TEACH_FRAME, rows)
+                    rows = []
+            if rows:
+                conn.executemany(_INSERT_TEACH_FRAME, rows)
+            conn.execute(
+                "UPDATE routes SET frames = frames + ?, length_m = length_m + ? WHERE id = ?",
+                (count, length, route_id),
+            )
+        return count
 
     def finish_route(self, route_id: int) -> RouteRecord:
         """Mark a route complete (teaching ended normally)."""
@@ -549,21 +594,22 @@ class RouteStore:
             "seq, stamp_s, x_m, y_m, theta_rad, left_m, right_m, truth_x_m, truth_y_m, "
             "truth_theta_rad" + (", codec, image" if images else "")
         )
-        rows = (
-            self._conn()
-            .execute(
-                f"SELECT {cols} FROM teach_frames WHERE route_id = ? ORDER BY seq", (route_id,)
-            )
-            .fetchall()
+        cursor = self._conn().execute(
+            f"SELECT {cols} FROM teach_frames WHERE route_id = ? ORDER BY seq", (route_id,)
         )
-        n = len(rows)
-        num = np.array([r[:10] for r in rows], dtype=np.float64).reshape(n, 10)
+        # fetched a few thousand rows at a time: the numbers of a long route's frames as
+        # Python tuples would take ~40 times the memory of the arrays
+        parts: list[NDArray[np.float64]] = []
+        pictures: list[NDArray[np.uint8]] = []
+        while rows := cursor.fetchmany(_FETCH_ROWS):
+            parts.append(np.array([r[:10] for r in rows], dtype=np.float64).reshape(-1, 10))
+            if images:
+                pictures.extend(decode_image(r[11], r[10]) for r in rows)
+        num = np.concatenate(parts) if parts else np.zeros((0, 10))
         panoramas = None
         if images:
-            if n:
-                panoramas = np.stack([decode_image(r[11], r[10]) for r in rows])
-            else:
-                panoramas = np.zeros((0, 0, 0), dtype=np.uint8)
+            empty = np.zeros((0, 0, 0), dtype=np.uint8)
+            panoramas = np.stack(pictures) if pictures else empty
         return TeachFrames(
             seq=num[:, 0].astype(np.int64),
             stamps_s=num[:, 1].copy(),
@@ -572,6 +618,29 @@ class RouteStore:
             truth=num[:, 7:10].copy(),  # NULL -> NaN via float conversion of None
             panoramas=panoramas,
         )
+
+    def iter_teach_images(
+        self, route_id: int, *, batch: int = 256
+    ) -> Iterator[tuple[int, NDArray[np.uint8]]]:
+        """(seq, panorama) of every frame of a route in order, read `batch` frames at a time
+        (one short query each), so a long route streams in bounded memory."""
+        self.route(route_id)
+        after = -1
+        while True:
+            rows = (
+                self._conn()
+                .execute(
+                    "SELECT seq, codec, image FROM teach_frames WHERE route_id = ? AND seq > ? "
+                    "ORDER BY seq LIMIT ?",
+                    (route_id, after, batch),
+                )
+                .fetchall()
+            )
+            for seq, codec, blob in rows:
+                yield int(seq), decode_image(blob, codec)
+            if len(rows) < batch:
+                return
+            after = int(rows[-1][0])
 
     def teach_image(self, route_id: int, seq: int) -> NDArray[np.uint8]:
         row = (
@@ -592,38 +661,51 @@ class RouteStore:
         route_id: int,
         params: dict[str, Any],
         entries: Sequence[ReferenceEntry],
-        images: Sequence[NDArray[np.uint8]],
+        images: Iterable[NDArray[np.uint8]],
         *,
         length_m: float,
         codec: str | None = None,
+        batch: int = 1024,
     ) -> ReferenceSetRecord:
         """Store a reference selection with its images (one transaction).
 
         `codec` defaults to the store's lossless codec; reference sets may use a lossy one
         (`server.store.images.CODECS`). `bytes` of the record counts the encoded images.
+        `images` (one per entry) may be a generator: they are encoded and inserted `batch`
+        at a time, so a long route is written in bounded memory.
         """
-        if len(entries) != len(images):
-            raise ValueError(f"{len(entries)} entries but {len(images)} images")
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
         codec = self.image_codec if codec is None else codec
-        blobs = [encode_image(img, codec) for img in images]
-        total = sum(len(b) for b in blobs)
+        total = 0
+        count = 0
         with self._tx() as conn:
             if conn.execute("SELECT 1 FROM routes WHERE id = ?", (route_id,)).fetchone() is None:
                 raise RecordNotFound(f"no route {route_id}")
             cur = conn.execute(
                 "INSERT INTO reference_sets (route_id, created_unix_s, params, count, bytes, "
-                "length_m) VALUES (?, ?, ?, ?, ?, ?)",
-                (route_id, time.time(), json.dumps(params), len(entries), total, length_m),
+                "length_m) VALUES (?, ?, ?, ?, 0, ?)",
+                (route_id, time.time(), json.dumps(params), len(entries), length_m),
             )
             set_id = int(cur.lastrowid or 0)
-            conn.executemany(
-                "INSERT INTO reference_frames (set_id, idx, frame_seq, distance_m, sharp_turn, "
-                "codec, image) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                [
-                    (set_id, i, e.frame_seq, e.distance_m, int(e.sharp_turn), codec, b)
-                    for i, (e, b) in enumerate(zip(entries, blobs, strict=True))
-                ],
-            )
+            rows: list[tuple[Any, ...]] = []
+            for img in images:
+                if count >= len(entries):
+                    raise ValueError(f"{len(entries)} entries but more images")
+                e = entries[count]
+                blob = encode_image(img, codec)
+                total += len(blob)
+                rows.append((set_id, count, e.frame_seq, e.distance_m, int(e.sharp_turn), codec,
+                             blob))
+                count += 1
+                if len(rows) == batch:
+                    conn.executemany(_INSERT_REFERENCE, rows)
+                    rows = []
+            if count != len(entries):
+                raise ValueError(f"{len(entries)} entries but {count} images")
+            if rows:
+                conn.executemany(_INSERT_REFERENCE, rows)
+            conn.execute("UPDATE reference_sets SET bytes = ? WHERE id = ?", (total, set_id))
         return self.reference_set(set_id)
 
     def reference_set(self, set_id: int) -> ReferenceSetRecord:
@@ -665,19 +747,59 @@ class RouteStore:
         )
         return None if row is None else self.reference_set(int(row[0]))
 
-    def reference_images(self, set_id: int) -> NDArray[np.uint8]:
-        """`(K, H, W) uint8` reference panoramas of a set, in order."""
-        rows = (
-            self._conn()
-            .execute(
-                "SELECT codec, image FROM reference_frames WHERE set_id = ? ORDER BY idx",
-                (set_id,),
-            )
-            .fetchall()
-        )
-        if not rows:
-            raise RecordNotFound(f"no images for reference set {set_id}")
+    def reference_images(
+        self, set_id: int, lo: int = 0, hi: int | None = None
+    ) -> NDArray[np.uint8]:
+        """`(K, H, W) uint8` reference panoramas (stored strips) of a set, in order: all of
+        them, or those of references lo..hi-1 (one range read on the primary key)."""
+        conn = self._conn()
+        if hi is None:
+            rows = conn.execute(
+                "SELECT codec, image FROM reference_frames WHERE set_id = ? AND idx >= ? "
+                "ORDER BY idx",
+                (set_id, lo),
+            ).fetchall()
+            if not rows:
+                raise RecordNotFound(f"no images for reference set {set_id}")
+        else:
+            if not 0 <= lo < hi:
+                raise ValueError(f"reference range [{lo}, {hi}) is empty or negative")
+            rows = conn.execute(
+                "SELECT codec, image FROM reference_frames WHERE set_id = ? AND idx >= ? "
+                "AND idx < ? ORDER BY idx",
+                (set_id, lo, hi),
+            ).fetchall()
+            if len(rows) != hi - lo:
+                raise RecordNotFound(
+                    f"reference set {set_id} has no references {lo}..{hi - 1} "
+                    f"({len(rows)} of {hi - lo} found)"
+                )
         return np.stack([decode_image(b, c) for c, b in rows])
+
+    def reference_images_at(self, set_id: int, indices: Sequence[int]) -> NDArray[np.uint8]:
+        """`(K, H, W) uint8` stored strips of the references `indices` (increasing), read
+        by primary key a few hundred at a time (a scan over part of a route)."""
+        idx = [int(i) for i in indices]
+        if not idx:
+            raise ValueError("no reference indices given")
+        if any(b <= a for a, b in itertools.pairwise(idx)) or idx[0] < 0:
+            raise ValueError("reference indices must be increasing and >= 0")
+        conn = self._conn()
+        out: list[NDArray[np.uint8]] = []
+        for k in range(0, len(idx), _IN_LIST):
+            part = idx[k : k + _IN_LIST]
+            rows = conn.execute(
+                "SELECT codec, image FROM reference_frames WHERE set_id = ? AND idx IN ("
+                + ", ".join("?" * len(part)) + ") ORDER BY idx",
+                (set_id, *part),
+            ).fetchall()
+            if len(rows) != len(part):
+                raise RecordNotFound(
+                    f"reference set {set_id} lacks {len(part) - len(rows)} of the references "
+                    f"asked for"
+                )
+            out.extend(decode_image(b, c) for c, b in rows)
+        return np.stack(out)
 
     # -------------------------------------------------------------- runs
     def create_run(
@@ -874,6 +996,23 @@ class RouteStore:
         """SQLite's ``PRAGMA integrity_check`` result (``"ok"`` when healthy)."""
         return str(self._conn().execute("PRAGMA integrity_check").fetchone()[0])
 
+
+_INSERT_TEACH_FRAME = (
+    "INSERT INTO teach_frames (route_id, seq, stamp_s, x_m, y_m, theta_rad, left_m, right_m, "
+    "truth_x_m, truth_y_m, truth_theta_rad, codec, image) "
+    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+)
+
+#: Primary keys per ``IN (...)`` list (well under SQLite's parameter limit).
+_IN_LIST = 500
+
+#: Rows fetched at a time where a query may return many (bounded memory for long routes).
+_FETCH_ROWS = 4096
+
+_INSERT_REFERENCE = (
+    "INSERT INTO reference_frames (set_id, idx, frame_seq, distance_m, sharp_turn, codec, image) "
+    "VALUES (?, ?, ?, ?, ?, ?, ?)"
+)
 
 _RUN_SELECT = (
     "SELECT id, route_id, reference_set_id, method, state, started_unix_s, ended_unix_s, "
