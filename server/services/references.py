@@ -12,7 +12,8 @@ The teaching frames themselves stay lossless, so selection can be re-run with ot
 parameters at any time.
 
 `load_route` rebuilds a `core.route.Route` from a stored set exactly (live runs and replays
-both navigate on the decoded strips, so their inputs are identical).
+both navigate on the decoded strips, so their inputs are identical), its strips read from
+the store by window (issue 19: memory flat with route length).
 """
 
 from __future__ import annotations
@@ -24,12 +25,14 @@ from typing import Any
 import numpy as np
 
 from core.params import NavParams, SelectionParams
+from core.references import ArraySource, ReferenceSource
 from core.route import Route, crop_rear_strips, crop_strips, strip_width
 from core.selection import ReferenceSelection, TeachingLog, select_references
 from server.services.errors import InvalidRequest, NotFound
 from server.services.models import ReferenceSummary
 from server.store import RecordNotFound, ReferenceEntry, RouteStore
 from server.store.db import ReferenceSetRecord
+from server.store.references import StoreReferences
 
 DEFAULT_REFERENCE_CODEC = "webp:85"
 
@@ -125,17 +128,25 @@ def summary(record: ReferenceSetRecord) -> ReferenceSummary:
     )
 
 
-def load_route(store: RouteStore, set_id: int) -> Route:
-    """Rebuild the navigator's `Route` from a stored reference set."""
+def load_route(store: RouteStore, set_id: int, *, windowed: bool = True) -> Route:
+    """Rebuild the navigator's `Route` from a stored reference set.
+
+    `windowed` (the console's way): the strips stay in the store and are read by window
+    (`server.store.references.StoreReferences`: an LRU of blocks, read ahead on a thread),
+    so memory does not grow with the route's length; otherwise every strip is loaded
+    (`core.references.ArraySource`). Both give the same strips, hence the same navigation.
+    """
     try:
         record = store.reference_set(set_id)
-        strips = store.reference_images(set_id)
         frames = store.teach_frames(record.route_id, images=False)
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
     meta = record.params
-    seq_to_row = {int(s): i for i, s in enumerate(frames.seq)}
-    rows = np.asarray([seq_to_row[e.frame_seq] for e in record.entries], dtype=np.intp)
+    n = len(record.entries)
+    seqs = np.asarray([e.frame_seq for e in record.entries], dtype=np.int64)
+    rows = np.searchsorted(frames.seq, seqs).clip(0, max(len(frames) - 1, 0))
+    if n == 0 or len(frames) == 0 or np.any(frames.seq[rows] != seqs):
+        raise NotFound(f"reference set {set_id} names teaching frames its route does not have")
     log = TeachingLog(
         panoramas=np.zeros((len(frames), 1, 1), dtype=np.uint8),
         poses=frames.poses,
@@ -145,14 +156,29 @@ def load_route(store: RouteStore, set_id: int) -> Route:
     d = log.distances_m()
     ref_d = np.asarray([e.distance_m for e in record.entries], dtype=np.float64)
     rear_fov = float(meta.get("rear_fov_deg", 0.0))  # sets stored before the rear: none
-    front_width = strip_width(
-        int(meta["panorama_width"]), int(meta["patch_px"]), float(meta["template_fov_deg"])
-    )
+    width = int(meta["panorama_width"])
+    front_width = strip_width(width, int(meta["patch_px"]), float(meta["template_fov_deg"]))
+    references: ReferenceSource
+    try:
+        if windowed:
+            first = store.reference_images(set_id, 0, 1)  # the stored strips' shape
+            references = StoreReferences(
+                store, set_id, n_references=n, height=int(first.shape[1]),
+                front_width=front_width,
+                rear_width=int(first.shape[2]) - front_width if rear_fov > 0 else 0,
+            )
+        else:
+            strips = store.reference_images(set_id)
+            references = ArraySource(
+                np.ascontiguousarray(strips[:, :, :front_width]),
+                np.ascontiguousarray(strips[:, :, front_width:]) if rear_fov > 0 else None,
+            )
+    except RecordNotFound as error:
+        raise NotFound(str(error)) from error
     return Route(
-        strips=np.ascontiguousarray(strips[:, :, :front_width]),
-        rear_strips=np.ascontiguousarray(strips[:, :, front_width:]) if rear_fov > 0 else None,
+        references=references,
         rear_fov_deg=rear_fov,
-        panorama_width=int(meta["panorama_width"]),
+        panorama_width=width,
         patch_px=int(meta["patch_px"]),
         template_fov_deg=float(meta["template_fov_deg"]),
         distances_m=ref_d - ref_d[0],

@@ -4,17 +4,24 @@ Create happens in teaching (`TeachController`); here are read, rename, delete, t
 paths and reference selection. A route in use (being taught or repeated) cannot be deleted
 or re-selected. Store "not found" errors become the services' `NotFound` in one place
 (`_found`).
+
+`load` gives the navigator's `core.route.Route` of a reference set, its strips read from the
+store by window (`server.services.references.load_route`: memory flat with route length).
+The last one loaded is kept, so a run, the localisation before it and the live view share
+one route and one strip cache (a reference set never changes once stored).
 """
 
 from __future__ import annotations
 
 import contextlib
+import threading
 from collections.abc import Iterator
 
 import numpy as np
 from numpy.typing import NDArray
 
 from core.params import NavParams
+from core.route import Route
 from server.services import references as refs
 from server.services.activity import Activity
 from server.services.errors import Conflict, InvalidRequest, NotFound
@@ -48,6 +55,20 @@ class RouteCatalog:
         self._activity = activity
         self.nav_params = nav_params
         self.params = params
+        self._loaded_lock = threading.Lock()
+        self._loaded: tuple[int, Route] | None = None
+
+    def load(self, reference_set_id: int) -> Route:
+        """The navigator's route of reference set `reference_set_id` (see the module
+        docstring; `NotFound` if there is none)."""
+        with self._loaded_lock:
+            loaded = self._loaded
+        if loaded is not None and loaded[0] == reference_set_id:
+            return loaded[1]
+        route = refs.load_route(self.store, reference_set_id)
+        with self._loaded_lock:
+            self._loaded = (reference_set_id, route)
+        return route
 
     def record(self, route_id: int) -> RouteRecord:
         """The stored route (`NotFound` if there is none)."""
@@ -103,6 +124,8 @@ class RouteCatalog:
                 raise Conflict("the route is already being deleted")
             activity.deleting.add(route_id)  # no run starts on it meanwhile
         try:  # the store work, outside the lock (a large route takes a while)
+            with self._loaded_lock:
+                self._loaded = None  # its reference sets go with it
             with _found():
                 self.store.delete_route(route_id)
         finally:

@@ -30,7 +30,6 @@ from core.global_localisation import Localisation
 from core.params import NavParams
 from server.drivers.base import SonarPose
 from server.drivers.errors import DriverError
-from server.services import references as refs
 from server.services.activity import Activity
 from server.services.command import RobotGate
 from server.services.control import Tick
@@ -162,7 +161,7 @@ class RunController:
         if robot_state_xy is not None:
             require_not_at_teach_end(route_id, robot_state_xy, teach_end, sim=sim)
         ref_id, notice = self._routes.references_for_run(route_id)
-        route = refs.load_route(self.store, ref_id)
+        route = self._routes.load(ref_id)
         params = self.nav_params.with_method(method)
         from core.navigator import Navigator  # lazy: the navigator pulls in the whole core
 
@@ -257,7 +256,7 @@ class RunController:
                 "selects them with the defaults)"
             )
         ref_id, notice = latest.id, None
-        route = refs.load_route(self.store, ref_id)
+        route = self._routes.load(ref_id)
         found = self.localiser.localise(
             route_id, ref_id, route, recent_panorama(), self.nav_params
         )
@@ -518,8 +517,8 @@ class RunController:
 
 def _references(run: RunSession, ref_a: Any, ref_b: Any) -> ReferencesTopic:
     a, b = int(ref_a), int(ref_b)
-    strips = run.route.strips
-    return ReferencesTopic(strips[a], strips[b], a, b)
+    refs = run.route.references  # by window: never the whole route
+    return ReferencesTopic(refs.front(a, a + 1)[0], refs.front(b, b + 1)[0], a, b)
 
 
 def _round(value: float, digits: int = 3) -> float | None:

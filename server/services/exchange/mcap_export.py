@@ -319,7 +319,7 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
     rec = traj.run
     try:
         samples = store.run_samples(run_id)
-        ref_images = store.reference_images(rec.reference_set_id)
+        n_refs = store.reference_set(rec.reference_set_id).count
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
     # a running run records on: export the steps the trajectory was built from
@@ -334,7 +334,9 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
 
     def ref_image(k: int, ns: int) -> Any:
         if k not in ref_png:
-            ref_png[k] = encode_image(ref_images[k], "png")
+            # read by index: never the whole route's references at once
+            strip = store.reference_images(rec.reference_set_id, k, k + 1)[0]
+            ref_png[k] = encode_image(strip, "png")
         return fm.CompressedImage(
             timestamp=_stamp(ns), frame_id=f"reference_{k}", data=ref_png[k], format="png"
         )
@@ -387,7 +389,7 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
                 ("/retrace/reference_b", "ref_b"),
             ):
                 idx = d.get(key)
-                if isinstance(idx, int) and 0 <= idx < len(ref_images):
+                if isinstance(idx, int) and 0 <= idx < n_refs:
                     log(topic, fc.CompressedImageChannel, ref_image(idx, ns), ns)
             odo = (s.x_m, s.y_m, s.theta_rad)
             log("/tf", fc.FrameTransformChannel, _transform(ns, "odom", "base_link", *odo), ns)
@@ -507,10 +509,10 @@ def export_route(store: RouteStore, route_id: int, out: BinaryIO) -> dict[str, i
     """
     try:
         route = store.route(route_id)
-        frames = store.teach_frames(route_id)
+        frames = store.teach_frames(route_id, images=False)  # panoramas: streamed below
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
-    if len(frames) == 0 or frames.panoramas is None:
+    if len(frames) == 0:
         raise InvalidRequest(f"route {route_id} has no frames: nothing to export")
     clock = _UnixClock(route.created_unix_s, float(frames.stamps_s[0]))
     ref_set = store.latest_reference_set(route_id)
@@ -542,9 +544,7 @@ def export_route(store: RouteStore, route_id: int, out: BinaryIO) -> dict[str, i
         )
         row_of = {int(seq): i for i, seq in enumerate(frames.seq)}
         refs_at: dict[int, list[int]] = {}
-        ref_images = None
         if ref_set is not None and ref_set.entries:
-            ref_images = store.reference_images(ref_set.id)
             rows = [row_of[e.frame_seq] for e in ref_set.entries if e.frame_seq in row_of]
             log(
                 "/retrace/route/references",
@@ -559,13 +559,16 @@ def export_route(store: RouteStore, route_id: int, out: BinaryIO) -> dict[str, i
             for k, e in enumerate(ref_set.entries):
                 if e.frame_seq in row_of:
                     refs_at.setdefault(row_of[e.frame_seq], []).append(k)
+        images = store.iter_teach_images(route_id)
         for i in range(len(frames)):
             ns = clock.ns(float(frames.stamps_s[i]))
             pose = frames.poses[i]
+            seq, panorama = next(images)
+            assert seq == int(frames.seq[i])
             log(
                 "/retrace/route/panorama",
                 fc.CompressedImageChannel,
-                _png(frames.panoramas[i], ns, "base_link"),
+                _png(panorama, ns, "base_link"),
                 ns,
             )
             log("/tf", fc.FrameTransformChannel, _transform(ns, "odom", "base_link", *pose), ns)
@@ -585,12 +588,13 @@ def export_route(store: RouteStore, route_id: int, out: BinaryIO) -> dict[str, i
                     ns,
                 )
             for k in refs_at.get(i, []):
-                assert ref_set is not None and ref_images is not None
+                assert ref_set is not None
                 e = ref_set.entries[k]
+                strip = store.reference_images(ref_set.id, k, k + 1)[0]  # one at a time
                 log(
                     "/retrace/route/reference",
                     fc.CompressedImageChannel,
-                    _png(ref_images[k], ns, f"reference_{k}"),
+                    _png(strip, ns, f"reference_{k}"),
                     ns,
                 )
                 log(

@@ -56,20 +56,20 @@ def test_stored_lossless_set_rebuilds_route_build_exactly(tmp_path: Path) -> Non
         sel = select_references(log, params.selection)
         expected = Route.build(log, sel, params)
         got = load_route(store, summary.reference_set_id)
-    assert summary.count == sel.count == got.n_references
-    assert summary.sharp_turns == int(sel.sharp_turn.sum()) > 0
-    assert summary.length_m == pytest.approx(expected.length_m)
-    assert summary.bytes_per_km == pytest.approx(summary.bytes / (summary.length_m / 1000))
-    np.testing.assert_array_equal(got.strips, expected.strips)
-    assert got.rear_strips is not None and expected.rear_strips is not None
-    np.testing.assert_array_equal(got.rear_strips, expected.rear_strips)
-    assert got.rear_fov_deg == expected.rear_fov_deg == params.parallax.rear_fov_deg
-    np.testing.assert_array_equal(got.distances_m, expected.distances_m)
-    np.testing.assert_array_equal(got.poses, expected.poses)
-    np.testing.assert_array_equal(got.sharp_turn, expected.sharp_turn)
-    np.testing.assert_array_equal(got.profile_distance_m, expected.profile_distance_m)
-    np.testing.assert_array_equal(got.profile_theta_rad, expected.profile_theta_rad)
-    assert got.panorama_width == 360 and got.patch_px == params.image.patch_px
+        assert summary.count == sel.count == got.n_references
+        assert summary.sharp_turns == int(sel.sharp_turn.sum()) > 0
+        assert summary.length_m == pytest.approx(expected.length_m)
+        assert summary.bytes_per_km == pytest.approx(summary.bytes / (summary.length_m / 1000))
+        np.testing.assert_array_equal(got.strips, expected.strips)
+        assert got.rear_strips is not None and expected.rear_strips is not None
+        np.testing.assert_array_equal(got.rear_strips, expected.rear_strips)
+        assert got.rear_fov_deg == expected.rear_fov_deg == params.parallax.rear_fov_deg
+        np.testing.assert_array_equal(got.distances_m, expected.distances_m)
+        np.testing.assert_array_equal(got.poses, expected.poses)
+        np.testing.assert_array_equal(got.sharp_turn, expected.sharp_turn)
+        np.testing.assert_array_equal(got.profile_distance_m, expected.profile_distance_m)
+        np.testing.assert_array_equal(got.profile_theta_rad, expected.profile_theta_rad)
+        assert got.panorama_width == 360 and got.patch_px == params.image.patch_px
 
 
 def test_lossy_reference_codec_is_smaller_and_close(tmp_path: Path) -> None:
@@ -81,9 +81,9 @@ def test_lossy_reference_codec_is_smaller_and_close(tmp_path: Path) -> None:
         exact = load_route(store, png.reference_set_id)
         lossy = load_route(store, webp.reference_set_id)
         assert store.latest_reference_set(rid).id == webp.reference_set_id  # type: ignore[union-attr]
+        err = np.abs(lossy.strips.astype(int) - exact.strips.astype(int))  # read from the store
     assert webp.count == png.count and webp.bytes < png.bytes
     assert webp.params["codec"] == "webp:90"
-    err = np.abs(lossy.strips.astype(int) - exact.strips.astype(int))
     assert err.mean() < 20  # random texture is the worst case for a lossy codec
 
 
