@@ -177,11 +177,19 @@ class RouteIndex:
     route : the route.
     params : navigation parameters (image parameters as the route was built with).
     settings : `LocaliseParams` (`coarse_spacing_m` between coarse references, m).
+    chunk : coarse references per chunk.
     """
 
     def __init__(
-        self, route: Route, params: NavParams, settings: LocaliseParams | None = None
+        self,
+        route: Route,
+        params: NavParams,
+        settings: LocaliseParams | None = None,
+        *,
+        chunk: int = INDEX_CHUNK,
     ) -> None:
+        if chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {chunk}")
         self.settings = settings if settings is not None else LocaliseParams()
         spacing_m = self.settings.coarse_spacing_m
         self.route = route
@@ -199,7 +207,7 @@ class RouteIndex:
         self._safe = np.where(w > 0, w, 1.0).astype(np.float32)
         self._first_col = int(geom.template_cols[0]) // 2
         k = self.indices.shape[0]
-        self._bounds = [(a, min(a + INDEX_CHUNK, k)) for a in range(0, k, INDEX_CHUNK)]
+        self._bounds = [(a, min(a + chunk, k)) for a in range(0, k, chunk)]
         per_ref = (self.width // 2 + 1) * (self.rows.stop // 2) * 8 + 8  # complex64 + energy
         budget = int(self.settings.index_budget_mb * 1e6)
         self._kept: list[tuple[C64, F64]] = []

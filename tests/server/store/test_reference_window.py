@@ -57,7 +57,7 @@ def test_range_reads_return_exactly_the_written_strips(store: RouteStore) -> Non
         np.testing.assert_array_equal(store.reference_images(set_id, lo, hi), images[lo:hi])
     at = [0, 3, 4, 17, 22]
     np.testing.assert_array_equal(store.reference_images_at(set_id, at), images[at])
-    with pytest.raises(RecordNotFound, match="no references 20..23"):
+    with pytest.raises(RecordNotFound, match=r"no references 20\.\.23"):
         store.reference_images(set_id, 20, 24)
     with pytest.raises(ValueError, match="increasing"):
         store.reference_images_at(set_id, [3, 3])
