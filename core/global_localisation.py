@@ -15,7 +15,8 @@ Only the top rows count (`LocaliseParams.rows_fraction`: the ground repeats).
    robot facing backwards sees the reference rolled by 180 deg, so one all-shift curve
    holds both directions. The spectra of the coarse references are built once per route
    (`RouteIndex`, reused for every query on that route), chunk by chunk from the route's
-   reference source, and kept up to a memory budget: beyond it, streamed on every query.
+   reference source, and kept within a memory budget; a longer route's are streamed on
+   every query.
 2. **Fine**: for the best `n_candidates` places (at least `separation_m` apart, taught
    positions included so that a loop's end is not "another place" than its start), every
    reference within `fine_window_m` against the panorama turned by the coarse shift, with
@@ -40,6 +41,7 @@ Fusing several frames taken at several places (for a single ambiguous frame) is 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -81,8 +83,8 @@ class LocaliseParams:
     and repeats (paving, lawn): on the simulator's "short" route a frame 0.1 m from the
     start matched a place 5 m on better than the start with all rows (0.59 against 0.46
     under the 09:38 light), but the start by 0.18 with the top half (0.82 against 0.64).
-    `index_budget_mb`: memory a `RouteIndex` keeps for coarse spectra (MB; ours, issue 19):
-    16 MB holds a 1.3 km route's, longer routes build the rest again on every query.
+    `index_budget_mb`: memory a `RouteIndex` may keep for coarse spectra (MB; ours, issue
+    19): 16 MB holds a 1.3 km route's; a longer route's are built again on every query.
     """
 
     coarse_spacing_m: float = 1.0
@@ -165,12 +167,12 @@ class RouteIndex:
 
     Build once per route and reuse for every `localise` on it. The coarse references are
     handled in chunks of `INDEX_CHUNK`, read from the route's reference source one chunk
-    at a time (never the whole route at once): the index keeps the spectra of the first
-    chunks up to `LocaliseParams.index_budget_mb` and builds the others again on every
-    query (cost ~0.1 ms per coarse reference, plus reading its strip), so its memory is
-    bounded whatever the route's length. Memory per kept coarse reference: (W/4 + 1) x H/4
-    complex64 (~12 KB for 360 x 70 panoramas: ~12 MB per km at 1 m). Results do not
-    depend on what is kept.
+    at a time (never the whole route at once). The index keeps every chunk's spectra when
+    they all fit in `LocaliseParams.index_budget_mb`, else none: then every query builds
+    them again chunk by chunk (cost ~0.1 ms per coarse reference, plus reading its strip),
+    so memory stays bounded whatever the route's length. Memory per coarse reference:
+    (W/4 + 1) x H/4 complex64 (~12 KB for 360 x 70 panoramas: ~12 MB per km at 1 m).
+    Results do not depend on whether it keeps them.
 
     Parameters
     ----------
@@ -209,13 +211,9 @@ class RouteIndex:
         k = self.indices.shape[0]
         self._bounds = [(a, min(a + chunk, k)) for a in range(0, k, chunk)]
         per_ref = (self.width // 2 + 1) * (self.rows.stop // 2) * 8 + 8  # complex64 + energy
-        budget = int(self.settings.index_budget_mb * 1e6)
         self._kept: list[tuple[C64, F64]] = []
-        for a, b in self._bounds:
-            if (b - a) * per_ref > budget:
-                break
-            budget -= (b - a) * per_ref
-            self._kept.append(self._chunk(a, b))
+        if k * per_ref <= self.settings.index_budget_mb * 1e6:
+            self._kept = [self._chunk(a, b) for a, b in self._bounds]
 
     @property
     def nbytes(self) -> int:
@@ -224,10 +222,9 @@ class RouteIndex:
         return int(kept + self.indices.nbytes)
 
     @property
-    def streamed(self) -> int:
-        """Coarse references whose spectra are built again on every query."""
-        kept = self._bounds[len(self._kept) - 1][1] if self._kept else 0
-        return int(self.indices.shape[0] - kept)
+    def streamed(self) -> bool:
+        """The spectra are built again, chunk by chunk, on every query (over budget)."""
+        return not self._kept
 
     def _chunk(self, a: int, b: int) -> tuple[C64, F64]:
         """(F, b - a, H/2) conjugated spectra and (b - a,) self-match energies of coarse
@@ -251,10 +248,23 @@ class RouteIndex:
     def coarse_scores(self, panorama: NDArray[np.uint8]) -> F32:
         """(K, W/2) normalised ICC of every coarse reference at every shift (lag n = shift
         of n * 2 deg-per-px, circular: n > W/4 are negative shifts)."""
+        return np.concatenate(list(self._chunk_scores(panorama)))
+
+    def coarse_best(self, panorama: NDArray[np.uint8]) -> tuple[NDArray[np.intp], F64]:
+        """(K,) lag and (K,) score of each coarse reference's best shift (`coarse_scores`'
+        row maxima, without holding all of them)."""
+        lags, scores = [], []
+        for chunk in self._chunk_scores(panorama):
+            lag = np.argmax(chunk, axis=1)
+            lags.append(lag)
+            scores.append(chunk[np.arange(chunk.shape[0]), lag].astype(np.float64))
+        return np.concatenate(lags).astype(np.intp), np.concatenate(scores)
+
+    def _chunk_scores(self, panorama: NDArray[np.uint8]) -> Iterator[F32]:
+        """`coarse_scores` chunk by chunk: (b - a, W/2) for each chunk a..b-1."""
         norm = normalise_patches(panorama, self.params.image, wrap=True)
         half = _halve(norm[self.rows])
         meas = np.fft.rfft(half, axis=1).T.astype(np.complex64)  # (F, H/2)
-        out: F32 = np.empty((self.indices.shape[0], self.width), np.float32)
         for c, (a, b) in enumerate(self._bounds):
             spectra, energy = self._kept[c] if c < len(self._kept) else self._chunk(a, b)
             f, k, _ = spectra.shape
@@ -262,8 +272,8 @@ class RouteIndex:
             lam = np.fft.irfft(prod.T, n=self.width, axis=1)  # (K, W/2)
             # the template sits at half-resolution columns first_col..; roll: lag 0 = no shift
             lam = np.roll(lam, -self._first_col, axis=1)
-            out[a:b] = lam / energy[:, None]
-        return out
+            out: F32 = (lam / energy[:, None]).astype(np.float32)
+            yield out
 
 
 def localise(
@@ -288,9 +298,7 @@ def localise(
         raise ValueError(f"panorama must be uint8, got {panorama.dtype}")
     if index is None or index.route is not route or index.settings != s:
         index = RouteIndex(route, params, s)
-    coarse = index.coarse_scores(panorama)
-    best_lag = np.argmax(coarse, axis=1)
-    best_score = coarse[np.arange(coarse.shape[0]), best_lag].astype(np.float64)
+    best_lag, best_score = index.coarse_best(panorama)
     candidates = _candidates(route, index.indices, best_score, s)
     w = route.panorama_width
     results = []

@@ -20,6 +20,7 @@ distance at every logged frame) feeds the Kalman prediction (Eq. 10).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -282,11 +283,12 @@ class Route:
 
     def templates_at(
         self, indices: NDArray[np.intp], params: ImageParams
-    ) -> list[NDArray[np.float32]]:
-        """`template` of each of the increasing `indices`, read in one pass (a scan over
-        part of the route: `core.references.ReferenceSource.front_at`)."""
+    ) -> Iterator[NDArray[np.float32]]:
+        """`template` of each of the increasing `indices` in turn, the strips read in one
+        pass (a scan over part of the route: `core.references.ReferenceSource.front_at`)."""
         self._check_params(params)
-        return [self._weighted(s, params) for s in self.references.front_at(indices)]
+        for strip in self.references.front_at(indices):
+            yield self._weighted(strip, params)
 
     def _check_params(self, params: ImageParams) -> None:
         if params.patch_px != self.patch_px or params.template_fov_deg != self.template_fov_deg:

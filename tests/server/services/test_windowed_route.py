@@ -152,13 +152,13 @@ def test_global_localisation_over_the_windowed_route_is_the_same(
     windowed = load_route(store, set_id)
     refs = windowed.references
     assert isinstance(refs, StoreReferences)
-    # coarse references every 0.35 m in chunks of 16: one chunk kept, the rest streamed
+    # coarse references every 0.35 m in chunks of 16, over budget: streamed on every query
     streaming = LocaliseParams(coarse_spacing_m=SPACING_M, index_budget_mb=0.25)
     kept_all = dataclasses.replace(streaming, index_budget_mb=16.0)
     index_a = RouteIndex(oracle, PARAMS, kept_all)
     index_b = RouteIndex(windowed, PARAMS, streaming, chunk=16)
-    assert index_a.streamed == 0 and 0 < index_b.streamed < index_b.indices.shape[0] - 8
-    assert index_b.nbytes < index_a.nbytes / 4
+    assert not index_a.streamed and index_b.streamed
+    assert index_b.nbytes < index_a.nbytes / 100
     for s_m, turn in ((3.0, 0.0), (17.4, 0.2), (30.1, math.pi), (40.0, -0.3)):
         x, y, th = pose_at(np.array([s_m]))
         pano = world.panorama(float(x[0]), float(y[0]) + 0.1, float(th[0]) + turn)
