@@ -137,15 +137,15 @@ def load_route(store: RouteStore, set_id: int, *, windowed: bool = True) -> Rout
     (`core.references.ArraySource`). Both give the same strips, hence the same navigation.
     """
     try:
-        record = store.reference_set(set_id)
+        record = store.reference_set(set_id, entries=False)
+        seqs, ref_d, sharp = store.reference_table(set_id)
         frames = store.teach_frames(record.route_id, images=False)
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
     meta = record.params
-    n = len(record.entries)
-    seqs = np.asarray([e.frame_seq for e in record.entries], dtype=np.int64)
+    n = seqs.shape[0]
     rows = np.searchsorted(frames.seq, seqs).clip(0, max(len(frames) - 1, 0))
-    if n == 0 or len(frames) == 0 or np.any(frames.seq[rows] != seqs):
+    if len(frames) == 0 or np.any(frames.seq[rows] != seqs):
         raise NotFound(f"reference set {set_id} names teaching frames its route does not have")
     log = TeachingLog(
         panoramas=np.zeros((len(frames), 1, 1), dtype=np.uint8),
@@ -154,7 +154,6 @@ def load_route(store: RouteStore, set_id: int, *, windowed: bool = True) -> Rout
         stamps=frames.stamps_s,
     )
     d = log.distances_m()
-    ref_d = np.asarray([e.distance_m for e in record.entries], dtype=np.float64)
     rear_fov = float(meta.get("rear_fov_deg", 0.0))  # sets stored before the rear: none
     width = int(meta["panorama_width"])
     front_width = strip_width(width, int(meta["patch_px"]), float(meta["template_fov_deg"]))
@@ -183,7 +182,7 @@ def load_route(store: RouteStore, set_id: int, *, windowed: bool = True) -> Rout
         template_fov_deg=float(meta["template_fov_deg"]),
         distances_m=ref_d - ref_d[0],
         poses=frames.poses[rows].astype(np.float64),
-        sharp_turn=np.asarray([e.sharp_turn for e in record.entries], dtype=bool),
+        sharp_turn=sharp,
         profile_distance_m=(d - ref_d[0]).astype(np.float64),
         profile_theta_rad=frames.poses[:, 2].astype(np.float64),
     )

@@ -80,7 +80,7 @@ class RouteCatalog:
 
     def info(self, route_id: int) -> RouteInfo:
         rec = self.record(route_id)
-        ref = self.store.latest_reference_set(route_id)
+        ref = self.store.latest_reference_set(route_id, entries=False)
         return RouteInfo(
             id=rec.id,
             name=rec.name,
@@ -164,7 +164,7 @@ class RouteCatalog:
     def references_for_run(self, route_id: int) -> tuple[int, str | None]:
         """The id of the reference set a run uses (the newest; selected with the defaults if
         there is none) and the notice that says so (None when it existed)."""
-        ref = self.store.latest_reference_set(route_id)
+        ref = self.store.latest_reference_set(route_id, entries=False)
         if ref is not None:
             return ref.id, None
         ref_id = self.select_references(route_id).reference_set_id

@@ -249,7 +249,7 @@ class RunController:
         record = self._routes.record(route_id)
         if not record.complete:
             raise Conflict(f"route {route_id} is incomplete: teach it again")
-        latest = self.store.latest_reference_set(route_id)
+        latest = self.store.latest_reference_set(route_id, entries=False)
         if latest is None:
             raise Conflict(
                 f"route {route_id} has no references yet: select them, or press Run (which "

@@ -594,28 +594,48 @@ class RouteStore:
             "seq, stamp_s, x_m, y_m, theta_rad, left_m, right_m, truth_x_m, truth_y_m, "
             "truth_theta_rad" + (", codec, image" if images else "")
         )
-        cursor = self._conn().execute(
+        conn = self._conn()
+        (expected,) = conn.execute(
+            "SELECT COUNT(*) FROM teach_frames WHERE route_id = ?", (route_id,)
+        ).fetchone()
+        cursor = conn.execute(
             f"SELECT {cols} FROM teach_frames WHERE route_id = ? ORDER BY seq", (route_id,)
         )
-        # fetched a few thousand rows at a time: the numbers of a long route's frames as
-        # Python tuples would take ~40 times the memory of the arrays
-        parts: list[NDArray[np.float64]] = []
+        # rows fetched a few thousand at a time into the arrays, allocated once: a long
+        # route's numbers as Python tuples take ~40 times the memory of the arrays
+        cap = int(expected)
+        seq = np.empty(cap, np.int64)
+        stamps, poses, wheels, truth = (np.empty((cap, k)) for k in (1, 3, 2, 3))
+        n = 0
         pictures: list[NDArray[np.uint8]] = []
         while rows := cursor.fetchmany(_FETCH_ROWS):
-            parts.append(np.array([r[:10] for r in rows], dtype=np.float64).reshape(-1, 10))
+            part = np.array([r[:10] for r in rows], dtype=np.float64).reshape(-1, 10)
+            k = part.shape[0]
+            if n + k > cap:  # frames added since the count (a route being taught)
+                cap = n + k
+                seq = np.concatenate([seq[:n], np.empty(k, np.int64)])
+                stamps, poses, wheels, truth = (
+                    np.concatenate([a[:n], np.empty((k, a.shape[1]))])
+                    for a in (stamps, poses, wheels, truth)
+                )
+            seq[n : n + k] = part[:, 0]
+            stamps[n : n + k] = part[:, 1:2]
+            poses[n : n + k] = part[:, 2:5]
+            wheels[n : n + k] = part[:, 5:7]
+            truth[n : n + k] = part[:, 7:10]  # NULL -> NaN via float conversion of None
+            n += k
             if images:
                 pictures.extend(decode_image(r[11], r[10]) for r in rows)
-        num = np.concatenate(parts) if parts else np.zeros((0, 10))
         panoramas = None
         if images:
             empty = np.zeros((0, 0, 0), dtype=np.uint8)
             panoramas = np.stack(pictures) if pictures else empty
         return TeachFrames(
-            seq=num[:, 0].astype(np.int64),
-            stamps_s=num[:, 1].copy(),
-            poses=num[:, 2:5].copy(),
-            wheels=num[:, 5:7].copy(),
-            truth=num[:, 7:10].copy(),  # NULL -> NaN via float conversion of None
+            seq=seq[:n],
+            stamps_s=stamps[:n, 0],
+            poses=poses[:n],
+            wheels=wheels[:n],
+            truth=truth[:n],
             panoramas=panoramas,
         )
 
@@ -708,7 +728,9 @@ class RouteStore:
             conn.execute("UPDATE reference_sets SET bytes = ? WHERE id = ?", (total, set_id))
         return self.reference_set(set_id)
 
-    def reference_set(self, set_id: int) -> ReferenceSetRecord:
+    def reference_set(self, set_id: int, *, entries: bool = True) -> ReferenceSetRecord:
+        """A reference set; its `entries` too unless `entries=False` (a long route's are
+        tens of thousands of objects: `reference_table` has them as arrays)."""
         conn = self._conn()
         row = conn.execute(
             "SELECT id, route_id, created_unix_s, params, count, bytes, length_m "
@@ -717,14 +739,14 @@ class RouteStore:
         ).fetchone()
         if row is None:
             raise RecordNotFound(f"no reference set {set_id}")
-        entries = tuple(
+        listed = tuple(
             ReferenceEntry(int(s), float(d), bool(t))
             for s, d, t in conn.execute(
                 "SELECT frame_seq, distance_m, sharp_turn FROM reference_frames "
                 "WHERE set_id = ? ORDER BY idx",
                 (set_id,),
             )
-        )
+        ) if entries else ()
         return ReferenceSetRecord(
             id=int(row[0]),
             route_id=int(row[1]),
@@ -733,10 +755,31 @@ class RouteStore:
             count=int(row[4]),
             bytes=int(row[5]),
             length_m=float(row[6]),
-            entries=entries,
+            entries=listed,
         )
 
-    def latest_reference_set(self, route_id: int) -> ReferenceSetRecord | None:
+    def reference_table(
+        self, set_id: int
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.bool_]]:
+        """The entries of a reference set as arrays, in order: (K,) frame_seq, distance_m
+        and sharp_turn (read a few thousand rows at a time)."""
+        cursor = self._conn().execute(
+            "SELECT frame_seq, distance_m, sharp_turn FROM reference_frames WHERE set_id = ? "
+            "ORDER BY idx",
+            (set_id,),
+        )
+        parts = [
+            np.array(rows, dtype=np.float64).reshape(-1, 3)
+            for rows in iter(lambda: cursor.fetchmany(_FETCH_ROWS), [])
+        ]
+        if not parts:
+            raise RecordNotFound(f"no references in reference set {set_id}")
+        table = np.concatenate(parts)
+        return table[:, 0].astype(np.int64), table[:, 1].copy(), table[:, 2] != 0
+
+    def latest_reference_set(
+        self, route_id: int, *, entries: bool = True
+    ) -> ReferenceSetRecord | None:
         row = (
             self._conn()
             .execute(
@@ -745,7 +788,7 @@ class RouteStore:
             )
             .fetchone()
         )
-        return None if row is None else self.reference_set(int(row[0]))
+        return None if row is None else self.reference_set(int(row[0]), entries=entries)
 
     def reference_images(
         self, set_id: int, lo: int = 0, hi: int | None = None

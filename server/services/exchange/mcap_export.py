@@ -319,7 +319,7 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
     rec = traj.run
     try:
         samples = store.run_samples(run_id)
-        n_refs = store.reference_set(rec.reference_set_id).count
+        n_refs = store.reference_set(rec.reference_set_id, entries=False).count
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
     # a running run records on: export the steps the trajectory was built from
