@@ -22,6 +22,9 @@ optionally with a `"baselines"` dict; its keys are merged into the output object
 clash is an error) and its baselines into `"baselines"`. Entries are imported lazily; one
 that raises is reported under `"errors"` and makes the command exit 1. Keep each entry
 well under 20 s: the whole command must finish in < 60 s. `--only NAME` runs one entry.
+Longer entries go in `OPTIONAL` and run only when named: `--route-km K` runs "scale"
+(`server.commands.bench_scale`: `rss_mb`, `update_ms` and `update_ratio_10km_50m` on a
+synthetic K km route against a 50 m one, and the console's memory on it).
 """
 
 from __future__ import annotations
@@ -52,6 +55,12 @@ BENCHMARKS: tuple[tuple[str, str], ...] = (
     ("localise", "server.commands.bench_localise:localise_benchmarks"),
 )
 
+#: Entries run only when asked for (`--only NAME`, or their own option): longer than the
+#: 20 s of a default entry. "scale" is `--route-km K` (`server.commands.bench_scale`).
+OPTIONAL: tuple[tuple[str, str], ...] = (
+    ("scale", "server.commands.bench_scale:scale_benchmarks"),
+)
+
 
 def add_parser(subparsers: Any) -> None:
     parser: argparse.ArgumentParser = subparsers.add_parser(
@@ -61,7 +70,13 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
         "--only", metavar="NAME", action="append",
-        help=f"run only this entry (repeatable): {', '.join(n for n, _ in BENCHMARKS)}",
+        help="run only this entry (repeatable): "
+        + ", ".join(n for n, _ in BENCHMARKS + OPTIONAL),
+    )
+    parser.add_argument(
+        "--route-km", metavar="K", type=float,
+        help="memory (rss_mb) and navigator update on a synthetic K km route against a 50 m "
+        "one, and the console's memory on it: the scale entry alone (a minute or two)",
     )
     parser.set_defaults(func=run)
 
@@ -86,9 +101,9 @@ def _medians_ms(
     return statistics.median(wall) * 1e3, statistics.median(cpu) * 1e3
 
 
-def _load(spec: str) -> Callable[[], dict[str, Any]]:
+def _load(spec: str) -> Callable[..., dict[str, Any]]:
     module_name, _, func_name = spec.partition(":")
-    func: Callable[[], dict[str, Any]] = getattr(importlib.import_module(module_name), func_name)
+    func: Callable[..., dict[str, Any]] = getattr(importlib.import_module(module_name), func_name)
     return func
 
 
@@ -269,21 +284,30 @@ def _replay_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:
     return replay_fps, n_frames / max(time.thread_time() - c0, 1e-9)
 
 
-def collect(only: list[str] | None = None) -> tuple[dict[str, Any], bool]:
-    """Run the registered benchmarks; returns (merged result, all succeeded)."""
-    names = {n for n, _ in BENCHMARKS}
+def collect(
+    only: list[str] | None = None, *, route_km: float | None = None
+) -> tuple[dict[str, Any], bool]:
+    """Run the registered benchmarks (`BENCHMARKS`, or those of `only`, which may name
+    `OPTIONAL` ones; `route_km` runs "scale" alone on a route that long); returns (merged
+    result, all succeeded)."""
+    names = {n for n, _ in BENCHMARKS + OPTIONAL}
     for name in only or []:
         if name not in names:
             raise ValueError(f"unknown benchmark {name!r}; known: {', '.join(sorted(names))}")
+    if route_km is not None:
+        only = ["scale"]
     result: dict[str, Any] = {"baselines": {}}
     errors: dict[str, str] = {}
-    for name, spec in BENCHMARKS:
-        if only and name not in only:
+    for name, spec in BENCHMARKS + OPTIONAL:
+        if (only and name not in only) or (not only and (name, spec) in OPTIONAL):
             continue
+        kwargs: dict[str, Any] = (
+            {"route_km": route_km} if name == "scale" and route_km is not None else {}
+        )
         try:
             # Entries may start servers that print banners (viser): keep stdout for the result.
             with contextlib.redirect_stdout(sys.stderr):
-                part = dict(_load(spec)())
+                part = dict(_load(spec)(**kwargs))
         except Exception as error:
             errors[name] = f"{type(error).__name__}: {error}"
             continue
@@ -299,7 +323,7 @@ def collect(only: list[str] | None = None) -> tuple[dict[str, Any], bool]:
 
 
 def run(args: argparse.Namespace) -> int:
-    result, ok = collect(args.only)
+    result, ok = collect(args.only, route_km=args.route_km)
     if args.json:
         print(json.dumps(result))
     else:
