@@ -24,7 +24,7 @@ from tests.core.synthetic import FeatureWorld
 
 PARAMS = NavParams()
 SPACING_M = 0.35
-LENGTH_M = 42.0
+LENGTH_M = 30.0
 
 
 def heading(s: np.ndarray) -> np.ndarray:
@@ -159,7 +159,7 @@ def test_global_localisation_over_the_windowed_route_is_the_same(
     index_b = RouteIndex(windowed, PARAMS, streaming, chunk=16)
     assert not index_a.streamed and index_b.streamed
     assert index_b.nbytes < index_a.nbytes / 100
-    for s_m, turn in ((3.0, 0.0), (17.4, 0.2), (30.1, math.pi), (40.0, -0.3)):
+    for s_m, turn in ((3.0, 0.0), (11.4, 0.2), (20.1, math.pi), (28.0, -0.3)):
         x, y, th = pose_at(np.array([s_m]))
         pano = world.panorama(float(x[0]), float(y[0]) + 0.1, float(th[0]) + turn)
         a = localise(oracle, pano, PARAMS, index=index_a, settings=kept_all)
