@@ -4,11 +4,17 @@
 `spy:///dev/ttyUSB0?file=wire.log` all work without code changes. The reader thread owns
 `read()` and hands every chunk to `on_data`; a failing port is recorded in `error` and
 reported through `on_error`, never hidden. Timestamps use `time.monotonic()`.
+
+Over TCP (`socket://`, `rfc2217://`: the simulator, AMRISim, serial-to-TCP bridges) the
+socket gets `TCP_NODELAY`: pyserial leaves Nagle's algorithm on, which holds a command back
+while an earlier one is unacknowledged, i.e. up to the peer's delayed ACK (40 ms on Linux),
+for every command sent within that time of the previous one (a VEL after a keep-alive).
 """
 
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -19,6 +25,31 @@ import serial
 from server.drivers.errors import DriverInitError, DriverIOError
 
 log = logging.getLogger(__name__)
+
+
+def _tcp_socket(port: Any) -> socket.socket | None:
+    sock = getattr(port, "_socket", None)
+    if isinstance(sock, socket.socket) and sock.family in (socket.AF_INET, socket.AF_INET6):
+        return sock
+    return None
+
+
+def set_tcp_nodelay(port: Any) -> bool:
+    """Turn Nagle's algorithm off on a pyserial port that is a TCP socket.
+
+    pyserial's `socket://` and `rfc2217://` ports keep their socket in `_socket` and never
+    set `TCP_NODELAY`. Returns True if the option is now set, False for a port without a
+    TCP socket (a device, `loop://`, a pty).
+    """
+    sock = _tcp_socket(port)
+    if sock is None:
+        return False
+    try:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    except OSError as error:
+        log.warning("cannot set TCP_NODELAY on %r: %s", port, error)
+        return False
+    return True
 
 
 class SerialTransport:
@@ -72,6 +103,14 @@ class SerialTransport:
         return self._port is not None and self.error is None
 
     @property
+    def tcp_nodelay(self) -> bool | None:
+        """Whether the port's TCP socket has `TCP_NODELAY` set (None: not a TCP socket)."""
+        sock = _tcp_socket(self._port)
+        if sock is None:
+            return None
+        return bool(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+
+    @property
     def is_socket(self) -> bool:
         return self.url.startswith(("socket://", "rfc2217://", "loop://"))
 
@@ -88,6 +127,7 @@ class SerialTransport:
             )
         except (serial.SerialException, OSError, ValueError) as error:
             raise DriverInitError(f"cannot open robot port {self.url!r}: {error}") from error
+        set_tcp_nodelay(port)
         self._port = port
         self.error = None
         self._stop.clear()

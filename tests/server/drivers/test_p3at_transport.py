@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from pathlib import Path
@@ -41,6 +42,38 @@ def test_loopback_echoes_through_the_reader_thread() -> None:
     assert parser.commands() == [p.ClientCommand(11, 300), p.ClientCommand(0)]
     assert transport.bytes_tx == 15 and transport.bytes_rx == 15
     assert transport.last_rx_s is not None and transport.last_rx_s <= time.monotonic()
+
+
+def test_a_tcp_port_has_nagle_off() -> None:
+    """pyserial's socket:// leaves Nagle on: a VEL sent soon after a keep-alive would wait
+    for the peer's delayed ACK (40 ms on Linux) before leaving."""
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        port = listener.getsockname()[1]
+        transport = SerialTransport(f"socket://127.0.0.1:{port}", on_data=lambda d: None)
+        transport.open()
+        try:
+            raw = transport._port._socket  # pyserial's own socket
+            assert raw.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) != 0
+            assert transport.tcp_nodelay is True
+        finally:
+            transport.close()
+    loop = SerialTransport("loop://", on_data=lambda d: None)
+    loop.open()
+    try:
+        assert loop.tcp_nodelay is None  # not a TCP socket: nothing to set
+    finally:
+        loop.close()
+
+
+def test_the_driver_talks_to_the_simulated_robot_with_nagle_off() -> None:
+    server = ArcosServer(SimRobotModel(seed=0), time_scale=5.0)
+    url = f"socket://127.0.0.1:{server.serve_tcp()}"
+    server.start()
+    try:
+        with P3atRobot(url, close_delay_s=0.0) as robot:
+            assert robot._transport is not None and robot._transport.tcp_nodelay is True
+    finally:
+        server.stop()
 
 
 def test_open_and_write_errors_are_driver_errors() -> None:
