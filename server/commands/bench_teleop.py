@@ -2,14 +2,18 @@
 
 The whole console runs in-process exactly as `retrace serve --sim` does (uvicorn on an
 ephemeral 127.0.0.1 port, the real `Runtime`, the simulated robot behind the real P3-AT
-driver over TCP). A relay between the driver and the simulated robot's ARCOS port timestamps
-every byte the driver writes and decodes it with the driver's own protocol module; a
-WebSocket client sends `{"v", "w", "seq"}` on `/ws/teleop` at 20 Hz, each with a distinct
-speed, and the latency of a message is the time from just before `send()` to the arrival of
-the first VEL command carrying that speed (mm/s) at the relay.
+driver over TCP). A relay between the driver and the simulated robot's ARCOS port
+(`server.commands.bench_relay`, in a process of its own so that it never waits for the
+console's GIL) timestamps every byte the driver writes and decodes it with the driver's own
+protocol module; a WebSocket client sends `{"v", "w", "seq"}` on `/ws/teleop` at 20 Hz, each
+with a distinct speed, and the latency of a message is the time from just before `send()` to
+the arrival of the first VEL command carrying that speed (mm/s) at the relay. Both ends read
+CLOCK_MONOTONIC (`bench_relay.monotonic_s`), one clock for both processes.
 
-Baseline measured in the same run: `P3atRobot.set_velocity()` called directly -> the same
-relay (the driver and loopback alone, without the WebSocket, API and runtime).
+Baseline measured in the same run, at the same rate: `P3atRobot.set_velocity()` called
+directly -> the same relay (the driver and loopback alone, without the WebSocket, API and
+runtime). A message whose VEL has not arrived 1 s after it was sent counts as 1 s (a lower
+bound) and is reported in `*_lost`.
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ import contextlib
 import json
 import os
 import socket
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -28,9 +34,13 @@ from typing import Any
 
 import numpy as np
 
+from server.commands.bench_relay import monotonic_s
+
 #: Commands per measurement and their rate (the page sends 20 Hz).
 N_MESSAGES = 100
 RATE_HZ = 20.0
+#: A VEL that has not arrived this long (s) after its message counts as lost.
+WINDOW_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +54,11 @@ class LatencyResult:
     samples: int
     sent: int
 
+    @property
+    def lost(self) -> int:
+        """Messages whose VEL did not arrive within `WINDOW_S` (counted as `WINDOW_S`)."""
+        return self.sent - self.samples
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
@@ -55,79 +70,48 @@ class LatencyResult:
         }
 
 
-class TimestampingRelay:
-    """A TCP relay driver <-> robot that records when each VEL command arrives.
+class RelayProcess:
+    """The wire probe (`server.commands.bench_relay`) in a child process.
 
-    `vel_times[mm_s]` lists `time.perf_counter()` arrivals of VEL commands with that argument.
+    `collect()` fetches the arrivals so far; `first_after(mm_s, t0)` is the first arrival
+    (CLOCK_MONOTONIC s) of a VEL with that argument at or after `t0`, from the last collect.
     """
 
     def __init__(self, upstream_port: int) -> None:
-        from server.drivers.p3at import protocol as proto
-
-        self._proto = proto
-        self.upstream_port = upstream_port
-        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.listener.bind(("127.0.0.1", 0))
-        self.listener.listen(1)
-        self.port = int(self.listener.getsockname()[1])
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "server.commands.bench_relay", str(upstream_port)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert self._proc.stdout is not None and self._proc.stdin is not None
+        self._stdin, self._stdout = self._proc.stdin, self._proc.stdout
+        line = self._stdout.readline()
+        if not line.strip().isdigit():
+            self.close()
+            raise RuntimeError("the bench relay did not start")
+        self.port = int(line)
         self.vel_times: dict[int, list[float]] = {}
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._sockets: list[socket.socket] = []
-        self._thread = threading.Thread(target=self._accept, name="bench-relay", daemon=True)
-        self._thread.start()
 
     @property
     def url(self) -> str:
         return f"socket://127.0.0.1:{self.port}"
 
+    def collect(self) -> None:
+        self._stdin.write("dump\n")
+        self._stdin.flush()
+        raw = json.loads(self._stdout.readline())
+        self.vel_times = {int(mm): [float(t) for t in times] for mm, times in raw.items()}
+
     def first_after(self, mm_s: int, t0: float) -> float | None:
-        with self._lock:
-            times = self.vel_times.get(mm_s, [])
-            later = [t for t in times if t >= t0]
-        return later[0] if later else None
+        later = [t for t in self.vel_times.get(mm_s, []) if t >= t0]
+        return min(later) if later else None
 
     def close(self) -> None:
-        self._stop.set()
-        for sock in [self.listener, *self._sockets]:
-            with contextlib.suppress(OSError):
-                sock.close()
-
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            try:
-                client, _ = self.listener.accept()
-            except OSError:
-                return
-            upstream = socket.create_connection(("127.0.0.1", self.upstream_port))
-            for sock in (client, upstream):
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._sockets += [client, upstream]
-            threading.Thread(target=self._pump, args=(client, upstream, True), daemon=True).start()
-            threading.Thread(target=self._pump, args=(upstream, client, False), daemon=True).start()
-
-    def _pump(self, src: socket.socket, dst: socket.socket, from_driver: bool) -> None:
-        parser = self._proto.CommandParser() if from_driver else None
-        vel = int(self._proto.Command.VEL)
-        while not self._stop.is_set():
-            try:
-                data = src.recv(65536)
-            except OSError:
-                return
-            if not data:
-                return
-            now = time.perf_counter()
-            if parser is not None:
-                parser.feed(data)
-                for command in parser.commands():
-                    if command.command == vel and isinstance(command.arg, int):
-                        with self._lock:
-                            self.vel_times.setdefault(command.arg, []).append(now)
-            try:
-                dst.sendall(data)
-            except OSError:
-                return
+        with contextlib.suppress(OSError):
+            self._stdin.close()
+        self._proc.kill()
+        self._proc.wait(timeout=5)
 
 
 def _speeds(n: int) -> list[float]:
@@ -136,24 +120,25 @@ def _speeds(n: int) -> list[float]:
 
 
 def _measure(
-    name: str, relay: TimestampingRelay, send: Callable[[int, float], None], n: int, rate_hz: float
+    name: str, relay: RelayProcess, send: Callable[[int, float], None], n: int, rate_hz: float
 ) -> LatencyResult:
     period = 1.0 / rate_hz
     sent: list[tuple[float, int]] = []
-    next_t = time.perf_counter()
+    next_t = monotonic_s()
     for i, v in enumerate(_speeds(n)):
-        t0 = time.perf_counter()
+        t0 = monotonic_s()
         send(i + 1, v)
         sent.append((t0, round(v * 1000.0)))
         next_t += period
-        time.sleep(max(0.0, next_t - time.perf_counter()))
+        time.sleep(max(0.0, next_t - monotonic_s()))
     time.sleep(0.3)
+    relay.collect()
     lat = [
         (t1 - t0) * 1e3
         for t0, mm in sent
-        if (t1 := relay.first_after(mm, t0)) is not None and t1 - t0 < 1.0
+        if (t1 := relay.first_after(mm, t0)) is not None and t1 - t0 < WINDOW_S
     ]
-    arr = np.asarray(lat) if lat else np.asarray([np.nan])
+    arr = np.asarray(lat + [WINDOW_S * 1e3] * (n - len(lat)))
     return LatencyResult(
         name=name,
         p50_ms=float(np.percentile(arr, 50)),
@@ -178,7 +163,7 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
         settings = Settings(hardware="sim", routes_db=Path(tmp) / "routes_db")
         sim = build_sim(settings)
         upstream_port = int(sim.url.rsplit(":", 1)[1])
-        relay = TimestampingRelay(upstream_port)
+        relay = RelayProcess(upstream_port)
         from server.drivers.p3at.driver import P3atRobot
 
         sim.robot = P3atRobot(relay.url)  # the driver now writes through the relay
@@ -220,7 +205,7 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
 
             results.append(
                 _measure(
-                    "baseline: set_velocity -> serial write", relay, send_direct, n, 2 * rate_hz
+                    "baseline: set_velocity -> serial write", relay, send_direct, n, rate_hz
                 )
             )
             robot.stop()
@@ -278,10 +263,12 @@ def teleop_benchmarks() -> dict[str, Any]:
         "teleop_p50_ms": round(ws.p50_ms, 3),
         "teleop_p99_ms": round(ws.p99_ms, 3),
         "teleop_samples": ws.samples,
+        "teleop_lost": ws.lost,
         "liveview_update_ms": round(bench_liveview_update_ms(), 2),
         "baselines": {
             "set_velocity_p50_ms": round(direct.p50_ms, 3),
             "set_velocity_p99_ms": round(direct.p99_ms, 3),
+            "set_velocity_lost": direct.lost,
         },
     }
 

@@ -1,0 +1,99 @@
+"""The teleop bench's wire probe: a TCP relay in a process of its own that timestamps VELs.
+
+``python -m server.commands.bench_relay UPSTREAM_PORT`` listens on an ephemeral 127.0.0.1
+port (printed as the first line on stdout), forwards every byte between its client (the
+driver) and `UPSTREAM_PORT` (the simulated robot) and decodes what the client writes with
+the driver's own protocol module. Each line read on stdin asks for the arrivals so far: one
+JSON line ``{"<mm/s>": [t_s, ...]}``, the `monotonic_s()` time of every VEL command's arrival.
+
+Its own process, so that the probe never waits for the console's GIL: in the console's
+process its reader thread woke up several ms late behind the console's threads (the
+simulator's renderer, the control loop), and that wait counted as latency of the driver.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import sys
+import threading
+import time
+
+from server.drivers.p3at import protocol as proto
+
+
+def monotonic_s() -> float:
+    """CLOCK_MONOTONIC (s): one clock for every process on the machine (Linux)."""
+    return time.clock_gettime(time.CLOCK_MONOTONIC)
+
+
+class VelRecorder:
+    """Decodes the driver's bytes; keeps the arrival times (s) of each VEL argument (mm/s)."""
+
+    def __init__(self) -> None:
+        self._parser = proto.CommandParser()
+        self._lock = threading.Lock()
+        self.vel_times: dict[int, list[float]] = {}
+
+    def feed(self, data: bytes, now_s: float) -> None:
+        self._parser.feed(data)
+        vel = int(proto.Command.VEL)
+        for command in self._parser.commands():
+            if command.command == vel and isinstance(command.arg, int):
+                with self._lock:
+                    self.vel_times.setdefault(command.arg, []).append(now_s)
+
+    def snapshot(self) -> dict[int, list[float]]:
+        with self._lock:
+            return {mm: list(times) for mm, times in self.vel_times.items()}
+
+
+def _pump(src: socket.socket, dst: socket.socket, recorder: VelRecorder | None) -> None:
+    while True:
+        try:
+            data = src.recv(65536)
+        except OSError:
+            return
+        if not data:
+            return
+        now = monotonic_s()  # first, before decoding
+        if recorder is not None:
+            recorder.feed(data, now)
+        try:
+            dst.sendall(data)
+        except OSError:
+            return
+
+
+def serve(upstream_port: int, recorder: VelRecorder) -> socket.socket:
+    """Listen on 127.0.0.1 (ephemeral port) and relay each client to `upstream_port`."""
+    listener = socket.create_server(("127.0.0.1", 0))
+
+    def accept() -> None:
+        while True:
+            try:
+                client, _ = listener.accept()
+            except OSError:
+                return
+            upstream = socket.create_connection(("127.0.0.1", upstream_port))
+            for sock in (client, upstream):
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            for args in ((client, upstream, recorder), (upstream, client, None)):
+                threading.Thread(target=_pump, args=args, daemon=True).start()
+
+    threading.Thread(target=accept, name="bench-relay", daemon=True).start()
+    return listener
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = sys.argv[1:] if argv is None else argv
+    recorder = VelRecorder()
+    listener = serve(int(args[0]), recorder)
+    print(listener.getsockname()[1], flush=True)
+    for _ in sys.stdin:
+        snapshot = recorder.snapshot()
+        print(json.dumps({str(mm): times for mm, times in snapshot.items()}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

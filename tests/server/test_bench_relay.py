@@ -1,0 +1,52 @@
+"""The teleop bench's wire probe: a relay in its own process that timestamps each VEL."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+from server.commands.bench_relay import VelRecorder, monotonic_s
+from server.commands.bench_teleop import RelayProcess
+from server.drivers.p3at import protocol as p
+
+
+def test_recorder_times_each_vel_across_chunk_boundaries() -> None:
+    recorder = VelRecorder()
+    wire = p.encode_vel(120) + p.encode_rvel(-5) + p.encode_pulse() + p.encode_vel(121)
+    recorder.feed(wire[:4], 1.0)  # half a VEL: nothing yet
+    assert recorder.snapshot() == {}
+    recorder.feed(wire[4:], 2.0)
+    assert recorder.snapshot() == {120: [2.0], 121: [2.0]}
+
+
+def test_the_relay_process_forwards_both_ways_and_reports_vel_arrivals() -> None:
+    upstream = socket.create_server(("127.0.0.1", 0))
+    got = bytearray()
+    done = threading.Event()
+
+    def robot() -> None:
+        conn, _ = upstream.accept()
+        with conn:
+            while len(got) < len(p.encode_vel(150)):
+                got.extend(conn.recv(100))
+            conn.sendall(b"SIP")
+            done.wait(5.0)
+
+    thread = threading.Thread(target=robot, daemon=True)
+    thread.start()
+    relay = RelayProcess(upstream.getsockname()[1])
+    try:
+        with socket.create_connection(("127.0.0.1", relay.port)) as driver:
+            t0 = monotonic_s()
+            driver.sendall(p.encode_vel(150))
+            assert driver.recv(10) == b"SIP"  # the robot's reply came back through the relay
+            relay.collect()
+        assert bytes(got) == p.encode_vel(150)
+        t1 = relay.first_after(150, t0)
+        assert t1 is not None and t1 >= t0  # one clock for both processes
+        assert relay.first_after(150, t1 + 1e-6) is None
+        assert relay.first_after(151, t0) is None
+    finally:
+        done.set()
+        relay.close()
+        upstream.close()
