@@ -14,6 +14,7 @@ for every command sent within that time of the previous one (a VEL after a keep-
 from __future__ import annotations
 
 import logging
+import select
 import socket
 import threading
 import time
@@ -25,6 +26,9 @@ import serial
 from server.drivers.errors import DriverInitError, DriverIOError
 
 log = logging.getLogger(__name__)
+
+#: Most bytes one read of a TCP port takes (ARCOS packets are < 256 bytes).
+READ_CHUNK_BYTES = 4096
 
 
 def _tcp_socket(port: Any) -> socket.socket | None:
@@ -192,12 +196,32 @@ class SerialTransport:
             except Exception as error:
                 log.debug("reset_input_buffer on %s failed: %s", self.url, error)
 
+    def _read_chunk(self, port: Any) -> bytes:
+        """Whatever the port holds now, waiting up to the read timeout for a first byte.
+
+        pyserial's socket:// reports `in_waiting` as 0 or 1, so its `read(in_waiting)` hands
+        over one byte per call (a SIP took ~45 reader wake-ups, each taking the GIL from the
+        console's other threads): on a TCP port, read the socket's whole buffer at once.
+        """
+        sock = _tcp_socket(port)
+        if sock is None:
+            waiting = port.in_waiting
+            return bytes(port.read(waiting if waiting > 0 else 1))
+        if not select.select([sock], [], [], self._read_timeout_s)[0]:
+            return b""
+        try:
+            data = sock.recv(READ_CHUNK_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        if not data:
+            raise serial.SerialException("socket disconnected")
+        return data
+
     def _read_loop(self) -> None:
         port = self._port
         while not self._stop.is_set() and port is not None:
             try:
-                waiting = port.in_waiting
-                data = port.read(waiting if waiting > 0 else 1)
+                data = self._read_chunk(port)
             except Exception as error:
                 if self._stop.is_set():
                     return

@@ -17,6 +17,7 @@ from server.drivers.p3at.transport import SerialTransport
 from server.hardware import DRIVERS, make_robot, open_robot
 from server.sim.arcos_server import ArcosServer
 from server.sim.robot_model import SimRobotModel
+from tests.server.drivers.vectors import SIP_IDLE
 
 
 def test_loopback_echoes_through_the_reader_thread() -> None:
@@ -63,6 +64,37 @@ def test_a_tcp_port_has_nagle_off() -> None:
         assert loop.tcp_nodelay is None  # not a TCP socket: nothing to set
     finally:
         loop.close()
+
+
+def test_a_tcp_port_hands_over_a_packet_in_one_chunk_and_reports_a_closed_peer() -> None:
+    """pyserial's socket:// says 0 or 1 byte waiting: reading `in_waiting` woke the reader
+    (and took the GIL) once per byte."""
+    chunks: list[bytes] = []
+    got, failed = threading.Event(), threading.Event()
+    sip = SIP_IDLE
+
+    def on_data(data: bytes) -> None:
+        chunks.append(data)
+        if sum(map(len, chunks)) >= len(sip):
+            got.set()
+
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        port = listener.getsockname()[1]
+        transport = SerialTransport(
+            f"socket://127.0.0.1:{port}", on_data=on_data, on_error=lambda e: failed.set()
+        )
+        transport.open()
+        try:
+            peer, _ = listener.accept()
+            peer.sendall(sip)
+            assert got.wait(2.0)
+            assert b"".join(chunks) == sip
+            assert max(map(len, chunks)) > 1
+            peer.close()
+            assert failed.wait(2.0)  # the robot went away: reported, not hidden
+            assert transport.error is not None
+        finally:
+            transport.close()
 
 
 def test_the_driver_talks_to_the_simulated_robot_with_nagle_off() -> None:
