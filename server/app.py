@@ -3,11 +3,13 @@
 Nothing is built at import time: `create_app()` returns an app whose `lifespan` builds the
 runtime (hardware + services) and the live view, and tears them down again (stopping the
 robot) on shutdown. Tests may inject a prebuilt `Runtime` (which they then own) or prebuilt
-`Hardware` (e.g. a simulator with a fast `time_scale`).
+`Hardware` (e.g. a simulator with a fast `time_scale`). Once started, the lifespan freezes
+the heap built so far for the garbage collector (`freeze_startup_heap`) until shutdown.
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import sys
@@ -100,8 +102,10 @@ def create_app(
                 app.state.live_view = _start_live_view(rt)
             if generated:
                 _announce_token(settings, token)
+            freeze_startup_heap()
             yield
         finally:
+            gc.unfreeze()
             view = app.state.live_view
             app.state.live_view = None
             if view is not None:
@@ -181,6 +185,21 @@ def _install_offline_docs(app: FastAPI) -> None:
             redoc_favicon_url="/docs-assets/favicon.png",
             with_google_fonts=False,
         )
+
+
+def freeze_startup_heap() -> int:
+    """Collect, then move every object tracked so far to the permanent generation.
+
+    A full collection walks every tracked object with the GIL held, i.e. stops every
+    thread: after startup (modules, pydantic schemas, routes, the simulated world: ~100k
+    objects) that was a 30-75 ms pause on a 2-core VM every few tens of seconds, a teleop
+    command caught in it waiting as long (issue #19). Frozen objects are still freed by
+    reference counting; only reference cycles among them wait for `gc.unfreeze()` (at
+    shutdown). Returns how many objects are frozen.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def _start_live_view(rt: Runtime) -> Any:

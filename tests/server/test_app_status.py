@@ -62,3 +62,18 @@ def test_every_page_script_is_served_as_javascript_and_revalidated(settings: Set
         assert "javascript" in response.headers["content-type"], name
         assert response.headers["cache-control"] == "no-cache", name
     assert index.headers["cache-control"] == "no-cache"
+
+
+def test_the_started_console_keeps_its_startup_heap_out_of_full_collections(
+    settings: Settings,
+) -> None:
+    """A full collection holds the GIL while it walks every tracked object: the ~100k built
+    at startup made it a pause of every thread (teleop included) of tens of ms."""
+    import gc
+
+    with TestClient(create_app(settings, live_view=False)) as client:
+        assert client.get("/api/status").status_code == 200
+        frozen = gc.get_freeze_count()
+        assert frozen > 10_000  # the startup heap (modules, schemas, the simulated world)
+        assert frozen > len(gc.get_objects(generation=2))
+    assert gc.get_freeze_count() == 0  # unfrozen at shutdown: its cycles are collectable
