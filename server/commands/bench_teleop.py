@@ -130,7 +130,10 @@ def _measure(
         send(i + 1, v)
         sent.append((t0, round(v * 1000.0)))
         next_t += period
-        time.sleep(max(0.0, next_t - monotonic_s()))
+        now = monotonic_s()
+        if next_t < now:  # fell behind (a stall): no burst to catch up, as a page's timer
+            next_t = now
+        time.sleep(next_t - now)
     time.sleep(0.3)
     relay.collect()
     lat = [
@@ -182,7 +185,9 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
                     raise RuntimeError("console did not start for the teleop bench")
                 time.sleep(0.05)
             results = []
-            with connect(f"ws://127.0.0.1:{port}/ws/teleop?name=bench") as ws:
+            # acks are read only at the end: an unbounded queue keeps the client answering pings
+            url = f"ws://127.0.0.1:{port}/ws/teleop?name=bench"
+            with connect(url, max_queue=None) as ws:
                 json.loads(ws.recv())  # hello
 
                 def send_ws(seq: int, v: float) -> None:
