@@ -1,25 +1,28 @@
 """`retrace bench` entry: teleop message -> serial write latency on loopback.
 
-The whole console runs in-process exactly as `retrace serve --sim` does (uvicorn on an
-ephemeral 127.0.0.1 port, the real `Runtime`, the simulated robot behind the real P3-AT
-driver over TCP). A relay between the driver and the simulated robot's ARCOS port
-(`server.commands.bench_relay`, in a process of its own so that it never waits for the
-console's GIL) timestamps every byte the driver writes and decodes it with the driver's own
-protocol module; a WebSocket client sends `{"v", "w", "seq"}` on `/ws/teleop` at 20 Hz, each
-with a distinct speed, and the latency of a message is the time from just before `send()` to
-the arrival of the first VEL command carrying that speed (mm/s) at the relay. Both ends read
-CLOCK_MONOTONIC (`bench_relay.monotonic_s`), one clock for both processes.
+The whole console runs in-process as `retrace serve --sim` does, without the live view
+(uvicorn on an ephemeral 127.0.0.1 port, the real `Runtime`, the simulated robot behind the
+real P3-AT driver over TCP, with the simulator's settings). A relay between the driver and
+the simulated robot's ARCOS port (`server.commands.bench_relay`, in a process of its own so
+that it never waits for the console's GIL) timestamps every byte the driver writes and
+decodes it with the driver's own protocol module; a WebSocket client sends `{"v", "w",
+"seq"}` on `/ws/teleop` at 20 Hz, each with a distinct speed, and the latency of a message is
+the time from just before `send()` to the arrival of the first VEL command carrying that
+speed (mm/s) at the relay. Both ends read CLOCK_MONOTONIC (`bench_relay.monotonic_s`), one
+clock for both processes.
 
 Baseline measured in the same run, at the same rate: `P3atRobot.set_velocity()` called
 directly -> the same relay (the driver and loopback alone, without the WebSocket, API and
 runtime). A message whose VEL has not arrived 1 s after it was sent counts as 1 s (a lower
-bound) and is reported in `*_lost`.
+bound) and is reported in `*_lost`. The percentiles are of 100 messages: p99 is the
+second-slowest, so a single stall of the machine shows in it; compare medians over runs.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import socket
 import subprocess
@@ -30,11 +33,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from server.commands.bench_relay import monotonic_s
+
+if TYPE_CHECKING:
+    from server.drivers.p3at.driver import P3atRobot
 
 #: Commands per measurement and their rate (the page sends 20 Hz).
 N_MESSAGES = 100
@@ -114,6 +120,28 @@ class RelayProcess:
         self._proc.wait(timeout=5)
 
 
+def driver_via(url: str, like: P3atRobot) -> P3atRobot:
+    """A driver on `url` with the settings of `like` (the simulator's: its link timeout; the
+    real robot's 0.5 s dropped the link whenever a loaded VM paused the lockstep loop)."""
+    from server.drivers.p3at.driver import P3atRobot
+
+    turn_accel = like.turn_accel_radps2
+    return P3atRobot(
+        url,
+        baudrate=like.baudrate,
+        max_speed_mps=like.max_speed_mps,
+        max_turn_rate_dps=math.degrees(like.max_turn_rate_radps),
+        accel_mps2=like.accel_mps2,
+        turn_accel_dps2=None if turn_accel is None else math.degrees(turn_accel),
+        link_timeout_s=like.link_timeout_s,
+        keepalive_s=like.keepalive_s,
+        sync_timeout_s=like.sync_timeout_s,
+        sync_attempts=like.sync_attempts,
+        sonar=like.sonar_enabled,
+        close_delay_s=like.close_delay_s,
+    )
+
+
 def _speeds(n: int) -> list[float]:
     """Distinct forward speeds (m/s, whole mm/s) so each message is identifiable."""
     return [0.050 + 0.001 * (i % 100) for i in range(n)]
@@ -167,9 +195,7 @@ def bench_teleop_latency(n: int = N_MESSAGES, rate_hz: float = RATE_HZ) -> list[
         sim = build_sim(settings)
         upstream_port = int(sim.url.rsplit(":", 1)[1])
         relay = RelayProcess(upstream_port)
-        from server.drivers.p3at.driver import P3atRobot
-
-        sim.robot = P3atRobot(relay.url)  # the driver now writes through the relay
+        sim.robot = driver_via(relay.url, sim.robot)  # the driver now writes through the relay
         hardware = hardware_from_sim(sim)
         app = create_app(settings, hardware=hardware, live_view=False)
         sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)

@@ -50,3 +50,19 @@ def test_the_relay_process_forwards_both_ways_and_reports_vel_arrivals() -> None
         done.set()
         relay.close()
         upstream.close()
+
+
+def test_the_bench_driver_keeps_the_simulators_settings() -> None:
+    """The bench re-points the simulator's driver at its relay; with the real robot's 0.5 s
+    link timeout a loaded VM pausing the lockstep loop dropped the link mid-measurement."""
+    from server.commands.bench_teleop import driver_via
+    from server.drivers.p3at.driver import P3atRobot
+
+    like = P3atRobot(
+        "socket://127.0.0.1:1", link_timeout_s=2.0, max_speed_mps=0.5, turn_accel_dps2=90.0
+    )
+    robot = driver_via("socket://127.0.0.1:2", like)
+    assert robot.url == "socket://127.0.0.1:2"
+    assert robot.link_timeout_s == 2.0 and robot.max_speed_mps == 0.5
+    assert robot.max_turn_rate_radps == like.max_turn_rate_radps
+    assert robot.turn_accel_radps2 == like.turn_accel_radps2
