@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from server.drivers.p3at.transport import SerialTransport
 from server.hardware import DRIVERS, make_robot, open_robot
 from server.sim.arcos_server import ArcosServer
 from server.sim.robot_model import SimRobotModel
+from tests.server.drivers.vectors import SIP_IDLE
 
 
 def test_loopback_echoes_through_the_reader_thread() -> None:
@@ -41,6 +43,69 @@ def test_loopback_echoes_through_the_reader_thread() -> None:
     assert parser.commands() == [p.ClientCommand(11, 300), p.ClientCommand(0)]
     assert transport.bytes_tx == 15 and transport.bytes_rx == 15
     assert transport.last_rx_s is not None and transport.last_rx_s <= time.monotonic()
+
+
+def test_a_tcp_port_has_nagle_off() -> None:
+    """pyserial's socket:// leaves Nagle on: a VEL sent soon after a keep-alive would wait
+    for the peer's delayed ACK (40 ms on Linux) before leaving."""
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        port = listener.getsockname()[1]
+        transport = SerialTransport(f"socket://127.0.0.1:{port}", on_data=lambda d: None)
+        transport.open()
+        try:
+            raw = transport._port._socket  # pyserial's own socket
+            assert raw.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) != 0
+            assert transport.tcp_nodelay is True
+        finally:
+            transport.close()
+    loop = SerialTransport("loop://", on_data=lambda d: None)
+    loop.open()
+    try:
+        assert loop.tcp_nodelay is None  # not a TCP socket: nothing to set
+    finally:
+        loop.close()
+
+
+def test_a_tcp_port_hands_over_a_packet_in_one_chunk_and_reports_a_closed_peer() -> None:
+    """pyserial's socket:// says 0 or 1 byte waiting: reading `in_waiting` woke the reader
+    (and took the GIL) once per byte."""
+    chunks: list[bytes] = []
+    got, failed = threading.Event(), threading.Event()
+    sip = SIP_IDLE
+
+    def on_data(data: bytes) -> None:
+        chunks.append(data)
+        if sum(map(len, chunks)) >= len(sip):
+            got.set()
+
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        port = listener.getsockname()[1]
+        transport = SerialTransport(
+            f"socket://127.0.0.1:{port}", on_data=on_data, on_error=lambda e: failed.set()
+        )
+        transport.open()
+        try:
+            peer, _ = listener.accept()
+            peer.sendall(sip)
+            assert got.wait(2.0)
+            assert b"".join(chunks) == sip
+            assert max(map(len, chunks)) > 1
+            peer.close()
+            assert failed.wait(2.0)  # the robot went away: reported, not hidden
+            assert transport.error is not None
+        finally:
+            transport.close()
+
+
+def test_the_driver_talks_to_the_simulated_robot_with_nagle_off() -> None:
+    server = ArcosServer(SimRobotModel(seed=0), time_scale=5.0)
+    url = f"socket://127.0.0.1:{server.serve_tcp()}"
+    server.start()
+    try:
+        with P3atRobot(url, close_delay_s=0.0) as robot:
+            assert robot._transport is not None and robot._transport.tcp_nodelay is True
+    finally:
+        server.stop()
 
 
 def test_open_and_write_errors_are_driver_errors() -> None:
