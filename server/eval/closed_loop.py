@@ -10,9 +10,11 @@ start land on the same simulated steps on every invocation, so a seed gives one 
 
 Process model: routes are taught first (one job per route, in parallel), each into its own
 database ``<db_root>/teach-<route>``. Then every run is a job; a worker process copies the
-teaching database once per route into ``<db_root>/w<pid>-<route>`` (the store marks runs
-of other processes "interrupted" when it opens, so databases are never shared between
-processes) and builds a fresh `Runtime` for each run.
+teaching database once per route into ``<db_root>/w<pid>-<host>-<route>`` (the store marks
+runs of other processes "interrupted" when it opens, so databases are never shared between
+processes) and builds a fresh `Runtime` for each run. The jobs go through a
+`server.eval.parallel.JobRunner`: local worker processes or Ray tasks; on a cluster of
+several machines `db_root` must be a folder every node mounts at the same path.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import socket
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -36,7 +39,7 @@ from server.eval.experiments import (
     OdometryCorruption,
     routes_needed,
 )
-from server.eval.parallel import map_jobs
+from server.eval.parallel import JobRunner, map_jobs
 from server.eval.progress import Progress
 from server.eval.report import Section
 from server.eval.results import END_TOLERANCE_M, ExperimentResult, Trace, failed_result
@@ -64,6 +67,8 @@ class StackConfig:
     keep_recordings : keep every run's recorded steps (frames and diagnostics, ~0.35 GB
         per km of repeat); otherwise each run keeps only its record (state, stop reason,
         metrics) once its ground-truth errors are measured.
+    teach_length_m : teach (and so repeat) only the first this many metres of each route
+        (m; None: the whole route). For smoke tests.
     """
 
     world: str
@@ -71,6 +76,7 @@ class StackConfig:
     time_scale: float
     db_root: Path
     keep_recordings: bool = True
+    teach_length_m: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,8 +225,25 @@ def teach_route(config: StackConfig, route: str) -> TaughtRoute:
     raise AssertionError("unreachable")
 
 
+def route_head(waypoints: NDArray[np.float64], length_m: float | None) -> NDArray[np.float64]:
+    """(M, 2) the first `length_m` metres of the (N, 2) polyline `waypoints` (all of it
+    for None or a longer length)."""
+    if length_m is None:
+        return waypoints
+    if not length_m > 0:
+        raise ValueError(f"length_m must be > 0, got {length_m}")
+    seg = np.hypot(*np.diff(waypoints, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    if length_m >= cum[-1]:
+        return waypoints
+    i = int(np.searchsorted(cum, length_m, side="right"))  # first vertex beyond length_m
+    f = (length_m - cum[i - 1]) / seg[i - 1]
+    end = waypoints[i - 1] + f * (waypoints[i] - waypoints[i - 1])
+    return np.vstack([waypoints[:i], end[None, :]])
+
+
 def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
-    from server.eval.scripted import drive_route
+    from server.eval.scripted import drive_polyline
 
     db_dir = config.db_root / f"teach-{route}"
     if db_dir.exists():
@@ -235,7 +258,8 @@ def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
         with _sim(runtime).scripted() as steps:
             t0 = clock.now()
             route_id = runtime.teach_start(route)
-            drive_route(runtime, _world(runtime).routes[route], wait=steps.sleep)
+            points = route_head(_world(runtime).routes[route].waypoints, config.teach_length_m)
+            drive_polyline(runtime, points, wait=steps.sleep)
             sim_s = clock.now() - t0
         taught = runtime.teach_stop()
         refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
@@ -273,7 +297,14 @@ def _worker_db(config: StackConfig, taught: TaughtRoute) -> Path:
     """This process's copy of the teaching database (made once per route)."""
     key = (str(config.db_root), taught.route)
     if key not in _WORKER_DBS:
-        target = config.db_root / f"w{os.getpid()}-{taught.route}"
+        host = socket.gethostname()
+        if not taught.db_dir.is_dir():
+            raise FileNotFoundError(
+                f"the teaching database {taught.db_dir} is not on this machine ({host}): "
+                "on a cluster of several machines, --out must be a folder that every node "
+                "mounts at the same path"
+            )
+        target = config.db_root / f"w{os.getpid()}-{host}-{taught.route}"
         if target.exists():
             shutil.rmtree(target)
         shutil.copytree(taught.db_dir, target)
@@ -436,8 +467,11 @@ def run_experiments(
     workers: int,
     progress: Progress,
     out_dir: Path,
+    runner: JobRunner = map_jobs,
 ) -> tuple[Section, tuple[ExperimentResult, ...]]:
-    """Teach every route needed, run every experiment, plot; returns the report section."""
+    """Teach every route needed, run every experiment, plot; returns the report section.
+
+    `runner` runs the teaching and run jobs (default: `workers` local processes)."""
     from server.eval.trajectory_plots import closed_loop_figures
 
     routes = routes_needed(experiments)
@@ -453,7 +487,7 @@ def run_experiments(
         if t is not None:
             progress.advance(f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs")
 
-    maybe_taught = map_jobs(
+    maybe_taught = runner(
         _teach_job,
         [(config, r) for r in routes],
         workers=max(1, min(workers, len(routes))),
@@ -476,7 +510,7 @@ def run_experiments(
             f"|x| avg {lat.avg:.1f} max {lat.max:.1f} cm"
         )
 
-    ran = map_jobs(
+    ran = runner(
         _run_job,
         jobs,
         workers=workers,

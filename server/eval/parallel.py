@@ -4,6 +4,7 @@ Each job is a picklable callable + argument; results come back in completion ord
 `on_result`, and `map_jobs` returns them in submission order. ``workers=1`` runs inline in
 this process (simple to debug, and used by tests of the callers). Processes are started with
 the "spawn" method: the simulator stack runs threads, which "fork" would copy half-locked.
+`JobRunner` is the interface; `server.eval.ray_backend` has the other implementation.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -55,6 +56,20 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
         initializer=_exit_with_parent,
         initargs=(os.getpid(),),
     )
+
+
+class JobRunner(Protocol):
+    """Runs independent jobs: `map_jobs` (local processes) or `RayJobs.map_jobs` (Ray)."""
+
+    def __call__(
+        self,
+        fn: Callable[[T], R],
+        items: Sequence[T],
+        *,
+        workers: int,
+        on_result: Callable[[int, R], None] | None = None,
+        on_error: Callable[[int, BaseException], R] | None = None,
+    ) -> list[R]: ...
 
 
 def map_jobs(
