@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +39,24 @@ def add_parser(subparsers: Any) -> None:
         action="store_true",
         help="print summary.json to stdout (progress stays on stderr)",
     )
-    parser.add_argument("--workers", type=int, help="worker processes (default: number of cores)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        help="worker processes, or the CPUs of the local Ray instance (default: number of cores)",
+    )
+    parser.add_argument(
+        "--backend",
+        choices=("pool", "ray"),
+        default="pool",
+        help="where the closed-loop runs go: local worker processes (default) or Ray tasks "
+        "(needs the `cluster` extra); a failed Ray task is retried once",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="with --backend ray: the Ray cluster to join (HOST:6379 of `ray start --head`); "
+        "without it a local Ray instance with --workers CPUs is started",
+    )
     parser.add_argument(
         "--time-scale",
         type=float,
@@ -70,6 +88,12 @@ def options_from_args(args: argparse.Namespace) -> Any:
     time_scale = DEFAULT_TIME_SCALE if args.time_scale is None else args.time_scale
     if not time_scale > 0:
         raise ValueError("--time-scale must be > 0")
+    if args.address is not None:
+        from server.eval.ray_backend import address_endpoint
+
+        if args.backend != "ray":
+            raise ValueError("--address needs --backend ray")
+        address_endpoint(args.address)  # a malformed address is a usage error
     return EvalOptions(
         quick=args.quick,
         seed=args.seed,
@@ -77,6 +101,8 @@ def options_from_args(args: argparse.Namespace) -> Any:
         keep_db=args.out is not None,
         keep_recordings=args.keep_recordings,
         workers=workers,
+        backend=args.backend,
+        address=args.address,
         time_scale=time_scale,
         groups=parse_groups(args.groups),
         only=parse_groups(args.only),
@@ -85,12 +111,28 @@ def options_from_args(args: argparse.Namespace) -> Any:
     )
 
 
+def preflight_ray(address: str | None) -> None:
+    """`RayBackendError` now if Ray is missing or the cluster's address does not answer."""
+    from server.eval.ray_backend import check_reachable, import_ray
+
+    import_ray()
+    if address is not None:
+        check_reachable(address)
+
+
 def run(args: argparse.Namespace) -> int:
     from server.eval.pipeline import run_eval
+    from server.eval.ray_backend import RayBackendError
     from server.eval.results import dumps
 
     options = options_from_args(args)
-    outcome = run_eval(options)
+    try:
+        if options.backend == "ray" and options.closed_loop:
+            preflight_ray(options.address)  # fail before the offline analyses, not after
+        outcome = run_eval(options)
+    except RayBackendError as error:
+        print(f"retrace eval: error: {error}", file=sys.stderr)
+        return 1
     if args.json:
         print(dumps(outcome.summary))
     else:

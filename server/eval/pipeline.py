@@ -6,13 +6,14 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from server.eval.experiments import Experiment, matrix
-from server.eval.parallel import default_workers
+from server.eval.parallel import JobRunner, default_workers, map_jobs
 from server.eval.progress import Progress
 from server.eval.report import Section, render
 from server.eval.results import ExperimentResult, dumps, summary
@@ -20,6 +21,9 @@ from server.eval.results import ExperimentResult, dumps, summary
 #: Simulated seconds per wall second. An upper bound: the services loop holds simulated time
 #: while it processes a frame, so a loaded machine runs slower but never degrades the loop.
 DEFAULT_TIME_SCALE = 10.0
+
+Backend = Literal["pool", "ray"]
+BACKENDS: tuple[Backend, ...] = ("pool", "ray")
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,7 +43,13 @@ class EvalOptions:
     keep_recordings : bool
         Keep every run's recorded steps in those databases (else only the run records).
     workers : int
-        Worker processes for the closed-loop runs (one simulator stack each).
+        Worker processes for the closed-loop runs (one simulator stack each); with the
+        ``ray`` backend the CPUs of its local instance.
+    backend : {"pool", "ray"}
+        Where the closed-loop jobs run: local "spawn" processes, or Ray tasks
+        (`server.eval.ray_backend`).
+    address : str, optional
+        The Ray cluster to join (``HOST:PORT``); None starts a local Ray instance.
     time_scale : float
         Simulated seconds per wall second.
     groups : tuple of str, optional
@@ -60,6 +70,8 @@ class EvalOptions:
     keep_db: bool = False
     keep_recordings: bool = False
     workers: int = field(default_factory=default_workers)
+    backend: Backend = "pool"
+    address: str | None = None
     time_scale: float = DEFAULT_TIME_SCALE
     groups: tuple[str, ...] | None = None
     only: tuple[str, ...] | None = None
@@ -68,6 +80,12 @@ class EvalOptions:
     icc: bool = True
     progress: bool = True
     world: str = "campus"
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.address is not None and self.backend != "ray":
+            raise ValueError("--address needs --backend ray")
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,12 +142,13 @@ def run_eval(
         else:
             sections += offline_sections(options)
     results: tuple[ExperimentResult, ...] = ()
+    workers = options.workers
     if options.closed_loop:
         from server.eval.closed_loop import StackConfig, run_experiments
 
         experiments = select_experiments(options)
         if options.keep_db:
-            db_root = out_dir / "routes_db"
+            db_root = (out_dir / "routes_db").resolve()  # the same path in every worker
             db_root.mkdir(parents=True, exist_ok=True)
             tmp = None
         else:
@@ -146,9 +165,15 @@ def run_eval(
             bar = Progress(
                 len(experiments) + 1, title="eval", enabled=options.progress
             )  # +1: teaching
-            section, results = run_experiments(
-                experiments, config, workers=options.workers, progress=bar, out_dir=out_dir
-            )
+            with job_runner(options, say) as (runner, workers):
+                section, results = run_experiments(
+                    experiments,
+                    config,
+                    workers=options.workers,
+                    progress=bar,
+                    out_dir=out_dir,
+                    runner=runner,
+                )
             sections.append(section)
         except BaseException:
             if offline_pool is not None:
@@ -165,7 +190,8 @@ def run_eval(
     elapsed = time.monotonic() - started
     extra: dict[str, Any] = {
         "wall_s": round(elapsed, 1),
-        "workers": options.workers,
+        "workers": workers,
+        "backend": options.backend,
         "time_scale": options.time_scale,
         "world": options.world,
     }
@@ -181,7 +207,8 @@ def run_eval(
         sections=[(s.title, s.markdown) for s in sections if s.markdown],
         notes=notes,
         header_lines=[
-            f"Wall time {elapsed:.0f} s on {options.workers} worker process(es), "
+            f"Wall time {elapsed:.0f} s on {workers} worker process(es)"
+            f"{' (Ray)' if options.backend == 'ray' else ''}, "
             f"simulator time scale {options.time_scale:g}x."
         ],
     )
@@ -190,6 +217,26 @@ def run_eval(
     summary_path = out_dir / "summary.json"
     summary_path.write_text(dumps(doc) + "\n")
     return EvalOutcome(tuple(results), doc, out_dir, report_path, summary_path)
+
+
+@contextmanager
+def job_runner(options: EvalOptions, say: Callable[[str], None]) -> Iterator[tuple[JobRunner, int]]:
+    """The closed-loop jobs' runner for `options.backend` and its worker count (Ray: the
+    cluster's CPUs); a Ray session lasts as long as the context."""
+    if options.backend == "pool":
+        yield map_jobs, options.workers
+        return
+    from server.eval.ray_backend import ray_jobs
+
+    with ray_jobs(address=options.address, num_cpus=options.workers) as jobs:
+        nodes = jobs.nodes
+        if nodes > 1 and not options.keep_db:
+            raise ValueError(
+                f"a Ray cluster of {nodes} machines needs --out DIR in a folder that every "
+                "node mounts at the same path (the workers copy the taught routes from it)"
+            )
+        say(f"eval: Ray, {nodes} node(s), {jobs.cpus} CPU(s)")
+        yield jobs.map_jobs, jobs.cpus
 
 
 def offline_sections(options: EvalOptions) -> list[Section]:
