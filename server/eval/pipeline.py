@@ -232,7 +232,7 @@ def job_runner(options: EvalOptions, say: Callable[[str], None]) -> Iterator[tup
         nodes = jobs.nodes
         if nodes > 1 and not options.keep_db:
             raise ValueError(
-                f"a Ray cluster of {nodes} machines needs --out DIR in a folder that every "
+                f"a Ray cluster of {nodes} nodes needs --out DIR in a folder that every "
                 "node mounts at the same path (the workers copy the taught routes from it)"
             )
         say(f"eval: Ray, {nodes} node(s), {jobs.cpus} CPU(s)")
