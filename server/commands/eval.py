@@ -54,8 +54,9 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--address",
         metavar="ADDR",
-        help="with --backend ray: the Ray cluster to join (HOST:6379 of `ray start --head`); "
-        "without it a local Ray instance with --workers CPUs is started",
+        help="with --backend ray and --out: the Ray cluster to join (HOST:6379 of `ray start "
+        "--head`; --out on a folder every node mounts); without it a local Ray instance "
+        "with --workers CPUs is started",
     )
     parser.add_argument(
         "--time-scale",

@@ -86,6 +86,11 @@ class EvalOptions:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.address is not None and self.backend != "ray":
             raise ValueError("--address needs --backend ray")
+        if self.address is not None and not self.keep_db:
+            raise ValueError(
+                "--address needs --out DIR, a folder that every node of the cluster mounts at "
+                "the same path (the workers copy the taught routes from it)"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,13 +234,7 @@ def job_runner(options: EvalOptions, say: Callable[[str], None]) -> Iterator[tup
     from server.eval.ray_backend import ray_jobs
 
     with ray_jobs(address=options.address, num_cpus=options.workers) as jobs:
-        nodes = jobs.nodes
-        if nodes > 1 and not options.keep_db:
-            raise ValueError(
-                f"a Ray cluster of {nodes} nodes needs --out DIR in a folder that every "
-                "node mounts at the same path (the workers copy the taught routes from it)"
-            )
-        say(f"eval: Ray, {nodes} node(s), {jobs.cpus} CPU(s)")
+        say(f"eval: Ray, {jobs.nodes} node(s), {jobs.cpus} CPU(s)")
         yield jobs.map_jobs, jobs.cpus
 
 

@@ -160,12 +160,15 @@ def test_address_without_the_ray_backend_is_a_usage_error(
 ) -> None:
     parse = build_parser().parse_args
     assert options_from_args(parse(["eval"])).backend == "pool"
-    ray = options_from_args(parse(["eval", "--backend", "ray", "--address", "head:6379"]))
+    argv = ["eval", "--backend", "ray", "--address", "head:6379", "--out", "x"]
+    ray = options_from_args(parse(argv))
     assert (ray.backend, ray.address) == ("ray", "head:6379")
     assert main(["eval", "--address", "127.0.0.1:6379"]) == 2
     assert "--address needs --backend ray" in capsys.readouterr().err
     assert main(["eval", "--backend", "ray", "--address", "no-port"]) == 2
     assert "HOST:PORT" in capsys.readouterr().err
+    assert main(["eval", "--backend", "ray", "--address", "127.0.0.1:6379"]) == 2
+    assert "--address needs --out DIR" in capsys.readouterr().err  # a folder every node sees
     assert address_endpoint("ray://[::1]:10001") == ("::1", 10001)
     assert address_endpoint("auto") is None
 
