@@ -497,7 +497,8 @@ def run_experiments(
     taught_list = [t for t in maybe_taught if t is not None]
     taught = {t.route: t for t in taught_list}
     failed = [failed_result(e, teach_errors[e.route]) for e in experiments if e.route not in taught]
-    progress.advance("", n=len(failed))
+    if failed:  # their routes could not be taught: counted as done, in one line
+        progress.advance(f"{len(failed)} runs without a taught route", n=len(failed))
     runnable = [e for e in experiments if e.route in taught]
     # longest routes first so the pool's tail is short
     runnable.sort(key=lambda e: -taught[e.route].length_m)
