@@ -5,10 +5,11 @@
 `read()` and hands every chunk to `on_data`; a failing port is recorded in `error` and
 reported through `on_error`, never hidden. Timestamps use `time.monotonic()`.
 
-Over TCP (`socket://`, `rfc2217://`: the simulator, AMRISim, serial-to-TCP bridges) the
-socket gets `TCP_NODELAY`: pyserial leaves Nagle's algorithm on, which holds a command back
-while an earlier one is unacknowledged, i.e. up to the peer's delayed ACK (40 ms on Linux),
-for every command sent within that time of the previous one (a VEL after a keep-alive).
+A `socket://` port (the simulator, AMRISim, serial-to-TCP bridges) gets `TCP_NODELAY`:
+pyserial leaves Nagle's algorithm on there (its `rfc2217://` sets the option), which holds a
+command back while an earlier one is unacknowledged, i.e. up to the peer's delayed ACK
+(40 ms on Linux), for every command sent within that time of the previous one (a VEL after a
+keep-alive); and the reader takes the socket's whole buffer at each wake-up.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from collections.abc import Callable
 from typing import Any
 
 import serial
+from serial.urlhandler import protocol_socket
 
 from server.drivers.errors import DriverInitError, DriverIOError
 
@@ -32,6 +34,9 @@ READ_CHUNK_BYTES = 4096
 
 
 def _tcp_socket(port: Any) -> socket.socket | None:
+    """The TCP socket of a pyserial `socket://` port (kept in its `_socket`), else None."""
+    if not isinstance(port, protocol_socket.Serial):
+        return None
     sock = getattr(port, "_socket", None)
     if isinstance(sock, socket.socket) and sock.family in (socket.AF_INET, socket.AF_INET6):
         return sock
@@ -39,11 +44,10 @@ def _tcp_socket(port: Any) -> socket.socket | None:
 
 
 def set_tcp_nodelay(port: Any) -> bool:
-    """Turn Nagle's algorithm off on a pyserial port that is a TCP socket.
+    """Turn Nagle's algorithm off on a pyserial `socket://` port (pyserial never does).
 
-    pyserial's `socket://` and `rfc2217://` ports keep their socket in `_socket` and never
-    set `TCP_NODELAY`. Returns True if the option is now set, False for a port without a
-    TCP socket (a device, `loop://`, a pty).
+    Returns True if the option is now set, False for any other port (a device, `loop://`,
+    `rfc2217://`, which sets it itself).
     """
     sock = _tcp_socket(port)
     if sock is None:
@@ -108,7 +112,7 @@ class SerialTransport:
 
     @property
     def tcp_nodelay(self) -> bool | None:
-        """Whether the port's TCP socket has `TCP_NODELAY` set (None: not a TCP socket)."""
+        """Whether the `socket://` port has `TCP_NODELAY` set (None: not a `socket://` port)."""
         sock = _tcp_socket(self._port)
         if sock is None:
             return None
