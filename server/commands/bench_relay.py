@@ -6,25 +6,67 @@ driver) and `UPSTREAM_PORT` (the simulated robot) and decodes what the client wr
 the driver's own protocol module. Each line read on stdin asks for the arrivals so far: one
 JSON line ``{"<mm/s>": [t_s, ...]}``, the `monotonic_s()` time of every VEL command's arrival.
 
-Its own process, so that the probe never waits for the console's GIL: in the console's
-process its reader thread woke up several ms late behind the console's threads (the
-simulator's renderer, the control loop), and that wait counted as latency of the driver.
+An arrival is the kernel's receive time of the bytes on the relay's socket
+(`SO_TIMESTAMPNS`; of the newest segment when one read takes several, an upper bound for
+the older ones), so neither the console's GIL nor the relay's own scheduling on a loaded
+machine counts as latency of the driver: in the console's process the relay's reader thread
+woke up several ms late behind the console's threads, and as a process of its own up to
+~180 ms late on a loaded 2-core VM. Without kernel timestamps: the time the read returned.
 """
 
 from __future__ import annotations
 
 import json
 import socket
+import struct
 import sys
 import threading
 import time
 
 from server.drivers.p3at import protocol as proto
 
+#: `SO_TIMESTAMPNS` on Linux (the socket module does not name it).
+SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("qq")
+
 
 def monotonic_s() -> float:
     """CLOCK_MONOTONIC (s): one clock for every process on the machine (Linux)."""
     return time.clock_gettime(time.CLOCK_MONOTONIC)
+
+
+def enable_rx_timestamps(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp received data (`SO_TIMESTAMPNS`); False if it cannot."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def recv_stamped(sock: socket.socket, bufsize: int = 65536) -> tuple[bytes, float]:
+    """Read from `sock`; returns the data and its arrival (`monotonic_s()` s): the kernel's
+    receive stamp if the socket has them, else now."""
+    data, ancillary, _flags, _addr = sock.recvmsg(bufsize, socket.CMSG_SPACE(_TIMESPEC.size))
+    for level, kind, payload in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+            sec, nsec = _TIMESPEC.unpack(payload[: _TIMESPEC.size])
+            return data, sec + nsec * 1e-9 + realtime_to_monotonic_s()
+    return data, monotonic_s()
+
+
+def realtime_to_monotonic_s() -> float:
+    """CLOCK_MONOTONIC - CLOCK_REALTIME now (s), from readings at most 50 us apart (the
+    kernel's receive stamps are CLOCK_REALTIME)."""
+    best = (float("inf"), 0.0)
+    for _ in range(5):
+        before = time.clock_gettime(time.CLOCK_REALTIME)
+        mono = monotonic_s()
+        after = time.clock_gettime(time.CLOCK_REALTIME)
+        best = min(best, (after - before, mono - 0.5 * (before + after)))
+        if best[0] < 50e-6:
+            break
+    return best[1]
 
 
 class VelRecorder:
@@ -51,12 +93,11 @@ class VelRecorder:
 def _pump(src: socket.socket, dst: socket.socket, recorder: VelRecorder | None) -> None:
     while True:
         try:
-            data = src.recv(65536)
+            data, now = recv_stamped(src)
         except OSError:
             return
         if not data:
             return
-        now = monotonic_s()  # first, before decoding
         if recorder is not None:
             recorder.feed(data, now)
         try:
@@ -78,6 +119,7 @@ def serve(upstream_port: int, recorder: VelRecorder) -> socket.socket:
             upstream = socket.create_connection(("127.0.0.1", upstream_port))
             for sock in (client, upstream):
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            enable_rx_timestamps(client)
             for args in ((client, upstream, recorder), (upstream, client, None)):
                 threading.Thread(target=_pump, args=args, daemon=True).start()
 

@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import select
 import socket
 import threading
+import time
 
-from server.commands.bench_relay import VelRecorder, monotonic_s
+from server.commands.bench_relay import (
+    VelRecorder,
+    enable_rx_timestamps,
+    monotonic_s,
+    recv_stamped,
+)
 from server.commands.bench_teleop import RelayProcess
 from server.drivers.p3at import protocol as p
 
@@ -17,6 +24,24 @@ def test_recorder_times_each_vel_across_chunk_boundaries() -> None:
     assert recorder.snapshot() == {}
     recorder.feed(wire[4:], 2.0)
     assert recorder.snapshot() == {120: [2.0], 121: [2.0]}
+
+
+def test_an_arrival_is_the_kernels_receive_time_not_when_the_probe_read_it() -> None:
+    """The probe's own scheduling must not count: the stamp is taken when the bytes reached
+    the socket, before the relay got round to reading them."""
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        sender = socket.create_connection(listener.getsockname())
+        receiver, _ = listener.accept()
+        with sender, receiver:
+            assert enable_rx_timestamps(receiver)
+            t_send = monotonic_s()
+            sender.sendall(p.encode_vel(150))
+            assert select.select([receiver], [], [], 5.0)[0]  # arrived
+            time.sleep(0.1)  # the probe reads late
+            t_read = monotonic_s()
+            data, t_arrival = recv_stamped(receiver)
+    assert data == p.encode_vel(150)
+    assert t_send - 0.01 <= t_arrival < t_read - 0.05
 
 
 def test_the_relay_process_forwards_both_ways_and_reports_vel_arrivals() -> None:
