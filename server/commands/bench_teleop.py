@@ -3,9 +3,10 @@
 The whole console runs in-process as `retrace serve --sim` does, without the live view
 (uvicorn on an ephemeral 127.0.0.1 port, the real `Runtime`, the simulated robot behind the
 real P3-AT driver over TCP, with the simulator's settings). A relay between the driver and
-the simulated robot's ARCOS port (`server.commands.bench_relay`, in a process of its own so
-that it never waits for the console's GIL) timestamps every byte the driver writes and
-decodes it with the driver's own protocol module; a WebSocket client sends `{"v", "w",
+the simulated robot's ARCOS port (`server.commands.bench_relay`: a process of its own, so it
+adds no thread to the console's GIL, stamping arrivals with the kernel's receive time, so
+its own scheduling does not count) decodes every byte the driver writes with the driver's
+own protocol module; a WebSocket client sends `{"v", "w",
 "seq"}` on `/ws/teleop` at 20 Hz, each with a distinct speed, and the latency of a message is
 the time from just before `send()` to the arrival of the first VEL command carrying that
 speed (mm/s) at the relay. Both ends read CLOCK_MONOTONIC (`bench_relay.monotonic_s`), one
