@@ -320,6 +320,20 @@ class RunSample:
 # ---------------------------------------------------------------------------- store
 
 
+
+def _teaching_tail(conn: sqlite3.Connection, route_id: int) -> Any:
+    """(seq, x_m, y_m) of the last teaching frame of a route that takes frames, or None
+    before its first; raises when there is no such route or it is complete."""
+    row = conn.execute("SELECT complete FROM routes WHERE id = ?", (route_id,)).fetchone()
+    if row is None:
+        raise RecordNotFound(f"no route {route_id}")
+    if row[0]:
+        raise StoreError(f"route {route_id} is complete; it takes no more frames")
+    return conn.execute(
+        "SELECT seq, x_m, y_m FROM teach_frames WHERE route_id = ? ORDER BY seq DESC LIMIT 1",
+        (route_id,),
+    ).fetchone()
+
 class RouteStore:
     """The route database at `path` (a ``.sqlite`` file; parent folders are created).
 
@@ -457,16 +471,7 @@ class RouteStore:
         blob = encode_image(frame.panorama, self.image_codec)
         truth = frame.truth
         with self._tx() as conn:
-            row = conn.execute("SELECT complete FROM routes WHERE id = ?", (route_id,)).fetchone()
-            if row is None:
-                raise RecordNotFound(f"no route {route_id}")
-            if row[0]:
-                raise StoreError(f"route {route_id} is complete; it takes no more frames")
-            last = conn.execute(
-                "SELECT seq, x_m, y_m FROM teach_frames WHERE route_id = ? "
-                "ORDER BY seq DESC LIMIT 1",
-                (route_id,),
-            ).fetchone()
+            last = _teaching_tail(conn, route_id)
             seq = 0 if last is None else int(last[0]) + 1
             step = 0.0 if last is None else math.hypot(frame.x_m - last[1], frame.y_m - last[2])
             conn.execute(
@@ -503,16 +508,7 @@ class RouteStore:
         count = 0
         length = 0.0
         with self._tx() as conn:
-            row = conn.execute("SELECT complete FROM routes WHERE id = ?", (route_id,)).fetchone()
-            if row is None:
-                raise RecordNotFound(f"no route {route_id}")
-            if row[0]:
-                raise StoreError(f"route {route_id} is complete; it takes no more frames")
-            last = conn.execute(
-                "SELECT seq, x_m, y_m FROM teach_frames WHERE route_id = ? "
-                "ORDER BY seq DESC LIMIT 1",
-                (route_id,),
-            ).fetchone()
+            last = _teaching_tail(conn, route_id)
             seq = 0 if last is None else int(last[0]) + 1
             prev = None if last is None else (float(last[1]), float(last[2]))
             rows: list[tuple[Any, ...]] = []
