@@ -44,15 +44,16 @@ def enable_rx_timestamps(sock: socket.socket) -> bool:
     return True
 
 
-def recv_stamped(sock: socket.socket, bufsize: int = 65536) -> tuple[bytes, float]:
-    """Read from `sock`; returns the data and its arrival (`monotonic_s()` s): the kernel's
-    receive stamp if the socket has them, else now."""
+def recv_stamped(sock: socket.socket, bufsize: int = 65536) -> tuple[bytes, float, bool]:
+    """Read from `sock`; returns the data, its arrival (`monotonic_s()` s) and whether that is
+    the kernel's receive stamp (else: now). The kernel turns stamping on a few ms after the
+    first socket asks (a deferred work item), so the first reads may go unstamped."""
     data, ancillary, _flags, _addr = sock.recvmsg(bufsize, socket.CMSG_SPACE(_TIMESPEC.size))
     for level, kind, payload in ancillary:
         if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
             sec, nsec = _TIMESPEC.unpack(payload[: _TIMESPEC.size])
-            return data, sec + nsec * 1e-9 + realtime_to_monotonic_s()
-    return data, monotonic_s()
+            return data, sec + nsec * 1e-9 + realtime_to_monotonic_s(), True
+    return data, monotonic_s(), False
 
 
 def realtime_to_monotonic_s() -> float:
@@ -93,7 +94,7 @@ class VelRecorder:
 def _pump(src: socket.socket, dst: socket.socket, recorder: VelRecorder | None) -> None:
     while True:
         try:
-            data, now = recv_stamped(src)
+            data, now, _ = recv_stamped(src)
         except OSError:
             return
         if not data:
@@ -109,6 +110,7 @@ def _pump(src: socket.socket, dst: socket.socket, recorder: VelRecorder | None) 
 def serve(upstream_port: int, recorder: VelRecorder) -> socket.socket:
     """Listen on 127.0.0.1 (ephemeral port) and relay each client to `upstream_port`."""
     listener = socket.create_server(("127.0.0.1", 0))
+    enable_rx_timestamps(listener)  # now: the kernel turns stamping on a little later
 
     def accept() -> None:
         while True:

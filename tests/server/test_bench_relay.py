@@ -34,13 +34,18 @@ def test_an_arrival_is_the_kernels_receive_time_not_when_the_probe_read_it() -> 
         receiver, _ = listener.accept()
         with sender, receiver:
             assert enable_rx_timestamps(receiver)
+            for _ in range(100):  # until the kernel has turned stamping on
+                sender.sendall(b"w")
+                if recv_stamped(receiver)[2]:
+                    break
+                time.sleep(0.01)
             t_send = monotonic_s()
             sender.sendall(p.encode_vel(150))
             assert select.select([receiver], [], [], 5.0)[0]  # arrived
             time.sleep(0.1)  # the probe reads late
             t_read = monotonic_s()
-            data, t_arrival = recv_stamped(receiver)
-    assert data == p.encode_vel(150)
+            data, t_arrival, stamped = recv_stamped(receiver)
+    assert data == p.encode_vel(150) and stamped
     assert t_send - 0.01 <= t_arrival < t_read - 0.05
 
 
