@@ -224,6 +224,11 @@ class ReferencePublic(BaseModel):
 class RunCreate(RequestBody):
     route_id: RecordId
     method: Method = "zk"
+    direction: Literal["forward", "reverse"] = Field(
+        "forward",
+        description="follow the route from the robot towards its end (forward) or back "
+        "towards its start (reverse), driving forwards either way",
+    )
 
 
 class RunStarted(BaseModel):
@@ -238,6 +243,10 @@ class RunStarted(BaseModel):
     )
     start_heading_deg: float | None = Field(
         None, description="the robot's heading relative to the route there (deg)"
+    )
+    direction: Literal["forward", "reverse"] = "forward"
+    turn_deg: float = Field(
+        0.0, description="the turn on the spot before setting off (deg, CCW positive; 0 none)"
     )
 
 
@@ -259,6 +268,7 @@ class RunPublic(BaseModel):
     started_unix_s: float
     frames: int
     condition: str | None = None
+    direction: Literal["forward", "reverse"] = "forward"
 
     @classmethod
     def from_info(cls, r: RunInfo) -> RunPublic:

@@ -114,6 +114,14 @@ def taught_path(teach_truth: ArrayLike, route_distance_m: ArrayLike) -> TaughtPa
     return TaughtPath(path, arclength(path), dist[keep])
 
 
+def reversed_path(taught: TaughtPath, route_length_m: float) -> TaughtPath:
+    """`taught` as a reverse run follows it (`core.reverse`): from its end to its start, on
+    the reverse route's axis s' = L - s (`route_length_m` = L). Its waypoints are laid from
+    the other end, and lateral offsets are positive left of the reverse direction."""
+    xy = taught.xy[::-1].copy()
+    return TaughtPath(xy, arclength(xy), route_length_m - taught.route_distance_m[::-1])
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class RunErrors:
     """A run measured against its taught path.
@@ -210,6 +218,7 @@ def run_errors(
     completed: bool,
     spacing_m: float,
     settle_m: float = 0.0,
+    reverse_length_m: float | None = None,
 ) -> RunErrors | None:
     """Ground-truth errors of one run, from the stored teaching frames and the run's steps.
 
@@ -230,6 +239,9 @@ def run_errors(
         The run reached the route end without a safety stop (reported as given).
     spacing_m, settle_m : float
         Waypoint spacing along the true taught path; no waypoint before `settle_m`.
+    reverse_length_m : float, optional
+        For a reverse run: the route's length L (m); the taught path is then read from its
+        end (`reversed_path`) and `run_distance_m` is on the reverse route's axis.
 
     Returns
     -------
@@ -249,6 +261,8 @@ def run_errors(
     taught = taught_path(teach_truth, route_distances_m(teach_wheels_m, d0_m))
     if taught is None:
         return None
+    if reverse_length_m is not None:
+        taught = reversed_path(taught, reverse_length_m)
     return path_errors(
         taught,
         truth,

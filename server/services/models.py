@@ -117,6 +117,8 @@ class RunStart:
     notice: str | None = None
     start_distance_m: float | None = None  # where the run started on the route (m)
     start_heading_deg: float | None = None  # the robot's heading to the route there (deg)
+    direction: str = "forward"  # the way the route is followed ("forward" | "reverse")
+    turn_deg: float = 0.0  # the turn on the spot before setting off (deg, CCW +)
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,3 +155,4 @@ class RunInfo:
     started_unix_s: float
     frames: int
     condition: str | None = None
+    direction: str = "forward"  # the way the route is followed ("forward" | "reverse")

@@ -24,8 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from core.params import NavParams, SelectionParams
+from core.global_localisation import Direction
+from core.parallax import rear_image_params
+from core.params import ImageParams, NavParams, SelectionParams
 from core.references import ArraySource, ReferenceSource
+from core.reverse import DIRECTIONS, reversed_route
 from core.route import Route, crop_rear_strips, crop_strips, strip_width
 from core.selection import ReferenceSelection, TeachingLog, select_references
 from server.services.errors import InvalidRequest, NotFound
@@ -33,6 +36,7 @@ from server.services.models import ReferenceSummary
 from server.store import RecordNotFound, ReferenceEntry, RouteStore
 from server.store.db import ReferenceSetRecord
 from server.store.references import StoreReferences
+from server.store.reverse_references import ReverseReferences
 
 DEFAULT_REFERENCE_CODEC = "webp:85"
 
@@ -128,14 +132,20 @@ def summary(record: ReferenceSetRecord) -> ReferenceSummary:
     )
 
 
-def load_route(store: RouteStore, set_id: int, *, windowed: bool = True) -> Route:
+def load_route(
+    store: RouteStore, set_id: int, *, windowed: bool = True, direction: Direction = "forward"
+) -> Route:
     """Rebuild the navigator's `Route` from a stored reference set.
 
     `windowed` (the console's way): the strips stay in the store and are read by window
     (`server.store.references.StoreReferences`: an LRU of blocks, read ahead on a thread),
     so memory does not grow with the route's length; otherwise every strip is loaded
     (`core.references.ArraySource`). Both give the same strips, hence the same navigation.
+    `direction` "reverse" gives the route a reverse run follows (`core.reverse`), its strips
+    cut from the set's teaching frames (`server.store.reverse_references`).
     """
+    if direction not in DIRECTIONS:
+        raise InvalidRequest(f"direction must be one of {', '.join(DIRECTIONS)}, got {direction!r}")
     try:
         record = store.reference_set(set_id, entries=False)
         seqs, ref_d, sharp = store.reference_table(set_id)
@@ -156,33 +166,56 @@ def load_route(store: RouteStore, set_id: int, *, windowed: bool = True) -> Rout
     d = log.distances_m()
     rear_fov = float(meta.get("rear_fov_deg", 0.0))  # sets stored before the rear: none
     width = int(meta["panorama_width"])
-    front_width = strip_width(width, int(meta["patch_px"]), float(meta["template_fov_deg"]))
-    references: ReferenceSource
+    image = ImageParams(
+        patch_px=int(meta["patch_px"]), template_fov_deg=float(meta["template_fov_deg"])
+    )
+    front_width = strip_width(width, image.patch_px, image.template_fov_deg)
+    rear_width = (
+        strip_width(width, image.patch_px, rear_image_params(image, rear_fov).template_fov_deg)
+        if rear_fov > 0
+        else 0
+    )
+    block, ahead = (32, 2) if windowed else (max(n, 1), 0)  # not windowed: one read
     try:
-        if windowed:
-            first = store.reference_images(set_id, 0, 1)  # the stored strips' shape
-            references = StoreReferences(
-                store, set_id, n_references=n, height=int(first.shape[1]),
-                front_width=front_width,
-                rear_width=int(first.shape[2]) - front_width if rear_fov > 0 else 0,
+        first = store.reference_images(set_id, 0, 1)  # the stored strips' shape
+        source: StoreReferences
+        if direction == "reverse":
+            source = ReverseReferences(
+                store, set_id, route_id=record.route_id, seqs=seqs, image=image,
+                rear_fov_deg=rear_fov, height=int(first.shape[1]), front_width=front_width,
+                rear_width=rear_width, block=block, ahead=ahead,
             )
         else:
-            strips = store.reference_images(set_id)
-            references = ArraySource(
-                np.ascontiguousarray(strips[:, :, :front_width]),
-                np.ascontiguousarray(strips[:, :, front_width:]) if rear_fov > 0 else None,
+            source = StoreReferences(
+                store, set_id, n_references=n, height=int(first.shape[1]),
+                front_width=front_width, rear_width=rear_width, block=block, ahead=ahead,
             )
+        strips: ReferenceSource = source if windowed else _in_memory(source)
     except RecordNotFound as error:
         raise NotFound(str(error)) from error
-    return Route(
-        references=references,
+    # the taught geometry; for a reverse run only its carrier (the strips have its shapes)
+    forward = Route(
+        references=strips,
         rear_fov_deg=rear_fov,
         panorama_width=width,
-        patch_px=int(meta["patch_px"]),
-        template_fov_deg=float(meta["template_fov_deg"]),
+        patch_px=image.patch_px,
+        template_fov_deg=image.template_fov_deg,
         distances_m=ref_d - ref_d[0],
         poses=frames.poses[rows].astype(np.float64),
         sharp_turn=sharp,
         profile_distance_m=(d - ref_d[0]).astype(np.float64),
         profile_theta_rad=frames.poses[:, 2].astype(np.float64),
     )
+    return forward if direction == "forward" else reversed_route(forward, strips)
+
+
+def _in_memory(source: StoreReferences) -> ArraySource:
+    """Every strip of `source` in memory (one read; the source is closed)."""
+    n = source.n_references
+    try:
+        return ArraySource(
+            np.ascontiguousarray(source.front(0, n)),
+            np.ascontiguousarray(source.rear(0, n)) if source.rear_shape is not None else None,
+        )
+    finally:
+        source.close()

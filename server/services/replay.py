@@ -210,7 +210,9 @@ def replay_run(
         if params is not None
         else ServiceParams.from_dict(rec.info.get("service_params", {}))
     )
-    route = load_route(store, rec.reference_set_id)
+    route = load_route(  # a reverse run's reverse route (`core.reverse`)
+        store, rec.reference_set_id, direction=rec.info.get("direction", "forward")
+    )
     nav = Navigator(route, nav_params)
     state = recorded_start(nav, rec.info)
     samples = store.run_samples(run_id)

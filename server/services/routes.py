@@ -7,8 +7,9 @@ or re-selected. Store "not found" errors become the services' `NotFound` in one 
 
 `load` gives the navigator's `core.route.Route` of a reference set, its strips read from the
 store by window (`server.services.references.load_route`: memory flat with route length).
-The last one loaded is kept, so a run, the localisation before it and the live view share
-one route and one strip cache (a reference set never changes once stored).
+The last one loaded is kept (and the last reverse one, `core.reverse`), so a run, the
+localisation before it and the live view share one route and one strip cache (a reference
+set never changes once stored).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from collections.abc import Iterator
 import numpy as np
 from numpy.typing import NDArray
 
+from core.global_localisation import Direction
 from core.params import NavParams
 from core.route import Route
 from server.services import references as refs
@@ -56,18 +58,18 @@ class RouteCatalog:
         self.nav_params = nav_params
         self.params = params
         self._loaded_lock = threading.Lock()
-        self._loaded: tuple[int, Route] | None = None
+        self._loaded: dict[Direction, tuple[int, Route]] = {}  # the last set, each way
 
-    def load(self, reference_set_id: int) -> Route:
+    def load(self, reference_set_id: int, direction: Direction = "forward") -> Route:
         """The navigator's route of reference set `reference_set_id` (see the module
-        docstring; `NotFound` if there is none)."""
+        docstring; `NotFound` if there is none), or its reverse (`core.reverse`)."""
         with self._loaded_lock:
-            loaded = self._loaded
+            loaded = self._loaded.get(direction)
         if loaded is not None and loaded[0] == reference_set_id:
             return loaded[1]
-        route = refs.load_route(self.store, reference_set_id)
+        route = refs.load_route(self.store, reference_set_id, direction=direction)
         with self._loaded_lock:
-            self._loaded = (reference_set_id, route)
+            self._loaded[direction] = (reference_set_id, route)
         return route
 
     def record(self, route_id: int) -> RouteRecord:
@@ -125,7 +127,7 @@ class RouteCatalog:
             activity.deleting.add(route_id)  # no run starts on it meanwhile
         try:  # the store work, outside the lock (a large route takes a while)
             with self._loaded_lock:
-                self._loaded = None  # its reference sets go with it
+                self._loaded.clear()  # its reference sets go with it
             with _found():
                 self.store.delete_route(route_id)
         finally:

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.steering import add_curvature, turn_feedforward
+from core.turn_in_place import TurnParams, TurnState, start_turn, turn_step
 from core.types import STOP, OdometryIncrement, Pose2D, Twist
 from server.drivers.base import RobotState, SonarPose
 from server.services.models import StopCode
@@ -28,6 +29,7 @@ from server.services.safety import SafetyStop, check_bumpers, check_sonar, sched
 from server.store import RouteStore, RunSample
 
 if TYPE_CHECKING:
+    from core.global_localisation import Direction
     from core.navigator import Navigator, NavState, StepDiagnostics, StepOutput
     from core.route import Route
 
@@ -210,19 +212,31 @@ class RunSession:
         start_theta_delta_rad: float = 0.0,
         record: bool = True,
         submit: Callable[..., None] | None = None,
+        turn_rad: float = 0.0,
+        turn_params: TurnParams | None = None,
+        direction: Direction = "forward",
     ) -> None:
         self.store = store
         self._submit: Callable[..., None] = submit if submit is not None else _call
         self.run_id = run_id
         self.route_id = route_id
-        self.route = route
+        self.route = route  # for a reverse run the reverse route (`core.reverse`)
+        self.direction = direction
         self.navigator = navigator
         self.params = params
         self.started_s = started_s
+        self.start_distance_m = start_distance_m
+        self.start_theta_delta_rad = start_theta_delta_rad
         self.nav_state: NavState = navigator.initial_state(
             start_distance_m, theta_delta_rad=start_theta_delta_rad
         )
         self.prev_state = start_state
+        #: the turn on the spot before setting off (`core.turn_in_place`), while it lasts
+        self.turn: TurnState | None = (
+            start_turn(turn_rad, start_state.theta_rad, started_s) if turn_rad else None
+        )
+        self.turn_params = turn_params if turn_params is not None else TurnParams()
+        self.turned_rad = 0.0
         self.seq = 0
         self.progress = 0.0
         self.loc_bad_since_s: float | None = None
@@ -246,7 +260,12 @@ class RunSession:
         truth: Pose2D | None,
         speed_limit_mps: float,
     ) -> Decision:
-        """Navigate on one frame; record it; return what to send and whether to finish."""
+        """Navigate on one frame; record it; return what to send and whether to finish.
+        While the run turns on the spot first, the turn's command (nothing recorded)."""
+        if self.turn is not None:
+            turning = self._turn_step(t_s, state)
+            if turning is not None:
+                return turning
         if self._t_first is None:
             self._t_first = t_s
         self._t_last = t_s
@@ -302,6 +321,52 @@ class RunSession:
             )
         self.seq += 1
         return decision
+
+    def _turn_step(self, t_s: float, state: RobotState) -> Decision | None:
+        """One step of the turn on the spot: its command, a stop when it takes too long, or
+        None once it is done: the navigator then starts here, its orientation filter at the
+        heading found plus the angle turned, and the run's clock (speed ramp, time limit)
+        starts now; `on_turned` is told both, for the run's record."""
+        assert self.turn is not None
+        turn, command, done = turn_step(self.turn, state.theta_rad, self.turn_params)
+        if not done:
+            if t_s - turn.started_s > self.turn_params.timeout_s:
+                left = math.degrees(turn.left_rad)
+                reason = f"the turn on the spot was {left:+.0f}\u00b0 short after " + (
+                    f"{self.turn_params.timeout_s:.0f} s"
+                )
+                return Decision(STOP, SafetyStop(StopCode.STALL, reason), None)
+            self.turn = turn
+            self.last_sent = command
+            return Decision(command, None, None)
+        self.turn = None
+        self.turned_rad = turn.turned_rad
+        self.start_theta_delta_rad += turn.turned_rad
+        self.nav_state = self.navigator.initial_state(
+            self.start_distance_m, theta_delta_rad=self.start_theta_delta_rad
+        )
+        self.prev_state = state
+        self.started_s = t_s
+        self.on_turned(t_s)
+        return None
+
+    def on_turned(self, t_s: float) -> None:
+        """Record what the turn on the spot changed (the run's `info`, for a replay)."""
+        if self.record:
+            self._submit(
+                self.store.update_run_info,
+                self.run_id,
+                {
+                    "start_theta_delta_rad": self.start_theta_delta_rad,
+                    "turned_deg": math.degrees(self.turned_rad),
+                    "started_clock_s": t_s,
+                },
+            )
+
+    @property
+    def turning(self) -> bool:
+        """The run is still turning on the spot before it sets off."""
+        return self.turn is not None
 
     def loop_hz(self) -> float:
         """Achieved navigation rate (runtime-clock Hz) over the run so far."""

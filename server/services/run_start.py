@@ -3,11 +3,12 @@
 - `require_not_at_teach_end`: the odometry tells for sure when the robot has not moved since
   teaching ended (same odometry frame, same process): it is still at the route's end. Cheap,
   so it runs first (before any reference selection).
-- `RouteLocaliser` + `require_startable`: the panorama localised along the whole route
+- `RouteLocaliser` + `plan_start`: the panorama localised along the whole route
   (`core.global_localisation`; not in the paper, whose repeat starts where teaching
-  started). A run starts wherever the robot is found on the route, facing along it within
-  `MAX_START_HEADING_DEG`; not on the route, facing back along it, turned further, or at its
-  end, it is refused. (Turning on the spot and reverse following are not there yet.)
+  started). A run starts wherever the robot is found on the route, forward or in reverse
+  (`core.reverse`); facing the other way, or turned more than `MAX_START_HEADING_DEG` from
+  the way it is to go, it turns on the spot first (`core.turn_in_place`). Not on the route,
+  or at the end it would drive to, it is refused.
 - `require_camera_at_start`: the older rule (the robot must stand at the start,
   `core.start_check`); runs no longer use it.
 
@@ -24,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.global_localisation import (
+    Direction,
     Localisation,
     LocaliseParams,
     RouteIndex,
@@ -31,15 +33,17 @@ from core.global_localisation import (
     wrap_deg,
 )
 from core.params import NavParams
+from core.reverse import reverse_distance_m
 from core.route import Route
 from core.start_check import StartCheck, check_start
+from core.turn_in_place import turn_for
 from server.services.errors import Conflict, NotAtStart
 
 #: A robot within this distance (m, odometry) of where teaching ended has not left the end.
 STILL_AT_END_M = 0.5
 #: Routes shorter than this (m) may start and end in the same place: the end test is moot.
 END_TEST_MIN_M = 2 * STILL_AT_END_M
-#: A robot found turned more than this (deg) from the route's direction is refused.
+#: A robot found turned more than this (deg) from the way it is to go turns on the spot first.
 MAX_START_HEADING_DEG = 30.0
 #: A robot found within this distance (m) of the route's end is "at the end" (no run).
 AT_END_M = 1.0
@@ -187,31 +191,39 @@ def _move_hint(sim: bool, what: str) -> str:
 
 
 def not_on_route_hint(sim: bool) -> str:
-    return _move_hint(sim, "drive it onto the route, facing the way it was taught")
+    return _move_hint(sim, "drive it onto the route")
 
 
-def turn_hint(sim: bool, heading_deg: float) -> str:
-    way = "clockwise" if heading_deg > 0 else "counter-clockwise"
-    turn = (
-        f"Turn the robot on the spot by about {abs(heading_deg):.0f}\u00b0 {way} to face "
-        "along the route (within "
-        f"{MAX_START_HEADING_DEG:.0f}\u00b0), e.g. with teleop"
-    )
-    also = " or use \u201cPut robot at route start\u201d" if sim else ""
-    return (
-        f"{turn}{also}; then start the run. (Runs do not turn on the spot or follow a route "
-        "in reverse yet.)"
-    )
+@dataclass(frozen=True, slots=True)
+class StartPlan:
+    """How a run sets off from where the robot was found.
+
+    Attributes
+    ----------
+    direction : the way the run follows the route.
+    start_m : where the run starts, along the route the way it is followed (m: for a
+        reverse run from the route's end, `core.reverse.reverse_distance_m`).
+    heading_deg : the robot's heading relative to that way, before any turn (deg, CCW +).
+    turn_rad : the turn on the spot before setting off (rad, CCW +; 0 for none): the
+        heading back onto the route when it is more than `MAX_START_HEADING_DEG` off.
+    """
+
+    direction: Direction
+    start_m: float
+    heading_deg: float
+    turn_rad: float
 
 
-def require_startable(
-    route_id: int, route: Route, found: Localisation, *, sim: bool
-) -> float:
-    """The along-route distance (m) a run starts from where `found` put the robot; else
-    `NotAtStart` with a hint: not on the route, facing back along it, turned more than
-    `MAX_START_HEADING_DEG`, or at its end (a loop's end is its start: distance 0)."""
-    d, length = found.distance_m, route.length_m
+def plan_start(
+    route_id: int, route: Route, found: Localisation, direction: Direction, *, sim: bool
+) -> StartPlan:
+    """Where and how a run in `direction` starts from where `found` put the robot; else
+    `NotAtStart` with a hint: not on the route, or at the end it would drive to (a loop's
+    end is its start: distance 0). A robot facing the other way, or turned more than
+    `MAX_START_HEADING_DEG`, turns on the spot first (`core.turn_in_place`)."""
+    length = route.length_m
     if not found.on_route:
+        d = found.distance_m
         where = (
             f"the camera image matches no place on it clearly enough (best {found.peak:.2f} "
             f"at {d:.1f} m"
@@ -223,26 +235,20 @@ def require_startable(
             + ")"
         )
         raise NotAtStart(f"not on route {route_id}: {where}", hint=not_on_route_hint(sim))
-    if found.direction == "reverse":
-        raise NotAtStart(
-            f"the robot faces the wrong way: found {d:.1f} m along route {route_id} facing "
-            "back along it",
-            hint=turn_hint(sim, wrap_deg(found.heading_deg + 180.0)),
-        )
-    if abs(found.heading_deg) > MAX_START_HEADING_DEG:
-        raise NotAtStart(
-            f"the robot is turned {found.heading_deg:+.0f}\u00b0 from route {route_id}'s "
-            f"direction at {d:.1f} m (at most \u00b1{MAX_START_HEADING_DEG:.0f}\u00b0)",
-            hint=turn_hint(sim, found.heading_deg),
-        )
+    same_way = found.direction == direction
+    heading = found.heading_deg if same_way else wrap_deg(found.heading_deg + 180.0)
+    d = found.distance_m if direction == "forward" else reverse_distance_m(length, found.distance_m)
+    turn = turn_for(heading, MAX_START_HEADING_DEG)
     if d <= START_SNAP_M:
-        return 0.0
-    if d >= length - AT_END_M:
-        if is_loop(route):
-            return 0.0
-        raise NotAtStart(
-            f"the robot is at the end of route {route_id}: found at {d:.1f} m of "
-            f"{length:.1f} m",
-            hint=_move_hint(sim, "drive it back to where the route should start"),
-        )
-    return d
+        d = 0.0
+    elif d >= length - AT_END_M:
+        if not is_loop(route):
+            end = "end" if direction == "forward" else "start (where a reverse run ends)"
+            raise NotAtStart(
+                f"the robot is at the {end} of route {route_id}: found at "
+                f"{found.distance_m:.1f} m of {length:.1f} m",
+                hint=_move_hint(sim, "drive it back to where the run should start")
+                + " Or follow the route the other way.",
+            )
+        d = 0.0
+    return StartPlan(direction=direction, start_m=d, heading_deg=heading, turn_rad=turn)

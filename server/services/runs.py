@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from core.global_localisation import Localisation
+from core.global_localisation import Direction, Localisation
 from core.params import NavParams
+from core.reverse import DIRECTIONS
 from server.drivers.base import SonarPose
 from server.drivers.errors import DriverError
 from server.services.activity import Activity
@@ -50,8 +51,8 @@ from server.services.run import RunSession, check_stops
 from server.services.run_start import (
     RouteLocaliser,
     TeachEnd,
+    plan_start,
     require_not_at_teach_end,
-    require_startable,
 )
 from server.services.safety import SafetyStop, StallMonitor
 from server.services.telemetry import Telemetry
@@ -135,18 +136,25 @@ class RunController:
         teach_end: TeachEnd | None,
         recent_panorama: Callable[[], NDArray[np.uint8]],
         robot_state_xy: tuple[float, float] | None,
+        direction: Direction = "forward",
     ) -> RunStart:
-        """Repeat a route autonomously from where the robot stands on it.
+        """Repeat a route autonomously from where the robot stands on it, forward or in
+        reverse (`core.reverse`: back towards the start, driving forwards).
 
         Uses the route's newest reference set (selected with default parameters if none,
         which the result's `notice` says). The camera image is localised along the route
         first (`server.services.run_start`); the run starts there, the orientation filter
-        from the measured heading. Raises `NotAtStart` (a `Conflict`, with a hint) when the
-        robot is not on the route, faces back along it or is turned more than 30 deg, is
-        at its end, or has not moved since teaching ended there.
+        from the measured heading; a robot facing the other way or turned more than 30 deg
+        turns on the spot first (`server.services.run_start.plan_start`). Raises
+        `NotAtStart` (a `Conflict`, with a hint) when the robot is not on the route, is at
+        the end it would drive to, or (forward) has not moved since teaching ended there.
         """
         if method not in METHODS:
             raise InvalidRequest(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        if direction not in DIRECTIONS:
+            raise InvalidRequest(
+                f"direction must be one of {', '.join(DIRECTIONS)}, got {direction!r}"
+            )
         hw = self.hardware
         sim = hw.sim is not None
         if self.gate.latched:
@@ -158,15 +166,16 @@ class RunController:
                 f"route {route_id} is incomplete (its teaching was cut short or never "
                 "stopped): teach it again"
             )
-        if robot_state_xy is not None:
+        if robot_state_xy is not None and direction == "forward":
             require_not_at_teach_end(route_id, robot_state_xy, teach_end, sim=sim)
         ref_id, notice = self._routes.references_for_run(route_id)
-        route = self._routes.load(ref_id)
+        route = self._routes.load(ref_id)  # localised on: the direction is found there
+        run_route = route if direction == "forward" else self._routes.load(ref_id, direction)
         params = self.nav_params.with_method(method)
         from core.navigator import Navigator  # lazy: the navigator pulls in the whole core
 
         try:
-            navigator = Navigator(route, params)
+            navigator = Navigator(run_route, params)
         except ValueError as error:
             raise InvalidRequest(f"cannot navigate this route: {error}") from error
         try:
@@ -177,13 +186,16 @@ class RunController:
         if not sonars:
             log.warning("run on a robot without sonar poses: no sonar obstacle stop")
         found = self.localiser.localise(route_id, ref_id, route, recent_panorama(), params)
-        start_m = require_startable(route_id, route, found, sim=sim)
-        theta0 = math.radians(found.heading_deg)
+        plan = plan_start(route_id, route, found, direction, sim=sim)
+        start_m = plan.start_m
+        theta0 = math.radians(plan.heading_deg)
         t0 = hw.clock.now()
         info: dict[str, Any] = {
             "hardware": hw.kind,
+            "direction": direction,
             "start_distance_m": start_m,
             "start_theta_delta_rad": theta0,
+            "turn_deg": math.degrees(plan.turn_rad),
             "localisation": _localisation_info(found),
             "started_clock_s": t0,
             "service_params": self.params.to_dict(),
@@ -217,7 +229,7 @@ class RunController:
                 store=self.store,
                 run_id=run_id,
                 route_id=route_id,
-                route=route,
+                route=run_route,
                 navigator=navigator,
                 params=self.params,
                 started_s=t0,
@@ -225,6 +237,8 @@ class RunController:
                 start_distance_m=start_m,
                 start_theta_delta_rad=theta0,
                 submit=self._writer.submit,
+                turn_rad=plan.turn_rad,
+                direction=direction,
             )
         started = self.get(run_id)
         with self._lock:
@@ -235,7 +249,9 @@ class RunController:
             references_selected=notice is not None,
             notice=notice,
             start_distance_m=start_m,
-            start_heading_deg=found.heading_deg,
+            start_heading_deg=plan.heading_deg,
+            direction=direction,
+            turn_deg=math.degrees(plan.turn_rad),
         )
 
     def localise(
@@ -263,7 +279,7 @@ class RunController:
         hint = None
         detail = None
         try:
-            require_startable(route_id, route, found, sim=self.hardware.sim is not None)
+            plan_start(route_id, route, found, found.direction, sim=self.hardware.sim is not None)
         except NotAtStart as refusal:
             hint, detail = refusal.hint, str(refusal)
         return Localised(found, route.length_m, hint=hint, detail=detail, notice=notice)
@@ -432,7 +448,7 @@ class RunController:
         run = self._activity.run
         if run is not None and run.run_id == rec.id and rec.state == "running":
             progress = run.progress
-            metrics = {"loop_hz": _round(run.loop_hz()), "frames": run.seq}
+            metrics = _live_metrics(run)
         with self._lock:
             finishing = self._finishing.get(rec.id) if rec.state == "running" else None
         if finishing is not None:  # finished; its recording is still being flushed
@@ -451,6 +467,7 @@ class RunController:
             started_unix_s=rec.started_unix_s,
             frames=rec.frames,
             condition=rec.condition,
+            direction=str(rec.info.get("direction", "forward")),
         )
 
     # ------------------------------------------------------------------ metrics, telemetry
@@ -472,10 +489,18 @@ class RunController:
         if not trace.truth:
             return base
         frames = self.store.teach_frames(run.route_id, images=False)
+        route = run.route
+        reverse = run.direction == "reverse"
         errors = run_errors(
             teach_wheels_m=frames.wheels,
             teach_truth=frames.truth,
-            d0_m=float(run.route.profile_distance_m[0]),
+            # the forward route's first profile distance (a reverse route's last, mirrored)
+            d0_m=float(
+                route.length_m - route.profile_distance_m[-1]
+                if reverse
+                else route.profile_distance_m[0]
+            ),
+            reverse_length_m=route.length_m if reverse else None,
             run_truth=np.asarray(trace.truth, dtype=np.float64),
             run_distance_m=np.asarray(trace.distance_m, dtype=np.float64),
             completed=completed,
@@ -511,7 +536,7 @@ class RunController:
                 started,
                 progress=run.progress,
                 frames=run.seq,
-                metrics={"loop_hz": _round(run.loop_hz()), "frames": run.seq},
+                metrics=_live_metrics(run),
             )
             self.telemetry.publish_message(lambda: RunTopic(live))
 
@@ -520,6 +545,15 @@ def _references(run: RunSession, ref_a: Any, ref_b: Any) -> ReferencesTopic:
     a, b = int(ref_a), int(ref_b)
     refs = run.route.references  # by window: never the whole route
     return ReferencesTopic(refs.front(a, a + 1)[0], refs.front(b, b + 1)[0], a, b)
+
+
+def _live_metrics(run: RunSession) -> dict[str, Any]:
+    """What a running run shows: its rate and frames, and while it turns on the spot first,
+    the angle still to turn (deg)."""
+    out: dict[str, Any] = {"loop_hz": _round(run.loop_hz()), "frames": run.seq}
+    if run.turn is not None:
+        out["turning_deg_left"] = round(math.degrees(run.turn.left_rad), 1)
+    return out
 
 
 def _round(value: float, digits: int = 3) -> float | None:

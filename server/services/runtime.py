@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.camera import CameraModel
+from core.global_localisation import Direction
 from core.params import NavParams
 from core.types import Pose2D
 from server.drivers.base import Robot
@@ -386,9 +387,11 @@ class Runtime:
         )
 
     # ------------------------------------------------------------------ runs
-    def start_run(self, route_id: int, method: Method = "zk") -> RunStart:
-        """Repeat a route autonomously from where the robot is on it (see
-        `RunController.start`)."""
+    def start_run(
+        self, route_id: int, method: Method = "zk", direction: Direction = "forward"
+    ) -> RunStart:
+        """Repeat a route autonomously from where the robot is on it, forward or in reverse
+        (see `RunController.start`)."""
         self._require_started()
         state = self.control.robot_state
         start = self.runs.start(
@@ -397,6 +400,7 @@ class Runtime:
             teach_end=self.teaching.teach_end,
             recent_panorama=self.control.recent_panorama,
             robot_state_xy=None if state is None else (state.x_m, state.y_m),
+            direction=direction,
         )
         self.teleop.drop("an autonomous run started", brake=False)
         self._publish_status()

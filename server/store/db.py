@@ -671,6 +671,31 @@ class RouteStore:
             raise RecordNotFound(f"no frame {seq} in route {route_id}")
         return decode_image(row[1], row[0])
 
+    def teach_images(self, route_id: int, seqs: Sequence[int]) -> NDArray[np.uint8]:
+        """`(K, H, W) uint8` teaching panoramas of frames `seqs` (any order, returned in
+        that order), read by primary key a few hundred at a time."""
+        want = [int(s) for s in seqs]
+        if not want:
+            raise ValueError("no teaching frames asked for")
+        conn = self._conn()
+        found: dict[int, NDArray[np.uint8]] = {}
+        unique = sorted(set(want))
+        for k in range(0, len(unique), _IN_LIST):
+            part = unique[k : k + _IN_LIST]
+            rows = conn.execute(
+                "SELECT seq, codec, image FROM teach_frames WHERE route_id = ? AND seq IN ("
+                + ", ".join("?" * len(part)) + ")",
+                (route_id, *part),
+            ).fetchall()
+            found.update((int(q), decode_image(b, c)) for q, c, b in rows)
+        missing = [q for q in unique if q not in found]
+        if missing:
+            raise RecordNotFound(
+                f"route {route_id} has no teaching frames {missing[:5]}"
+                + (f" (and {len(missing) - 5} more)" if len(missing) > 5 else "")
+            )
+        return np.stack([found[q] for q in want])
+
     # -------------------------------------------------------------- reference sets
     def add_reference_set(
         self,
@@ -942,6 +967,19 @@ class RouteStore:
             conn.execute(
                 "UPDATE runs SET metrics = ? WHERE id = ?",
                 (json.dumps(metrics, default=_json_default), run_id),
+            )
+
+    def update_run_info(self, run_id: int, changes: dict[str, Any]) -> None:
+        """Merge `changes` into a run's `info` (what became known after it started, e.g.
+        the heading after a turn on the spot)."""
+        with self._tx() as conn:
+            row = conn.execute("SELECT info FROM runs WHERE id = ?", (run_id,)).fetchone()
+            if row is None:
+                raise RecordNotFound(f"no run {run_id}")
+            info = {**json.loads(row[0]), **changes}
+            conn.execute(
+                "UPDATE runs SET info = ? WHERE id = ?",
+                (json.dumps(info, default=_json_default), run_id),
             )
 
     def drop_run_samples(self, run_id: int) -> int:

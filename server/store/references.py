@@ -149,7 +149,7 @@ class StoreReferences:
         idx = check_indices(indices, self._n)
         if idx.size == 0:
             return np.zeros((0, self._h, self._wf), np.uint8)
-        images = self.store.reference_images_at(self.set_id, idx.tolist())
+        images = self._load_at(idx)
         self._check_shape(images)
         with self._lock:
             self._scanned += int(idx.size)
@@ -240,7 +240,7 @@ class StoreReferences:
     def _read(self, b: int) -> _Block:
         lo = b * self.block
         hi = min(lo + self.block, self._n)
-        images = self.store.reference_images(self.set_id, lo, hi)
+        images = self._load(lo, hi)
         self._check_shape(images)
         front = np.ascontiguousarray(images[:, :, : self._wf])
         rear = np.ascontiguousarray(images[:, :, self._wf :]) if self._wr > 0 else None
@@ -248,6 +248,14 @@ class StoreReferences:
             if arr is not None:
                 arr.flags.writeable = False
         return _Block(front, rear)
+
+    def _load(self, lo: int, hi: int) -> NDArray[np.uint8]:
+        """(hi - lo, H, Wf + Wr) stored images of references lo..hi-1 (front | rear)."""
+        return self.store.reference_images(self.set_id, lo, hi)
+
+    def _load_at(self, indices: NDArray[np.intp]) -> NDArray[np.uint8]:
+        """(K, H, Wf + Wr) stored images of the increasing reference `indices`."""
+        return self.store.reference_images_at(self.set_id, indices.tolist())
 
     def _check_shape(self, images: NDArray[np.uint8]) -> None:
         if images.shape[1:] != (self._h, self._wf + self._wr):

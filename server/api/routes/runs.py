@@ -13,14 +13,18 @@ router = APIRouter(prefix="/api/runs", tags=["runs"], responses=RUNTIME)
 
 @router.post("", response_model=RunStarted, responses=errors(400, 404, 409, 422))
 def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
-    """Repeat a taught route from where the robot stands (409 if busy)."""
-    started = runtime.start_run(body.route_id, body.method)
+    """Repeat a taught route from where the robot stands on it, forward or in reverse
+    (turning on the spot first when it faces the other way); 409 with a hint when it is not
+    on the route, or busy."""
+    started = runtime.start_run(body.route_id, body.method, body.direction)
     return RunStarted(
         run_id=started.run_id,
         references_selected=started.references_selected,
         notice=started.notice,
         start_distance_m=started.start_distance_m,
         start_heading_deg=started.start_heading_deg,
+        direction=started.direction,  # type: ignore[arg-type]
+        turn_deg=started.turn_deg,
     )
 
 

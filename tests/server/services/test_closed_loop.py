@@ -271,9 +271,10 @@ def test_teleop_deadman_stops_the_robot_and_holder_is_exclusive(taught: Taught) 
 
 
 def test_a_run_starts_where_the_robot_is_on_the_route(taught: Taught) -> None:
-    """Every run localises first (`core.global_localisation`). Facing backwards at the start
-    or standing at the route's end, a run is refused with a hint and nothing moves; 3 m into
-    the route (under other light), it starts there and completes with the usual accuracy."""
+    """Every run localises first (`core.global_localisation`). At the end a forward run
+    would drive to (the route's end; for a reverse run its start, facing back), a run is
+    refused with a hint and nothing moves; 3 m into the route (under other light), it
+    starts there and completes with the usual accuracy."""
     from server.services.errors import NotAtStart
 
     rt = taught.runtime
@@ -282,9 +283,9 @@ def test_a_run_starts_where_the_robot_is_on_the_route(taught: Taught) -> None:
     along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
     x0, y0, theta0 = truth[0]
     rt.sim_reset(float(x0), float(y0), math.degrees(theta0) + 180.0, TEACHING_CONDITION)
-    with pytest.raises(NotAtStart, match="faces the wrong way") as refused:
-        rt.start_run(taught.route_id)
-    assert "Turn the robot" in refused.value.hint
+    with pytest.raises(NotAtStart, match="at the start") as refused:
+        rt.start_run(taught.route_id, direction="reverse")
+    assert "the other way" in refused.value.hint
     xe, ye, thetae = truth[-1]
     rt.sim_reset(float(xe), float(ye), math.degrees(thetae), TEACHING_CONDITION)
     with pytest.raises(NotAtStart, match="at the end of route") as refused:
@@ -308,6 +309,46 @@ def test_a_run_starts_where_the_robot_is_on_the_route(taught: Taught) -> None:
     assert m["completed"] is True and m["waypoints"] >= 10
     assert m["lateral_cm"]["avg"] <= 5.0 and m["lateral_cm"]["max"] <= 15.0
     assert m["end_error_cm"] < 50.0
+
+
+def test_a_reverse_run_turns_round_and_drives_the_route_back_to_its_start(
+    taught: Taught,
+) -> None:
+    """Issue 16 part 2: at the route's end, facing the way it was taught and 0.15 m to
+    the side, a reverse run turns on the spot by half a turn and follows the taught path,
+    sharp turn included, back to its start, as accurately as a forward run; its replay
+    makes the same decisions."""
+    rt = taught.runtime
+    ensure_references(taught)
+    truth = rt.route_truth_path(taught.route_id)
+    xe, ye, thetae = truth[-4]
+    rt.sim_reset(
+        float(xe - math.sin(thetae) * 0.15), float(ye + math.cos(thetae) * 0.15),
+        math.degrees(thetae), TEACHING_CONDITION,
+    )
+    taught.sim.clock.sleep(0.5)
+    started = rt.start_run(taught.route_id, "zk", direction="reverse")
+    assert started.direction == "reverse"
+    assert abs(started.turn_deg) == pytest.approx(180.0, abs=10.0)
+    assert started.start_distance_m is not None and started.start_distance_m < 1.0
+    assert wait_until(lambda: "turning_deg_left" in rt.get_run(started.run_id).metrics, 5.0)
+    info = rt.wait_run(started.run_id, timeout_s=240.0)
+    if info.state == "running":
+        info = rt.stop_run(started.run_id)
+    record = rt.store.run(info.id).info
+    m = info.metrics
+    print(f"\nreverse run: turned {record['turned_deg']:.1f} deg, metrics {m}")
+    assert info.state == "completed", info.stop_reason
+    assert info.direction == "reverse"
+    assert abs(record["turned_deg"]) == pytest.approx(180.0, abs=12.0)
+    assert m["completed"] is True and m["waypoints"] >= 10
+    assert m["lateral_cm"]["avg"] <= 5.0 and m["lateral_cm"]["max"] <= 15.0
+    end = taught.sim.truth()
+    assert math.hypot(end.x_m - truth[0][0], end.y_m - truth[0][1]) < 0.5  # at the start
+    assert m["end_error_cm"] < 50.0
+    report = replay_run(rt.store, info.id)
+    assert report.identical, report.first
+    assert report.recorded_finish == report.replayed_finish == "completed"
 
 
 def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:

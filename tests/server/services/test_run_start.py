@@ -1,4 +1,4 @@
-"""`server.services.run_start.require_startable`: where a run may start, given where the
+"""`server.services.run_start.plan_start`: where and how a run starts, given where the
 robot was found (no simulator: `Localisation` values made by hand)."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from core.global_localisation import Localisation
 from core.params import NavParams
 from core.route import Route
 from server.services.errors import NotAtStart
-from server.services.run_start import require_startable
+from server.services.run_start import StartPlan, plan_start
 
 
 def _route(loop: bool = False) -> Route:
@@ -34,42 +34,68 @@ def _found(distance_m: float, *, direction: str = "forward", heading_deg: float 
 ROUTE = _route()
 
 
+def _plan(found: Localisation, direction: str = "forward", route: Route = ROUTE) -> StartPlan:
+    return plan_start(1, route, found, direction, sim=True)  # type: ignore[arg-type]
+
+
 def test_a_robot_on_the_route_facing_along_it_starts_where_it_is() -> None:
-    assert require_startable(1, ROUTE, _found(7.3, heading_deg=12.0), sim=True) == 7.3
+    plan = _plan(_found(7.3, heading_deg=12.0))
+    assert (plan.start_m, plan.heading_deg, plan.turn_rad) == (7.3, 12.0, 0.0)
 
 
 def test_near_the_start_it_starts_at_the_taught_start() -> None:
-    assert require_startable(1, ROUTE, _found(0.3), sim=False) == 0.0
+    assert _plan(_found(0.3)).start_m == 0.0
+
+
+def test_a_reverse_run_starts_at_the_same_place_on_the_reverse_axis() -> None:
+    """Found 7.3 m along a 20 m route facing back along it: a reverse run starts 12.7 m
+    along the reverse route with the heading as found; a forward run turns round first."""
+    found = _found(7.3, direction="reverse", heading_deg=-5.0)
+    back = _plan(found, "reverse")
+    assert back.start_m == pytest.approx(ROUTE.length_m - 7.3)
+    assert (back.heading_deg, back.turn_rad) == (-5.0, 0.0)
+    ahead = _plan(found, "forward")
+    assert ahead.start_m == 7.3
+    assert ahead.heading_deg == pytest.approx(175.0)
+    assert ahead.turn_rad == pytest.approx(math.radians(-175.0))  # back the short way
 
 
 @pytest.mark.parametrize(
-    ("found", "match", "hint"),
-    [
-        (_found(5.0, on_route=False), "not on route 1", "Put robot at route start"),
-        (_found(5.0, direction="reverse"), "faces the wrong way", "Turn the robot"),
-        # heading = current - route, counter-clockwise positive (DESIGN): turn back the other way
-        (_found(5.0, heading_deg=-45.0), "turned -45", "45\u00b0 counter-clockwise"),
-        (_found(5.0, heading_deg=45.0), r"turned \+45", "45\u00b0 clockwise"),
-        (_found(19.6), "at the end of route 1", "Put robot at route start"),
-    ],
-    ids=["not-on-route", "reverse", "turned-right", "turned-left", "at-end"],
+    ("heading_deg", "turn_deg"),
+    [(29.0, 0.0), (-29.0, 0.0), (45.0, -45.0), (-45.0, 45.0), (120.0, -120.0)],
 )
-def test_refusals_say_why_and_what_to_do(found: Localisation, match: str, hint: str) -> None:
+def test_turned_more_than_30_degrees_it_turns_on_the_spot(
+    heading_deg: float, turn_deg: float
+) -> None:
+    """heading = current - route, counter-clockwise positive (DESIGN): it turns back."""
+    plan = _plan(_found(5.0, heading_deg=heading_deg))
+    assert plan.start_m == 5.0
+    assert math.degrees(plan.turn_rad) == pytest.approx(turn_deg)
+
+
+def test_facing_back_with_a_10_degree_offset_turns_170_the_short_way() -> None:
+    plan = _plan(_found(5.0, direction="reverse", heading_deg=10.0))
+    assert math.degrees(plan.turn_rad) == pytest.approx(170.0)  # counter-clockwise
+
+
+@pytest.mark.parametrize(
+    ("found", "direction", "match", "hint"),
+    [
+        (_found(5.0, on_route=False), "forward", "not on route 1", "Put robot at route start"),
+        (_found(19.6), "forward", "at the end of route 1", "the other way"),
+        (_found(0.4, direction="reverse"), "reverse", "at the start", "the other way"),
+    ],
+    ids=["not-on-route", "at-end", "reverse-at-start"],
+)
+def test_refusals_say_why_and_what_to_do(
+    found: Localisation, direction: str, match: str, hint: str
+) -> None:
     with pytest.raises(NotAtStart, match=match) as refused:
-        require_startable(1, ROUTE, found, sim=True)
+        _plan(found, direction)
     assert hint in refused.value.hint
-
-
-def test_turning_hints_name_the_way_to_turn() -> None:
-    with pytest.raises(NotAtStart) as left:
-        require_startable(1, ROUTE, _found(5.0, heading_deg=40.0), sim=False)
-    assert "40\u00b0 clockwise" in left.value.hint and "Put robot" not in left.value.hint
-    with pytest.raises(NotAtStart) as back:  # facing back, 10 deg CCW of it: turn 170 CCW
-        require_startable(1, ROUTE, _found(5.0, direction="reverse", heading_deg=10.0),
-                          sim=False)
-    assert "170\u00b0 counter-clockwise" in back.value.hint
 
 
 def test_at_the_end_of_a_loop_is_at_its_start() -> None:
     loop = _route(loop=True)
-    assert require_startable(1, loop, _found(loop.length_m - 0.2), sim=True) == 0.0
+    assert _plan(_found(loop.length_m - 0.2), route=loop).start_m == 0.0
+    assert _plan(_found(0.2, direction="reverse"), "reverse", route=loop).start_m == 0.0
