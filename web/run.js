@@ -75,7 +75,11 @@ export function initRun(hooks) {
     state.run = { ...run, id };
     // a completed run reached the end of the route: show it as 100 %
     renderProgress(run.state === "completed" ? 1 : run.progress);
-    $("run-state").textContent = `#${id} ${run.state}` + (run.stop_reason ? ` (${run.stop_reason})` : "");
+    const turning = run.metrics && run.metrics.turning_deg_left !== undefined
+      ? ` (turning on the spot, ${Math.round(Math.abs(run.metrics.turning_deg_left))}° to go)` : "";
+    const way = run.direction === "reverse" ? " reverse" : "";
+    $("run-state").textContent = `#${id} ${run.state}${way}` + turning +
+      (run.stop_reason ? ` (${run.stop_reason})` : "");
     $("run-state").dataset.state = run.state;
     if (!shown || shown.id !== id || shown.state !== run.state) {
       if (run.state !== "running") refreshHistory();
@@ -115,13 +119,11 @@ export function initRun(hooks) {
     hooks.routeChosen(routeId);
     hint("");
     try {
-      const r = await api("POST", "api/runs", { route_id: routeId, method: $("run-method").value });
-      const found = r.start_distance_m === null || r.start_distance_m === undefined ? null
-        : foundText({ on_route: true, distance_m: r.start_distance_m,
-                      heading_deg: r.start_heading_deg || 0, direction: "forward" });
+      const r = await api("POST", "api/runs", {
+        route_id: routeId, method: $("run-method").value, direction: $("run-direction").value });
       state.activeRunId = r.run_id;
       render({ id: r.run_id, state: "running", progress: 0, stop_reason: null });
-      say(`run ${r.run_id} started` + (found ? ` (${found})` : "") + (r.notice ? ": " + r.notice : ""), false);
+      say(`run ${r.run_id} started (${startText(r)})` + (r.notice ? ": " + r.notice : ""), false);
       poll();
     } catch (error) {
       say("run refused: " + error.message, true);
@@ -145,6 +147,21 @@ export function initRun(hooks) {
 
   $("run-stop").addEventListener("click", stop);
   return { state, fromStatus, fromTelemetry, fromNav, refreshHistory, start, spaceStop, locate };
+}
+
+/** "found at 12.3 m, heading +4°" (forward), "reverse, 12.3 m from the route's end, ..."
+ * and ", turning 180° on the spot first" from a started run. */
+export function startText(r) {
+  const reverse = r.direction === "reverse";
+  const parts = reverse ? ["reverse"] : [];
+  if (r.start_distance_m !== null && r.start_distance_m !== undefined) {
+    const sign = (r.start_heading_deg || 0) >= 0 ? "+" : "";
+    const d = r.start_distance_m.toFixed(1);
+    parts.push((reverse ? `${d} m from the route's end` : `found at ${d} m`) +
+      `, heading ${sign}${Math.round(r.start_heading_deg || 0)}°`);
+  }
+  if (r.turn_deg) parts.push(`turning ${Math.round(Math.abs(r.turn_deg))}° on the spot first`);
+  return parts.join(", ") || "forward";
 }
 
 /** "found at 12.3 m, heading +4°" (or "not on the route ...") from a localise answer. */

@@ -73,5 +73,5 @@ def test_bad_turns_are_refused() -> None:
         start_turn(math.nan, 0.0, 0.0)
     with pytest.raises(ValueError, match="omega_min"):
         TurnParams(omega_min_radps=1.0, omega_max_radps=0.5)
-    with pytest.raises(ValueError, match="turn.gain"):
+    with pytest.raises(ValueError, match=r"turn\.gain"):
         TurnParams(gain=0.0)

@@ -249,6 +249,33 @@ def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it
     _wait_idle(console)
 
 
+def test_a_reverse_run_from_the_page_turns_round_and_drives_back(
+    console: LiveConsole, page: Any, route_id: int
+) -> None:
+    """Issue 16: at the route's end facing the way it was taught, "reverse" in the Run
+    panel starts a run that turns on the spot (the page says so) and ends at the start."""
+    runtime = console.runtime
+    _wait_idle(console)
+    x, y, th = sim_start_pose(console)
+    heading = math.radians(th)
+    end = (x + ROUTE_M * math.cos(heading), y + ROUTE_M * math.sin(heading))
+    runtime.sim_reset(end[0], end[1], th, None)
+    time.sleep(0.3)
+    page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
+    page.select_option("#run-direction", "reverse")
+    _start_run_from_page(page, route_id)
+    message = page.locator("#run-message").filter(has_text="started")
+    message.wait_for(timeout=20_000)
+    said = message.text_content()
+    assert "reverse" in said and re.search(r"turning 1[6-9]\d° on the spot first", said), said
+    page.locator("#run-state").filter(has_text="completed").wait_for(timeout=60_000)
+    assert "reverse" in page.locator("#run-state").text_content()
+    truth = runtime.sim_truth()
+    assert math.hypot(truth.x_m - x, truth.y_m - y) < 0.5  # back where teaching began
+    page.select_option("#run-direction", "forward")
+    _wait_idle(console)
+
+
 def test_headings_are_shown_wrapped_to_plus_minus_180(page: Any) -> None:
     wrapped = page.evaluate(
         "import('./util.js').then((m) => [540, 181, -190, 359.5, -180, 12].map(m.wrapDeg))"
