@@ -43,7 +43,13 @@ from server.eval.parallel import JobRunner, map_jobs
 from server.eval.progress import Progress
 from server.eval.report import Section
 from server.eval.results import END_TOLERANCE_M, ExperimentResult, Trace, failed_result
-from server.services.metrics import TaughtPath, path_errors, route_distances_m, taught_path
+from server.services.metrics import (
+    TaughtPath,
+    path_errors,
+    reversed_path,
+    route_distances_m,
+    taught_path,
+)
 from server.store.db import RouteStore
 
 if TYPE_CHECKING:
@@ -194,6 +200,24 @@ def _world(runtime: Runtime) -> Any:
 def _start_pose(runtime: Runtime, route: str) -> tuple[float, float, float]:
     pose = _world(runtime).routes[route].start_pose
     return pose.x_m, pose.y_m, math.degrees(pose.theta_rad)
+
+
+def _experiment_start(
+    runtime: Runtime, taught: TaughtRoute, experiment: Experiment
+) -> tuple[float, float, float]:
+    """Where `experiment` puts the robot (x_m, y_m, theta_deg): the route's start, or the
+    true taught path at `start_m` (the end for a reverse run), facing the way it was
+    taught there."""
+    at = experiment.start_m
+    if at is None and experiment.direction == "forward":
+        return _start_pose(runtime, taught.route)
+    s = taught.path_s_m
+    at = float(s[-1]) if at is None else min(float(at), float(s[-1]))
+    x, y = (float(np.interp(at, s, taught.path_xy[:, k])) for k in (0, 1))
+    behind = np.array([np.interp(max(at - 0.5, 0.0), s, taught.path_xy[:, k]) for k in (0, 1)])
+    ahead = np.array([np.interp(min(at + 0.5, s[-1]), s, taught.path_xy[:, k]) for k in (0, 1)])
+    dx, dy = ahead - behind
+    return x, y, math.degrees(math.atan2(dy, dx))
 
 
 # ------------------------------------------------------------------------------ teaching
@@ -349,12 +373,14 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
     )
     try:
         clock = runtime.hardware.clock
-        runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
+        runtime.sim_reset(*_experiment_start(runtime, taught, experiment), condition)
         runtime.localise(taught.route_id)  # builds the route's localisation index
         with _sim(runtime).scripted() as steps:  # the same steps on every invocation
             steps.step()  # a frame at the start, at the restarted time
             t0 = clock.now()
-            run_id = runtime.start_run(taught.route_id, method=experiment.method).run_id
+            run_id = runtime.start_run(
+                taught.route_id, method=experiment.method, direction=experiment.direction
+            ).run_id
             steps.run_until(
                 lambda: runtime.get_run(run_id).state != "running",
                 max_s=2.0 * expected_sim_s(taught),
@@ -370,6 +396,9 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
     # the run's final record (wait_run reports the end before the store has it)
     with RouteStore.open_in(db_dir) as store:
         samples = store.run_samples(run_id, images=False)
+        route_length_m = store.reference_set(
+            store.run(run_id).reference_set_id, entries=False
+        ).length_m
         if not config.keep_recordings:
             store.drop_run_samples(run_id)
     return measure(
@@ -381,6 +410,7 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         service_metrics=info.metrics,
         wall_s=time.monotonic() - started,
         sim_s=sim_s,
+        route_length_m=route_length_m,
     )
 
 
@@ -394,8 +424,12 @@ def measure(
     service_metrics: dict[str, Any],
     wall_s: float,
     sim_s: float,
+    route_length_m: float | None = None,
 ) -> ExperimentResult:
-    """Ground-truth errors of one run from its recorded samples (pure given the inputs)."""
+    """Ground-truth errors of one run from its recorded samples (pure given the inputs).
+    A reverse run is measured against the taught path read from its end
+    (`server.services.metrics.reversed_path`, on the axis of its route of
+    `route_length_m`)."""
     with_truth = [s for s in samples if s.truth is not None]
     if len(with_truth) < 2:
         result = failed_result(experiment, f"run recorded {len(with_truth)} samples with truth")
@@ -413,8 +447,13 @@ def measure(
     t = np.array([s.t_s for s in with_truth])
     xy = np.array([[s.truth.x_m, s.truth.y_m] for s in with_truth])
     est_odo = np.array([s.distance_m for s in with_truth])
+    path = taught.taught_path
+    if experiment.direction == "reverse":
+        if route_length_m is None:
+            raise ValueError("a reverse run is measured on its route's length: none given")
+        path = reversed_path(path, route_length_m)
     measured = path_errors(
-        taught.taught_path,
+        path,
         xy,
         est_odo,
         completed=state == "completed",

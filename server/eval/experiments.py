@@ -8,6 +8,9 @@ section V) map onto groups:
 - ``occlusion``: pedestrians (Fig. 16) and the market (Fig. 21);
 - ``long``: the ~732 m "long" route under 7 conditions (section V-D);
 - ``odometry``: systematic slip and wheel-radius error during the repeat (beyond the paper);
+- ``network``: the paper's future work (issue 16): reverse runs of the 322 m route under the
+  Table II conditions, each starting where teaching ended (so it turns round on the spot
+  first), and forward runs starting at 10 places along it;
 - ``quick``: the reduced CI set on the ~50 m "short" route.
 
 Every route is taught once under `TEACH_CONDITION` (12:37, sunny) and every experiment is
@@ -25,7 +28,12 @@ from server.sim.conditions import TABLE_I as SIM_TABLE_I
 Method = Literal["zk", "matsumoto"]
 METHODS: tuple[Method, ...] = ("zk", "matsumoto")
 Occluders = Literal["none", "pedestrians", "market"]
-GROUPS: tuple[str, ...] = ("quick", "lighting", "ground_truth", "occlusion", "long", "odometry")
+GROUPS: tuple[str, ...] = (
+    "quick", "lighting", "ground_truth", "occlusion", "long", "odometry", "network"
+)
+Direction = Literal["forward", "reverse"]
+#: Start-anywhere runs of the ``network`` group: this many places spread along the route.
+START_PLACES = 10
 
 TEACH_TIME = "12:37"
 TEACH_SKY = "sunny"
@@ -217,6 +225,12 @@ class Experiment:
         Ground-truth waypoint spacing along the taught path (m).
     label : str
         Human-readable row label (the paper's experiment number, etc.).
+    direction : Direction
+        The way the route is followed; a reverse run drives back to the route's start.
+    start_m : float, optional
+        Where the robot is put before the run, along the true taught path (m), facing the
+        way it was taught; None: the route's start (forward) or where teaching ended
+        (reverse: the run turns round on the spot first).
     """
 
     group: str
@@ -228,6 +242,8 @@ class Experiment:
     corruption: OdometryCorruption = field(default=NO_CORRUPTION)
     waypoint_spacing_m: float = 10.0
     label: str = ""
+    direction: Direction = "forward"
+    start_m: float | None = None
 
     def __post_init__(self) -> None:
         if self.group not in GROUPS:
@@ -238,6 +254,10 @@ class Experiment:
             raise ValueError(f"unknown occluders {self.occluders!r}")
         if not self.waypoint_spacing_m > 0:
             raise ValueError("waypoint_spacing_m must be > 0")
+        if self.direction not in ("forward", "reverse"):
+            raise ValueError(f"direction must be forward or reverse, got {self.direction!r}")
+        if self.start_m is not None and not self.start_m >= 0:
+            raise ValueError(f"start_m must be >= 0, got {self.start_m}")
 
     @property
     def key(self) -> str:
@@ -301,7 +321,28 @@ def full_matrix() -> tuple[Experiment, ...]:
         out += _both(
             "odometry", f"odometry/{case}", "medium", odo, corruption=corruption, label=case
         )
-    return tuple(out)
+    return tuple(out + network_experiments())
+
+
+def network_experiments(route: str = "medium", length_m: float = 322.0) -> list[Experiment]:
+    """The ``network`` group: reverse runs of `route` under the Table II conditions from
+    where teaching ended, and forward runs from `START_PLACES` places spread over its first
+    `length_m` (m) minus 30 m (a run needs some route ahead to be measured on)."""
+    out: list[Experiment] = []
+    for i, c in enumerate(TABLE_II, start=1):
+        out += _both(
+            "network", f"network/reverse-{i}", route, c, direction="reverse",
+            label=f"reverse, Exp. {i}",
+        )
+    anywhere = Condition("12:46", "sunny")
+    step = (length_m - 30.0) / START_PLACES
+    for k in range(START_PLACES):
+        at = round(step * (k + 0.5), 1)
+        out += _both(
+            "network", f"network/start-{at:g}m", route, anywhere, start_m=at,
+            label=f"start at {at:g} m",
+        )
+    return out
 
 
 def matrix(quick: bool) -> tuple[Experiment, ...]:

@@ -19,6 +19,7 @@ GROUP_TITLES = {
     "occlusion": "Occlusion (pedestrians, market)",
     "long": "The long route",
     "odometry": "Odometry corruption during the repeat",
+    "network": "Reverse runs and starts anywhere (medium route)",
 }
 
 
@@ -269,7 +270,7 @@ def render(
             continue
         out += [f"## {GROUP_TITLES[group]}", "", success_line(results, group), ""]
         out += [side_by_side(results, group), ""]
-        if group in ("ground_truth", "quick", "long"):
+        if group in ("ground_truth", "quick", "long", "network"):
             for method in METHODS:
                 out += [f"### {METHOD_TITLES[method]}: Table II layout", ""]
                 out += [table_ii(results, method, group), ""]

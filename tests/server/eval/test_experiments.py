@@ -45,6 +45,7 @@ def test_full_matrix_groups_and_sizes() -> None:
         "occlusion": 4,
         "long": 14,
         "odometry": 12,
+        "network": 38,  # 9 reverse + 10 start-anywhere, both methods
     }
     assert len({e.key for e in items}) == len(items)
     assert routes_needed(items) == ("medium", "long")
@@ -64,6 +65,18 @@ def test_every_experiment_runs_with_both_methods_on_the_same_setup(
             mat.occluders,
             mat.corruption,
         )
+        assert (zk.direction, zk.start_m) == (mat.direction, mat.start_m)
+
+
+def test_the_network_group_runs_back_under_table_ii_and_starts_at_ten_places() -> None:
+    items = [e for e in full_matrix() if e.group == "network" and e.method == "zk"]
+    reverse = [e for e in items if e.direction == "reverse"]
+    assert [e.condition for e in reverse] == list(TABLE_II)
+    assert all(e.start_m is None for e in reverse)  # from where teaching ended
+    starts = sorted(e.start_m for e in items if e.direction == "forward")  # type: ignore[type-var]
+    assert len(starts) == 10 and 0 < starts[0] < starts[-1] < 322.0 - 20.0
+    with pytest.raises(ValueError, match="direction"):
+        Experiment("network", "n", "medium", TABLE_II[0], "zk", direction="up")  # type: ignore[arg-type]
 
 
 def test_quick_matrix_is_small_and_on_the_short_route() -> None:

@@ -115,6 +115,34 @@ def test_a_run_that_stops_early_is_not_completed_even_if_the_service_says_so() -
     assert r.progress == pytest.approx(0.4, abs=0.01)
 
 
+def test_a_reverse_run_is_measured_from_the_routes_end_on_the_reverse_axis() -> None:
+    """A reverse run from x = 30 to x = 0, 4 cm to its left (y = -0.04: the taught path's
+    right), its estimate on the reverse axis L - s (+ 7 cm): offset and along-route error
+    at every waypoint, laid from the route's end, and it ends at the taught start."""
+    taught = taught_straight()
+    length = taught.length_m
+    xs = np.arange(30.0, -1e-9, -0.06)
+    run = samples(xs, -0.04, length - xs * 1.02 + 0.07 * 1.02)
+    reverse = Experiment(
+        "network", "network/reverse-1", "short", Condition("9:14", "sunny"), "zk",
+        waypoint_spacing_m=5.0, direction="reverse",
+    )
+    r = measure(
+        taught, reverse, run, state="completed", stop_reason=None, service_metrics={},
+        wall_s=1.0, sim_s=50.0, route_length_m=length,
+    )
+    assert r.completed and r.end_error_m < 0.07
+    assert r.waypoints.s_m.size == 5 and int(r.waypoints.reached.sum()) == 5
+    np.testing.assert_allclose(r.waypoints.lateral_m, 0.04, atol=1e-9)  # left of the way
+    np.testing.assert_allclose(r.waypoints.along_m, 0.07, atol=1e-6)
+    assert r.progress == pytest.approx(1.0, abs=0.01)
+    with pytest.raises(ValueError, match="route's length"):
+        measure(
+            taught, reverse, run, state="completed", stop_reason=None, service_metrics={},
+            wall_s=1.0, sim_s=50.0,
+        )
+
+
 def test_no_truth_is_a_failed_result() -> None:
     r = measure(
         taught_straight(),
