@@ -189,6 +189,9 @@ class RunController:
         plan = plan_start(route_id, route, found, direction, sim=sim)
         start_m = plan.start_m
         theta0 = math.radians(plan.heading_deg)
+        # the first step's references read and their spectra built here, not in the loop
+        # (the navigator is not shared yet)
+        navigator.prefetch(navigator.initial_state(start_m, theta_delta_rad=theta0))
         t0 = hw.clock.now()
         info: dict[str, Any] = {
             "hardware": hw.kind,
