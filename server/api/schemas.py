@@ -229,6 +229,13 @@ class RunCreate(RequestBody):
         description="follow the route from the robot towards its end (forward) or back "
         "towards its start (reverse), driving forwards either way",
     )
+    to_m: float | None = Field(
+        None,
+        ge=0.0,
+        allow_inf_nan=False,
+        description="stop at this distance along the route as taught (m) instead of at the "
+        "end the run drives to; it must lie ahead of the robot",
+    )
 
 
 class RunStarted(BaseModel):

@@ -235,6 +235,7 @@ def replay_run(
             loc_bad_since_s=loc_bad,
             params=sparams,
             route=route,
+            end_m=rec.info.get("end_m"),
         )
         loc_bad = decision.loc_bad_since_s
         comparison.add(sample, _replayed(out, decision))

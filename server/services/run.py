@@ -127,6 +127,11 @@ def check_stops(
     return None
 
 
+#: A run with its own end (`end_m`) has reached it within this (m): the navigator's own
+#: route-end tolerance (`QualityParams.end_tolerance_m`) serves the route's end.
+END_REACHED_M = 0.05
+
+
 @dataclass(frozen=True, slots=True)
 class Decision:
     """What the services do with one navigator output.
@@ -150,9 +155,15 @@ def decide(
     loc_bad_since_s: float | None,
     params: ServiceParams,
     route: Route | None = None,
+    end_m: float | None = None,
 ) -> Decision:
-    """Pure decision rules after the navigator: route end, localisation lost, speed schedule."""
+    """Pure decision rules after the navigator: route end (or the run's own end `end_m`, m
+    along its route, e.g. a mission leg's), localisation lost, speed schedule."""
     if out.at_end:
+        return Decision(STOP, "completed", None)
+    if end_m is not None and out.localisation_ok and (
+        float(out.diagnostics.distance_m) >= end_m - END_REACHED_M
+    ):
         return Decision(STOP, "completed", None)
     if not out.localisation_ok:
         since = t_s if loc_bad_since_s is None else loc_bad_since_s
@@ -171,7 +182,7 @@ def decide(
             None,
         )
     distance = float(out.diagnostics.distance_m)
-    remaining = route_length_m - distance
+    remaining = (route_length_m if end_m is None else min(end_m, route_length_m)) - distance
     send = schedule_speed(
         out.command,
         elapsed_s=t_s - started_s,
@@ -215,6 +226,7 @@ class RunSession:
         turn_rad: float = 0.0,
         turn_params: TurnParams | None = None,
         direction: Direction = "forward",
+        end_m: float | None = None,
     ) -> None:
         self.store = store
         self._submit: Callable[..., None] = submit if submit is not None else _call
@@ -222,6 +234,7 @@ class RunSession:
         self.route_id = route_id
         self.route = route  # for a reverse run the reverse route (`core.reverse`)
         self.direction = direction
+        self.end_m = end_m  # where the run ends along its route (m; None: the route's end)
         self.navigator = navigator
         self.params = params
         self.started_s = started_s
@@ -280,6 +293,7 @@ class RunSession:
             loc_bad_since_s=self.loc_bad_since_s,
             params=self.params,
             route=self.route,
+            end_m=self.end_m,
         )
         self.loc_bad_since_s = decision.loc_bad_since_s
         self.prev_state = state

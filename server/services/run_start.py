@@ -37,7 +37,7 @@ from core.reverse import reverse_distance_m
 from core.route import Route
 from core.start_check import StartCheck, check_start
 from core.turn_in_place import turn_for
-from server.services.errors import Conflict, NotAtStart
+from server.services.errors import Conflict, InvalidRequest, NotAtStart
 
 #: A robot within this distance (m, odometry) of where teaching ended has not left the end.
 STILL_AT_END_M = 0.5
@@ -252,3 +252,29 @@ def plan_start(
             )
         d = 0.0
     return StartPlan(direction=direction, start_m=d, heading_deg=heading, turn_rad=turn)
+
+
+#: A run's own end (`to_m`) must lie at least this far (m) ahead of where it starts.
+MIN_RUN_M = 0.5
+
+
+def run_end_m(
+    route_id: int, route: Route, direction: Direction, start_m: float, to_m: float
+) -> float:
+    """Where a run that is to stop at `to_m` (m along the route as taught) ends along its
+    own route (the reverse route's axis for a reverse run); `InvalidRequest` outside the
+    route, `Conflict` when it does not lie at least `MIN_RUN_M` ahead of `start_m`."""
+    length = route.length_m
+    if not (math.isfinite(to_m) and 0.0 <= to_m <= length):
+        raise InvalidRequest(
+            f"to_m must be within route {route_id}'s 0..{length:.1f} m, got {to_m}"
+        )
+    end = to_m if direction == "forward" else reverse_distance_m(length, to_m)
+    if end < start_m + MIN_RUN_M:
+        ahead = "ahead of" if direction == "forward" else "behind (towards the start of)"
+        raise Conflict(
+            f"the run would end at {to_m:.1f} m, which is not {ahead} the robot on route "
+            f"{route_id} by {MIN_RUN_M} m: it stands at "
+            f"{start_m if direction == 'forward' else reverse_distance_m(length, start_m):.1f} m"
+        )
+    return end

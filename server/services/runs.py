@@ -53,6 +53,7 @@ from server.services.run_start import (
     TeachEnd,
     plan_start,
     require_not_at_teach_end,
+    run_end_m,
 )
 from server.services.safety import SafetyStop, StallMonitor
 from server.services.telemetry import Telemetry
@@ -137,6 +138,7 @@ class RunController:
         recent_panorama: Callable[[], NDArray[np.uint8]],
         robot_state_xy: tuple[float, float] | None,
         direction: Direction = "forward",
+        to_m: float | None = None,
     ) -> RunStart:
         """Repeat a route autonomously from where the robot stands on it, forward or in
         reverse (`core.reverse`: back towards the start, driving forwards).
@@ -148,6 +150,8 @@ class RunController:
         turns on the spot first (`server.services.run_start.plan_start`). Raises
         `NotAtStart` (a `Conflict`, with a hint) when the robot is not on the route, is at
         the end it would drive to, or (forward) has not moved since teaching ended there.
+        `to_m` (m along the route as taught) ends the run there instead of at the end it
+        drives to (a mission's leg); it must lie ahead of the robot (`Conflict`).
         """
         if method not in METHODS:
             raise InvalidRequest(f"method must be one of {', '.join(METHODS)}, got {method!r}")
@@ -189,6 +193,7 @@ class RunController:
         plan = plan_start(route_id, route, found, direction, sim=sim)
         start_m = plan.start_m
         theta0 = math.radians(plan.heading_deg)
+        end_m = None if to_m is None else run_end_m(route_id, route, direction, start_m, to_m)
         # the first step's references read and their spectra built here, not in the loop
         # (the navigator is not shared yet)
         navigator.prefetch(navigator.initial_state(start_m, theta_delta_rad=theta0))
@@ -199,6 +204,7 @@ class RunController:
             "start_distance_m": start_m,
             "start_theta_delta_rad": theta0,
             "turn_deg": math.degrees(plan.turn_rad),
+            "end_m": end_m,
             "localisation": _localisation_info(found),
             "started_clock_s": t0,
             "service_params": self.params.to_dict(),
@@ -242,6 +248,7 @@ class RunController:
                 submit=self._writer.submit,
                 turn_rad=plan.turn_rad,
                 direction=direction,
+                end_m=end_m,
             )
         started = self.get(run_id)
         with self._lock:

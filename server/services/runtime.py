@@ -388,7 +388,11 @@ class Runtime:
 
     # ------------------------------------------------------------------ runs
     def start_run(
-        self, route_id: int, method: Method = "zk", direction: Direction = "forward"
+        self,
+        route_id: int,
+        method: Method = "zk",
+        direction: Direction = "forward",
+        to_m: float | None = None,
     ) -> RunStart:
         """Repeat a route autonomously from where the robot is on it, forward or in reverse
         (see `RunController.start`)."""
@@ -401,6 +405,7 @@ class Runtime:
             recent_panorama=self.control.recent_panorama,
             robot_state_xy=None if state is None else (state.x_m, state.y_m),
             direction=direction,
+            to_m=to_m,
         )
         self.teleop.drop("an autonomous run started", brake=False)
         self._publish_status()

@@ -351,6 +351,25 @@ def test_a_reverse_run_turns_round_and_drives_the_route_back_to_its_start(
     assert report.recorded_finish == report.replayed_finish == "completed"
 
 
+def test_a_run_told_where_to_stop_stops_there(taught: Taught) -> None:
+    """`to_m` (a mission leg's end): from the start, a run to 10 m completes there."""
+    rt = taught.runtime
+    ensure_references(taught)
+    reset_to_start(taught, TEACHING_CONDITION)
+    run_id = rt.start_run(taught.route_id, "zk", to_m=10.0).run_id
+    info = rt.wait_run(run_id, timeout_s=120.0)
+    if info.state == "running":
+        info = rt.stop_run(run_id)
+    assert info.state == "completed", info.stop_reason
+    assert_robot_stopped(taught)
+    truth = rt.route_truth_path(taught.route_id)
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
+    end = taught.sim.truth()
+    nearest = int(np.argmin(np.hypot(truth[:, 0] - end.x_m, truth[:, 1] - end.y_m)))
+    print(f"\nstopped at {along[nearest]:.2f} m of the taught path (asked 10 m)")
+    assert along[nearest] == pytest.approx(10.0, abs=0.3)
+
+
 def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:
     from server.services.errors import Conflict
 

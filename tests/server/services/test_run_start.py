@@ -11,8 +11,8 @@ import pytest
 from core.global_localisation import Localisation
 from core.params import NavParams
 from core.route import Route
-from server.services.errors import NotAtStart
-from server.services.run_start import StartPlan, plan_start
+from server.services.errors import Conflict, InvalidRequest, NotAtStart
+from server.services.run_start import StartPlan, plan_start, run_end_m
 
 
 def _route(loop: bool = False) -> Route:
@@ -99,3 +99,14 @@ def test_at_the_end_of_a_loop_is_at_its_start() -> None:
     loop = _route(loop=True)
     assert _plan(_found(loop.length_m - 0.2), route=loop).start_m == 0.0
     assert _plan(_found(0.2, direction="reverse"), "reverse", route=loop).start_m == 0.0
+
+
+def test_a_runs_own_end_lies_ahead_the_way_it_goes() -> None:
+    assert run_end_m(1, ROUTE, "forward", 5.0, 12.0) == 12.0
+    assert run_end_m(1, ROUTE, "reverse", 5.0, 3.0) == pytest.approx(ROUTE.length_m - 3.0)
+    with pytest.raises(Conflict, match="not ahead of the robot"):
+        run_end_m(1, ROUTE, "forward", 5.0, 5.2)
+    with pytest.raises(Conflict, match="behind"):
+        run_end_m(1, ROUTE, "reverse", ROUTE.length_m - 12.0, 12.3)
+    with pytest.raises(InvalidRequest, match="within route 1"):
+        run_end_m(1, ROUTE, "forward", 0.0, ROUTE.length_m + 1.0)
