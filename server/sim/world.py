@@ -622,6 +622,12 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
         "long": np.array(
             [(0, 0), (200, 0), (200, 100), (-40, 100), (-40, -60), (-8, -60)], np.float64
         ),
+        # a network of four routes on the corridors above (issue 16; no scene changes):
+        # the mall, and three that start where another ends
+        "mall": np.array([(0, 0), (140, 0)], np.float64),
+        "south": np.array([(140, 0), (140, -50), (60, -50), (60, -18), (40, -18)], np.float64),
+        "east": np.array([(140, 0), (200, 0), (200, 100)], np.float64),
+        "north": np.array([(200, 100), (-40, 100)], np.float64),
     }
     squares = {"market": np.array([(80, -22), (125, -22), (125, 22), (80, 22)], np.float64)}
     return routes, squares, (-90.0, -100.0, 275.0, 145.0)
@@ -640,7 +646,14 @@ def _layout_plaza(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[fl
     b.scatter_trees(8, -28, 45, -6, 8)
     b.tree_row((26.5, 24), (26.5, 40), 6.0)
     b.props_along((-12, 0), (44, 0), -2.5, 12.0, ("lamp_post", "bench"))
-    routes = {"short": np.array([(0, 0), (30, 0), (30, 20)], np.float64)}
+    routes = {
+        "short": np.array([(0, 0), (30, 0), (30, 20)], np.float64),
+        # a network of three routes on the short route's corridor (issue 16), one of them
+        # taught the other way: every junction at (15, 0) or (30, 0)
+        "west": np.array([(0, 0), (15, 0)], np.float64),
+        "corner-back": np.array([(30, 20), (30, 0), (15, 0)], np.float64),
+        "east": np.array([(15, 0), (30, 0)], np.float64),
+    }
     squares = {"market": np.array([(8, -16), (24, -16), (24, -4), (8, -4)], np.float64)}
     return routes, squares, (-30.0, -40.0, 60.0, 50.0)
 

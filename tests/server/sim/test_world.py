@@ -100,3 +100,29 @@ def test_route_point_at_interpolates_along_the_polyline(campus: World) -> None:
     assert (p.x_m, p.y_m) == pytest.approx((30.0, 10.0))
     assert p.theta_rad == pytest.approx(math.pi / 2)
     assert r.point_at(-5.0).x_m == 0.0 and r.point_at(1e3).y_m == pytest.approx(20.0)
+
+
+PAPER_ROUTES = {"campus": ("short", "medium", "long"), "plaza": ("short",)}
+
+
+@pytest.mark.parametrize("world_name", ["campus", "plaza"])
+def test_network_routes_lie_on_the_paper_routes_corridors(world_name: str) -> None:
+    """The routes added for the network (issue 16) follow the corridors of the paper's
+    routes, so they clear no scenery of their own (the world renders as before), and each
+    meets another one at its start or end (a junction)."""
+    world = build_world(world_name, seed=0)
+    paper = [world.routes[n].waypoints for n in PAPER_ROUTES[world_name]]
+    extra = [n for n in world.routes if n not in PAPER_ROUTES[world_name]]
+    assert len(extra) >= 3
+    for name in extra:
+        pts = world.routes[name].waypoints
+        for a, b in itertools.pairwise(pts):
+            for s in np.linspace(0.0, 1.0, 25):
+                q = a + s * (b - a)
+                off = min(
+                    point_segment_distances(q, p[:-1], p[1:]).min() for p in paper
+                )
+                assert off < 1e-9, (name, q)
+        ends = [world.routes[o].waypoints[[0, -1]] for o in extra if o != name]
+        mine = pts[[0, -1]]
+        assert any(np.min(np.hypot(*(e[:, None] - mine[None]).T)) < 1e-9 for e in ends), name
