@@ -44,7 +44,9 @@ class Tick:
 
     `panorama` is the unwarped image of a *new* camera frame (None when the camera delivered
     nothing new); `since_new_frame_s` is the time since the newest new frame; the errors say
-    why the camera or the robot link gave nothing.
+    why the camera or the robot link gave nothing. `scene_epoch` is the simulator's
+    teleport count when sensing began (`ControlLoop.scene_epoch`): a tick of an older one
+    shows a place the robot has left.
     """
 
     t_s: float
@@ -55,6 +57,7 @@ class Tick:
     camera_error: str | None
     link_error: str | None
     since_new_frame_s: float
+    scene_epoch: int = 0
 
 
 class ControlLoop:
@@ -224,6 +227,12 @@ class ControlLoop:
             if sim is not None:
                 sim.end_lockstep()
 
+    @property
+    def scene_epoch(self) -> int:
+        """+1 at each teleport of the simulated robot (`scene_moved`)."""
+        with self._lock:
+            return self._scene_epoch
+
     def _sense(self) -> Tick:
         hw = self.hardware
         t = hw.clock.now()
@@ -272,6 +281,7 @@ class ControlLoop:
             camera_error=camera_error,
             link_error=link_error,
             since_new_frame_s=t - last_new,
+            scene_epoch=epoch,
         )
 
     def _unwarp_frame(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:

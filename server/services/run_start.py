@@ -256,6 +256,8 @@ def plan_start(
 
 #: A run's own end (`to_m`) must lie at least this far (m) ahead of where it starts.
 MIN_RUN_M = 0.5
+#: A `to_m` this little (m) beyond the route's last reference is its end.
+END_SNAP_M = 0.5
 
 
 def run_end_m(
@@ -263,8 +265,11 @@ def run_end_m(
 ) -> float:
     """Where a run that is to stop at `to_m` (m along the route as taught) ends along its
     own route (the reverse route's axis for a reverse run); `InvalidRequest` outside the
-    route, `Conflict` when it does not lie at least `MIN_RUN_M` ahead of `start_m`."""
+    route (up to `END_SNAP_M` past its end is its end), `Conflict` when it does not lie at
+    least `MIN_RUN_M` ahead of `start_m`."""
     length = route.length_m
+    if length < to_m <= length + END_SNAP_M:
+        to_m = length  # the route's end as taught (its last frame may be no reference)
     if not (math.isfinite(to_m) and 0.0 <= to_m <= length):
         raise InvalidRequest(
             f"to_m must be within route {route_id}'s 0..{length:.1f} m, got {to_m}"

@@ -37,6 +37,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -479,18 +480,22 @@ class Runtime:
     # ------------------------------------------------------------------ the control tick
     def _on_tick(self, tick: Tick) -> None:
         """Publish what the tick sensed; record a teaching frame or step the run."""
-        state, panorama = tick.state, tick.panorama
+        state, shown = tick.state, tick.panorama
         odom = None if state is None else Pose2D(state.x_m, state.y_m, state.theta_rad)
         self.telemetry.publish_message(lambda: PoseTopic(tick.t_s, odom, tick.truth))
-        if panorama is not None:
-            self.telemetry.publish_message(lambda: PanoramaTopic(panorama))
-        with self.activity.lock:
+        if shown is not None:
+            self.telemetry.publish_message(lambda: PanoramaTopic(shown))
+        with self.activity.lock:  # a teleport (`sim_reset`) holds it: the check is exact
             teach, run = self.activity.teach, self.activity.run
+            moved = tick.scene_epoch != self.control.scene_epoch
+        # sensed before the simulator moved the robot: another place's frame, for nobody
+        step = replace(tick, panorama=None) if moved and shown is not None else tick
+        panorama = step.panorama
         if teach is not None and panorama is not None and state is not None:
-            teach.offer(tick.t_s, panorama, state, tick.truth)
+            teach.offer(step.t_s, panorama, state, step.truth)
             self.telemetry.publish_message(lambda: TeachTopic(teach.progress()))
         if run is not None:
-            self.runs.tick(tick, run)
+            self.runs.tick(step, run)
         self._publish_status()
 
     def _on_tick_wall(self, wall_s: float) -> None:

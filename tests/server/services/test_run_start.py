@@ -110,3 +110,4 @@ def test_a_runs_own_end_lies_ahead_the_way_it_goes() -> None:
         run_end_m(1, ROUTE, "reverse", ROUTE.length_m - 12.0, 12.3)
     with pytest.raises(InvalidRequest, match="within route 1"):
         run_end_m(1, ROUTE, "forward", 0.0, ROUTE.length_m + 1.0)
+    assert run_end_m(1, ROUTE, "forward", 0.0, ROUTE.length_m + 0.3) == ROUTE.length_m
