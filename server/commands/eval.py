@@ -1,5 +1,6 @@
 """`retrace eval`: closed-loop experiments in the simulator (Zhang & Kleeman section V),
-side by side with the Matsumoto baseline; writes report.md, summary.json and PNG plots."""
+side by side with the Matsumoto baseline; writes report.md, summary.json and PNG plots.
+`--sweep AXIS[,AXIS]` runs robustness sweeps instead: sweeps.json, sweeps.md, sweep-*.png."""
 
 from __future__ import annotations
 
@@ -75,6 +76,13 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--no-closed-loop", action="store_true", help="only the offline analyses (Figs. 6-8, 15-16)"
     )
+    parser.add_argument(
+        "--sweep",
+        metavar="NAME[,NAME]",
+        help="robustness sweeps instead of the matrix: both methods along each axis (occlusion, "
+        "exposure, start_offset, odometry, speed, structure, terrain), everything else at the "
+        "defaults; reports each method's breaking point (--quick: short route, 4 points)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -121,7 +129,31 @@ def preflight_ray(address: str | None) -> None:
         check_reachable(address)
 
 
+def run_sweep(args: argparse.Namespace) -> int:
+    """`retrace eval --sweep`: unknown or unavailable axes are usage errors (exit 2)."""
+    from server.eval.results import dumps
+    from server.eval.sweep_run import check_axes, run_sweeps
+    from server.eval.sweeps import parse_axes
+
+    axes = parse_axes(args.sweep)
+    check_axes(axes)
+    options = options_from_args(args)
+    if args.backend == "ray":
+        preflight_ray(options.address)
+    outcome = run_sweeps(axes, options)
+    if args.json:
+        print(dumps(outcome.doc))
+    else:
+        print(f"report: {outcome.report_path}")
+        print(f"sweeps: {outcome.json_path}")
+        for sweep in outcome.sweeps:
+            print(f"{sweep.axis.name}: breaking points {sweep.breaking_points()}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.sweep is not None:
+        return run_sweep(args)
     from server.eval.pipeline import run_eval
     from server.eval.ray_backend import RayBackendError
     from server.eval.results import dumps

@@ -32,9 +32,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from core.params import NavParams, SteeringParams
 from server.eval.experiments import (
+    NO_DISTURBANCE,
     TEACH_CONDITION,
     Condition,
+    Disturbance,
     Experiment,
     OdometryCorruption,
     routes_needed,
@@ -129,6 +132,8 @@ def make_runtime(
     condition: str,
     corruption: OdometryCorruption | None = None,
     occluders: str = "none",
+    disturbance: Disturbance = NO_DISTURBANCE,
+    path_xy: NDArray[np.float64] | None = None,
 ) -> Runtime:
     """A started `Runtime` on `SimHardware` with its own database at `db_dir`.
 
@@ -136,39 +141,94 @@ def make_runtime(
     becomes the simulated robot's wheel-radius error (extra slip and a wrong wheel radius
     give the same odometry error: the encoders count rim travel the ground did not give)
     and its rough-ground slip,
-    `occluders` the renderer's dynamic occluders.
+    `occluders` the renderer's dynamic occluders. A `disturbance` other than none builds
+    `server.eval.disturbed_sim.DisturbedSim` (its people stand beside `path_xy`, the taught
+    path); ``runtime.hardware.sim.measured`` then says what it measured of it.
     """
     from server.assembly import build_runtime
-    from server.config import Settings, SimSettings
+    from server.config import RobotSettings, Settings, SimSettings
     from server.hardware import hardware_from_sim
     from server.sim.hardware import SimHardware
 
-    settings = Settings(
-        hardware="sim",
-        routes_db=db_dir,
-        sim=SimSettings(world=config.world, condition=condition, seed=config.seed),
-    )
+    robot = RobotSettings()
     model_kwargs: dict[str, Any] = {}
     if corruption is not None and not corruption.is_identity:
         left, right = corruption.encoder_scale()
         model_kwargs["wheel_radius_error"] = (left - 1.0, right - 1.0)
         model_kwargs["rough_slip"] = corruption.rough_slip
-    sim = SimHardware(
-        world_name=config.world,
-        seed=config.seed,
-        condition=condition,
-        time_scale=config.time_scale,
-        occluders=occluders,
-        model_kwargs=model_kwargs,
+    sim_kwargs: dict[str, Any] = {
+        "world_name": config.world,
+        "seed": config.seed,
+        "condition": condition,
+        "time_scale": config.time_scale,
+        "occluders": occluders,
+        "model_kwargs": model_kwargs,
+    }
+    nav_params = None
+    if disturbance == NO_DISTURBANCE:
+        sim: SimHardware = SimHardware(**sim_kwargs)
+    else:
+        from server.eval.disturbed_sim import DisturbedSim
+
+        speed = disturbance.speed_mps
+        if speed is not None:
+            robot = RobotSettings(max_speed_mps=max(robot.max_speed_mps, speed))
+            nav_params = speed_params(speed)
+        features: dict[str, Any] = dict(disturbance.sim_features())
+        sim = DisturbedSim(
+            **sim_kwargs,
+            **features,  # a TypeError where the simulator lacks one (`sweeps.missing_feature`)
+            **_crowd_kwargs(config, condition, disturbance.occlusion, path_xy),
+            exposure_stops=disturbance.exposure_stops,
+            max_speed_mps=robot.max_speed_mps if speed is not None else None,
+        )
+    settings = Settings(
+        hardware="sim",
+        routes_db=db_dir,
+        robot=robot,
+        sim=SimSettings(world=config.world, condition=condition, seed=config.seed),
     )
     hardware = hardware_from_sim(sim)
-    runtime = build_runtime(settings, hardware=hardware)
+    runtime = build_runtime(settings, hardware=hardware, nav_params=nav_params)
     try:
         runtime.start()
     except BaseException:
         runtime.close()
         raise
     return runtime
+
+
+def speed_params(speed_mps: float) -> NavParams:
+    """The paper's parameters with `speed_mps` on straights and the paper's turn / straight
+    ratio (0.45 / 0.60) of it in sharp turns."""
+    base = SteeringParams()
+    steering = replace(
+        base,
+        v_straight_mps=speed_mps,
+        v_turn_mps=speed_mps * base.v_turn_mps / base.v_straight_mps,
+    )
+    return NavParams(steering=steering)
+
+
+def _crowd_kwargs(
+    config: StackConfig, condition: str, occlusion: float, path_xy: NDArray[np.float64] | None
+) -> dict[str, Any]:
+    """`DisturbedSim` arguments for people covering `occlusion` of the panorama."""
+    if not occlusion:
+        return {}
+    if path_xy is None:
+        raise ValueError("an occlusion disturbance needs the taught path")
+    from server.data import SIM_CAMERA_FILE
+    from server.eval.disturbed_sim import people_covering
+    from server.formats import read_camera_model
+    from server.sim.world import build_world
+
+    world = build_world(config.world, seed=config.seed)
+    camera = read_camera_model(SIM_CAMERA_FILE)
+    people, covered = people_covering(
+        world, camera, condition, path_xy, occlusion, seed=config.seed
+    )
+    return {"world": world, "extra_people": people, "measured": {"occlusion": covered}}
 
 
 def sim_condition(condition: Condition) -> str:
@@ -340,16 +400,23 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
     db_dir = _worker_db(config, taught)
     started = time.monotonic()
     condition = sim_condition(experiment.condition)
+    disturbance = experiment.disturbance
     runtime = make_runtime(
         config,
         db_dir,
         condition=condition,
         corruption=experiment.corruption,
         occluders=experiment.occluders,
+        disturbance=disturbance,
+        path_xy=taught.path_xy,
     )
+    measured = dict(getattr(_sim(runtime), "measured", {}))
+    speed = disturbance.speed_mps
+    turn_speed = (speed_params(speed) if speed is not None else NavParams()).steering.v_turn_mps
     try:
         clock = runtime.hardware.clock
-        runtime.sim_reset(*_start_pose(runtime, taught.route), condition)
+        start = disturbance.start_pose(*_start_pose(runtime, taught.route))
+        runtime.sim_reset(*start, condition)
         runtime.localise(taught.route_id)  # builds the route's localisation index
         with _sim(runtime).scripted() as steps:  # the same steps on every invocation
             steps.step()  # a frame at the start, at the restarted time
@@ -357,7 +424,7 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
             run_id = runtime.start_run(taught.route_id, method=experiment.method).run_id
             steps.run_until(
                 lambda: runtime.get_run(run_id).state != "running",
-                max_s=2.0 * expected_sim_s(taught),
+                max_s=2.0 * expected_sim_s(taught, turn_speed),
                 wall_timeout_s=MAX_RUN_WALL_S,
             )
             sim_s = clock.now() - t0
@@ -372,7 +439,7 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         samples = store.run_samples(run_id, images=False)
         if not config.keep_recordings:
             store.drop_run_samples(run_id)
-    return measure(
+    result = measure(
         taught,
         experiment,
         samples,
@@ -382,6 +449,7 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         wall_s=time.monotonic() - started,
         sim_s=sim_s,
     )
+    return replace(result, measured=measured)
 
 
 def measure(
@@ -460,22 +528,15 @@ def compact_worker_dbs(db_root: Path) -> None:
             store.vacuum()
 
 
-def run_experiments(
-    experiments: Sequence[Experiment],
+def teach_routes(
+    routes: Sequence[str],
     config: StackConfig,
     *,
     workers: int,
     progress: Progress,
-    out_dir: Path,
     runner: JobRunner = map_jobs,
-) -> tuple[Section, tuple[ExperimentResult, ...]]:
-    """Teach every route needed, run every experiment, plot; returns the report section.
-
-    `runner` runs the teaching and run jobs (default: `workers` local processes)."""
-    from server.eval.trajectory_plots import closed_loop_figures
-
-    routes = routes_needed(experiments)
-    progress.total = len(experiments) + len(routes)
+) -> tuple[dict[str, TaughtRoute], dict[str, str]]:
+    """Teach every route (one job each): ``({route: taught}, {route: why it failed})``."""
     teach_errors: dict[str, str] = {}
 
     def teach_failed(i: int, error: BaseException) -> TaughtRoute | None:
@@ -494,8 +555,21 @@ def run_experiments(
         on_result=report_taught,
         on_error=teach_failed,
     )
-    taught_list = [t for t in maybe_taught if t is not None]
-    taught = {t.route: t for t in taught_list}
+    return {t.route: t for t in maybe_taught if t is not None}, teach_errors
+
+
+def run_taught(
+    experiments: Sequence[Experiment],
+    taught: dict[str, TaughtRoute],
+    teach_errors: dict[str, str],
+    config: StackConfig,
+    *,
+    workers: int,
+    progress: Progress,
+    runner: JobRunner = map_jobs,
+) -> tuple[ExperimentResult, ...]:
+    """Run every experiment on its taught route (in `experiments`' order); an experiment
+    whose route could not be taught fails with the teaching error."""
     failed = [failed_result(e, teach_errors[e.route]) for e in experiments if e.route not in taught]
     if failed:  # their routes could not be taught: counted as done, in one line
         progress.advance(f"{len(failed)} runs without a taught route", n=len(failed))
@@ -521,7 +595,33 @@ def run_experiments(
     if not config.keep_recordings:
         compact_worker_dbs(config.db_root)
     by_key = {r.experiment.key: r for r in [*ran, *failed]}
-    results = tuple(by_key[e.key] for e in experiments)
+    return tuple(by_key[e.key] for e in experiments)
+
+
+def run_experiments(
+    experiments: Sequence[Experiment],
+    config: StackConfig,
+    *,
+    workers: int,
+    progress: Progress,
+    out_dir: Path,
+    runner: JobRunner = map_jobs,
+) -> tuple[Section, tuple[ExperimentResult, ...]]:
+    """Teach every route needed, run every experiment, plot; returns the report section.
+
+    `runner` runs the teaching and run jobs (default: `workers` local processes)."""
+    from server.eval.trajectory_plots import closed_loop_figures
+
+    routes = routes_needed(experiments)
+    progress.total = len(experiments) + len(routes)
+    taught, teach_errors = teach_routes(
+        routes, config, workers=workers, progress=progress, runner=runner
+    )
+    taught_list = list(taught.values())
+    results = run_taught(
+        experiments, taught, teach_errors, config, workers=workers, progress=progress,
+        runner=runner,
+    )  # fmt: skip
     figures = closed_loop_figures(results, taught, out_dir)
     data = {
         "taught_routes": [

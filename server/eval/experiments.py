@@ -8,7 +8,8 @@ section V) map onto groups:
 - ``occlusion``: pedestrians (Fig. 16) and the market (Fig. 21);
 - ``long``: the ~732 m "long" route under 7 conditions (section V-D);
 - ``odometry``: systematic slip and wheel-radius error during the repeat (beyond the paper);
-- ``quick``: the reduced CI set on the ~50 m "short" route.
+- ``quick``: the reduced CI set on the ~50 m "short" route;
+- ``sweep``: one disturbance at a time along an axis (`server.eval.sweeps`).
 
 Every route is taught once under `TEACH_CONDITION` (12:37, sunny) and every experiment is
 run with both methods (``zk`` and the ``matsumoto`` baseline) on the same world.
@@ -16,6 +17,7 @@ run with both methods (``zk`` and the ``matsumoto`` baseline) on the same world.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -25,7 +27,9 @@ from server.sim.conditions import TABLE_I as SIM_TABLE_I
 Method = Literal["zk", "matsumoto"]
 METHODS: tuple[Method, ...] = ("zk", "matsumoto")
 Occluders = Literal["none", "pedestrians", "market"]
-GROUPS: tuple[str, ...] = ("quick", "lighting", "ground_truth", "occlusion", "long", "odometry")
+GROUPS: tuple[str, ...] = (
+    "quick", "lighting", "ground_truth", "occlusion", "long", "odometry", "sweep",
+)  # fmt: skip
 
 TEACH_TIME = "12:37"
 TEACH_SKY = "sunny"
@@ -182,6 +186,81 @@ class OdometryCorruption:
 
 NO_CORRUPTION = OdometryCorruption()
 
+
+@dataclass(frozen=True, slots=True)
+class Disturbance:
+    """What a robustness sweep changes in the repeat (not while teaching); zero = default.
+
+    Attributes
+    ----------
+    occlusion : float
+        Fraction of the panorama covered by people standing beside the route (0..0.9).
+    exposure_stops : float
+        Offset of the auto-gain target from the teaching camera's (EV; + brighter).
+    start_offset_m : float
+        Start this far left of the taught start, same heading (m; - right).
+    speed_mps : float or None
+        Straight-section speed (m/s; turns at the paper's 0.45/0.60 of it); None: the paper's.
+    structure : float
+        Fraction of the scene's movable things changed (0..1; needs a simulator feature).
+    terrain_m : float
+        Ground height-field amplitude (m; needs a simulator feature).
+    """
+
+    occlusion: float = 0.0
+    exposure_stops: float = 0.0
+    start_offset_m: float = 0.0
+    speed_mps: float | None = None
+    structure: float = 0.0
+    terrain_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.occlusion <= 0.9:
+            raise ValueError(f"occlusion must be in [0, 0.9], got {self.occlusion}")
+        if not abs(self.exposure_stops) <= 6.0:
+            raise ValueError(f"exposure_stops must be in [-6, 6], got {self.exposure_stops}")
+        if not abs(self.start_offset_m) <= 3.0:
+            raise ValueError(f"start_offset_m must be in [-3, 3], got {self.start_offset_m}")
+        if self.speed_mps is not None and not 0.05 <= self.speed_mps <= 1.5:
+            raise ValueError(f"speed_mps must be in [0.05, 1.5], got {self.speed_mps}")
+        if not 0.0 <= self.structure <= 1.0:
+            raise ValueError(f"structure must be in [0, 1], got {self.structure}")
+        if not 0.0 <= self.terrain_m <= 1.0:
+            raise ValueError(f"terrain_m must be in [0, 1], got {self.terrain_m}")
+
+    def start_pose(self, x_m: float, y_m: float, theta_deg: float) -> tuple[float, float, float]:
+        """(x m, y m, heading deg) of a start `start_offset_m` to the left of the given one."""
+        theta = math.radians(theta_deg)
+        off = self.start_offset_m
+        return x_m - off * math.sin(theta), y_m + off * math.cos(theta), theta_deg
+
+    def sim_features(self) -> dict[str, float]:
+        """``{SimHardware keyword: value}`` of the non-zero fields in `SIM_FEATURES`."""
+        return {kw: getattr(self, name) for name, kw in SIM_FEATURES.items() if getattr(self, name)}
+
+    def label(self) -> str:
+        parts = [
+            f"{name} {value:g}"
+            for name, value in (
+                ("occlusion", self.occlusion),
+                ("exposure", self.exposure_stops),
+                ("start offset", self.start_offset_m),
+                ("structure", self.structure),
+                ("terrain", self.terrain_m),
+            )
+            if value
+        ]
+        if self.speed_mps is not None:
+            parts.append(f"speed {self.speed_mps:g}")
+        return ", ".join(parts) or "none"
+
+
+NO_DISTURBANCE = Disturbance()
+
+#: `Disturbance` fields the simulator has to provide, and the `SimHardware` keyword each
+#: becomes (`Disturbance.sim_features`).
+SIM_FEATURES: dict[str, str] = {"structure": "scene_change", "terrain_m": "terrain_amplitude_m"}
+
 #: Beyond the paper: errors that do NOT repeat between teaching and repeating.
 ODOMETRY_CASES: tuple[tuple[str, OdometryCorruption], ...] = (
     ("slip-both-5pct", OdometryCorruption(left_slip=0.05, right_slip=0.05)),
@@ -213,6 +292,8 @@ class Experiment:
         Dynamic occluders present during the repeat only.
     corruption : OdometryCorruption
         Systematic odometry error during the repeat only.
+    disturbance : Disturbance
+        What else differs from teaching during the repeat (the sweeps).
     waypoint_spacing_m : float
         Ground-truth waypoint spacing along the taught path (m).
     label : str
@@ -226,6 +307,7 @@ class Experiment:
     method: Method
     occluders: Occluders = "none"
     corruption: OdometryCorruption = field(default=NO_CORRUPTION)
+    disturbance: Disturbance = field(default=NO_DISTURBANCE)
     waypoint_spacing_m: float = 10.0
     label: str = ""
 

@@ -152,41 +152,32 @@ def run_eval(
         from server.eval.closed_loop import StackConfig, run_experiments
 
         experiments = select_experiments(options)
-        if options.keep_db:
-            db_root = (out_dir / "routes_db").resolve()  # the same path in every worker
-            db_root.mkdir(parents=True, exist_ok=True)
-            tmp = None
-        else:
-            tmp = tempfile.mkdtemp(prefix="retrace-eval-")
-            db_root = Path(tmp)
         try:
-            config = StackConfig(
-                world=options.world,
-                seed=options.seed,
-                time_scale=options.time_scale,
-                db_root=db_root,
-                keep_recordings=options.keep_recordings,
-            )
-            bar = Progress(
-                len(experiments) + 1, title="eval", enabled=options.progress
-            )  # +1: teaching
-            with job_runner(options, say) as (runner, workers):
-                section, results = run_experiments(
-                    experiments,
-                    config,
-                    workers=options.workers,
-                    progress=bar,
-                    out_dir=out_dir,
-                    runner=runner,
+            with route_db_root(options) as db_root:
+                config = StackConfig(
+                    world=options.world,
+                    seed=options.seed,
+                    time_scale=options.time_scale,
+                    db_root=db_root,
+                    keep_recordings=options.keep_recordings,
                 )
-            sections.append(section)
+                bar = Progress(
+                    len(experiments) + 1, title="eval", enabled=options.progress
+                )  # +1: teaching
+                with job_runner(options, say) as (runner, workers):
+                    section, results = run_experiments(
+                        experiments,
+                        config,
+                        workers=options.workers,
+                        progress=bar,
+                        out_dir=out_dir,
+                        runner=runner,
+                    )
+                sections.append(section)
         except BaseException:
             if offline_pool is not None:
                 offline_pool.shutdown(cancel_futures=True)
             raise
-        finally:
-            if tmp is not None:
-                shutil.rmtree(tmp, ignore_errors=True)
     if offline_future is not None and offline_pool is not None:
         try:
             sections = offline_future.result() + sections  # an analysis that failed raises
@@ -222,6 +213,22 @@ def run_eval(
     summary_path = out_dir / "summary.json"
     summary_path.write_text(dumps(doc) + "\n")
     return EvalOutcome(tuple(results), doc, out_dir, report_path, summary_path)
+
+
+@contextmanager
+def route_db_root(options: EvalOptions) -> Iterator[Path]:
+    """The folder for the route databases: ``out_dir/routes_db`` (kept, an absolute path so
+    that every worker sees the same) with `options.keep_db`, else a temporary folder."""
+    if options.keep_db:
+        db_root = (options.out_dir / "routes_db").resolve()
+        db_root.mkdir(parents=True, exist_ok=True)
+        yield db_root
+        return
+    tmp = tempfile.mkdtemp(prefix="retrace-eval-")
+    try:
+        yield Path(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 @contextmanager

@@ -212,3 +212,53 @@ def convergence_trajectories(
     ax_b.legend(fontsize=7)
     fig.suptitle(title)
     return _save(fig, path)
+
+
+@dataclass(frozen=True, slots=True)
+class SweepLine:
+    """One method along a sweep axis (arrays over the axis values)."""
+
+    method: str
+    values: NDArray[np.float64]
+    lateral_avg_cm: NDArray[np.float64]
+    lateral_max_cm: NDArray[np.float64]
+    completed: NDArray[np.bool_]
+    progress: NDArray[np.float64]
+    breaking_point: float | None
+
+
+def sweep(
+    path: Path, lines: Sequence[SweepLine], *, title: str, xlabel: str, limit_cm: float
+) -> Path:
+    """Lateral avg (dashed) and max (solid) over all samples (cm, log scale) and completion
+    against a sweep axis; crosses mark failed runs, dotted verticals the breaking points."""
+    plt = _pyplot()
+    fig, (ax_err, ax_done) = plt.subplots(
+        2, 1, figsize=(7, 6), sharex=True, gridspec_kw={"height_ratios": [2.2, 1]}
+    )
+    for line in lines:
+        style = METHOD_STYLE.get(line.method, {"color": "gray", "label": line.method})
+        color = style["color"]
+        ax_err.plot(line.values, line.lateral_max_cm, "-o", color=color, ms=4,
+                    label=f"{style['label']} max")  # fmt: skip
+        ax_err.plot(line.values, line.lateral_avg_cm, "--", color=color, lw=1.0,
+                    label=f"{style['label']} avg")  # fmt: skip
+        failed = ~line.completed
+        top = np.where(np.isfinite(line.lateral_max_cm), line.lateral_max_cm, limit_cm)
+        ax_err.plot(line.values[failed], top[failed], "x", color="tab:red", ms=9, mew=2)
+        ax_done.plot(line.values, 100 * line.progress, "-o", color=color, ms=4,
+                     label=style["label"])  # fmt: skip
+        if line.breaking_point is not None:
+            for ax in (ax_err, ax_done):
+                ax.axvline(line.breaking_point, color=color, ls=":", lw=1.2)
+    ax_err.axhline(limit_cm, color="tab:red", lw=0.8, ls="--", label=f"{limit_cm:g} cm")
+    ax_err.set_yscale("log")
+    ax_err.set_ylabel("|lateral| over all samples (cm)")
+    ax_err.set_title(title)
+    ax_err.grid(alpha=0.3, which="both")
+    ax_err.legend(fontsize=7)
+    ax_done.set_ylim(-5, 105)
+    ax_done.set_ylabel("route completed (%)")
+    ax_done.set_xlabel(xlabel)
+    ax_done.grid(alpha=0.3)
+    return _save(fig, path)

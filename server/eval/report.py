@@ -19,6 +19,7 @@ GROUP_TITLES = {
     "occlusion": "Occlusion (pedestrians, market)",
     "long": "The long route",
     "odometry": "Odometry corruption during the repeat",
+    "sweep": "Robustness sweeps",
 }
 
 

@@ -78,6 +78,9 @@ class ExperimentResult:
         An exception message when the run could not be carried out at all.
     attempts : int
         Runs made (a run that lost the robot link is repeated; see `closed_loop`).
+    measured : dict
+        What the simulator measured of the run's disturbance (e.g. ``occlusion``: the
+        fraction of the panorama its people cover).
     """
 
     experiment: Experiment
@@ -94,6 +97,7 @@ class ExperimentResult:
     trace: Trace | None = None
     error: str | None = None
     attempts: int = 1
+    measured: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def lateral_cm(self) -> Stats:
@@ -119,6 +123,8 @@ class ExperimentResult:
             "label": e.label,
             "occluders": e.occluders,
             "odometry_corruption": e.corruption.label(),
+            "disturbance": e.disturbance.label(),
+            "measured": _jsonable(self.measured),
             "state": self.state,
             "progress": _finite(self.progress, 3),
             "stop_reason": self.stop_reason,
