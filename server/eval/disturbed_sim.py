@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from core.camera import CameraModel
 from core.types import Pose2D
 from server.services.ground_truth import arclength, heading_at, point_at
+from server.sim.conditions import condition as lookup_condition
 from server.sim.hardware import SimHardware
 from server.sim.occluders import Occluders, Pedestrian
 from server.sim.render import Renderer
@@ -32,13 +33,16 @@ from server.sim.robot_model import ModelLimits
 from server.sim.world import World
 
 #: People beside the path per metre of it at most (both sides together).
-MAX_PEOPLE_PER_M = 8.0
-#: Their distance from the taught path's centre line (m).
-PEOPLE_OFFSET_M = (0.7, 3.0)
-#: A pixel counts as covered when a person changes its grey level by more than this (DN).
-COVERED_DN = 12
-#: Panoramas rendered along the path to measure the covered fraction (at most).
-COVERAGE_POSES = 24
+MAX_PEOPLE_PER_M = 60.0
+#: Their distance from the taught path's centre line (m): the robot (0.5 m wide) passes.
+PEOPLE_OFFSET_M = (0.5, 2.5)
+#: The coverage renders' fixed gain (the condition's gain ceiling set to the floor of the
+#: auto-gain), so that people change only the pixels they cover, not the exposure.
+COVERAGE_GAIN = 0.25
+#: A pixel counts as covered when the people change its grey level by more than this (DN).
+COVERED_DN = 3
+#: Panoramas rendered along the path to measure the covered fraction.
+COVERAGE_POSES = 16
 
 
 def people_beside(path_xy: ArrayLike, count: int, *, seed: int) -> tuple[Pedestrian, ...]:
@@ -95,20 +99,16 @@ def covered_fraction(
     seed: int,
     empty: Sequence[NDArray[np.uint8]] | None = None,
 ) -> float:
-    """Mean fraction of panorama pixels that `people` change (> `COVERED_DN`) at `poses`.
+    """Mean fraction of panorama pixels that `people` change (> `COVERED_DN` at the fixed
+    gain `COVERAGE_GAIN`) at `poses`.
 
-    `empty` are the panoramas without them (rendered when not given).
+    `empty` are those panoramas without them (`coverage_panoramas`; rendered when not given).
     """
     if not people:
         return 0.0
     if empty is None:
-        empty = _panoramas(Renderer(world, camera_model, condition, seed=seed), poses)
-    crowded = _panoramas(
-        Renderer(
-            world, camera_model, condition, seed=seed, occluders=Occluders(tuple(people))
-        ),
-        poses,
-    )
+        empty = coverage_panoramas(world, camera_model, condition, (), poses, seed=seed)
+    crowded = coverage_panoramas(world, camera_model, condition, people, poses, seed=seed)
     changed = [
         np.abs(a.astype(np.int16) - b.astype(np.int16)) > COVERED_DN
         for a, b in zip(empty, crowded, strict=True)
@@ -116,7 +116,18 @@ def covered_fraction(
     return float(np.mean([c.mean() for c in changed]))
 
 
-def _panoramas(renderer: Renderer, poses: Sequence[Pose2D]) -> list[NDArray[np.uint8]]:
+def coverage_panoramas(
+    world: World,
+    camera_model: CameraModel,
+    condition: str,
+    people: Sequence[Pedestrian],
+    poses: Sequence[Pose2D],
+    *,
+    seed: int,
+) -> list[NDArray[np.uint8]]:
+    """Ideal grey panoramas at `poses` with `people`, exposed at the fixed `COVERAGE_GAIN`."""
+    fixed = replace(lookup_condition(condition), gain_max=COVERAGE_GAIN)
+    renderer = Renderer(world, camera_model, fixed, seed=seed, occluders=Occluders(tuple(people)))
     return [renderer.render_panorama(p, 0.0, grey=True) for p in poses]
 
 
@@ -136,7 +147,7 @@ def people_covering(
         return (), 0.0
     everyone = people_beside(path_xy, 10**9, seed=seed)
     poses = path_poses(path_xy)
-    empty = _panoramas(Renderer(world, camera_model, condition, seed=seed), poses)
+    empty = coverage_panoramas(world, camera_model, condition, (), poses, seed=seed)
 
     def cover(n: int) -> float:
         return covered_fraction(

@@ -194,7 +194,8 @@ class Disturbance:
     Attributes
     ----------
     occlusion : float
-        Fraction of the panorama covered by people standing beside the route (0..0.9).
+        Fraction of the panorama covered by people standing beside the route (0..0.9;
+        `server.eval.disturbed_sim` measures what they cover).
     exposure_stops : float
         Offset of the auto-gain target from the teaching camera's (EV; + brighter).
     start_offset_m : float

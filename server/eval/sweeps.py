@@ -87,8 +87,8 @@ AXES: dict[str, Axis] = {
             "occlusion",
             "fraction",
             "fraction of the panorama covered by people standing beside the route",
-            (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8),
-            (0.0, 0.3, 0.6, 0.8),
+            (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),  # the most people beside it reach ~0.65
+            (0.0, 0.2, 0.4, 0.6),
             _disturbed("occlusion"),
         ),
         Axis(
