@@ -518,7 +518,13 @@ def _teach_job(args: tuple[StackConfig, str]) -> TaughtRoute:
 
 
 def _run_job(args: tuple[StackConfig, TaughtRoute, Experiment]) -> ExperimentResult:
-    return run_experiment(*args)
+    """`run_experiment`; a run that raises becomes a failed result here, in the worker: some
+    services errors (`NotAtStart`) do not survive the pickle round trip to the parent, and
+    a pool whose result cannot be unpickled breaks for every run."""
+    try:
+        return run_experiment(*args)
+    except Exception as error:
+        return failed_result(args[2], f"{type(error).__name__}: {error}")
 
 
 def compact_worker_dbs(db_root: Path) -> None:
