@@ -219,15 +219,14 @@ def _crowd_kwargs(
     if path_xy is None:
         raise ValueError("an occlusion disturbance needs the taught path")
     from server.data import SIM_CAMERA_FILE
-    from server.eval.disturbed_sim import people_covering
+    from server.eval.disturbed_sim import CoverageScene
     from server.formats import read_camera_model
     from server.sim.world import build_world
 
     world = build_world(config.world, seed=config.seed)
     camera = read_camera_model(SIM_CAMERA_FILE)
-    people, covered = people_covering(
-        world, camera, condition, path_xy, occlusion, seed=config.seed
-    )
+    scene = CoverageScene(world, camera, condition, config.seed)
+    people, covered = scene.people_covering(path_xy, occlusion)
     return {"world": world, "extra_people": people, "measured": {"occlusion": covered}}
 
 
@@ -386,10 +385,19 @@ def run_experiment(
 ) -> ExperimentResult:
     """Repeat `taught` under `experiment` and measure it against the ground truth.
 
-    A run stopped because the robot link was lost is repeated (up to `RUN_ATTEMPTS`).
+    A run stopped because the robot link was lost, or that could not start because the
+    hardware layer failed (`HardwareUnavailable`: the driver not connected yet on an
+    overloaded machine), is repeated (up to `RUN_ATTEMPTS`).
     """
+    from server.services.errors import HardwareUnavailable
+
     for attempt in range(1, RUN_ATTEMPTS + 1):
-        result = _run_once(config, taught, experiment)
+        try:
+            result = _run_once(config, taught, experiment)
+        except HardwareUnavailable:
+            if attempt == RUN_ATTEMPTS:
+                raise
+            continue
         result = replace(result, attempts=attempt)
         if not (result.stop_reason or "").startswith(LINK_LOST):
             break

@@ -1,9 +1,9 @@
 """The simulator with a sweep's disturbances (`experiments.Disturbance`) applied to a repeat.
 
-- *occlusion*: people standing beside the taught path (0.7-3 m either side of it, so the
+- *occlusion*: people standing beside the taught path (0.5-2.5 m either side of it, so the
   robot's way stays clear), as many as it takes to change the target fraction of the
-  panorama (`people_covering`): the fraction is measured, not assumed, by rendering the ideal
-  panorama along the taught path with and without them;
+  panorama (`CoverageScene.people_covering`): the fraction is measured, not assumed, by
+  rendering the ideal panorama along the taught path with and without them at a fixed gain;
 - *exposure*: the camera's auto-gain aims `exposure_stops` EV off the condition's target
   (`Condition.exposure_bias`), a camera whose exposure differs from the teaching camera's;
 - *speed*: the simulated P3-AT's settable maximum is raised (never above its top speed) so
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -89,83 +89,71 @@ def path_poses(path_xy: ArrayLike, n: int = COVERAGE_POSES) -> list[Pose2D]:
     return [Pose2D(float(p[0]), float(p[1]), float(h)) for p, h in zip(here, heading, strict=True)]
 
 
-def covered_fraction(
-    world: World,
-    camera_model: CameraModel,
-    condition: str,
-    people: Sequence[Pedestrian],
-    poses: Sequence[Pose2D],
-    *,
-    seed: int,
-    empty: Sequence[NDArray[np.uint8]] | None = None,
-) -> float:
-    """Mean fraction of panorama pixels that `people` change (> `COVERED_DN` at the fixed
-    gain `COVERAGE_GAIN`) at `poses`.
+@dataclass(frozen=True, slots=True, eq=False)
+class CoverageScene:
+    """Where a covered fraction is measured: the world, the camera model, the repeat's
+    lighting condition (a name) and the renderer's seed."""
 
-    `empty` are those panoramas without them (`coverage_panoramas`; rendered when not given).
-    """
-    if not people:
-        return 0.0
-    if empty is None:
-        empty = coverage_panoramas(world, camera_model, condition, (), poses, seed=seed)
-    crowded = coverage_panoramas(world, camera_model, condition, people, poses, seed=seed)
-    changed = [
-        np.abs(a.astype(np.int16) - b.astype(np.int16)) > COVERED_DN
-        for a, b in zip(empty, crowded, strict=True)
-    ]
-    return float(np.mean([c.mean() for c in changed]))
+    world: World
+    camera_model: CameraModel
+    condition: str
+    seed: int = 0
 
+    def panoramas(
+        self, people: Sequence[Pedestrian], poses: Sequence[Pose2D]
+    ) -> list[NDArray[np.uint8]]:
+        """Ideal grey panoramas at `poses` with `people`, exposed at the fixed
+        `COVERAGE_GAIN`."""
+        fixed = replace(lookup_condition(self.condition), gain_max=COVERAGE_GAIN)
+        renderer = Renderer(
+            self.world, self.camera_model, fixed, seed=self.seed,
+            occluders=Occluders(tuple(people)),
+        )  # fmt: skip
+        return [renderer.render_panorama(p, 0.0, grey=True) for p in poses]
 
-def coverage_panoramas(
-    world: World,
-    camera_model: CameraModel,
-    condition: str,
-    people: Sequence[Pedestrian],
-    poses: Sequence[Pose2D],
-    *,
-    seed: int,
-) -> list[NDArray[np.uint8]]:
-    """Ideal grey panoramas at `poses` with `people`, exposed at the fixed `COVERAGE_GAIN`."""
-    fixed = replace(lookup_condition(condition), gain_max=COVERAGE_GAIN)
-    renderer = Renderer(world, camera_model, fixed, seed=seed, occluders=Occluders(tuple(people)))
-    return [renderer.render_panorama(p, 0.0, grey=True) for p in poses]
+    def covered(
+        self,
+        people: Sequence[Pedestrian],
+        poses: Sequence[Pose2D],
+        *,
+        empty: Sequence[NDArray[np.uint8]] | None = None,
+    ) -> float:
+        """Mean fraction of panorama pixels that `people` change (> `COVERED_DN`) at
+        `poses`; `empty` are `panoramas((), poses)` (rendered when not given)."""
+        if not people:
+            return 0.0
+        if empty is None:
+            empty = self.panoramas((), poses)
+        crowded = self.panoramas(people, poses)
+        changed = [
+            np.abs(a.astype(np.int16) - b.astype(np.int16)) > COVERED_DN
+            for a, b in zip(empty, crowded, strict=True)
+        ]
+        return float(np.mean([c.mean() for c in changed]))
 
-
-def people_covering(
-    world: World,
-    camera_model: CameraModel,
-    condition: str,
-    path_xy: ArrayLike,
-    target: float,
-    *,
-    seed: int,
-) -> tuple[tuple[Pedestrian, ...], float]:
-    """The fewest people beside the path that cover at least `target` of the panorama, and
-    the fraction they cover (bisection on the nested `people_beside` prefixes; when even
-    the most do not reach `target`, all of them and what they cover)."""
-    if target <= 0:
-        return (), 0.0
-    everyone = people_beside(path_xy, 10**9, seed=seed)
-    poses = path_poses(path_xy)
-    empty = coverage_panoramas(world, camera_model, condition, (), poses, seed=seed)
-
-    def cover(n: int) -> float:
-        return covered_fraction(
-            world, camera_model, condition, everyone[:n], poses, seed=seed, empty=empty
-        )
-
-    lo, hi = 0, len(everyone)
-    best = cover(hi)
-    if best < target:
-        return everyone, best
-    while hi - lo > 1:  # cover(lo) < target <= cover(hi)
-        mid = (lo + hi) // 2
-        c = cover(mid)
-        if c >= target:
-            hi, best = mid, c
-        else:
-            lo = mid
-    return everyone[:hi], best
+    def people_covering(
+        self, path_xy: ArrayLike, target: float
+    ) -> tuple[tuple[Pedestrian, ...], float]:
+        """The fewest people beside the path that cover at least `target` of the panorama,
+        and the fraction they cover (bisection on the nested `people_beside` prefixes; when
+        even the most do not reach `target`, all of them and what they cover)."""
+        if target <= 0:
+            return (), 0.0
+        everyone = people_beside(path_xy, 10**9, seed=self.seed)
+        poses = path_poses(path_xy)
+        empty = self.panoramas((), poses)
+        lo, hi = 0, len(everyone)
+        best = self.covered(everyone, poses, empty=empty)
+        if best < target:
+            return everyone, best
+        while hi - lo > 1:  # covered(lo) < target <= covered(hi)
+            mid = (lo + hi) // 2
+            c = self.covered(everyone[:mid], poses, empty=empty)
+            if c >= target:
+                hi, best = mid, c
+            else:
+                lo = mid
+        return everyone[:hi], best
 
 
 class DisturbedSim(SimHardware):

@@ -10,13 +10,16 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from server.eval.experiments import Experiment, matrix
 from server.eval.parallel import JobRunner, default_workers, map_jobs
 from server.eval.progress import Progress
 from server.eval.report import Section, render
 from server.eval.results import ExperimentResult, dumps, summary
+
+if TYPE_CHECKING:
+    from server.eval.closed_loop import StackConfig
 
 #: Simulated seconds per wall second. An upper bound: the services loop holds simulated time
 #: while it processes a frame, so a loaded machine runs slower but never degrades the loop.
@@ -149,18 +152,12 @@ def run_eval(
     results: tuple[ExperimentResult, ...] = ()
     workers = options.workers
     if options.closed_loop:
-        from server.eval.closed_loop import StackConfig, run_experiments
+        from server.eval.closed_loop import run_experiments
 
         experiments = select_experiments(options)
         try:
             with route_db_root(options) as db_root:
-                config = StackConfig(
-                    world=options.world,
-                    seed=options.seed,
-                    time_scale=options.time_scale,
-                    db_root=db_root,
-                    keep_recordings=options.keep_recordings,
-                )
+                config = stack_config(options, db_root)
                 bar = Progress(
                     len(experiments) + 1, title="eval", enabled=options.progress
                 )  # +1: teaching
@@ -213,6 +210,22 @@ def run_eval(
     summary_path = out_dir / "summary.json"
     summary_path.write_text(dumps(doc) + "\n")
     return EvalOutcome(tuple(results), doc, out_dir, report_path, summary_path)
+
+
+def stack_config(
+    options: EvalOptions, db_root: Path, *, teach_length_m: float | None = None
+) -> StackConfig:
+    """The workers' `StackConfig` for `options`, databases under `db_root`."""
+    from server.eval.closed_loop import StackConfig
+
+    return StackConfig(
+        world=options.world,
+        seed=options.seed,
+        time_scale=options.time_scale,
+        db_root=db_root,
+        keep_recordings=options.keep_recordings,
+        teach_length_m=teach_length_m,
+    )
 
 
 @contextmanager

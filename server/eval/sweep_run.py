@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from server.eval.pipeline import EvalOptions, job_runner, route_db_root
+from server.eval.pipeline import EvalOptions, job_runner, route_db_root, stack_config
 from server.eval.progress import Progress
 from server.eval.results import ExperimentResult, dumps
 from server.eval.sweeps import (
@@ -69,7 +69,7 @@ def run_sweeps(
 
     `route_length_m` shortens the route (m; default: `QUICK_LENGTH_M` with `options.quick`,
     else the whole route)."""
-    from server.eval.closed_loop import StackConfig, run_taught, teach_routes
+    from server.eval.closed_loop import run_taught, teach_routes
 
     check_axes(axes)
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
@@ -82,14 +82,7 @@ def run_sweeps(
     if route_length_m is None and options.quick:
         route_length_m = QUICK_LENGTH_M
     with route_db_root(options) as db_root:
-        config = StackConfig(
-            world=options.world,
-            seed=options.seed,
-            time_scale=options.time_scale,
-            db_root=db_root,
-            keep_recordings=options.keep_recordings,
-            teach_length_m=route_length_m,
-        )
+        config = stack_config(options, db_root, teach_length_m=route_length_m)
         bar = Progress(len(experiments) + 1, title="sweeps", enabled=options.progress)
         with job_runner(options, say) as (runner, workers):
             routes = tuple(dict.fromkeys(e.route for e in experiments))

@@ -271,6 +271,7 @@ def point_from_result(value: float, result: ExperimentResult) -> SweepPoint:
             "progress": doc["progress"],
             "measured": doc["measured"],
             "wall_s": doc["wall_s"],
+            "attempts": result.attempts,
         },
     )
 

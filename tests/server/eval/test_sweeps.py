@@ -18,7 +18,7 @@ import pytest
 
 from server.cli import main
 from server.eval.closed_loop import route_head, speed_params
-from server.eval.disturbed_sim import DisturbedSim, covered_fraction, path_poses, people_covering
+from server.eval.disturbed_sim import CoverageScene, DisturbedSim, path_poses
 from server.eval.experiments import METHODS, Disturbance, Experiment
 from server.eval.results import ExperimentResult, Trace, dumps
 from server.eval.sweep_run import SweepUnavailable, check_axes
@@ -182,14 +182,13 @@ def test_speed_raises_the_robots_limits_to_the_top_speed(plaza: Any) -> None:
 
 
 def test_occlusion_people_cover_the_target_fraction(plaza: Any) -> None:
-    path = route_head(plaza.routes["short"].waypoints, 8.0)
-    people, covered = people_covering(plaza, _camera(), "12:46-sunny", path, 0.3, seed=0)
-    fewer, less = people_covering(plaza, _camera(), "12:46-sunny", path, 0.15, seed=0)
+    path = route_head(plaza.routes["short"].waypoints, 5.0)
+    scene = CoverageScene(plaza, _camera(), "12:46-sunny", seed=0)
+    people, covered = scene.people_covering(path, 0.3)
+    fewer, less = scene.people_covering(path, 0.15)
     assert 0.3 <= covered < 0.4 and 0.15 <= less < covered
     assert len(fewer) < len(people)
-    assert covered_fraction(
-        plaza, _camera(), "12:46-sunny", people[:-1], path_poses(path), seed=0
-    ) < 0.3  # the fewest that reach it
+    assert scene.covered(people[:-1], path_poses(path)) < 0.3  # the fewest that reach it
     pose = path_poses(path)[3]
     with _sim(plaza, extra_people=people) as crowded, _sim(plaza) as empty:
         assert crowded.camera.inner.renderer.occluders.pedestrians[-len(people) :] == people
