@@ -31,5 +31,8 @@ class NotAtStart(Conflict):
     do about it."""
 
     def __init__(self, detail: str, hint: str) -> None:
-        super().__init__(detail)
+        super().__init__(detail, hint)  # both in `args`: it pickles (evaluation workers)
         self.hint = hint
+
+    def __str__(self) -> str:
+        return str(self.args[0])

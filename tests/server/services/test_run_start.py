@@ -111,3 +111,13 @@ def test_a_runs_own_end_lies_ahead_the_way_it_goes() -> None:
     with pytest.raises(InvalidRequest, match="within route 1"):
         run_end_m(1, ROUTE, "forward", 0.0, ROUTE.length_m + 1.0)
     assert run_end_m(1, ROUTE, "forward", 0.0, ROUTE.length_m + 0.3) == ROUTE.length_m
+
+
+def test_a_refusal_survives_pickling_with_its_hint() -> None:
+    """Evaluation workers send exceptions back through a process pool."""
+    import pickle
+
+    refusal = NotAtStart("not on route 1", hint="drive it onto the route")
+    back = pickle.loads(pickle.dumps(refusal))
+    assert isinstance(back, NotAtStart)
+    assert (str(back), back.hint) == ("not on route 1", "drive it onto the route")
