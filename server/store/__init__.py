@@ -7,6 +7,7 @@ from server.store.db import SCHEMA_VERSION as SCHEMA_VERSION
 from server.store.db import RecordNotFound as RecordNotFound
 from server.store.db import ReferenceEntry as ReferenceEntry
 from server.store.db import ReferenceSetRecord as ReferenceSetRecord
+from server.store.db import RouteDeletion as RouteDeletion
 from server.store.db import RouteRecord as RouteRecord
 from server.store.db import RouteStore as RouteStore
 from server.store.db import RunRecord as RunRecord

@@ -179,12 +179,88 @@ def _migrate_1_to_2(conn: sqlite3.Connection) -> None:
         conn.execute("PRAGMA foreign_keys = ON")
 
 
+_SCHEMA_V3 = """
+CREATE TABLE places (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    name TEXT NOT NULL,
+    route_id INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    distance_m REAL NOT NULL,
+    created_unix_s REAL NOT NULL
+);
+CREATE TABLE junctions (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    route_a INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    distance_a_m REAL NOT NULL,
+    route_b INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    distance_b_m REAL NOT NULL,
+    relative_heading_deg REAL NOT NULL,
+    confidence REAL NOT NULL,
+    source TEXT NOT NULL CHECK (source IN ('teach', 'scan', 'operator')),
+    created_unix_s REAL NOT NULL,
+    removed_unix_s REAL,
+    CHECK (route_a <> route_b)
+);
+CREATE TABLE missions (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    state TEXT NOT NULL,
+    method TEXT NOT NULL,
+    goal_place_id INTEGER REFERENCES places(id) ON DELETE SET NULL,
+    goal_route_id INTEGER REFERENCES routes(id) ON DELETE CASCADE,
+    goal_distance_m REAL NOT NULL,
+    created_unix_s REAL NOT NULL,
+    ended_unix_s REAL,
+    leg INTEGER NOT NULL DEFAULT 0,
+    progress REAL NOT NULL DEFAULT 0.0,
+    stop_reason TEXT,
+    metrics TEXT NOT NULL DEFAULT '{}',
+    info TEXT NOT NULL DEFAULT '{}'
+);
+CREATE TABLE mission_legs (
+    mission_id INTEGER NOT NULL REFERENCES missions(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL,
+    route_id INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    from_m REAL NOT NULL,
+    to_m REAL NOT NULL,
+    direction TEXT NOT NULL CHECK (direction IN ('forward', 'reverse')),
+    run_id INTEGER REFERENCES runs(id) ON DELETE SET NULL,
+    state TEXT NOT NULL DEFAULT 'pending',
+    metrics TEXT NOT NULL DEFAULT '{}',
+    PRIMARY KEY (mission_id, idx)
+);
+CREATE INDEX places_route ON places(route_id);
+CREATE INDEX junctions_a ON junctions(route_a);
+CREATE INDEX junctions_b ON junctions(route_b);
+CREATE INDEX mission_legs_route ON mission_legs(route_id);
+"""
+
+
+def _migrate_2_to_3(conn: sqlite3.Connection) -> None:
+    """The network of routes (issue 16): places, junctions (an operator-removed one is kept
+    with `removed_unix_s` so that a re-scan does not find it again), missions and their legs.
+    Every row goes with a route it stands on."""
+    conn.executescript("BEGIN;" + _SCHEMA_V3 + "PRAGMA user_version = 3; COMMIT;")
+
+
 #: MIGRATIONS[k] upgrades a version-k database to version k + 1.
-MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (_migrate_0_to_1, _migrate_1_to_2)
+MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (
+    _migrate_0_to_1,
+    _migrate_1_to_2,
+    _migrate_2_to_3,
+)
 SCHEMA_VERSION = len(MIGRATIONS)
 
 
 # ---------------------------------------------------------------------------- records
+
+
+@dataclass(frozen=True, slots=True)
+class RouteDeletion:
+    """What went with a deleted route: its places `(id, name)`, junctions and missions."""
+
+    route_id: int
+    places: tuple[tuple[int, str], ...]
+    junctions: tuple[int, ...]
+    missions: tuple[int, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -576,12 +652,41 @@ class RouteStore:
                 raise RecordNotFound(f"no route {route_id}")
         return self.route(route_id)
 
-    def delete_route(self, route_id: int) -> None:
-        """Delete a route and everything recorded for it (frames, references, runs)."""
+    def delete_route(self, route_id: int) -> RouteDeletion:
+        """Delete a route and everything recorded for it (frames, references, runs, its
+        places and junctions, the missions over it); returns what went with it."""
         with self._tx() as conn:
+            places = tuple(
+                (int(i), str(n))
+                for i, n in conn.execute(
+                    "SELECT id, name FROM places WHERE route_id = ? ORDER BY id", (route_id,)
+                )
+            )
+            junctions = tuple(
+                int(i)
+                for (i,) in conn.execute(
+                    "SELECT id FROM junctions WHERE (route_a = ?1 OR route_b = ?1) AND "
+                    "removed_unix_s IS NULL ORDER BY id",
+                    (route_id,),
+                )
+            )
+            missions = tuple(
+                int(i)
+                for (i,) in conn.execute(
+                    "SELECT id FROM missions WHERE goal_route_id = ?1 OR id IN (SELECT "
+                    "mission_id FROM mission_legs WHERE route_id = ?1) ORDER BY id",
+                    (route_id,),
+                )
+            )
+            conn.execute(
+                "DELETE FROM missions WHERE id IN (SELECT mission_id FROM mission_legs "
+                "WHERE route_id = ?)",
+                (route_id,),
+            )
             cur = conn.execute("DELETE FROM routes WHERE id = ?", (route_id,))
             if cur.rowcount == 0:
                 raise RecordNotFound(f"no route {route_id}")
+        return RouteDeletion(route_id, places, junctions, missions)
 
     def teach_frames(self, route_id: int, *, images: bool = True) -> TeachFrames:
         """All frames of a route, in order (images decoded unless `images=False`)."""
