@@ -1,0 +1,172 @@
+"""`core.network`: the map of routes, places and junctions, and shortest plans over it.
+
+Known answers on a T of two straight routes; `hypothesis` invariants on random networks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core.network import (
+    Junction,
+    Leg,
+    NoPath,
+    Place,
+    RouteShape,
+    build_network,
+    plan_path,
+)
+
+PENALTY = 10.0
+
+
+def straight(route_id: int, length_m: float, theta_rad: float = 0.0) -> RouteShape:
+    """A straight route from its odometry origin, heading `theta_rad` (odometry frame)."""
+    d = np.linspace(0.0, length_m, max(int(length_m) + 1, 2))
+    poses = np.stack(
+        [d * math.cos(theta_rad), d * math.sin(theta_rad), np.full_like(d, theta_rad)], 1
+    )
+    return RouteShape(route_id, f"r{route_id}", d, poses)
+
+
+#: Route 1 runs 100 m east; route 2 starts 50 m along it and runs 40 m north (taught with its
+#: own odometry, which starts at 0 heading east: a -90 deg relative heading at the junction).
+T_ROUTES = [straight(1, 100.0), straight(2, 40.0)]
+T_JUNCTION = Junction(7, 1, 50.0, 2, 0.0, relative_heading_deg=-90.0)
+
+
+def t_network(places: list[Place] | None = None):  # type: ignore[no-untyped-def]
+    return build_network(T_ROUTES, places or [], [T_JUNCTION])
+
+
+def test_positions_chain_the_taught_odometry_through_the_junction() -> None:
+    net = t_network([Place(3, "bench", 2, 30.0)])
+    by_id = {n.id: n for n in net.nodes}
+    assert (by_id["route:2:end"].x_m, by_id["route:2:end"].y_m) == pytest.approx((50.0, 40.0))
+    assert (by_id["place:3"].x_m, by_id["place:3"].y_m) == pytest.approx((50.0, 30.0))
+    assert (by_id["junction:7"].x_m, by_id["junction:7"].y_m) == pytest.approx((50.0, 0.0))
+    assert {n.group for n in net.nodes} == {1}
+    assert net.world_path(2)[-1] == pytest.approx([50.0, 40.0])
+
+
+def test_edges_are_the_segments_between_consecutive_nodes() -> None:
+    net = t_network([Place(3, "bench", 2, 30.0)])
+    got = sorted((e.route_id, e.from_id, e.to_id, e.length_m) for e in net.edges)
+    assert got == [
+        (1, "junction:7", "route:1:end", 50.0),
+        (1, "route:1:start", "junction:7", 50.0),
+        (2, "junction:7", "place:3", 30.0),
+        (2, "place:3", "route:2:end", 10.0),
+        (2, "route:2:start", "junction:7", 0.0),  # route 2 starts at the junction
+    ]
+
+
+def test_a_plan_turns_onto_the_other_route_at_the_junction() -> None:
+    plan = plan_path(t_network(), (1, 10.0), (2, 30.0), facing="forward", turn_penalty_m=PENALTY)
+    assert plan.legs == (Leg(1, 10.0, 50.0, "forward", 0.0), Leg(2, 0.0, 30.0, "forward", 90.0))
+    assert plan.length_m == plan.cost_m == 70.0 and plan.turnarounds == 0
+    assert "junction:7" in plan.via
+
+
+def test_back_the_other_way_both_legs_are_reverse_and_it_turns_right() -> None:
+    plan = plan_path(t_network(), (2, 30.0), (1, 10.0), facing="reverse", turn_penalty_m=PENALTY)
+    assert plan.legs == (Leg(2, 30.0, 0.0, "reverse", 0.0), Leg(1, 50.0, 10.0, "reverse", -90.0))
+    assert plan.cost_m == 70.0
+
+
+def test_facing_the_wrong_way_costs_a_turn_around_at_the_start() -> None:
+    plan = plan_path(t_network(), (1, 10.0), (1, 30.0), facing="reverse", turn_penalty_m=PENALTY)
+    assert plan.legs == (Leg(1, 10.0, 30.0, "forward", 180.0),)
+    assert plan.turnarounds == 1 and plan.cost_m == 20.0 + PENALTY
+
+
+def test_an_unjoined_route_has_no_path_and_its_own_group() -> None:
+    net = build_network([*T_ROUTES, straight(5, 20.0)], [], [T_JUNCTION])
+    assert {n.group for n in net.nodes if n.stops[0][0] == 5} == {5}
+    with pytest.raises(NoPath, match="not joined"):
+        plan_path(net, (1, 0.0), (5, 10.0))
+    with pytest.raises(ValueError, match="not in the network"):
+        plan_path(net, (9, 0.0), (5, 10.0))
+
+
+def test_a_turn_around_is_cheaper_than_a_long_detour_only_below_its_penalty() -> None:
+    # at 50 m on route 1 facing east, a goal at 45 m: turn around (penalty) and drive 5 m
+    plan = plan_path(t_network(), (1, 50.0), (1, 45.0), facing="forward", turn_penalty_m=3.0)
+    assert plan.legs == (Leg(1, 50.0, 45.0, "reverse", 180.0),) and plan.cost_m == 8.0
+
+
+# ---------------------------------------------------------------------------- properties
+@st.composite
+def networks(draw: st.DrawFn):  # type: ignore[no-untyped-def]
+    """Straight routes taught in one odometry frame, each heading one of eight ways, and
+    junctions between them anywhere (their relative headings agree with the routes')."""
+    n = draw(st.integers(1, 4))
+    headings = [draw(st.sampled_from(range(-135, 181, 45))) for _ in range(n)]
+    routes = [
+        straight(i + 1, draw(st.floats(5.0, 60.0)), math.radians(h)) for i, h in enumerate(headings)
+    ]
+    junctions = []
+    for k in range(draw(st.integers(0, 5)) if n > 1 else 0):
+        a, b = draw(st.lists(st.integers(1, n), min_size=2, max_size=2, unique=True))
+        junctions.append(Junction(
+            k + 1, a, draw(st.floats(0.0, routes[a - 1].length_m)),
+            b, draw(st.floats(0.0, routes[b - 1].length_m)),
+            float(headings[a - 1] - headings[b - 1]),
+        ))  # fmt: skip
+    return routes, junctions
+
+
+def _where(draw: st.DrawFn, routes: list[RouteShape]) -> tuple[int, float]:
+    r = draw(st.sampled_from(routes))
+    return r.route_id, draw(st.floats(0.0, r.length_m))
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_plans_add_up_chain_and_never_lose_to_staying_on_the_route(data: st.DataObject) -> None:
+    routes, junctions = data.draw(networks())
+    net = build_network(routes, [], junctions)
+    start, goal = _where(data.draw, routes), _where(data.draw, routes)
+    facing = data.draw(st.sampled_from(["forward", "reverse", None]))
+    try:
+        plan = plan_path(net, start, goal, facing=facing, turn_penalty_m=PENALTY)
+    except NoPath:
+        assert start[0] != goal[0]
+        return
+    assert plan.length_m == pytest.approx(sum(g.length_m for g in plan.legs))
+    assert plan.cost_m == pytest.approx(plan.length_m + PENALTY * plan.turnarounds)
+    for g in plan.legs:
+        assert g.length_m > 0 and (g.to_m > g.from_m) == (g.direction == "forward")
+    if plan.legs:
+        assert (plan.legs[0].route_id, plan.legs[0].from_m) == pytest.approx(start)
+        assert (plan.legs[-1].route_id, plan.legs[-1].to_m) == pytest.approx(goal)
+    joins = {(j.route_a, j.distance_a_m, j.route_b, j.distance_b_m) for j in junctions}
+    joins |= {(b, db, a, da) for a, da, b, db in joins}
+    for g, h in zip(plan.legs, plan.legs[1:], strict=False):
+        assert (g.route_id == h.route_id and g.to_m == h.from_m) or (
+            (g.route_id, g.to_m, h.route_id, h.from_m) in joins
+        )
+    if start[0] == goal[0]:
+        wrong_way = facing is not None and (facing == "forward") != (goal[1] >= start[1])
+        direct = abs(goal[1] - start[1]) + (PENALTY if wrong_way and goal[1] != start[1] else 0)
+        assert plan.cost_m <= direct + 1e-9
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_costs_are_symmetric_when_the_facing_is_free(data: st.DataObject) -> None:
+    routes, junctions = data.draw(networks())
+    net = build_network(routes, [], junctions)
+    a, b = _where(data.draw, routes), _where(data.draw, routes)
+    try:
+        there = plan_path(net, a, b, turn_penalty_m=PENALTY).cost_m
+    except NoPath:
+        with pytest.raises(NoPath):
+            plan_path(net, b, a, turn_penalty_m=PENALTY)
+        return
+    assert plan_path(net, b, a, turn_penalty_m=PENALTY).cost_m == pytest.approx(there)
