@@ -5,6 +5,7 @@ Known answers on a T of two straight routes; `hypothesis` invariants on random n
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -142,15 +143,27 @@ def test_plans_add_up_chain_and_never_lose_to_staying_on_the_route(data: st.Data
     assert plan.cost_m == pytest.approx(plan.length_m + PENALTY * plan.turnarounds)
     for g in plan.legs:
         assert g.length_m > 0 and (g.to_m > g.from_m) == (g.direction == "forward")
-    if plan.legs:
-        assert (plan.legs[0].route_id, plan.legs[0].from_m) == pytest.approx(start)
-        assert (plan.legs[-1].route_id, plan.legs[-1].to_m) == pytest.approx(goal)
     joins = {(j.route_a, j.distance_a_m, j.route_b, j.distance_b_m) for j in junctions}
     joins |= {(b, db, a, da) for a, da, b, db in joins}
-    for g, h in zip(plan.legs, plan.legs[1:], strict=False):
-        assert (g.route_id == h.route_id and g.to_m == h.from_m) or (
-            (g.route_id, g.to_m, h.route_id, h.from_m) in joins
-        )
+
+    def same_place(p: tuple[int, float], q: tuple[int, float]) -> bool:
+        """Equal, or joined by junctions (at one distance on the routes between)."""
+        seen, todo = {p}, [p]
+        while todo:
+            r, d = todo.pop()
+            if (r, d) == pytest.approx(q):
+                return True
+            for a, da, b, db in joins:
+                if a == r and da == pytest.approx(d) and (b, db) not in seen:
+                    seen.add((b, db))
+                    todo.append((b, db))
+        return False
+
+    if plan.legs:
+        assert same_place((plan.legs[0].route_id, plan.legs[0].from_m), start)
+        assert same_place((plan.legs[-1].route_id, plan.legs[-1].to_m), goal)
+    for g, h in itertools.pairwise(plan.legs):
+        assert same_place((g.route_id, g.to_m), (h.route_id, h.from_m))
     if start[0] == goal[0]:
         wrong_way = facing is not None and (facing == "forward") != (goal[1] >= start[1])
         direct = abs(goal[1] - start[1]) + (PENALTY if wrong_way and goal[1] != start[1] else 0)
