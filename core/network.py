@@ -38,6 +38,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from core.global_localisation import wrap_deg
+
 Direction = Literal["forward", "reverse"]
 NodeKind = Literal["place", "junction"]
 F64 = NDArray[np.float64]
@@ -355,7 +357,7 @@ def plan_path(
     def heading(route_id: int, sign: int, d: float) -> float:
         """Direction of travel (deg, in the route's group frame)."""
         theta = network.routes[route_id].pose_at(d)[2] + network.frames[route_id].phi_rad
-        return round(_wrap_deg(math.degrees(theta) + (0.0 if sign > 0 else 180.0)), 6)
+        return round(wrap_deg(math.degrees(theta) + (0.0 if sign > 0 else 180.0)), 6)
 
     first = [1, -1] if facing is None else [1 if facing == "forward" else -1]
     best: dict[_State, float] = {}
@@ -391,7 +393,7 @@ def plan_path(
                 nxt = (node_id, other_route, other_sign, arrived)
                 if (other_route, other_sign) == (route_id, sign) or nxt in best:
                     continue
-                around = abs(_wrap_deg(heading(other_route, other_sign, d) - arrived))
+                around = abs(wrap_deg(heading(other_route, other_sign, d) - arrived))
                 extra = turn_penalty_m if around > TURN_AROUND_DEG else 0.0
                 heapq.heappush(heap, (cost + extra, next(tie), nxt, state))
     if reached is None:
@@ -432,7 +434,7 @@ def _plan(
             continue
         last = legs[-1] if legs else None
         out = heading(route_id, sign, d0)
-        turn = 0.0 if last_heading is None else _wrap_deg(out - last_heading)
+        turn = 0.0 if last_heading is None else wrap_deg(out - last_heading)
         if last is not None and (last.route_id, last.direction) == (route_id, _direction(sign)) \
                 and abs(turn) < 1e-6:  # fmt: skip
             legs[-1] = Leg(route_id, last.from_m, d1, last.direction, last.turn_deg)
@@ -446,10 +448,3 @@ def _plan(
 
 def _direction(sign: int) -> Direction:
     return "forward" if sign > 0 else "reverse"
-
-
-def _wrap_deg(angle: float) -> float:
-    a = math.fmod(angle + 180.0, 360.0)
-    if a <= 0.0:
-        a += 360.0
-    return a - 180.0

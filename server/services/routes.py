@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,7 +27,7 @@ from server.services.activity import Activity
 from server.services.errors import Conflict, InvalidRequest, NotFound
 from server.services.models import ReferenceSummary, RouteInfo
 from server.services.params import ServiceParams
-from server.store import RecordNotFound, RouteStore
+from server.store import RecordNotFound, RouteDeletion, RouteStore
 from server.store.db import RouteRecord
 from server.store.images import encode_image
 
@@ -50,8 +50,11 @@ class RouteCatalog:
         activity: Activity,
         nav_params: NavParams,
         params: ServiceParams,
+        *,
+        on_references: Callable[[int], None] | None = None,
     ) -> None:
         self.store = store
+        self._on_references = on_references
         self._activity = activity
         self.nav_params = nav_params
         self.params = params
@@ -112,8 +115,9 @@ class RouteCatalog:
                 raise InvalidRequest(str(error)) from error
         return self.info(route_id)
 
-    def delete(self, route_id: int) -> None:
-        """Delete a route with its frames, reference sets and runs. `Conflict` if in use."""
+    def delete(self, route_id: int) -> RouteDeletion:
+        """Delete a route with its frames, reference sets, runs, places and junctions;
+        returns which places, junctions and missions went with it. `Conflict` if in use."""
         activity = self._activity
         with activity.lock:
             if activity.teach is not None and activity.teach.route_id == route_id:
@@ -127,7 +131,7 @@ class RouteCatalog:
             with self._loaded_lock:
                 self._loaded = None  # its reference sets go with it
             with _found():
-                self.store.delete_route(route_id)
+                return self.store.delete_route(route_id)
         finally:
             with activity.lock:
                 activity.deleting.discard(route_id)
@@ -157,9 +161,12 @@ class RouteCatalog:
         sel = refs.selection_params(
             self.nav_params.selection, max_separation_m, max_rotation_deg, sharp_turn_threshold
         )
-        return refs.select_and_store(
+        summary = refs.select_and_store(
             self.store, route_id, self.nav_params, sel, codec=self.params.reference_codec
         )
+        if self._on_references is not None:  # e.g. a junction scan of the network
+            self._on_references(route_id)
+        return summary
 
     def references_for_run(self, route_id: int) -> tuple[int, str | None]:
         """The id of the reference set a run uses (the newest; selected with the defaults if

@@ -15,6 +15,8 @@ one job, and keeps the public methods the API uses:
   publishes telemetry and passes the tick to teaching or the run;
 - `TeachController` (`teaching.py`), `RunController` (`runs.py`), `RouteCatalog`
   (`routes.py`): teaching, autonomous runs and their stop rules, routes and references;
+- `NetworkService` (`network.py`): places, junctions (scanned after each teach and each
+  reference selection), the map and mission plans;
 - the `BackgroundWriter` thread that commits teaching frames and run samples (so disk
   latency never stalls steering).
 
@@ -69,6 +71,7 @@ from server.services.models import (
     TeachProgress,
     TeachSummary,
 )
+from server.services.network import NetworkService
 from server.services.params import ServiceParams
 from server.services.ports import Hardware
 from server.services.recorder import BackgroundWriter
@@ -79,7 +82,7 @@ from server.services.teaching import TeachController
 from server.services.telemetry import Telemetry
 from server.services.teleop import TeleopGate, TeleopLimits
 from server.services.topics import PanoramaTopic, PoseTopic, StatusTopic, TeachTopic
-from server.store import RouteStore
+from server.store import RouteDeletion, RouteStore
 
 log = logging.getLogger(__name__)
 
@@ -150,7 +153,13 @@ class Runtime:
             on_error=self.gate.stop,
             camera_model=lambda: camera_model(hardware.camera_file),
         )
-        self.routes = RouteCatalog(self.store, self.activity, self.nav_params, self.params)
+        self.network = NetworkService(
+            self.store, self.nav_params, recent_panorama=self.control.recent_panorama
+        )
+        self.routes = RouteCatalog(
+            self.store, self.activity, self.nav_params, self.params,
+            on_references=self.network.scan_later,
+        )  # fmt: skip
         self.teaching = TeachController(
             self.store,
             self.activity,
@@ -205,6 +214,7 @@ class Runtime:
             started = self._started
         self.teleop.close()
         self.control.stop()
+        self.network.close()
         self._wait_for_finishing_runs()
         if self.activity.run is not None:
             self.runs.finish(SafetyStop(StopCode.SHUTDOWN, "the server shut down"))
@@ -346,7 +356,9 @@ class Runtime:
         return self.teaching.start(name)
 
     def teach_stop(self) -> TeachSummary:
-        return self.teaching.stop()
+        summary = self.teaching.stop()
+        self.network.scan_later(summary.route_id, "teach")  # junctions with the taught routes
+        return summary
 
     def teach_progress(self) -> TeachProgress | None:
         return self.teaching.progress()
@@ -368,8 +380,8 @@ class Runtime:
     def rename_route(self, route_id: int, name: str) -> RouteInfo:
         return self.routes.rename(route_id, name)
 
-    def delete_route(self, route_id: int) -> None:
-        self.routes.delete(route_id)
+    def delete_route(self, route_id: int) -> RouteDeletion:
+        return self.routes.delete(route_id)
 
     def route_thumbnail(self, route_id: int) -> bytes:
         return self.routes.thumbnail(route_id)

@@ -164,7 +164,9 @@ class NetworkTables:
     def junctions(self, *, removed: bool = False) -> list[JunctionRecord]:
         """The junctions in use (with `removed`, also those the operator removed)."""
         where = "" if removed else " WHERE removed_unix_s IS NULL"
-        return [_junction(r) for r in self.store._conn().execute(_JUNCTION + where + " ORDER BY id")]
+        return [
+            _junction(r) for r in self.store._conn().execute(_JUNCTION + where + " ORDER BY id")
+        ]
 
     def remove_junction(self, junction_id: int) -> None:
         """The operator says it is wrong: listed no more, and never found again."""
