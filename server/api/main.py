@@ -6,6 +6,7 @@ from server.api.routes import (
     camera,
     exchange,
     localise,
+    network,
     routes,
     runs,
     sim,
@@ -17,5 +18,7 @@ from server.api.routes import (
 
 api_router = APIRouter()
 # exchange before routes: its /api/routes/import must not be read as /api/routes/{route_id}
-for module in (status, teach, exchange, routes, localise, runs, sim, ws, viser_proxy, camera):
+for module in (
+    status, teach, exchange, routes, localise, network, runs, sim, ws, viser_proxy, camera
+):
     api_router.include_router(module.router)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Response, status
+from fastapi import APIRouter, Response
 
 from server.api.deps import RouteIdPath, RuntimeDep
+from server.api.network_schemas import RouteDeleted
 from server.api.responses import RUNTIME, errors
 from server.api.schemas import ReferencePublic, ReferenceRequest, RoutePublic, RouteRename
 
@@ -28,13 +29,11 @@ def rename_route(route_id: RouteIdPath, body: RouteRename, runtime: RuntimeDep) 
     return RoutePublic.from_info(runtime.rename_route(route_id, body.name))
 
 
-@router.delete(
-    "/{route_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(404, 409, 422)
-)
-def delete_route(route_id: RouteIdPath, runtime: RuntimeDep) -> Response:
-    """Delete a route with its frames, reference sets and runs (409 while in use)."""
-    runtime.delete_route(route_id)
-    return Response(status_code=status.HTTP_204_NO_CONTENT)
+@router.delete("/{route_id}", response_model=RouteDeleted, responses=errors(404, 409, 422))
+def delete_route(route_id: RouteIdPath, runtime: RuntimeDep) -> RouteDeleted:
+    """Delete a route with its frames, reference sets, runs, places and junctions (409 while
+    in use); says which places, junctions and (planned) missions went with it."""
+    return RouteDeleted.from_deletion(runtime.delete_route(route_id))
 
 
 @router.get(

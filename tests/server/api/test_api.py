@@ -65,6 +65,12 @@ DESIGN_ENDPOINTS = {
     ("/api/runs/{run_id}/stop", "post"),
     ("/api/sim/reset", "post"),
     ("/api/sim/truth", "get"),
+    ("/api/places", "post"),
+    ("/api/places", "get"),
+    ("/api/places/{place_id}", "delete"),
+    ("/api/map", "get"),
+    ("/api/junctions", "get"),
+    ("/api/junctions/{junction_id}", "delete"),
 }
 
 
@@ -157,7 +163,8 @@ def test_a_route_shorter_than_a_metre_is_not_saved_and_cannot_be_run(client: Tes
     assert route["complete"] is False and route["frames"] >= 1  # the frames are kept
     refused = client.post("/api/runs", json={"route_id": started["route_id"]})
     assert refused.status_code == 409 and "incomplete" in refused.json()["detail"]
-    assert client.delete(f"/api/routes/{started['route_id']}").status_code == 204
+    gone = client.delete(f"/api/routes/{started['route_id']}")
+    assert gone.status_code == 200 and gone.json()["places"] == []
 
 
 def test_teleop_drives_clamps_and_a_second_operator_sees_who_holds_it(
@@ -389,5 +396,6 @@ def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
     assert any(r["id"] == run_id for r in client.get("/api/runs").json())
     assert _wait(lambda: _speed(client) < 1e-3, timeout_s=3.0)
 
-    assert client.delete(f"/api/routes/{route_id}").status_code == 204
+    deleted = client.delete(f"/api/routes/{route_id}")
+    assert deleted.status_code == 200 and deleted.json()["route_id"] == route_id
     assert client.get(f"/api/routes/{route_id}").status_code == 404

@@ -1,0 +1,289 @@
+"""Pydantic models of the network endpoints: places, junctions, the map, mission plans and
+what a route's deletion took with it (`server.api.routes.network`)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, Field, field_validator, model_validator
+
+from core.network import Edge, Leg, Network, Node
+from server.api.schemas import RecordId, RequestBody
+from server.services.network import PlannedMission
+from server.store import RouteDeletion
+from server.store.network import JunctionRecord, PlaceRecord
+
+Direction = Literal["forward", "reverse"]
+Distance = Annotated[float, Field(ge=0.0, le=1e7, allow_inf_nan=False)]
+#: Points of a route drawn on the map (the taught path thinned to at most this many).
+MAP_POINTS = 200
+
+
+def confidence(margin: float) -> float:
+    """A localisation's margin as the 0..1 confidence the API reports."""
+    return min(max(margin, 0.0), 1.0)
+
+
+class PlaceName(BaseModel):
+    name: str = Field(min_length=1, max_length=200)
+
+    @field_validator("name")
+    @classmethod
+    def _strip(cls, value: str) -> str:
+        value = value.strip()
+        if not value:
+            raise ValueError("name must not be blank")
+        return value
+
+
+class PlaceCreate(RequestBody, PlaceName):
+    """A place `distance_m` along `route_id`, or (`"here": true`) where the robot is."""
+
+    route_id: RecordId | None = None
+    distance_m: Distance | None = None
+    here: bool = False
+
+    @model_validator(mode="after")
+    def _one_way(self) -> PlaceCreate:
+        given = self.route_id is not None and self.distance_m is not None
+        if self.here == given or (not self.here and (self.route_id is None) != (
+            self.distance_m is None
+        )):
+            raise ValueError('give either "route_id" and "distance_m", or "here": true')
+        return self
+
+
+class PlacePublic(BaseModel):
+    id: int
+    name: str
+    route_id: int
+    distance_m: float
+    created_unix_s: float
+
+    @classmethod
+    def from_record(cls, p: PlaceRecord) -> PlacePublic:
+        return cls(id=p.id, name=p.name, route_id=p.route_id, distance_m=p.distance_m,
+                   created_unix_s=p.created_unix_s)  # fmt: skip
+
+
+class PlaceCreated(PlacePublic):
+    """The new place; with `"here"`, the localisation's `confidence` (margin, 0..1) and the
+    direction the robot faces along the route."""
+
+    place_id: int
+    confidence: float | None = None
+    direction: Direction | None = None
+
+
+class JunctionPublic(BaseModel):
+    """(route_a at distance_a_m) is the same place as (route_b at distance_b_m);
+    `relative_heading_deg`: A's direction of travel there minus B's (deg, CCW positive);
+    `confidence`: the localisation margin (0..1); `source`: found after a teach, by a
+    re-scan, or added by the operator."""
+
+    id: int
+    route_a: int
+    distance_a_m: float
+    route_b: int
+    distance_b_m: float
+    relative_heading_deg: float
+    confidence: float
+    source: Literal["teach", "scan", "operator"]
+    created_unix_s: float
+
+    @classmethod
+    def from_record(cls, j: JunctionRecord) -> JunctionPublic:
+        return cls(
+            id=j.id, route_a=j.route_a, distance_a_m=j.distance_a_m, route_b=j.route_b,
+            distance_b_m=j.distance_b_m, relative_heading_deg=j.relative_heading_deg,
+            confidence=j.confidence, source=j.source, created_unix_s=j.created_unix_s,
+        )  # fmt: skip
+
+
+class StopPublic(BaseModel):
+    route_id: int
+    distance_m: float
+
+
+class NodePublic(BaseModel):
+    """A place (route starts and ends included: `place_id` null) or a junction; `x_m`,
+    `y_m` in the frame of its `group`'s first route (its taught odometry); `stops`: where it
+    is on each route through it (a junction: two)."""
+
+    id: str
+    kind: Literal["place", "junction"]
+    name: str
+    route_id: int
+    distance_m: float
+    x_m: float
+    y_m: float
+    group: int
+    place_id: int | None
+    junction_id: int | None
+    stops: list[StopPublic]
+
+    @classmethod
+    def from_node(cls, n: Node) -> NodePublic:
+        return cls(
+            id=n.id, kind=n.kind, name=n.name, route_id=n.stops[0][0],
+            distance_m=n.stops[0][1], x_m=n.x_m, y_m=n.y_m, group=n.group,
+            place_id=n.place_id, junction_id=n.junction_id,
+            stops=[StopPublic(route_id=r, distance_m=d) for r, d in n.stops],
+        )  # fmt: skip
+
+
+class EdgePublic(BaseModel):
+    """The segment of `route_id` from `from_m` to `to_m` between two nodes (both ways)."""
+
+    from_: str = Field(serialization_alias="from", validation_alias="from")
+    to: str
+    route_id: int
+    from_m: float
+    to_m: float
+    length_m: float
+
+    @classmethod
+    def from_edge(cls, e: Edge) -> EdgePublic:
+        return cls.model_validate({
+            "from": e.from_id, "to": e.to_id, "route_id": e.route_id, "from_m": e.from_m,
+            "to_m": e.to_m, "length_m": e.length_m,
+        })  # fmt: skip
+
+
+class MapRoutePublic(BaseModel):
+    """A route of the map: its taught path in its group's frame (`path`: [x_m, y_m] points,
+    at most 200)."""
+
+    route_id: int
+    name: str
+    length_m: float
+    group: int
+    path: list[tuple[float, float]]
+
+
+class MapPublic(BaseModel):
+    """`GET /api/map`: nodes, edges, the routes drawn, and whether a junction scan is
+    still running (the map changes when it ends)."""
+
+    nodes: list[NodePublic]
+    edges: list[EdgePublic]
+    routes: list[MapRoutePublic]
+    scanning: bool
+
+    @classmethod
+    def from_network(cls, net: Network, scanning: bool) -> MapPublic:
+        routes = []
+        for route_id, shape in net.routes.items():
+            path = net.world_path(route_id)
+            step = max(1, -(-path.shape[0] // MAP_POINTS))
+            keep = [*path[::step], path[-1]] if path.shape[0] else []
+            routes.append(MapRoutePublic(
+                route_id=route_id, name=shape.name, length_m=shape.length_m,
+                group=net.groups[route_id], path=[(float(x), float(y)) for x, y in keep],
+            ))  # fmt: skip
+        return cls(
+            nodes=[NodePublic.from_node(n) for n in net.nodes],
+            edges=[EdgePublic.from_edge(e) for e in net.edges],
+            routes=routes,
+            scanning=scanning,
+        )
+
+
+class GoalRequest(RequestBody):
+    route_id: RecordId
+    distance_m: Distance
+
+
+class StartRequest(GoalRequest):
+    """Where the mission starts; `facing` the way the robot faces along the route (null:
+    either way is free)."""
+
+    facing: Direction | None = None
+
+
+class MissionPlanRequest(RequestBody):
+    """Plan to a place (`goal_place_id`) or a point (`goal`); from `start` or, without it,
+    from where the robot is found (its camera image localised on every route)."""
+
+    goal_place_id: RecordId | None = None
+    goal: GoalRequest | None = None
+    start: StartRequest | None = None
+    turn_penalty_m: float | None = Field(None, ge=0.0, le=1e6, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _one_goal(self) -> MissionPlanRequest:
+        if (self.goal_place_id is None) == (self.goal is None):
+            raise ValueError('give either "goal_place_id" or "goal"')
+        return self
+
+
+class LegPublic(BaseModel):
+    """Follow `route_id` from `from_m` to `to_m` ("reverse": back along it, facing the way
+    of travel); `turn_deg` on the spot first (CCW positive)."""
+
+    route_id: int
+    from_m: float
+    to_m: float
+    direction: Direction
+    turn_deg: float
+    length_m: float
+
+    @classmethod
+    def from_leg(cls, g: Leg) -> LegPublic:
+        return cls(route_id=g.route_id, from_m=g.from_m, to_m=g.to_m, direction=g.direction,
+                   turn_deg=g.turn_deg, length_m=g.length_m)  # fmt: skip
+
+
+class MissionPlanPublic(BaseModel):
+    """A planned mission. `state` is always "planned": mission execution is not in yet
+    (`executed` false); run each leg as a run by hand, or wait for the executor."""
+
+    state: Literal["planned"] = "planned"
+    executed: bool = False
+    plan: list[LegPublic]
+    length_m: float
+    cost_m: float
+    turnarounds: int
+    via: list[str]
+    start: StartRequest
+    goal: GoalRequest
+    goal_place_id: int | None
+    start_confidence: float | None
+    notice: str
+
+    @classmethod
+    def from_planned(cls, p: PlannedMission) -> MissionPlanPublic:
+        route_id, distance, facing = p.start
+        return cls(
+            plan=[LegPublic.from_leg(g) for g in p.plan.legs],
+            length_m=p.plan.length_m, cost_m=p.plan.cost_m, turnarounds=p.plan.turnarounds,
+            via=list(p.plan.via),
+            start=StartRequest(route_id=route_id, distance_m=max(distance, 0.0), facing=facing),
+            goal=GoalRequest(route_id=p.goal[0], distance_m=max(p.goal[1], 0.0)),
+            goal_place_id=p.goal_place_id,
+            start_confidence=None if p.located is None else confidence(p.located.found.margin),
+            notice="planned only: mission execution is not in yet",
+        )  # fmt: skip
+
+
+class PlaceGone(BaseModel):
+    id: int
+    name: str
+
+
+class RouteDeleted(BaseModel):
+    """What went with a deleted route: its places, its junctions and the missions over it."""
+
+    route_id: int
+    places: list[PlaceGone]
+    junctions: list[int]
+    missions: list[int]
+
+    @classmethod
+    def from_deletion(cls, d: RouteDeletion) -> RouteDeleted:
+        return cls(
+            route_id=d.route_id,
+            places=[PlaceGone(id=i, name=n) for i, n in d.places],
+            junctions=list(d.junctions),
+            missions=list(d.missions),
+        )

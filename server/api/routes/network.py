@@ -1,0 +1,108 @@
+"""The network of routes (issue 16): places, junctions, the map and mission plans.
+
+Missions are planned (`POST /api/missions/plan`), not executed yet.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Response, status
+
+from server.api.deps import RuntimeDep
+from server.api.network_schemas import (
+    JunctionPublic,
+    MapPublic,
+    MissionPlanPublic,
+    MissionPlanRequest,
+    PlaceCreate,
+    PlaceCreated,
+    PlacePublic,
+    confidence,
+)
+from server.api.responses import RUNTIME, errors
+from server.api.schemas import MAX_ID
+
+router = APIRouter(tags=["network"], responses=RUNTIME)
+
+PlaceIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="a place id")]
+JunctionIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="a junction id")]
+
+
+@router.post(
+    "/api/places",
+    response_model=PlaceCreated,
+    status_code=status.HTTP_201_CREATED,
+    responses=errors(400, 404, 409, 422),
+)
+def create_place(body: PlaceCreate, runtime: RuntimeDep) -> PlaceCreated:
+    """Name a point on a route, or (`"here": true`) where the robot is: its camera image
+    localised on every route, the most confident wins (409 with a hint when on none)."""
+    network = runtime.network
+    if body.here:
+        place, here = network.add_place_here(body.name)
+        certainty, direction = confidence(here.found.margin), here.found.direction
+    else:
+        assert body.route_id is not None and body.distance_m is not None
+        place = network.add_place(body.name, body.route_id, body.distance_m)
+        certainty, direction = None, None
+    public = PlacePublic.from_record(place)
+    return PlaceCreated(**public.model_dump(), place_id=place.id, confidence=certainty,
+                        direction=direction)  # fmt: skip
+
+
+@router.get("/api/places", response_model=list[PlacePublic])
+def read_places(runtime: RuntimeDep) -> list[PlacePublic]:
+    return [PlacePublic.from_record(p) for p in runtime.network.places()]
+
+
+@router.delete(
+    "/api/places/{place_id}", status_code=status.HTTP_204_NO_CONTENT, responses=errors(404, 422)
+)
+def delete_place(place_id: PlaceIdPath, runtime: RuntimeDep) -> Response:
+    runtime.network.delete_place(place_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get("/api/junctions", response_model=list[JunctionPublic])
+def read_junctions(runtime: RuntimeDep) -> list[JunctionPublic]:
+    """The junctions in use (found after each teach and reference selection)."""
+    return [JunctionPublic.from_record(j) for j in runtime.network.junctions()]
+
+
+@router.delete(
+    "/api/junctions/{junction_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=errors(404, 422),
+)
+def delete_junction(junction_id: JunctionIdPath, runtime: RuntimeDep) -> Response:
+    """Remove a wrong junction: it is not used, and a re-scan does not find it again."""
+    runtime.network.remove_junction(junction_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get("/api/map", response_model=MapPublic, response_model_by_alias=True)
+def read_map(runtime: RuntimeDep) -> MapPublic:
+    """Nodes (places, route starts and ends, junctions) with positions from the taught
+    odometry chained through the junctions, and edges (route segments, both ways)."""
+    network = runtime.network
+    return MapPublic.from_network(network.network(), network.scanning)
+
+
+@router.post(
+    "/api/missions/plan", response_model=MissionPlanPublic, responses=errors(400, 404, 409, 422)
+)
+def plan_mission(body: MissionPlanRequest, runtime: RuntimeDep) -> MissionPlanPublic:
+    """The shortest plan to a place or point (Dijkstra over the map, both directions, a
+    turn-around on the spot costs `turn_penalty_m`, default 10 m). Planning only: mission
+    execution is not in yet. 409 when the goal cannot be reached or the robot (without
+    `start`) is on no route."""
+    start = None if body.start is None else (
+        body.start.route_id, body.start.distance_m, body.start.facing
+    )  # fmt: skip
+    goal = None if body.goal is None else (body.goal.route_id, body.goal.distance_m)
+    planned = runtime.network.plan(
+        goal_place_id=body.goal_place_id, goal=goal, start=start,
+        turn_penalty_m=body.turn_penalty_m,
+    )  # fmt: skip
+    return MissionPlanPublic.from_planned(planned)

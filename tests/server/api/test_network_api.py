@@ -1,0 +1,134 @@
+"""The network endpoints against the real Runtime on the simulator (TestClient, no mocks):
+places, junctions, the map, mission plans, and what a route's deletion takes with it."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.config import ServerSettings, Settings
+from server.eval.scripted import drive_polyline
+from tests.conftest import TEST_CLIENT_HOST
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    os.environ.pop("RETRACE_CONFIG", None)
+    data: Path = tmp_path_factory.mktemp("network_api") / "routes_db"
+    settings = Settings(
+        hardware="sim", routes_db=data, server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST])
+    )
+    with TestClient(create_app(settings)) as test_client:
+        yield test_client
+
+
+def _runtime(client: TestClient) -> Any:
+    return client.app.state.runtime  # type: ignore[attr-defined]
+
+
+def test_with_no_routes_the_map_is_empty_and_here_is_refused_with_a_hint(
+    client: TestClient,
+) -> None:
+    assert client.get("/api/places").json() == []
+    assert client.get("/api/junctions").json() == []
+    assert client.get("/api/map").json() == {"nodes": [], "edges": [], "routes": [],
+                                             "scanning": False}  # fmt: skip
+    here = client.post("/api/places", json={"name": "desk", "here": True})
+    assert here.status_code == 409
+    assert "no route has references" in here.json()["detail"] and here.json()["hint"]
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        {"name": "x"},  # neither a route point nor here
+        {"name": "x", "here": True, "route_id": 1, "distance_m": 2.0},  # both
+        {"name": "x", "route_id": 1},  # no distance
+        {"name": "  ", "route_id": 1, "distance_m": 2.0},
+        {"name": "x", "route_id": 1, "distance_m": -1.0},
+        {"name": "x", "route_id": 1, "distance_m": 2.0, "colour": "red"},
+    ],
+)
+def test_malformed_places_are_422(client: TestClient, body: dict[str, Any]) -> None:
+    assert client.post("/api/places", json=body).status_code == 422
+
+
+def test_unknown_ids_are_404(client: TestClient) -> None:
+    assert client.post("/api/places", json={"name": "x", "route_id": 99, "distance_m": 1.0}
+                       ).status_code == 404  # fmt: skip
+    assert client.delete("/api/places/5").status_code == 404
+    assert client.delete("/api/junctions/5").status_code == 404
+    assert client.post("/api/missions/plan", json={"goal_place_id": 5}).status_code == 404
+    plan = client.post("/api/missions/plan", json={"goal": {"route_id": 9, "distance_m": 1.0}})
+    assert plan.status_code == 404 and "no complete route 9" in plan.json()["detail"]
+    assert client.post("/api/missions/plan", json={}).status_code == 422
+
+
+def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
+    client: TestClient,
+) -> None:
+    rt = _runtime(client)
+    rt.sim_reset(0.0, 0.0, 0.0, "12:37-sunny")
+    rt.hardware.clock.sleep(1.0)
+    route_id = client.post("/api/teach/start", json={"name": "lane"}).json()["route_id"]
+    drive_polyline(rt, [(0.0, 0.0), (12.0, 0.0)])
+    length = client.post("/api/teach/stop").json()["length_m"]
+    assert client.post(f"/api/routes/{route_id}/references", json={}).status_code == 200
+
+    too_far = client.post("/api/places", json={"name": "x", "route_id": route_id,
+                                               "distance_m": length + 5})  # fmt: skip
+    assert too_far.status_code == 422 and "length" in too_far.json()["detail"]
+    made = client.post("/api/places", json={"name": "bench", "route_id": route_id,
+                                            "distance_m": 5.0})  # fmt: skip
+    assert made.status_code == 201
+    place = made.json()
+    assert place["name"] == "bench" and place["distance_m"] == 5.0 and place["place_id"] > 0
+
+    # the robot stands near the route's end, facing along it: "here" finds it there
+    here = client.post("/api/places", json={"name": "end", "here": True})
+    assert here.status_code == 201, here.json()
+    assert here.json()["route_id"] == route_id and here.json()["direction"] == "forward"
+    assert here.json()["distance_m"] == pytest.approx(length, abs=1.0)
+
+    assert _runtime(client).network.wait_scans(60.0)
+    net = client.get("/api/map").json()
+    kinds = {n["id"]: n["kind"] for n in net["nodes"]}
+    assert kinds[f"place:{place['place_id']}"] == "place"
+    assert f"route:{route_id}:start" in kinds and f"route:{route_id}:end" in kinds
+    axis_m = net["routes"][0]["length_m"]  # the navigator's axis: wheel travel
+    assert axis_m == pytest.approx(length, abs=0.1)
+    assert sum(e["length_m"] for e in net["edges"]) == pytest.approx(axis_m)
+    assert all({"from", "to", "route_id", "from_m", "to_m", "length_m"} <= set(e)
+               for e in net["edges"])  # fmt: skip
+    bench = next(n for n in net["nodes"] if n["place_id"] == place["place_id"])
+    assert bench["x_m"] == pytest.approx(5.0, abs=0.3) and abs(bench["y_m"]) < 0.3
+    assert len(net["routes"]) == 1 and len(net["routes"][0]["path"]) >= 2
+
+    plan = client.post("/api/missions/plan", json={
+        "goal_place_id": place["place_id"],
+        "start": {"route_id": route_id, "distance_m": 10.0, "facing": "forward"},
+        "turn_penalty_m": 4.0,
+    })  # fmt: skip
+    assert plan.status_code == 200, plan.json()
+    body = plan.json()
+    assert body["state"] == "planned" and body["executed"] is False
+    assert "not in yet" in body["notice"]
+    assert body["plan"] == [{"route_id": route_id, "from_m": 10.0, "to_m": 5.0,
+                             "direction": "reverse", "turn_deg": 180.0, "length_m": 5.0}]
+    assert body["cost_m"] == pytest.approx(9.0) and body["turnarounds"] == 1
+
+    # from where the robot is (near the end, facing along): back along the route
+    located = client.post("/api/missions/plan", json={"goal_place_id": place["place_id"]})
+    assert located.status_code == 200 and located.json()["plan"][0]["direction"] == "reverse"
+
+    assert client.delete(f"/api/places/{here.json()['place_id']}").status_code == 204
+    gone = client.delete(f"/api/routes/{route_id}")
+    assert gone.status_code == 200
+    assert gone.json()["places"] == [{"id": place["place_id"], "name": "bench"}]
+    assert client.get("/api/places").json() == []
