@@ -8,6 +8,7 @@
 import { initEstop } from "./estop.js";
 import { refreshHistory } from "./history.js";
 import { initImport } from "./import.js";
+import { initMap } from "./map.js";
 import { initRoutes } from "./routes.js";
 import { initRun } from "./run.js";
 import { initSim } from "./sim.js";
@@ -30,10 +31,11 @@ const estop = initEstop({
 const routes = initRoutes({
   run: (routeId) => run.start(routeId),
   picked: (routeId) => { sim.choose(routeId); run.locate(routeId); },
-  deleted: () => run.refreshHistory(),
-  listed: () => sim.update(),
+  deleted: () => { run.refreshHistory(); map.refresh(); },
+  listed: () => { sim.update(); map.refresh(); },
 });
 const sim = initSim({ selectedRoute: () => routes.selected() });
+const map = initMap();
 const run = initRun({
   activeChanged: () => teleop.runChanged(),
   routeChosen: (routeId) => sim.choose(routeId),

@@ -1,0 +1,43 @@
+"""The Map panel in real headless Chromium against the console on the simulator: the
+network drawn, "Name a place here" (the robot localised on every route), delete."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from tests.web.conftest import LiveConsole, open_page, teach_straight
+
+pytestmark = pytest.mark.browser
+
+
+def test_the_map_draws_the_route_names_a_place_here_and_deletes_it(
+    browser: Any, console: LiveConsole
+) -> None:
+    route_id = teach_straight(console, "map lane", 6.0)
+    console.runtime.select_references(route_id, 0.35, 5.0)
+    assert console.runtime.network.wait_scans(60.0)
+    context, page = open_page(browser, console)
+    try:
+        page.on("dialog", lambda dialog: dialog.accept())
+        route = page.locator(f"#map-svg path.map-route[data-route-id='{route_id}']")
+        route.wait_for(timeout=10_000)
+        assert page.locator("#map-svg circle.map-place").count() == 2  # its start and end
+        assert "No places yet" in page.inner_text("#places-table")
+
+        page.fill("#place-name", "kerb")
+        page.click("#place-here")
+        row = page.locator("#places-table tr[data-place-id]")
+        row.wait_for(timeout=20_000)
+        assert row.locator("td.place-name").inner_text() == "kerb"
+        assert f"route {route_id} at" in page.inner_text("#map-message")
+        assert page.locator("#map-svg circle.map-named").count() == 1
+        assert [p.name for p in console.runtime.network.places()] == ["kerb"]
+
+        row.locator("button.place-delete").click()
+        page.locator("#places-table tr.empty").wait_for(timeout=10_000)
+        assert console.runtime.network.places() == []
+        assert page.locator("#map-svg circle.map-named").count() == 0
+    finally:
+        context.close()
