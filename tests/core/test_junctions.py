@@ -1,0 +1,63 @@
+"""`core.junctions`: matches of one route's frames on another grouped into junctions
+(known answers on hand-made matches)."""
+
+from __future__ import annotations
+
+import pytest
+
+from core.junctions import (
+    JunctionParams,
+    Match,
+    junctions_of,
+    merge,
+    off_the_end,
+    relative_heading_deg,
+    sample_distances,
+    stretches,
+)
+
+P = JunctionParams()
+
+
+def m(a: float, b: float, rel: float = 0.0, margin: float = 0.3, peak: float = 0.8) -> Match:
+    return Match(1, a, 2, b, rel, peak, margin)
+
+
+def test_samples_cover_the_first_metre_closely_and_the_end() -> None:
+    assert sample_distances(7.0, P) == [0.0, 0.5, 1.0, 2.0, 4.0, 6.0, 7.0]
+
+
+def test_relative_heading_of_a_frame_found_facing_back_along_the_other_route() -> None:
+    assert relative_heading_deg("forward", 30.0) == 30.0
+    assert relative_heading_deg("reverse", 30.0) == -150.0
+
+
+def test_a_crossing_is_one_junction_at_its_most_confident_match() -> None:
+    matches = [m(8.0, 3.0, margin=0.02), m(10.0, 5.2, margin=0.12), m(11.0, 5.0, margin=0.4),
+               m(12.0, 5.1, margin=0.15), m(30.0, 2.0, margin=0.01)]  # fmt: skip
+    groups = stretches(matches, P)
+    assert [[x.distance_a_m for x in g] for g in groups] == [[10.0, 11.0, 12.0]]
+    assert junctions_of(groups[0], P) == [matches[2]]
+
+
+def test_a_shared_path_gives_where_the_routes_join_and_part_not_where_they_have_parted() -> None:
+    shared = [m(a, a - 12.0) for a in (12.0, 14.0, 16.0, 18.0, 20.0, 22.0, 24.0, 26.0)]
+    parted = m(27.0, 14.2, rel=-90.0)  # a frame after A turned away, still like B nearby
+    found = junctions_of(stretches([*shared, parted], P)[0], P)
+    assert {x.distance_a_m for x in found} >= {12.0, 26.0}
+    assert all(x.relative_heading_deg == 0.0 for x in found)
+
+
+def test_a_frame_found_at_the_other_routes_end_from_inside_is_not_a_junction() -> None:
+    assert off_the_end(m(7.8, 0.0), 50.0, 34.0, P)  # before B's start, B's first place
+    assert not off_the_end(m(0.0, 12.0), 34.0, 50.0, P)  # B's own start inside A
+    assert not off_the_end(m(0.0, 0.2), 30.0, 40.0, P)  # both start at one place
+
+
+def test_matches_from_both_routes_merge_into_one_junction_per_place() -> None:
+    from_a = m(12.0, 0.1, margin=0.2)
+    from_b = Match(2, 0.0, 1, 11.9, 0.0, 0.9, 0.5)  # the same place, seen from route B
+    far = m(30.0, 18.0, margin=0.1)
+    merged = merge([from_a, from_b, far], P)
+    assert len(merged) == 2 and merged[0] == from_b
+    assert merged[1].route_a == 2 and merged[1].distance_a_m == pytest.approx(18.0)
