@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, Field, model_validator
 
 from core.network import Edge, Leg, Network, Node
 from server.api.schemas import RecordId, RequestBody
@@ -24,21 +24,16 @@ def confidence(margin: float) -> float:
     return min(max(margin, 0.0), 1.0)
 
 
-class PlaceName(BaseModel):
-    name: str = Field(min_length=1, max_length=200)
-
-    @field_validator("name")
-    @classmethod
-    def _strip(cls, value: str) -> str:
-        value = value.strip()
-        if not value:
-            raise ValueError("name must not be blank")
-        return value
+def _not_blank(value: str) -> str:
+    if not value.strip():
+        raise ValueError("name must not be blank")
+    return value.strip()
 
 
-class PlaceCreate(RequestBody, PlaceName):
+class PlaceCreate(RequestBody):
     """A place `distance_m` along `route_id`, or (`"here": true`) where the robot is."""
 
+    name: Annotated[str, Field(min_length=1, max_length=200), AfterValidator(_not_blank)]
     route_id: RecordId | None = None
     distance_m: Distance | None = None
     here: bool = False

@@ -662,21 +662,16 @@ class RouteStore:
                     "SELECT id, name FROM places WHERE route_id = ? ORDER BY id", (route_id,)
                 )
             )
-            junctions = tuple(
-                int(i)
-                for (i,) in conn.execute(
-                    "SELECT id FROM junctions WHERE (route_a = ?1 OR route_b = ?1) AND "
-                    "removed_unix_s IS NULL ORDER BY id",
-                    (route_id,),
-                )
+            def ids(sql: str) -> tuple[int, ...]:
+                return tuple(int(i) for (i,) in conn.execute(sql, (route_id,)))
+
+            junctions = ids(
+                "SELECT id FROM junctions WHERE (route_a = ?1 OR route_b = ?1) AND "
+                "removed_unix_s IS NULL ORDER BY id"
             )
-            missions = tuple(
-                int(i)
-                for (i,) in conn.execute(
-                    "SELECT id FROM missions WHERE goal_route_id = ?1 OR id IN (SELECT "
-                    "mission_id FROM mission_legs WHERE route_id = ?1) ORDER BY id",
-                    (route_id,),
-                )
+            missions = ids(
+                "SELECT id FROM missions WHERE goal_route_id = ?1 OR id IN (SELECT mission_id "
+                "FROM mission_legs WHERE route_id = ?1) ORDER BY id"
             )
             conn.execute(
                 "DELETE FROM missions WHERE id IN (SELECT mission_id FROM mission_legs "
