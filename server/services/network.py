@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -64,6 +65,8 @@ log = logging.getLogger(__name__)
 
 #: Reference sets whose coarse index is kept (each ~12 MB per km of route).
 INDEX_CACHE = 8
+#: How often a queued scan looks whether the run it waits for has ended (s, wall clock).
+SCAN_POLL_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +100,9 @@ class NetworkService:
         Navigation parameters (the localisation's image parameters).
     recent_panorama:
         The newest camera panorama (for `add_place_here` and plans from where the robot is).
+    busy:
+        Whether a run is active: a queued scan waits until it is not (the scan's ICC would
+        take CPU from the control loop).
     junction_params, localise_params:
         Tuning of the junction scan and of the localisation; default theirs.
     """
@@ -107,10 +113,12 @@ class NetworkService:
         nav_params: NavParams,
         *,
         recent_panorama: Callable[[], NDArray[np.uint8]],
+        busy: Callable[[], bool] = lambda: False,
         junction_params: JunctionParams | None = None,
         localise_params: LocaliseParams | None = None,
     ) -> None:
         self.store = store
+        self._busy = busy
         self.tables = NetworkTables(store)
         self.nav_params = nav_params
         self.junction_params = junction_params if junction_params is not None else JunctionParams()
@@ -227,6 +235,11 @@ class NetworkService:
         return True
 
     def _scan_logged(self, route_id: int, source: JunctionSource) -> list[JunctionRecord]:
+        while self._busy():
+            with self._lock:
+                if self._scans is None:  # closing
+                    return []
+            time.sleep(SCAN_POLL_S)
         try:
             return self.scan(route_id, source)
         except (ServiceError, StoreError) as error:

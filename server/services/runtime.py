@@ -154,7 +154,10 @@ class Runtime:
             camera_model=lambda: camera_model(hardware.camera_file),
         )
         self.network = NetworkService(
-            self.store, self.nav_params, recent_panorama=self.control.recent_panorama
+            self.store,
+            self.nav_params,
+            recent_panorama=self.control.recent_panorama,
+            busy=lambda: self.activity.run is not None,
         )
         self.routes = RouteCatalog(
             self.store, self.activity, self.nav_params, self.params,

@@ -1,0 +1,86 @@
+"""`NetworkService` on a real store (no simulator): places on stored routes, scans that wait
+while a run is active, plans between stored routes joined by an operator's junction."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.params import NavParams
+from server.services.errors import Conflict, InvalidRequest, NotFound
+from server.services.network import NetworkService
+from server.store import RouteStore, TeachFrame
+
+
+def _panorama() -> np.ndarray:
+    raise AssertionError("no camera image is needed here")
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> Iterator[RouteStore]:
+    with RouteStore.open_in(tmp_path) as s:
+        yield s
+
+
+def straight_route(store: RouteStore, name: str, length_m: float, *, complete: bool = True) -> int:
+    """A route taught straight along +x: frames every 0.5 m (wheels = odometry)."""
+    route_id = store.create_route(name)
+    pano = np.zeros((70, 360), np.uint8)
+    for i, x in enumerate(np.arange(0.0, length_m + 1e-9, 0.5)):
+        store.add_teach_frame(route_id, TeachFrame(0.1 * i, float(x), 0.0, 0.0, float(x),
+                                                   float(x), pano))  # fmt: skip
+    if complete:
+        store.finish_route(route_id)
+    return route_id
+
+
+def test_places_must_lie_on_a_complete_route(store: RouteStore) -> None:
+    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    done = straight_route(store, "done", 10.0)
+    half = straight_route(store, "half", 4.0, complete=False)
+    assert net.add_place(" gate ", done, 10.0).name == "gate"
+    with pytest.raises(InvalidRequest, match="between 0 and"):
+        net.add_place("far", done, 10.5)
+    with pytest.raises(Conflict, match="incomplete"):
+        net.add_place("x", half, 1.0)
+    with pytest.raises(NotFound):
+        net.add_place("x", 99, 1.0)
+    with pytest.raises(InvalidRequest, match="non-empty"):
+        net.add_place("  ", done, 1.0)
+
+
+def test_a_plan_crosses_an_operators_junction(store: RouteStore) -> None:
+    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    a, b = straight_route(store, "a", 20.0), straight_route(store, "b", 10.0)
+    net.tables.add_junction(a, 20.0, b, 0.0, relative_heading_deg=0.0, confidence=1.0,
+                            source="operator")  # fmt: skip
+    goal = net.add_place("shop", b, 6.0)
+    planned = net.plan(goal_place_id=goal.id, start=(a, 5.0, "forward"))
+    assert [(g.route_id, g.from_m, g.to_m) for g in planned.plan.legs] == [
+        (a, 5.0, 20.0), (b, 0.0, 6.0)
+    ]
+    assert planned.plan.cost_m == pytest.approx(21.0)
+    lone = straight_route(store, "lone", 5.0)
+    with pytest.raises(Conflict, match="not joined"):
+        net.plan(goal=(lone, 1.0), start=(a, 0.0, None))
+    by_id = {n.id: n for n in net.network().nodes}  # b chained after a: 20 m further east
+    assert (by_id[f"place:{goal.id}"].x_m, by_id[f"place:{goal.id}"].y_m) == pytest.approx(
+        (26.0, 0.0)
+    )
+
+
+def test_a_queued_scan_waits_while_a_run_is_active(store: RouteStore) -> None:
+    running = [True]
+    net = NetworkService(store, NavParams(), recent_panorama=_panorama,
+                         busy=lambda: running[0])  # fmt: skip
+    route_id = straight_route(store, "r", 3.0)
+    net.scan_later(route_id)
+    time.sleep(0.3)
+    assert net.scanning and not net.wait_scans(0.2)
+    running[0] = False
+    assert net.wait_scans(10.0) and not net.scanning
+    net.close()
