@@ -13,7 +13,6 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from server.api.deps import RouteIdPath, RuntimeDep
-from server.api.network_schemas import confidence
 from server.api.responses import RUNTIME, errors
 from server.services.models import Localised
 
@@ -52,7 +51,7 @@ class LocalisePublic(BaseModel):
             distance_m=f.distance_m,
             direction=f.direction,
             heading_deg=f.heading_deg,
-            confidence=confidence(f.margin),
+            confidence=min(max(f.margin, 0.0), 1.0),
             hint=loc.hint,
             can_start=loc.hint is None,
             detail=loc.detail,

@@ -118,3 +118,37 @@ def test_places_the_map_and_a_plan_over_the_junction(net: Net) -> None:
     with pytest.raises(NotAtStart, match="no taught route") as refused:
         print(rt.network.locate())
     assert "Drive the robot onto a taught route" in refused.value.hint
+
+
+#: Two routes that cross at right angles where the green corridor crosses the mall.
+C_POINTS = [(-39.0, -20.0), (-39.0, 20.0)]
+D_POINTS = [(-58.0, 0.0), (-22.0, 0.0)]
+
+
+@pytest.fixture(scope="module")
+def crossing(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Net]:
+    db = tmp_path_factory.mktemp("crossing") / "routes_db"
+    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=50.0)
+    settings = Settings(hardware="sim", routes_db=Path(db))
+    rt = build_runtime(settings, hardware=hardware_from_sim(sim))
+    rt.start()
+    try:
+        c = teach(rt, "C", C_POINTS)
+        d = teach(rt, "D", D_POINTS)
+        assert rt.network.wait_scans(300.0)
+        yield Net(rt, sim, c, d)
+    finally:
+        rt.close()
+
+
+def test_a_crossing_is_one_junction_where_the_routes_cross(crossing: Net) -> None:
+    rt = crossing.runtime
+    junctions = rt.network.junctions()
+    print("\ncrossing junctions:", junctions)
+    assert len(junctions) == 1
+    (j,) = junctions
+    pa, pb = truth_at(rt, j.route_a, j.distance_a_m), truth_at(rt, j.route_b, j.distance_b_m)
+    assert math.hypot(*(pa[:2] - pb[:2])) < 0.5, j
+    rel = math.degrees(pa[2] - pb[2])
+    assert abs((j.relative_heading_deg - rel + 180) % 360 - 180) < 10.0, j
+    assert abs(abs(j.relative_heading_deg) - 90.0) < 10.0
