@@ -37,9 +37,15 @@ export function initRoutes(hooks) {
   }
 
   async function remove(r) {
-    if (!confirm("Delete route " + r.name + " with its runs?")) return;
-    try { await api("DELETE", "api/routes/" + r.id); await refresh(); await hooks.deleted(); }
-    catch (error) { show("routes-message", error.message, true); }
+    if (!confirm("Delete route " + r.name + " with its runs, places and junctions?")) return;
+    try {
+      const gone = await api("DELETE", "api/routes/" + r.id);
+      await refresh(); await hooks.deleted();
+      const places = (gone && gone.places) || [];
+      if (places.length) {
+        show("routes-message", `${r.name} deleted with its places ${places.map((p) => p.name).join(", ")}`, false);
+      }
+    } catch (error) { show("routes-message", error.message, true); }
   }
 
   /** The first hour: an empty table says what to do first. */
