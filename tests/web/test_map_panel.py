@@ -1,5 +1,6 @@
 """The Map panel in real headless Chromium against the console on the simulator: the
-network drawn, "Name a place here" (the robot localised on every route), delete."""
+network drawn, "Name a place here" (the robot localised on every route), delete, and a
+route's deletion saying which places went with it."""
 
 from __future__ import annotations
 
@@ -39,5 +40,14 @@ def test_the_map_draws_the_route_names_a_place_here_and_deletes_it(
         page.locator("#places-table tr.empty").wait_for(timeout=10_000)
         assert console.runtime.network.places() == []
         assert page.locator("#map-svg circle.map-named").count() == 0
+
+        # deleting the route takes its places with it, and the page says which
+        console.runtime.network.add_place("post", route_id, 2.0)
+        page.locator(f"#routes-table tr[data-route-id='{route_id}'] button.route-delete").click()
+        page.wait_for_function(
+            "document.getElementById('routes-message').textContent.includes('post')"
+        )
+        assert console.runtime.network.places() == []
+        page.locator("#map-svg path.map-route").wait_for(state="detached", timeout=10_000)
     finally:
         context.close()
