@@ -40,10 +40,8 @@ class PlaceCreate(RequestBody):
 
     @model_validator(mode="after")
     def _one_way(self) -> PlaceCreate:
-        given = self.route_id is not None and self.distance_m is not None
-        if self.here == given or (not self.here and (self.route_id is None) != (
-            self.distance_m is None
-        )):
+        point = (self.route_id is not None, self.distance_m is not None)
+        if point != ((False, False) if self.here else (True, True)):
             raise ValueError('give either "route_id" and "distance_m", or "here": true')
         return self
 

@@ -50,6 +50,7 @@ def test_with_no_routes_the_map_is_empty_and_here_is_refused_with_a_hint(
         {"name": "x"},  # neither a route point nor here
         {"name": "x", "here": True, "route_id": 1, "distance_m": 2.0},  # both
         {"name": "x", "route_id": 1},  # no distance
+        {"name": "x", "here": True, "route_id": 1},  # here, and half a point
         {"name": "  ", "route_id": 1, "distance_m": 2.0},
         {"name": "x", "route_id": 1, "distance_m": -1.0},
         {"name": "x", "route_id": 1, "distance_m": 2.0, "colour": "red"},
