@@ -49,21 +49,27 @@ def teach(rt: Runtime, name: str, points: list[tuple[float, float]]) -> int:
     return route_id
 
 
-@pytest.fixture(scope="module")
-def net(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Net]:
-    db = tmp_path_factory.mktemp("network") / "routes_db"
+def two_routes(
+    folder: Path, first: list[tuple[float, float]], second: list[tuple[float, float]]
+) -> Iterator[Net]:
+    """A runtime on the simulator with `first` then `second` taught (references selected)
+    and the junction scans done."""
     sim = SimHardware(condition=TEACHING_CONDITION, time_scale=50.0)
-    rt = build_runtime(
-        Settings(hardware="sim", routes_db=Path(db)), hardware=hardware_from_sim(sim)
-    )
+    settings = Settings(hardware="sim", routes_db=folder / "routes_db")
+    rt = build_runtime(settings, hardware=hardware_from_sim(sim))
     rt.start()
     try:
-        a = teach(rt, "A", A_POINTS)
-        b = teach(rt, "B", B_POINTS)
+        a = teach(rt, "first", first)
+        b = teach(rt, "second", second)
         assert rt.network.wait_scans(300.0)
         yield Net(rt, sim, a, b)
     finally:
         rt.close()
+
+
+@pytest.fixture(scope="module")
+def net(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Net]:
+    yield from two_routes(tmp_path_factory.mktemp("network"), A_POINTS, B_POINTS)
 
 
 def truth_at(rt: Runtime, route_id: int, distance_m: float) -> np.ndarray:
@@ -127,18 +133,7 @@ D_POINTS = [(-58.0, 0.0), (-22.0, 0.0)]
 
 @pytest.fixture(scope="module")
 def crossing(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Net]:
-    db = tmp_path_factory.mktemp("crossing") / "routes_db"
-    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=50.0)
-    settings = Settings(hardware="sim", routes_db=Path(db))
-    rt = build_runtime(settings, hardware=hardware_from_sim(sim))
-    rt.start()
-    try:
-        c = teach(rt, "C", C_POINTS)
-        d = teach(rt, "D", D_POINTS)
-        assert rt.network.wait_scans(300.0)
-        yield Net(rt, sim, c, d)
-    finally:
-        rt.close()
+    yield from two_routes(tmp_path_factory.mktemp("crossing"), C_POINTS, D_POINTS)
 
 
 def test_a_crossing_is_one_junction_where_the_routes_cross(crossing: Net) -> None:
