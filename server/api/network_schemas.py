@@ -3,12 +3,13 @@ what a route's deletion took with it (`server.api.routes.network`)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, Field, model_validator
 
 from core.network import Edge, Leg, Network, Node
 from server.api.schemas import RecordId, RequestBody
+from server.services.missions import MissionInfo
 from server.services.network import PlannedMission
 from server.store import RouteDeletion
 from server.store.network import JunctionRecord, PlaceRecord
@@ -228,8 +229,8 @@ class LegPublic(BaseModel):
 
 
 class MissionPlanPublic(BaseModel):
-    """A planned mission. `state` is always "planned": mission execution is not in yet
-    (`executed` false); run each leg as a run by hand, or wait for the executor."""
+    """A plan only (`state` "planned", `executed` false): `POST /api/missions` plans the
+    same way and drives it."""
 
     state: Literal["planned"] = "planned"
     executed: bool = False
@@ -255,7 +256,7 @@ class MissionPlanPublic(BaseModel):
             goal=GoalRequest(route_id=p.goal[0], distance_m=max(p.goal[1], 0.0)),
             goal_place_id=p.goal_place_id,
             start_confidence=None if p.located is None else confidence(p.located.found.margin),
-            notice="planned only: mission execution is not in yet",
+            notice="a plan only: POST /api/missions plans and drives it",
         )  # fmt: skip
 
 
@@ -280,3 +281,61 @@ class RouteDeleted(BaseModel):
             junctions=list(d.junctions),
             missions=list(d.missions),
         )
+
+
+class MissionCreate(RequestBody):
+    """Go to a place (`goal_place_id`) or a point (`goal`) from where the robot is."""
+
+    goal_place_id: RecordId | None = None
+    goal: GoalRequest | None = None
+    method: Literal["zk", "matsumoto"] = "zk"
+    turn_penalty_m: float | None = Field(None, ge=0.0, le=1e6, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _one_goal(self) -> MissionCreate:
+        if (self.goal_place_id is None) == (self.goal is None):
+            raise ValueError('give either "goal_place_id" or "goal"')
+        return self
+
+
+class MissionLegPublic(BaseModel):
+    """A leg of a mission: `route_id` from `from_m` to `to_m` (m), its run once started."""
+
+    route_id: int
+    from_m: float
+    to_m: float
+    direction: Direction
+    run_id: int | None
+    state: str
+
+
+class MissionPublic(BaseModel):
+    """A mission: `state` running, completed or stopped; `leg` the leg being driven
+    (0-based); `metrics.goal_error_m` on the simulator once ended."""
+
+    id: int
+    mission_id: int
+    state: str
+    method: str
+    goal_place_id: int | None
+    goal: GoalRequest
+    plan: list[MissionLegPublic]
+    leg: int
+    progress: float
+    stop_reason: str | None
+    metrics: dict[str, Any]
+
+    @classmethod
+    def from_info(cls, m: MissionInfo) -> MissionPublic:
+        return cls(
+            id=m.id, mission_id=m.id, state=m.state, method=m.method,
+            goal_place_id=m.goal_place_id,
+            goal=GoalRequest(route_id=m.goal_route_id, distance_m=max(m.goal_distance_m, 0.0)),
+            plan=[
+                MissionLegPublic(route_id=g.route_id, from_m=g.from_m, to_m=g.to_m,
+                                 direction=g.direction, run_id=g.run_id, state=g.state)
+                for g in m.plan
+            ],
+            leg=m.leg, progress=min(max(m.progress, 0.0), 1.0), stop_reason=m.stop_reason,
+            metrics=m.metrics,
+        )  # fmt: skip

@@ -127,6 +127,12 @@ class MissionRunner:
         self._publish()
         self._thread.start()
 
+    def request_stop(self, reason: str) -> None:
+        """No further leg starts (never blocks: the caller stops the active run itself)."""
+        with self._lock:
+            if self._stop_asked is None:
+                self._stop_asked = reason
+
     def stop(self, reason: str = "stopped by operator", timeout_s: float = 10.0) -> None:
         """End the mission: the active run stops, no further leg starts."""
         with self._lock:

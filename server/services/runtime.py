@@ -60,6 +60,7 @@ from server.services.errors import (
     ServiceError,
 )
 from server.services.exchange.service import DataExchange
+from server.services.missions import MissionController
 from server.services.models import (
     Localised,
     Method,
@@ -165,6 +166,10 @@ class Runtime:
             self.store, self.activity, self.nav_params, self.params,
             on_references=self.network.scan_later,
         )  # fmt: skip
+        self.missions = MissionController(
+            self.store, self.network, self,
+            truth=lambda: hardware.sim.truth() if hardware.sim is not None else None,
+        )  # fmt: skip
         self.teaching = TeachController(
             self.store,
             self.activity,
@@ -218,6 +223,7 @@ class Runtime:
             self._closed = True
             started = self._started
         self.teleop.close()
+        self.missions.close()  # its run stops while the loop still runs
         self.control.stop()
         self.network.close()
         self._wait_for_finishing_runs()
@@ -321,6 +327,7 @@ class Runtime:
         # while another may wait for store work
         latched = self.gate.latch(stop.reason)
         self._set_stop_reason(latched.reason)
+        self.missions.abort(f"{StopCode.ESTOP.value}: {reason}")  # no further leg starts
         self.runs.request_stop(stop)
         self.teleop.drop(stop.reason)
         self.teleop.broadcast({"type": "estop", "detail": stop.reason})

@@ -242,6 +242,37 @@ class NetworkTables:
             )
         return self.mission(mission_id)
 
+    def update_mission(
+        self,
+        mission_id: int,
+        *,
+        state: str,
+        leg: int,
+        progress: float,
+        stop_reason: str | None = None,
+        metrics: dict[str, Any] | None = None,
+        legs: Sequence[tuple[int | None, str]] = (),
+        ended: bool = False,
+    ) -> None:
+        """Record where mission `mission_id` is: its state, leg and progress, and per leg
+        (in order, as many as given) its run and state."""
+        with self.store._tx() as conn:
+            cur = conn.execute(
+                "UPDATE missions SET state = ?, leg = ?, progress = ?, stop_reason = ?, "
+                "metrics = ?, ended_unix_s = CASE WHEN ? THEN ? ELSE ended_unix_s END "
+                "WHERE id = ?",
+                (
+                    state, int(leg), float(progress), stop_reason, json.dumps(metrics or {}),
+                    bool(ended), time.time(), mission_id,
+                ),
+            )  # fmt: skip
+            if cur.rowcount == 0:
+                raise RecordNotFound(f"no mission {mission_id}")
+            conn.executemany(
+                "UPDATE mission_legs SET run_id = ?, state = ? WHERE mission_id = ? AND idx = ?",
+                [(run, st, mission_id, i) for i, (run, st) in enumerate(legs)],
+            )
+
     def mission(self, mission_id: int) -> MissionRecord:
         conn = self.store._conn()
         row = conn.execute(_MISSION + " WHERE id = ?", (mission_id,)).fetchone()

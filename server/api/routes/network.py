@@ -1,6 +1,7 @@
 """The network of routes (issue 16): places, junctions, the map and mission plans.
 
-Missions are planned (`POST /api/missions/plan`), not executed yet.
+Missions are planned (`POST /api/missions/plan`, a preview) and driven (`POST /api/missions`,
+`server.services.missions`).
 """
 
 from __future__ import annotations
@@ -13,8 +14,10 @@ from server.api.deps import RuntimeDep
 from server.api.network_schemas import (
     JunctionPublic,
     MapPublic,
+    MissionCreate,
     MissionPlanPublic,
     MissionPlanRequest,
+    MissionPublic,
     PlaceCreate,
     PlaceCreated,
     PlacePublic,
@@ -27,6 +30,7 @@ router = APIRouter(tags=["network"], responses=RUNTIME)
 
 PlaceIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="a place id")]
 JunctionIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="a junction id")]
+MissionIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="a mission id")]
 
 
 @router.post(
@@ -94,8 +98,8 @@ def read_map(runtime: RuntimeDep) -> MapPublic:
 )
 def plan_mission(body: MissionPlanRequest, runtime: RuntimeDep) -> MissionPlanPublic:
     """The shortest plan to a place or point (Dijkstra over the map, both directions, a
-    turn-around on the spot costs `turn_penalty_m`, default 10 m). Planning only: mission
-    execution is not in yet. 409 when the goal cannot be reached or the robot (without
+    turn-around on the spot costs `turn_penalty_m`, default 10 m), not driven (that is
+    `POST /api/missions`). 409 when the goal cannot be reached or the robot (without
     `start`) is on no route."""
     start = None if body.start is None else (
         body.start.route_id, body.start.distance_m, body.start.facing
@@ -106,3 +110,37 @@ def plan_mission(body: MissionPlanRequest, runtime: RuntimeDep) -> MissionPlanPu
         turn_penalty_m=body.turn_penalty_m,
     )  # fmt: skip
     return MissionPlanPublic.from_planned(planned)
+
+
+@router.post(
+    "/api/missions", response_model=MissionPublic, responses=errors(400, 404, 409, 422)
+)
+def start_mission(body: MissionCreate, runtime: RuntimeDep) -> MissionPublic:
+    """Go to a place or point: the robot localised on every route, the shortest plan, then
+    its legs driven one after the other as runs (forward or in reverse, handed over at the
+    junctions). 409 when busy, when the robot is on no route or nothing leads there."""
+    goal = None if body.goal is None else (body.goal.route_id, body.goal.distance_m)
+    started = runtime.missions.start(
+        goal_place_id=body.goal_place_id, goal=goal, method=body.method,
+        turn_penalty_m=body.turn_penalty_m,
+    )  # fmt: skip
+    return MissionPublic.from_info(started)
+
+
+@router.get("/api/missions", response_model=list[MissionPublic], responses=errors(422))
+def read_missions(runtime: RuntimeDep) -> list[MissionPublic]:
+    """Every mission, newest first."""
+    return [MissionPublic.from_info(m) for m in reversed(runtime.missions.list())]
+
+
+@router.get("/api/missions/{mission_id}", response_model=MissionPublic, responses=errors(404, 422))
+def read_mission(mission_id: MissionIdPath, runtime: RuntimeDep) -> MissionPublic:
+    return MissionPublic.from_info(runtime.missions.get(mission_id))
+
+
+@router.post(
+    "/api/missions/{mission_id}/stop", response_model=MissionPublic, responses=errors(404, 422)
+)
+def stop_mission(mission_id: MissionIdPath, runtime: RuntimeDep) -> MissionPublic:
+    """Stop a mission (its run stops, no further leg starts); an ended one is unchanged."""
+    return MissionPublic.from_info(runtime.missions.stop(mission_id))

@@ -9,17 +9,21 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
+from fastapi.testclient import TestClient
 
+from server.app import create_app
 from server.assembly import build_runtime
-from server.config import Settings
+from server.config import ServerSettings, Settings
 from server.eval.scripted import teach_route
 from server.hardware import hardware_from_sim
-from server.services.mission_runner import MissionProgress, MissionRunner
+from server.services.mission_runner import MissionRunner
 from server.services.runtime import Runtime
 from server.sim.conditions import TEACHING_CONDITION
 from server.sim.hardware import SimHardware
+from tests.conftest import TEST_CLIENT_HOST
 
 pytestmark = pytest.mark.slow
 
@@ -70,30 +74,76 @@ def _at_west_start(net: Network) -> None:
     net.sim.clock.sleep(0.5)
 
 
-def test_a_mission_drives_one_route_forward_and_the_next_in_reverse_to_its_goal(
+def _client(net: Network) -> TestClient:
+    settings = Settings(hardware="sim", server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST]))
+    return TestClient(create_app(settings, runtime=net.runtime, live_view=False))
+
+
+def _wait_mission(client: TestClient, mission_id: int, timeout_s: float) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        m = client.get(f"/api/missions/{mission_id}").json()
+        if m["state"] != "running" or time.monotonic() > deadline:
+            return m
+        time.sleep(0.2)
+
+
+def test_a_mission_to_a_place_drives_one_route_forward_and_the_next_in_reverse(
     network: Network,
 ) -> None:
+    """Issue 16 (c) through the real stack: the junction found by the scan after teaching,
+    a place at corner-back's start, `POST /api/missions` from west's start: west forward,
+    corner-back in reverse (round its corner), ending at the place."""
+    net = network
+    assert net.runtime.network.wait_scans(120.0)
+    pair = {net.west, net.back}
+    joins = [j for j in net.runtime.network.junctions() if {j.route_a, j.route_b} == pair]
+    assert joins, net.runtime.network.junctions()
+    _at_west_start(net)
+    with _client(net) as client:
+        place = client.post(
+            "/api/places", json={"name": "corner", "route_id": net.back, "distance_m": 0.0}
+        )
+        assert place.status_code == 201, place.text
+        started = client.post("/api/missions", json={"goal_place_id": place.json()["place_id"]})
+        assert started.status_code == 200, started.text
+        body = started.json()
+        assert body["state"] == "running"
+        assert [(g["route_id"], g["direction"]) for g in body["plan"]] == [
+            (net.west, "forward"), (net.back, "reverse")
+        ]
+        assert client.post("/api/missions", json={"goal_place_id": 1}).status_code == 409
+        done = _wait_mission(client, body["mission_id"], 300.0)
+        print(f"\nmission: {done}")
+        assert done["state"] == "completed", done["stop_reason"]
+        assert all(g["state"] == "completed" and g["run_id"] for g in done["plan"])
+        runs = [client.get(f"/api/runs/{g['run_id']}").json() for g in done["plan"]]
+        assert [r["direction"] for r in runs] == ["forward", "reverse"]
+        assert done["metrics"]["goal_error_m"] <= 0.5
+        assert done["progress"] == 1.0
+        assert client.get("/api/missions").json()[0]["mission_id"] == body["mission_id"]
+
+
+def test_the_estop_ends_a_mission(network: Network) -> None:
     net = network
     _at_west_start(net)
-    seen: list[MissionProgress] = []
-    runner = MissionRunner(
-        net.runtime,  # type: ignore[arg-type]
-        [Leg(net.west, 0.0, net.west_m, "forward"), Leg(net.back, net.back_m, 0.0, "reverse")],
-        on_change=seen.append,
-    )
-    runner.start()
-    done = runner.join(300.0)
-    print(f"\nmission: {done}")
-    assert done.state == "completed", done.stop_reason
-    assert all(i is not None for i in done.run_ids) and done.progress == 1.0
-    runs = [net.runtime.get_run(i) for i in done.run_ids if i is not None]
-    assert [r.direction for r in runs] == ["forward", "reverse"]
-    assert all(r.state == "completed" for r in runs)
-    goal = net.sim.world.routes["corner-back"].start_pose
-    end = net.sim.truth()
-    assert math.hypot(end.x_m - goal.x_m, end.y_m - goal.y_m) < 0.5
-    assert seen[0].state == "running" and seen[-1].state == "completed"
-    assert {p.leg for p in seen} >= {0, 1}
+    with _client(net) as client:
+        body = client.post(
+            "/api/missions", json={"goal": {"route_id": net.back, "distance_m": 0.0}}
+        ).json()
+        deadline = time.monotonic() + 30.0
+        url = f"/api/missions/{body['mission_id']}"
+        while client.get(url).json()["plan"][0]["run_id"] is None:
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        net.sim.clock.sleep(1.0)
+        assert client.post("/api/estop").status_code == 200
+        done = _wait_mission(client, body["mission_id"], 30.0)
+        assert client.post("/api/estop/release").status_code == 200
+    assert done["state"] == "stopped"
+    assert "e-stop" in (done["stop_reason"] or "")
+    assert done["plan"][1]["run_id"] is None  # no leg started after it
+    assert net.runtime.get_run(done["plan"][0]["run_id"]).state == "stopped"
 
 
 def test_a_leg_that_does_not_start_where_the_robot_is_stops_the_mission(
