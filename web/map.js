@@ -62,10 +62,54 @@ export function initMap() {
     tr.append(el("td", { class: "place-name" }, p.name), el("td", {}, `route ${p.route_id}`),
       el("td", {}, fmt(p.distance_m, 1, " m")));
     const actions = el("td", { class: "actions" });
-    actions.append(button("place-delete", "Delete", () => remove(`api/places/${p.id}`, `place ${p.name}`)));
+    actions.append(button("place-go", "Go", () => go(p)),
+      button("place-delete", "Delete", () => remove(`api/places/${p.id}`, `place ${p.name}`)));
     tr.append(actions);
     return tr;
   }
+
+  // ------------------------------------------------------------------ missions
+  let missionId = null;
+
+  function showMission(m) {
+    const leg = m.plan.length ? ` leg ${Math.min(m.leg + 1, m.plan.length)}/${m.plan.length}` : "";
+    const legs = m.plan.map((g) => `${g.direction === "reverse" ? "↩" : "→"} route ${g.route_id}`).join(", ");
+    const err = m.metrics && m.metrics.goal_error_m !== undefined
+      ? `, ${Math.round(m.metrics.goal_error_m * 100)} cm from the goal` : "";
+    $("mission-state").textContent = `#${m.mission_id} ${m.state}${leg}, ` +
+      `${Math.round(m.progress * 100)} % (${legs})${err}` + (m.stop_reason ? `: ${m.stop_reason}` : "");
+    $("mission-state").dataset.state = m.state;
+    $("mission-stop").disabled = m.state !== "running";
+  }
+
+  async function pollMission() {
+    if (missionId === null) return;
+    try {
+      const m = await api("GET", `api/missions/${missionId}`);
+      showMission(m);
+      if (m.state === "running") setTimeout(pollMission, 1000);
+    } catch (error) { show("map-message", error.message, true); }
+  }
+
+  async function go(p) {
+    if (!confirm(`Send the robot to ${p.name} (route ${p.route_id} at ${p.distance_m.toFixed(1)} m)?`)) return;
+    show("map-message", "localising on every route and planning…", false);
+    try {
+      const m = await api("POST", "api/missions", { goal_place_id: p.id });
+      missionId = m.mission_id;
+      show("map-message", `going to ${p.name}`, false);
+      showMission(m);
+      pollMission();
+    } catch (error) {
+      show("map-message", "mission refused: " + error.message + (error.hint ? " " + error.hint : ""), true);
+    }
+  }
+
+  $("mission-stop").addEventListener("click", async () => {
+    if (missionId === null) return;
+    try { showMission(await api("POST", `api/missions/${missionId}/stop`)); }
+    catch (error) { show("map-message", error.message, true); }
+  });
 
   function junctionRow(j) {
     const tr = el("tr", { "data-junction-id": j.id });
