@@ -6,23 +6,15 @@ from __future__ import annotations
 
 import pytest
 
-from server.eval.closed_loop import StackConfig, TaughtRoute, run_experiment, teach_route
+from server.eval.closed_loop import StackConfig, TaughtRoute, run_experiment
 from server.eval.experiments import Condition, Experiment
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def taught(tmp_path_factory: pytest.TempPathFactory) -> tuple[StackConfig, TaughtRoute]:
-    config = StackConfig(
-        world="plaza",
-        seed=3,
-        time_scale=10.0,
-        db_root=tmp_path_factory.mktemp("network-eval"),
-        keep_recordings=False,
-        teach_length_m=12.0,
-    )
-    return config, teach_route(config, "short")
+def taught(plaza_taught: tuple[StackConfig, TaughtRoute]) -> tuple[StackConfig, TaughtRoute]:
+    return plaza_taught
 
 
 def test_a_reverse_run_turns_round_and_is_measured_back_to_the_start(

@@ -2,7 +2,7 @@
 pool for the same seed, a failed task retried once then reported, clear errors.
 
 One local Ray instance (2 CPUs, no dashboard) serves the module; the closed-loop runs repeat
-the first 10 m of the plaza world's short route, taught once. Budget: ~30 s on 2 cores.
+the first 12 m of the plaza world's short route, taught once. Budget: ~30 s on 2 cores.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import pytest
 
 from server.cli import build_parser, main
 from server.commands.eval import options_from_args
-from server.eval.closed_loop import StackConfig, TaughtRoute, _run_job, route_head, teach_route
+from server.eval.closed_loop import StackConfig, TaughtRoute, _run_job, route_head
 from server.eval.experiments import quick_matrix
 from server.eval.parallel import JobRunner, map_jobs
 from server.eval.ray_backend import (
@@ -98,17 +98,9 @@ def _comparable(result: ExperimentResult) -> dict[str, Any]:
 
 
 @pytest.fixture(scope="module")
-def taught(tmp_path_factory: pytest.TempPathFactory) -> tuple[StackConfig, TaughtRoute]:
-    """The first 10 m of the plaza's short route, taught once in this process."""
-    config = StackConfig(
-        world="plaza",
-        seed=3,
-        time_scale=10.0,
-        db_root=tmp_path_factory.mktemp("ray-eval"),
-        keep_recordings=False,
-        teach_length_m=10.0,
-    )
-    return config, teach_route(config, "short")
+def taught(plaza_taught: tuple[StackConfig, TaughtRoute]) -> tuple[StackConfig, TaughtRoute]:
+    """The first 12 m of the plaza's short route, taught once (`conftest.plaza_taught`)."""
+    return plaza_taught
 
 
 def _run(
