@@ -16,6 +16,10 @@ Per frame (see `../shared/notes/simulator.md` section 2 for the design):
    contrast tone curve that clips, then (raw frames only) the warp into the 640 x 480 donut
    through the camera file model (the exact inverse of `core.camera.CameraModel`'s unwarp),
    a little mirror wobble, sensor noise that grows with gain, and a real JPEG round trip.
+7. optional realism (raw frames only, all off by default): the camera tilted by the
+   terrain under the robot (`server.sim.terrain`), vibration, motion blur and rolling
+   shutter (`server.sim.camera_motion`, before the donut warp), exposure and white-balance
+   drift, lens flare and mirror defects (`server.sim.camera_optics`).
 
 `render_panorama` returns the ideal (noise-free, instantly exposed) panorama in the camera
 model's unwarp geometry; `render_raw` returns the raw donut frame the navigator sees.
@@ -35,8 +39,11 @@ from numpy.typing import NDArray
 
 from core.camera import CameraModel
 from core.types import Pose2D
+from server.sim.camera_motion import MotionEffects, MotionWarp
+from server.sim.camera_optics import Optics, OpticsEffects
 from server.sim.conditions import Condition, condition
 from server.sim.occluders import Occluders, Pedestrian, market_stalls
+from server.sim.terrain import FLAT, Terrain
 from server.sim.textures import SPRITE, TILE, mirror_index
 from server.sim.world import Walls, World
 
@@ -66,6 +73,9 @@ class RenderOptions:
     wobble_px : mirror-centre wobble amplitude (px).
     noise : add sensor noise to raw frames.
     robot_shadow : the robot's body and camera mast cast a shadow on the ground.
+    motion : vibration, motion blur, rolling shutter (`server.sim.camera_motion`; off).
+    optics : exposure and white-balance drift, flare, mirror defects
+        (`server.sim.camera_optics`; off).
     """
 
     camera_height_m: float = 1.3
@@ -81,6 +91,8 @@ class RenderOptions:
     wobble_px: float = 0.5
     noise: bool = True
     robot_shadow: bool = True
+    motion: MotionEffects = field(default_factory=MotionEffects)
+    optics: OpticsEffects = field(default_factory=OpticsEffects)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -213,6 +225,8 @@ class Renderer:
     seed : noise seed (images are a pure function of seed, pose, time and frame history).
     occluders : pedestrians and the market (default: none, as at teaching).
     options : `RenderOptions`.
+    terrain : the ground's height field: raw frames are seen by a camera tilted with the
+        robot standing at the pose (None: flat ground).
 
     Not thread-safe (auto-gain state and caches): share one renderer through `SimCamera`,
     which serialises reads, or give each thread its own.
@@ -224,6 +238,7 @@ class Renderer:
     seed: int = field(default=0, kw_only=True)
     occluders: Occluders = field(default_factory=Occluders, kw_only=True)
     options: RenderOptions = field(default_factory=RenderOptions, kw_only=True)
+    terrain: Terrain | None = field(default=None, kw_only=True)
 
     def __post_init__(self) -> None:
         if isinstance(self.condition, str):
@@ -304,6 +319,19 @@ class Renderer:
         self._noise_cache: dict[int, tuple[U8, U8]] = {}
         self._meter_w = self._metering_weights(self._raw_geom)
         self._meter_w_pano = self._metering_weights(self._pano_geom)
+        rg = self._raw_geom
+        self._motion = MotionWarp(
+            o.motion,
+            cm,
+            width=rg.width,
+            height=rg.height,
+            el_top_deg=rg.el_top_deg,
+            el_bot_deg=rg.el_bot_deg,
+            raw_height_px=o.raw_shape[0],
+            camera_height_m=o.camera_height_m,
+            seed=self.seed,
+        )
+        self._optics = Optics(o.optics, cm, self._donut.roi, seed=self.seed)
 
     # ------------------------------------------------------------------ public API
 
@@ -314,8 +342,10 @@ class Renderer:
         return self.condition
 
     def reset_exposure(self) -> None:
-        """Forget the auto-gain history (the next raw frame is exposed instantly)."""
+        """Forget the auto-gain history (the next raw frame is exposed instantly) and the
+        camera's motion (the next raw frame is taken at rest)."""
         self._gain = _GainState()
+        self._motion.reset()
 
     def render_panorama(self, pose: Pose2D, t_s: float = 0.0, *, grey: bool = False) -> U8:
         """The ideal panorama at `pose` and time `t_s` in the camera model's unwarp geometry.
@@ -336,7 +366,8 @@ class Renderer:
         """The raw `(480, 640, 3)` uint8 BGR donut frame at `pose`, time `t_s`.
 
         Stateful only through the auto-gain (first-order lag in `t_s`; a frame earlier than
-        the previous one, or the first, is exposed instantly).
+        the previous one, or the first, is exposed instantly) and, with motion effects, the
+        previous frame's pose (the camera's speed).
         """
         o = self.options
         lin = self._render_linear(pose, t_s, self._raw_geom)
@@ -348,10 +379,18 @@ class Renderer:
             alpha = 1.0 - math.exp(-(t_s - g.t_s) / max(o.gain_tau_s, 1e-6))
             gain = math.exp(math.log(g.gain) + alpha * (math.log(target) - math.log(g.gain)))
         self._gain = _GainState(gain, t_s)
-        pano = self._tone(lin, gain)
+        optics = self._optics
+        pano = self._tone(lin, gain * optics.exposure_factor(t_s), optics.white_balance(t_s))
+        if self.terrain is not None or self._motion.active:
+            terrain = self.terrain
+            attitude = FLAT if terrain is None else terrain.attitude(pose)
+            rough = 0.0 if terrain is None else terrain.rough_at(pose.x_m, pose.y_m)
+            pano = self._motion.apply(pano, pose, t_s, attitude, rough)
         rng = np.random.default_rng([self.seed & 0xFFFFFFFF, _time_key(t_s)])
         wobble = self._wobble(t_s)
         roi = self._donut.warp_roi(pano, wobble)  # the donut's bounding box (8-px aligned)
+        if o.optics != _NO_OPTICS:
+            roi = optics.apply(roi, *self._sun_in_view(lin, pose))
         if o.noise:
             sigma = self.cond.noise_dn * (0.6 + 0.4 * math.sqrt(max(gain, 0.0)) * 1.6)
             roi = self._add_noise(roi, sigma, rng)
@@ -361,6 +400,26 @@ class Renderer:
             if decoded is not None:
                 roi = np.asarray(decoded, np.uint8)
         return self._donut.place(roi)
+
+    def _sun_in_view(self, lin: F32, pose: Pose2D) -> tuple[tuple[float, float] | None, float]:
+        """Raw-frame position of the sun (None when out of the mirror's view or not
+        shining) and the fraction of its disc not hidden, from a raw-geometry render."""
+        cond = self.cond
+        if not cond.casts_shadows or not self.options.optics.lens_flare:
+            return None, 0.0
+        bearing = math.degrees(pose.theta_rad - cond.sun_azimuth)
+        bearing = (bearing + 180.0) % 360.0 - 180.0
+        elevation = math.degrees(cond.sun_elevation)
+        px = self._optics.sun_raw_px(bearing, elevation)
+        if px is None:
+            return None, 0.0
+        g = self._raw_geom
+        col = round((bearing + 180.0) * g.width / 360.0 - 0.5)
+        row = round((g.el_top_deg - elevation) * g.height / (g.el_top_deg - g.el_bot_deg) - 0.5)
+        rows = slice(max(0, row - 2), min(g.height, row + 3))
+        cols = np.arange(col - 2, col + 3) % g.width
+        lum = lin[rows][:, cols, :3].mean(axis=2)
+        return px, min(1.0, float((lum > 20.0).sum()) / 3.0)
 
     def sun_visibility(self, x_m: float, y_m: float) -> float:
         """Fraction of the direct sun reaching the ground at a point (0 shadow .. 1 sunlit).
@@ -750,9 +809,7 @@ class Renderer:
             .ravel()
         )
         vscale = (TILE / walls.tile_m[wid, 1]).astype(np.float32).ravel()
-        si = lt.wall_sh_off[wid] + np.minimum(
-            (u_loc / 0.5).astype(np.int64), lt.wall_sh_n[wid] - 1
-        )
+        si = lt.wall_sh_off[wid] + np.minimum((u_loc / 0.5).astype(np.int64), lt.wall_sh_n[wid] - 1)
         shade_h = lt.wall_sh[si].ravel()
         lam = lt.wall_lambert[wid].astype(np.float32).ravel()
         return base, vscale, shade_h, lam
@@ -1068,12 +1125,17 @@ class Renderer:
         y = np.where(y > 0.85, 0.85 + (y - 0.85) * 0.6, y)
         return np.clip(y * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
-    def _tone(self, lin: F32, gain: float) -> U8:
-        """(H, W, 3) uint8 BGR from (H, W, 4) linear radiance: gain, saturation, tone curve."""
+    def _tone(
+        self, lin: F32, gain: float, white_balance: tuple[float, float, float] | None = None
+    ) -> U8:
+        """(H, W, 3) uint8 BGR from (H, W, 4) linear radiance: gain, saturation, tone curve;
+        `white_balance` multiplies the (B, G, R) channels."""
         bgr = cv2.cvtColor(lin, cv2.COLOR_BGRA2BGR)
         sat = self.cond.saturation
         w = np.array([0.114, 0.587, 0.299], np.float32)
         m = (sat * np.eye(3) + (1 - sat) * np.ones((3, 1)) * w[None, :]) * gain / 2.0
+        if white_balance is not None:
+            m = np.asarray(white_balance)[:, None] * m
         enc = cv2.transform(bgr, m.astype(np.float32))  # linear * gain / 2, saturation applied
         np.maximum(enc, 0, out=enc)
         enc = cv2.sqrt(enc)  # sqrt encoding keeps dark detail in 8 bits
@@ -1144,6 +1206,7 @@ def _sprite_meta(sprites: U8) -> F64:
     return np.asarray(out, np.float64)
 
 
+_NO_OPTICS = OpticsEffects()
 _BIG_BILLBOARD_PX = 600  # billboards covering more pixels are drawn one by one
 
 

@@ -38,6 +38,7 @@ import numpy as np
 
 from core.types import Pose2D
 from server.sim.collision import Contact, ContactChecker, Obstacles
+from server.sim.terrain import FLAT, Attitude, Terrain
 
 EFFECTIVE_TRACK_M = 2.0 / 0.0034 / 1000.0
 SLIP_CELL_M = 0.02
@@ -103,6 +104,9 @@ class ModelState:
     contact, stalled:
         The bumper contact that blocked the last step (None: it moved freely), and whether
         the wheels stalled against it (commanded but blocked).
+    attitude:
+        Pitch and roll on the terrain at the truth pose (`server.sim.terrain.Attitude`;
+        flat without a terrain).
     """
 
     t_s: float
@@ -122,6 +126,7 @@ class ModelState:
     estopped: bool = False
     contact: Contact | None = None
     stalled: bool = False
+    attitude: Attitude = FLAT
 
 
 def _ramp(current: float, target: float, accel: float, decel: float, dt: float) -> float:
@@ -163,6 +168,10 @@ class SimRobotModel:
     rough_slip:
         Scale of the rough-ground slip (fraction, 0 = flat ground; see the module docstring).
         Its cells are drawn from `seed` and the cell's position only.
+    terrain:
+        Height field (`server.sim.terrain`): the robot pitches and rolls on it
+        (`ModelState.attitude`) and its rough patches add `Terrain.slip_scale_at` to
+        `rough_slip` (None: flat ground).
     """
 
     def __init__(
@@ -178,6 +187,7 @@ class SimRobotModel:
         track_m: float = EFFECTIVE_TRACK_M,
         rough_slip: float = 0.0,
         obstacles: Obstacles | None = None,
+        terrain: Terrain | None = None,
     ) -> None:
         if encoder_noise_m < 0 or not math.isfinite(encoder_noise_m):
             raise ValueError(f"encoder_noise_m must be >= 0, got {encoder_noise_m}")
@@ -205,8 +215,11 @@ class SimRobotModel:
         self.rough_slip = float(rough_slip)
         self._rough = (0.0, 0.0)
         self._rough_cell: tuple[int, int] | None = None
+        self.terrain = terrain
         start = pose or Pose2D(0.0, 0.0, 0.0)
-        self._state = ModelState(t_s=0.0, truth=start, odometry=Pose2D(0.0, 0.0, 0.0))
+        self._state = ModelState(
+            t_s=0.0, truth=start, odometry=Pose2D(0.0, 0.0, 0.0), attitude=self._attitude(start)
+        )
         self._checker = ContactChecker(obstacles or Obstacles.none())
         self._inside = self._checker.contact(start) is not None
 
@@ -265,12 +278,19 @@ class SimRobotModel:
         """(left, right) rough-ground slip fractions of the cell holding (x_m, y_m)."""
         return self._rough_slip_of(_cell(x_m, y_m, ROUGH_CELL_M))
 
+    def _attitude(self, pose: Pose2D) -> Attitude:
+        return FLAT if self.terrain is None else self.terrain.attitude(pose)
+
     def _rough_slip_of(self, cell: tuple[int, int]) -> tuple[float, float]:
-        if self.rough_slip == 0.0:
+        scale = self.rough_slip
+        if self.terrain is not None:
+            centre = ((cell[0] + 0.5) * ROUGH_CELL_M, (cell[1] + 0.5) * ROUGH_CELL_M)
+            scale += self.terrain.slip_scale_at(*centre)
+        if scale == 0.0:
             return (0.0, 0.0)
         cx, cy = cell
         draw = np.random.default_rng([self.seed, cx & 0xFFFFFFFF, cy & 0xFFFFFFFF, 0x7206])
-        left, right = np.abs(draw.standard_normal(2)) * self.rough_slip
+        left, right = np.abs(draw.standard_normal(2)) * scale
         return (min(float(left), 0.5), min(float(right), 0.5))
 
     # ------------------------------------------------------------------------- commands
@@ -351,6 +371,7 @@ class SimRobotModel:
             estopped=False,
             contact=None,
             stalled=False,
+            attitude=self._attitude(pose),
         )
         self._inside = self._checker.contact(pose) is not None
 
@@ -407,7 +428,7 @@ class SimRobotModel:
             self._slip_cell = cell
         slip = self._slip
         rough_left, rough_right = 0.0, 0.0
-        if self.rough_slip:
+        if self.rough_slip or self.terrain is not None:
             rough_cell = _cell(s.truth.x_m, s.truth.y_m, ROUGH_CELL_M)
             if rough_cell != self._rough_cell:
                 self._rough = self._rough_slip_of(rough_cell)
@@ -426,10 +447,11 @@ class SimRobotModel:
             truth, v1, w1 = s.truth, 0.0, 0.0
             dl_rep = dr_rep = dl_true = dr_true = 0.0
         odometry = _integrate(s.odometry, dl_rep, dr_rep, self.track_m)
+        truth = Pose2D(truth.x_m, truth.y_m, _wrap(truth.theta_rad))
         self._state = replace(
             s,
             t_s=s.t_s + dt_s,
-            truth=Pose2D(truth.x_m, truth.y_m, _wrap(truth.theta_rad)),
+            truth=truth,
             odometry=odometry,
             v_mps=v1,
             omega_radps=w1,
@@ -442,6 +464,7 @@ class SimRobotModel:
             slip=slip,
             contact=contact,
             stalled=contact is not None,
+            attitude=self._attitude(truth) if self.terrain is not None else FLAT,
         )
         return self._state
 
