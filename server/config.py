@@ -20,6 +20,8 @@ from pydantic_settings import (
 )
 
 Hardware = Literal["sim", "p3at"]
+#: Simulator presets (`server.sim.realism`).
+RealismName = Literal["easy", "campus"]
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 
 
@@ -46,6 +48,11 @@ class SimSettings(BaseModel):
     world: str = "campus"
     condition: str = "12:37-sunny"
     seed: int = 0
+    realism: RealismName = Field(
+        default="easy",
+        description="how hard the simulated world and camera are (`server.sim.realism`): "
+        "easy = flat ground and a still camera, campus = terrain and camera effects",
+    )
 
 
 class ServerSettings(BaseModel):

@@ -73,12 +73,16 @@ def make_camera(settings: Settings) -> Camera:
 
 
 def build_sim(settings: Settings, *, time_scale: float = 1.0) -> SimHardware:
-    """The simulator of `settings.sim` (world, seed, lighting), unopened."""
+    """The simulator of `settings.sim` (world, seed, lighting, realism), unopened."""
     from server.sim.hardware import SimHardware
 
     sim = settings.sim
     return SimHardware(
-        world_name=sim.world, seed=sim.seed, condition=sim.condition, time_scale=time_scale
+        world_name=sim.world,
+        seed=sim.seed,
+        condition=sim.condition,
+        time_scale=time_scale,
+        realism=sim.realism,
     )
 
 

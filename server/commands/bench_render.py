@@ -7,6 +7,10 @@ pedestrians about, on one core (OpenCV limited to one thread). Target: <= 20 ms.
 
 Baselines measured in the same run: the ideal 360 x 70 panorama (`render_panorama`, no
 camera model) and the camera stage alone (donut warp + noise + JPEG of a fixed panorama).
+`render_campus_ms`: the same frames under the `campus` realism preset (terrain tilt,
+vibration, motion blur, rolling shutter, drift, flare, mirror dirt), each frame preceded by
+an untimed one 0.15 m and 0.25 s earlier so that the camera moves at 0.6 m/s as it does in
+a run.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ class RenderBench:
     render_cpu_ms: float
     panorama_ms: float
     camera_stage_ms: float
+    campus_ms: float
+    campus_p90_ms: float
     frames: int
     target_ms: float = TARGET_MS
 
@@ -44,7 +50,9 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
     from server.data import SIM_CAMERA_FILE
     from server.formats import read_camera_model
     from server.sim.occluders import Occluders, crowd
+    from server.sim.realism import realism
     from server.sim.render import Renderer
+    from server.sim.terrain import build_terrain
     from server.sim.world import build_world
 
     if frames < 1:
@@ -59,13 +67,24 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         r = Renderer(
             world, model, "12:37-sunny", seed=seed, occluders=Occluders(pedestrians=people)
         )
+        campus = realism("campus")
+        rc = Renderer(
+            world,
+            model,
+            "12:37-sunny",
+            seed=seed,
+            occluders=Occluders(pedestrians=people),
+            options=campus.render_options(),
+            terrain=build_terrain(world, campus.terrain, seed=seed),
+        )
         poses = [route.point_at(s) for s in np.linspace(0.0, route.length_m, frames)]
         poses = [
             Pose2D(p.x_m, p.y_m, p.theta_rad + 0.05 * math.sin(i)) for i, p in enumerate(poses)
         ]
         r.render_raw(poses[0], 0.0)  # warm caches
         r.render_panorama(poses[0], 0.0)
-        raw_t, pano_t, cam_t, cpu_t = [], [], [], []
+        rc.render_raw(poses[0], 0.0)
+        raw_t, pano_t, cam_t, cpu_t, campus_t = [], [], [], [], []
         for i, pose in enumerate(poses):
             t_s = 0.25 * (i + 1)
             t0, c0 = time.perf_counter(), time.process_time()
@@ -75,6 +94,18 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
             t0 = time.perf_counter()
             r.render_panorama(pose, t_s)
             pano_t.append(time.perf_counter() - t0)
+            back = 0.15  # m: 0.6 m/s over the 0.25 s before the timed frame
+            rc.render_raw(
+                Pose2D(
+                    pose.x_m - back * math.cos(pose.theta_rad),
+                    pose.y_m - back * math.sin(pose.theta_rad),
+                    pose.theta_rad - 0.05,
+                ),
+                t_s - 0.25,
+            )
+            t0 = time.perf_counter()
+            rc.render_raw(pose, t_s)
+            campus_t.append(time.perf_counter() - t0)
         fixed = r._tone(r._render_linear(poses[0], 0.0, r._raw_geom), 1.0)
         rng = np.random.default_rng(0)
         for i in range(frames):
@@ -93,6 +124,8 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         render_cpu_ms=float(np.median(cpu_t) * ms),
         panorama_ms=float(np.median(pano_t) * ms),
         camera_stage_ms=float(np.median(cam_t) * ms),
+        campus_ms=float(np.median(campus_t) * ms),
+        campus_p90_ms=float(np.percentile(campus_t, 90) * ms),
         frames=frames,
     )
 
@@ -104,6 +137,8 @@ def render_benchmarks() -> dict[str, Any]:
         "render_ms": round(b.render_ms, 2),
         "render_p90_ms": round(b.render_p90_ms, 2),
         "render_cpu_ms": round(b.render_cpu_ms, 2),
+        "render_campus_ms": round(b.campus_ms, 2),
+        "render_campus_p90_ms": round(b.campus_p90_ms, 2),
         "baselines": {
             "render_panorama_ms": round(b.panorama_ms, 2),
             "render_camera_stage_ms": round(b.camera_stage_ms, 2),

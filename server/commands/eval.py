@@ -66,6 +66,13 @@ def add_parser(subparsers: Any) -> None:
         "simulated time while it processes a frame (default 10)",
     )
     parser.add_argument(
+        "--realism",
+        choices=("easy", "campus"),
+        default="easy",
+        help="simulator preset: easy (flat ground, still camera; the default) or campus "
+        "(terrain, camera vibration, blur, drift, flare, dirt)",
+    )
+    parser.add_argument(
         "--groups",
         help="comma-separated subset: quick, lighting, ground_truth, occlusion, long, odometry",
     )
@@ -109,6 +116,7 @@ def options_from_args(args: argparse.Namespace) -> Any:
         only=parse_groups(args.only),
         closed_loop=not args.no_closed_loop,
         progress=True,
+        realism=args.realism,
     )
 
 

@@ -22,6 +22,12 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--host", help="bind address (default 127.0.0.1)")
     parser.add_argument("--port", type=int, help="port (default 8000)")
     parser.add_argument("--token", help="access token (required off loopback; generated if unset)")
+    parser.add_argument(
+        "--realism",
+        choices=("easy", "campus"),
+        help="simulator preset: easy (flat ground, still camera; the default) or campus "
+        "(terrain, camera vibration, blur, drift, flare, dirt)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -38,6 +44,10 @@ def settings_from_args(args: argparse.Namespace) -> Any:
         update["robot"] = base.robot.model_copy(update={"url": args.robot})
     elif args.sim:
         update["hardware"] = "sim"
+    if args.realism is not None:
+        if args.robot:
+            raise ValueError("--realism applies to the simulator, not to --robot")
+        update["sim"] = base.sim.model_copy(update={"realism": args.realism})
     camera_update: dict[str, Any] = {}
     if args.video is not None:
         camera_update["source"] = args.video

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from server.config import RealismName
 from server.eval.experiments import (
     TEACH_CONDITION,
     Condition,
@@ -69,6 +70,7 @@ class StackConfig:
         metrics) once its ground-truth errors are measured.
     teach_length_m : teach (and so repeat) only the first this many metres of each route
         (m; None: the whole route). For smoke tests.
+    realism : simulator preset (`server.sim.realism`), for teaching and repeating alike.
     """
 
     world: str
@@ -77,6 +79,7 @@ class StackConfig:
     db_root: Path
     keep_recordings: bool = True
     teach_length_m: float | None = None
+    realism: RealismName = "easy"
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,7 +149,9 @@ def make_runtime(
     settings = Settings(
         hardware="sim",
         routes_db=db_dir,
-        sim=SimSettings(world=config.world, condition=condition, seed=config.seed),
+        sim=SimSettings(
+            world=config.world, condition=condition, seed=config.seed, realism=config.realism
+        ),
     )
     model_kwargs: dict[str, Any] = {}
     if corruption is not None and not corruption.is_identity:
@@ -160,6 +165,7 @@ def make_runtime(
         time_scale=config.time_scale,
         occluders=occluders,
         model_kwargs=model_kwargs,
+        realism=config.realism,
     )
     hardware = hardware_from_sim(sim)
     runtime = build_runtime(settings, hardware=hardware)

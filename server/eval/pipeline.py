@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from server.config import RealismName
 from server.eval.experiments import Experiment, matrix
 from server.eval.parallel import JobRunner, default_workers, map_jobs
 from server.eval.progress import Progress
@@ -62,6 +63,8 @@ class EvalOptions:
         Progress bar on stderr.
     world : str
         Simulator world name.
+    realism : str
+        Simulator preset (`server.sim.realism`): ``"easy"`` or ``"campus"``.
     """
 
     quick: bool = False
@@ -80,8 +83,12 @@ class EvalOptions:
     icc: bool = True
     progress: bool = True
     world: str = "campus"
+    realism: RealismName = "easy"
 
     def __post_init__(self) -> None:
+        from server.sim.realism import realism
+
+        realism(self.realism)  # ValueError for an unknown preset
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.address is not None and self.backend != "ray":
@@ -166,6 +173,7 @@ def run_eval(
                 time_scale=options.time_scale,
                 db_root=db_root,
                 keep_recordings=options.keep_recordings,
+                realism=options.realism,
             )
             bar = Progress(
                 len(experiments) + 1, title="eval", enabled=options.progress
@@ -199,6 +207,7 @@ def run_eval(
         "backend": options.backend,
         "time_scale": options.time_scale,
         "world": options.world,
+        "realism": options.realism,
     }
     for section in sections:
         extra.update(section.data)

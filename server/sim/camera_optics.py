@@ -105,6 +105,10 @@ class Optics:
         self.roi = roi
         self.seed = seed
         self._defects = _mirror_defects(effects, camera_model, roi, seed)
+        y0, y1, x0, x1 = roi
+        self._mirror = np.zeros((y1 - y0, x1 - x0), np.uint8)  # the veil falls on the mirror
+        centre = (round(camera_model.center_px[0] - x0), round(camera_model.center_px[1] - y0))
+        cv2.circle(self._mirror, centre, round(max(camera_model.radius_px)), 255, -1)
 
     def exposure_factor(self, t_s: float) -> float:
         """Multiplier of the shown gain at `t_s` (1 without drift)."""
@@ -141,14 +145,15 @@ class Optics:
             out = np.asarray(cv2.multiply(out, dim, scale=1.0 / 255.0), np.uint8)
         k = self.effects.lens_flare * sun_visible
         if k > 0 and sun_px is not None:
-            out = self._flare(out.copy() if out is roi else out, sun_px, k)
+            out = self._flare(out, sun_px, k)
         return np.asarray(out, np.uint8)
 
     def _flare(self, roi: U8, sun_px: tuple[float, float], k: float) -> U8:
         y0, _y1, x0, _x1 = self.roi
         cx, cy = self.model.center_px
         sx, sy = sun_px
-        out = cv2.add(roi, (k * VEIL_DN,) * 3 + (0.0,))
+        out = roi.copy()
+        cv2.add(roi, (k * VEIL_DN,) * 3 + (0.0,), dst=out, mask=self._mirror)
         h, w = out.shape[:2]
         for f, radius, peak, tint in GHOSTS:
             gx, gy = cx + f * (sx - cx) - x0, cy + f * (sy - cy) - y0

@@ -155,6 +155,10 @@ class SimHardware(OpenCloseContext):
         `server.sim.render.RenderOptions` for the renderer (default: its defaults).
     link_timeout_s:
         The driver's link timeout (wall s; real hardware uses 0.5 s).
+    realism:
+        `server.sim.realism` preset: ``"easy"`` (flat ground, still camera) or ``"campus"``
+        (terrain under the robot and the camera, camera effects on top of
+        `render_options`).
     """
 
     def __init__(
@@ -172,15 +176,22 @@ class SimHardware(OpenCloseContext):
         world: Any = None,
         render_options: Any = None,
         link_timeout_s: float = 2.0,
+        realism: str = "easy",
     ) -> None:
         from server.drivers.p3at.driver import P3atRobot
         from server.sim.conditions import TEACHING_CONDITION
+        from server.sim.realism import realism as lookup_realism
+        from server.sim.terrain import build_terrain
         from server.sim.world import build_world
 
         self.clock = SimClock(time_scale)
         self.world_name = world_name
         self.seed = seed
         self.world = world if world is not None else build_world(world_name, seed=seed)
+        self.realism = lookup_realism(realism)  # ValueError for an unknown name
+        self.terrain = build_terrain(self.world, self.realism.terrain, seed=seed)
+        if self.realism.name != "easy":
+            render_options = self.realism.render_options(render_options)
         self.render_options = render_options
         self.camera_file = camera_file
         self.occluders = occluders
@@ -197,7 +208,12 @@ class SimHardware(OpenCloseContext):
             self.world.billboards.radius,
         )
         self.model = SimRobotModel(
-            self.world, seed=seed, pose=start_pose, obstacles=self._solid, **(model_kwargs or {})
+            self.world,
+            seed=seed,
+            pose=start_pose,
+            obstacles=self._solid,
+            terrain=self.terrain,
+            **(model_kwargs or {}),
         )
         if occluders == "market":
             self._update_solid()
@@ -429,6 +445,7 @@ class SimHardware(OpenCloseContext):
             lookup(condition),
             seed=self.seed,
             occluders=self._build_occluders(),
+            terrain=self.terrain,
             **kwargs,
         )
         pose_fn: Callable[[], Pose2D] = self.truth

@@ -16,14 +16,14 @@ Chosen by `SimSettings.realism` (`retrace serve --sim --realism campus`) and
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, get_args
 
+from server.config import RealismName
 from server.sim.camera_motion import MotionEffects
 from server.sim.camera_optics import OpticsEffects
 from server.sim.terrain import TerrainParams
 
-RealismName = Literal["easy", "campus"]
-REALISM_NAMES: tuple[RealismName, ...] = ("easy", "campus")
+REALISM_NAMES: tuple[RealismName, ...] = get_args(RealismName)
 DEFAULT_REALISM: RealismName = "easy"
 
 
