@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from core.camera import CameraModel
 from core.types import Pose2D
 from server.sim.terrain import Attitude
+from server.sim.validation import require_non_negative
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -66,10 +67,7 @@ class MotionEffects:
     rolling_shutter_s: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"MotionEffects.{name} must be >= 0 and finite, got {value}")
+        require_non_negative(self)
 
 
 @dataclass(frozen=True, slots=True)

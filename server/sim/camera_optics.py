@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.camera import CameraModel
+from server.sim.validation import require_non_negative
 
 F32 = NDArray[np.float32]
 U8 = NDArray[np.uint8]
@@ -61,10 +62,7 @@ class OpticsEffects:
     mirror_dirt: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"OpticsEffects.{name} must be >= 0 and finite, got {value}")
+        require_non_negative(self)
         if self.white_balance_drift >= 1 or self.mirror_dirt > 1:
             raise ValueError("white_balance_drift must be < 1 and mirror_dirt <= 1")
 

@@ -15,6 +15,10 @@ The model keeps three views of the robot:
 * the *onboard odometry*: what the robot integrates from its reported wheel distances (what
   the ARCOS server reports in XPOS/YPOS/THPOS).
 
+On a `terrain` (`server.sim.terrain`) the robot's four wheels rest on the height field, so
+each snapshot carries its pitch and roll (`ModelState.attitude`), and rough patches add
+their slip scale to `rough_slip`. The kinematics stay planar (a slope does not slow it).
+
 With `obstacles` (`server.sim.collision`), solid things stop the robot: a step that would
 take the footprint into a wall, trunk or post is not made; the wheels stall (the encoders
 stand still, the servo reports zero speed) and the contact presses a bumper segment, both

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.types import Pose2D
+from server.sim.validation import require_non_negative
 from server.sim.world import SURFACE_CODE, World
 
 F32 = NDArray[np.float32]
@@ -72,10 +73,7 @@ class TerrainParams:
     rough_slip: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"TerrainParams.{name} must be >= 0 and finite, got {value}")
+        require_non_negative(self)
         if self.rough_fraction > 1:
             raise ValueError(f"rough_fraction must be <= 1, got {self.rough_fraction}")
         if self.slope_wavelength_m <= 0:

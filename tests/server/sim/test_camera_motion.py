@@ -4,7 +4,6 @@ rolling shutter; all off (or flat ground) gives today's frames bit for bit."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,14 +11,12 @@ import pytest
 from core.camera import CameraModel, build_unwarp_map
 from core.image import unwarp
 from core.types import Pose2D
-from server.formats import read_camera_model
 from server.sim.camera_motion import VIBRATION_MODES, Motion, MotionEffects, MotionWarp
 from server.sim.camera_optics import OpticsEffects
 from server.sim.render import Renderer, RenderOptions
 from server.sim.terrain import Terrain
-from server.sim.world import World, build_world
+from server.sim.world import World
 
-CAMERA_FILE = Path(__file__).resolve().parents[3] / "server" / "data" / "sim_camera.toml"
 CLEAN = RenderOptions(noise=False, jpeg_quality=None, wobble_px=0.0)
 
 
@@ -28,16 +25,6 @@ def _clean(**motion: float) -> RenderOptions:
     return RenderOptions(noise=False, jpeg_quality=None, wobble_px=0.0,
                          motion=MotionEffects(**motion))  # fmt: skip
 POSE = Pose2D(2.0, 0.0, 0.0)
-
-
-@pytest.fixture(scope="module")
-def model() -> CameraModel:
-    return read_camera_model(CAMERA_FILE)
-
-
-@pytest.fixture(scope="module")
-def plaza() -> World:
-    return build_world("plaza", seed=0)
 
 
 def _grey(model: CameraModel, raw: np.ndarray) -> np.ndarray:

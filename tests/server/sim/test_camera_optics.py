@@ -3,30 +3,16 @@ drops and dirt on the mirror; each off gives today's frame bit for bit."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from core.camera import CameraModel
 from core.types import Pose2D
-from server.formats import read_camera_model
 from server.sim.camera_optics import OpticsEffects, drift
 from server.sim.render import Renderer, RenderOptions
-from server.sim.world import World, build_world
+from server.sim.world import World
 
-CAMERA_FILE = Path(__file__).resolve().parents[3] / "server" / "data" / "sim_camera.toml"
 POSE = Pose2D(2.0, 0.0, 0.0)
-
-
-@pytest.fixture(scope="module")
-def model() -> CameraModel:
-    return read_camera_model(CAMERA_FILE)
-
-
-@pytest.fixture(scope="module")
-def plaza() -> World:
-    return build_world("plaza", seed=0)
 
 
 def _clean(**optics: float) -> RenderOptions:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,17 +12,9 @@ from core.icc import match_panoramas
 from core.image import unwarp
 from core.params import IccParams, ImageParams
 from core.types import Pose2D
-from server.formats import read_camera_model
 from server.sim.render import Renderer, RenderOptions
 from server.sim.textures import build_atlas
 from server.sim.world import Billboards, RoutePath, Walls, World, build_world
-
-CAMERA_FILE = Path(__file__).resolve().parents[3] / "server" / "data" / "sim_camera.toml"
-
-
-@pytest.fixture(scope="module")
-def model() -> CameraModel:
-    return read_camera_model(CAMERA_FILE)
 
 
 @pytest.fixture(scope="module")

@@ -3,25 +3,17 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from core.camera import CameraModel
 from core.types import Pose2D
-from server.formats import read_camera_model
 from server.sim.occluders import Occluders, Pedestrian, crowd, market_stalls
 from server.sim.render import Renderer, RenderOptions
 from server.sim.world import World, build_world, point_segment_distances
 
-CAMERA_FILE = Path(__file__).resolve().parents[3] / "server" / "data" / "sim_camera.toml"
 QUIET = RenderOptions(noise=False, jpeg_quality=None, wobble_px=0.0)
-
-
-@pytest.fixture(scope="module")
-def model() -> CameraModel:
-    return read_camera_model(CAMERA_FILE)
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from server.config import RealismName
 from server.sim.stepping import StepGate, Stepper
 
 
@@ -58,14 +59,16 @@ def test_holding_a_gate_that_no_loop_passes_is_an_error() -> None:
         StepGate().take(timeout_s=0.1)
 
 
-def _scripted_teaching(db_root: Path) -> tuple[int, object]:
+def _scripted_teaching(db_root: Path, realism: RealismName = "easy") -> tuple[int, object]:
     """Teach 6 m of the short route's start by the scripted operator, in scripted steps."""
     from server.eval.closed_loop import StackConfig, make_runtime
     from server.eval.scripted import drive_polyline
     from server.sim.conditions import TEACHING_CONDITION
     from server.sim.hardware import SimHardware
 
-    config = StackConfig(world="campus", seed=0, time_scale=50.0, db_root=db_root)
+    config = StackConfig(
+        world="campus", seed=0, time_scale=50.0, db_root=db_root, realism=realism
+    )
     runtime = make_runtime(config, db_root / "db", condition=TEACHING_CONDITION)
     try:
         sim = runtime.hardware.sim
@@ -87,9 +90,12 @@ def _scripted_teaching(db_root: Path) -> tuple[int, object]:
 
 
 @pytest.mark.slow
-def test_a_scripted_teaching_is_the_same_on_every_invocation(tmp_path: Path) -> None:
-    _, first = _scripted_teaching(tmp_path / "a")
-    _, second = _scripted_teaching(tmp_path / "b")
+@pytest.mark.parametrize("realism", ["easy", "campus"])
+def test_a_scripted_teaching_is_the_same_on_every_invocation(
+    tmp_path: Path, realism: RealismName
+) -> None:
+    _, first = _scripted_teaching(tmp_path / "a", realism)
+    _, second = _scripted_teaching(tmp_path / "b", realism)
     assert len(first) == len(second) > 20  # type: ignore[arg-type]
     for field in ("stamps_s", "poses", "wheels", "truth", "panoramas"):
         a, b = getattr(first, field), getattr(second, field)

@@ -16,14 +16,9 @@ from server.sim.terrain import (
     TerrainParams,
     build_terrain,
 )
-from server.sim.world import SURFACE_CODE, World, build_world
+from server.sim.world import SURFACE_CODE, World
 
 KERB_ONLY = TerrainParams(amplitude=1.0, slope_m=0.0, bump_m=0.0, rough_m=0.0, kerb_m=0.03)
-
-
-@pytest.fixture(scope="module")
-def plaza() -> World:
-    return build_world("plaza", seed=0)
 
 
 def test_amplitude_zero_is_flat_ground(plaza: World) -> None:
