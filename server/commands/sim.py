@@ -48,6 +48,13 @@ def add_render_parser(sim_sub: Any) -> None:
     p.add_argument("--pedestrians", type=int, default=0, help="number of walkers nearby")
     p.add_argument("--market", action="store_true", help="set up the market stalls")
     p.add_argument("--camera", type=Path, default=SIM_CAMERA_FILE, help="camera file (TOML)")
+    p.add_argument(
+        "--realism",
+        choices=("easy", "campus"),
+        default="easy",
+        help="simulator preset (default easy); a single frame is taken at rest, so campus "
+        "shows the terrain's tilt, drift, flare and dirt, not motion blur",
+    )
     view = p.add_mutually_exclusive_group()
     view.add_argument(
         "--panorama",
@@ -97,18 +104,23 @@ def run_render(args: argparse.Namespace) -> int:
     from core.types import Pose2D
     from server.formats import read_camera_model
     from server.sim.occluders import Occluders, crowd
+    from server.sim.realism import realism
     from server.sim.render import Renderer
+    from server.sim.terrain import build_terrain
     from server.sim.world import build_world
 
     world = build_world(args.world, seed=args.seed)
     model = read_camera_model(args.camera)
     people = crowd(world, args.pedestrians, seed=args.seed, near=(x, y), radius_m=30.0)
+    preset = realism(args.realism)
     renderer = Renderer(
         world,
         model,
         cond,
         seed=args.seed,
         occluders=Occluders(pedestrians=people, market=args.market),
+        options=preset.render_options(),
+        terrain=build_terrain(world, preset.terrain, seed=args.seed),
     )
     pose = Pose2D(x, y, math.radians(th))
     if args.ideal:

@@ -91,3 +91,19 @@ def test_the_render_bench_times_campus_frames_in_the_same_run() -> None:
 
     b = bench_render(frames=2)
     assert b.frames == 2 and b.render_ms > 0 and 0 < b.campus_ms <= b.campus_p90_ms
+
+
+def test_sim_render_takes_the_preset(tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+
+    from server.cli import main
+
+    frames = {}
+    for name in REALISM_NAMES:
+        out = tmp_path / f"{name}.png"
+        argv = ["sim", "render", "--world", "plaza", "--pose=10,-10,30", "--condition",
+                "09:14-sunny", "--realism", name, "-o", str(out)]  # fmt: skip
+        assert main(argv) == 0
+        frames[name] = cv2.imread(str(out)).astype(np.int16)
+    assert np.abs(frames["campus"] - frames["easy"]).mean() > 2.0  # tilt, flare, dirt
