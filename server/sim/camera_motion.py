@@ -139,6 +139,7 @@ class MotionWarp:
         """Forget the previous frame (the next one is taken at rest)."""
         self._prev: tuple[Pose2D, float] | None = None
         self._travelled = 0.0
+        self._last = Motion()
 
     @property
     def active(self) -> bool:
@@ -146,12 +147,14 @@ class MotionWarp:
         return bool(e.vibration_deg or e.exposure_s or e.rolling_shutter_s)
 
     def motion(self, pose: Pose2D, t_s: float) -> Motion:
-        """The motion since the previous frame (at rest for the first or after a jump);
-        advances the state."""
+        """The motion since the previous frame (at rest for the first, after a jump or a step
+        back in time; the previous frame's again at the same time); advances the state."""
         v = w = 0.0
         if self._prev is not None:
             p0, t0 = self._prev
             dt = t_s - t0
+            if dt == 0 and p0 == pose:
+                return self._last  # the same moment again: the same motion
             if 0 < dt <= 1.0:
                 dx, dy = pose.x_m - p0.x_m, pose.y_m - p0.y_m
                 dth = (pose.theta_rad - p0.theta_rad + math.pi) % (2 * math.pi) - math.pi
@@ -161,7 +164,8 @@ class MotionWarp:
                     w = dth / dt
                     self._travelled += abs(v) * dt
         self._prev = (pose, t_s)
-        return Motion(v, w, self._travelled)
+        self._last = Motion(v, w, self._travelled)
+        return self._last
 
     def vibration(self, motion: Motion, roughness: float) -> tuple[float, float]:
         """(pitch, roll) of the mast's vibration (rad) at this frame."""

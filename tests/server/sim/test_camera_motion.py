@@ -158,3 +158,18 @@ def test_rolling_shutter_skews_the_frame_ahead_against_behind(
     assert ahead < -0.5 and behind > 0.5
     expected = math.degrees(w * 0.06) * 0.6  # the rows span ~0.6 of the frame's height
     assert behind - ahead == pytest.approx(expected, rel=0.5)
+
+
+def test_the_speed_comes_from_consecutive_frames(model: CameraModel) -> None:
+    warp = MotionWarp(
+        MotionEffects(exposure_s=0.01), model, width=90, height=20, el_top_deg=24,
+        el_bot_deg=-54, raw_height_px=480, camera_height_m=1.3,
+    )  # fmt: skip
+    assert warp.motion(Pose2D(0.0, 0.0, 0.0), 1.0) == Motion()  # the first frame: at rest
+    m = warp.motion(Pose2D(0.15, 0.0, 0.1), 1.25)
+    assert m.v_mps == pytest.approx(0.6, rel=0.01) and m.omega_radps == pytest.approx(0.4)
+    assert warp.motion(Pose2D(0.15, 0.0, 0.1), 1.25) == m  # read again at the same moment
+    jump = warp.motion(Pose2D(20.0, 0.0, 0.1), 1.5)  # a teleport is no motion
+    assert (jump.v_mps, jump.omega_radps) == (0.0, 0.0) and jump.travelled_m == m.travelled_m
+    back = warp.motion(Pose2D(20.1, 0.0, 0.1), 1.0)  # time went back (a new script epoch)
+    assert (back.v_mps, back.omega_radps) == (0.0, 0.0)
