@@ -468,7 +468,7 @@ class SimRobotModel:
             slip=slip,
             contact=contact,
             stalled=contact is not None,
-            attitude=self._attitude(truth) if self.terrain is not None else FLAT,
+            attitude=s.attitude if truth == s.truth else self._attitude(truth),
         )
         return self._state
 

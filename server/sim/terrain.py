@@ -91,6 +91,11 @@ class Attitude:
 
 
 FLAT = Attitude()
+#: wheel contact points in the body frame (m): front-left, front-right, rear-left, rear-right
+_WHEELS = tuple(
+    (fx * WHEELBASE_M, ly * WHEEL_TRACK_M)
+    for fx, ly in ((0.5, 0.5), (0.5, -0.5), (-0.5, 0.5), (-0.5, -0.5))
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,16 +161,29 @@ class Terrain:
         mean left and right heights over the track (the body rocks about both diagonals).
         """
         c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
-        fx = np.array([0.5, 0.5, -0.5, -0.5]) * WHEELBASE_M  # front-left, front-right, rear
-        ly = np.array([0.5, -0.5, 0.5, -0.5]) * WHEEL_TRACK_M
-        h = self.height_at(pose.x_m + c * fx - s * ly, pose.y_m + s * fx + c * ly)
+        h = [
+            self._height_one(pose.x_m + c * fx - s * ly, pose.y_m + s * fx + c * ly)
+            for fx, ly in _WHEELS
+        ]  # plain floats: the robot model asks at every physics step
         front, rear = 0.5 * (h[0] + h[1]), 0.5 * (h[2] + h[3])
         left, right = 0.5 * (h[0] + h[2]), 0.5 * (h[1] + h[3])
         return Attitude(
             pitch_rad=math.atan2(rear - front, WHEELBASE_M),
             roll_rad=math.atan2(left - right, WHEEL_TRACK_M),
-            z_m=float(h.mean()),
+            z_m=0.25 * (h[0] + h[1] + h[2] + h[3]),
         )
+
+    def _height_one(self, x_m: float, y_m: float) -> float:
+        """`height_at` of one point, in plain Python floats."""
+        ny, nx = self.height.shape
+        fx = min(max((x_m - self.origin[0]) / self.res_m - 0.5, 0.0), nx - 1.000001)
+        fy = min(max((y_m - self.origin[1]) / self.res_m - 0.5, 0.0), ny - 1.000001)
+        i, j = int(fx), int(fy)
+        ax, ay = fx - i, fy - j
+        h = self.height.item
+        top = h(j, i) * (1 - ax) + h(j, i + 1) * ax
+        bot = h(j + 1, i) * (1 - ax) + h(j + 1, i + 1) * ax
+        return float(top * (1 - ay) + bot * ay)
 
 
 def build_terrain(world: World, params: TerrainParams, *, seed: int = 0) -> Terrain | None:

@@ -11,6 +11,7 @@ from core.types import Pose2D
 from server.sim.robot_model import SimRobotModel
 from server.sim.terrain import (
     FLAT,
+    WHEEL_TRACK_M,
     WHEELBASE_M,
     Terrain,
     TerrainParams,
@@ -108,3 +109,18 @@ def test_rough_grass_makes_the_wheels_slip() -> None:
     assert abs(bumpy.truth.theta_rad) > 1e-3  # uneven slip turns the robot
     assert rough.slip_scale_at(0.0, 0.0) == pytest.approx(0.05)
     assert rough.slip_scale_at(100.0, 0.0) == 0.0  # off the grid: no rough ground
+
+
+def test_the_attitude_agrees_with_the_vectorised_heights(plaza: World) -> None:
+    terrain = build_terrain(plaza, TerrainParams(amplitude=1.0), seed=2)
+    assert terrain is not None
+    rng = np.random.default_rng(0)
+    for x, y, th in rng.uniform((-40, -50, -3), (70, 60, 3), (50, 3)):
+        pose = Pose2D(float(x), float(y), float(th))
+        a = terrain.attitude(pose)
+        c, s = math.cos(th), math.sin(th)
+        fx = np.array([0.5, 0.5, -0.5, -0.5]) * WHEELBASE_M
+        ly = np.array([0.5, -0.5, 0.5, -0.5]) * WHEEL_TRACK_M
+        h = terrain.height_at(x + c * fx - s * ly, y + s * fx + c * ly)
+        assert a.z_m == pytest.approx(h.mean(), abs=1e-9)
+        assert a.pitch_rad == pytest.approx(math.atan2(h[2] + h[3] - h[0] - h[1], 2 * WHEELBASE_M))
