@@ -211,16 +211,16 @@ class MotionWarp:
                 taus = [e.exposure_s * (k / (n - 1) - 0.5) for k in range(n)]
         padded = cv2.copyMakeBorder(pano, 0, 0, PAD_COLS, PAD_COLS, cv2.BORDER_WRAP)
         padded = cv2.copyMakeBorder(padded, PAD_ROWS, PAD_ROWS, 0, 0, cv2.BORDER_REPLICATE)
+        mc0, mr0 = self.grid_c, self.grid_r + tilt.astype(np.float32)
+        if fc is not None and fr is not None and e.rolling_shutter_s:
+            when = self.readout * np.float32(e.rolling_shutter_s)  # read late: seen later
+            mc0, mr0 = mc0 - fc * when, mr0 - fr * when
+        # beyond the padding (an implausible 24 columns or 32 rows) the border repeats
         acc: F32 | None = None
         for tau in taus:
-            dc = np.zeros_like(self.grid_c)
-            dr = np.broadcast_to(tilt, self.grid_r.shape).astype(np.float32)
-            if fc is not None and fr is not None:
-                when = self.readout * np.float32(e.rolling_shutter_s) + np.float32(tau)
-                dc = dc - fc * when
-                dr = dr - fr * when
-            mc = self.grid_c + np.clip(dc, 1 - PAD_COLS, PAD_COLS - 1)
-            mr = self.grid_r + np.clip(dr, 1 - PAD_ROWS, PAD_ROWS - 1)
+            mc, mr = mc0, mr0
+            if tau and fc is not None and fr is not None:
+                mc, mr = mc0 - fc * np.float32(tau), mr0 - fr * np.float32(tau)
             out = cv2.remap(padded, mc, mr, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             if len(taus) == 1:
                 return np.asarray(out, np.uint8)

@@ -10,8 +10,9 @@ drift, lens flare when the sun is in view, water drops and dirt on the mirror.
   line up with the mirror centre on the raw frame, as internal reflections of a
   catadioptric lens do. Both scale with `lens_flare` and the visible fraction of the disc.
 * Mirror defects: water drops (discs of 3-10 px that blur what lies behind them and dim it
-  a little) and dirt (soft spots that dim and haze), fixed on the mirror, so fixed in the
-  raw frame; seeded.
+  a little) and dirt (soft spots that dim and haze, and a thin film that dims the whole
+  view), fixed on the mirror, so fixed in the raw frame; seeded. Only the patches they cover
+  are processed.
 
 All parameters 0 -> nothing is touched (the frame stays bit-identical).
 """
@@ -40,6 +41,18 @@ GHOSTS: tuple[tuple[float, float, float, tuple[float, float, float]], ...] = (
     (-0.8, 30.0, 16.0, (1.0, 0.6, 1.0)),
 )
 VEIL_DN = 14.0
+FILM = 0.05  # light a filthy mirror's film takes from the whole view (fraction)
+BLUR_PX = 4  # half-width of the blur behind drops and dirt (px)
+
+
+@dataclass(frozen=True, eq=False)
+class _Spot:
+    """A patch of mirror defects: `box` (y0, y1, x0, x1) in the crop, `blur` (h, w) float32
+    weight of the blurred view, `dim` (h, w, 3) uint8 transmission in 255ths."""
+
+    box: tuple[int, int, int, int]
+    blur: F32
+    dim: U8
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,9 +122,11 @@ class Optics:
         cv2.circle(self._mirror, centre, round(max(camera_model.radius_px)), 255, -1)
 
     def exposure_factor(self, t_s: float) -> float:
-        """Multiplier of the shown gain at `t_s` (1 without drift)."""
+        """Multiplier of the shown gain at `t_s`: the drift and a dirty mirror's film (1
+        without either)."""
         a = self.effects.exposure_drift_stops
-        return 1.0 if not a else float(2.0 ** (a * drift(t_s, self.seed, 0)))
+        film = 1.0 - FILM * self.effects.mirror_dirt  # a dirty mirror's film dims it all
+        return film if not a else film * float(2.0 ** (a * drift(t_s, self.seed, 0)))
 
     def white_balance(self, t_s: float) -> tuple[float, float, float] | None:
         """(B, G, R) channel gains at `t_s`, None without drift."""
@@ -136,11 +151,18 @@ class Optics:
         """The crop with mirror defects, then flare from a sun at raw `sun_px` of which the
         fraction `sun_visible` shows (`roi` itself when nothing applies)."""
         out = roi
-        if self._defects is not None:
-            blur_a, dim = self._defects
-            blurred = cv2.blur(out, (9, 9))
-            out = np.asarray(cv2.blendLinear(out, blurred, 1.0 - blur_a, blur_a), np.uint8)
-            out = np.asarray(cv2.multiply(out, dim, scale=1.0 / 255.0), np.uint8)
+        if self._defects:
+            out = roi.copy()
+            h, w = out.shape[:2]
+            for spot in self._defects:
+                ya, yb, xa, xb = spot.box
+                # blur with the neighbours around the box, then blend and dim inside it
+                pa, pb = max(0, ya - BLUR_PX), min(h, yb + BLUR_PX)
+                qa, qb = max(0, xa - BLUR_PX), min(w, xb + BLUR_PX)
+                near = cv2.blur(roi[pa:pb, qa:qb], (2 * BLUR_PX + 1, 2 * BLUR_PX + 1))
+                blurred = near[ya - pa : yb - pa, xa - qa : xb - qa]
+                sub = cv2.blendLinear(roi[ya:yb, xa:xb], blurred, 1.0 - spot.blur, spot.blur)
+                out[ya:yb, xa:xb] = cv2.multiply(sub, spot.dim, scale=1.0 / 255.0)
         k = self.effects.lens_flare * sun_visible
         if k > 0 and sun_px is not None:
             out = self._flare(out, sun_px, k)
@@ -170,12 +192,12 @@ class Optics:
 
 def _mirror_defects(
     effects: OpticsEffects, model: CameraModel, roi: tuple[int, int, int, int], seed: int
-) -> tuple[F32, U8] | None:
-    """(blur weight (h, w) float32 0..1, dimming (h, w, 3) uint8 in 255ths) over the crop, or
-    None without defects."""
+) -> list[_Spot]:
+    """The mirror's defects over the crop, one `_Spot` per connected patch (none without
+    drops or dirt)."""
     n_drops, dirt = effects.mirror_drops, effects.mirror_dirt
     if not n_drops and not dirt:
-        return None
+        return []
     y0, y1, x0, x1 = roi
     h, w = y1 - y0, x1 - x0
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xD207])
@@ -200,8 +222,21 @@ def _mirror_defects(
     for x, y, r in spots(round(60 * dirt), 2.0, 9.0):
         cv2.circle(dim, (x, y), r, 0.5 * dirt, -1, cv2.LINE_AA)
         cv2.circle(blur_a, (x, y), r + 2, 0.4 * dirt, -1, cv2.LINE_AA)
-    blur_a = np.asarray(cv2.GaussianBlur(blur_a, (0, 0), 1.5), np.float32)
-    film = np.float32(0.05 * dirt)  # a thin film all over
-    dim = np.asarray(cv2.GaussianBlur(dim, (0, 0), 2.0), np.float32) + film
+    blur_a = np.clip(cv2.GaussianBlur(blur_a, (0, 0), 1.5), 0, 1).astype(np.float32)
+    dim = np.asarray(cv2.GaussianBlur(dim, (0, 0), 2.0), np.float32)
     dim_u8 = np.clip((1.0 - dim) * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return np.clip(blur_a, 0, 1).astype(np.float32), np.asarray(cv2.merge([dim_u8] * 3), np.uint8)
+    touched = ((blur_a > 1e-3) | (dim_u8 < 255)).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(touched, connectivity=8)
+    out = []
+    for k in range(1, count):
+        x, y, bw, bh = (int(v) for v in stats[k, :4])
+        mine = labels[y : y + bh, x : x + bw] == k
+        patch_dim = np.where(mine, dim_u8[y : y + bh, x : x + bw], 255).astype(np.uint8)
+        out.append(
+            _Spot(
+                (y, y + bh, x, x + bw),
+                np.where(mine, blur_a[y : y + bh, x : x + bw], 0).astype(np.float32),
+                np.asarray(cv2.merge([patch_dim] * 3), np.uint8),
+            )
+        )
+    return out
