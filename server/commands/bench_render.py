@@ -38,6 +38,7 @@ class RenderBench:
     camera_stage_ms: float
     campus_ms: float
     campus_p90_ms: float
+    campus_cpu_ms: float
     frames: int
     target_ms: float = TARGET_MS
 
@@ -84,7 +85,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         r.render_raw(poses[0], 0.0)  # warm caches
         r.render_panorama(poses[0], 0.0)
         rc.render_raw(poses[0], 0.0)
-        raw_t, pano_t, cam_t, cpu_t, campus_t = [], [], [], [], []
+        raw_t, pano_t, cam_t, cpu_t, campus_t, campus_cpu = [], [], [], [], [], []
         for i, pose in enumerate(poses):
             t_s = 0.25 * (i + 1)
             t0, c0 = time.perf_counter(), time.process_time()
@@ -103,9 +104,10 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
                 ),
                 t_s - 0.25,
             )
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rc.render_raw(pose, t_s)
             campus_t.append(time.perf_counter() - t0)
+            campus_cpu.append(time.process_time() - c0)
         fixed = r._tone(r._render_linear(poses[0], 0.0, r._raw_geom), 1.0)
         rng = np.random.default_rng(0)
         for i in range(frames):
@@ -126,6 +128,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         camera_stage_ms=float(np.median(cam_t) * ms),
         campus_ms=float(np.median(campus_t) * ms),
         campus_p90_ms=float(np.percentile(campus_t, 90) * ms),
+        campus_cpu_ms=float(np.median(campus_cpu) * ms),
         frames=frames,
     )
 
@@ -139,6 +142,7 @@ def render_benchmarks() -> dict[str, Any]:
         "render_cpu_ms": round(b.render_cpu_ms, 2),
         "render_campus_ms": round(b.campus_ms, 2),
         "render_campus_p90_ms": round(b.campus_p90_ms, 2),
+        "render_campus_cpu_ms": round(b.campus_cpu_ms, 2),
         "baselines": {
             "render_panorama_ms": round(b.panorama_ms, 2),
             "render_camera_stage_ms": round(b.camera_stage_ms, 2),
