@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.params import NavParams, SteeringParams
+from server.config import RealismName
 from server.eval.experiments import (
     NO_DISTURBANCE,
     TEACH_CONDITION,
@@ -78,6 +79,7 @@ class StackConfig:
         metrics) once its ground-truth errors are measured.
     teach_length_m : teach (and so repeat) only the first this many metres of each route
         (m; None: the whole route). For smoke tests.
+    realism : simulator preset (`server.sim.realism`), for teaching and repeating alike.
     """
 
     world: str
@@ -86,6 +88,7 @@ class StackConfig:
     db_root: Path
     keep_recordings: bool = True
     teach_length_m: float | None = None
+    realism: RealismName = "easy"
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,6 +172,7 @@ def make_runtime(
         "time_scale": config.time_scale,
         "occluders": occluders,
         "model_kwargs": model_kwargs,
+        "realism": config.realism,
     }
     nav_params = None
     if disturbance == NO_DISTURBANCE:
@@ -192,7 +196,9 @@ def make_runtime(
         hardware="sim",
         routes_db=db_dir,
         robot=robot,
-        sim=SimSettings(world=config.world, condition=condition, seed=config.seed),
+        sim=SimSettings(
+            world=config.world, condition=condition, seed=config.seed, realism=config.realism
+        ),
     )
     hardware = hardware_from_sim(sim)
     runtime = build_runtime(settings, hardware=hardware, nav_params=nav_params)
