@@ -146,6 +146,7 @@ class Runtime:
             refusal=self._teleop_refusal,
             speed_limit=lambda: self._speed_limit,
             on_stop=self._note_stop,
+            clock=hardware.clock.now,
         )
         self.control = ControlLoop(
             hardware,

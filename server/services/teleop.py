@@ -1,6 +1,10 @@
 """`TeleopGate`: who drives by hand, the dead-man watchdog, and the teleop clamps.
 
-One client at a time holds teleop. The rules, all on the wall clock (`time.monotonic`):
+One client at a time holds teleop. The rules, on the wall clock (`time.monotonic`) and, with
+a `clock` (the runtime's: the simulator's in lockstep), on that clock too: a silence counts
+only once it has lasted on both, so a scripted operator whose simulated time stands still
+while the machine is busy is not tripped by the wall clock alone (its teachings stay the
+same on every invocation), and a real robot (whose clock is the wall's) sees no change:
 
 - a command from a client takes the role when nobody holds it, or when the holder has sent
   nothing for `holder_idle_s` (2 s); otherwise the client is told who holds it (`TeleopBusy`);
@@ -75,8 +79,10 @@ class TeleopGate:
         refusal: Callable[[], str | None] = lambda: None,
         speed_limit: Callable[[], float] = lambda: math.inf,
         on_stop: Callable[[str], None] = lambda reason: None,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         self.gate = gate
+        self._clock = clock
         self.limits = limits
         self._refusal = refusal
         self._speed_limit = speed_limit
@@ -84,6 +90,7 @@ class TeleopGate:
         self._lock = threading.Lock()
         self._holder: str | None = None
         self._last_s = 0.0
+        self._last_clock_s = 0.0  # the same moment on `clock`
         self._moving = False
         self._listeners: dict[str, TeleopListener] = {}
         self._stop_event = threading.Event()
@@ -154,6 +161,7 @@ class TeleopGate:
                     revoked = holder
                 self._holder = client_id
                 self._last_s = time.monotonic()
+                self._last_clock_s = self._clock_now()
                 self._moving = v != 0.0 or w != 0.0
             if v == 0.0 and w == 0.0:
                 self.gate.brake()
@@ -186,6 +194,7 @@ class TeleopGate:
                 previous = self._holder
                 self._holder = client_id
                 self._last_s = time.monotonic()
+                self._last_clock_s = self._clock_now()
                 self._moving = False
             self.gate.brake()
         log.warning("teleop taken over by %s (from %s)", client_id, previous)
@@ -235,6 +244,8 @@ class TeleopGate:
         with self.gate.lock:
             with self._lock:
                 silent = now - self._last_s
+                if self._clock is not None:  # silent on both clocks (the module docstring)
+                    silent = min(silent, self._clock() - self._last_clock_s)
                 if self._holder is not None and self._moving and silent > self.limits.deadman_s:
                     self._moving = False
                     tripped = True
@@ -261,6 +272,9 @@ class TeleopGate:
     # ------------------------------------------------------------------ helpers
     def _idle_s(self) -> float:
         return time.monotonic() - self._last_s
+
+    def _clock_now(self) -> float:
+        return time.monotonic() if self._clock is None else self._clock()
 
     def _tell(self, client_id: str, event: dict[str, Any]) -> None:
         with self._lock:

@@ -168,3 +168,26 @@ def test_a_provisional_estop_reason_gives_way_to_the_operators() -> None:
     gate.latch("e-stop: operator", provisional=True)
     assert gate.latch("e-stop: person on the path").reason == "e-stop: person on the path"
     assert gate.latch("e-stop: later press").reason == "e-stop: person on the path"
+
+
+def test_with_a_runtime_clock_a_silence_counts_once_it_lasts_on_both_clocks() -> None:
+    """A scripted operator's simulated time stands still while the machine is busy: wall
+    silence alone trips nothing; silence on both clocks brakes as before."""
+    robot = RecordingRobot()
+    gate = RobotGate(lambda: robot)  # type: ignore[arg-type, return-value]
+    sim_now = [100.0]
+    teleop = TeleopGate(
+        gate,
+        TeleopLimits(v_mps=0.75, w_radps=1.2, deadman_s=0.05, holder_idle_s=0.2),
+        clock=lambda: sim_now[0],
+    )
+    teleop.command("a", 0.2, 0.0)
+    now = time.monotonic()
+    assert not teleop.check_deadman(now + 1.0)  # a busy machine: the sim clock stood still
+    assert teleop.holder == "a"
+    sim_now[0] += 0.06
+    assert teleop.check_deadman(now + 1.0)  # silent on both: braked
+    assert robot.calls[-1] == ("estop",)
+    sim_now[0] += 0.5
+    assert not teleop.check_deadman(now + 0.03)  # the wall says 30 ms only: the role stays
+    assert teleop.holder == "a"
