@@ -193,8 +193,11 @@ def path_errors(
     if estimate.shape != (truth.shape[0],):
         raise ValueError(f"run_distance_m has shape {estimate.shape}, run_truth {truth.shape}")
     xy = truth[:, :2]
-    profile = project(taught.xy, xy)
     estimate_s = taught.to_path_s(estimate)
+    # the projection follows the run from where it started: its navigator's first estimate
+    # (0 for a run from the route's start; part-way along for a localised start)
+    first = float(estimate_s[0]) if estimate_s.size and math.isfinite(estimate_s[0]) else 0.0
+    profile = project(taught.xy, xy, start_s_m=first)
     errors = waypoint_errors(profile, taught.waypoints(spacing_m, settle_m), estimate_s)
     end = point_at(taught.xy, taught.length_m)
     return RunErrors(

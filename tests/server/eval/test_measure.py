@@ -188,3 +188,19 @@ def test_closed_loop_figures_from_measured_runs(tmp_path: Path) -> None:
     names = {f.filename for f in figures}
     assert names == {"trajectories-quick.png", "error-quick.png"}
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names)
+
+
+def test_a_run_from_part_way_along_is_measured_from_where_it_started() -> None:
+    """A localised start 18 m along a 30 m route, 3 cm to the right: the error over every
+    step and at the waypoints ahead is the 3 cm, not the distance to the route's start."""
+    taught = taught_straight()
+    xs = np.arange(18.0, 30.0, 0.06)
+    r = measure(
+        taught, experiment(), samples(xs, -0.03, xs * 1.02), state="completed",
+        stop_reason=None, service_metrics={}, wall_s=1.0, sim_s=20.0,
+    )
+    assert r.completed
+    assert r.samples is not None and r.samples.max_cm == pytest.approx(3.0, abs=1e-6)
+    reached = r.waypoints.reached
+    assert r.waypoints.s_m[reached].tolist() == [20.0, 25.0]  # those ahead of the start
+    np.testing.assert_allclose(r.waypoints.lateral_m[reached], -0.03, atol=1e-9)
