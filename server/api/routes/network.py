@@ -1,6 +1,6 @@
 """The network of routes (issue 16): places, junctions, the map and mission plans.
 
-Missions are planned (`POST /api/missions/plan`, a preview) and driven (`POST /api/missions`,
+Missions are planned (`POST /api/plans`, a preview) and driven (`POST /api/missions`,
 `server.services.missions`).
 """
 
@@ -94,7 +94,7 @@ def read_map(runtime: RuntimeDep) -> MapPublic:
 
 
 @router.post(
-    "/api/missions/plan", response_model=MissionPlanPublic, responses=errors(400, 404, 409, 422)
+    "/api/plans", response_model=MissionPlanPublic, responses=errors(400, 404, 409, 422)
 )
 def plan_mission(body: MissionPlanRequest, runtime: RuntimeDep) -> MissionPlanPublic:
     """The shortest plan to a place or point (Dijkstra over the map, both directions, a

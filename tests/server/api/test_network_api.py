@@ -65,10 +65,10 @@ def test_unknown_ids_are_404(client: TestClient) -> None:
                        ).status_code == 404  # fmt: skip
     assert client.delete("/api/places/5").status_code == 404
     assert client.delete("/api/junctions/5").status_code == 404
-    assert client.post("/api/missions/plan", json={"goal_place_id": 5}).status_code == 404
-    plan = client.post("/api/missions/plan", json={"goal": {"route_id": 9, "distance_m": 1.0}})
+    assert client.post("/api/plans", json={"goal_place_id": 5}).status_code == 404
+    plan = client.post("/api/plans", json={"goal": {"route_id": 9, "distance_m": 1.0}})
     assert plan.status_code == 404 and "no complete route 9" in plan.json()["detail"]
-    assert client.post("/api/missions/plan", json={}).status_code == 422
+    assert client.post("/api/plans", json={}).status_code == 422
 
 
 def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
@@ -111,7 +111,7 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
     assert bench["x_m"] == pytest.approx(5.0, abs=0.3) and abs(bench["y_m"]) < 0.3
     assert len(net["routes"]) == 1 and len(net["routes"][0]["path"]) >= 2
 
-    plan = client.post("/api/missions/plan", json={
+    plan = client.post("/api/plans", json={
         "goal_place_id": place["place_id"],
         "start": {"route_id": route_id, "distance_m": 10.0, "facing": "forward"},
         "turn_penalty_m": 4.0,
@@ -119,13 +119,13 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
     assert plan.status_code == 200, plan.json()
     body = plan.json()
     assert body["state"] == "planned" and body["executed"] is False
-    assert "not in yet" in body["notice"]
+    assert "POST /api/missions" in body["notice"]
     assert body["plan"] == [{"route_id": route_id, "from_m": 10.0, "to_m": 5.0,
                              "direction": "reverse", "turn_deg": 180.0, "length_m": 5.0}]
     assert body["cost_m"] == pytest.approx(9.0) and body["turnarounds"] == 1
 
     # from where the robot is (near the end, facing along): back along the route
-    located = client.post("/api/missions/plan", json={"goal_place_id": place["place_id"]})
+    located = client.post("/api/plans", json={"goal_place_id": place["place_id"]})
     assert located.status_code == 200 and located.json()["plan"][0]["direction"] == "reverse"
 
     assert client.delete(f"/api/places/{here.json()['place_id']}").status_code == 204
