@@ -436,7 +436,9 @@ def _plan(
         out = heading(route_id, sign, d0)
         turn = 0.0 if last_heading is None else wrap_deg(out - last_heading)
         if last is not None and (last.route_id, last.direction) == (route_id, _direction(sign)) \
-                and abs(turn) < 1e-6:  # fmt: skip
+                and abs(turn) < 1e-6 and last.to_m == d0:  # fmt: skip
+            # one leg on: the same route, the same way, from where the last one ended (two
+            # junctions may put one place at two distances of a route: then two legs)
             legs[-1] = Leg(route_id, last.from_m, d1, last.direction, last.turn_deg)
         else:
             legs.append(Leg(route_id, d0, d1, _direction(sign), turn))

@@ -95,8 +95,9 @@ def add_parser(subparsers: Any) -> None:
 
 def options_from_args(args: argparse.Namespace) -> Any:
     """`EvalOptions` from the command line (validated)."""
+    from server.eval.options import DEFAULT_TIME_SCALE, EvalOptions
     from server.eval.parallel import default_workers
-    from server.eval.pipeline import DEFAULT_TIME_SCALE, EvalOptions, parse_groups
+    from server.eval.pipeline import parse_groups
 
     workers = args.workers if args.workers is not None else default_workers()
     if workers < 1:

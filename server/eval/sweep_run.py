@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from server.eval.pipeline import EvalOptions, job_runner, route_db_root, stack_config
+from server.eval.options import EvalOptions, job_runner, route_db_root, stack_config
 from server.eval.progress import Progress
 from server.eval.results import ExperimentResult, dumps
 from server.eval.sweeps import (

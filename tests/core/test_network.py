@@ -183,3 +183,17 @@ def test_costs_are_symmetric_when_the_facing_is_free(data: st.DataObject) -> Non
             plan_path(net, b, a, turn_penalty_m=PENALTY)
         return
     assert plan_path(net, b, a, turn_penalty_m=PENALTY).cost_m == pytest.approx(there)
+
+
+def test_junctions_that_put_one_place_twice_on_a_route_give_two_legs_not_one() -> None:
+    """Found by the property test above: r1 at 0 and at 3 m are both r2's start, so a plan
+    may leave r1 at 0 and join it again at 3; the legs then say so, and add up."""
+    routes = [straight(1, 5.0, math.radians(-135)), straight(2, 5.0, math.radians(-135))]
+    junctions = [
+        Junction(1, 1, 3.0, 2, 0.0, 0.0),
+        Junction(2, 1, 0.0, 2, 0.0, 0.0),
+    ]
+    net = build_network(routes, [], junctions)
+    plan = plan_path(net, (1, 1.0), (1, 2.0), facing="reverse", turn_penalty_m=PENALTY)
+    assert plan.length_m == pytest.approx(sum(g.length_m for g in plan.legs))
+    assert plan.cost_m == pytest.approx(plan.length_m + PENALTY * plan.turnarounds)

@@ -223,7 +223,9 @@ def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it
     runtime = console.runtime
     _wait_idle(console)
     x, y, th = sim_start_pose(console)
-    runtime.sim_reset(x - 6.0, y + 4.0, th + 90.0, None)  # well away from the route start
+    # well away from the route: on the campus's far avenue, facing north (4 m beside the
+    # start it would be taken as on the route: the localisation cannot see a lateral offset)
+    runtime.sim_reset(200.0, 50.0, 90.0, None)
     time.sleep(0.3)
     page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)
     _start_run_from_page(page, route_id)

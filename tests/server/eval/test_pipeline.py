@@ -9,7 +9,8 @@ import pytest
 
 from server.cli import build_parser
 from server.commands.eval import options_from_args
-from server.eval.pipeline import EvalOptions, parse_groups, run_eval, select_experiments
+from server.eval.options import EvalOptions
+from server.eval.pipeline import parse_groups, run_eval, select_experiments
 
 
 def test_cli_options() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from server.eval.pipeline import EvalOptions
+from server.eval.options import EvalOptions
 from server.eval.sweep_run import run_sweeps
 from server.eval.sweeps import AXES, BREAK_LATERAL_CM
 

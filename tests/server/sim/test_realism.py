@@ -12,7 +12,7 @@ from server.cli import build_parser
 from server.commands.eval import options_from_args
 from server.commands.serve import settings_from_args
 from server.config import Settings
-from server.eval.pipeline import EvalOptions
+from server.eval.options import EvalOptions
 from server.hardware import build_sim
 from server.sim.realism import PRESETS, REALISM_NAMES, realism
 from server.sim.render import RenderOptions
