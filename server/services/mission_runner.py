@@ -135,9 +135,8 @@ class MissionRunner:
 
     def stop(self, reason: str = "stopped by operator", timeout_s: float = 10.0) -> None:
         """End the mission: the active run stops, no further leg starts."""
+        self.request_stop(reason)
         with self._lock:
-            if self._stop_asked is None:
-                self._stop_asked = reason
             run_id, thread = self._active_run, self._thread
         if run_id is not None:
             try:

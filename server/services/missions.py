@@ -176,13 +176,7 @@ class MissionController:
         metrics: dict[str, Any] = {"legs": list(p.leg_metrics)}
         if ended:
             metrics |= self._goal_metrics(self.tables.mission(mission_id))
-        n = len(p.run_ids)
-        leg_states = [
-            ("completed" if (i < p.leg or p.state == "completed") else
-             p.state if i == p.leg and p.state != "running" else
-             "running" if i == p.leg else "pending")
-            for i in range(n)
-        ]  # fmt: skip
+        leg_states = [_leg_state(p, i) for i in range(len(p.run_ids))]
         self.tables.update_mission(
             mission_id,
             state=p.state,
@@ -208,6 +202,14 @@ class MissionController:
         x = float(np.interp(record.goal_distance_m, d, frames.truth[ok, 0]))
         y = float(np.interp(record.goal_distance_m, d, frames.truth[ok, 1]))
         return {"goal_error_m": round(math.hypot(truth.x_m - x, truth.y_m - y), 3)}
+
+
+def _leg_state(p: MissionProgress, i: int) -> str:
+    """Leg `i`'s state in mission progress `p`: the legs before the current one completed,
+    the current one the mission's own state, the rest pending."""
+    if p.state == "completed" or i < p.leg:
+        return "completed"
+    return p.state if i == p.leg else "pending"
 
 
 def _plan_info(planned: PlannedMission) -> dict[str, Any]:
