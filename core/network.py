@@ -180,6 +180,19 @@ class Network:
         pts = [frame.apply(float(x), float(y)) for x, y in shape.poses[:, :2]]
         return np.asarray(pts, dtype=np.float64).reshape(-1, 2)
 
+    def point_at(self, route_id: int, distance_m: float) -> tuple[float, float]:
+        """(x_m, y_m) in the group's frame of the point `distance_m` (m, clamped) along
+        route `route_id`: where the robot is when a run there says that distance."""
+        x, y, _ = self.routes[route_id].pose_at(distance_m)
+        return self.frames[route_id].apply(x, y)
+
+    def leg_path(self, route_id: int, from_m: float, to_m: float) -> F64:
+        """(K, 2) the stretch of route `route_id` from `from_m` to `to_m` (m) in the group's
+        frame, in the order of travel (see `path_between`)."""
+        return path_between(
+            self.routes[route_id].distances_m, self.world_path(route_id), from_m, to_m
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class Leg:
@@ -211,6 +224,23 @@ class Plan:
 
 
 # ----------------------------------------------------------------------------- the map
+def path_between(distances_m: F64, xy: F64, from_m: float, to_m: float) -> F64:
+    """(K, 2) the polyline `xy` (M, 2), sampled at `distances_m` (M,) non-decreasing (m),
+    from `from_m` to `to_m` (m, each clamped to the route): both ends interpolated, the
+    samples strictly between them kept, in the order of travel (reversed when `to_m` <
+    `from_m`). K >= 2 when M >= 1 (both ends equal for a zero-length stretch)."""
+    d = np.asarray(distances_m, dtype=np.float64)
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    lo, hi = sorted(min(max(float(v), float(d[0])), float(d[-1])) for v in (from_m, to_m))
+
+    def at(v: float) -> F64:
+        return np.array([np.interp(v, d, pts[:, 0]), np.interp(v, d, pts[:, 1])])
+
+    inside = pts[(d > lo) & (d < hi)]
+    out = np.vstack([at(lo), inside, at(hi)])
+    return out if to_m >= from_m else out[::-1].copy()
+
+
 def build_network(
     routes: Iterable[RouteShape], places: Iterable[Place], junctions: Iterable[Junction]
 ) -> Network:

@@ -205,11 +205,13 @@ def freeze_startup_heap() -> int:
 def _start_live_view(rt: Runtime) -> Any:
     """The live view, or None if it cannot start (the console works without it)."""
     from server.viz import LiveView
+    from server.viz_network import NetworkLayer, ServicesFeed
 
     def geometry(route_id: Any) -> RouteGeometry | None:
         return route_geometry(rt, int(route_id))
 
-    view = LiveView(rt.telemetry, route_geometry=geometry)
+    network = NetworkLayer(ServicesFeed(rt.network, rt.missions))
+    view = LiveView(rt.telemetry, route_geometry=geometry, layers=(network,))
     try:
         view.start()
     except Exception:

@@ -25,7 +25,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,6 +62,16 @@ class RouteGeometry:
 
 
 RouteGeometryFn = Callable[[Any], "RouteGeometry | None"]
+
+
+class SceneLayer(Protocol):
+    """A part of the scene fed from elsewhere than telemetry (`server.viz_network`): built
+    once with the viser server, then ticked by the publisher thread inside its atomic
+    update (exceptions are caught there)."""
+
+    def build(self, server: Any) -> None: ...
+
+    def tick(self, now_s: float | None = None) -> bool: ...
 
 
 def _get(obj: Any, name: str, default: Any = None) -> Any:
@@ -185,6 +195,8 @@ class LiveView:
         Publisher tick rate (Hz); the view updates at most this often.
     host:
         Bind address of the viser server; keep 127.0.0.1 (viser has no auth or Origin check).
+    layers:
+        More parts of the scene (`SceneLayer`), ticked after the telemetry of each tick.
     """
 
     def __init__(
@@ -194,6 +206,7 @@ class LiveView:
         route_geometry: RouteGeometryFn | None = None,
         rate_hz: float = 15.0,
         host: str = "127.0.0.1",
+        layers: tuple[SceneLayer, ...] = (),
     ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
@@ -201,6 +214,7 @@ class LiveView:
         self.route_geometry = route_geometry
         self.period_s = 1.0 / rate_hz
         self.host = host
+        self.layers = layers
         self.server: Any = None
         self.ticks = 0
         self.updates = 0
@@ -295,6 +309,8 @@ class LiveView:
             position=(0.0, 0.0, 0.14), cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
         self._robot_label = s.scene.add_label("/robot/label", "robot", font_screen_scale=0.8)
+        for layer in self.layers:
+            layer.build(s)
 
         self._summary = s.gui.add_markdown("**mode** idle")
         self._follow = s.gui.add_checkbox("follow robot", initial_value=True)
@@ -350,9 +366,11 @@ class LiveView:
         while not self._stop.is_set():
             try:
                 changed = self._sub.latest()
-                if changed:
-                    with self.server.atomic():
+                with self.server.atomic():
+                    if changed:
                         self._apply(changed)
+                    layered = [layer.tick(time.monotonic()) for layer in self.layers]
+                if changed or any(layered):
                     self.updates += 1
             except Exception:
                 self.errors += 1

@@ -71,6 +71,7 @@ const status = initStatus({
     estop.fromStatus(s);
     speed.fromStatus(s);
     run.fromStatus(s);
+    map.fromStatus(s);
   },
   onRefresh(st) {
     sim.setHardware(st.hardware);
@@ -81,6 +82,7 @@ const status = initStatus({
 const debug = {
   status: status.state, estop: estop.state, speed: speed.state, run: run.state,
   sim: sim.state, teleop: teleop.state, view: view.state, trajectory: trajectory.state,
+  map: map.state,
 };
 for (const key of Object.keys(teleop.stats)) {
   Object.defineProperty(debug, key, { get: () => teleop.stats[key], enumerable: true });
@@ -94,5 +96,5 @@ connectTelemetry({
   status: status.apply,
   teach: teach.fromTelemetry,
   run: run.fromTelemetry,
-  nav: run.fromNav,
+  nav(n) { run.fromNav(n); map.fromNav(n); },
 });

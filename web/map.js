@@ -1,50 +1,256 @@
 // The Map panel: the network of routes (an SVG of the taught paths, junctions and places),
-// the places and junctions listed with delete buttons, and "Name a place here". Owns no
-// state: the map is read afresh on every change. Missions are not run from here yet.
+// where the robot is (the running leg's route and `taught_distance_m` from the telemetry's
+// `nav`), the planned path (of the mission under way, or the preview before "Go" is
+// confirmed; the leg being driven stands out), the places and junctions listed with delete
+// buttons, and "Name a place here". A place is sent to by "Go" or by a tap on it on the map,
+// each time with a confirm showing the plan. Owns `state` = {map, robot, plan}; the map is
+// read afresh on every change.
 import { api } from "./api.js";
+import { pathBetween, pointAt, svgD } from "./map_geometry.js";
 import { $, el, fmt, show } from "./util.js";
 
 const SVG = "http://www.w3.org/2000/svg";
+const POLL_MS = 1000;
+/** Sizes on screen (CSS px), whatever the map's extent. */
+const LINE_PX = 2.5, NODE_PX = 4.5, HIT_PX = 14, ROBOT_PX = 7, LABEL_PX = 11;
 
-function svgEl(tag, attrs) {
+function svgEl(tag, attrs, title) {
   const node = document.createElementNS(SVG, tag);
   for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, v);
+  if (title !== undefined) {
+    const t = document.createElementNS(SVG, "title");
+    t.textContent = title;
+    node.append(t);
+  }
   return node;
 }
 
-/** The network drawn in `svg`: x to the right, y up (the taught odometry frame). */
-function draw(svg, map) {
+/** The map's extent (m) and metres per CSS pixel of `svg` showing it. */
+function frame(svg, map) {
   const points = map.routes.flatMap((r) => r.path).concat(map.nodes.map((n) => [n.x_m, n.y_m]));
-  svg.replaceChildren();
-  if (!points.length) return;
+  if (!points.length) return null;
   const xs = points.map((p) => p[0]), ys = points.map((p) => p[1]);
   const pad = 3;
   const x0 = Math.min(...xs) - pad, y0 = Math.min(...ys) - pad;
   const w = Math.max(...xs) + pad - x0, h = Math.max(...ys) + pad - y0;
-  svg.setAttribute("viewBox", `${x0} ${-(y0 + h)} ${w} ${h}`);
-  const stroke = Math.max(w, h) / 150;
-  for (const r of map.routes) {
-    const d = r.path.map((p, i) => `${i ? "L" : "M"}${p[0]} ${-p[1]}`).join(" ");
-    const line = svgEl("path", { d, class: "map-route", "stroke-width": stroke, "data-route-id": r.route_id });
-    line.append(svgEl("title", {}));
-    line.firstChild.textContent = `${r.name} (${r.length_m.toFixed(1)} m)`;
-    svg.append(line);
-  }
-  for (const n of map.nodes) {
-    const dot = svgEl("circle", {
-      cx: n.x_m, cy: -n.y_m, r: stroke * (n.kind === "junction" ? 2.5 : 1.8),
-      class: `map-node map-${n.kind}` + (n.place_id ? " map-named" : ""), "data-node-id": n.id,
-    });
-    dot.append(svgEl("title", {}));
-    dot.firstChild.textContent = `${n.name}: route ${n.route_id} at ${n.distance_m.toFixed(1)} m`;
-    svg.append(dot);
-  }
+  const box = svg.getBoundingClientRect();
+  const perPx = box.width > 0 && box.height > 0 ? Math.max(w / box.width, h / box.height) : Math.max(w, h) / 300;
+  return { viewBox: `${x0} ${-(y0 + h)} ${w} ${h}`, perPx };
 }
 
+/** A leg's words: "→ route 2, 4.0 m" ("↩" in reverse). */
+function legWords(g) {
+  return `${g.direction === "reverse" ? "↩" : "→"} route ${g.route_id}, ${Math.abs(g.to_m - g.from_m).toFixed(1)} m`;
+}
+
+/** hooks: none needed; `refresh()` after routes change, `fromNav(nav)` and `fromStatus(s)`
+ * from the telemetry. */
 export function initMap() {
+  const state = { map: null, robot: null, plan: null };
+  const svg = $("map-svg");
+  const layers = {};
+  let perPx = 0.05;
   const placesBody = $("places-table").querySelector("tbody");
   const junctionsBody = $("junctions-table").querySelector("tbody");
 
+  function routeOf(routeId) {
+    return state.map && state.map.routes.find((r) => r.route_id === routeId);
+  }
+
+  // ------------------------------------------------------------------ drawing
+  function draw() {
+    const map = state.map;
+    svg.replaceChildren();
+    const f = map && frame(svg, map);
+    if (!f) return;
+    svg.setAttribute("viewBox", f.viewBox);
+    perPx = f.perPx;
+    for (const name of ["routes", "plan", "nodes", "robot"]) {
+      layers[name] = svgEl("g", { class: `map-layer-${name}` });
+      svg.append(layers[name]);
+    }
+    for (const r of map.routes) {
+      layers.routes.append(svgEl("path", { d: svgD(r.path), class: "map-route",
+        "stroke-width": LINE_PX * perPx, "data-route-id": r.route_id },
+      `${r.name} (${r.length_m.toFixed(1)} m)`));
+    }
+    for (const n of map.nodes) layers.nodes.append(nodeEl(n));
+    drawPlan();
+    drawRobot();
+  }
+
+  function nodeEl(n) {
+    const where = `${n.name}: route ${n.route_id} at ${n.distance_m.toFixed(1)} m`;
+    const g = svgEl("g", { class: "map-node-group" });
+    const dot = svgEl("circle", {
+      cx: n.x_m, cy: -n.y_m, r: perPx * NODE_PX * (n.kind === "junction" ? 1.3 : 1),
+      class: `map-node map-${n.kind}` + (n.place_id ? " map-named" : ""), "data-node-id": n.id,
+    }, n.kind === "place" ? `${where}. Tap to send the robot here.` : where);
+    g.append(dot);
+    if (n.kind === "place") {  // a finger-sized target around the dot
+      const hit = svgEl("circle", { cx: n.x_m, cy: -n.y_m, r: perPx * HIT_PX, class: "map-hit",
+        role: "button", tabindex: "0", "aria-label": `send the robot to ${n.name}`,
+        "data-node-id": n.id }, `${where}. Tap to send the robot here.`);
+      const target = n.place_id
+        ? { name: n.name, route_id: n.route_id, distance_m: n.distance_m, body: { goal_place_id: n.place_id } }
+        : { name: n.name, route_id: n.route_id, distance_m: n.distance_m,
+          body: { goal: { route_id: n.route_id, distance_m: n.distance_m } } };
+      hit.addEventListener("click", () => go(target));
+      hit.addEventListener("keydown", (e) => { if (e.key === "Enter") go(target); });
+      g.append(hit);
+    }
+    if (n.place_id) {
+      g.append(svgEl("text", { x: n.x_m + perPx * 7, y: -n.y_m - perPx * 7, class: "map-label",
+        "font-size": perPx * LABEL_PX }, undefined));
+      g.lastChild.textContent = n.name;
+    }
+    return g;
+  }
+
+  function drawPlan() {
+    const layer = layers.plan;
+    if (!layer) return;
+    layer.replaceChildren();
+    const plan = state.plan;
+    if (!plan) return;
+    const current = [];
+    plan.legs.forEach((g, i) => {
+      const route = routeOf(g.route_id);
+      if (!route) return;
+      const kind = plan.preview ? "map-preview" : i < plan.leg ? "map-leg-done"
+        : i === plan.leg ? "map-leg-current" : "map-leg-next";
+      const path = svgEl("path", { d: svgD(pathBetween(route, g.from_m, g.to_m)),
+        class: `map-leg ${kind}`, "data-leg": i,
+        "stroke-width": perPx * LINE_PX * (kind === "map-leg-current" ? 3 : 2),
+        ...(plan.preview ? { "stroke-dasharray": `${perPx * 8} ${perPx * 5}` } : {}) },
+      `leg ${i + 1}: ${legWords(g)}`);
+      if (kind === "map-leg-current") current.push(path); else layer.append(path);  // it goes on top
+    });
+    layer.append(...current);
+  }
+
+  function drawRobot() {
+    const layer = layers.robot;
+    if (!layer) return;
+    layer.replaceChildren();
+    const robot = state.robot;
+    const route = robot && routeOf(robot.route_id);
+    const p = route && pointAt(route, robot.distance_m);
+    if (!p) return;
+    layer.append(svgEl("circle", { id: "map-robot", cx: p[0], cy: -p[1], r: perPx * ROBOT_PX,
+      class: "map-robot" + (robot.stale ? " stale" : ""), "data-route-id": robot.route_id,
+      "data-distance-m": robot.distance_m.toFixed(2), "data-x-m": p[0].toFixed(2),
+      "data-y-m": p[1].toFixed(2),
+    }, `robot${robot.stale ? " (last seen)" : ""}: route ${robot.route_id} at ${robot.distance_m.toFixed(1)} m`));
+  }
+
+  // ------------------------------------------------------------------ telemetry
+  /** A navigator step: the robot is `taught_distance_m` along `route_id`. */
+  function fromNav(nav) {
+    if (!nav || nav.route_id === undefined || nav.route_id === null) return;
+    const d = nav.taught_distance_m;
+    if (d === undefined || d === null || !isFinite(d)) return;
+    const shown = state.robot;
+    if (shown && !shown.stale && shown.route_id === nav.route_id && Math.abs(shown.distance_m - d) < 0.02) return;
+    state.robot = { route_id: nav.route_id, distance_m: d, stale: false };
+    drawRobot();
+  }
+
+  /** Outside a run the robot may have moved: the marker says "last seen". */
+  function fromStatus(s) {
+    if (state.robot && !state.robot.stale && s.mode !== "repeating") {
+      state.robot = { ...state.robot, stale: true };
+      drawRobot();
+    }
+  }
+
+  // ------------------------------------------------------------------ missions
+  let missionId = null;
+
+  function showMission(m) {
+    const n = m.plan.length;
+    const leg = n ? `, leg ${Math.min(m.leg + 1, n)} of ${n}` : "";
+    const legs = m.plan.map(legWords).join("; ");
+    const err = m.metrics && m.metrics.goal_error_m !== undefined
+      ? `, ${Math.round(m.metrics.goal_error_m * 100)} cm from the goal` : "";
+    $("mission-state").textContent = `#${m.mission_id} ${m.state}${leg}, ` +
+      `${Math.round(m.progress * 100)} % (${legs})${err}` + (m.stop_reason ? `: ${m.stop_reason}` : "");
+    $("mission-state").dataset.state = m.state;
+    $("mission-stop").disabled = m.state !== "running";
+    state.plan = m.state === "running" ? { legs: m.plan, leg: m.leg, preview: false } : null;
+    drawPlan();
+    if (m.state !== "running" && $("map-message").dataset.mission === String(m.mission_id)) {
+      show("map-message", m.state === "completed" ? "arrived" + err : "mission stopped", m.state !== "completed");
+      delete $("map-message").dataset.mission;
+    }
+  }
+
+  async function pollMission() {
+    if (missionId === null) return;
+    try {
+      const m = await api("GET", `api/missions/${missionId}`);
+      showMission(m);
+      if (m.state === "running") setTimeout(pollMission, POLL_MS);
+    } catch (error) { show("map-message", error.message, true); }
+  }
+
+  /** A mission under way when the page opens (started here before, or elsewhere). */
+  async function resume() {
+    try {
+      const running = (await api("GET", "api/missions")).find((m) => m.state === "running");
+      if (running && missionId === null) { missionId = running.mission_id; showMission(running); pollMission(); }
+    } catch (error) { /* the list is a convenience */ }
+  }
+
+  const nextPaint = () => new Promise((resolve) => requestAnimationFrame(() => setTimeout(resolve, 0)));
+
+  /** Plan to `target` ({name, route_id, distance_m, body}), show the plan, confirm, go. */
+  async function go(target) {
+    show("map-message", `planning the way to ${target.name}…`, false);
+    let preview;
+    try {
+      preview = await api("POST", "api/plans", target.body);
+    } catch (error) {
+      show("map-message", "cannot go there: " + error.message + (error.hint ? " " + error.hint : ""), true);
+      return;
+    }
+    const previous = state.plan;
+    state.plan = { legs: preview.plan, leg: 0, preview: true };
+    drawPlan();
+    await nextPaint();
+    const way = preview.plan.length
+      ? `${preview.length_m.toFixed(1)} m: ${preview.plan.map(legWords).join("; ")}` +
+        (preview.turnarounds ? `, turning round ${preview.turnarounds}×` : "")
+      : "it is there already";
+    if (!confirm(`Send the robot to ${target.name} (route ${target.route_id} at ` +
+        `${target.distance_m.toFixed(1)} m)? The way (dashed on the map): ${way}.`)) {
+      state.plan = previous;
+      drawPlan();
+      show("map-message", "not sent", false);
+      return;
+    }
+    show("map-message", "localising on every route and setting off…", false);
+    try {
+      const m = await api("POST", "api/missions", target.body);
+      missionId = m.mission_id;
+      show("map-message", `going to ${target.name}`, false);
+      $("map-message").dataset.mission = String(m.mission_id);
+      showMission(m);
+      pollMission();
+    } catch (error) {
+      state.plan = previous;
+      drawPlan();
+      show("map-message", "mission refused: " + error.message + (error.hint ? " " + error.hint : ""), true);
+    }
+  }
+
+  $("mission-stop").addEventListener("click", async () => {
+    if (missionId === null) return;
+    try { showMission(await api("POST", `api/missions/${missionId}/stop`)); }
+    catch (error) { show("map-message", error.message, true); }
+  });
+
+  // ------------------------------------------------------------------ lists
   function button(cls, text, onClick) {
     const b = el("button", { type: "button", class: cls }, text);
     b.addEventListener("click", onClick);
@@ -62,54 +268,12 @@ export function initMap() {
     tr.append(el("td", { class: "place-name" }, p.name), el("td", {}, `route ${p.route_id}`),
       el("td", {}, fmt(p.distance_m, 1, " m")));
     const actions = el("td", { class: "actions" });
-    actions.append(button("place-go", "Go", () => go(p)),
+    actions.append(
+      button("place-go", "Go", () => go({ ...p, body: { goal_place_id: p.id } })),
       button("place-delete", "Delete", () => remove(`api/places/${p.id}`, `place ${p.name}`)));
     tr.append(actions);
     return tr;
   }
-
-  // ------------------------------------------------------------------ missions
-  let missionId = null;
-
-  function showMission(m) {
-    const leg = m.plan.length ? ` leg ${Math.min(m.leg + 1, m.plan.length)}/${m.plan.length}` : "";
-    const legs = m.plan.map((g) => `${g.direction === "reverse" ? "↩" : "→"} route ${g.route_id}`).join(", ");
-    const err = m.metrics && m.metrics.goal_error_m !== undefined
-      ? `, ${Math.round(m.metrics.goal_error_m * 100)} cm from the goal` : "";
-    $("mission-state").textContent = `#${m.mission_id} ${m.state}${leg}, ` +
-      `${Math.round(m.progress * 100)} % (${legs})${err}` + (m.stop_reason ? `: ${m.stop_reason}` : "");
-    $("mission-state").dataset.state = m.state;
-    $("mission-stop").disabled = m.state !== "running";
-  }
-
-  async function pollMission() {
-    if (missionId === null) return;
-    try {
-      const m = await api("GET", `api/missions/${missionId}`);
-      showMission(m);
-      if (m.state === "running") setTimeout(pollMission, 1000);
-    } catch (error) { show("map-message", error.message, true); }
-  }
-
-  async function go(p) {
-    if (!confirm(`Send the robot to ${p.name} (route ${p.route_id} at ${p.distance_m.toFixed(1)} m)?`)) return;
-    show("map-message", "localising on every route and planning…", false);
-    try {
-      const m = await api("POST", "api/missions", { goal_place_id: p.id });
-      missionId = m.mission_id;
-      show("map-message", `going to ${p.name}`, false);
-      showMission(m);
-      pollMission();
-    } catch (error) {
-      show("map-message", "mission refused: " + error.message + (error.hint ? " " + error.hint : ""), true);
-    }
-  }
-
-  $("mission-stop").addEventListener("click", async () => {
-    if (missionId === null) return;
-    try { showMission(await api("POST", `api/missions/${missionId}/stop`)); }
-    catch (error) { show("map-message", error.message, true); }
-  });
 
   function junctionRow(j) {
     const tr = el("tr", { "data-junction-id": j.id });
@@ -135,7 +299,8 @@ export function initMap() {
       [map, places, junctions] = await Promise.all([
         api("GET", "api/map"), api("GET", "api/places"), api("GET", "api/junctions")]);
     } catch (error) { show("map-message", error.message, true); return; }
-    draw($("map-svg"), map);
+    state.map = map;
+    draw();
     placesBody.replaceChildren(...(places.length ? places.map(placeRow)
       : [empty(4, "No places yet: name one where the robot stands.")]));
     junctionsBody.replaceChildren(...(junctions.length ? junctions.map(junctionRow)
@@ -159,5 +324,13 @@ export function initMap() {
     }
   });
 
-  return { refresh };
+  // the map is drawn at the panel's size: redraw when it changes (a phone turned round)
+  let width = 0;
+  new ResizeObserver(() => {
+    const w = Math.round(svg.getBoundingClientRect().width);
+    if (w && w !== width) { width = w; draw(); }
+  }).observe(svg);
+
+  resume();
+  return { state, refresh, fromNav, fromStatus };
 }

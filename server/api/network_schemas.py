@@ -146,13 +146,16 @@ class EdgePublic(BaseModel):
 
 class MapRoutePublic(BaseModel):
     """A route of the map: its taught path in its group's frame (`path`: [x_m, y_m] points,
-    at most 200)."""
+    at most 201) and each point's distance along the route (`distances_m`, m, the axis of
+    places, plans and a run's `taught_distance_m`: the page places the robot and the plan
+    on the path by them)."""
 
     route_id: int
     name: str
     length_m: float
     group: int
     path: list[tuple[float, float]]
+    distances_m: list[float]
 
 
 class MapPublic(BaseModel):
@@ -170,10 +173,12 @@ class MapPublic(BaseModel):
         for route_id, shape in net.routes.items():
             path = net.world_path(route_id)
             step = max(1, -(-path.shape[0] // MAP_POINTS))
-            keep = [*path[::step], path[-1]] if path.shape[0] else []
+            rows = [*range(0, path.shape[0], step), path.shape[0] - 1] if path.shape[0] else []
             routes.append(MapRoutePublic(
                 route_id=route_id, name=shape.name, length_m=shape.length_m,
-                group=net.groups[route_id], path=[(float(x), float(y)) for x, y in keep],
+                group=net.groups[route_id],
+                path=[(float(path[i, 0]), float(path[i, 1])) for i in rows],
+                distances_m=[float(shape.distances_m[i]) for i in rows],
             ))  # fmt: skip
         return cls(
             nodes=[NodePublic.from_node(n) for n in net.nodes],

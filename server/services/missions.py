@@ -167,6 +167,16 @@ class MissionController:
         except RecordNotFound as error:
             raise NotFound(str(error)) from error
 
+    def current(self) -> MissionInfo | None:
+        """The active mission, or the last one started here (None before any, or once
+        its route was deleted, which takes its missions with it)."""
+        with self._lock:
+            active = self._active
+        try:
+            return None if active is None else self.get(active[0])
+        except NotFound:
+            return None
+
     def list(self) -> list[MissionInfo]:
         return [MissionInfo.from_record(r) for r in self.tables.missions()]
 

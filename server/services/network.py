@@ -22,7 +22,7 @@ import logging
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -337,6 +337,12 @@ class NetworkService:
         )  # fmt: skip
 
     # ------------------------------------------------------------------ map and plans
+    def revision(self) -> Hashable:
+        """Changes whenever a complete route, a place or a junction does (a few small
+        queries: cheap enough to poll)."""
+        routes = tuple((r.id, r.complete) for r in self.store.routes())
+        return routes, tuple(self.tables.places()), tuple(self.tables.junctions())
+
     def network(self) -> Network:
         """The map of every complete route with its places and junctions."""
         shapes = []

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from core.global_localisation import Direction, Localisation
 from core.params import NavParams
-from core.reverse import DIRECTIONS
+from core.reverse import DIRECTIONS, reverse_distance_m
 from server.drivers.base import SonarPose
 from server.drivers.errors import DriverError
 from server.services.activity import Activity
@@ -525,17 +525,23 @@ class RunController:
         if out is None:
             return
         d = out.diagnostics
+        along = float(d.distance_m)
+        taught = (
+            reverse_distance_m(run.route.length_m, along) if run.direction == "reverse" else along
+        )
         self.telemetry.publish_message(
             lambda: NavTopic(
                 t_s=t,
                 run_id=run.run_id,
                 progress=float(out.progress),
-                distance_m=float(d.distance_m),
+                distance_m=along,
                 localisation_ok=bool(out.localisation_ok),
                 at_end=bool(out.at_end),
                 command=out.command,
                 sent=run.last_sent,
                 diagnostics=d,
+                route_id=run.route_id,
+                taught_distance_m=taught,
             )
         )
         self.telemetry.publish_message(lambda: _references(run, d.ref_a, d.ref_b))

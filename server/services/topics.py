@@ -70,8 +70,10 @@ class PanoramaTopic:
 @dataclass(frozen=True, slots=True)
 class NavTopic:
     """"nav": one navigator step of run `run_id` — its progress (0..1), along-route
-    distance (m), verdicts, the navigator's command and the command sent after the speed
-    schedule, and the step's diagnostics (`core.navigator.StepDiagnostics`)."""
+    distance (m, on the route the navigator follows: a reverse run's from the taught end),
+    the same on taught route `route_id`'s own axis (`taught_distance_m`, m: what the map
+    places the robot by), verdicts, the navigator's command and the command sent after the
+    speed schedule, and the step's diagnostics (`core.navigator.StepDiagnostics`)."""
 
     topic: ClassVar[str] = "nav"
     t_s: float
@@ -83,13 +85,17 @@ class NavTopic:
     command: Twist
     sent: Twist
     diagnostics: Any
+    route_id: int | None = None
+    taught_distance_m: float | None = None
 
     def payload(self) -> dict[str, Any]:
         return {
             "t_s": self.t_s,
             "run_id": self.run_id,
+            "route_id": self.route_id,
             "progress": self.progress,
             "distance_m": self.distance_m,
+            "taught_distance_m": self.taught_distance_m,
             "localisation_ok": self.localisation_ok,
             "at_end": self.at_end,
             "command": _twist(self.command),

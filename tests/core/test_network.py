@@ -20,6 +20,7 @@ from core.network import (
     Place,
     RouteShape,
     build_network,
+    path_between,
     plan_path,
 )
 
@@ -197,3 +198,24 @@ def test_junctions_that_put_one_place_twice_on_a_route_give_two_legs_not_one() -
     plan = plan_path(net, (1, 1.0), (1, 2.0), facing="reverse", turn_penalty_m=PENALTY)
     assert plan.length_m == pytest.approx(sum(g.length_m for g in plan.legs))
     assert plan.cost_m == pytest.approx(plan.length_m + PENALTY * plan.turnarounds)
+
+
+def test_a_run_distance_maps_onto_the_chained_map() -> None:
+    """Route 2 at 30 m is 30 m north of the junction 50 m along route 1 (known answer)."""
+    net = t_network()
+    assert net.point_at(2, 30.0) == pytest.approx((50.0, 30.0))
+    assert net.point_at(1, 12.5) == pytest.approx((12.5, 0.0))
+    assert net.point_at(2, 99.0) == pytest.approx((50.0, 40.0))  # clamped to the end
+
+
+def test_a_leg_path_runs_between_its_distances_in_the_order_of_travel() -> None:
+    net = t_network()
+    forward = net.leg_path(1, 47.5, 50.0)
+    assert np.allclose(forward, [[47.5, 0.0], [48.0, 0.0], [49.0, 0.0], [50.0, 0.0]])
+    back = net.leg_path(2, 30.0, 0.0)  # reverse: from 30 m back to the junction
+    assert back[0] == pytest.approx([50.0, 30.0]) and back[-1] == pytest.approx([50.0, 0.0])
+    assert np.all(np.diff(back[:, 1]) < 0) and len(back) == 31
+    assert path_between(np.array([0.0, 1.0]), np.array([[0, 0], [1, 0]]), 2.0, 5.0).tolist() == [
+        [1.0, 0.0],
+        [1.0, 0.0],
+    ]  # beyond the end: both ends clamped onto it

@@ -53,9 +53,19 @@ def test_the_map_draws_the_route_names_a_place_here_and_deletes_it(
         context.close()
 
 
+GEOMETRY = """async () => {
+  const g = await import('./map_geometry.js');
+  const route = {path: [[0, 0], [10, 0], [10, 5]], distances_m: [0, 10, 15]};
+  return {mid: g.pointAt(route, 12.5), before: g.pointAt(route, -1),
+          back: g.pathBetween(route, 12, 4), d: g.svgD([[1, 2], [3, 4]])};
+}"""
+
+
 def test_go_sends_the_robot_to_a_place_as_a_mission(browser: Any, console: LiveConsole) -> None:
-    """Issue 16: "Go" on a place (confirmed) starts a mission from where the robot is; the
-    panel follows it to its end at the place."""
+    """Issue 16: "click a place to go there (with a confirm)": a tap on the place on the map
+    previews the plan while the confirm is open, and declined nothing moves; "Go"
+    (confirmed) starts a mission from where the robot is; the map shows the plan, its
+    current leg and the robot moving along it; the panel follows it to its end."""
     from tests.web.conftest import put_at_start
 
     route_id = teach_straight(console, "go lane", 5.0)
@@ -65,12 +75,50 @@ def test_go_sends_the_robot_to_a_place_as_a_mission(browser: Any, console: LiveC
     put_at_start(console)
     context, page = open_page(browser, console)
     try:
+        assert page.evaluate(GEOMETRY) == {
+            "mid": [10, 2.5], "before": [0, 0], "back": [[10, 2], [10, 0], [4, 0]],
+            "d": "M1 -2 L3 -4",
+        }  # fmt: skip
+        # a tap on the place: what the map shows while the confirm is open, then declined
+        page.evaluate(
+            """() => { window.__confirm = window.confirm;
+                 window.confirm = (text) => { window.__asked = {text,
+                   preview: document.querySelectorAll('#map-svg path.map-preview').length};
+                   return false; }; }"""
+        )
+        target = page.locator(f"#map-svg circle.map-hit[data-node-id='place:{place.id}']")
+        target.wait_for(timeout=10_000)
+        target.click()
+        page.wait_for_function("window.__asked !== undefined", timeout=20_000)
+        asked = page.evaluate("window.__asked")
+        assert asked["preview"] == 1, asked
+        assert "Send the robot to bench" in asked["text"] and "→ route" in asked["text"], asked
+        page.locator("#map-message").filter(has_text="not sent").wait_for(timeout=5_000)
+        assert page.locator("#map-svg path.map-leg").count() == 0
+        shown = console.runtime.missions.current()
+        assert shown is None or shown.state != "running"
+        page.evaluate("() => { window.confirm = window.__confirm; }")
+
         page.on("dialog", lambda dialog: dialog.accept())
         row = page.locator(f"#places-table tr[data-place-id='{place.id}']")
         row.wait_for(timeout=10_000)
         row.locator("button.place-go").click()
         page.locator("#mission-state[data-state='running']").wait_for(timeout=20_000)
         assert not page.locator("#mission-stop").is_disabled()
+        # the plan is on the map, its one leg the current one, ending at the place
+        leg = page.locator("#map-svg path.map-leg-current[data-leg='0']")
+        leg.wait_for(timeout=5_000)
+        # the robot's marker moves along the route as the run reports its distance
+        robot = page.locator("#map-robot:not(.stale)")
+        robot.wait_for(timeout=20_000)
+        first = float(robot.get_attribute("data-distance-m") or "nan")
+        page.wait_for_function(
+            "(d) => { const r = document.getElementById('map-robot');"
+            " return r && Number(r.dataset.distanceM) > d + 0.5; }",
+            arg=first,
+            timeout=30_000,
+        )
+        _assert_on_the_drawn_route(page, route_id)
         page.locator("#mission-state[data-state='completed']").wait_for(timeout=90_000)
         said = page.inner_text("#mission-state")
         assert "cm from the goal" in said and "→ route" in said, said
@@ -78,6 +126,27 @@ def test_go_sends_the_robot_to_a_place_as_a_mission(browser: Any, console: LiveC
         assert missions[-1].state == "completed"
         assert missions[-1].metrics["goal_error_m"] <= 0.5
         assert page.locator("#mission-stop").is_disabled()
+        assert "arrived" in page.inner_text("#map-message")
+        # ended: the plan goes; the marker stays where the robot was last seen
+        page.locator("#map-svg path.map-leg").first.wait_for(state="detached", timeout=5_000)
+        page.locator("#map-robot.stale").wait_for(timeout=5_000)
+        assert abs(float(page.get_attribute("#map-robot", "data-distance-m") or "nan") - 3.0) < 0.6
     finally:
         context.close()
         console.runtime.delete_route(route_id)
+
+
+def _assert_on_the_drawn_route(page: Any, route_id: int) -> None:
+    """The marker stands where `GET /api/map`'s path puts its distance (known answer)."""
+    import numpy as np
+
+    route = page.evaluate(
+        "async (id) => (await (await fetch('api/map')).json()).routes"
+        ".find((r) => r.route_id === id)",
+        route_id,
+    )
+    d = float(page.get_attribute("#map-robot", "data-distance-m") or "nan")
+    path = np.asarray(route["path"])
+    want = [float(np.interp(d, route["distances_m"], path[:, k])) for k in (0, 1)]
+    got = [float(page.get_attribute("#map-robot", f"data-{k}-m") or "nan") for k in ("x", "y")]
+    assert np.allclose(got, want, atol=0.02), (got, want, d)

@@ -4,6 +4,7 @@ places, junctions, the map, mission plans, and what a route's deletion takes wit
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -110,6 +111,18 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
     bench = next(n for n in net["nodes"] if n["place_id"] == place["place_id"])
     assert bench["x_m"] == pytest.approx(5.0, abs=0.3) and abs(bench["y_m"]) < 0.3
     assert len(net["routes"]) == 1 and len(net["routes"][0]["path"]) >= 2
+    drawn = net["routes"][0]  # each point's distance along the route: the page's axis
+    assert len(drawn["distances_m"]) == len(drawn["path"]) and drawn["distances_m"][0] == 0.0
+    assert drawn["distances_m"][-1] == pytest.approx(axis_m)
+    assert drawn["distances_m"] == sorted(drawn["distances_m"])
+    before = rt.network.revision()  # the live view redraws the network when this changes
+    assert rt.network.revision() == before
+    layer = client.app.state.live_view.layers[0]  # type: ignore[attr-defined]
+    deadline = time.monotonic() + 5.0
+    while f"/network/labels/place_{place['place_id']}" not in layer.nodes:
+        assert time.monotonic() < deadline, sorted(layer.nodes)
+        time.sleep(0.05)
+    assert f"/network/routes/{route_id}" in layer.nodes
 
     plan = client.post("/api/plans", json={
         "goal_place_id": place["place_id"],
@@ -129,6 +142,7 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
     assert located.status_code == 200 and located.json()["plan"][0]["direction"] == "reverse"
 
     assert client.delete(f"/api/places/{here.json()['place_id']}").status_code == 204
+    assert rt.network.revision() != before
     gone = client.delete(f"/api/routes/{route_id}")
     assert gone.status_code == 200
     assert gone.json()["places"] == [{"id": place["place_id"], "name": "bench"}]
