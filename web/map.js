@@ -156,12 +156,16 @@ export function initMap() {
     drawRobot();
   }
 
-  /** Outside a run the robot may have moved: the marker says "last seen". */
+  /** Outside a run the robot may have moved: the marker says "last seen". A run that
+   * starts may be a mission's from another page: look for it. */
+  let repeating = false;
   function fromStatus(s) {
     if (state.robot && !state.robot.stale && s.mode !== "repeating") {
       state.robot = { ...state.robot, stale: true };
       drawRobot();
     }
+    if (s.mode === "repeating" && !repeating) resume();
+    repeating = s.mode === "repeating";
   }
 
   // ------------------------------------------------------------------ missions
@@ -185,12 +189,21 @@ export function initMap() {
     }
   }
 
-  async function pollMission() {
-    if (missionId === null) return;
+  /** Show mission `m` and follow it until it ends (one poll loop per mission). */
+  function follow(m) {
+    showMission(m);
+    if (missionId === m.mission_id) return;
+    missionId = m.mission_id;
+    if (m.state === "running") setTimeout(() => pollMission(m.mission_id), POLL_MS);
+  }
+
+  async function pollMission(id) {
+    if (id !== missionId) return;  // another mission is followed now
     try {
-      const m = await api("GET", `api/missions/${missionId}`);
+      const m = await api("GET", `api/missions/${id}`);
+      if (id !== missionId) return;
       showMission(m);
-      if (m.state === "running") setTimeout(pollMission, POLL_MS);
+      if (m.state === "running") setTimeout(() => pollMission(id), POLL_MS);
     } catch (error) { show("map-message", error.message, true); }
   }
 
@@ -198,7 +211,7 @@ export function initMap() {
   async function resume() {
     try {
       const running = (await api("GET", "api/missions")).find((m) => m.state === "running");
-      if (running && missionId === null) { missionId = running.mission_id; showMission(running); pollMission(); }
+      if (running) follow(running);
     } catch (error) { /* the list is a convenience */ }
   }
 
@@ -232,11 +245,9 @@ export function initMap() {
     show("map-message", "localising on every route and setting off…", false);
     try {
       const m = await api("POST", "api/missions", target.body);
-      missionId = m.mission_id;
       show("map-message", `going to ${target.name}`, false);
       $("map-message").dataset.mission = String(m.mission_id);
-      showMission(m);
-      pollMission();
+      follow(m);
     } catch (error) {
       state.plan = previous;
       drawPlan();

@@ -85,6 +85,13 @@ def test_phone_has_no_horizontal_overflow_and_every_panel_and_button_fits(
         assert len(buttons) >= 8
         for box in buttons:
             assert box["left"] >= 0 and box["right"] <= width + 0.5, f"button cut off: {box}"
+        # finger-sized controls for a run and a mission; Stop mission beside the mission's
+        # state, above the lists (not under them, where a new operator would not look)
+        for sel in ("#run-stop", "#run-direction", "#run-method", "#mission-stop"):
+            box = page.locator(sel).bounding_box()
+            assert box is not None and box["height"] >= 40, (sel, box)
+        stop, places = page.locator("#mission-stop"), page.locator("#places-table")
+        assert stop.bounding_box()["y"] < places.bounding_box()["y"]  # type: ignore[index]
         # every panel can be scrolled to (the sticky header does not hide the page's end)
         page.locator("#history-panel").scroll_into_view_if_needed()
         assert page.locator("#history-panel").is_visible()
