@@ -35,13 +35,19 @@ Heading (`heading_deg`): current heading minus the route's taught heading at tha
 "forward"; for "reverse" minus the taught heading + 180 deg, i.e. relative to the direction
 of travel found. Both wrapped to (-180, 180].
 
+Lateral offset: the frontal template cannot tell it from a heading error (paper Fig. 3), so
+the fine step also measures, at the reference it found, the front-minus-rear shift
+(`parallax_deg`, the rear template of `core.parallax` on the panorama's rear half), which
+`core.lateral_check` judges: a robot metres beside the path matches the place but not
+the path.
+
 Fusing several frames taken at several places (for a single ambiguous frame) is left out.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -59,7 +65,8 @@ from core.icc import (
     template_spectrum,
 )
 from core.image import normalise_patches, normalised_strip, strip_geometry, strip_source_cols
-from core.params import NavParams
+from core.parallax import rear_offset, rear_rows
+from core.params import ImageParams, NavParams
 from core.route import Route
 
 Direction = Literal["forward", "reverse"]
@@ -126,6 +133,10 @@ class Localisation:
         `second_distance_m` its distance (NaN when none).
     margin : peak - second_peak.
     coarse_peak : the best coarse (half-resolution, all-shift) score.
+    shift_deg : the panorama's frontal ICC shift against reference `index` (deg, the sign
+        of `shift_deg` everywhere: turning the panorama back by it aligns the two).
+    parallax_deg : front-minus-rear shift against reference `index` (deg; > 0 left of the
+        path facing along the route, `core.lateral_check`; NaN without rear strips).
     """
 
     on_route: bool
@@ -138,6 +149,8 @@ class Localisation:
     second_distance_m: float
     margin: float
     coarse_peak: float
+    shift_deg: float
+    parallax_deg: float
 
 
 def wrap_deg(angle_deg: float) -> float:
@@ -196,7 +209,7 @@ class RouteIndex:
         spacing_m = self.settings.coarse_spacing_m
         self.route = route
         self.params = params
-        self.rows = _rows(route.panorama_height, self.settings)
+        self.rows = top_rows(route.panorama_height, self.settings)
         geom = strip_geometry(route.panorama_width, params.image)
         d = route.distances_m
         marks = np.arange(0.0, route.length_m + 1e-9, spacing_m)
@@ -306,50 +319,54 @@ def localise(
         lag = int(best_lag[c])
         shift_px = (2 * lag + w // 2) % w - w // 2  # half-resolution lag -> full px, signed
         results.append(_fine(route, panorama, params, int(index.indices[c]), shift_px, s))
-    results.sort(key=lambda r: -r[1])
+    results.sort(key=lambda r: -r.peak)
     best = results[0]
     if abs(_relative_deg(route, best)) > 90.0:
         # Where a route comes back along itself, the robot sees the same place facing
         # forward on one leg and backward on the other: the forward reading wins a near tie.
         forward = [
             r for r in results[1:]
-            if _twins(route, r[2], best[2], s.separation_m) and abs(_relative_deg(route, r)) <= 90
+            if _twins(route, r.index, best.index, s.separation_m)
+            and abs(_relative_deg(route, r)) <= 90
         ]  # fmt: skip
-        if forward and forward[0][1] >= best[1] - s.min_margin:
+        if forward and forward[0].peak >= best.peak - s.min_margin:
             best = forward[0]
-    dist, peak, ref, _ = best
+    ref = best.index
     others = [
         r for r in results
-        if _apart(route, r[2], ref, s.separation_m) and not _twins(route, r[2], ref, s.separation_m)
+        if _apart(route, r.index, ref, s.separation_m)
+        and not _twins(route, r.index, ref, s.separation_m)
     ]  # fmt: skip
-    second_peak, second_d = (others[0][1], others[0][0]) if others else (-1.0, math.nan)
+    second_peak, second_d = (others[0].peak, others[0].distance_m) if others else (-1.0, math.nan)
     relative = _relative_deg(route, best)
     direction: Direction = "forward" if abs(relative) <= 90.0 else "reverse"
     heading = relative if direction == "forward" else wrap_deg(relative - 180.0)
-    margin = peak - second_peak
+    margin = best.peak - second_peak
     return Localisation(
-        on_route=bool(peak >= s.min_peak and margin >= s.min_margin),
-        distance_m=dist,
+        on_route=bool(best.peak >= s.min_peak and margin >= s.min_margin),
+        distance_m=best.distance_m,
         direction=direction,
         heading_deg=heading,
-        peak=peak,
+        peak=best.peak,
         index=ref,
         second_peak=second_peak,
         second_distance_m=second_d,
         margin=margin,
         coarse_peak=float(np.max(best_score)),
+        shift_deg=best.shift_deg,
+        parallax_deg=best.parallax_deg,
     )
 
 
-def _rows(height: int, s: LocaliseParams) -> slice:
+def top_rows(height: int, s: LocaliseParams) -> slice:
     """The top rows that count (an even number, at least 2)."""
     return slice(0, max(2, round(height * s.rows_fraction) // 2 * 2))
 
 
-def _relative_deg(route: Route, result: tuple[float, float, int, float]) -> float:
+def _relative_deg(route: Route, result: _Fine) -> float:
     """The robot's heading relative to the route's direction at the found distance (deg,
-    counter-clockwise positive) for one fine result (distance, peak, reference, shift)."""
-    dist, _, ref, shift_deg = result
+    counter-clockwise positive) for one fine result."""
+    dist, ref, shift_deg = result.distance_m, result.index, result.shift_deg
     virtual = math.degrees(float(np.interp(dist, route.distances_m, route.poses[:, 2])))
     return wrap_deg(shift_deg + math.degrees(float(route.poses[ref, 2])) - virtual)
 
@@ -389,6 +406,46 @@ def _candidates(
     return chosen
 
 
+@dataclass(frozen=True, slots=True)
+class _Fine:
+    """The best reference near one candidate place (`_fine`)."""
+
+    distance_m: float
+    peak: float
+    index: int
+    shift_deg: float  # the frontal shift (deg)
+    parallax_deg: float  # front minus rear shift (deg; NaN: no rear strips or no peak)
+
+
+def _peak_heights(
+    turned: NDArray[np.uint8],
+    template: Callable[[int], F32],
+    refs: NDArray[np.intp],
+    image: ImageParams,
+    params: NavParams,
+    rows: slice,
+    offset_px: int = 0,
+) -> tuple[F32, NDArray[np.intp], F64]:
+    """ICC curves (K, L) of `turned` against `template(i)` for each of `refs` on `rows`
+    (the strip turned by `offset_px` columns), the lag of each curve's highest peak in the
+    search range and its height (-inf when none)."""
+    width = turned.shape[1]
+    geom = strip_geometry(width, image)
+    strip = normalised_strip(turned[:, strip_source_cols(width, image, offset_px)], image)
+    meas = measurement_spectrum(np.ascontiguousarray(strip[rows]), geom)
+    spectra = np.empty((n_freqs(geom.fft_len), refs.shape[0], rows.stop), np.complex64)
+    energy = np.empty(refs.shape[0])
+    for k, i in enumerate(refs):
+        t = np.ascontiguousarray(template(int(i))[rows])
+        spectra[:, k, :] = template_spectrum(t, geom)
+        energy[k] = max(template_energy(t, geom), 1e-12)
+    curves = (correlate_spectra(spectra, meas, geom) / energy[:, None]).astype(np.float32)
+    mask = find_peaks(curves, peak_half_window(params.icc, geom.deg_per_px))
+    masked = np.where(mask, curves, -np.inf)
+    lags = np.argmax(masked, axis=1)
+    return curves, lags, masked[np.arange(refs.shape[0]), lags].astype(np.float64)
+
+
 def _fine(
     route: Route,
     panorama: NDArray[np.uint8],
@@ -396,9 +453,10 @@ def _fine(
     centre: int,
     shift_px: int,
     s: LocaliseParams,
-) -> tuple[float, float, int, float]:
-    """(distance_m, peak, reference, shift_deg) of the best reference within
-    `fine_window_m` of reference `centre`, the panorama turned back by `shift_px` first."""
+) -> _Fine:
+    """The best reference within `fine_window_m` of reference `centre` by its frontal ICC
+    peak, the panorama turned back by `shift_px` first, and the front-minus-rear shift
+    against it (the rear template on the panorama's rear half, `core.parallax`)."""
     ip = params.image
     d = route.distances_m
     lo = int(np.searchsorted(d, d[centre] - s.fine_window_m, side="left"))
@@ -406,27 +464,38 @@ def _fine(
     refs = np.arange(lo, max(hi, lo + 1))
     geom = strip_geometry(route.panorama_width, ip)
     turned = np.roll(panorama, -shift_px, axis=1)
-    rows = _rows(route.panorama_height, s)
-    strip = normalised_strip(turned[:, strip_source_cols(route.panorama_width, ip)], ip)
-    meas = measurement_spectrum(np.ascontiguousarray(strip[rows]), geom)
-    f = n_freqs(geom.fft_len)
-    spectra = np.empty((f, refs.shape[0], rows.stop), np.complex64)
-    energy = np.empty(refs.shape[0])
-    for k, i in enumerate(refs):
-        t = np.ascontiguousarray(route.template(int(i), ip)[rows])
-        spectra[:, k, :] = template_spectrum(t, geom)
-        energy[k] = max(template_energy(t, geom), 1e-12)
-    curves = (correlate_spectra(spectra, meas, geom) / energy[:, None]).astype(np.float32)
-    mask = find_peaks(curves, peak_half_window(params.icc, geom.deg_per_px))
-    masked = np.where(mask, curves, -np.inf)
-    lags = np.argmax(masked, axis=1)
-    heights = masked[np.arange(refs.shape[0]), lags].astype(np.float64)
+    rows = top_rows(route.panorama_height, s)
+    curves, lags, heights = _peak_heights(
+        turned, lambda i: route.template(i, ip), refs, ip, params, rows
+    )
     if not np.any(np.isfinite(heights)):  # no peak anywhere: the coarse guess stands
-        return float(d[centre]), -1.0, centre, shift_px * geom.deg_per_px
+        return _Fine(float(d[centre]), -1.0, centre, shift_px * geom.deg_per_px, math.nan)
     k = int(np.argmax(heights))
     fit_shift, fit_height, _, _ = fit_peak_at(curves[k], int(lags[k]), geom, params.icc)
-    dist = _refine_distance(d[refs], heights, k)
-    return dist, float(fit_height), int(refs[k]), shift_px * geom.deg_per_px + fit_shift
+    return _Fine(
+        distance_m=_refine_distance(d[refs], heights, k),
+        peak=float(fit_height),
+        index=int(refs[k]),
+        shift_deg=shift_px * geom.deg_per_px + fit_shift,
+        parallax_deg=fit_shift - _rear_shift_deg(route, turned, params, int(refs[k])),
+    )
+
+
+def _rear_shift_deg(route: Route, turned: NDArray[np.uint8], params: NavParams, ref: int) -> float:
+    """The rear template's shift (deg) of `turned` against reference `ref` (its highest
+    peak in the search range; NaN without rear strips or a peak)."""
+    if not route.has_rear:
+        return math.nan
+    ip = params.image
+    rear_ip = route.rear_image_params(ip)
+    curves, lags, heights = _peak_heights(
+        turned, lambda i: route.rear_template(i, ip), np.array([ref]), rear_ip, params,
+        rear_rows(route.panorama_height, params.parallax), rear_offset(route.panorama_width),
+    )  # fmt: skip
+    if not math.isfinite(float(heights[0])):
+        return math.nan
+    geom = strip_geometry(route.panorama_width, rear_ip)
+    return float(fit_peak_at(curves[0], int(lags[0]), geom, params.icc)[0])
 
 
 def _refine_distance(d: F64, heights: F64, k: int) -> float:

@@ -25,7 +25,8 @@ Method = Literal["zk", "matsumoto"]
 METHODS: tuple[str, ...] = ("zk", "matsumoto")
 
 
-def _positive(name: str, value: float) -> None:
+def require_positive(name: str, value: float) -> None:
+    """`ValueError` unless `value` is a positive finite number (`name` says which)."""
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
 
@@ -55,12 +56,12 @@ class ImageParams:
     def __post_init__(self) -> None:
         if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):
             raise ValueError(f"image.patch_px must be an odd integer >= 3, got {self.patch_px!r}")
-        _positive("image.sigma_floor", self.sigma_floor)
+        require_positive("image.sigma_floor", self.sigma_floor)
         if not 0 < self.template_fov_deg <= 180:
             raise ValueError("image.template_fov_deg must be in (0, 180]")
         if not 0 < self.search_deg <= 90:
             raise ValueError("image.search_deg must be in (0, 90]")
-        _positive("image.weight_sigma_deg", self.weight_sigma_deg)
+        require_positive("image.weight_sigma_deg", self.weight_sigma_deg)
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,11 +80,11 @@ class IccParams:
     Ours (the paper imposes a cap but gives no value)."""
 
     def __post_init__(self) -> None:
-        _positive("icc.peak_window_deg", self.peak_window_deg)
+        require_positive("icc.peak_window_deg", self.peak_window_deg)
         if not (isinstance(self.n_references, int) and self.n_references >= 2):
             raise ValueError("icc.n_references must be an integer >= 2")
-        _positive("icc.beta", self.beta)
-        _positive("icc.variance_cap_deg2", self.variance_cap_deg2)
+        require_positive("icc.beta", self.beta)
+        require_positive("icc.variance_cap_deg2", self.variance_cap_deg2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,11 +112,11 @@ class LocalisationParams:
     probability. Ours: +/-1.75 m = the span of 11 references 35 cm apart."""
 
     def __post_init__(self) -> None:
-        _positive("localisation.state_spacing_m", self.state_spacing_m)
+        require_positive("localisation.state_spacing_m", self.state_spacing_m)
         _non_negative("localisation.odometry_sigma_per_sqrt_m", self.odometry_sigma_per_sqrt_m)
         _non_negative("localisation.observation_constant", self.observation_constant)
-        _positive("localisation.window_half_m", self.window_half_m)
-        _positive("localisation.score_power", self.score_power)
+        require_positive("localisation.window_half_m", self.window_half_m)
+        require_positive("localisation.score_power", self.score_power)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,10 +135,10 @@ class OrientationParams:
     """Appendix A: gate references A and B independently (the paper's final experiments)."""
 
     def __post_init__(self) -> None:
-        _positive("orientation.alpha_m", self.alpha_m)
-        _positive("orientation.track_m", self.track_m)
-        _positive("orientation.gate_chi2", self.gate_chi2)
-        _positive("orientation.initial_variance_deg2", self.initial_variance_deg2)
+        require_positive("orientation.alpha_m", self.alpha_m)
+        require_positive("orientation.track_m", self.track_m)
+        require_positive("orientation.gate_chi2", self.gate_chi2)
+        require_positive("orientation.initial_variance_deg2", self.initial_variance_deg2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,12 +169,12 @@ class SteeringParams:
     Ours."""
 
     def __post_init__(self) -> None:
-        _positive("steering.gain", self.gain)
+        require_positive("steering.gain", self.gain)
         _non_negative("steering.v_straight_mps", self.v_straight_mps)
         _non_negative("steering.v_turn_mps", self.v_turn_mps)
-        _positive("steering.omega_max_radps", self.omega_max_radps)
+        require_positive("steering.omega_max_radps", self.omega_max_radps)
         _non_negative("steering.integral_m", self.integral_m)
-        _positive("steering.integral_band_deg", self.integral_band_deg)
+        require_positive("steering.integral_band_deg", self.integral_band_deg)
         _non_negative("steering.integral_max_radpm", self.integral_max_radpm)
         if self.integral_m > 0 and self.v_straight_mps <= 0:
             raise ValueError("steering.integral_m > 0 needs steering.v_straight_mps > 0")
@@ -224,9 +225,9 @@ class ParallaxParams:
             raise ValueError(
                 f"parallax.rear_fov_deg must be in [0, 180], got {self.rear_fov_deg!r}"
             )
-        _positive("parallax.gate_deg", self.gate_deg)
-        _positive("parallax.smoothing_m", self.smoothing_m)
-        _positive("parallax.max_deg", self.max_deg)
+        require_positive("parallax.gate_deg", self.gate_deg)
+        require_positive("parallax.smoothing_m", self.smoothing_m)
+        require_positive("parallax.max_deg", self.max_deg)
         _non_negative("parallax.resume_after_turn_m", self.resume_after_turn_m)
         if not (isinstance(self.rear_rows, int) and self.rear_rows >= 0):
             raise ValueError(f"parallax.rear_rows must be an int >= 0, got {self.rear_rows!r}")
@@ -247,10 +248,10 @@ class SelectionParams:
     """Heading change is measured over +/- this distance around a reference (m). Ours."""
 
     def __post_init__(self) -> None:
-        _positive("selection.max_separation_m", self.max_separation_m)
-        _positive("selection.max_rotation_deg", self.max_rotation_deg)
-        _positive("selection.sharp_turn_deg_per_m", self.sharp_turn_deg_per_m)
-        _positive("selection.curvature_window_m", self.curvature_window_m)
+        require_positive("selection.max_separation_m", self.max_separation_m)
+        require_positive("selection.max_rotation_deg", self.max_rotation_deg)
+        require_positive("selection.sharp_turn_deg_per_m", self.sharp_turn_deg_per_m)
+        require_positive("selection.curvature_window_m", self.curvature_window_m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -273,7 +274,7 @@ class QualityParams:
     def __post_init__(self) -> None:
         _non_negative("quality.min_peak_score", self.min_peak_score)
         _non_negative("quality.min_concentration", self.min_concentration)
-        _positive("quality.concentration_radius_m", self.concentration_radius_m)
+        require_positive("quality.concentration_radius_m", self.concentration_radius_m)
         if not (isinstance(self.lost_after_frames, int) and self.lost_after_frames >= 1):
             raise ValueError("quality.lost_after_frames must be an integer >= 1")
         _non_negative("quality.end_tolerance_m", self.end_tolerance_m)

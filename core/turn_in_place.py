@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from core.params import require_positive
 from core.types import STOP, Twist
 
 
@@ -36,9 +37,7 @@ class TurnParams:
 
     def __post_init__(self) -> None:
         for name in ("gain", "omega_max_radps", "omega_min_radps", "tolerance_deg", "timeout_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"turn.{name} must be a positive finite number, got {value!r}")
+            require_positive(f"turn.{name}", getattr(self, name))
         if self.omega_min_radps > self.omega_max_radps:
             raise ValueError("turn.omega_min_radps must not exceed turn.omega_max_radps")
 

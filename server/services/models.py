@@ -11,6 +11,7 @@ from enum import StrEnum
 from typing import Any, Literal
 
 from core.global_localisation import Localisation
+from core.lateral_check import LateralCheck
 from server.drivers.base import RobotState
 
 Mode = Literal["idle", "teaching", "repeating"]
@@ -132,6 +133,12 @@ class Localised:
     hint: str | None = None
     detail: str | None = None
     notice: str | None = None
+    lateral: LateralCheck | None = None
+
+    @property
+    def on_route(self) -> bool:
+        """Found on the route clearly enough, and not beside the taught path."""
+        return self.found.on_route and not (self.lateral is not None and self.lateral.beside)
 
 
 @dataclass(frozen=True, slots=True)

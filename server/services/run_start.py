@@ -32,6 +32,7 @@ from core.global_localisation import (
     localise,
     wrap_deg,
 )
+from core.lateral_check import LateralCheck
 from core.params import NavParams
 from core.reverse import reverse_distance_m
 from core.route import Route
@@ -215,12 +216,19 @@ class StartPlan:
 
 
 def plan_start(
-    route_id: int, route: Route, found: Localisation, direction: Direction, *, sim: bool
+    route_id: int,
+    route: Route,
+    found: Localisation,
+    direction: Direction,
+    *,
+    sim: bool,
+    lateral: LateralCheck | None = None,
 ) -> StartPlan:
     """Where and how a run in `direction` starts from where `found` put the robot; else
-    `NotAtStart` with a hint: not on the route, or at the end it would drive to (a loop's
-    end is its start: distance 0). A robot facing the other way, or turned more than
-    `MAX_START_HEADING_DEG`, turns on the spot first (`core.turn_in_place`)."""
+    `NotAtStart` with a hint: not on the route, beside it (`lateral`, `core.lateral_check`),
+    or at the end it would drive to (a loop's end is its start: distance 0). A robot facing
+    the other way, or turned more than `MAX_START_HEADING_DEG`, turns on the spot first
+    (`core.turn_in_place`)."""
     length = route.length_m
     if not found.on_route:
         d = found.distance_m
@@ -235,6 +243,14 @@ def plan_start(
             + ")"
         )
         raise NotAtStart(f"not on route {route_id}: {where}", hint=not_on_route_hint(sim))
+    if lateral is not None and lateral.beside:
+        raise NotAtStart(
+            f"beside route {route_id}: found at {found.distance_m:.1f} m, but standing to "
+            f"the {lateral.side} of the taught path (seen against it, the view behind turns "
+            f"{abs(lateral.parallax_deg):.1f}\u00b0 from the view ahead; on the path at most "
+            f"{lateral.max_parallax_deg:.0f}\u00b0, about 1 m off)",
+            hint=_move_hint(sim, "drive it onto the taught path"),
+        )
     same_way = found.direction == direction
     heading = found.heading_deg if same_way else wrap_deg(found.heading_deg + 180.0)
     d = found.distance_m if direction == "forward" else reverse_distance_m(length, found.distance_m)

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.global_localisation import Direction, Localisation
+from core.lateral_check import LateralCheck, check_lateral
 from core.params import NavParams
 from core.reverse import DIRECTIONS
 from server.drivers.base import SonarPose
@@ -189,8 +190,10 @@ class RunController:
         sonars = tuple(hw.robot.sonar_poses)
         if not sonars:
             log.warning("run on a robot without sonar poses: no sonar obstacle stop")
-        found = self.localiser.localise(route_id, ref_id, route, recent_panorama(), params)
-        plan = plan_start(route_id, route, found, direction, sim=sim)
+        panorama = recent_panorama()
+        found = self.localiser.localise(route_id, ref_id, route, panorama, params)
+        lateral = check_lateral(found)
+        plan = plan_start(route_id, route, found, direction, sim=sim, lateral=lateral)
         start_m = plan.start_m
         theta0 = math.radians(plan.heading_deg)
         end_m = None if to_m is None else run_end_m(route_id, route, direction, start_m, to_m)
@@ -205,7 +208,7 @@ class RunController:
             "start_theta_delta_rad": theta0,
             "turn_deg": math.degrees(plan.turn_rad),
             "end_m": end_m,
-            "localisation": _localisation_info(found),
+            "localisation": _localisation_info(found, lateral),
             "started_clock_s": t0,
             "service_params": self.params.to_dict(),
         }
@@ -283,16 +286,21 @@ class RunController:
             )
         ref_id, notice = latest.id, None
         route = self._routes.load(ref_id)
-        found = self.localiser.localise(
-            route_id, ref_id, route, recent_panorama(), self.nav_params
-        )
+        panorama = recent_panorama()
+        found = self.localiser.localise(route_id, ref_id, route, panorama, self.nav_params)
+        lateral = check_lateral(found)
         hint = None
         detail = None
         try:
-            plan_start(route_id, route, found, found.direction, sim=self.hardware.sim is not None)
+            plan_start(
+                route_id, route, found, found.direction,
+                sim=self.hardware.sim is not None, lateral=lateral,
+            )  # fmt: skip
         except NotAtStart as refusal:
             hint, detail = refusal.hint, str(refusal)
-        return Localised(found, route.length_m, hint=hint, detail=detail, notice=notice)
+        return Localised(
+            found, route.length_m, hint=hint, detail=detail, notice=notice, lateral=lateral
+        )
 
     # ------------------------------------------------------------------ stop requests
     def request_stop(self, stop: SafetyStop, run_id: int | None = None) -> bool:
@@ -570,9 +578,11 @@ def _round(value: float, digits: int = 3) -> float | None:
     return None if not math.isfinite(value) else round(value, digits)
 
 
-def _localisation_info(found: Localisation) -> dict[str, Any]:
+def _localisation_info(found: Localisation, lateral: LateralCheck) -> dict[str, Any]:
     """What the start's localisation found, for the run's record (JSON-able)."""
+    parallax = lateral.parallax_deg
     return {
+        "parallax_deg": parallax if math.isfinite(parallax) else None,
         "distance_m": found.distance_m,
         "direction": found.direction,
         "heading_deg": found.heading_deg,

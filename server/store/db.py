@@ -778,16 +778,12 @@ class RouteStore:
         if not want:
             raise ValueError("no teaching frames asked for")
         conn = self._conn()
-        found: dict[int, NDArray[np.uint8]] = {}
         unique = sorted(set(want))
-        for k in range(0, len(unique), _IN_LIST):
-            part = unique[k : k + _IN_LIST]
-            rows = conn.execute(
-                "SELECT seq, codec, image FROM teach_frames WHERE route_id = ? AND seq IN ("
-                + ", ".join("?" * len(part)) + ")",
-                (route_id, *part),
-            ).fetchall()
-            found.update((int(q), decode_image(b, c)) for q, c, b in rows)
+        rows = _rows_in(
+            conn, "SELECT seq, codec, image FROM teach_frames WHERE route_id = ? AND seq",
+            route_id, unique,
+        )  # fmt: skip
+        found = {int(q): decode_image(b, c) for q, c, b in rows}
         missing = [q for q in unique if q not in found]
         if missing:
             raise RecordNotFound(
@@ -948,22 +944,15 @@ class RouteStore:
             raise ValueError("no reference indices given")
         if any(b <= a for a, b in itertools.pairwise(idx)) or idx[0] < 0:
             raise ValueError("reference indices must be increasing and >= 0")
-        conn = self._conn()
-        out: list[NDArray[np.uint8]] = []
-        for k in range(0, len(idx), _IN_LIST):
-            part = idx[k : k + _IN_LIST]
-            rows = conn.execute(
-                "SELECT codec, image FROM reference_frames WHERE set_id = ? AND idx IN ("
-                + ", ".join("?" * len(part)) + ") ORDER BY idx",
-                (set_id, *part),
-            ).fetchall()
-            if len(rows) != len(part):
-                raise RecordNotFound(
-                    f"reference set {set_id} lacks {len(part) - len(rows)} of the references "
-                    f"asked for"
-                )
-            out.extend(decode_image(b, c) for c, b in rows)
-        return np.stack(out)
+        rows = _rows_in(
+            self._conn(), "SELECT codec, image FROM reference_frames WHERE set_id = ? AND idx",
+            set_id, idx, " ORDER BY idx",
+        )  # fmt: skip
+        if len(rows) != len(idx):
+            raise RecordNotFound(
+                f"reference set {set_id} lacks {len(idx) - len(rows)} of the references asked for"
+            )
+        return np.stack([decode_image(b, c) for c, b in rows])
 
     # -------------------------------------------------------------- runs
     def create_run(
@@ -1182,6 +1171,20 @@ _INSERT_TEACH_FRAME = (
 
 #: Primary keys per ``IN (...)`` list (well under SQLite's parameter limit).
 _IN_LIST = 500
+
+def _rows_in(
+    conn: sqlite3.Connection, select: str, owner_id: int, keys: Sequence[int], tail: str = ""
+) -> list[Any]:
+    """The rows of `select` (ending in the key column, its first parameter `owner_id`) with
+    ``IN (keys)``, `_IN_LIST` keys a query (increasing keys stay in order), `tail` after
+    each list (e.g. an ORDER BY)."""
+    rows: list[Any] = []
+    for k in range(0, len(keys), _IN_LIST):
+        part = keys[k : k + _IN_LIST]
+        sql = f"{select} IN ({', '.join('?' * len(part))}){tail}"
+        rows.extend(conn.execute(sql, (owner_id, *part)).fetchall())
+    return rows
+
 
 #: Rows fetched at a time where a query may return many (bounded memory for long routes).
 _FETCH_ROWS = 4096

@@ -25,7 +25,9 @@ class LocalisePublic(BaseModel):
     `heading_deg` is relative to the direction found (CCW positive); `confidence` is how
     far the best place's ICC peak stands above the best other place's, at least 3 m away
     (score units, 0..1). `hint` (with `detail`, the reason) when a run could not start
-    there: not on the route, facing back along it, turned more than 30 deg, at its end.
+    there: not on the route, beside the taught path, at the end it would drive to.
+    `on_route` is false beside the path too; `parallax_deg` is the front-minus-rear ICC
+    shift that tells (`core.lateral_check`: > 0 left of the path, null when not measured).
     """
 
     on_route: bool
@@ -41,13 +43,14 @@ class LocalisePublic(BaseModel):
     second_distance_m: float | None
     length_m: float
     notice: str | None = None
+    parallax_deg: float | None = None
 
     @classmethod
     def from_localised(cls, loc: Localised) -> LocalisePublic:
         f = loc.found
         second = f.second_distance_m
         return cls(
-            on_route=f.on_route,
+            on_route=loc.on_route,
             distance_m=f.distance_m,
             direction=f.direction,
             heading_deg=f.heading_deg,
@@ -60,6 +63,11 @@ class LocalisePublic(BaseModel):
             second_distance_m=second if math.isfinite(second) else None,
             length_m=loc.length_m,
             notice=loc.notice,
+            parallax_deg=(
+                loc.lateral.parallax_deg
+                if loc.lateral is not None and math.isfinite(loc.lateral.parallax_deg)
+                else None
+            ),
         )
 
 

@@ -311,6 +311,31 @@ def test_a_run_starts_where_the_robot_is_on_the_route(taught: Taught) -> None:
     assert m["end_error_cm"] < 50.0
 
 
+def test_a_robot_beside_the_route_is_refused_and_says_which_side(taught: Taught) -> None:
+    """20 m along the route and 2 m to its left (under other light), the panorama still
+    matches the place (`core.global_localisation`), but the view behind turns against the
+    view ahead (`core.lateral_check`): localise says not on the route with a hint, a run
+    is refused and nothing moves. 0.3 m to the left it may start."""
+    from server.services.errors import NotAtStart
+
+    rt = taught.runtime
+    ensure_references(taught)
+    s = taught.sim.world.routes["short"].start_pose
+    c, si = math.cos(s.theta_rad), math.sin(s.theta_rad)
+    for lateral_m, beside in ((0.3, False), (2.0, True)):
+        x, y = s.x_m + 20.0 * c - si * lateral_m, s.y_m + 20.0 * si + c * lateral_m
+        rt.sim_reset(x, y, math.degrees(s.theta_rad), REPEAT_CONDITION)
+        taught.sim.clock.sleep(0.5)  # let the camera's auto-gain settle
+        found = rt.localise(taught.route_id)
+        print(f"\n{lateral_m:+.1f} m beside: {found.found} {found.lateral}")
+        assert found.found.on_route and found.found.distance_m == pytest.approx(20.0, abs=1.5)
+        assert found.lateral is not None and found.lateral.beside is beside
+        assert found.on_route is not beside and (found.hint is None) is not beside
+    with pytest.raises(NotAtStart, match="to the left of the taught path"):
+        rt.start_run(taught.route_id)
+    assert rt.status().mode == "idle" and not taught.sim.model.moving
+
+
 def test_a_reverse_run_turns_round_and_drives_the_route_back_to_its_start(
     taught: Taught,
 ) -> None:

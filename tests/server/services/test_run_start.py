@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from core.global_localisation import Localisation
+from core.lateral_check import LateralCheck
 from core.params import NavParams
 from core.route import Route
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
@@ -27,7 +28,8 @@ def _found(distance_m: float, *, direction: str = "forward", heading_deg: float 
     return Localisation(
         on_route=on_route, distance_m=distance_m, direction=direction,  # type: ignore[arg-type]
         heading_deg=heading_deg, peak=0.8, index=0, second_peak=0.5,
-        second_distance_m=9.0, margin=0.3, coarse_peak=0.8,
+        second_distance_m=9.0, margin=0.3, coarse_peak=0.8, shift_deg=heading_deg,
+        parallax_deg=0.5,
     )
 
 
@@ -121,3 +123,16 @@ def test_a_refusal_survives_pickling_with_its_hint() -> None:
     back = pickle.loads(pickle.dumps(refusal))
     assert isinstance(back, NotAtStart)
     assert (str(back), back.hint) == ("not on route 1", "drive it onto the route")
+
+
+def test_a_robot_beside_the_taught_path_is_refused_with_its_side() -> None:
+    """Found clearly on the route but with the view behind turned 6 deg against the view
+    ahead (`core.lateral_check`): refused, saying which side; within the bound it starts."""
+    beside = LateralCheck(parallax_deg=-6.0, max_parallax_deg=4.0)
+    with pytest.raises(NotAtStart, match="to the right of the taught path") as refused:
+        plan_start(1, ROUTE, _found(7.3), "forward", sim=True, lateral=beside)
+    assert "taught path" in (refused.value.hint or "")
+    near = LateralCheck(parallax_deg=2.0, max_parallax_deg=4.0)
+    assert plan_start(1, ROUTE, _found(7.3), "forward", sim=True, lateral=near).start_m == 7.3
+    unknown = LateralCheck(parallax_deg=math.nan, max_parallax_deg=4.0)
+    assert plan_start(1, ROUTE, _found(7.3), "reverse", sim=True, lateral=unknown).start_m > 0
