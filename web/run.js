@@ -166,6 +166,10 @@ export function startText(r) {
 
 /** "found at 12.3 m, heading +4°" (or "not on the route ...") from a localise answer. */
 export function foundText(r) {
+  if (r.beside_path) {
+    const side = r.parallax_deg > 0 ? "left" : "right";
+    return `beside the route: at ${r.distance_m.toFixed(1)} m but to the ${side} of the taught path`;
+  }
   if (!r.on_route) return `not on the route (best match ${r.peak.toFixed(2)})`;
   const sign = r.heading_deg >= 0 ? "+" : "";
   const facing = r.direction === "reverse" ? ", facing back along the route" : "";

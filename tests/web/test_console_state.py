@@ -223,8 +223,8 @@ def test_a_run_away_from_the_start_is_refused_with_a_hint_and_the_sim_can_fix_it
     runtime = console.runtime
     _wait_idle(console)
     x, y, _ = sim_start_pose(console)
-    # well away from the route: on the campus's far avenue, facing north (4 m beside the
-    # start it would be taken as on the route: the localisation cannot see a lateral offset)
+    # well away from the route: on the campus's far avenue, facing north (metres beside the
+    # path are refused too, by `core.lateral_check`: tests/server/services/test_closed_loop)
     runtime.sim_reset(200.0, 50.0, 90.0, None)
     time.sleep(0.3)
     page.locator(f"tr[data-route-id='{route_id}']").wait_for(timeout=5_000)

@@ -26,8 +26,9 @@ class LocalisePublic(BaseModel):
     far the best place's ICC peak stands above the best other place's, at least 3 m away
     (score units, 0..1). `hint` (with `detail`, the reason) when a run could not start
     there: not on the route, beside the taught path, at the end it would drive to.
-    `on_route` is false beside the path too; `parallax_deg` is the front-minus-rear ICC
-    shift that tells (`core.lateral_check`: > 0 left of the path, null when not measured).
+    `on_route` is false beside the path too (`beside_path`: the place matched, the path
+    did not); `parallax_deg` is the front-minus-rear ICC shift that tells
+    (`core.lateral_check`: > 0 left of the path, null when not measured).
     """
 
     on_route: bool
@@ -44,6 +45,7 @@ class LocalisePublic(BaseModel):
     length_m: float
     notice: str | None = None
     parallax_deg: float | None = None
+    beside_path: bool = False
 
     @classmethod
     def from_localised(cls, loc: Localised) -> LocalisePublic:
@@ -68,6 +70,7 @@ class LocalisePublic(BaseModel):
                 if loc.lateral is not None and math.isfinite(loc.lateral.parallax_deg)
                 else None
             ),
+            beside_path=f.on_route and not loc.on_route,
         )
 
 

@@ -380,6 +380,10 @@ def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
     assert client.get(f"/api/routes/{route_id}").json()["reference_count"] == refs["count"]
 
     client.post("/api/sim/to_route_start", json={"route_id": route_id})
+    found = client.post(f"/api/routes/{route_id}/localise").json()
+    assert found["on_route"] and found["can_start"] and not found["beside_path"], found
+    assert found["distance_m"] == 0.0 or found["distance_m"] < 0.5
+    assert abs(found["parallax_deg"]) < 1.0  # at the start, on the path
     started = client.post("/api/runs", json={"route_id": route_id, "method": "zk"}).json()
     assert started["references_selected"] is False and started["notice"] is None
     run_id = started["run_id"]
