@@ -159,6 +159,12 @@ class SimHardware(OpenCloseContext):
         `server.sim.realism` preset: ``"easy"`` (flat ground, still camera) or ``"campus"``
         (terrain under the robot and the camera, camera effects on top of
         `render_options`).
+    world_change:
+        `server.sim.world_change.WorldChange`: the world of a later visit than teaching
+        (things moved, added, removed; season; wet ground). None: the world as built.
+    scene_change:
+        Shorthand for ``WorldChange(structure=scene_change)`` (the `structure` sweep axis);
+        ignored when `world_change` is given.
     """
 
     def __init__(
@@ -177,6 +183,8 @@ class SimHardware(OpenCloseContext):
         render_options: Any = None,
         link_timeout_s: float = 2.0,
         realism: str = "easy",
+        world_change: Any = None,
+        scene_change: float = 0.0,
     ) -> None:
         from server.drivers.p3at.driver import P3atRobot
         from server.sim.conditions import TEACHING_CONDITION
@@ -188,6 +196,15 @@ class SimHardware(OpenCloseContext):
         self.world_name = world_name
         self.seed = seed
         self.world = world if world is not None else build_world(world_name, seed=seed)
+        if world_change is None and scene_change:
+            from server.sim.world_change import WorldChange
+
+            world_change = WorldChange(structure=scene_change, seed=seed)
+        if world_change is not None:
+            from server.sim.world_change import changed_world
+
+            self.world = changed_world(self.world, world_change)
+        self.world_change = world_change
         self.realism = lookup_realism(realism)  # ValueError for an unknown name
         self.terrain = build_terrain(self.world, self.realism.terrain, seed=seed)
         if self.realism.name != "easy":

@@ -69,8 +69,12 @@ _SPRITE_TILES: tuple[str, ...] = (
     "bin",
     "sign",
     *(f"person{i}_{f}" for i in range(8) for f in (0, 1)),
+    # last, so that every tile before keeps its place: what a changed world adds
+    # (`server.sim.world_change`)
+    "car",
+    "bike",
 )
-_SPRITE_COLS = 8
+SPRITE_COLS = 8
 
 
 @dataclass(frozen=True)
@@ -112,7 +116,7 @@ class TextureAtlas:
 
     def sprite_origin(self, tile: int) -> tuple[int, int]:
         """Top-left pixel (x0, y0) of sprite tile number `tile`."""
-        return (tile % _SPRITE_COLS) * SPRITE, (tile // _SPRITE_COLS) * SPRITE
+        return (tile % SPRITE_COLS) * SPRITE, (tile // SPRITE_COLS) * SPRITE
 
 
 def mirror_index(q: NDArray[np.int64] | NDArray[np.int32], n: int) -> NDArray[np.int64]:
@@ -143,12 +147,12 @@ def _photo(
                     size = (shape[1], shape[0])
                     resized = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
                     return np.asarray(resized, np.uint8), True
-    noise = _smooth_noise(shape, rng, scales=(4, 16, 64))
+    noise = smooth_noise(shape, rng, scales=(4, 16, 64))
     grey = (noise * 255).astype(np.uint8)
     return np.asarray(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), np.uint8), False
 
 
-def _smooth_noise(
+def smooth_noise(
     shape: tuple[int, int], rng: np.random.Generator, scales: tuple[int, ...] = (8, 32)
 ) -> NDArray[np.float32]:
     """Seeded multi-octave value noise in [0, 1], `(h, w) float32`."""
@@ -256,7 +260,7 @@ def _tree_sprite(
     yy, xx = np.mgrid[0:s, 0:s].astype(np.float32) / s
     rx, ry = crown
     d = ((xx - 0.5) / rx) ** 2 + ((yy - crown_centre) / ry) ** 2
-    noise = _smooth_noise((s, s), rng, scales=(4, 8, 16))
+    noise = smooth_noise((s, s), rng, scales=(4, 8, 16))
     crown_a = np.clip((1.0 - d) * 3.0 + (noise - 0.5) * 2.5 - sparse * (noise < 0.5), 0, 1)
     leaf = _tint(leaves, colour, contrast=1.6).astype(np.float32)
     leaf *= (0.65 + 0.6 * noise)[..., None] * (1.15 - 0.5 * yy)[..., None]
@@ -323,6 +327,42 @@ def _prop_sprite(kind: str, rng: np.random.Generator) -> NDArray[np.uint8]:
     return img
 
 
+def _vehicle_sprite(kind: str, rng: np.random.Generator) -> NDArray[np.uint8]:
+    """A parked car (side view: body, windows, wheels) or a bicycle as a BGRA billboard."""
+    s = SPRITE
+    img = np.zeros((s, s, 4), np.uint8)
+    if kind == "car":
+        paint = tuple(int(v) for v in rng.integers(30, 220, 3))
+        body = np.asarray([[2, 0.78 * s], [2, 0.5 * s], [0.22 * s, 0.45 * s], [0.32 * s, 0.2 * s],
+                           [0.72 * s, 0.2 * s], [0.85 * s, 0.45 * s], [s - 3, 0.5 * s],
+                           [s - 3, 0.78 * s]], np.int32)  # fmt: skip
+        cv2.fillPoly(img, [body], (*paint, 255))
+        glass = np.asarray([[0.36 * s, 0.25 * s], [0.68 * s, 0.25 * s], [0.78 * s, 0.44 * s],
+                            [0.27 * s, 0.44 * s]], np.int32)  # fmt: skip
+        cv2.fillPoly(img, [glass], (120, 95, 70, 255))
+        img[int(0.25 * s) : int(0.44 * s), int(0.52 * s) : int(0.54 * s)] = (*paint, 255)
+        for cx in (0.2, 0.8):
+            cv2.circle(img, (int(cx * s), int(0.8 * s)), int(0.13 * s), (25, 25, 25, 255), -1)
+            cv2.circle(img, (int(cx * s), int(0.8 * s)), int(0.06 * s), (150, 150, 150, 255), -1)
+    elif kind == "bike":
+        frame = tuple(int(v) for v in rng.integers(20, 230, 3))
+        for cx in (0.22, 0.78):
+            cv2.circle(img, (int(cx * s), int(0.72 * s)), int(0.2 * s), (20, 20, 20, 255), 4)
+        pts = [(0.22, 0.72), (0.45, 0.4), (0.72, 0.4), (0.78, 0.72), (0.5, 0.72), (0.45, 0.4)]
+        line = np.asarray([[x * s, y * s] for x, y in pts], np.int32)
+        cv2.polylines(img, [line], False, (*frame, 255), 5)
+        bars = (  # (x0, y0, x1, y1) in sprite fractions, colour, width (px)
+            ((0.5, 0.72, 0.72, 0.4), (*frame, 255), 5),  # down tube
+            ((0.72, 0.4, 0.7, 0.25), (60, 60, 60, 255), 4),  # stem
+            ((0.62, 0.25, 0.78, 0.25), (60, 60, 60, 255), 4),  # handlebar
+            ((0.4, 0.33, 0.5, 0.33), (30, 30, 30, 255), 6),  # saddle
+        )
+        for (x0, y0, x1, y1), colour, width in bars:
+            a, b = (int(x0 * s), int(y0 * s)), (int(x1 * s), int(y1 * s))
+            cv2.line(img, a, b, colour, width)
+    return img
+
+
 def _blur(src: NDArray[np.float32], sigma: float) -> NDArray[np.float32]:
     """Gaussian low-pass with reflected borders; wide kernels run on a downsampled copy."""
     h, w = src.shape[:2]
@@ -339,7 +379,7 @@ def _blur(src: NDArray[np.float32], sigma: float) -> NDArray[np.float32]:
     return np.asarray(up[f : f + h, f : f + w])
 
 
-def _level_stack(base: NDArray[np.uint8], tile: int, cols: int) -> NDArray[np.uint8]:
+def level_stack(base: NDArray[np.uint8], tile: int, cols: int) -> NDArray[np.uint8]:
     """Per-tile Gaussian low-pass levels (reflected borders), `(LEVELS, *base.shape)`."""
     out = np.empty((LEVELS, *base.shape), np.uint8)
     out[0] = base
@@ -395,10 +435,10 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     for name, shape in _PHOTOS.items():
         photos[name], found[name] = _photo(name, shape, rng)
     opaque0 = _pack(_opaque_tiles(photos, rng), _OPAQUE_TILES, TILE, _OPAQUE_COLS, 3)
-    sprite0 = _pack(_sprite_tiles(photos, rng, seed), _SPRITE_TILES, SPRITE, _SPRITE_COLS, 4)
+    sprite0 = _pack(_sprite_tiles(photos, rng, seed), _SPRITE_TILES, SPRITE, SPRITE_COLS, 4)
     return TextureAtlas(
-        opaque=_pad4(_level_stack(opaque0, TILE, _OPAQUE_COLS)),
-        sprites=_level_stack(sprite0, SPRITE, _SPRITE_COLS),
+        opaque=_pad4(level_stack(opaque0, TILE, _OPAQUE_COLS)),
+        sprites=level_stack(sprite0, SPRITE, SPRITE_COLS),
         opaque_index={n: i for i, n in enumerate(_OPAQUE_TILES)},
         sprite_index={n: i for i, n in enumerate(_SPRITE_TILES)},
         photo_sources=found,
@@ -510,4 +550,7 @@ def _sprite_tiles(photos: dict[str, U8], rng: np.random.Generator, seed: int) ->
     for i in range(8):
         for f in (0, 1):  # same colours in both walking frames
             sprites[f"person{i}_{f}"] = _person_sprite(np.random.default_rng([seed, 0xFEE7, i]), f)
+    vehicles = np.random.default_rng([seed, 0xCA2])  # its own: the tiles above stay as they were
+    for kind in ("car", "bike"):
+        sprites[kind] = _vehicle_sprite(kind, vehicles)
     return sprites

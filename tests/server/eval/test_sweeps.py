@@ -140,8 +140,9 @@ def test_axes_the_simulator_lacks_name_the_missing_keyword() -> None:
     assert missing_feature(terrain, ["world_name", "terrain_amplitude_m"]) is None
     assert "terrain_amplitude_m" in (missing_feature(terrain, ["world_name"]) or "")
     assert missing_feature(AXES["exposure"], []) is None
-    with pytest.raises(SweepUnavailable, match=r"'structure'.*scene_change"):
-        check_axes([AXES["exposure"], AXES["structure"]])
+    check_axes([AXES["exposure"], AXES["structure"]])  # `server.sim.world_change`
+    with pytest.raises(SweepUnavailable, match=r"'terrain'.*terrain_amplitude_m"):
+        check_axes([AXES["exposure"], AXES["terrain"]])
 
 
 # ------------------------------------------------------------------------------ simulator
