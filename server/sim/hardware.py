@@ -201,9 +201,14 @@ class SimHardware(OpenCloseContext):
 
             world_change = WorldChange(structure=scene_change, seed=seed)
         if world_change is not None:
+            from server.sim.clouds import CloudShadows
+            from server.sim.render import RenderOptions
             from server.sim.world_change import changed_world
 
             self.world = changed_world(self.world, world_change)
+            if world_change.clouds > 0:
+                clouds = CloudShadows(cover=world_change.clouds, seed=world_change.seed)
+                render_options = replace(render_options or RenderOptions(), clouds=clouds)
         self.world_change = world_change
         self.realism = lookup_realism(realism)  # ValueError for an unknown name
         self.terrain = build_terrain(self.world, self.realism.terrain, seed=seed)

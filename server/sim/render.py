@@ -41,6 +41,7 @@ from core.camera import CameraModel
 from core.types import Pose2D
 from server.sim.camera_motion import MotionEffects, MotionWarp
 from server.sim.camera_optics import Optics, OpticsEffects
+from server.sim.clouds import CloudShadows
 from server.sim.conditions import Condition, condition
 from server.sim.occluders import Occluders, Pedestrian, market_stalls
 from server.sim.terrain import FLAT, Terrain
@@ -76,6 +77,7 @@ class RenderOptions:
     motion : vibration, motion blur, rolling shutter (`server.sim.camera_motion`; off).
     optics : exposure and white-balance drift, flare, mirror defects
         (`server.sim.camera_optics`; off).
+    clouds : clouds passing the sun during a run (`server.sim.clouds`; off).
     """
 
     camera_height_m: float = 1.3
@@ -93,6 +95,7 @@ class RenderOptions:
     robot_shadow: bool = True
     motion: MotionEffects = field(default_factory=MotionEffects)
     optics: OpticsEffects = field(default_factory=OpticsEffects)
+    clouds: CloudShadows = field(default_factory=CloudShadows)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -295,6 +298,7 @@ class Renderer:
         self._light_m = (
             np.stack([np.append(self._amb, 0), np.append(self._sun, 0)]) / 255.0
         ).astype(np.float32)
+        self._light_now = self._light_m  # at the time being rendered (`CloudShadows`)
         self._light = self._bake_lighting()
         # the robot's own shadow: camera mast up to the camera, a 0.5 m tall 0.6 m body
         self._robot_shadow: tuple[float, float, float] | None = None
@@ -665,6 +669,10 @@ class Renderer:
         if not all(math.isfinite(v) for v in (x, y, th, t_s)):
             raise ValueError(f"pose and time must be finite, got {pose}, t={t_s}")
         gc = self._geom_cache(geom)
+        clouds = self.options.clouds
+        if clouds.active:  # the direct sun's row of the light matrix, dimmed
+            sun = np.array([[1.0], [clouds.sun_factor(t_s)]], np.float32)
+            self._light_now = (self._light_m * sun).astype(np.float32)
         ct, st = math.cos(th), math.sin(th)
         cphi = (ct * geom.cos_b + st * geom.sin_b).astype(np.float32)  # world ray dir (W,)
         sphi = (st * geom.cos_b - ct * geom.sin_b).astype(np.float32)
@@ -817,7 +825,7 @@ class Renderer:
     def _shade(self, frame: _Surfaces) -> F32:
         """(H, W, 4) linear radiance of every opaque pixel: albedo x (ambient, direct) light."""
         alb = self._opq32[frame.tex.ravel()].view(np.uint8).reshape(-1, 4).astype(np.float32)
-        light = np.stack([frame.ambient.ravel(), frame.direct.ravel()], axis=1) @ self._light_m
+        light = np.stack([frame.ambient.ravel(), frame.direct.ravel()], axis=1) @ self._light_now
         alb *= light
         return alb.reshape(*frame.tex.shape, 4)
 
@@ -943,7 +951,7 @@ class Renderer:
         direct = (vis * facing * (0.5 * math.cos(max(cond.sun_elevation, 0.0)) + 0.3)).astype(
             np.float32
         )
-        light: F32 = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_m
+        light: F32 = np.stack([np.ones_like(direct), direct], axis=1) @ self._light_now
         return light
 
     def _sprite_base(

@@ -12,6 +12,8 @@ visit, seeded and reproducible, from the taught one:
   robot's corridor stays free, as in the taught world) or inside a wall.
 - `foliage`, `grass_dry`, `wet`: the season and the weather (`server.sim.seasons`); a
   tree's shadow shrinks with its leaves.
+- `clouds`: the fraction of the time clouds hide the sun during the repeat
+  (`server.sim.clouds`: the renderer's, not the world's; `SimHardware` passes it on).
 Lamp posts, bollards, trees, walls and the ground stay where they are.
 """
 
@@ -53,16 +55,18 @@ class WorldChange:
     foliage: float = 1.0
     grass_dry: float = 0.0
     wet: float = 0.0
+    clouds: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("structure", "foliage", "grass_dry", "wet"):
+        for name in ("structure", "foliage", "grass_dry", "wet", "clouds"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and 0 <= value <= 1):
                 raise ValueError(f"world change {name} must be in [0, 1], got {value!r}")
 
     @property
     def is_identity(self) -> bool:
+        """The world is the taught one (`clouds` aside: they are the renderer's)."""
         return self.structure == 0 and self.foliage == 1 and self.grass_dry == 0 and self.wet == 0
 
 

@@ -146,6 +146,12 @@ def test_the_simulator_repeats_in_the_changed_world_and_its_new_things_are_solid
     shorthand = SimHardware(world_name="plaza", world=plaza, scene_change=0.5)
     try:
         assert shorthand.world_change == WorldChange(structure=0.5, seed=0)
+        assert not shorthand.render_options or not shorthand.render_options.clouds.active
     finally:
         shorthand.close()
+    cloudy = SimHardware(world_name="plaza", world=plaza, world_change=WorldChange(clouds=0.4))
+    try:  # the same world, under clouds that pass the sun (`server.sim.clouds`)
+        assert cloudy.world is plaza and cloudy.render_options.clouds.cover == 0.4
+    finally:
+        cloudy.close()
     assert math.isfinite(float(plaza.billboards.pos.sum()))
