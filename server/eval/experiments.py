@@ -212,6 +212,9 @@ class Disturbance:
         Fraction of the scene's movable things changed (0..1; needs a simulator feature).
     terrain_m : float
         Ground height-field amplitude (m; needs a simulator feature).
+    season : float
+        How much later in the year (0 = as taught, 1 = late autumn: bare trees, dry lawn;
+        `server.sim.world_change`).
     """
 
     occlusion: float = 0.0
@@ -220,6 +223,7 @@ class Disturbance:
     speed_mps: float | None = None
     structure: float = 0.0
     terrain_m: float = 0.0
+    season: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.occlusion <= 0.9:
@@ -234,6 +238,8 @@ class Disturbance:
             raise ValueError(f"structure must be in [0, 1], got {self.structure}")
         if not 0.0 <= self.terrain_m <= 1.0:
             raise ValueError(f"terrain_m must be in [0, 1], got {self.terrain_m}")
+        if not 0.0 <= self.season <= 1.0:
+            raise ValueError(f"season must be in [0, 1], got {self.season}")
 
     def start_pose(self, x_m: float, y_m: float, theta_deg: float) -> tuple[float, float, float]:
         """(x m, y m, heading deg) of a start `start_offset_m` to the left of the given one."""
@@ -254,6 +260,7 @@ class Disturbance:
                 ("start offset", self.start_offset_m),
                 ("structure", self.structure),
                 ("terrain", self.terrain_m),
+                ("season", self.season),
             )
             if value
         ]
@@ -266,7 +273,9 @@ NO_DISTURBANCE = Disturbance()
 
 #: `Disturbance` fields the simulator has to provide, and the `SimHardware` keyword each
 #: becomes (`Disturbance.sim_features`).
-SIM_FEATURES: dict[str, str] = {"structure": "scene_change", "terrain_m": "terrain_amplitude_m"}
+SIM_FEATURES: dict[str, str] = {
+    "structure": "scene_change", "terrain_m": "terrain_amplitude_m", "season": "season",
+}  # fmt: skip
 
 #: Beyond the paper: errors that do NOT repeat between teaching and repeating.
 ODOMETRY_CASES: tuple[tuple[str, OdometryCorruption], ...] = (

@@ -133,6 +133,16 @@ AXES: dict[str, Axis] = {
             needs=SIM_FEATURES["structure"],
         ),
         Axis(
+            "season",
+            "fraction",
+            "how much later in the year than teaching: 1 = late autumn (20 % of the leaves, "
+            "a dry lawn)",
+            (0.0, 0.25, 0.5, 0.75, 1.0),
+            (0.0, 0.5, 0.75, 1.0),
+            _disturbed("season"),
+            needs=SIM_FEATURES["season"],
+        ),
+        Axis(
             "terrain",
             "m",
             "amplitude of the ground's height field",

@@ -162,9 +162,11 @@ class SimHardware(OpenCloseContext):
     world_change:
         `server.sim.world_change.WorldChange`: the world of a later visit than teaching
         (things moved, added, removed; season; wet ground). None: the world as built.
-    scene_change:
-        Shorthand for ``WorldChange(structure=scene_change)`` (the `structure` sweep axis);
-        ignored when `world_change` is given.
+    scene_change, season:
+        Shorthands for ``WorldChange(structure=scene_change)`` and for a later season,
+        ``WorldChange(foliage=1 - 0.8 season, grass_dry=season)`` (0 = as taught, 1 = late
+        autumn; the `structure` and `season` sweep axes); both may be given; ignored when
+        `world_change` is.
     """
 
     def __init__(
@@ -185,6 +187,7 @@ class SimHardware(OpenCloseContext):
         realism: str = "easy",
         world_change: Any = None,
         scene_change: float = 0.0,
+        season: float = 0.0,
     ) -> None:
         from server.drivers.p3at.driver import P3atRobot
         from server.sim.conditions import TEACHING_CONDITION
@@ -196,10 +199,15 @@ class SimHardware(OpenCloseContext):
         self.world_name = world_name
         self.seed = seed
         self.world = world if world is not None else build_world(world_name, seed=seed)
-        if world_change is None and scene_change:
+        if world_change is None and (scene_change or season):
             from server.sim.world_change import WorldChange
 
-            world_change = WorldChange(structure=scene_change, seed=seed)
+            world_change = WorldChange(
+                structure=scene_change,
+                foliage=round(1.0 - 0.8 * season, 9),
+                grass_dry=season,
+                seed=seed,
+            )
         if world_change is not None:
             from server.sim.clouds import CloudShadows
             from server.sim.render import RenderOptions

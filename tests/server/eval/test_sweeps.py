@@ -91,6 +91,7 @@ def test_every_value_sets_the_parameter_its_axis_names(name: str) -> None:
         "speed": "speed_mps",
         "structure": "structure",
         "terrain": "terrain_m",
+        "season": "season",
     }.get(name)
     assert axis.values[0] == axis.quick_values[0] and len(axis.quick_values) <= 4
     assert list(axis.values) == sorted(axis.values)  # easiest first
@@ -140,7 +141,8 @@ def test_axes_the_simulator_lacks_name_the_missing_keyword() -> None:
     assert missing_feature(terrain, ["world_name", "terrain_amplitude_m"]) is None
     assert "terrain_amplitude_m" in (missing_feature(terrain, ["world_name"]) or "")
     assert missing_feature(AXES["exposure"], []) is None
-    check_axes([AXES["exposure"], AXES["structure"]])  # `server.sim.world_change`
+    check_axes([AXES["exposure"], AXES["structure"], AXES["season"]])  # `sim.world_change`
+    assert Disturbance(season=0.5).sim_features() == {"season": 0.5}
     with pytest.raises(SweepUnavailable, match=r"'terrain'.*terrain_amplitude_m"):
         check_axes([AXES["exposure"], AXES["terrain"]])
 

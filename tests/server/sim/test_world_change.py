@@ -149,6 +149,11 @@ def test_the_simulator_repeats_in_the_changed_world_and_its_new_things_are_solid
         assert not shorthand.render_options or not shorthand.render_options.clouds.active
     finally:
         shorthand.close()
+    autumn = SimHardware(world_name="plaza", world=plaza, season=1.0, scene_change=0.25)
+    try:
+        assert autumn.world_change == WorldChange(structure=0.25, foliage=0.2, grass_dry=1.0)
+    finally:
+        autumn.close()
     cloudy = SimHardware(world_name="plaza", world=plaza, world_change=WorldChange(clouds=0.4))
     try:  # the same world, under clouds that pass the sun (`server.sim.clouds`)
         assert cloudy.world is plaza and cloudy.render_options.clouds.cover == 0.4
