@@ -159,6 +159,14 @@ class SimHardware(OpenCloseContext):
         `server.sim.realism` preset: ``"easy"`` (flat ground, still camera) or ``"campus"``
         (terrain under the robot and the camera, camera effects on top of
         `render_options`).
+    world_change:
+        `server.sim.world_change.WorldChange`: the world of a later visit than teaching
+        (things moved, added, removed; season; wet ground). None: the world as built.
+    scene_change, season:
+        Shorthands for ``WorldChange(structure=scene_change)`` and for a later season,
+        ``WorldChange(foliage=1 - 0.8 season, grass_dry=season)`` (0 = as taught, 1 = late
+        autumn; the `structure` and `season` sweep axes); both may be given; ignored when
+        `world_change` is.
     """
 
     def __init__(
@@ -177,6 +185,9 @@ class SimHardware(OpenCloseContext):
         render_options: Any = None,
         link_timeout_s: float = 2.0,
         realism: str = "easy",
+        world_change: Any = None,
+        scene_change: float = 0.0,
+        season: float = 0.0,
     ) -> None:
         from server.drivers.p3at.driver import P3atRobot
         from server.sim.conditions import TEACHING_CONDITION
@@ -188,6 +199,25 @@ class SimHardware(OpenCloseContext):
         self.world_name = world_name
         self.seed = seed
         self.world = world if world is not None else build_world(world_name, seed=seed)
+        if world_change is None and (scene_change or season):
+            from server.sim.world_change import WorldChange
+
+            world_change = WorldChange(
+                structure=scene_change,
+                foliage=round(1.0 - 0.8 * season, 9),
+                grass_dry=season,
+                seed=seed,
+            )
+        if world_change is not None:
+            from server.sim.clouds import CloudShadows
+            from server.sim.render import RenderOptions
+            from server.sim.world_change import changed_world
+
+            self.world = changed_world(self.world, world_change)
+            if world_change.clouds > 0:
+                clouds = CloudShadows(cover=world_change.clouds, seed=world_change.seed)
+                render_options = replace(render_options or RenderOptions(), clouds=clouds)
+        self.world_change = world_change
         self.realism = lookup_realism(realism)  # ValueError for an unknown name
         self.terrain = build_terrain(self.world, self.realism.terrain, seed=seed)
         if self.realism.name != "easy":
