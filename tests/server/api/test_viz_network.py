@@ -4,7 +4,6 @@ scene draws every route of the network and the plan, and the current leg")."""
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Hashable, Iterator
 from typing import Any
 
@@ -17,6 +16,7 @@ from server.services.telemetry import Telemetry
 from server.store.network import LegRecord
 from server.viz import LiveView
 from server.viz_network import NetworkLayer, SceneNetwork, scene_network
+from tests.server.api.test_viz import _wait
 
 
 def straight(route_id: int, length_m: float) -> RouteShape:
@@ -67,15 +67,6 @@ def shown() -> Iterator[tuple[LiveView, Feed]]:
 
 def _nodes(live: LiveView) -> dict[str, Any]:
     return dict(live.server.scene._handle_from_node_name)
-
-
-def _wait(predicate: Any, timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def _ends(handle: Any) -> tuple[list[float], list[float]]:
