@@ -314,11 +314,19 @@ class Route:
         return self._weighted(self.references.rear(index, index + 1)[0], rear)
 
     def _weighted(self, strip: NDArray[np.uint8], params: ImageParams) -> NDArray[np.float32]:
-        m = self.patch_px // 2
-        norm = normalise_patches(strip, params, wrap=False)
-        g = strip_geometry(self.panorama_width, params)
-        out: NDArray[np.float32] = norm[:, m : norm.shape[1] - m] * g.weight[None, :]
-        return out
+        return weighted_template(strip, params, self.panorama_width)
+
+
+def weighted_template(
+    strip: NDArray[np.uint8], params: ImageParams, panorama_width: int
+) -> NDArray[np.float32]:
+    """(H, Wt) float32 weighted, normalised template from a stored template region
+    (`crop_strips`) of a panorama `panorama_width` columns wide."""
+    m = params.patch_px // 2
+    norm = normalise_patches(strip, params, wrap=False)
+    g = strip_geometry(panorama_width, params)
+    out: NDArray[np.float32] = norm[:, m : norm.shape[1] - m] * g.weight[None, :]
+    return out
 
 
 def strip_width(panorama_width: int, patch_px: int, fov_deg: float) -> int:

@@ -132,8 +132,22 @@ def select_references(log: TeachingLog, params: SelectionParams) -> ReferenceSel
         if d[i] - last_d >= max_sep - 1e-12 or abs(theta[i] - last_th) >= max_rot - 1e-12:
             chosen.append(i)
             last_d, last_th = d[i], theta[i]
-    if chosen[-1] != n - 1 and (d[n - 1] > last_d or theta[n - 1] != last_th):
-        chosen.append(n - 1)
+    return finish_selection(chosen, d, theta, params)
+
+
+def finish_selection(
+    chosen: list[int],
+    distances_m: NDArray[np.float64],
+    theta_rad: NDArray[np.float64],
+    params: SelectionParams,
+) -> ReferenceSelection:
+    """The selection of log frames `chosen` (increasing, the first frame first) with the
+    last frame added when the robot moved or turned after the last chosen one, and the
+    sharp turns labelled by curvature. `InvalidRoute` when fewer than 2 result."""
+    d, theta = distances_m, theta_rad
+    n, last = d.shape[0], chosen[-1]
+    if last != n - 1 and (d[n - 1] > d[last] or theta[n - 1] != theta[last]):
+        chosen = [*chosen, n - 1]
     if len(chosen) < 2:
         raise InvalidRoute(
             "the teaching log yields fewer than 2 references: the robot did not move"

@@ -196,11 +196,14 @@ class RouteRename(RequestBody):
 
 
 class ReferenceRequest(RequestBody):
-    """Reference selection parameters (paper defaults: 0.35 m, 5 deg)."""
+    """Reference selection parameters (paper defaults: 0.35 m, 5 deg). `mode` "adaptive"
+    places a reference where the view has changed (`core.adaptive_selection`, issue 18;
+    its own 0.1-1.05 m spacing replaces `max_separation_m`, `max_rotation_deg` holds)."""
 
     max_separation_m: float = Field(0.35, gt=0.0, le=20.0)
     max_rotation_deg: float = Field(5.0, gt=0.0, le=180.0)
     sharp_turn_threshold: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    mode: Literal["fixed", "adaptive"] = "fixed"
 
 
 class ReferencePublic(BaseModel):
@@ -211,6 +214,7 @@ class ReferencePublic(BaseModel):
     bytes_per_km: float
     length_m: float
     sharp_turns: int
+    mode: Literal["fixed", "adaptive"] = "fixed"
     params: dict[str, Any] = {}
 
     @classmethod

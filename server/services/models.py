@@ -80,7 +80,8 @@ class TeachSummary:
 class ReferenceSummary:
     """The result of a reference selection.
 
-    `bytes` counts the stored reference images; `bytes_per_km` = bytes / route length.
+    `bytes` counts the stored reference images; `bytes_per_km` = bytes / route length;
+    `mode` which selection placed them ("fixed" or "adaptive", `core.adaptive_selection`).
     """
 
     route_id: int
@@ -90,6 +91,7 @@ class ReferenceSummary:
     bytes_per_km: float
     length_m: float
     sharp_turns: int
+    mode: str = "fixed"
     params: dict[str, Any] = field(default_factory=dict)
 
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from core.adaptive_selection import SELECTION_MODES, AdaptiveParams, SelectionMode, select_adaptive
 from core.global_localisation import Direction
 from core.parallax import rear_image_params
 from core.params import ImageParams, NavParams, SelectionParams
@@ -85,12 +86,22 @@ def select_and_store(
     selection: SelectionParams | None = None,
     *,
     codec: str = DEFAULT_REFERENCE_CODEC,
+    mode: SelectionMode = "fixed",
 ) -> ReferenceSummary:
-    """Select references of a stored route and store them as a new reference set."""
+    """Select references of a stored route and store them as a new reference set: every
+    `max_separation_m` / `max_rotation_deg` (`mode` "fixed", the paper's) or where the view
+    has changed (`mode` "adaptive", `core.adaptive_selection`, issue 18)."""
+    if mode not in SELECTION_MODES:
+        raise InvalidRequest(f"mode must be one of {', '.join(SELECTION_MODES)}, got {mode!r}")
     sel_params = selection if selection is not None else params.selection
     log = teaching_log(store, route_id)
+    adaptive = AdaptiveParams()
     try:
-        chosen: ReferenceSelection = select_references(log, sel_params)
+        chosen: ReferenceSelection = (
+            select_references(log, sel_params)
+            if mode == "fixed"
+            else select_adaptive(log, sel_params, adaptive, params)
+        )
     except ValueError as error:  # includes core.errors.InvalidRoute
         raise InvalidRequest(f"reference selection failed: {error}") from error
     chosen_panoramas = log.panoramas[chosen.indices]
@@ -105,6 +116,7 @@ def select_and_store(
     ]
     length = float(chosen.distances_m[-1] - chosen.distances_m[0])
     meta: dict[str, Any] = {
+        "mode": mode,
         "selection": asdict(sel_params),
         "patch_px": params.image.patch_px,
         "template_fov_deg": params.image.template_fov_deg,
@@ -113,6 +125,8 @@ def select_and_store(
         "panorama_height": int(log.panoramas.shape[1]),
         "codec": codec,
     }
+    if mode == "adaptive":
+        meta["adaptive"] = asdict(adaptive)
     record = store.add_reference_set(
         route_id, meta, entries, list(strips), length_m=length, codec=codec
     )
@@ -128,6 +142,7 @@ def summary(record: ReferenceSetRecord) -> ReferenceSummary:
         bytes_per_km=record.bytes_per_km if record.length_m > 0 else math.inf,
         length_m=record.length_m,
         sharp_turns=sum(e.sharp_turn for e in record.entries),
+        mode=record.params.get("mode", "fixed"),  # sets stored before modes: fixed
         params=record.params,
     )
 

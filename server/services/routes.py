@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
+from core.adaptive_selection import SelectionMode
 from core.global_localisation import Direction
 from core.params import NavParams
 from core.route import Route
@@ -150,11 +151,14 @@ class RouteCatalog:
         max_separation_m: float | None = None,
         max_rotation_deg: float | None = None,
         sharp_turn_threshold: float | None = None,
+        *,
+        mode: SelectionMode = "fixed",
     ) -> ReferenceSummary:
         """Run the core's reference selection on the stored teaching frames; store the set.
 
         `sharp_turn_threshold` is the curvature threshold in deg of heading per metre
         (`core.params.SelectionParams.sharp_turn_deg_per_m`); None keeps the default.
+        `mode` "adaptive": where the view changed (`server.services.references`).
         """
         activity = self._activity
         with activity.lock:
@@ -164,8 +168,9 @@ class RouteCatalog:
             self.nav_params.selection, max_separation_m, max_rotation_deg, sharp_turn_threshold
         )
         summary = refs.select_and_store(
-            self.store, route_id, self.nav_params, sel, codec=self.params.reference_codec
-        )
+            self.store, route_id, self.nav_params, sel, codec=self.params.reference_codec,
+            mode=mode,
+        )  # fmt: skip
         if self._on_references is not None:  # e.g. a junction scan of the network
             self._on_references(route_id)
         return summary

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from core.adaptive_selection import SelectionMode
 from core.camera import CameraModel
 from core.global_localisation import Direction
 from core.params import NavParams
@@ -405,9 +406,11 @@ class Runtime:
         max_separation_m: float | None = None,
         max_rotation_deg: float | None = None,
         sharp_turn_threshold: float | None = None,
+        *,
+        mode: SelectionMode = "fixed",
     ) -> ReferenceSummary:
         return self.routes.select_references(
-            route_id, max_separation_m, max_rotation_deg, sharp_turn_threshold
+            route_id, max_separation_m, max_rotation_deg, sharp_turn_threshold, mode=mode
         )
 
     # ------------------------------------------------------------------ runs

@@ -58,6 +58,7 @@ def select_references(
 ) -> ReferencePublic:
     """Select references from the teaching frames; returns their count and storage."""
     summary = runtime.select_references(
-        route_id, body.max_separation_m, body.max_rotation_deg, body.sharp_turn_threshold
-    )
+        route_id, body.max_separation_m, body.max_rotation_deg, body.sharp_turn_threshold,
+        mode=body.mode,
+    )  # fmt: skip
     return ReferencePublic.from_summary(summary)

@@ -376,7 +376,15 @@ def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
     refs = client.post(
         f"/api/routes/{route_id}/references", json={"max_separation_m": 0.5, "max_rotation_deg": 5}
     ).json()
-    assert refs["count"] >= 3 and refs["bytes"] > 0
+    assert refs["count"] >= 3 and refs["bytes"] > 0 and refs["mode"] == "fixed"
+    adaptive = client.post(f"/api/routes/{route_id}/references", json={"mode": "adaptive"})
+    assert adaptive.status_code == 200 and adaptive.json()["mode"] == "adaptive"
+    assert adaptive.json()["count"] >= 2 and adaptive.json()["params"]["adaptive"]
+    bad = client.post(f"/api/routes/{route_id}/references", json={"mode": "sparse"})
+    assert bad.status_code == 422
+    refs = client.post(
+        f"/api/routes/{route_id}/references", json={"max_separation_m": 0.5, "max_rotation_deg": 5}
+    ).json()  # the run below uses the newest set: the fixed one again
     assert client.get(f"/api/routes/{route_id}").json()["reference_count"] == refs["count"]
 
     client.post("/api/sim/to_route_start", json={"route_id": route_id})
