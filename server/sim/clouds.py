@@ -18,6 +18,8 @@ from statistics import NormalDist
 
 import numpy as np
 
+from server.sim.validation import require_fractions
+
 #: Harmonics of the process (more: sharper cloud edges).
 HARMONICS = 12
 
@@ -40,10 +42,7 @@ class CloudShadows:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("cover", "depth"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-                raise ValueError(f"clouds {name} must be in [0, 1], got {value!r}")
+        require_fractions(self, ("cover", "depth"))
         if not (math.isfinite(self.period_s) and self.period_s > 0):
             raise ValueError(f"clouds period_s must be > 0, got {self.period_s!r}")
 

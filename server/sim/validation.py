@@ -16,3 +16,12 @@ def require_non_negative(params: Any) -> None:
             raise ValueError(
                 f"{type(params).__name__}.{f.name} must be >= 0 and finite, got {value}"
             )
+
+
+def require_fractions(params: Any, names: tuple[str, ...]) -> None:
+    """Raise `ValueError` naming the first of the fields `names` of `params` that is not a
+    number in [0, 1]."""
+    for name in names:
+        value = getattr(params, name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and 0 <= value <= 1):
+            raise ValueError(f"{type(params).__name__}.{name} must be in [0, 1], got {value!r}")

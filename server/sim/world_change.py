@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from server.sim.seasons import seasonal_atlas
+from server.sim.validation import require_fractions
 from server.sim.world import Billboards, World, point_segment_distances
 
 F64 = NDArray[np.float64]
@@ -59,10 +60,7 @@ class WorldChange:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("structure", "foliage", "grass_dry", "wet", "clouds"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and 0 <= value <= 1):
-                raise ValueError(f"world change {name} must be in [0, 1], got {value!r}")
+        require_fractions(self, ("structure", "foliage", "grass_dry", "wet", "clouds"))
 
     @property
     def is_identity(self) -> bool:
