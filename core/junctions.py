@@ -22,6 +22,7 @@ from typing import Literal
 import numpy as np
 
 from core.global_localisation import wrap_deg
+from core.lateral_check import MAX_PARALLAX_DEG
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,7 +38,8 @@ class JunctionParams:
     far (deg) from its relative heading, a match of it may be (where one route turns off,
     the routes have parted);
     `end_m`: within this of a route's end is at its end (`off_the_end`); `separation_m`:
-    two junctions closer on both routes are one.
+    two junctions closer on both routes are one; `max_parallax_deg`: a junction whose
+    frame stood beside the other route's path is none (`beside`).
     """
 
     min_peak: float = 0.55
@@ -51,6 +53,7 @@ class JunctionParams:
     line_deg: float = 15.0
     end_m: float = 1.0
     separation_m: float = 3.0
+    max_parallax_deg: float = MAX_PARALLAX_DEG
 
     def __post_init__(self) -> None:
         for name in ("step_m", "refine_m", "refine_window_m", "gap_m", "separation_m"):
@@ -72,12 +75,13 @@ class Match:
     relative_heading_deg: float
     peak: float
     margin: float
+    parallax_deg: float = math.nan
 
     def flipped(self) -> Match:
-        """The same match seen from route B."""
+        """The same match seen from route B (standing beside B is standing beside A)."""
         return Match(
             self.route_b, self.distance_b_m, self.route_a, self.distance_a_m,
-            wrap_deg(-self.relative_heading_deg), self.peak, self.margin,
+            wrap_deg(-self.relative_heading_deg), self.peak, self.margin, self.parallax_deg,
         )  # fmt: skip
 
 
@@ -88,6 +92,16 @@ def relative_heading_deg(direction: Literal["forward", "reverse"], heading_deg: 
 
 def confident(match: Match, params: JunctionParams) -> bool:
     return match.peak >= params.min_peak and match.margin >= params.min_margin
+
+
+def beside(match: Match, params: JunctionParams) -> bool:
+    """Route A's frame matched route B's place but stood beside B's path
+    (`core.lateral_check`: its front-minus-rear shift beyond `max_parallax_deg`): routes
+    that run side by side a few metres apart are not joined there. Judged on the junctions
+    a stretch gives, not on its samples: a crossing's samples a metre before it stand
+    beside the other route, its best match does not."""
+    p = match.parallax_deg
+    return math.isfinite(p) and abs(p) > params.max_parallax_deg
 
 
 def sample_distances(length_m: float, params: JunctionParams) -> list[float]:

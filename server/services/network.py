@@ -33,6 +33,7 @@ from core.global_localisation import Localisation, LocaliseParams, RouteIndex, l
 from core.junctions import (
     JunctionParams,
     Match,
+    beside,
     junctions_of,
     merge,
     near,
@@ -313,7 +314,8 @@ class NetworkService:
             for centre in {stretch[0].distance_a_m, stretch[-1].distance_a_m}:
                 ds = np.arange(centre - p.refine_window_m, centre + p.refine_window_m, p.refine_m)
                 fine += keep([match(float(d)) for d in ds if 0.0 <= d <= length_a])
-        return [j for s in stretches(coarse + fine, p) for j in junctions_of(s, p)]
+        found = [j for s in stretches(coarse + fine, p) for j in junctions_of(s, p)]
+        return [j for j in found if not beside(j, p)]
 
     def _match(
         self,
@@ -334,6 +336,7 @@ class NetworkService:
             a_id, float(dist[i]), b_id, found.distance_m,
             relative_heading_deg(found.direction, found.heading_deg), found.peak,
             min(found.margin, 1.0),  # no second place at all: margin peak + 1
+            found.parallax_deg,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ map and plans

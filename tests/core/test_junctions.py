@@ -8,6 +8,7 @@ import pytest
 from core.junctions import (
     JunctionParams,
     Match,
+    beside,
     junctions_of,
     merge,
     off_the_end,
@@ -61,3 +62,16 @@ def test_matches_from_both_routes_merge_into_one_junction_per_place() -> None:
     merged = merge([from_a, from_b, far], P)
     assert len(merged) == 2 and merged[0] == from_b
     assert merged[1].route_a == 2 and merged[1].distance_a_m == pytest.approx(18.0)
+
+
+def test_a_junction_whose_frame_stood_beside_the_other_route_is_none() -> None:
+    """`beside`: the front-minus-rear shift of route A's frame against route B's place
+    beyond 4 deg (`core.lateral_check`) means the routes run side by side there; within
+    it, or not measured, the junction stands; seen from B it is the same."""
+    p = JunctionParams()
+    on = Match(1, 10.0, 2, 3.0, 0.0, 0.8, 0.3, parallax_deg=1.5)
+    aside = Match(1, 10.0, 2, 3.0, 0.0, 0.8, 0.3, parallax_deg=-6.0)
+    unknown = Match(1, 10.0, 2, 3.0, 0.0, 0.8, 0.3)
+    assert not beside(on, p) and beside(aside, p) and not beside(unknown, p)
+    assert beside(aside.flipped(), p) and aside.flipped().parallax_deg == -6.0
+    assert not beside(aside, JunctionParams(max_parallax_deg=10.0))
