@@ -126,9 +126,10 @@ def test_places_the_map_and_a_plan_over_the_junction(net: Net) -> None:
     assert "Drive the robot onto a taught route" in refused.value.hint
 
 
-#: Two routes that cross at right angles where the green corridor crosses the mall.
-C_POINTS = [(-39.0, -20.0), (-39.0, 20.0)]
-D_POINTS = [(-58.0, 0.0), (-22.0, 0.0)]
+#: Two routes that cross at right angles where the green corridor crosses the mall, each
+#: 12 m on either side of the crossing (a right angle needs no more to be told apart).
+C_POINTS = [(-39.0, -12.0), (-39.0, 12.0)]
+D_POINTS = [(-51.0, 0.0), (-27.0, 0.0)]
 
 
 @pytest.fixture(scope="module")
