@@ -4,6 +4,8 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# pytest workers of `make test` (pytest-xdist); the `serial` tests run alone after them
+TEST_WORKERS ?= 2
 STAMP := $(VENV)/.installed
 
 .PHONY: run test lint typecheck venv bench eval clean
@@ -32,7 +34,8 @@ test: $(STAMP)
 	$(BIN)/ruff check core server tests scripts
 	$(BIN)/lint-imports
 	$(BIN)/mypy core server
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m 'not serial'
+	$(BIN)/python -m pytest -m serial
 
 bench: $(STAMP)
 	$(BIN)/retrace bench

@@ -79,6 +79,7 @@ def _set_speed(page: Any, mps: float) -> None:
     page.locator("body").click(position={"x": 5, "y": 200})  # focus back on the page
 
 
+@pytest.mark.serial
 def test_holding_w_drives_and_releasing_stops_within_half_a_second(
     page: Any, console: LiveConsole
 ) -> None:
@@ -97,6 +98,7 @@ def test_holding_w_drives_and_releasing_stops_within_half_a_second(
     assert stopped - released < 0.5, f"stopped {stopped - released:.2f} s after release"
 
 
+@pytest.mark.serial
 def test_closing_the_page_while_driving_stops_the_robot(page: Any, console: LiveConsole) -> None:
     _set_speed(page, 0.2)
     before = _truth(console)
@@ -111,6 +113,7 @@ def test_closing_the_page_while_driving_stops_the_robot(page: Any, console: Live
 
 
 @pytest.mark.slow
+@pytest.mark.serial
 def test_gamepad_drives_only_while_the_enable_button_is_held(
     browser: Any, console: LiveConsole
 ) -> None:

@@ -51,6 +51,7 @@ def _wait_idle(console: LiveConsole, timeout_s: float = 60.0) -> None:
 # ------------------------------------------------------------------ E-STOP
 
 
+@pytest.mark.serial
 def test_estop_latches_on_every_page_until_released(
     browser: Any, console: LiveConsole, page: Any
 ) -> None:

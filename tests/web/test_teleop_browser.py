@@ -18,7 +18,7 @@ import pytest
 
 from tests.web.conftest import GAMEPAD_INIT, CommandLog, LiveConsole, cpu_load, open_page
 
-pytestmark = pytest.mark.browser
+pytestmark = [pytest.mark.browser, pytest.mark.serial]
 
 #: A stop sent "at once" reaches the robot driver well within this (the server's own
 #: dead-man is 0.5 s: anything near that means the page did not send the stop).

@@ -201,6 +201,7 @@ def test_teleop_drives_clamps_and_a_second_operator_sees_who_holds_it(
     assert _wait(lambda: client.get("/api/status").json()["teleop_holder"] is None, 2.0)
 
 
+@pytest.mark.serial
 def test_teleop_silence_stops_the_robot_without_closing(client: TestClient) -> None:
     with client.websocket_connect("/ws/teleop") as ws:
         assert ws.receive_json()["type"] == "hello"

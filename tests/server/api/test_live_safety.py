@@ -21,6 +21,9 @@ from websockets.sync.client import ClientConnection, connect
 
 from tests.live_server import LiveConsole, sim_console
 
+#: Latencies and rates on the wall clock: `make test` runs these alone.
+pytestmark = pytest.mark.serial
+
 DRIVE_MPS = 0.5
 COMMANDED_MAX_S = 0.5
 AT_REST_MAX_S = 1.0

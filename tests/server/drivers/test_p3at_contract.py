@@ -28,6 +28,9 @@ from server.drivers.p3at.protocol import encode_open, encode_sync
 from server.sim.arcos_server import ArcosServer
 from server.sim.robot_model import ModelLimits, SimRobotModel
 
+#: Latencies and rates on the wall clock: `make test` runs these alone.
+pytestmark = pytest.mark.serial
+
 TIME_SCALE = 5.0
 
 

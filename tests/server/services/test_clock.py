@@ -9,6 +9,9 @@ import pytest
 from server.drivers.clock import Clock, WallClock
 from server.sim.clock import SimClock
 
+#: Latencies and rates on the wall clock: `make test` runs these alone.
+pytestmark = pytest.mark.serial
+
 
 def test_sim_clock_runs_at_its_scale() -> None:
     clock = SimClock(20.0, start_s=100.0)
