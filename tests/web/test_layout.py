@@ -22,7 +22,8 @@ from tests.web.conftest import (
     teach_straight,
 )
 
-pytestmark = pytest.mark.browser
+#: serial: a software-rendered page beside a busy second core outlasted playwright's timeouts.
+pytestmark = [pytest.mark.browser, pytest.mark.serial]
 
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 LONG_NAME = "north campus loop via the library, the long footpath and the car park " * 2

@@ -72,6 +72,7 @@ def test_replay_missing_or_empty_source_fails_loudly(tmp_path: Path) -> None:
         ReplayCamera(tmp_path).open()
 
 
+@pytest.mark.serial  # the video plays in real time, read against 0.15 s of frame age
 def test_opencv_camera_frames_then_stale_after_the_source_ends(tmp_path: Path) -> None:
     video = tmp_path / "live.avi"
     write_video(video, 8, fps=25.0)  # 0.32 s of video, paced in real time

@@ -90,6 +90,7 @@ def _scripted_teaching(db_root: Path, realism: RealismName = "easy") -> tuple[in
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # bit for bit only while no step outlasts the driver's 2 s wall link timeout
 @pytest.mark.parametrize("realism", ["easy", "campus"])
 def test_a_scripted_teaching_is_the_same_on_every_invocation(
     tmp_path: Path, realism: RealismName
