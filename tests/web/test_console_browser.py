@@ -142,6 +142,7 @@ def test_gamepad_drives_only_while_the_enable_button_is_held(
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # 5 s of keyboard teleop on the wall clock: beside a busy core it drove < 1 m
 def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: LiveConsole) -> None:
     runtime = console.runtime
     runtime.sim_reset(0.0, 0.0, 0.0, None)
