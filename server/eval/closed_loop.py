@@ -24,7 +24,7 @@ import os
 import shutil
 import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from core.params import NavParams, SteeringParams
 from server.config import RealismName
 from server.eval.experiments import (
+    NETWORK,
     NO_DISTURBANCE,
     TEACH_CONDITION,
     Condition,
@@ -57,6 +58,7 @@ from server.services.metrics import (
 from server.store.db import RouteStore
 
 if TYPE_CHECKING:
+    from server.eval.missions_eval import TaughtNetwork
     from server.services.runtime import Runtime
     from server.sim.hardware import SimHardware
 
@@ -126,6 +128,11 @@ class TaughtRoute:
     @property
     def taught_path(self) -> TaughtPath:
         return TaughtPath(self.path_xy, self.path_s_m, self.odometric_s_m)
+
+    @property
+    def parts(self) -> tuple[TaughtRoute, ...]:
+        """The routes taught (this one; a `TaughtNetwork` has several)."""
+        return (self,)
 
     def waypoints(self, spacing_m: float) -> NDArray[np.float64]:
         return self.taught_path.waypoints(spacing_m)
@@ -276,8 +283,14 @@ def _experiment_start(
     at = experiment.start_m
     if at is None and experiment.direction == "forward":
         return _start_pose(runtime, taught.route)
+    return pose_on_path(taught, float(taught.path_s_m[-1]) if at is None else at)
+
+
+def pose_on_path(taught: TaughtRoute, at_m: float) -> tuple[float, float, float]:
+    """(x_m, y_m, theta_deg) on the true taught path `at_m` (m of arclength, clipped to its
+    end) along it, facing the way it was taught there."""
     s = taught.path_s_m
-    at = float(s[-1]) if at is None else min(float(at), float(s[-1]))
+    at = min(float(at_m), float(s[-1]))
     x, y = (float(np.interp(at, s, taught.path_xy[:, k])) for k in (0, 1))
     behind = np.array([np.interp(max(at - 0.5, 0.0), s, taught.path_xy[:, k]) for k in (0, 1)])
     ahead = np.array([np.interp(min(at + 0.5, s[-1]), s, taught.path_xy[:, k]) for k in (0, 1)])
@@ -332,30 +345,38 @@ def route_head(waypoints: NDArray[np.float64], length_m: float | None) -> NDArra
 
 
 def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
-    from server.eval.scripted import drive_polyline
-
     db_dir = config.db_root / f"teach-{route}"
     if db_dir.exists():
         shutil.rmtree(db_dir)
     started = time.monotonic()
-    condition = sim_condition(TEACH_CONDITION)
-    runtime = make_runtime(config, db_dir, condition=condition)
+    runtime = make_runtime(config, db_dir, condition=sim_condition(TEACH_CONDITION))
     try:
-        clock = runtime.hardware.clock
-        runtime.sim_reset(*_start_pose(runtime, route), condition)
-        # the operator's commands land on the same simulated steps on every invocation
-        with _sim(runtime).scripted() as steps:
-            t0 = clock.now()
-            route_id = runtime.teach_start(route)
-            points = route_head(_world(runtime).routes[route].waypoints, config.teach_length_m)
-            drive_polyline(runtime, points, wait=steps.sleep)
-            sim_s = clock.now() - t0
-        taught = runtime.teach_stop()
-        refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
-        frames = runtime.store.teach_frames(route_id, images=False)
-        first_reference = runtime.store.reference_set(refs.reference_set_id).entries[0]
+        return teach_on(runtime, config, route, db_dir, started)
     finally:
         runtime.close()
+
+
+def teach_on(
+    runtime: Runtime, config: StackConfig, route: str, db_dir: Path, started: float
+) -> TaughtRoute:
+    """Teach `route` on an open `runtime` (its database at `db_dir`) at 12:37 sunny by the
+    scripted operator and select references (`started`: wall clock when the job began)."""
+    from server.eval.scripted import drive_polyline
+
+    condition = sim_condition(TEACH_CONDITION)
+    clock = runtime.hardware.clock
+    runtime.sim_reset(*_start_pose(runtime, route), condition)
+    # the operator's commands land on the same simulated steps on every invocation
+    with _sim(runtime).scripted() as steps:
+        t0 = clock.now()
+        route_id = runtime.teach_start(route)
+        points = route_head(_world(runtime).routes[route].waypoints, config.teach_length_m)
+        drive_polyline(runtime, points, wait=steps.sleep)
+        sim_s = clock.now() - t0
+    taught = runtime.teach_stop()
+    refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
+    frames = runtime.store.teach_frames(route_id, images=False)
+    first_reference = runtime.store.reference_set(refs.reference_set_id).entries[0]
     # the route distance axis starts at the first reference (Route.profile_distance_m)
     d0 = -float(first_reference.distance_m)
     path = taught_path(frames.truth, route_distances_m(frames.wheels, d0))
@@ -411,9 +432,10 @@ def expected_sim_s(taught: TaughtRoute, speed_mps: float = 0.45) -> float:
 
 
 def run_experiment(
-    config: StackConfig, taught: TaughtRoute, experiment: Experiment
+    config: StackConfig, taught: TaughtRoute | TaughtNetwork, experiment: Experiment
 ) -> ExperimentResult:
-    """Repeat `taught` under `experiment` and measure it against the ground truth.
+    """Repeat `taught` under `experiment` and measure it against the ground truth (a
+    mission: `server.eval.missions_eval.run_mission` on the taught network).
 
     A run stopped because the robot link was lost, or that could not start because the
     hardware layer failed (`HardwareUnavailable`: the driver not connected yet on an
@@ -421,15 +443,20 @@ def run_experiment(
     """
     from server.services.errors import HardwareUnavailable
 
+    once: Callable[[StackConfig, Any, Experiment], ExperimentResult] = _run_once
+    if experiment.mission is not None:
+        from server.eval.missions_eval import run_mission
+
+        once = run_mission
     for attempt in range(1, RUN_ATTEMPTS + 1):
         try:
-            result = _run_once(config, taught, experiment)
+            result = once(config, taught, experiment)
         except HardwareUnavailable:
             if attempt == RUN_ATTEMPTS:
                 raise
             continue
         result = replace(result, attempts=attempt)
-        if not (result.stop_reason or "").startswith(LINK_LOST):
+        if LINK_LOST not in (result.stop_reason or ""):  # a mission: "leg k ...: robot link lost"
             break
     return result
 
@@ -566,11 +593,18 @@ def measure(
 # ------------------------------------------------------------------------------ jobs
 
 
-def _teach_job(args: tuple[StackConfig, str]) -> TaughtRoute:
-    return teach_route(*args)
+def _teach_job(args: tuple[StackConfig, str]) -> TaughtRoute | TaughtNetwork:
+    config, route = args
+    if route == NETWORK:
+        from server.eval.missions_eval import teach_network
+
+        return teach_network(config)
+    return teach_route(config, route)
 
 
-def _run_job(args: tuple[StackConfig, TaughtRoute, Experiment]) -> ExperimentResult:
+def _run_job(
+    args: tuple[StackConfig, TaughtRoute | TaughtNetwork, Experiment],
+) -> ExperimentResult:
     """`run_experiment`; a run that raises becomes a failed result here, in the worker: some
     services errors (`NotAtStart`) do not survive the pickle round trip to the parent, and
     a pool whose result cannot be unpickled breaks for every run."""
@@ -594,16 +628,16 @@ def teach_routes(
     workers: int,
     progress: Progress,
     runner: JobRunner = map_jobs,
-) -> tuple[dict[str, TaughtRoute], dict[str, str]]:
+) -> tuple[dict[str, TaughtRoute | TaughtNetwork], dict[str, str]]:
     """Teach every route (one job each): ``({route: taught}, {route: why it failed})``."""
     teach_errors: dict[str, str] = {}
 
-    def teach_failed(i: int, error: BaseException) -> TaughtRoute | None:
+    def teach_failed(i: int, error: BaseException) -> TaughtRoute | TaughtNetwork | None:
         teach_errors[routes[i]] = f"teaching failed: {type(error).__name__}: {error}"
         progress.advance(f"teaching {routes[i]} FAILED: {error}")
         return None
 
-    def report_taught(i: int, t: TaughtRoute | None) -> None:
+    def report_taught(i: int, t: TaughtRoute | TaughtNetwork | None) -> None:
         if t is not None:
             progress.advance(f"taught {t.route}: {t.length_m:.0f} m, {t.references} refs")
 
@@ -619,7 +653,7 @@ def teach_routes(
 
 def run_taught(
     experiments: Sequence[Experiment],
-    taught: dict[str, TaughtRoute],
+    taught: dict[str, TaughtRoute | TaughtNetwork],
     teach_errors: dict[str, str],
     config: StackConfig,
     *,
@@ -676,7 +710,7 @@ def run_experiments(
     taught, teach_errors = teach_routes(
         routes, config, workers=workers, progress=progress, runner=runner
     )
-    taught_list = list(taught.values())
+    taught_list = [part for t in taught.values() for part in t.parts]
     results = run_taught(
         experiments, taught, teach_errors, config, workers=workers, progress=progress,
         runner=runner,
@@ -711,4 +745,11 @@ def run_experiments(
             *rows,
         ]
     )
+    network = taught.get(NETWORK)
+    if network is not None:
+        from server.eval.missions_eval import TaughtNetwork, junctions_markdown
+
+        assert isinstance(network, TaughtNetwork)
+        data["junctions"] = [j.to_json() for j in network.junctions]
+        md += "\n\n" + junctions_markdown(network)
     return Section("Taught routes", md, tuple(figures), data), results

@@ -10,7 +10,9 @@ section V) map onto groups:
 - ``odometry``: systematic slip and wheel-radius error during the repeat (beyond the paper);
 - ``network``: the paper's future work (issue 16): reverse runs of the 322 m route under the
   Table II conditions, each starting where teaching ended (so it turns round on the spot
-  first), and forward runs starting at 10 places along it;
+  first), forward runs starting at 10 places along it, and missions over the campus
+  network of four routes (`NETWORK_ROUTES`, taught into one database) under three
+  conditions (`MISSIONS`, `MISSION_CONDITIONS`);
 - ``quick``: the reduced CI set on the ~50 m "short" route;
 - ``sweep``: one disturbance at a time along an axis (`server.eval.sweeps`).
 
@@ -36,6 +38,11 @@ GROUPS: tuple[str, ...] = (
 Direction = Literal["forward", "reverse"]
 #: Start-anywhere runs of the ``network`` group: this many places spread along the route.
 START_PLACES = 10
+#: The `Experiment.route` of a mission: the campus network, `NETWORK_ROUTES` taught one
+#: after the other into one database (the junction scans after each selection join them).
+NETWORK = "network"
+#: The campus world's network routes (`server.sim.world`), in teaching order.
+NETWORK_ROUTES: tuple[str, ...] = ("mall", "south", "east", "north")
 
 TEACH_TIME = "12:37"
 TEACH_SKY = "sunny"
@@ -87,7 +94,8 @@ def _conditions(rows: Iterable[tuple[str, str]]) -> tuple[Condition, ...]:
 
 #: Table I: the 23 lighting experiments on the 322 m route (exp. number = index + 1).
 TABLE_I: tuple[Condition, ...] = _conditions(
-    (time.removeprefix("0"), sky) for time, sky in SIM_TABLE_I  # the paper writes 9:14
+    (time.removeprefix("0"), sky)
+    for time, sky in SIM_TABLE_I  # the paper writes 9:14
 )
 
 #: Table II: the 9 ground-truth experiments (exp. number = index + 1).
@@ -280,6 +288,62 @@ ODOMETRY_CASES: tuple[tuple[str, OdometryCorruption], ...] = (
 
 
 @dataclass(frozen=True, slots=True)
+class Mission:
+    """A mission of the ``network`` group: the robot is put on route `start_route` at
+    `start_m` (m of true arclength along its taught path), facing the way it was taught,
+    and sent to route `goal_route` at `goal_m` (m of true arclength) through
+    `POST /api/missions`' service.
+
+    Attributes
+    ----------
+    slug : str
+        Short name (``"south-to-mall"``).
+    start_route, goal_route : str
+        Routes of the taught network (`NETWORK_ROUTES` in the matrix).
+    start_m, goal_m : float
+        Along their true taught paths (m).
+    expected : tuple of (route, direction)
+        The legs the planner should choose (the summary reports the plan it chose).
+    """
+
+    slug: str
+    start_route: str
+    start_m: float
+    goal_route: str
+    goal_m: float
+    expected: tuple[tuple[str, Direction], ...]
+
+    def __post_init__(self) -> None:
+        if not (self.start_m >= 0 and self.goal_m >= 0):
+            raise ValueError("mission start_m and goal_m must be >= 0")
+
+    @property
+    def label(self) -> str:
+        legs = ", ".join(f"{r} {'fwd' if d == 'forward' else 'rev'}" for r, d in self.expected)
+        start = f"{self.start_route} {self.start_m:g} m"
+        return f"{start} -> {self.goal_route} {self.goal_m:g} m ({legs})"
+
+
+#: The missions: together they use every route, each has a leg in reverse (a turn-around
+#: on the spot where it starts) and a junction hand-over at (140, 0) or (200, 100).
+MISSIONS: tuple[Mission, ...] = (
+    Mission("south-to-mall", "south", 30.0, "mall", 100.0,
+            (("south", "reverse"), ("mall", "reverse"))),
+    Mission("east-to-south", "east", 40.0, "south", 30.0,
+            (("east", "reverse"), ("south", "forward"))),
+    Mission("north-to-east", "north", 30.0, "east", 120.0,
+            (("north", "reverse"), ("east", "reverse"))),
+    Mission("mall-to-north", "mall", 110.0, "north", 20.0,
+            (("mall", "forward"), ("east", "forward"), ("north", "forward"))),
+)  # fmt: skip
+
+#: The missions' conditions: sunny at another time than teaching, overcast, dusk.
+MISSION_CONDITIONS: tuple[Condition, ...] = _conditions(
+    [("14:28", "sunny"), ("16:46", "overcast"), ("17:34", "dusk")]
+)
+
+
+@dataclass(frozen=True, slots=True)
 class Experiment:
     """One closed-loop run: a taught route repeated under one condition with one method.
 
@@ -311,6 +375,8 @@ class Experiment:
         Where the robot is put before the run, along the true taught path (m), facing the
         way it was taught; None: the route's start (forward) or where teaching ended
         (reverse: the run turns round on the spot first).
+    mission : Mission, optional
+        A mission over the taught network (`route` is then `NETWORK`) instead of one run.
     """
 
     group: str
@@ -325,8 +391,11 @@ class Experiment:
     label: str = ""
     direction: Direction = "forward"
     start_m: float | None = None
+    mission: Mission | None = None
 
     def __post_init__(self) -> None:
+        if (self.mission is not None) != (self.route == NETWORK):
+            raise ValueError(f"a mission's route is {NETWORK!r}, and only a mission's")
         if self.group not in GROUPS:
             raise ValueError(f"group must be one of {GROUPS}, got {self.group!r}")
         if self.method not in METHODS:
@@ -412,7 +481,11 @@ def network_experiments(route: str = "medium", length_m: float = 322.0) -> list[
     out: list[Experiment] = []
     for i, c in enumerate(TABLE_II, start=1):
         out += _both(
-            "network", f"network/reverse-{i}", route, c, direction="reverse",
+            "network",
+            f"network/reverse-{i}",
+            route,
+            c,
+            direction="reverse",
             label=f"reverse, Exp. {i}",
         )
     anywhere = Condition("12:46", "sunny")
@@ -420,9 +493,33 @@ def network_experiments(route: str = "medium", length_m: float = 322.0) -> list[
     for k in range(START_PLACES):
         at = round(step * (k + 0.5), 1)
         out += _both(
-            "network", f"network/start-{at:g}m", route, anywhere, start_m=at,
+            "network",
+            f"network/start-{at:g}m",
+            route,
+            anywhere,
+            start_m=at,
             label=f"start at {at:g} m",
         )
+    return out + mission_experiments()
+
+
+def mission_experiments(
+    missions: Sequence[Mission] = MISSIONS,
+    conditions: Sequence[Condition] = MISSION_CONDITIONS,
+) -> list[Experiment]:
+    """The ``network`` group's missions: each of `missions` under each of `conditions`,
+    both methods, on the taught campus network (`NETWORK`)."""
+    out: list[Experiment] = []
+    for mission in missions:
+        for i, c in enumerate(conditions, start=1):
+            out += _both(
+                "network",
+                f"network/mission-{mission.slug}-{i}",
+                NETWORK,
+                c,
+                mission=mission,
+                label=f"{mission.slug}, {c.time} {c.sky}",
+            )
     return out
 
 

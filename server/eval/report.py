@@ -19,7 +19,7 @@ GROUP_TITLES = {
     "occlusion": "Occlusion (pedestrians, market)",
     "long": "The long route",
     "odometry": "Odometry corruption during the repeat",
-    "network": "Reverse runs and starts anywhere (medium route)",
+    "network": "Reverse runs and starts anywhere (medium route), missions (campus network)",
     "sweep": "Robustness sweeps",
 }
 
@@ -140,6 +140,41 @@ def side_by_side(results: Sequence[ExperimentResult], group: str) -> str:
             f"{short} \\|x\\| max, turn exits",
             f"{short} \\|y\\| avg",
         ]
+    return markdown_table(header, rows)
+
+
+def missions_table(results: Sequence[ExperimentResult]) -> str:
+    """One row per mission, condition and method: the plan it drove, completion, |x| over
+    every step of every leg, at the waypoints, and the goal error."""
+    rows = []
+    for r in results:
+        m = r.mission
+        e = r.experiment
+        if m is None or e.mission is None:
+            continue
+        every = r.samples
+        lateral_all = (
+            ["–"] * 3
+            if every is None
+            else [fmt(every.max_cm), fmt(every.avg_cm), fmt(every.p95_cm)]
+        )
+        plan = ", ".join(
+            f"{g.route} {'fwd' if g.direction == 'forward' else 'rev'}" for g in m.legs
+        )
+        rows.append(
+            [
+                e.mission.slug, f"{e.condition.time} {e.condition.sky}",
+                "ZK" if e.method == "zk" else "Mat.", plan + ("" if m.plan_as_expected else " (!)"),
+                _outcome(r),
+                *lateral_all,
+                fmt(r.lateral_cm.avg), fmt(r.lateral_cm.max), fmt(r.along_cm.avg),
+                fmt(100 * m.goal_error_m, 0),
+            ]
+        )  # fmt: skip
+    header = [
+        "mission", "condition", "method", "legs", "completed", "\\|x\\| every step max (cm)",
+        "avg", "p95", "at waypoints avg", "max", "\\|y\\| avg", "goal error (cm)",
+    ]  # fmt: skip
     return markdown_table(header, rows)
 
 
@@ -271,6 +306,8 @@ def render(
             continue
         out += [f"## {GROUP_TITLES[group]}", "", success_line(results, group), ""]
         out += [side_by_side(results, group), ""]
+        if any(r.mission is not None and r.experiment.group == group for r in results):
+            out += ["### Missions", "", missions_table(results), ""]
         if group in ("ground_truth", "quick", "long", "network"):
             for method in METHODS:
                 out += [f"### {METHOD_TITLES[method]}: Table II layout", ""]

@@ -50,6 +50,106 @@ class Trace:
 
 
 @dataclass(frozen=True, slots=True)
+class LegResult:
+    """One leg of a mission as it was driven and measured (`server.eval.missions_eval`).
+
+    Attributes
+    ----------
+    route, direction : str
+        The world's route name and "forward" or "reverse".
+    from_m, to_m : float
+        Where the leg starts and ends, on its route's axis as taught (m).
+    run_id : int or None
+        Its run (None: never started).
+    state, stop_reason : str, str or None
+        The run's end.
+    samples : SampleErrors or None
+        Lateral error over every step of the leg against its part of the taught path.
+    waypoints : WaypointErrors
+        At the waypoints of that part.
+    end_error_m : float
+        The leg's last true position to the taught path at `to_m` (m).
+    turn_deg : float
+        The turn on the spot its run made before it set off (deg; NaN unknown).
+    """
+
+    route: str
+    direction: str
+    from_m: float
+    to_m: float
+    run_id: int | None
+    state: str
+    stop_reason: str | None
+    samples: SampleErrors | None
+    waypoints: WaypointErrors
+    end_error_m: float = math.nan
+    turn_deg: float = math.nan
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "route": self.route,
+            "direction": self.direction,
+            "from_m": _finite(self.from_m, 2),
+            "to_m": _finite(self.to_m, 2),
+            "run_id": self.run_id,
+            "state": self.state,
+            "stop_reason": self.stop_reason,
+            **_sample_json(self.samples),
+            "lateral_cm": self.waypoints.lateral_stats_cm().to_json(),
+            "along_cm": self.waypoints.along_stats_cm().to_json(),
+            "waypoints": int(self.waypoints.s_m.size),
+            "waypoints_reached": int(self.waypoints.reached.sum()),
+            "end_error_m": _finite(self.end_error_m, 3),
+            "turn_deg": _finite(self.turn_deg, 1),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class MissionResult:
+    """What a mission experiment adds to its `ExperimentResult`.
+
+    Attributes
+    ----------
+    plan_as_expected : bool
+        The planner chose the legs `Mission.expected` names.
+    legs : tuple of LegResult
+        The plan's legs in order (those never started too).
+    goal_error_m : float
+        The robot's true position once at rest to the taught path's true point at the goal
+        (m).
+    service_goal_error_m : float
+        The mission service's own `metrics.goal_error_m` (taken as the last leg ended,
+        before the robot has come to rest).
+    handovers : int
+        Junction hand-overs made (legs started after the first).
+    """
+
+    plan_as_expected: bool
+    legs: tuple[LegResult, ...]
+    goal_error_m: float
+    service_goal_error_m: float
+    handovers: int
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "plan": [
+                {
+                    "route": g.route,
+                    "direction": g.direction,
+                    "from_m": _finite(g.from_m, 2),
+                    "to_m": _finite(g.to_m, 2),
+                }
+                for g in self.legs
+            ],
+            "plan_as_expected": self.plan_as_expected,
+            "goal_error_m": _finite(self.goal_error_m, 3),
+            "service_goal_error_m": _finite(self.service_goal_error_m, 3),
+            "handovers": self.handovers,
+            "legs": [g.to_json() for g in self.legs],
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class ExperimentResult:
     """The outcome of one closed-loop run.
 
@@ -81,6 +181,9 @@ class ExperimentResult:
     measured : dict
         What the simulator measured of the run's disturbance (e.g. ``occlusion``: the
         fraction of the panorama its people cover).
+    mission : MissionResult, optional
+        A mission's plan, legs and goal error; `samples` and `waypoints` are then over all
+        its legs (every step, hand-overs and turn-arounds included).
     """
 
     experiment: Experiment
@@ -98,6 +201,7 @@ class ExperimentResult:
     error: str | None = None
     attempts: int = 1
     measured: Mapping[str, float] = field(default_factory=dict)
+    mission: MissionResult | None = None
 
     @property
     def lateral_cm(self) -> Stats:
@@ -136,6 +240,7 @@ class ExperimentResult:
             "service_metrics": _jsonable(self.service_metrics),
             "error": self.error,
             "attempts": self.attempts,
+            **(self.mission.to_json() if self.mission is not None else {}),
         }
 
 
@@ -308,6 +413,8 @@ __all__ = [
     "END_TOLERANCE_M",
     "ExperimentResult",
     "GroupSummary",
+    "LegResult",
+    "MissionResult",
     "TargetCheck",
     "Trace",
     "check_targets",

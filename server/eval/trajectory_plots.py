@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from server.eval import plots
-from server.eval.experiments import GROUPS
+from server.eval.experiments import GROUPS, NETWORK
 from server.eval.report import GROUP_TITLES, Figure
 from server.eval.results import ExperimentResult
 from server.services.ground_truth import point_at
@@ -55,8 +55,9 @@ def closed_loop_figures(
             continue
         route = items[0].experiment.route
         t = taught.get(route)
-        if t is None:
+        if t is None or route == NETWORK:  # a mission's legs lie on several routes
             continue
+        items = [r for r in items if r.experiment.route == route]
         slug = group.replace("_", "-")
         lines = [ln for ln in (_line(r) for r in items) if ln is not None]
         bad = worst(items)

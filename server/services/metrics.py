@@ -90,6 +90,22 @@ class TaughtPath:
         """Route distances (the navigator's axis) as true arclength along the taught path."""
         return odometric_to_path_s(self.route_distance_m, self.s_m, route_distance_m)
 
+    def between(self, from_m: float, to_m: float) -> TaughtPath:
+        """The part of the path from route distance `from_m` to `to_m` (the navigator's
+        axis, m; `from_m` < `to_m`): what a run that starts and ends there (a mission's leg)
+        follows. Its arclength starts at 0; its route distances stay on this path's axis."""
+        if not from_m < to_m:
+            raise ValueError(f"from_m must be < to_m, got {from_m} and {to_m}")
+        s0, s1 = (float(v) for v in self.to_path_s([from_m, to_m]))
+        inside = (self.s_m > s0) & (self.s_m < s1)
+        s = np.concatenate([[s0], self.s_m[inside], [s1]])
+        xy = np.column_stack([np.interp(s, self.s_m, self.xy[:, k]) for k in (0, 1)])
+        keep = distinct_mask(xy)
+        if keep.sum() < 2:
+            raise ValueError(f"route distances {from_m}..{to_m} m hold no length of path")
+        d = np.interp(s, self.s_m, self.route_distance_m)
+        return TaughtPath(xy[keep], arclength(xy[keep]), d[keep])
+
 
 def taught_path(teach_truth: ArrayLike, route_distance_m: ArrayLike) -> TaughtPath | None:
     """`TaughtPath` of the teaching frames' true poses (N, 3) and route distances (N,).

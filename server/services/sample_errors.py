@@ -129,15 +129,24 @@ def sample_errors(taught_xy: ArrayLike, profile: Profile) -> SampleErrors:
     for end in ends:
         in_exit |= (s > end) & (s <= end + TURN_EXIT_M)
     exits = lateral[in_exit] * 100.0
+    max_cm, avg_cm, p95_cm = lateral_figures(kept)
     return SampleErrors(
-        max_cm=float(kept.max()) if kept.size else math.nan,
-        avg_cm=float(kept.mean()) if kept.size else math.nan,
-        p95_cm=float(np.percentile(kept, 95)) if kept.size else math.nan,
+        max_cm=max_cm,
+        avg_cm=avg_cm,
+        p95_cm=p95_cm,
         steps=int(kept.size),
         skipped_start_m=skipped,
         turn_exit_max_cm=float(exits.max()) if exits.size else math.nan,
         turns=int(ends.size),
     )
+
+
+def lateral_figures(lateral_cm: ArrayLike) -> tuple[float, float, float]:
+    """(max, avg, 95th percentile) of |`lateral_cm`| (NaN each when it is empty)."""
+    a = np.abs(np.asarray(lateral_cm, dtype=np.float64)).ravel()
+    if not a.size:
+        return math.nan, math.nan, math.nan
+    return float(a.max()), float(a.mean()), float(np.percentile(a, 95))
 
 
 def _cm(value: float) -> float | None:

@@ -6,6 +6,8 @@ import pytest
 
 from server.eval.experiments import (
     METHODS,
+    NETWORK,
+    NETWORK_ROUTES,
     TABLE_I,
     TABLE_II,
     Condition,
@@ -45,10 +47,10 @@ def test_full_matrix_groups_and_sizes() -> None:
         "occlusion": 4,
         "long": 14,
         "odometry": 12,
-        "network": 38,  # 9 reverse + 10 start-anywhere, both methods
+        "network": 62,  # 9 reverse + 10 start-anywhere + 4 missions x 3, both methods
     }
     assert len({e.key for e in items}) == len(items)
-    assert routes_needed(items) == ("medium", "long")
+    assert routes_needed(items) == ("medium", "long", NETWORK)
     assert all(e.route == "long" for e in items if e.group == "long")
 
 
@@ -65,11 +67,13 @@ def test_every_experiment_runs_with_both_methods_on_the_same_setup(
             mat.occluders,
             mat.corruption,
         )
-        assert (zk.direction, zk.start_m) == (mat.direction, mat.start_m)
+        assert (zk.direction, zk.start_m, zk.mission) == (mat.direction, mat.start_m, mat.mission)
 
 
 def test_the_network_group_runs_back_under_table_ii_and_starts_at_ten_places() -> None:
-    items = [e for e in full_matrix() if e.group == "network" and e.method == "zk"]
+    items = [
+        e for e in full_matrix() if e.group == "network" and e.method == "zk" and not e.mission
+    ]
     reverse = [e for e in items if e.direction == "reverse"]
     assert [e.condition for e in reverse] == list(TABLE_II)
     assert all(e.start_m is None for e in reverse)  # from where teaching ended
@@ -77,6 +81,34 @@ def test_the_network_group_runs_back_under_table_ii_and_starts_at_ten_places() -
     assert len(starts) == 10 and 0 < starts[0] < starts[-1] < 322.0 - 20.0
     with pytest.raises(ValueError, match="direction"):
         Experiment("network", "n", "medium", TABLE_II[0], "zk", direction="up")  # type: ignore[arg-type]
+
+
+def test_the_network_group_sends_missions_over_every_route_under_three_conditions() -> None:
+    items = [e for e in full_matrix() if e.mission is not None]
+    assert len(items) == 24 and all(e.group == "network" and e.route == NETWORK for e in items)
+    by_mission: dict[str, list[Experiment]] = {}
+    for e in items:
+        assert e.mission is not None
+        by_mission.setdefault(e.mission.slug, []).append(e)
+    assert len(by_mission) >= 3
+    used: set[str] = set()
+    reverse = []
+    for slug, runs in by_mission.items():
+        mission = runs[0].mission
+        assert mission is not None
+        legs = mission.expected
+        assert len(legs) >= 2, slug  # at least one junction hand-over
+        assert legs[0][0] == mission.start_route and legs[-1][0] == mission.goal_route
+        used |= {route for route, _ in legs}
+        if any(direction == "reverse" for _, direction in legs):
+            reverse.append(slug)
+        skies = {e.condition.sky for e in runs}
+        assert len({e.condition for e in runs}) == 3 and {"overcast", "dusk"} <= skies, slug
+        assert {e.method for e in runs} == set(METHODS)
+    assert used == set(NETWORK_ROUTES)
+    assert len(reverse) >= 3  # three missions with a leg in reverse
+    with pytest.raises(ValueError, match="mission"):
+        Experiment("network", "m", "medium", TABLE_II[0], "zk", mission=items[0].mission)
 
 
 def test_quick_matrix_is_small_and_on_the_short_route() -> None:
