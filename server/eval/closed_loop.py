@@ -309,6 +309,9 @@ def pose_on_path(taught: TaughtRoute, at_m: float) -> tuple[float, float, float]
 TEACH_ATTEMPTS = 3
 RUN_ATTEMPTS = 2
 LINK_LOST = "robot link lost"
+#: Stop reasons of the hardware layer (a repeat that stopped with one is retried): the link
+#: lost during a run, or the driver without a status packet when a mission's leg starts.
+INFRASTRUCTURE_STOPS = (LINK_LOST, "robot not available")
 
 
 def teach_route(config: StackConfig, route: str) -> TaughtRoute:
@@ -456,7 +459,8 @@ def run_experiment(
                 raise
             continue
         result = replace(result, attempts=attempt)
-        if LINK_LOST not in (result.stop_reason or ""):  # a mission: "leg k ...: robot link lost"
+        reason = result.stop_reason or ""  # a mission's: "leg k of n (route r): <the run's>"
+        if not any(stop in reason for stop in INFRASTRUCTURE_STOPS):
             break
     return result
 

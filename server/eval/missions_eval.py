@@ -27,6 +27,7 @@ import math
 import shutil
 import time
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -59,8 +60,10 @@ from server.services.ground_truth import WaypointErrors, arclength, point_at
 from server.services.metrics import TaughtPath, path_errors, reversed_path
 from server.services.sample_errors import SampleErrors, lateral_figures
 from server.store.db import RouteStore
+from server.store.network import JunctionRecord
 
 if TYPE_CHECKING:
+    from server.services.missions import MissionInfo
     from server.services.runtime import Runtime
     from server.sim.hardware import SimHardware
     from server.sim.stepping import Stepper
@@ -69,6 +72,11 @@ if TYPE_CHECKING:
 SCAN_WAIT_S = 1800.0
 #: A junction found this close (m) to where the world's routes truly meet is right.
 JUNCTION_TOLERANCE_M = 1.0
+#: The evaluation plays the operator who looks at the map: junctions the ground truth
+#: says are wrong (not `FoundJunction.right`) are removed (`NetworkService.remove_junction`,
+#: `DELETE /api/junctions/{id}`) before the missions, and the report lists them. Without it
+#: a plan through one stops at its hand-over (the robot is not found on the next route).
+REMOVE_WRONG_JUNCTIONS = True
 #: Simulated seconds a mission may take per metre of its routes' length, plus this much.
 MISSION_S_PER_M = 2.0 / 0.45
 MISSION_EXTRA_S = 120.0
@@ -76,8 +84,9 @@ MISSION_EXTRA_S = 120.0
 #: robot short of or past them (a hand-over's overshoot) is measured by its offset across
 #: the path, not by its distance from the end point.
 LEG_EXTENSION_M = 2.0
-#: The script's wall-clock wait while the mission runner hands over between legs (s).
-HANDOVER_POLL_S = 0.005
+#: Wall seconds between the steps the script grants while the mission is planned or hands
+#: over between legs (the driver counts a link lost after 2 s without a status packet).
+HANDOVER_STEP_S = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +107,8 @@ class FoundJunction:
         The nearest place where the world's routes meet (`true_junctions`).
     error_m : float
         Distance from the midpoint of `truth_a`, `truth_b` to `true_junction` (m).
+    removed : bool
+        Removed before the missions, as wrong (`REMOVE_WRONG_JUNCTIONS`).
     """
 
     route_a: str
@@ -110,6 +121,7 @@ class FoundJunction:
     truth_b: tuple[float, float]
     true_junction: tuple[float, float] | None
     error_m: float
+    removed: bool = False
 
     @property
     def gap_m(self) -> float:
@@ -134,6 +146,7 @@ class FoundJunction:
             "true_junction": None if self.true_junction is None else list(self.true_junction),
             "error_m": round(self.error_m, 3) if math.isfinite(self.error_m) else None,
             "right": self.right,
+            "removed": self.removed,
         }
 
 
@@ -199,30 +212,42 @@ def _teach_network_once(config: StackConfig, routes: Sequence[str]) -> TaughtNet
         parts = tuple(teach_on(runtime, config, r, db_dir, time.monotonic()) for r in routes)
         if not runtime.network.wait_scans(SCAN_WAIT_S):
             raise RuntimeError(f"the junction scans took more than {SCAN_WAIT_S:g} s")
-        records = runtime.network.junctions()
         world = _sim(runtime).world
+        waypoints = {r: np.asarray(world.routes[r].waypoints, dtype=np.float64) for r in routes}
+        pairs = true_junctions(waypoints)
+        found = [
+            (record.id, placed(record, parts, pairs)) for record in runtime.network.junctions()
+        ]
+        if REMOVE_WRONG_JUNCTIONS:
+            for junction_id, junction in found:
+                if not junction.right:  # as the operator would: DELETE /api/junctions/{id}
+                    runtime.network.remove_junction(junction_id)
     finally:
         runtime.close()
-    waypoints = {r: np.asarray(world.routes[r].waypoints, dtype=np.float64) for r in routes}
-    pairs = true_junctions(waypoints)
+    junctions = tuple(replace(j, removed=REMOVE_WRONG_JUNCTIONS and not j.right) for _, j in found)
+    return TaughtNetwork(NETWORK, db_dir, parts, junctions, pairs, time.monotonic() - started)
+
+
+def placed(
+    record: JunctionRecord,
+    parts: Sequence[TaughtRoute],
+    pairs: Sequence[tuple[str, str, tuple[float, float]]],
+) -> FoundJunction:
+    """Junction `record` placed by the ground truth of the taught `parts`, with the true
+    meeting of its two routes (of `pairs`) nearest to it."""
     names = {p.route_id: p.route for p in parts}
     by_name = {p.route: p for p in parts}
-    found = []
-    for j in records:
-        a, b = names[j.route_a], names[j.route_b]
-        ta = truth_at(by_name[a].taught_path, j.distance_a_m)
-        tb = truth_at(by_name[b].taught_path, j.distance_b_m)
-        mid = ((ta[0] + tb[0]) / 2, (ta[1] + tb[1]) / 2)
-        near = [p for ra, rb, p in pairs if {ra, rb} == {a, b}] or [p for _, _, p in pairs]
-        best = min(near, key=lambda p: math.dist(p, mid)) if near else None
-        error = math.dist(best, mid) if best is not None else math.nan
-        found.append(
-            FoundJunction(
-                a, j.distance_a_m, b, j.distance_b_m, j.relative_heading_deg, j.confidence,
-                ta, tb, best, error,
-            )
-        )  # fmt: skip
-    return TaughtNetwork(NETWORK, db_dir, parts, tuple(found), pairs, time.monotonic() - started)
+    a, b = names[record.route_a], names[record.route_b]
+    ta = truth_at(by_name[a].taught_path, record.distance_a_m)
+    tb = truth_at(by_name[b].taught_path, record.distance_b_m)
+    mid = ((ta[0] + tb[0]) / 2, (ta[1] + tb[1]) / 2)
+    near = [p for ra, rb, p in pairs if {ra, rb} == {a, b}] or [p for _, _, p in pairs]
+    best = min(near, key=lambda p: math.dist(p, mid)) if near else None
+    error = math.dist(best, mid) if best is not None else math.nan
+    return FoundJunction(
+        a, record.distance_a_m, b, record.distance_b_m, record.relative_heading_deg,
+        record.confidence, ta, tb, best, error,
+    )  # fmt: skip
 
 
 def true_junctions(
@@ -273,7 +298,7 @@ def junctions_markdown(network: TaughtNetwork) -> str:
             f"{j.route_a} {j.distance_a_m:.1f}", f"{j.route_b} {j.distance_b_m:.1f}",
             f"{j.relative_heading_deg:.1f}", f"{j.confidence:.2f}", xy(j.truth_a),
             xy(j.truth_b), fmt(100 * j.gap_m, 0), xy(j.true_junction), fmt(100 * j.error_m, 0),
-            "✔" if j.right else "✘",
+            "✔" if j.right else "✘" + (" (removed)" if j.removed else ""),
         ]
         for j in network.junctions
     ]  # fmt: skip
@@ -316,14 +341,17 @@ def run_mission(
     try:
         sim = _sim(runtime)
         runtime.sim_reset(*pose_on_path(start, mission.start_m), condition)
+        for part in network.parts:  # the localisation indexes, built before the steps
+            runtime.localise(part.route_id)
+        runtime.network.locate()
         clock = runtime.hardware.clock
-        with sim.scripted() as steps:
+        with sim.scripted() as steps, ThreadPoolExecutor(1) as pool:
             steps.step()  # a frame at the start, at the restarted time
             t0 = clock.now()
-            mission_id = runtime.missions.start(
-                goal=(goal.route_id, goal_d), method=experiment.method
-            ).id
-            drive_mission(steps, runtime, sim, mission_id, max_s=max_s)
+            planned = pool.submit(
+                runtime.missions.start, goal=(goal.route_id, goal_d), method=experiment.method
+            )
+            mission_id = drive_mission(steps, runtime, sim, planned, max_s=max_s)
             sim_s = clock.now() - t0
         info = runtime.missions.get(mission_id)
         if info.state == "running":
@@ -370,22 +398,34 @@ def run_mission(
 
 
 def drive_mission(
-    steps: Stepper, runtime: Runtime, sim: SimHardware, mission_id: int, *, max_s: float
-) -> None:
-    """Step the simulator until mission `mission_id` has ended and the robot is at rest
-    (or `max_s` of simulated time, `MAX_RUN_WALL_S` of wall time): while a run is active
-    or the robot moves it steps; otherwise the mission runner is handing over (localising
-    on the next route, starting the next run) and the script waits for it."""
+    steps: Stepper,
+    runtime: Runtime,
+    sim: SimHardware,
+    planned: Future[MissionInfo],
+    *,
+    max_s: float,
+) -> int:
+    """Step the simulator until the mission `planned` (being started on another thread)
+    has ended and the robot is at rest, or `max_s` of simulated time (`MAX_RUN_WALL_S` of
+    wall time) have passed; its id. While a run is active or the robot moves, every step
+    at once; while the mission is planned or hands over between legs (localising on the
+    next route, starting its run), one step every `HANDOVER_STEP_S` of wall time: the robot
+    stands still and its status packets keep the driver's link alive."""
     clock = runtime.hardware.clock
     end = clock.now() + max_s
     wall_end = time.monotonic() + MAX_RUN_WALL_S
+    mission_id: int | None = None
     while clock.now() < end and time.monotonic() < wall_end:
+        if mission_id is None and planned.done():
+            mission_id = planned.result().id  # a refusal raises here
         if runtime.mode() == "repeating" or sim.model.moving:
             steps.step()
-        elif runtime.missions.get(mission_id).state != "running":
-            return
-        else:
-            time.sleep(HANDOVER_POLL_S)
+            continue
+        if mission_id is not None and runtime.missions.get(mission_id).state != "running":
+            break
+        time.sleep(HANDOVER_STEP_S)
+        steps.step()
+    return mission_id if mission_id is not None else planned.result(timeout=60.0).id
 
 
 def measure_leg(

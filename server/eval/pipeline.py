@@ -23,6 +23,7 @@ from server.eval.results import ExperimentResult, dumps, summary
 if TYPE_CHECKING:
     pass
 
+
 @dataclass(frozen=True, slots=True)
 class EvalOutcome:
     """What one evaluation produced."""
