@@ -11,6 +11,7 @@ from enum import StrEnum
 from typing import Any, Literal
 
 from core.global_localisation import Localisation
+from core.lateral_check import LateralCheck
 from server.drivers.base import RobotState
 
 Mode = Literal["idle", "teaching", "repeating"]
@@ -79,7 +80,8 @@ class TeachSummary:
 class ReferenceSummary:
     """The result of a reference selection.
 
-    `bytes` counts the stored reference images; `bytes_per_km` = bytes / route length.
+    `bytes` counts the stored reference images; `bytes_per_km` = bytes / route length;
+    `mode` which selection placed them ("fixed" or "adaptive", `core.adaptive_selection`).
     """
 
     route_id: int
@@ -89,6 +91,7 @@ class ReferenceSummary:
     bytes_per_km: float
     length_m: float
     sharp_turns: int
+    mode: str = "fixed"
     params: dict[str, Any] = field(default_factory=dict)
 
 
@@ -132,6 +135,12 @@ class Localised:
     hint: str | None = None
     detail: str | None = None
     notice: str | None = None
+    lateral: LateralCheck | None = None
+
+    @property
+    def on_route(self) -> bool:
+        """Found on the route clearly enough, and not beside the taught path."""
+        return self.found.on_route and not (self.lateral is not None and self.lateral.beside)
 
 
 @dataclass(frozen=True, slots=True)
