@@ -9,6 +9,15 @@ State in, state out: `NavState` is a frozen value; the navigator holds only the 
 parameters and a bounded cache of reference spectra (pure memoisation), so one navigator
 may serve several states. Methods: "zk" (the paper) and "matsumoto" (single nearest
 reference, relocalise when the next matches better; paper Section IV-B baseline).
+
+Experiences (issue 18, `core.experiences`): `Navigator(route, params, experiences=(...))`
+matches the frame against the references of the teaching (experience 0) and of every
+experience (1..E-1), each with its own spectrum bank; per place the experience whose peak
+nearest the predicted orientation (its heading offset in the prediction) scores best gives
+the score for the Markov observation, and at A and B its curve and offset give the
+orientation observations (theta_delta = shift + offset) and its rear template the parallax.
+Ties go to the lower index (the teaching first). Without experiences every number is the
+one the teaching alone gives.
 """
 
 from __future__ import annotations
@@ -16,7 +25,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +34,7 @@ from core import localisation as loc
 from core import orientation as ori
 from core import parallax as par
 from core.camera import UnwarpMap
+from core.experiences import Experience
 from core.icc import (
     correlate_spectra,
     find_peaks,
@@ -49,7 +59,7 @@ from core.localisation import Belief
 from core.matsumoto import relocalise
 from core.orientation import OrientationEstimate
 from core.params import NavParams
-from core.route import Route
+from core.route import Route, weighted_template
 from core.steering import integrate_bias, steering_command
 from core.types import STOP, OdometryIncrement, Twist
 
@@ -109,6 +119,11 @@ class StepDiagnostics:
     parallax_rad : the smoothed parallax after the step (rad; 0 when off or in a turn).
     steer_theta_rad : the angle the steering law zeroed, theta_delta + gain * parallax (rad).
     steer_bias_radpm : the integral curvature bias after the step (rad/m; ZK only).
+    ref_experiences : (R,) experience whose peak each compared reference used (0 = the
+        teaching; `core.experiences`).
+    experience_a, experience_b : the experience used at A and at B.
+    experience_best : (E,) best peak score of each experience among the compared references
+        (the teaching first).
     """
 
     belief: NDArray[np.float64]
@@ -139,6 +154,10 @@ class StepDiagnostics:
     parallax_rad: float = 0.0
     steer_theta_rad: float = 0.0
     steer_bias_radpm: float = 0.0
+    ref_experiences: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, np.intp))
+    experience_a: int = 0
+    experience_b: int = 0
+    experience_best: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -233,12 +252,33 @@ class _SpectrumBank:
 @dataclass(frozen=True, slots=True, eq=False)
 class _Rear:
     """The rear template's geometry, measurement strip columns (panorama columns), rows and
-    spectrum bank (`core.parallax`)."""
+    spectrum banks, one per experience (`core.parallax`; [0] the teaching's)."""
 
     geometry: StripGeometry
     strip_cols: NDArray[np.intp]
     rows: slice
-    bank: _SpectrumBank
+    banks: tuple[_SpectrumBank, ...]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Match:
+    """The ICC of the frame against references lo..hi-1, the best experience per reference.
+
+    Attributes
+    ----------
+    curves : (R, L) scores per lag of the chosen experience; `mask` (R, L) its peaks.
+    peaks : (R,) lag index of the peak nearest the prediction (-1 if none); `scores` (R,)
+        its score (0 if none).
+    chosen : (R,) the experience used per reference (0 = the teaching).
+    best : (E,) the best score of each experience over these references.
+    """
+
+    curves: NDArray[np.float32]
+    mask: NDArray[np.bool_]
+    peaks: NDArray[np.intp]
+    scores: NDArray[np.float64]
+    chosen: NDArray[np.intp]
+    best: NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -252,6 +292,7 @@ class _Localised:
     refs : (R,) route indices of the compared references; `curves` (R, L) their ICC scores.
     scores : (R,) score of the peak nearest the prediction (0 if none).
     peaks : (R,) lag index of that peak (-1 if none).
+    chosen : (R,) experience used per reference; `best` (E,) each experience's best score.
     """
 
     belief: Belief
@@ -261,6 +302,8 @@ class _Localised:
     curves: NDArray[np.float32]
     scores: NDArray[np.float64]
     peaks: NDArray[np.intp]
+    chosen: NDArray[np.intp]
+    best: NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)
@@ -275,6 +318,7 @@ class _Sighting:
     sharp : a sharp turn at A or B (observation updates suspended).
     parallax : front-minus-rear shifts against A / B (rad, NaN when not measured).
     travel_m : distance travelled this step (m); `straight_m` since the last sharp turn (m).
+    exp_a, exp_b : the experience used at A and at B (0 = the teaching).
     """
 
     prior: OrientationEstimate
@@ -287,6 +331,8 @@ class _Sighting:
     parallax: tuple[float, float]
     travel_m: float
     straight_m: float
+    exp_a: int = 0
+    exp_b: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -340,10 +386,17 @@ class Navigator:
     route : the taught route.
     params : navigation parameters (`params.method` selects "zk" or "matsumoto").
     unwarp_map : remap tables for raw frames; without it `step` takes panoramas only.
+    experiences : further sightings of the route's places (`core.experiences`), aligned
+        with its references; the teaching is experience 0, these 1..E-1 in order.
     """
 
     def __init__(
-        self, route: Route, params: NavParams, unwarp_map: UnwarpMap | None = None
+        self,
+        route: Route,
+        params: NavParams,
+        unwarp_map: UnwarpMap | None = None,
+        *,
+        experiences: tuple[Experience, ...] = (),
     ) -> None:
         if not isinstance(route, Route):
             raise TypeError(f"route must be a core.route.Route, got {type(route).__name__}")
@@ -362,9 +415,15 @@ class Navigator:
                 f"unwarp map makes {unwarp_map.panorama_shape} panoramas, the route has "
                 f"{self._pano_shape}"
             )
+        experiences = tuple(experiences)
+        for exp in experiences:
+            if not isinstance(exp, Experience):
+                raise TypeError(f"experiences must be Experience, got {type(exp).__name__}")
+            exp.check_against(route)
         self.route = route
         self.params = params
         self.unwarp_map = unwarp_map
+        self.experiences = experiences
         self._geom = strip_geometry(route.panorama_width, ip)
         self._src_cols = strip_source_cols(route.panorama_width, ip)
         self._strip_map = (
@@ -376,20 +435,52 @@ class Navigator:
             route.n_references, route.panorama_height, self._geom,
             lambda i: route.template(i, ip), capacity,
         )
+        width = route.panorama_width
+
+        def front_template(src: Experience) -> Callable[[int], NDArray[np.float32]]:
+            return lambda i: weighted_template(src.references.front(i, i + 1)[0], ip, width)
+
+        #: one bank per experience, [0] the teaching's
+        self._banks: tuple[_SpectrumBank, ...] = (self._bank, *(
+            _SpectrumBank(
+                route.n_references, route.panorama_height, self._geom, front_template(exp),
+                capacity,
+            )
+            for exp in experiences
+        ))
+        #: (E, N) heading offset of each experience's references (rad; row 0 zeros)
+        self._offsets = np.stack(
+            [np.zeros(route.n_references), *(exp.offsets_rad for exp in experiences)]
+        ).astype(np.float64)
         # the rear template (core.parallax): ZK only, when the route has rear strips
         self._rear: _Rear | None = None
         if params.method == "zk" and params.parallax.gain > 0 and route.has_rear:
             rp = route.rear_image_params(ip)
             rg = strip_geometry(route.panorama_width, rp)
             rows = par.rear_rows(route.panorama_height, params.parallax)
+
+            def rear_template(src: Experience) -> Callable[[int], NDArray[np.float32]]:
+                return lambda i: weighted_template(
+                    src.references.rear(i, i + 1)[0], rp, width
+                )[rows]
+
             self._rear = _Rear(
                 geometry=rg,
                 strip_cols=(rg.strip_cols + par.rear_offset(route.panorama_width))
                 % route.panorama_width,
                 rows=rows,
-                bank=_SpectrumBank(
-                    route.n_references, rows.stop, rg,
-                    lambda i: route.rear_template(i, ip)[rows], 2 + 2 * PREFETCH_AHEAD,
+                banks=(
+                    _SpectrumBank(
+                        route.n_references, rows.stop, rg,
+                        lambda i: route.rear_template(i, ip)[rows], 2 + 2 * PREFETCH_AHEAD,
+                    ),
+                    *(
+                        _SpectrumBank(
+                            route.n_references, rows.stop, rg, rear_template(exp),
+                            2 + 2 * PREFETCH_AHEAD,
+                        )
+                        for exp in experiences
+                    ),
                 ),
             )
         d = route.distances_m
@@ -424,9 +515,9 @@ class Navigator:
         return a, a + 1, u
 
     def _curves(
-        self, lo: int, hi: int, meas: NDArray[np.complex64]
+        self, lo: int, hi: int, meas: NDArray[np.complex64], experience: int = 0
     ) -> NDArray[np.float32]:
-        spectra, energy = self._bank.window(lo, hi)
+        spectra, energy = self._banks[experience].window(lo, hi)
         raw = correlate_spectra(spectra, meas, self._geom)
         out: NDArray[np.float32] = (raw / energy[:, None]).astype(np.float32)
         return out
@@ -438,6 +529,60 @@ class Navigator:
         expected = theta_delta_rad + self.virtual_heading(distance_m) - self._ref_theta[refs]
         lag: NDArray[np.float64] = expected * self._lag_per_rad + self._lag_centre
         return lag
+
+    def _offset_lags(
+        self, lags: NDArray[np.float64], refs: NDArray[np.intp], experiences: NDArray[np.intp]
+    ) -> NDArray[np.float64]:
+        """`lags` predicted against the teaching, moved to where each reference's peak is
+        expected against experience `experiences` (its heading offset: the experience frame
+        was turned by it, so the shift against it is smaller by it)."""
+        if not self.experiences:
+            return lags
+        out: NDArray[np.float64] = (
+            lags - self._offsets[experiences, refs] * self._lag_per_rad
+        )
+        return out
+
+    def _match(
+        self, lo: int, hi: int, meas: NDArray[np.complex64], lags: NDArray[np.float64]
+    ) -> _Match:
+        """ICC against references lo..hi-1 of every experience, the peaks nearest `lags`
+        (predicted against the teaching), and per reference the best experience."""
+        rows = np.arange(hi - lo)
+        found = []
+        for e in range(len(self._banks)):
+            curves = self._curves(lo, hi, meas, e)
+            mask = find_peaks(curves, self._half_window)
+            exp_lags = lags if e == 0 else lags - self._offsets[e, lo:hi] * self._lag_per_rad
+            idx = nearest_peaks(mask, exp_lags)
+            scores = np.where(idx >= 0, curves[rows, np.maximum(idx, 0)], 0.0).astype(np.float64)
+            found.append((curves, mask, idx, scores))
+        if len(found) == 1:
+            curves, mask, idx, scores = found[0]
+            best = np.array([scores.max() if scores.size else 0.0])
+            return _Match(curves, mask, idx, scores, np.zeros(hi - lo, np.intp), best)
+        all_scores = np.stack([f[3] for f in found])
+        chosen = np.argmax(all_scores, axis=0).astype(np.intp)  # ties: the lower index
+        best = all_scores.max(axis=1) if all_scores.shape[1] else np.zeros(len(found))
+        return _Match(
+            curves=np.stack([f[0] for f in found])[chosen, rows],
+            mask=np.stack([f[1] for f in found])[chosen, rows],
+            peaks=np.stack([f[2] for f in found])[chosen, rows],
+            scores=all_scores[chosen, rows],
+            chosen=chosen,
+            best=best,
+        )
+
+    def _observe_at(
+        self, curve: NDArray[np.float32], peak: int, experience: int, ref: int
+    ) -> ori.Observation:
+        """theta_delta (rad, rad^2) seen through the peak `peak` of reference `ref`'s curve
+        against `experience`: the fitted shift plus the experience's heading offset."""
+        shift_deg, _h, _a2, var_deg2 = fit_peak_at(curve, peak, self._geom, self.params.icc)
+        theta = math.radians(shift_deg)
+        if experience:
+            theta += float(self._offsets[experience, ref])
+        return ori.Observation(theta, var_deg2 * _RAD2_PER_DEG2)
 
     # --------------------------------------------------------------------- API
     def initial_state(
@@ -473,10 +618,16 @@ class Navigator:
         )
 
     @property
+    def n_experiences(self) -> int:
+        """E: the teaching plus the experiences."""
+        return len(self._banks)
+
+    @property
     def spectra_built(self) -> int:
-        """Template spectra computed so far, front and rear (a cache statistic)."""
-        rear = 0 if self._rear is None else self._rear.bank.built
-        return self._bank.built + rear
+        """Template spectra computed so far, front and rear, every experience (a cache
+        statistic)."""
+        banks = list(self._banks) + ([] if self._rear is None else list(self._rear.banks))
+        return sum(b.built for b in banks)
 
     def prefetch(self, state: NavState, ahead: int = PREFETCH_AHEAD) -> None:
         """Build the template spectra the next steps from `state` will need: the compared
@@ -488,21 +639,25 @@ class Navigator:
         n = self.route.n_references
         if self.params.method == "matsumoto":
             j = state.nearest_index
-            self._bank.window(j, min(j + 2 + ahead, n))
+            for bank in self._banks:
+                bank.window(j, min(j + 2 + ahead, n))
             return
         centre = bisect_right(self._ref_d_list, state.distance_m)
         lo, hi = _ref_window(centre, self.params.icc.n_references, n)
-        self._bank.window(lo, min(hi + ahead, n, lo + self._bank.capacity))
+        for bank in self._banks:
+            bank.window(lo, min(hi + ahead, n, lo + bank.capacity))
         if self._rear is not None:
             a, _b, _u = self._segment(state.distance_m)
-            bank = self._rear.bank
-            bank.window(a, min(a + 2 + ahead, n, a + bank.capacity))
+            for bank in self._rear.banks:
+                bank.window(a, min(a + 2 + ahead, n, a + bank.capacity))
 
     def reset(self) -> NavState:
         """Drop cached spectra and return `initial_state()`."""
-        self._bank.clear()
+        for bank in self._banks:
+            bank.clear()
         if self._rear is not None:
-            self._rear.bank.clear()
+            for bank in self._rear.banks:
+                bank.clear()
         return self.initial_state()
 
     def step(
@@ -580,11 +735,8 @@ class Navigator:
         centre = bisect_right(self._ref_d_list, d_pred)
         lo, hi = _ref_window(centre, p.icc.n_references, route.n_references)
         refs = np.arange(lo, hi)
-        curves = self._curves(lo, hi, meas)
-        mask = find_peaks(curves, self._half_window)
-        idx = nearest_peaks(mask, self._predicted_lags(orient.theta_rad, d_pred, refs))
-        rows = np.arange(refs.shape[0])
-        scores = np.where(idx >= 0, curves[rows, np.maximum(idx, 0)], 0.0).astype(np.float64)
+        match = self._match(lo, hi, meas, self._predicted_lags(orient.theta_rad, d_pred, refs))
+        curves, mask, scores = match.curves, match.mask, match.scores
 
         # Markov observation
         belief = loc.observe(belief, route.distances_m[lo:hi], scores, p.localisation)
@@ -597,27 +749,33 @@ class Navigator:
 
         # relative orientation from references A and B (Eq. 7)
         a, b, u = self._segment(d_est)
+        ab = np.array([a, b], np.intp)
+        ab_lags = self._predicted_lags(orient.theta_rad, d_est, ab)
         if lo <= a and b < hi:
             ab_curves = curves[a - lo : b - lo + 1]
             ab_mask = mask[a - lo : b - lo + 1]
+            ab_exp = match.chosen[a - lo : b - lo + 1]
         else:  # the estimate left the compared window (rare): correlate A and B too
-            ab_curves = self._curves(a, b + 1, meas)
-            ab_mask = find_peaks(ab_curves, self._half_window)
-        ab = np.array([a, b], np.intp)
-        ab_peaks = nearest_peaks(ab_mask, self._predicted_lags(orient.theta_rad, d_est, ab))
-        obs = []
-        for k in range(2):
-            shift_deg, _h, _a2, var_deg2 = fit_peak_at(
-                ab_curves[k], int(ab_peaks[k]), self._geom, p.icc
-            )
-            obs.append(ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2))
+            ab_match = self._match(a, b + 1, meas, ab_lags)
+            ab_curves, ab_mask, ab_exp = ab_match.curves, ab_match.mask, ab_match.chosen
+        ab_peaks = nearest_peaks(ab_mask, self._offset_lags(ab_lags, ab, ab_exp))
+        exp_ab = (int(ab_exp[0]), int(ab_exp[1]))
+        obs = [
+            self._observe_at(ab_curves[k], int(ab_peaks[k]), exp_ab[k], int(ab[k]))
+            for k in range(2)
+        ]
         sharp = bool(route.sharp_turn[a] or route.sharp_turn[b])
         straight = par.straight_after(state.straight_m, sharp, travel)
         parallax = (math.nan, math.nan)
         if rear_meas is not None and par.measuring(straight, p.parallax):
-            parallax = self._parallax(a, rear_meas, obs, state.parallax_rad)
-        located = _Localised(belief, d_est, state.nearest_index, refs, curves, scores, idx)
-        sighting = _Sighting(orient, a, b, u, obs[0], obs[1], sharp, parallax, travel, straight)
+            parallax = self._parallax(a, rear_meas, obs, state.parallax_rad, exp_ab)
+        located = _Localised(
+            belief, d_est, state.nearest_index, refs, curves, scores, match.peaks,
+            match.chosen, match.best,
+        )
+        sighting = _Sighting(
+            orient, a, b, u, obs[0], obs[1], sharp, parallax, travel, straight, *exp_ab
+        )
         return self._finish(state, located, sighting)
 
     def _parallax(
@@ -626,16 +784,31 @@ class Navigator:
         rear_meas: NDArray[np.complex64],
         front: list[ori.Observation],
         previous_rad: float,
+        experiences: tuple[int, int] = (0, 0),
     ) -> tuple[float, float]:
-        """Front-minus-rear shifts (rad) against references A = a and B = a + 1: the rear
-        peak nearest to where the front shift and the previous parallax put it."""
+        """Front-minus-rear shifts (rad) against references A = a and B = a + 1 (each of
+        its experience in `experiences`): the rear peak nearest to where the front shift
+        and the previous parallax put it. Front and rear shifts are against the same
+        experience frame, so its heading offset cancels in their difference."""
         rear = self._rear
         assert rear is not None
-        spectra, energy = rear.bank.window(a, a + 2)
-        curves = correlate_spectra(spectra, rear_meas, rear.geometry) / energy[:, None]
+        ea, eb = experiences
+        if ea == eb:
+            spectra, energy = rear.banks[ea].window(a, a + 2)
+            curves = correlate_spectra(spectra, rear_meas, rear.geometry) / energy[:, None]
+        else:
+            parts = []
+            for k, e in enumerate(experiences):
+                spectra, energy = rear.banks[e].window(a + k, a + k + 1)
+                parts.append(
+                    correlate_spectra(spectra, rear_meas, rear.geometry) / energy[:, None]
+                )
+            curves = np.concatenate(parts)
         mask = find_peaks(curves.astype(np.float32), self._half_window)
         lag_per_rad = math.degrees(1.0) / rear.geometry.deg_per_px
         front_rad = np.array([ob.theta_rad for ob in front])
+        if ea or eb:  # the shifts against the experience frames
+            front_rad = front_rad - self._offsets[[ea, eb], [a, a + 1]]
         preds = (front_rad - previous_rad) * lag_per_rad + rear.geometry.search_px
         peaks = nearest_peaks(mask, np.where(np.isfinite(preds), preds, 0.0))
         out = []
@@ -644,7 +817,7 @@ class Navigator:
                 out.append(math.nan)
                 continue
             shift_deg = fit_peak_at(curves[k], int(peaks[k]), rear.geometry, self.params.icc)[0]
-            out.append(ob.theta_rad - math.radians(shift_deg))
+            out.append(float(front_rad[k]) - math.radians(shift_deg))
         return out[0], out[1]
 
     # ----------------------------------------------------------- Matsumoto step
@@ -657,14 +830,11 @@ class Navigator:
         j = state.nearest_index
         lo, hi = j, min(j + 2, n)
         refs = np.arange(lo, hi)
-        curves = self._curves(lo, hi, meas)
-        mask = find_peaks(curves, self._half_window)
         # predicted shift against each reference relative to the current one (u = 0)
         expected = state.orientation.theta_rad + self._ref_theta[j] - self._ref_theta[refs]
         lags = np.degrees(expected) / self._geom.deg_per_px + self._geom.search_px
-        idx = nearest_peaks(mask, lags)
-        rows = np.arange(refs.shape[0])
-        scores = np.where(idx >= 0, curves[rows, np.maximum(idx, 0)], 0.0).astype(np.float64)
+        match = self._match(lo, hi, meas, lags)
+        curves, idx, scores = match.curves, match.peaks, match.scores
         new_j = relocalise(j, float(scores[0]), float(scores[-1]) if hi - lo > 1 else -1.0, n)
         d = state.distance_m + odom.distance_m
         if new_j != j:
@@ -677,15 +847,18 @@ class Navigator:
             p.orientation,
         )
         k = new_j - lo
-        shift_deg, _h, _a2, var_deg2 = fit_peak_at(curves[k], int(idx[k]), self._geom, p.icc)
-        obs_a = ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2)
+        exp_a = int(match.chosen[k])
+        obs_a = self._observe_at(curves[k], int(idx[k]), exp_a, new_j)
         belief = loc.initial_belief(route.length_m, p.localisation, d)
         b = min(new_j + 1, n - 1)
+        exp_b = int(match.chosen[b - lo]) if lo <= b < hi else 0
         sharp = bool(route.sharp_turn[new_j])
-        located = _Localised(belief, d, new_j, refs, curves, scores, idx)
+        located = _Localised(
+            belief, d, new_j, refs, curves, scores, idx, match.chosen, match.best
+        )
         sighting = _Sighting(
             orient, new_j, b, 0.0, obs_a, ori.NO_OBSERVATION, sharp, (math.nan, math.nan),
-            odom.distance_m, state.straight_m,
+            odom.distance_m, state.straight_m, exp_a, exp_b,
         )
         return self._finish(state, located, sighting)
 
@@ -818,4 +991,8 @@ class Navigator:
             parallax_rad=decision.parallax_rad,
             steer_theta_rad=decision.steer_theta_rad,
             steer_bias_radpm=decision.bias_radpm,
+            ref_experiences=located.chosen,
+            experience_a=sighting.exp_a,
+            experience_b=sighting.exp_b,
+            experience_best=located.best,
         )
