@@ -13,7 +13,8 @@ pose so a run started at the route start overlays the taught route: the teaching
 (blue), the current trail (orange), reference positions (green points), the robot (axes
 frame + label). Panels: current unwarped
 panorama, references A and B, the ICC curves of the references compared, the Markov belief,
-theta_delta over time.
+theta_delta over time; with experiences (issue 18) each one's best peak as a bar, the one in
+use at A and B in bold.
 """
 
 from __future__ import annotations
@@ -313,6 +314,7 @@ class LiveView:
             layer.build(s)
 
         self._summary = s.gui.add_markdown("**mode** idle")
+        self._experiences = s.gui.add_markdown("")  # empty without experiences
         self._follow = s.gui.add_checkbox("follow robot", initial_value=True)
         with s.gui.add_folder("Images"):
             blank = np.zeros((70, 360, 3), np.uint8)
@@ -498,6 +500,9 @@ class LiveView:
         if belief is not None:
             self._belief.data = belief
         self._nav_line = nav_summary(nav)
+        shown = experiences_summary(nav)
+        if shown != self._experiences.content:
+            self._experiences.content = shown
 
     def _apply_route(self, run: Any, teach: Any) -> None:
         route_id = _get(run, "route_id") if run is not None else None
@@ -615,6 +620,40 @@ def nav_summary(nav: Any) -> str:
     if _get(diag, "sharp_turn"):
         parts.append("**sharp turn**")
     return " · ".join(parts)
+
+
+#: Width of an experience's peak bar (characters for a peak of 1).
+BAR_CHARS = 10
+
+
+def experiences_summary(nav: Any) -> str:
+    """Markdown lines, one per experience of the run (the teaching first): its best peak
+    among the compared references as a bar and a number, the one used at A / B in bold and
+    marked. Empty without experiences."""
+    diag = _get(nav, "diagnostics")
+    best = _get(diag, "experience_best")
+    if best is None:
+        return ""
+    try:
+        peaks = np.asarray(best, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        return ""
+    if peaks.size < 2:
+        return ""
+    ids = list(_get(nav, "experiences") or ())
+    a, b = _get(diag, "experience_a"), _get(diag, "experience_b")
+    lines = ["**experiences** (best peak)"]
+    for k, peak in enumerate(peaks):
+        name = "teaching" if k == 0 else (
+            f"experience {ids[k - 1]}" if k - 1 < len(ids) else f"experience #{k}"
+        )
+        p = float(np.clip(np.nan_to_num(peak), 0.0, 1.0))
+        filled = round(p * BAR_CHARS)
+        bar = "█" * filled + "░" * (BAR_CHARS - filled)
+        used = "".join(m for m, e in (("A", a), ("B", b)) if e == k)
+        label = f"**{name}**" if used else name
+        lines.append(f"- {label} `{bar}` {float(peak):.2f}" + (f" ← {used}" if used else ""))
+    return "\n".join(lines)
 
 
 def belief_curve(diag: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:

@@ -5,6 +5,7 @@ from fastapi import APIRouter
 from server.api.routes import (
     camera,
     exchange,
+    experiences,
     localise,
     network,
     routes,
@@ -19,6 +20,7 @@ from server.api.routes import (
 api_router = APIRouter()
 # exchange before routes: its /api/routes/import must not be read as /api/routes/{route_id}
 for module in (
-    status, teach, exchange, routes, localise, network, runs, sim, ws, viser_proxy, camera
+    status, teach, exchange, routes, experiences, localise, network, runs, sim, ws, viser_proxy,
+    camera,
 ):
     api_router.include_router(module.router)

@@ -9,11 +9,13 @@ times are the runtime's clock (simulated time on the simulator).
 from __future__ import annotations
 
 import math
+from datetime import UTC, datetime
 from typing import Annotated, Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator
 
 from server.services.models import (
+    ExperienceInfo,
     ReferenceSummary,
     RouteInfo,
     RunInfo,
@@ -240,6 +242,11 @@ class RunCreate(RequestBody):
         description="stop at this distance along the route as taught (m) instead of at the "
         "end the run drives to; it must lie ahead of the robot",
     )
+    experiences: StrictBool | list[RecordId] = Field(
+        True,
+        description="navigate with every experience of the route (true), the teaching alone "
+        "(false) or these experience ids; a reverse run uses none",
+    )
 
 
 class RunStarted(BaseModel):
@@ -280,6 +287,9 @@ class RunPublic(BaseModel):
     frames: int
     condition: str | None = None
     direction: Literal["forward", "reverse"] = "forward"
+    experiences: list[int] = Field(
+        [], description="the ids of the experiences the run navigated with (the teaching aside)"
+    )
 
     @classmethod
     def from_info(cls, r: RunInfo) -> RunPublic:
@@ -289,7 +299,36 @@ class RunPublic(BaseModel):
             run_id=r.id,
             progress=min(1.0, max(0.0, r.progress)),
             metrics=_jsonable(r.metrics),
+            experiences=list(r.experiences),
         )
+
+
+# --------------------------------------------------------------------------- experiences
+
+
+class ExperienceCreate(RequestBody):
+    run_id: RecordId = Field(description="a completed forward run of the route to keep")
+
+
+class ExperiencePublic(BaseModel):
+    """A kept experience of a route: one strip per reference of `reference_set_id`, cut from
+    run `run_id`'s frames (null once that run is gone)."""
+
+    id: int
+    experience_id: int
+    route_id: int
+    run_id: int | None
+    reference_set_id: int
+    count: int
+    bytes: int
+    created_unix_s: float
+    created: str = Field(description="when it was kept (UTC, ISO 8601)")
+    condition: str | None = None
+
+    @classmethod
+    def from_info(cls, e: ExperienceInfo) -> ExperiencePublic:
+        created = datetime.fromtimestamp(e.created_unix_s, UTC).isoformat(timespec="seconds")
+        return _from_attributes(cls, e, experience_id=e.id, created=created)
 
 
 # --------------------------------------------------------------------------- simulator

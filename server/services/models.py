@@ -165,3 +165,23 @@ class RunInfo:
     frames: int
     condition: str | None = None
     direction: str = "forward"  # the way the route is followed ("forward" | "reverse")
+    experiences: tuple[int, ...] = ()  # the experiences it navigated with (issue 18)
+
+
+@dataclass(frozen=True, slots=True)
+class ExperienceInfo:
+    """A kept experience of a route (issue 18, `server.services.experiences`).
+
+    `run_id` is the run it was kept from (None once that run is gone), `count` its
+    references (those of `reference_set_id`, which it aligns with), `bytes` their encoded
+    strips, `condition` the run's (simulator).
+    """
+
+    id: int
+    route_id: int
+    run_id: int | None
+    reference_set_id: int
+    count: int
+    bytes: int
+    created_unix_s: float
+    condition: str | None = None

@@ -5,8 +5,11 @@ navigator and the decisions it made. `replay_run` rebuilds the route from the sa
 reference set, steps a fresh navigator through the recorded inputs, applies the same
 decision rules (`server.services.run.decide`) and compares, step by step, the navigator's
 command, progress, along-route estimate, localisation verdict, end-of-route verdict and the
-command sent after the speed schedule. With unchanged code and parameters a replay
-reproduces every decision exactly; after a change it says where behaviour differs.
+command sent after the speed schedule, and the experience each step used at A and B and at
+every compared reference (issue 18: the run's experiences, named in its `info`, are loaded
+again; a run whose experience was deleted cannot be replayed). With unchanged code and
+parameters a replay reproduces every decision exactly; after a change it says where
+behaviour differs.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from core.params import NavParams
 from core.types import OdometryIncrement
 from server.services.errors import InvalidRequest, NotFound
+from server.services.experiences import load_experiences
 from server.services.params import ServiceParams
 from server.services.references import load_route
 from server.services.run import DECIDED_FINISHES, Decision, decide
@@ -39,6 +43,8 @@ COMPARED: tuple[str, ...] = (
     "localisation_ok",
     "at_end",
 )
+#: Compared per step when the recording has them: recorded diagnostics entries.
+COMPARED_DIAGNOSTICS: tuple[str, ...] = ("experience_a", "experience_b", "ref_experiences")
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +90,7 @@ class ReplayReport:
     frames_per_s: float
     params_source: str = "recorded"
     notes: list[str] = field(default_factory=list)
+    experiences: tuple[int, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -100,6 +107,7 @@ class ReplayReport:
             "replayed_finish": self.replayed_finish,
             "frames_per_s": round(self.frames_per_s, 1),
             "params_source": self.params_source,
+            "experiences": list(self.experiences),
         }
 
 
@@ -142,6 +150,15 @@ class _Comparison:
                 step_differs = True
                 if len(self.diffs) < self.max_listed:
                     self.diffs.append(Difference(sample.seq, name, a, b))
+        for name in COMPARED_DIAGNOSTICS:
+            a = sample.diagnostics.get(name)  # None: recorded before experiences, or none
+            b = replayed[name]
+            if name == "ref_experiences" and a is None and any(b):
+                a = [0] * len(b)  # recorded without experiences: the teaching throughout
+            if a is not None and a != b:
+                step_differs = True
+                if len(self.diffs) < self.max_listed:
+                    self.diffs.append(Difference(sample.seq, name, a, b))
         self.differing += step_differs
 
 
@@ -156,6 +173,9 @@ def _replayed(out: StepOutput, decision: Decision) -> dict[str, Any]:
         "distance_m": float(out.diagnostics.distance_m),
         "localisation_ok": bool(out.localisation_ok),
         "at_end": bool(out.at_end),
+        "experience_a": int(out.diagnostics.experience_a),
+        "experience_b": int(out.diagnostics.experience_b),
+        "ref_experiences": [int(e) for e in out.diagnostics.ref_experiences],
     }
 
 
@@ -213,7 +233,13 @@ def replay_run(
     route = load_route(  # a reverse run's reverse route (`core.reverse`)
         store, rec.reference_set_id, direction=rec.info.get("direction", "forward")
     )
-    nav = Navigator(route, nav_params)
+    exp_ids = [int(i) for i in rec.info.get("experiences", [])]
+    exps, _ids = (
+        load_experiences(store, route, rec.reference_set_id, exp_ids, windowed=False)
+        if exp_ids
+        else ((), ())
+    )
+    nav = Navigator(route, nav_params, experiences=exps)  # not windowed: no read-ahead
     state = recorded_start(nav, rec.info)
     samples = store.run_samples(run_id)
     started_s = rec.info.get("started_clock_s")
@@ -254,4 +280,5 @@ def replay_run(
         replayed_finish=replayed_finish,
         frames_per_s=len(samples) / wall if wall > 0 else float("inf"),
         params_source=source,
+        experiences=tuple(exp_ids),
     )

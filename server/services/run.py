@@ -55,12 +55,16 @@ DIAGNOSTIC_SCALARS: tuple[str, ...] = (
     "parallax_rad",
     "steer_theta_rad",
     "steer_bias_radpm",
+    "experience_a",
+    "experience_b",
 )
 
 
 def compact_diagnostics(diag: StepDiagnostics) -> dict[str, Any]:
-    """The scalar diagnostics plus the compared reference indices and their peak scores
-    (what a run records per step; the ICC curves and belief are for the live view only)."""
+    """The scalar diagnostics (with the experience used at A and B) plus the compared
+    reference indices and their peak scores, and with experiences the one each compared
+    reference used and each experience's best peak (what a run records per step; the ICC
+    curves and belief are for the live view only)."""
     out: dict[str, Any] = {}
     for name in DIAGNOSTIC_SCALARS:
         value = getattr(diag, name, None)
@@ -76,6 +80,10 @@ def compact_diagnostics(diag: StepDiagnostics) -> dict[str, Any]:
     scores = getattr(diag, "peak_scores", None)
     if scores is not None:
         out["peak_scores"] = [float(s) for s in np.asarray(scores).ravel()]
+    best = getattr(diag, "experience_best", None)
+    if best is not None and np.asarray(best).size > 1:  # with experiences (issue 18)
+        out["ref_experiences"] = [int(e) for e in np.asarray(diag.ref_experiences).ravel()]
+        out["experience_best"] = [float(b) for b in np.asarray(best).ravel()]
     return out
 
 
@@ -227,8 +235,11 @@ class RunSession:
         turn_params: TurnParams | None = None,
         direction: Direction = "forward",
         end_m: float | None = None,
+        experience_ids: tuple[int, ...] = (),
     ) -> None:
         self.store = store
+        #: the stored ids of the navigator's experiences 1..E-1 (issue 18)
+        self.experience_ids = experience_ids
         self._submit: Callable[..., None] = submit if submit is not None else _call
         self.run_id = run_id
         self.route_id = route_id

@@ -61,8 +61,10 @@ from server.services.errors import (
     ServiceError,
 )
 from server.services.exchange.service import DataExchange
+from server.services.experiences import ExperienceCatalog
 from server.services.missions import MissionController
 from server.services.models import (
+    ExperienceInfo,
     Localised,
     Method,
     Mode,
@@ -184,6 +186,10 @@ class Runtime:
         self.exchange = DataExchange(
             self.store, self.params, self.nav_params, camera_model=self.control.camera_model
         )
+        self.experiences = ExperienceCatalog(
+            self.store, self.routes.load,
+            in_use=lambda: run.experience_ids if (run := self.activity.run) else (),
+        )  # fmt: skip
         self.runs = RunController(
             self.store,
             self.activity,
@@ -413,6 +419,17 @@ class Runtime:
             route_id, max_separation_m, max_rotation_deg, sharp_turn_threshold, mode=mode
         )
 
+    # ------------------------------------------------------------------ experiences
+    def keep_experience(self, route_id: int, run_id: int) -> ExperienceInfo:
+        """Keep completed run `run_id` as an experience of route `route_id` (issue 18)."""
+        return self.experiences.keep(route_id, run_id)
+
+    def list_experiences(self, route_id: int) -> list[ExperienceInfo]:
+        return self.experiences.of_route(route_id)
+
+    def delete_experience(self, route_id: int, experience_id: int) -> ExperienceInfo:
+        return self.experiences.delete(route_id, experience_id)
+
     # ------------------------------------------------------------------ runs
     def start_run(
         self,
@@ -420,9 +437,10 @@ class Runtime:
         method: Method = "zk",
         direction: Direction = "forward",
         to_m: float | None = None,
+        experiences: bool | list[int] = True,
     ) -> RunStart:
-        """Repeat a route autonomously from where the robot is on it, forward or in reverse
-        (see `RunController.start`)."""
+        """Repeat a route autonomously from where the robot is on it, forward or in reverse,
+        with the route's experiences (see `RunController.start`)."""
         self._require_started()
         state = self.control.robot_state
         start = self.runs.start(
@@ -433,6 +451,7 @@ class Runtime:
             robot_state_xy=None if state is None else (state.x_m, state.y_m),
             direction=direction,
             to_m=to_m,
+            experiences=experiences,
         )
         self.teleop.drop("an autonomous run started", brake=False)
         self._publish_status()

@@ -87,9 +87,12 @@ class NavTopic:
     diagnostics: Any
     route_id: int | None = None
     taught_distance_m: float | None = None
+    #: the stored ids of the navigator's experiences 1..E-1 (issue 18; 0 is the teaching)
+    experiences: tuple[int, ...] = ()
 
     def payload(self) -> dict[str, Any]:
         return {
+            "experiences": list(self.experiences),
             "t_s": self.t_s,
             "run_id": self.run_id,
             "route_id": self.route_id,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from server.store.db import DB_FILENAME as DB_FILENAME
 from server.store.db import SCHEMA_VERSION as SCHEMA_VERSION
+from server.store.db import ExperienceEntry as ExperienceEntry
+from server.store.db import ExperienceRecord as ExperienceRecord
 from server.store.db import RecordNotFound as RecordNotFound
 from server.store.db import ReferenceEntry as ReferenceEntry
 from server.store.db import ReferenceSetRecord as ReferenceSetRecord

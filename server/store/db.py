@@ -241,11 +241,45 @@ def _migrate_2_to_3(conn: sqlite3.Connection) -> None:
     conn.executescript("BEGIN;" + _SCHEMA_V3 + "PRAGMA user_version = 3; COMMIT;")
 
 
+_SCHEMA_V4 = """
+CREATE TABLE experiences (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    route_id INTEGER NOT NULL REFERENCES routes(id) ON DELETE CASCADE,
+    reference_set_id INTEGER NOT NULL REFERENCES reference_sets(id) ON DELETE CASCADE,
+    run_id INTEGER REFERENCES runs(id) ON DELETE SET NULL,
+    created_unix_s REAL NOT NULL,
+    count INTEGER NOT NULL,
+    bytes INTEGER NOT NULL,
+    info TEXT NOT NULL DEFAULT '{}'
+);
+CREATE TABLE experience_frames (
+    experience_id INTEGER NOT NULL REFERENCES experiences(id) ON DELETE CASCADE,
+    idx INTEGER NOT NULL,
+    sample_seq INTEGER NOT NULL,
+    distance_m REAL NOT NULL,
+    offset_rad REAL NOT NULL,
+    codec TEXT NOT NULL,
+    image BLOB NOT NULL,
+    PRIMARY KEY (experience_id, idx)
+);
+CREATE INDEX experiences_route ON experiences(route_id);
+"""
+
+
+def _migrate_3_to_4(conn: sqlite3.Connection) -> None:
+    """Experiences of a route (issue 18): per kept run, one strip per reference of the set
+    it aligns with, with the frame's heading offset. The strips are copies, so an experience
+    outlives its run's recorded samples (`drop_run_samples`); it goes with its route or its
+    reference set, and keeps its strips (run_id NULL) should its run ever be deleted."""
+    conn.executescript("BEGIN;" + _SCHEMA_V4 + "PRAGMA user_version = 4; COMMIT;")
+
+
 #: MIGRATIONS[k] upgrades a version-k database to version k + 1.
 MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (
     _migrate_0_to_1,
     _migrate_1_to_2,
     _migrate_2_to_3,
+    _migrate_3_to_4,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
@@ -342,6 +376,31 @@ class ReferenceSetRecord:
     @property
     def bytes_per_km(self) -> float:
         return self.bytes / (self.length_m / 1000.0) if self.length_m > 0 else math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class ExperienceEntry:
+    """One reference of an experience: the run sample its strip was cut from, where that
+    sample was localised along the route (m) and its heading offset (rad, `core.experiences`)."""
+
+    sample_seq: int
+    distance_m: float
+    offset_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class ExperienceRecord:
+    """A kept experience: its route, the reference set it aligns with, the run it came from
+    (None once that run is gone), `count` strips of `bytes` encoded bytes."""
+
+    id: int
+    route_id: int
+    reference_set_id: int
+    run_id: int | None
+    created_unix_s: float
+    count: int
+    bytes: int
+    info: dict[str, Any]
 
 
 @dataclass(frozen=True, slots=True)
@@ -954,6 +1013,148 @@ class RouteStore:
             )
         return np.stack([decode_image(b, c) for c, b in rows])
 
+    # -------------------------------------------------------------- experiences
+    def add_experience(
+        self,
+        route_id: int,
+        reference_set_id: int,
+        run_id: int | None,
+        entries: Sequence[ExperienceEntry],
+        images: Iterable[NDArray[np.uint8]],
+        *,
+        codec: str | None = None,
+        info: dict[str, Any] | None = None,
+    ) -> ExperienceRecord:
+        """Store an experience with one strip image per entry (one transaction); `count`
+        must equal the reference set's, which must belong to `route_id`."""
+        codec = self.image_codec if codec is None else codec
+        total = 0
+        count = 0
+        with self._tx() as conn:
+            row = conn.execute(
+                "SELECT route_id, count FROM reference_sets WHERE id = ?", (reference_set_id,)
+            ).fetchone()
+            if row is None or int(row[0]) != route_id:
+                raise RecordNotFound(f"route {route_id} has no reference set {reference_set_id}")
+            if int(row[1]) != len(entries):
+                raise ValueError(
+                    f"reference set {reference_set_id} has {row[1]} references, the "
+                    f"experience {len(entries)}"
+                )
+            cur = conn.execute(
+                "INSERT INTO experiences (route_id, reference_set_id, run_id, created_unix_s, "
+                "count, bytes, info) VALUES (?, ?, ?, ?, ?, 0, ?)",
+                (route_id, reference_set_id, run_id, time.time(), len(entries),
+                 json.dumps(info or {})),
+            )  # fmt: skip
+            exp_id = int(cur.lastrowid or 0)
+            rows: list[tuple[Any, ...]] = []
+            for img in images:
+                if count >= len(entries):
+                    raise ValueError(f"{len(entries)} entries but more images")
+                e = entries[count]
+                blob = encode_image(img, codec)
+                total += len(blob)
+                rows.append((exp_id, count, e.sample_seq, e.distance_m, e.offset_rad, codec, blob))
+                count += 1
+            if count != len(entries):
+                raise ValueError(f"{len(entries)} entries but {count} images")
+            conn.executemany(_INSERT_EXPERIENCE_FRAME, rows)
+            conn.execute("UPDATE experiences SET bytes = ? WHERE id = ?", (total, exp_id))
+        return self.experience(exp_id)
+
+    def experience(self, experience_id: int) -> ExperienceRecord:
+        row = self._conn().execute(
+            _EXPERIENCE_SELECT + " WHERE id = ?", (experience_id,)
+        ).fetchone()
+        if row is None:
+            raise RecordNotFound(f"no experience {experience_id}")
+        return _experience_record(row)
+
+    def experiences(
+        self, route_id: int, *, reference_set_id: int | None = None
+    ) -> list[ExperienceRecord]:
+        """A route's experiences in id order (those aligned with one reference set only)."""
+        sql, args = _EXPERIENCE_SELECT + " WHERE route_id = ?", [route_id]
+        if reference_set_id is not None:
+            sql += " AND reference_set_id = ?"
+            args.append(reference_set_id)
+        rows = self._conn().execute(sql + " ORDER BY id", args).fetchall()
+        return [_experience_record(r) for r in rows]
+
+    def delete_experience(self, experience_id: int) -> None:
+        with self._tx() as conn:
+            cur = conn.execute("DELETE FROM experiences WHERE id = ?", (experience_id,))
+            if cur.rowcount == 0:
+                raise RecordNotFound(f"no experience {experience_id}")
+
+    def experience_table(
+        self, experience_id: int
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """(K,) sample_seq, distance_m and offset_rad of an experience's references, in order."""
+        rows = self._conn().execute(
+            "SELECT sample_seq, distance_m, offset_rad FROM experience_frames "
+            "WHERE experience_id = ? ORDER BY idx",
+            (experience_id,),
+        ).fetchall()
+        if not rows:
+            raise RecordNotFound(f"no references in experience {experience_id}")
+        table = np.array(rows, dtype=np.float64).reshape(-1, 3)
+        return table[:, 0].astype(np.int64), table[:, 1].copy(), table[:, 2].copy()
+
+    def experience_images(self, experience_id: int, lo: int, hi: int) -> NDArray[np.uint8]:
+        """`(hi - lo, H, W) uint8` stored strips of an experience's references lo..hi-1."""
+        if not 0 <= lo < hi:
+            raise ValueError(f"reference range [{lo}, {hi}) is empty or negative")
+        rows = self._conn().execute(
+            "SELECT codec, image FROM experience_frames WHERE experience_id = ? AND idx >= ? "
+            "AND idx < ? ORDER BY idx",
+            (experience_id, lo, hi),
+        ).fetchall()
+        if len(rows) != hi - lo:
+            raise RecordNotFound(
+                f"experience {experience_id} has no references {lo}..{hi - 1} "
+                f"({len(rows)} of {hi - lo} found)"
+            )
+        return np.stack([decode_image(b, c) for c, b in rows])
+
+    def experience_images_at(
+        self, experience_id: int, indices: Sequence[int]
+    ) -> NDArray[np.uint8]:
+        """`(K, H, W) uint8` stored strips of an experience's references `indices`
+        (increasing)."""
+        idx = [int(i) for i in indices]
+        if not idx or idx[0] < 0 or any(b <= a for a, b in itertools.pairwise(idx)):
+            raise ValueError("reference indices must be non-empty, increasing and >= 0")
+        rows = _rows_in(
+            self._conn(),
+            "SELECT codec, image FROM experience_frames WHERE experience_id = ? AND idx",
+            experience_id, idx, " ORDER BY idx",
+        )  # fmt: skip
+        if len(rows) != len(idx):
+            raise RecordNotFound(
+                f"experience {experience_id} lacks {len(idx) - len(rows)} of the references "
+                "asked for"
+            )
+        return np.stack([decode_image(b, c) for c, b in rows])
+
+    def run_sample_images(self, run_id: int, seqs: Sequence[int]) -> NDArray[np.uint8]:
+        """`(K, H, W) uint8` recorded panoramas of run steps `seqs` (any order, returned in
+        that order), read by primary key a few hundred at a time."""
+        want = [int(s) for s in seqs]
+        if not want:
+            raise ValueError("no run steps asked for")
+        unique = sorted(set(want))
+        rows = _rows_in(
+            self._conn(), "SELECT seq, codec, image FROM run_samples WHERE run_id = ? AND seq",
+            run_id, unique,
+        )  # fmt: skip
+        found = {int(q): decode_image(b, c) for q, c, b in rows}
+        missing = [q for q in unique if q not in found]
+        if missing:
+            raise RecordNotFound(f"run {run_id} has no recorded steps {missing[:5]}")
+        return np.stack([found[q] for q in want])
+
     # -------------------------------------------------------------- runs
     def create_run(
         self,
@@ -1193,6 +1394,30 @@ _INSERT_REFERENCE = (
     "INSERT INTO reference_frames (set_id, idx, frame_seq, distance_m, sharp_turn, codec, image) "
     "VALUES (?, ?, ?, ?, ?, ?, ?)"
 )
+
+_INSERT_EXPERIENCE_FRAME = (
+    "INSERT INTO experience_frames (experience_id, idx, sample_seq, distance_m, offset_rad, "
+    "codec, image) VALUES (?, ?, ?, ?, ?, ?, ?)"
+)
+
+_EXPERIENCE_SELECT = (
+    "SELECT id, route_id, reference_set_id, run_id, created_unix_s, count, bytes, info "
+    "FROM experiences"
+)
+
+
+def _experience_record(row: Sequence[Any]) -> ExperienceRecord:
+    return ExperienceRecord(
+        id=int(row[0]),
+        route_id=int(row[1]),
+        reference_set_id=int(row[2]),
+        run_id=None if row[3] is None else int(row[3]),
+        created_unix_s=float(row[4]),
+        count=int(row[5]),
+        bytes=int(row[6]),
+        info=json.loads(row[7]),
+    )
+
 
 _RUN_SELECT = (
     "SELECT id, route_id, reference_set_id, method, state, started_unix_s, ended_unix_s, "

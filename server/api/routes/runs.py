@@ -16,7 +16,10 @@ def start_run(body: RunCreate, runtime: RuntimeDep) -> RunStarted:
     """Repeat a taught route from where the robot stands on it, forward or in reverse
     (turning on the spot first when it faces the other way); 409 with a hint when it is not
     on the route, or busy."""
-    started = runtime.start_run(body.route_id, body.method, body.direction, body.to_m)
+    experiences = body.experiences if isinstance(body.experiences, bool) else list(body.experiences)
+    started = runtime.start_run(
+        body.route_id, body.method, body.direction, body.to_m, experiences=experiences
+    )
     return RunStarted(
         run_id=started.run_id,
         references_selected=started.references_selected,

@@ -1,0 +1,233 @@
+"""`ExperienceCatalog`: keep completed runs as experiences of their route; load them for runs.
+
+Keeping run R of route X (`keep`): R must have followed X forward to its end (state
+"completed") with its recorded steps still there, and not be kept already. Its localised
+steps (along-route distance, theta_delta; steps with localisation lost are left out) pick one
+frame per reference of the reference set R ran on (`core.experiences.pick_frames`: a place
+no step came near refuses the whole run, 422, naming the places); the frames' template
+regions are cut as the set's were (`core.route.crop_strips`, with the rear strip on the right)
+and stored with the set's codec in the experience's own rows, so the experience outlives
+the run's recorded steps (`RouteStore.drop_run_samples`). It goes with its route or its
+reference set.
+
+A run uses the experiences aligned with its reference set (`load_experiences`, read by
+window, `server.store.experience_references`); a reverse run uses none (the strips are of
+the route's forward view).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.experiences import Experience, ExperienceGap, pick_frames
+from core.parallax import rear_image_params, rear_offset
+from core.params import ImageParams
+from core.route import Route, crop_strips
+from server.services.errors import Conflict, InvalidRequest, NotFound
+from server.services.models import ExperienceInfo
+from server.store import ExperienceEntry, ExperienceRecord, RecordNotFound, RouteStore
+from server.store.experience_references import ExperienceReferences
+
+#: Frames read, cut and encoded at a time when a run is kept (bounded memory).
+_BATCH = 256
+
+
+@contextlib.contextmanager
+def _found() -> Iterator[None]:
+    try:
+        yield
+    except RecordNotFound as error:
+        raise NotFound(str(error)) from error
+
+
+def info(record: ExperienceRecord) -> ExperienceInfo:
+    return ExperienceInfo(
+        id=record.id,
+        route_id=record.route_id,
+        run_id=record.run_id,
+        reference_set_id=record.reference_set_id,
+        count=record.count,
+        bytes=record.bytes,
+        created_unix_s=record.created_unix_s,
+        condition=record.info.get("condition"),
+    )
+
+
+class ExperienceCatalog:
+    """The experiences of the routes in the store (see the module docstring).
+
+    Parameters
+    ----------
+    store : the route database.
+    load_route : the navigator's route of a reference set (`RouteCatalog.load`).
+    in_use : the experience ids the active run navigates with (deleting one is refused).
+    """
+
+    def __init__(
+        self,
+        store: RouteStore,
+        load_route: Callable[[int], Route],
+        in_use: Callable[[], Sequence[int]],
+    ) -> None:
+        self.store = store
+        self._load_route = load_route
+        self._in_use = in_use
+
+    def of_route(self, route_id: int) -> list[ExperienceInfo]:
+        with _found():
+            self.store.route(route_id)
+        return [info(r) for r in self.store.experiences(route_id)]
+
+    def get(self, route_id: int, experience_id: int) -> ExperienceInfo:
+        return info(self._record(route_id, experience_id))
+
+    def delete(self, route_id: int, experience_id: int) -> ExperienceInfo:
+        """Drop an experience (`Conflict` while the active run uses it)."""
+        record = self._record(route_id, experience_id)
+        if experience_id in self._in_use():
+            raise Conflict(
+                f"experience {experience_id} is in use by the active run: stop it first"
+            )
+        with _found():
+            self.store.delete_experience(experience_id)
+        return info(record)
+
+    def _record(self, route_id: int, experience_id: int) -> ExperienceRecord:
+        with _found():
+            self.store.route(route_id)
+            record = self.store.experience(experience_id)
+        if record.route_id != route_id:
+            raise NotFound(f"route {route_id} has no experience {experience_id}")
+        return record
+
+    def keep(self, route_id: int, run_id: int) -> ExperienceInfo:
+        """Keep completed run `run_id` of route `route_id` as an experience (see the module
+        docstring): `NotFound` for an unknown route or run, `Conflict` for a run of another
+        route, not completed, in reverse, kept already or without its recorded steps,
+        `InvalidRequest` when its frames do not cover every place of the route."""
+        store = self.store
+        with _found():
+            store.route(route_id)
+            run = store.run(run_id)
+        if run.route_id != route_id:
+            raise Conflict(f"run {run_id} followed route {run.route_id}, not route {route_id}")
+        if run.state != "completed":
+            why = f" ({run.stop_reason})" if run.stop_reason else ""
+            raise Conflict(
+                f"run {run_id} did not complete: it is {run.state}{why}; only a run that "
+                "reached the end of the route is kept"
+            )
+        if run.info.get("direction", "forward") != "forward":
+            raise Conflict(f"run {run_id} followed the route in reverse: experiences are "
+                           "kept from forward runs")
+        set_id = run.reference_set_id
+        if any(e.run_id == run_id for e in store.experiences(route_id, reference_set_id=set_id)):
+            raise Conflict(f"run {run_id} is kept already as an experience of route {route_id}")
+        if run.info.get("samples_dropped"):
+            raise Conflict(f"run {run_id}'s recorded steps were dropped: nothing to keep")
+        route = self._load_route(set_id)
+        samples = [s for s in store.run_samples(run_id, images=False) if s.localisation_ok]
+        theta = [s.diagnostics.get("theta_delta_rad") for s in samples]
+        usable = [(s, t) for s, t in zip(samples, theta, strict=True) if t is not None]
+        if len(usable) < 2:
+            raise InvalidRequest(f"run {run_id} recorded no localised steps to keep")
+        try:
+            pick = pick_frames(
+                route,
+                np.array([s.distance_m for s, _t in usable]),
+                np.array([float(t) for _s, t in usable]),
+            )
+        except ExperienceGap as gap:
+            raise InvalidRequest(
+                f"run {run_id} covers too little of route {route_id}: {gap}"
+            ) from gap
+        seqs = [usable[int(i)][0].seq for i in pick.samples]
+        entries = [
+            ExperienceEntry(q, float(d), float(o))
+            for q, d, o in zip(seqs, pick.distances_m, pick.offsets_rad, strict=True)
+        ]
+        meta = store.reference_set(set_id, entries=False).params
+        image = ImageParams(
+            patch_px=int(meta["patch_px"]), template_fov_deg=float(meta["template_fov_deg"])
+        )
+        rear_fov = float(meta.get("rear_fov_deg", 0.0))
+        record = store.add_experience(
+            route_id, set_id, run_id, entries,
+            self._strips(run_id, seqs, image, rear_fov, int(meta["panorama_width"])),
+            codec=str(meta.get("codec", store.image_codec)),
+            info={"condition": run.condition, "method": run.method,
+                  "run_started_unix_s": run.started_unix_s},
+        )  # fmt: skip
+        return info(record)
+
+    def _strips(
+        self, run_id: int, seqs: list[int], image: ImageParams, rear_fov_deg: float, width: int
+    ) -> Iterator[NDArray[np.uint8]]:
+        """The stored image of each experience reference: its frame's template region (and
+        the rear one on its right), as `server.services.references` stores a set's."""
+        for k in range(0, len(seqs), _BATCH):
+            pano = self.store.run_sample_images(run_id, seqs[k : k + _BATCH])
+            if pano.shape[2] != width:
+                raise Conflict(
+                    f"run {run_id}'s frames are {pano.shape[2]} px wide, its references {width}"
+                )
+            strips = crop_strips(pano, image)
+            if rear_fov_deg > 0:
+                rear = crop_strips(
+                    pano, rear_image_params(image, rear_fov_deg), rear_offset(width)
+                )
+                strips = np.concatenate([strips, rear], axis=2)
+            yield from strips
+
+
+def load_experiences(
+    store: RouteStore,
+    route: Route,
+    reference_set_id: int,
+    ids: Sequence[int] | None = None,
+    *,
+    windowed: bool = True,
+) -> tuple[tuple[Experience, ...], tuple[int, ...]]:
+    """The experiences aligned with reference set `reference_set_id` (its `route`), in id
+    order, and their ids: all of them, or exactly `ids` (`InvalidRequest` naming an id that
+    is not one of them; a replay of a run whose experience was deleted cannot be made)."""
+    with _found():
+        route_id = store.reference_set(reference_set_id, entries=False).route_id
+    records = {r.id: r for r in store.experiences(route_id, reference_set_id=reference_set_id)}
+    if ids is None:
+        chosen = sorted(records)
+    else:
+        chosen = [int(i) for i in ids]
+        unknown = [i for i in chosen if i not in records]
+        if unknown:
+            raise InvalidRequest(
+                f"experience(s) {unknown} are not experiences of route {route_id} on its "
+                f"reference set {reference_set_id} (deleted, or kept for another set)"
+            )
+    height, front_width = route.references.front_shape
+    rear = route.references.rear_shape
+    out = []
+    for exp_id in chosen:
+        with _found():
+            _seqs, _d, offsets = store.experience_table(exp_id)
+        block, ahead = (32, 2) if windowed else (max(route.n_references, 1), 0)
+        source = ExperienceReferences(
+            store, exp_id, n_references=records[exp_id].count, height=height,
+            front_width=front_width, rear_width=0 if rear is None else rear[1],
+            block=block, ahead=ahead,
+        )  # fmt: skip
+        out.append(Experience(source, offsets, label=f"experience {exp_id}"))
+    return tuple(out), tuple(chosen)
+
+
+def close_experiences(experiences: Sequence[Experience]) -> None:
+    """Stop the experiences' read-ahead threads (after the run that used them)."""
+    for exp in experiences:
+        close: Any = getattr(exp.references, "close", None)
+        if callable(close):
+            close()

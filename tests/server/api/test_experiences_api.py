@@ -1,0 +1,212 @@
+"""Experiences (issue 18) through the real stack: the console app on the simulator (REST via
+TestClient, the real Runtime, store and navigator; no mocks).
+
+A 15 m straight route is taught at 12:37 (sunny) and repeated at 16:47 (dusk); that run is
+kept as an experience, and a second dusk run navigates with the teaching and the dusk
+experience: it completes, uses the dusk experience on most frames, and `retrace replay`
+reproduces every decision and every experience choice, also after the kept run's recorded
+steps are dropped. Then the REST lifecycle with its refusals.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from core.experiences import place_tolerances_m
+from server.app import create_app
+from server.config import ServerSettings, Settings
+from server.eval.scripted import drive_polyline
+from server.hardware import hardware_from_sim
+from server.services.replay import replay_run
+from server.sim.conditions import TEACHING_CONDITION
+from server.sim.hardware import SimHardware
+from tests.conftest import TEST_CLIENT_HOST
+
+pytestmark = pytest.mark.slow
+
+DUSK = "16:47-dusk"
+POINTS = [(0.0, 0.0), (15.0, 0.0)]
+
+
+@dataclass
+class Stack:
+    client: TestClient
+    runtime: Any
+    route_id: int
+    other_route_id: int
+    dusk_run_id: int
+
+
+def _reset(client: TestClient, x_m: float, condition: str) -> None:
+    r = client.post(
+        "/api/sim/reset", json={"x_m": x_m, "y_m": 0.0, "theta_deg": 0.0, "condition": condition}
+    )
+    assert r.status_code == 200, r.text
+    client.app.state.runtime.hardware.clock.sleep(0.5)  # type: ignore[attr-defined]
+
+
+def _run(client: TestClient, route_id: int, **extra: Any) -> dict[str, Any]:
+    """A run from the route's start at dusk, until it ends; its record."""
+    _reset(client, 0.0, DUSK)
+    r = client.post("/api/runs", json={"route_id": route_id, **extra})
+    assert r.status_code == 200, r.text
+    run_id = r.json()["run_id"]
+    info = client.app.state.runtime.wait_run(run_id, timeout_s=120.0)  # type: ignore[attr-defined]
+    assert info.state != "running"
+    return dict(client.get(f"/api/runs/{run_id}").json())
+
+
+def _teach(client: TestClient, name: str, points: list[tuple[float, float]]) -> int:
+    runtime = client.app.state.runtime  # type: ignore[attr-defined]
+    (x0, _), (x1, _) = points[0], points[1]
+    _reset(client, x0, TEACHING_CONDITION)
+    route_id = int(client.post("/api/teach/start", json={"name": name}).json()["route_id"])
+    drive_polyline(runtime, points)
+    assert client.post("/api/teach/stop").status_code == 200
+    r = client.post(
+        f"/api/routes/{route_id}/references", json={"max_separation_m": 0.35, "max_rotation_deg": 5}
+    )
+    assert r.status_code == 200, r.text
+    del x1
+    return route_id
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    os.environ.pop("RETRACE_CONFIG", None)
+    data: Path = tmp_path_factory.mktemp("experiences") / "routes_db"
+    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=50.0)
+    app = create_app(
+        Settings(
+            hardware="sim", routes_db=data,
+            server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST]),
+        ),
+        hardware=hardware_from_sim(sim), live_view=False,
+    )  # fmt: skip
+    with TestClient(app) as client:
+        route_id = _teach(client, "experience route", POINTS)
+        other = _teach(client, "elsewhere", [(15.0, 0.0), (18.0, 0.0)])
+        dusk = _run(client, route_id)
+        assert dusk["state"] == "completed", dusk["stop_reason"]
+        assert dusk["experiences"] == []  # none kept yet
+        yield Stack(client, app.state.runtime, route_id, other, dusk["run_id"])
+
+
+@pytest.fixture(scope="module")
+def kept(stack: Stack) -> dict[str, Any]:
+    r = stack.client.post(
+        f"/api/routes/{stack.route_id}/experiences", json={"run_id": stack.dusk_run_id}
+    )
+    assert r.status_code == 201, r.text
+    return dict(r.json())
+
+
+def test_keeping_a_completed_run_makes_an_experience_of_every_place(
+    stack: Stack, kept: dict[str, Any]
+) -> None:
+    route = stack.client.get(f"/api/routes/{stack.route_id}").json()
+    assert kept["run_id"] == stack.dusk_run_id and kept["route_id"] == stack.route_id
+    assert kept["count"] == route["reference_count"] and kept["bytes"] > 0
+    assert kept["condition"] == DUSK and kept["created"].endswith("+00:00")
+    listed = stack.client.get(f"/api/routes/{stack.route_id}/experiences").json()
+    assert [e["id"] for e in listed] == [kept["id"]]
+    # each place got the run's frame nearest it, with the run's heading there
+    store = stack.runtime.store
+    _seqs, distances, offsets = store.experience_table(kept["id"])
+    ref_d = store.reference_table(kept["reference_set_id"])[1]
+    gap = np.abs(distances - (ref_d - ref_d[0]))
+    assert np.all(gap <= place_tolerances_m(ref_d)) and np.median(gap) < 0.04
+    assert np.max(np.abs(np.degrees(offsets))) < 10.0
+
+
+def test_a_dusk_run_with_the_dusk_experience_uses_it_and_replays_identically(
+    stack: Stack, kept: dict[str, Any]
+) -> None:
+    run = _run(stack.client, stack.route_id)
+    print(f"\ndusk run with the dusk experience: {run['metrics']}")
+    assert run["state"] == "completed", run["stop_reason"]
+    assert run["experiences"] == [kept["id"]]
+    samples = stack.runtime.store.run_samples(run["run_id"], images=False)
+    used_a = np.array([s.diagnostics["experience_a"] for s in samples])
+    share = float(np.mean(used_a == 1))
+    print(f"frames using the dusk experience at A: {share:.0%} of {used_a.size}")
+    assert share > 0.6
+    best = np.array([s.diagnostics["experience_best"] for s in samples])
+    assert best.shape[1] == 2 and np.median(best[:, 1]) > np.median(best[:, 0])
+    if "lateral_cm" in run["metrics"]:
+        assert run["metrics"]["lateral_cm"]["max"] <= 15.0
+    report = replay_run(stack.runtime.store, run["run_id"])
+    assert report.identical, report.to_json()
+    assert report.experiences == (kept["id"],) and report.frames == len(samples)
+    # the kept run's recorded steps go; the experience (its own copies) stays usable
+    assert stack.runtime.store.drop_run_samples(stack.dusk_run_id) > 0
+    again = replay_run(stack.runtime.store, run["run_id"])
+    assert again.identical, again.to_json()
+
+
+def test_a_run_may_opt_out_of_experiences_or_name_them(
+    stack: Stack, kept: dict[str, Any]
+) -> None:
+    c = stack.client
+    _reset(c, 0.0, DUSK)
+    for bad in (1, "yes", [0], [kept["id"] + 1000]):
+        r = c.post("/api/runs", json={"route_id": stack.route_id, "experiences": bad})
+        assert r.status_code == 422, (bad, r.text)
+    assert "not experiences of route" in r.json()["detail"]
+    r = c.post("/api/runs", json={"route_id": stack.route_id, "experiences": False})
+    assert r.status_code == 200, r.text
+    run_id = r.json()["run_id"]
+    assert c.get(f"/api/runs/{run_id}").json()["experiences"] == []
+    c.post(f"/api/runs/{run_id}/stop")
+    samples = stack.runtime.store.run_samples(run_id, images=False)
+    assert all("experience_best" not in s.diagnostics for s in samples)
+    assert all(s.diagnostics["experience_a"] == 0 for s in samples)
+
+
+def test_keeping_refuses_what_is_no_experience_of_the_route(
+    stack: Stack, kept: dict[str, Any]
+) -> None:
+    c = stack.client
+    route, exp_id = stack.route_id, kept["id"]
+    assert c.post("/api/routes/9999/experiences", json={"run_id": 1}).status_code == 404
+    r = c.post(f"/api/routes/{route}/experiences", json={"run_id": 9999})
+    assert r.status_code == 404 and "no run 9999" in r.json()["detail"]
+    r = c.post(f"/api/routes/{route}/experiences", json={"run_id": "x"})
+    assert r.status_code == 422
+    r = c.post(f"/api/routes/{route}/experiences", json={"run_id": 1, "extra": 1})
+    assert r.status_code == 422
+    r = c.post(f"/api/routes/{stack.other_route_id}/experiences",
+               json={"run_id": stack.dusk_run_id})
+    assert r.status_code == 409 and "not route" in r.json()["detail"]
+    r = c.post(f"/api/routes/{route}/experiences", json={"run_id": stack.dusk_run_id})
+    assert r.status_code == 409 and "kept already" in r.json()["detail"]
+    # a run that ended at 6 m of 15 m completed, but covers too little of the route
+    short = _run(c, route, to_m=6.0, experiences=False)
+    assert short["state"] == "completed", short["stop_reason"]
+    r = c.post(f"/api/routes/{route}/experiences", json={"run_id": short["run_id"]})
+    assert r.status_code == 422 and "covers too little" in r.json()["detail"], r.text
+    assert "places" in r.json()["detail"]
+    # a stopped run
+    _reset(c, 0.0, DUSK)
+    stopped = c.post("/api/runs", json={"route_id": route, "experiences": False}).json()
+    c.post(f"/api/runs/{stopped['run_id']}/stop")
+    r = c.post(f"/api/routes/{route}/experiences", json={"run_id": stopped["run_id"]})
+    assert r.status_code == 409 and "did not complete" in r.json()["detail"]
+    # deleting: another route's id, an unknown id, then the experience itself
+    assert c.delete(f"/api/routes/{stack.other_route_id}/experiences/{exp_id}").status_code == 404
+    assert c.delete(f"/api/routes/{route}/experiences/{exp_id + 1000}").status_code == 404
+    r = c.delete(f"/api/routes/{route}/experiences/{exp_id}")
+    assert r.status_code == 200 and r.json()["id"] == exp_id
+    assert c.get(f"/api/routes/{route}/experiences").json() == []
+    assert c.delete(f"/api/routes/{route}/experiences/{exp_id}").status_code == 404
+    assert c.get("/api/routes/9999/experiences").status_code == 404
+    assert math.isfinite(kept["created_unix_s"])
