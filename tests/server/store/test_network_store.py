@@ -31,7 +31,7 @@ def _version_2_database(path: Path) -> None:
 def test_a_version_2_database_migrates_to_3_keeping_routes(tmp_path: Path) -> None:
     _version_2_database(tmp_path / "retrace.sqlite")
     with RouteStore.open_in(tmp_path) as store:
-        assert store.schema_version == SCHEMA_VERSION == 3
+        assert store.schema_version == SCHEMA_VERSION >= 3  # and on (4: experiences)
         assert [r.name for r in store.routes()] == ["north", "south"]
         net = NetworkTables(store)
         place = net.add_place("gate", 4, 12.5)
