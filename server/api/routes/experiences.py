@@ -19,7 +19,7 @@ ExperienceIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="an experien
     "/{route_id}/experiences",
     response_model=ExperiencePublic,
     status_code=status.HTTP_201_CREATED,
-    responses=errors(404, 409, 422),
+    responses=errors(400, 404, 409, 422),
 )
 def keep_experience(
     route_id: RouteIdPath, body: ExperienceCreate, runtime: RuntimeDep
