@@ -14,6 +14,8 @@ Core figures (medians, one core: OpenCV limited to one thread while measuring):
   meaningful when other processes share the cores (wall time then includes waiting);
 * `baselines` - `icc11_spatial_ms` (direct spatial correlation) and `icc11_numpy_fft_ms`
   (one plain numpy FFT correlation per reference), same inputs, same run.
+* `update_experiences{1,3}[_cpu]_ms`, `update_experiences_ratio_3_1` - the update with the
+  teaching alone and with two experiences more (`server.commands.bench_experiences`).
 
 Extending (simulator `render_ms`, console teleop latency, ...): append an entry to
 `BENCHMARKS`, a tuple of `(name, "package.module:function")`. The function takes no
@@ -54,6 +56,7 @@ BENCHMARKS: tuple[tuple[str, str], ...] = (
     ("render", "server.commands.bench_render:render_benchmarks"),
     ("teleop", "server.commands.bench_teleop:teleop_benchmarks"),
     ("localise", "server.commands.bench_localise:localise_benchmarks"),
+    ("experiences", "server.commands.bench_experiences:experience_benchmarks"),
 )
 
 #: Entries run only when asked for (`--only NAME`, or their own option): longer than the
