@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from core.params import NavParams, SteeringParams
 from server.config import RealismName
 from server.eval.experiments import (
+    EXPERIENCES_SUFFIX,
     NETWORK,
     NO_DISTURBANCE,
     TEACH_CONDITION,
@@ -109,6 +110,7 @@ class TaughtRoute:
     length_m : route length reported by the services (odometric).
     frames, references, reference_bytes : teaching and selection counts.
     wall_s, sim_s : how long teaching took.
+    kept : the conditions of the runs kept as its experiences (`server.eval.experiences_eval`).
     """
 
     route: str
@@ -124,6 +126,7 @@ class TaughtRoute:
     wall_s: float
     sim_s: float
     attempts: int = 1
+    kept: tuple[str, ...] = ()
 
     @property
     def taught_path(self) -> TaughtPath:
@@ -270,7 +273,7 @@ def _world(runtime: Runtime) -> Any:
 
 
 def _start_pose(runtime: Runtime, route: str) -> tuple[float, float, float]:
-    pose = _world(runtime).routes[route].start_pose
+    pose = _world(runtime).routes[route.removesuffix(EXPERIENCES_SUFFIX)].start_pose
     return pose.x_m, pose.y_m, math.degrees(pose.theta_rad)
 
 
@@ -373,7 +376,8 @@ def teach_on(
     with _sim(runtime).scripted() as steps:
         t0 = clock.now()
         route_id = runtime.teach_start(route)
-        points = route_head(_world(runtime).routes[route].waypoints, config.teach_length_m)
+        world_route = _world(runtime).routes[route.removesuffix(EXPERIENCES_SUFFIX)]
+        points = route_head(world_route.waypoints, config.teach_length_m)
         drive_polyline(runtime, points, wait=steps.sleep)
         sim_s = clock.now() - t0
     taught = runtime.teach_stop()
@@ -491,7 +495,8 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
             steps.step()  # a frame at the start, at the restarted time
             t0 = clock.now()
             run_id = runtime.start_run(
-                taught.route_id, method=experiment.method, direction=experiment.direction
+                taught.route_id, method=experiment.method, direction=experiment.direction,
+                experiences=experiment.experiences > 1,
             ).run_id
             steps.run_until(
                 lambda: runtime.get_run(run_id).state != "running",
@@ -502,6 +507,8 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         info = runtime.get_run(run_id)
         if info.state == "running":
             info = runtime.stop_run(run_id)
+        if experiment.route.endswith(EXPERIENCES_SUFFIX):
+            measured["experiences"] = 1 + len(info.experiences)  # the teaching + those used
     finally:
         runtime.close()
     # read back once the runtime has closed: its writer has then committed every step and
@@ -603,6 +610,10 @@ def _teach_job(args: tuple[StackConfig, str]) -> TaughtRoute | TaughtNetwork:
         from server.eval.missions_eval import teach_network
 
         return teach_network(config)
+    if route.endswith(EXPERIENCES_SUFFIX):
+        from server.eval.experiences_eval import teach_with_experiences
+
+        return teach_with_experiences(config, route)
     return teach_route(config, route)
 
 

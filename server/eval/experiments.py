@@ -13,6 +13,10 @@ section V) map onto groups:
   first), forward runs starting at 10 places along it, and missions over the campus
   network of four routes (`NETWORK_ROUTES`, taught into one database) under three
   conditions (`MISSIONS`, `MISSION_CONDITIONS`);
+- ``experiences`` (issue 18): the "short" route taught at 12:37 with runs at 16:47 dusk and
+  13:57 overcast kept as experiences (`EXPERIENCE_ROUTE`, `KEPT_CONDITIONS`), repeated
+  under the hardest conditions (`HARD_CASES`: low sun, late dusk, a changed scene, late
+  autumn) with the teaching alone (`experiences` 1) and with both experiences (3);
 - ``quick``: the reduced CI set on the ~50 m "short" route;
 - ``sweep``: one disturbance at a time along an axis (`server.eval.sweeps`).
 
@@ -33,8 +37,12 @@ Method = Literal["zk", "matsumoto"]
 METHODS: tuple[Method, ...] = ("zk", "matsumoto")
 Occluders = Literal["none", "pedestrians", "market"]
 GROUPS: tuple[str, ...] = (
-    "quick", "lighting", "ground_truth", "occlusion", "long", "odometry", "network", "sweep",
+    "quick", "lighting", "ground_truth", "occlusion", "long", "odometry", "network",
+    "experiences", "sweep",
 )  # fmt: skip
+#: A route name with this suffix is the world route before it, taught together with the
+#: runs kept as its experiences (`server.eval.experiences_eval`).
+EXPERIENCES_SUFFIX = "+experiences"
 Direction = Literal["forward", "reverse"]
 #: Start-anywhere runs of the ``network`` group: this many places spread along the route.
 START_PLACES = 10
@@ -386,6 +394,9 @@ class Experiment:
         (reverse: the run turns round on the spot first).
     mission : Mission, optional
         A mission over the taught network (`route` is then `NETWORK`) instead of one run.
+    experiences : int
+        What the run navigates with: 1 the teaching alone, more the teaching and every
+        experience kept on the route (`route` then ends in `EXPERIENCES_SUFFIX`).
     """
 
     group: str
@@ -401,8 +412,13 @@ class Experiment:
     direction: Direction = "forward"
     start_m: float | None = None
     mission: Mission | None = None
+    experiences: int = 1
 
     def __post_init__(self) -> None:
+        if self.experiences < 1:
+            raise ValueError(f"experiences must be >= 1, got {self.experiences}")
+        if self.experiences > 1 and not self.route.endswith(EXPERIENCES_SUFFIX):
+            raise ValueError(f"runs with experiences need a route ending in {EXPERIENCES_SUFFIX}")
         if (self.mission is not None) != (self.route == NETWORK):
             raise ValueError(f"a mission's route is {NETWORK!r}, and only a mission's")
         if self.group not in GROUPS:
@@ -427,6 +443,11 @@ class Experiment:
     def teach_key(self) -> str:
         """Experiments with the same teach key share one taught route."""
         return self.route
+
+    @property
+    def world_route(self) -> str:
+        """The simulator world's route it runs on."""
+        return self.route.removesuffix(EXPERIENCES_SUFFIX)
 
 
 def _both(
@@ -480,7 +501,7 @@ def full_matrix() -> tuple[Experiment, ...]:
         out += _both(
             "odometry", f"odometry/{case}", "medium", odo, corruption=corruption, label=case
         )
-    return tuple(out + network_experiments())
+    return tuple(out + network_experiments() + experience_experiments())
 
 
 def network_experiments(route: str = "medium", length_m: float = 322.0) -> list[Experiment]:
@@ -510,6 +531,40 @@ def network_experiments(route: str = "medium", length_m: float = 322.0) -> list[
             label=f"start at {at:g} m",
         )
     return out + mission_experiments()
+
+
+#: The ``experiences`` group's route (the short one: runs of its 50 m take ~1.5 min each).
+EXPERIENCE_ROUTE = "short" + EXPERIENCES_SUFFIX
+#: Runs kept as experiences after teaching, in this order (issue 18).
+KEPT_CONDITIONS: tuple[Condition, ...] = (
+    Condition("16:47", "dusk"), Condition("13:57", "overcast"),
+)
+#: The hard repeats of the ``experiences`` group: (slug, condition, disturbance).
+HARD_CASES: tuple[tuple[str, Condition, Disturbance], ...] = (
+    ("low-sun", Condition("9:14", "sunny"), NO_DISTURBANCE),
+    ("dusk", Condition("17:57", "dusk"), NO_DISTURBANCE),
+    ("changed-scene", Condition("12:46", "sunny"), Disturbance(structure=1.0)),
+    ("late-autumn", Condition("12:46", "sunny"), Disturbance(season=1.0)),
+)
+
+
+def experience_experiments(route: str = EXPERIENCE_ROUTE) -> list[Experiment]:
+    """The ``experiences`` group: every `HARD_CASES` repeat with the teaching alone and with
+    the teaching plus the `KEPT_CONDITIONS` experiences, both methods."""
+    out: list[Experiment] = []
+    for slug, condition, disturbance in HARD_CASES:
+        for n in (1, 1 + len(KEPT_CONDITIONS)):
+            out += _both(
+                "experiences",
+                f"experiences/{slug}-e{n}",
+                route,
+                condition,
+                disturbance=disturbance,
+                experiences=n,
+                waypoint_spacing_m=5.0,
+                label=f"{slug}, {n} experience{'s' if n > 1 else ''}",
+            )
+    return out
 
 
 def mission_experiments(

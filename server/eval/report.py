@@ -20,6 +20,7 @@ GROUP_TITLES = {
     "long": "The long route",
     "odometry": "Odometry corruption during the repeat",
     "network": "Reverse runs and starts anywhere (medium route), missions (campus network)",
+    "experiences": "Experiences: the teaching alone and with two kept runs (short route)",
     "sweep": "Robustness sweeps",
 }
 

@@ -223,6 +223,7 @@ class ExperimentResult:
             "along_cm": self.along_cm.to_json(),
             **_sample_json(self.samples),
             "group": e.group,
+            "experiences": e.experiences,
             "route": e.route,
             "label": e.label,
             "occluders": e.occluders,

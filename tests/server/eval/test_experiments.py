@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from server.eval.experiments import (
+    EXPERIENCE_ROUTE,
     METHODS,
     NETWORK,
     NETWORK_ROUTES,
@@ -48,10 +49,13 @@ def test_full_matrix_groups_and_sizes() -> None:
         "long": 14,
         "odometry": 12,
         "network": 62,  # 9 reverse + 10 start-anywhere + 4 missions x 3, both methods
+        "experiences": 16,  # 4 hard cases x (the teaching alone, + 2 experiences), both
     }
     assert len({e.key for e in items}) == len(items)
-    assert routes_needed(items) == ("medium", "long", NETWORK)
+    assert routes_needed(items) == ("medium", "long", NETWORK, EXPERIENCE_ROUTE)
     assert all(e.route == "long" for e in items if e.group == "long")
+    exp = [e for e in items if e.group == "experiences"]
+    assert {e.experiences for e in exp} == {1, 3} and {e.world_route for e in exp} == {"short"}
 
 
 @pytest.mark.parametrize("items", [quick_matrix(), full_matrix()])
