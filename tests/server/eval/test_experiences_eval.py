@@ -1,0 +1,39 @@
+"""`retrace eval`'s ``experiences`` group machinery (issue 18) on the first 12 m of the plaza
+world's short route: teaching with runs kept as experiences, then a hard repeat with the
+teaching alone and with both experiences, measured as the group's results are."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.eval.closed_loop import StackConfig, run_experiment
+from server.eval.experiences_eval import teach_with_experiences
+from server.eval.experiments import EXPERIENCE_ROUTE, KEPT_CONDITIONS, experience_experiments
+from server.eval.results import summary
+from server.store import RouteStore
+
+pytestmark = pytest.mark.slow
+
+
+def test_the_group_teaches_keeps_and_repeats_with_and_without_experiences(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> None:
+    config = StackConfig(
+        world="plaza", seed=3, time_scale=10.0, db_root=tmp_path_factory.mktemp("exp-eval"),
+        keep_recordings=False, teach_length_m=12.0,
+    )  # fmt: skip
+    taught = teach_with_experiences(config, EXPERIENCE_ROUTE)
+    assert taught.route == EXPERIENCE_ROUTE and len(taught.kept) == len(KEPT_CONDITIONS)
+    with RouteStore.open_in(taught.db_dir) as store:
+        kept = store.experiences(taught.route_id)
+        assert [e.info["condition"] for e in kept] == list(taught.kept)
+    dusk = [e for e in experience_experiments() if e.name.startswith("experiences/dusk")]
+    zk = {e.experiences: e for e in dusk if e.method == "zk"}
+    results = [run_experiment(config, taught, zk[n]) for n in (1, 3)]
+    for n, result in zip((1, 3), results, strict=True):
+        assert result.measured["experiences"] == n, result.error
+        assert result.completed, result.stop_reason
+    entries = summary(results, seed=3, quick=False)["experiments"]
+    assert [(e["group"], e["experiences"]) for e in entries] == [
+        ("experiences", 1), ("experiences", 3),
+    ]
