@@ -187,106 +187,103 @@ class RunController:
         if direction == "reverse" and isinstance(experiences, list) and experiences:
             raise InvalidRequest("experiences are of the route's forward view: a reverse run "
                                  "cannot use them")
-        wanted = None if experiences is True else (experiences or [])
+        # the experiences' read-ahead threads end with the run (`finish`), or with their
+        # sources when a start that fails drops them
         exps, exp_ids = (
-            load_experiences(self.store, route, ref_id, wanted)
+            load_experiences(self.store, route, ref_id, None if experiences is True else
+                             (experiences or []))
             if direction == "forward" and experiences is not False
             else ((), ())
         )
         try:
             navigator = Navigator(run_route, params, experiences=exps)
         except ValueError as error:
-            close_experiences(exps)
             raise InvalidRequest(f"cannot navigate this route: {error}") from error
-        try:  # the experiences' read-ahead threads end with a start that fails
-            try:
-                state0 = hw.robot.state()
-            except DriverError as error:
-                raise HardwareUnavailable(f"robot not available: {error}") from error
-            sonars = tuple(hw.robot.sonar_poses)
-            if not sonars:
-                log.warning("run on a robot without sonar poses: no sonar obstacle stop")
-            panorama = recent_panorama()
-            found = self.localiser.localise(route_id, ref_id, route, panorama, params)
-            lateral = check_lateral(found)
-            plan = plan_start(route_id, route, found, direction, sim=sim, lateral=lateral)
-            start_m = plan.start_m
-            theta0 = math.radians(plan.heading_deg)
-            end_m = None if to_m is None else run_end_m(route_id, route, direction, start_m, to_m)
-            # the first step's references read and their spectra built here, not in the loop
-            # (the navigator is not shared yet)
-            navigator.prefetch(navigator.initial_state(start_m, theta_delta_rad=theta0))
-            t0 = hw.clock.now()
-            info: dict[str, Any] = {
-                "hardware": hw.kind,
-                "direction": direction,
-                "start_distance_m": start_m,
-                "start_theta_delta_rad": theta0,
-                "turn_deg": math.degrees(plan.turn_rad),
-                "end_m": end_m,
-                "localisation": _localisation_info(found, lateral),
-                "started_clock_s": t0,
-                "service_params": self.params.to_dict(),
-                "experiences": list(exp_ids),
-            }
-            condition = None
-            if hw.sim is not None:
-                truth = hw.sim.truth()
-                info["start_truth"] = [truth.x_m, truth.y_m, truth.theta_rad]
-                condition = hw.sim.condition
-            with self._activity.lock:
-                self._activity.require_idle("start a run")
-                if route_id in self._activity.deleting:
-                    raise Conflict(f"route {route_id} is being deleted")
-                if self.gate.latched:  # pressed while this run was being prepared
-                    raise Conflict("the E-STOP is latched: release it before starting a run")
-                self._on_stop_reason(None)
-                run_id = self.store.create_run(
-                    route_id,
-                    ref_id,
-                    method=method,
-                    params=params.to_dict(),
-                    condition=condition,
-                    info=info,
-                )
-                with self._lock:
-                    self._requested = None
-                    self._ending = False
-                    self._stall = StallMonitor(self.params)
-                    self._sonars = sonars
-                self._activity.run = RunSession(
-                    store=self.store,
-                    run_id=run_id,
-                    route_id=route_id,
-                    route=run_route,
-                    navigator=navigator,
-                    params=self.params,
-                    started_s=t0,
-                    start_state=state0,
-                    start_distance_m=start_m,
-                    start_theta_delta_rad=theta0,
-                    submit=self._writer.submit,
-                    turn_rad=plan.turn_rad,
-                    direction=direction,
-                    end_m=end_m,
-                    experience_ids=exp_ids,
-                )
-            started = self.get(run_id)
-            with self._lock:
-                self._started_info = started
-            self._on_change()
-            return RunStart(
-                run_id=run_id,
-                references_selected=notice is not None,
-                notice=notice,
-                start_distance_m=start_m,
-                start_heading_deg=plan.heading_deg,
-                direction=direction,
-                turn_deg=math.degrees(plan.turn_rad),
+        try:
+            state0 = hw.robot.state()
+        except DriverError as error:
+            raise HardwareUnavailable(f"robot not available: {error}") from error
+        sonars = tuple(hw.robot.sonar_poses)
+        if not sonars:
+            log.warning("run on a robot without sonar poses: no sonar obstacle stop")
+        panorama = recent_panorama()
+        found = self.localiser.localise(route_id, ref_id, route, panorama, params)
+        lateral = check_lateral(found)
+        plan = plan_start(route_id, route, found, direction, sim=sim, lateral=lateral)
+        start_m = plan.start_m
+        theta0 = math.radians(plan.heading_deg)
+        end_m = None if to_m is None else run_end_m(route_id, route, direction, start_m, to_m)
+        # the first step's references read and their spectra built here, not in the loop
+        # (the navigator is not shared yet)
+        navigator.prefetch(navigator.initial_state(start_m, theta_delta_rad=theta0))
+        t0 = hw.clock.now()
+        info: dict[str, Any] = {
+            "hardware": hw.kind,
+            "direction": direction,
+            "start_distance_m": start_m,
+            "start_theta_delta_rad": theta0,
+            "turn_deg": math.degrees(plan.turn_rad),
+            "end_m": end_m,
+            "localisation": _localisation_info(found, lateral),
+            "started_clock_s": t0,
+            "service_params": self.params.to_dict(),
+            "experiences": list(exp_ids),
+        }
+        condition = None
+        if hw.sim is not None:
+            truth = hw.sim.truth()
+            info["start_truth"] = [truth.x_m, truth.y_m, truth.theta_rad]
+            condition = hw.sim.condition
+        with self._activity.lock:
+            self._activity.require_idle("start a run")
+            if route_id in self._activity.deleting:
+                raise Conflict(f"route {route_id} is being deleted")
+            if self.gate.latched:  # pressed while this run was being prepared
+                raise Conflict("the E-STOP is latched: release it before starting a run")
+            self._on_stop_reason(None)
+            run_id = self.store.create_run(
+                route_id,
+                ref_id,
+                method=method,
+                params=params.to_dict(),
+                condition=condition,
+                info=info,
             )
-        except BaseException:
-            close_experiences(exps)
-            raise
+            with self._lock:
+                self._requested = None
+                self._ending = False
+                self._stall = StallMonitor(self.params)
+                self._sonars = sonars
+            self._activity.run = RunSession(
+                store=self.store,
+                run_id=run_id,
+                route_id=route_id,
+                route=run_route,
+                navigator=navigator,
+                params=self.params,
+                started_s=t0,
+                start_state=state0,
+                start_distance_m=start_m,
+                start_theta_delta_rad=theta0,
+                submit=self._writer.submit,
+                turn_rad=plan.turn_rad,
+                direction=direction,
+                end_m=end_m,
+                experience_ids=exp_ids,
+            )
+        started = self.get(run_id)
+        with self._lock:
+            self._started_info = started
+        self._on_change()
+        return RunStart(
+            run_id=run_id,
+            references_selected=notice is not None,
+            notice=notice,
+            start_distance_m=start_m,
+            start_heading_deg=plan.heading_deg,
+            direction=direction,
+            turn_deg=math.degrees(plan.turn_rad),
+        )
 
     def localise(
         self, route_id: int, recent_panorama: Callable[[], NDArray[np.uint8]]

@@ -201,6 +201,12 @@ def test_keeping_refuses_what_is_no_experience_of_the_route(
     c.post(f"/api/runs/{stopped['run_id']}/stop")
     r = c.post(f"/api/routes/{route}/experiences", json={"run_id": stopped["run_id"]})
     assert r.status_code == 409 and "did not complete" in r.json()["detail"]
+    # not while a run navigates with it
+    _reset(c, 0.0, DUSK)
+    active = c.post("/api/runs", json={"route_id": route}).json()["run_id"]
+    r = c.delete(f"/api/routes/{route}/experiences/{exp_id}")
+    assert r.status_code == 409 and "in use" in r.json()["detail"]
+    c.post(f"/api/runs/{active}/stop")
     # deleting: another route's id, an unknown id, then the experience itself
     assert c.delete(f"/api/routes/{stack.other_route_id}/experiences/{exp_id}").status_code == 404
     assert c.delete(f"/api/routes/{route}/experiences/{exp_id + 1000}").status_code == 404
