@@ -137,6 +137,8 @@ class Localisation:
         of `shift_deg` everywhere: turning the panorama back by it aligns the two).
     parallax_deg : front-minus-rear shift against reference `index` (deg; > 0 left of the
         path facing along the route, `core.lateral_check`; NaN without rear strips).
+    spread_m : 0 for one place; for a start on a stretch the frame cannot pin down
+        (`core.start_stretch`), half the stretch's length (m) around `distance_m`.
     """
 
     on_route: bool
@@ -151,6 +153,7 @@ class Localisation:
     coarse_peak: float
     shift_deg: float
     parallax_deg: float
+    spread_m: float = 0.0
 
 
 def wrap_deg(angle_deg: float) -> float:
@@ -417,7 +420,7 @@ class _Fine:
     parallax_deg: float  # front minus rear shift (deg; NaN: no rear strips or no peak)
 
 
-def _peak_heights(
+def peak_heights(
     turned: NDArray[np.uint8],
     template: Callable[[int], F32],
     refs: NDArray[np.intp],
@@ -465,7 +468,7 @@ def _fine(
     geom = strip_geometry(route.panorama_width, ip)
     turned = np.roll(panorama, -shift_px, axis=1)
     rows = top_rows(route.panorama_height, s)
-    curves, lags, heights = _peak_heights(
+    curves, lags, heights = peak_heights(
         turned, lambda i: route.template(i, ip), refs, ip, params, rows
     )
     if not np.any(np.isfinite(heights)):  # no peak anywhere: the coarse guess stands
@@ -488,7 +491,7 @@ def _rear_shift_deg(route: Route, turned: NDArray[np.uint8], params: NavParams, 
         return math.nan
     ip = params.image
     rear_ip = route.rear_image_params(ip)
-    curves, lags, heights = _peak_heights(
+    curves, lags, heights = peak_heights(
         turned, lambda i: route.rear_template(i, ip), np.array([ref]), rear_ip, params,
         rear_rows(route.panorama_height, params.parallax), rear_offset(route.panorama_width),
     )  # fmt: skip

@@ -173,5 +173,6 @@ export function foundText(r) {
   if (!r.on_route) return `not on the route (best match ${r.peak.toFixed(2)})`;
   const sign = r.heading_deg >= 0 ? "+" : "";
   const facing = r.direction === "reverse" ? ", facing back along the route" : "";
-  return `found at ${r.distance_m.toFixed(1)} m, heading ${sign}${Math.round(r.heading_deg)}°${facing}`;
+  const spread = r.spread_m > 0 ? ` (somewhere within ±${r.spread_m.toFixed(1)} m: the view is alike there)` : "";
+  return `found at ${r.distance_m.toFixed(1)} m${spread}, heading ${sign}${Math.round(r.heading_deg)}°${facing}`;
 }

@@ -108,6 +108,7 @@ def recorded_start(nav: Navigator, info: dict[str, Any]) -> NavState:
     at which heading to it), so every re-run of its steps begins where the run did."""
     return nav.initial_state(
         float(info.get("start_distance_m", 0.0)),
+        start_sigma_m=float(info.get("start_sigma_m", 0.0)),
         theta_delta_rad=float(info.get("start_theta_delta_rad", 0.0)),
     )
 

@@ -221,6 +221,7 @@ class RunSession:
         start_state: RobotState,
         start_distance_m: float = 0.0,
         start_theta_delta_rad: float = 0.0,
+        start_sigma_m: float = 0.0,
         record: bool = True,
         submit: Callable[..., None] | None = None,
         turn_rad: float = 0.0,
@@ -240,8 +241,9 @@ class RunSession:
         self.started_s = started_s
         self.start_distance_m = start_distance_m
         self.start_theta_delta_rad = start_theta_delta_rad
+        self.start_sigma_m = start_sigma_m  # the initial belief's spread (m)
         self.nav_state: NavState = navigator.initial_state(
-            start_distance_m, theta_delta_rad=start_theta_delta_rad
+            start_distance_m, start_sigma_m=start_sigma_m, theta_delta_rad=start_theta_delta_rad
         )
         self.prev_state = start_state
         #: the turn on the spot before setting off (`core.turn_in_place`), while it lasts
@@ -357,7 +359,9 @@ class RunSession:
         self.turned_rad = turn.turned_rad
         self.start_theta_delta_rad += turn.turned_rad
         self.nav_state = self.navigator.initial_state(
-            self.start_distance_m, theta_delta_rad=self.start_theta_delta_rad
+            self.start_distance_m,
+            start_sigma_m=self.start_sigma_m,
+            theta_delta_rad=self.start_theta_delta_rad,
         )
         self.prev_state = state
         self.started_s = t_s

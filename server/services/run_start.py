@@ -37,6 +37,7 @@ from core.params import NavParams
 from core.reverse import reverse_distance_m
 from core.route import Route
 from core.start_check import StartCheck, check_start
+from core.start_stretch import StretchParams, admit, find_stretch
 from core.turn_in_place import turn_for
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
 
@@ -142,8 +143,11 @@ class RouteLocaliser:
     """Localises panoramas along routes, keeping the coarse index of the last reference set
     (`core.global_localisation.RouteIndex`, ~12 MB per km) for the next query on it."""
 
-    def __init__(self, settings: LocaliseParams | None = None) -> None:
+    def __init__(
+        self, settings: LocaliseParams | None = None, stretch: StretchParams | None = None
+    ) -> None:
         self.settings = settings if settings is not None else LocaliseParams()
+        self.stretch = stretch if stretch is not None else StretchParams()
         self._lock = threading.Lock()
         self._cached: tuple[int, RouteIndex] | None = None
 
@@ -166,6 +170,10 @@ class RouteLocaliser:
             else:
                 index = RouteIndex(route, params, self.settings)
             found = localise(index.route, panorama, params, index=index, settings=self.settings)
+            if not found.on_route:  # perhaps a stretch one frame cannot pin down
+                stretch = find_stretch(index.route, panorama, params, found, self.stretch,
+                                       self.settings)  # fmt: skip
+                found = admit(found, stretch, self.stretch, self.settings) or found
         except ValueError as error:
             raise Conflict(
                 f"route {route_id} cannot be localised with this camera: {error} (the camera "
@@ -207,12 +215,15 @@ class StartPlan:
     heading_deg : the robot's heading relative to that way, before any turn (deg, CCW +).
     turn_rad : the turn on the spot before setting off (rad, CCW +; 0 for none): the
         heading back onto the route when it is more than `MAX_START_HEADING_DEG` off.
+    start_sigma_m : the spread of the run's initial belief around `start_m` (m; 0: all on
+        one place; `core.start_stretch` for a start one frame could not pin down).
     """
 
     direction: Direction
     start_m: float
     heading_deg: float
     turn_rad: float
+    start_sigma_m: float = 0.0
 
 
 def plan_start(
@@ -267,7 +278,10 @@ def plan_start(
                 + " Or follow the route the other way.",
             )
         d = 0.0
-    return StartPlan(direction=direction, start_m=d, heading_deg=heading, turn_rad=turn)
+    return StartPlan(
+        direction=direction, start_m=d, heading_deg=heading, turn_rad=turn,
+        start_sigma_m=found.spread_m,
+    )  # fmt: skip
 
 
 #: A run's own end (`to_m`) must lie at least this far (m) ahead of where it starts.

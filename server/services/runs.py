@@ -199,12 +199,17 @@ class RunController:
         end_m = None if to_m is None else run_end_m(route_id, route, direction, start_m, to_m)
         # the first step's references read and their spectra built here, not in the loop
         # (the navigator is not shared yet)
-        navigator.prefetch(navigator.initial_state(start_m, theta_delta_rad=theta0))
+        navigator.prefetch(
+            navigator.initial_state(
+                start_m, start_sigma_m=plan.start_sigma_m, theta_delta_rad=theta0
+            )
+        )
         t0 = hw.clock.now()
         info: dict[str, Any] = {
             "hardware": hw.kind,
             "direction": direction,
             "start_distance_m": start_m,
+            "start_sigma_m": plan.start_sigma_m,
             "start_theta_delta_rad": theta0,
             "turn_deg": math.degrees(plan.turn_rad),
             "end_m": end_m,
@@ -247,6 +252,7 @@ class RunController:
                 started_s=t0,
                 start_state=state0,
                 start_distance_m=start_m,
+                start_sigma_m=plan.start_sigma_m,
                 start_theta_delta_rad=theta0,
                 submit=self._writer.submit,
                 turn_rad=plan.turn_rad,
@@ -594,6 +600,7 @@ def _localisation_info(found: Localisation, lateral: LateralCheck) -> dict[str, 
         "heading_deg": found.heading_deg,
         "peak": found.peak,
         "margin": found.margin,
+        "spread_m": found.spread_m,
         "second_distance_m": (
             found.second_distance_m if math.isfinite(found.second_distance_m) else None
         ),

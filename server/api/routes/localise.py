@@ -28,7 +28,9 @@ class LocalisePublic(BaseModel):
     there: not on the route, beside the taught path, at the end it would drive to.
     `on_route` is false beside the path too (`beside_path`: the place matched, the path
     did not); `parallax_deg` is the front-minus-rear ICC shift that tells
-    (`core.lateral_check`: > 0 left of the path, null when not measured).
+    (`core.lateral_check`: > 0 left of the path, null when not measured). `spread_m` > 0:
+    the view is alike along a stretch of the route, `distance_m` is its middle and a run
+    starts with its belief spread over +/- `spread_m` (`core.start_stretch`).
     """
 
     on_route: bool
@@ -46,6 +48,7 @@ class LocalisePublic(BaseModel):
     notice: str | None = None
     parallax_deg: float | None = None
     beside_path: bool = False
+    spread_m: float = 0.0
 
     @classmethod
     def from_localised(cls, loc: Localised) -> LocalisePublic:
@@ -71,6 +74,7 @@ class LocalisePublic(BaseModel):
                 else None
             ),
             beside_path=f.on_route and not loc.on_route,
+            spread_m=f.spread_m,
         )
 
 

@@ -4,16 +4,19 @@ robot was found (no simulator: `Localisation` values made by hand)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from core.global_localisation import Localisation
+from core.global_localisation import Localisation, LocaliseParams, localise
+from core.image import strip_source_cols
 from core.lateral_check import LateralCheck
 from core.params import NavParams
 from core.route import Route
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
-from server.services.run_start import StartPlan, plan_start, run_end_m
+from server.services.run_start import RouteLocaliser, StartPlan, plan_start, run_end_m
+from tests.core.synthetic import FeatureWorld, straight_route_panoramas
 
 
 def _route(loop: bool = False) -> Route:
@@ -136,3 +139,48 @@ def test_a_robot_beside_the_taught_path_is_refused_with_its_side() -> None:
     assert plan_start(1, ROUTE, _found(7.3), "forward", sim=True, lateral=near).start_m == 7.3
     unknown = LateralCheck(parallax_deg=math.nan, max_parallax_deg=4.0)
     assert plan_start(1, ROUTE, _found(7.3), "reverse", sim=True, lateral=unknown).start_m > 0
+
+
+def test_a_spread_start_is_carried_to_the_plan() -> None:
+    """A start on a stretch (`core.start_stretch`) keeps its spread whichever way the run
+    goes; a start on one place has none."""
+    spread = replace(_found(7.3), spread_m=1.2)
+    assert _plan(spread).start_sigma_m == 1.2
+    assert _plan(replace(spread, direction="reverse"), "reverse").start_sigma_m == 1.2
+    assert _plan(_found(7.3)).start_sigma_m == 0.0
+
+
+def _frozen_route() -> tuple[Route, np.ndarray]:
+    """The feature world's straight route with the view frozen over 4.2-6.3 m, and that
+    view with heavy noise over the frontal template's columns (the view behind clean)."""
+    params = NavParams()
+    world = FeatureWorld.random(seed=4, length_m=12.0)
+    panoramas, d = straight_route_panoramas(world)
+    view = world.panorama(5.25, 0.0, 0.0)
+    panoramas = panoramas.copy()
+    panoramas[12:19] = view
+    route = Route.from_panoramas(panoramas, d, params)
+    cols = strip_source_cols(route.panorama_width, params.image)
+    frame = view.astype(np.float64)
+    frame[:, cols] += np.random.default_rng(1).normal(0.0, 35.0, (frame.shape[0], cols.shape[0]))
+    return route, np.clip(frame, 0, 255).astype(np.uint8)
+
+
+def test_the_localiser_starts_a_frame_it_cannot_pin_down_on_its_stretch() -> None:
+    """The frontal view is noisy, so one place's peak is below the gate and `localise`
+    alone refuses; the stretch of alike references (4.2-6.3 m) with the clean view behind
+    admits it: on the route at 5.25 m +/- 1.05 m. A frame noisy all round stays refused."""
+    route, frame = _frozen_route()
+    params = NavParams()
+    alone = localise(route, frame, params)
+    assert not alone.on_route and alone.peak < LocaliseParams().min_peak
+    found = RouteLocaliser().localise(1, 1, route, frame, params)
+    assert found.on_route
+    assert found.distance_m == pytest.approx(5.25)
+    assert found.spread_m == pytest.approx(1.05)
+    assert _plan(found, route=route).start_sigma_m == pytest.approx(1.05)
+    noisy = np.clip(
+        frame + np.random.default_rng(2).normal(0.0, 130.0, frame.shape), 0, 255
+    ).astype(np.uint8)
+    refused = RouteLocaliser().localise(1, 1, route, noisy, params)
+    assert not refused.on_route and refused.spread_m == 0.0
