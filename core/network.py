@@ -308,13 +308,13 @@ def route_frames(
                                for j in links[parent]} - frames.keys())  # fmt: skip
             for child in children:
                 shared = [j for j in links[parent] if child in (j.route_a, j.route_b)]
-                local = _child_in_parent(routes[child], routes[parent], shared)
+                local = child_in_parent(routes[child], routes[parent], shared)
                 frames[child], groups[child] = local.then(frames[parent]), root
                 queue.append(child)
     return frames, groups
 
 
-def _child_in_parent(
+def child_in_parent(
     child: RouteShape, parent: RouteShape, shared: Sequence[Junction]
 ) -> Transform2D:
     """The rigid transform of `child`'s odometry frame into `parent`'s from the junctions

@@ -31,7 +31,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from core.global_localisation import Localisation, LocaliseParams, peak_heights, top_rows
+from core.global_localisation import (
+    Localisation,
+    LocaliseParams,
+    RouteIndex,
+    localise,
+    peak_heights,
+    top_rows,
+)
 from core.image import strip_geometry
 from core.parallax import rear_offset, rear_rows
 from core.params import NavParams, require_positive
@@ -170,3 +177,21 @@ def admit(
     return replace(
         found, on_route=True, distance_m=stretch.centre_m, spread_m=0.5 * stretch.length_m
     )
+
+
+def localise_on_stretch(
+    route: Route,
+    panorama: NDArray[np.uint8],
+    params: NavParams,
+    *,
+    index: RouteIndex | None = None,
+    settings: LocaliseParams | None = None,
+    stretch: StretchParams | None = None,
+) -> Localisation:
+    """`core.global_localisation.localise`, and where it refuses, the stretch around the
+    place it found when that admits a start (`find_stretch`, `admit`)."""
+    found = localise(route, panorama, params, index=index, settings=settings)
+    if found.on_route:
+        return found
+    around = find_stretch(route, panorama, params, found, stretch, settings)
+    return admit(found, around, stretch, settings) or found

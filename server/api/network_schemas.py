@@ -3,10 +3,12 @@ what a route's deletion took with it (`server.api.routes.network`)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, Field, model_validator
 
+from core.junction_check import Checked
 from core.network import Edge, Leg, Network, Node
 from server.api.schemas import RecordId, RequestBody
 from server.services.missions import MissionInfo
@@ -69,6 +71,18 @@ class PlaceCreated(PlacePublic):
     direction: Direction | None = None
 
 
+class JunctionCreate(RequestBody):
+    """The operator's junction: (route_a at distance_a_m) is the same place as (route_b at
+    distance_b_m); `relative_heading_deg` A's direction of travel there minus B's (deg, CCW
+    positive; 0 when B goes on the way A goes, 180 when it comes back the other way)."""
+
+    route_a: RecordId
+    distance_a_m: Distance
+    route_b: RecordId
+    distance_b_m: Distance
+    relative_heading_deg: Annotated[float, Field(ge=-360.0, le=360.0, allow_inf_nan=False)]
+
+
 class JunctionPublic(BaseModel):
     """(route_a at distance_a_m) is the same place as (route_b at distance_b_m);
     `relative_heading_deg`: A's direction of travel there minus B's (deg, CCW positive);
@@ -91,6 +105,29 @@ class JunctionPublic(BaseModel):
             id=j.id, route_a=j.route_a, distance_a_m=j.distance_a_m, route_b=j.route_b,
             distance_b_m=j.distance_b_m, relative_heading_deg=j.relative_heading_deg,
             confidence=j.confidence, source=j.source, created_unix_s=j.created_unix_s,
+        )  # fmt: skip
+
+
+class RejectedJunctionPublic(BaseModel):
+    """A junction the scan found but left out: on the map the other junctions make, its two
+    ends lie `residual_m` apart, more than `allowed_m` (m; `core.junction_check`). If it is
+    right after all, remove the junction that misplaces the routes and scan again."""
+
+    route_a: int
+    distance_a_m: float
+    route_b: int
+    distance_b_m: float
+    relative_heading_deg: float
+    residual_m: float
+    allowed_m: float
+
+    @classmethod
+    def from_checked(cls, c: Checked) -> RejectedJunctionPublic:
+        j = c.junction
+        return cls(
+            route_a=j.route_a, distance_a_m=j.distance_a_m, route_b=j.route_b,
+            distance_b_m=j.distance_b_m, relative_heading_deg=j.relative_heading_deg,
+            residual_m=c.residual_m, allowed_m=c.allowed_m,
         )  # fmt: skip
 
 
@@ -159,16 +196,20 @@ class MapRoutePublic(BaseModel):
 
 
 class MapPublic(BaseModel):
-    """`GET /api/map`: nodes, edges, the routes drawn, and whether a junction scan is
-    still running (the map changes when it ends)."""
+    """`GET /api/map`: nodes, edges, the routes drawn, whether a junction scan is still
+    running (the map changes when it ends), and the junctions the scans left out because
+    the map could not hold them (`rejected_junctions`)."""
 
     nodes: list[NodePublic]
     edges: list[EdgePublic]
     routes: list[MapRoutePublic]
     scanning: bool
+    rejected_junctions: list[RejectedJunctionPublic] = []
 
     @classmethod
-    def from_network(cls, net: Network, scanning: bool) -> MapPublic:
+    def from_network(
+        cls, net: Network, scanning: bool, rejected: Sequence[Checked] = ()
+    ) -> MapPublic:
         routes = []
         for route_id, shape in net.routes.items():
             path = net.world_path(route_id)
@@ -185,6 +226,7 @@ class MapPublic(BaseModel):
             edges=[EdgePublic.from_edge(e) for e in net.edges],
             routes=routes,
             scanning=scanning,
+            rejected_junctions=[RejectedJunctionPublic.from_checked(c) for c in rejected],
         )
 
 

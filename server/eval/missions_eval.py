@@ -63,6 +63,7 @@ from server.store.db import RouteStore
 from server.store.network import JunctionRecord
 
 if TYPE_CHECKING:
+    from core.junction_check import Checked
     from server.services.missions import MissionInfo
     from server.services.runtime import Runtime
     from server.sim.hardware import SimHardware
@@ -109,6 +110,9 @@ class FoundJunction:
         Distance from the midpoint of `truth_a`, `truth_b` to `true_junction` (m).
     removed : bool
         Removed before the missions, as wrong (`REMOVE_WRONG_JUNCTIONS`).
+    left_out_m : float or None
+        Found by a scan but left out by the map check (`core.junction_check`): how far
+        apart its ends lay on the map (m); None when it was kept.
     """
 
     route_a: str
@@ -122,6 +126,7 @@ class FoundJunction:
     true_junction: tuple[float, float] | None
     error_m: float
     removed: bool = False
+    left_out_m: float | None = None
 
     @property
     def gap_m(self) -> float:
@@ -147,6 +152,7 @@ class FoundJunction:
             "error_m": round(self.error_m, 3) if math.isfinite(self.error_m) else None,
             "right": self.right,
             "removed": self.removed,
+            "left_out_m": None if self.left_out_m is None else round(self.left_out_m, 2),
         }
 
 
@@ -218,6 +224,10 @@ def _teach_network_once(config: StackConfig, routes: Sequence[str]) -> TaughtNet
         found = [
             (record.id, placed(record, parts, pairs)) for record in runtime.network.junctions()
         ]
+        left_out = [
+            replace(placed(_record(c), parts, pairs), left_out_m=c.residual_m)
+            for c in runtime.network.rejected
+        ]
         if REMOVE_WRONG_JUNCTIONS:
             for junction_id, junction in found:
                 if not junction.right:  # as the operator would: DELETE /api/junctions/{id}
@@ -225,7 +235,18 @@ def _teach_network_once(config: StackConfig, routes: Sequence[str]) -> TaughtNet
     finally:
         runtime.close()
     junctions = tuple(replace(j, removed=REMOVE_WRONG_JUNCTIONS and not j.right) for _, j in found)
-    return TaughtNetwork(NETWORK, db_dir, parts, junctions, pairs, time.monotonic() - started)
+    return TaughtNetwork(
+        NETWORK, db_dir, parts, junctions + tuple(left_out), pairs, time.monotonic() - started
+    )
+
+
+def _record(checked: Checked) -> JunctionRecord:
+    """A junction the map check left out, as the record it would have been."""
+    j = checked.junction
+    return JunctionRecord(
+        j.id, j.route_a, j.distance_a_m, j.route_b, j.distance_b_m, j.relative_heading_deg,
+        checked.trust, "scan", 0.0,
+    )  # fmt: skip
 
 
 def placed(
@@ -298,7 +319,7 @@ def junctions_markdown(network: TaughtNetwork) -> str:
             f"{j.route_a} {j.distance_a_m:.1f}", f"{j.route_b} {j.distance_b_m:.1f}",
             f"{j.relative_heading_deg:.1f}", f"{j.confidence:.2f}", xy(j.truth_a),
             xy(j.truth_b), fmt(100 * j.gap_m, 0), xy(j.true_junction), fmt(100 * j.error_m, 0),
-            "✔" if j.right else "✘" + (" (removed)" if j.removed else ""),
+            _verdict(j),
         ]
         for j in network.junctions
     ]  # fmt: skip
@@ -310,7 +331,10 @@ def junctions_markdown(network: TaughtNetwork) -> str:
     missed = [
         f"{a}/{b} at ({p[0]:g}, {p[1]:g})"
         for a, b, p in network.true_pairs
-        if not any({j.route_a, j.route_b} == {a, b} and j.right for j in network.junctions)
+        if not any(
+            {j.route_a, j.route_b} == {a, b} and j.right and j.left_out_m is None
+            for j in network.junctions
+        )
     ]
     tail = (
         "Every true meeting of two routes was found."
@@ -318,6 +342,13 @@ def junctions_markdown(network: TaughtNetwork) -> str:
         else ("Not found: " + ", ".join(missed) + ".")
     )
     return "Junctions found by the scans:\n\n" + markdown_table(header, rows) + "\n\n" + tail
+
+
+def _verdict(j: FoundJunction) -> str:
+    mark = "✔" if j.right else "✘"
+    if j.left_out_m is not None:
+        return f"{mark} left out by the map check (ends {j.left_out_m:.0f} m apart on the map)"
+    return mark + (" (removed)" if j.removed else "")
 
 
 # ------------------------------------------------------------------------------ missions

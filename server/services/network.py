@@ -19,17 +19,19 @@ Missions are planned here, not executed (the executor is the next part).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from core.global_localisation import Localisation, LocaliseParams, RouteIndex, localise
+from core.global_localisation import Localisation, LocaliseParams, RouteIndex, localise, wrap_deg
+from core.junction_check import Checked, JunctionCheckParams, check_junctions
 from core.junctions import (
     JunctionParams,
     Match,
@@ -55,6 +57,7 @@ from core.network import (
 )
 from core.params import NavParams
 from core.route import Route
+from core.start_stretch import localise_on_stretch
 from server.services import references as refs
 from server.services.errors import Conflict, InvalidRequest, NotAtStart, NotFound, ServiceError
 from server.services.metrics import route_distances_m
@@ -129,6 +132,8 @@ class NetworkService:
         self._indexes: OrderedDict[int, tuple[Route, RouteIndex]] = OrderedDict()
         self._scans: ThreadPoolExecutor | None = None
         self._pending: list[Future[list[JunctionRecord]]] = []
+        self.junction_check = JunctionCheckParams()
+        self._rejected: list[Checked] = []
 
     def close(self) -> None:
         """Stop taking scans; wait for the running one. Idempotent."""
@@ -174,7 +179,7 @@ class NetworkService:
         for route_id, set_id in self._routes_with_references():
             try:
                 route, index = self._loaded(set_id)
-                found = localise(
+                found = localise_on_stretch(
                     route, image, self.nav_params, index=index, settings=self.localise_params
                 )
             except (ValueError, NotFound, RecordNotFound):
@@ -203,6 +208,37 @@ class NetworkService:
     # ------------------------------------------------------------------ junctions
     def junctions(self) -> list[JunctionRecord]:
         return self.tables.junctions()
+
+    def add_junction(
+        self,
+        route_a: int,
+        distance_a_m: float,
+        route_b: int,
+        distance_b_m: float,
+        relative_heading_deg: float,
+    ) -> JunctionRecord:
+        """The operator says (route A at a m) is (route B at b m), A's direction of travel
+        there `relative_heading_deg` from B's: kept as it is by every scan, and the first
+        junction the map check takes (`core.junction_check`)."""
+        if route_a == route_b:
+            raise InvalidRequest("a junction joins two different routes")
+        for route_id, distance_m in ((route_a, distance_a_m), (route_b, distance_b_m)):
+            length = self._complete_length(route_id)
+            if not 0.0 <= distance_m <= length + 1e-6:
+                raise InvalidRequest(
+                    f"route {route_id}'s distance must be between 0 and its length "
+                    f"{length:.2f} m, got {distance_m!r}"
+                )
+        if not math.isfinite(relative_heading_deg):
+            raise InvalidRequest(
+                f"relative_heading_deg must be finite, got {relative_heading_deg!r}"
+            )
+        with _found():
+            return self.tables.add_junction(
+                route_a, distance_a_m, route_b, distance_b_m,
+                relative_heading_deg=wrap_deg(relative_heading_deg), confidence=1.0,
+                source="operator",
+            )  # fmt: skip
 
     def remove_junction(self, junction_id: int) -> None:
         """The operator says it is wrong: removed, and never found again."""
@@ -289,7 +325,41 @@ class NetworkService:
             for m in found
             if not any(near(m, k, sep) for k in kept)
         ]
-        return self.tables.replace_found_junctions([route_id], new)
+        return self.tables.replace_found_junctions([route_id], self.held_by_map(route_id, new))
+
+    def held_by_map(self, route_id: int, new: list[JunctionRecord]) -> list[JunctionRecord]:
+        """The `new` junctions of route `route_id` that the map of the others holds
+        (`core.junction_check`; the operator's first, then by confidence); the rest are
+        left out and kept in `rejected` (with why) until the next scan of the route."""
+        stays = [
+            j for j in self.tables.junctions()
+            if j.source == "operator" or route_id not in (j.route_a, j.route_b)
+        ]  # fmt: skip
+        trusted = [(_junction(j), math.inf if j.source == "operator" else j.confidence)
+                   for j in stays]  # fmt: skip
+        candidates = [(replace(_junction(j), id=-1 - k), j.confidence) for k, j in enumerate(new)]
+        verdicts = check_junctions(self._shapes(), trusted + candidates, self.junction_check)
+        out = {-1 - c.junction.id for c in verdicts if c.kept and c.junction.id < 0}
+        rejected = [c for c in verdicts if not c.kept and c.junction.id < 0]
+        for c in rejected:
+            j = c.junction
+            log.warning(
+                "junction route %d at %.1f m = route %d at %.1f m left out: on the map its "
+                "ends lie %.1f m apart (at most %.1f m)", j.route_a, j.distance_a_m,
+                j.route_b, j.distance_b_m, c.residual_m, c.allowed_m,
+            )  # fmt: skip
+        with self._lock:
+            self._rejected = [c for c in self._rejected
+                              if route_id not in (c.junction.route_a, c.junction.route_b)]
+            self._rejected += rejected  # fmt: skip
+        return [j for k, j in enumerate(new) if k in out]
+
+    @property
+    def rejected(self) -> list[Checked]:
+        """Junctions the scans found but the map could not hold (`core.junction_check`),
+        since each route's last scan."""
+        with self._lock:
+            return list(self._rejected)
 
     def _scan_pair(
         self, a_id: int, frames: tuple[TeachFrames, NDArray[np.float64]], b_id: int, b_set: int
@@ -332,11 +402,14 @@ class NetworkService:
         found = localise(
             route_b, pano, self.nav_params, index=index_b, settings=self.localise_params
         )
+        # no other place at all (the fine references of every candidate fell within 3 m of
+        # the best: a stretch of alike views) is no margin, not a margin of peak + 1: on the
+        # campus two wrong junctions came from such frames with "confidence 1.00"
+        margin = found.margin if math.isfinite(found.second_distance_m) else 0.0
         return Match(
             a_id, float(dist[i]), b_id, found.distance_m,
             relative_heading_deg(found.direction, found.heading_deg), found.peak,
-            min(found.margin, 1.0),  # no second place at all: margin peak + 1
-            found.parallax_deg,
+            min(margin, 1.0), found.parallax_deg,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ map and plans
@@ -348,7 +421,13 @@ class NetworkService:
 
     def network(self) -> Network:
         """The map of every complete route with its places and junctions."""
-        shapes = []
+        places = [Place(p.id, p.name, p.route_id, p.distance_m) for p in self.tables.places()]
+        junctions = [_junction(j) for j in self.tables.junctions()]
+        return build_network(list(self._shapes().values()), places, junctions)
+
+    def _shapes(self) -> dict[int, RouteShape]:
+        """The taught odometry of every complete route, by route id."""
+        shapes = {}
         for record in self.store.routes():
             if not record.complete:
                 continue
@@ -356,15 +435,9 @@ class NetworkService:
                 teach, dist = self._frames(record.id)
             except (NotFound, InvalidRequest):
                 continue
-            shapes.append(RouteShape(record.id, record.name, dist, teach.poses.astype(np.float64)))
-        places = [Place(p.id, p.name, p.route_id, p.distance_m) for p in self.tables.places()]
-        junctions = [
-            Junction(
-                j.id, j.route_a, j.distance_a_m, j.route_b, j.distance_b_m, j.relative_heading_deg
-            )
-            for j in self.tables.junctions()
-        ]
-        return build_network(shapes, places, junctions)
+            poses = teach.poses.astype(np.float64)
+            shapes[record.id] = RouteShape(record.id, record.name, dist, poses)
+        return shapes
 
     def plan(
         self,
@@ -453,3 +526,9 @@ def _check_name(name: str) -> str:
     if len(name.strip()) > 200:
         raise InvalidRequest("a place name must be at most 200 characters")
     return name.strip()
+
+
+def _junction(j: JunctionRecord) -> Junction:
+    return Junction(
+        j.id, j.route_a, j.distance_a_m, j.route_b, j.distance_b_m, j.relative_heading_deg
+    )

@@ -29,7 +29,6 @@ from core.global_localisation import (
     Localisation,
     LocaliseParams,
     RouteIndex,
-    localise,
     wrap_deg,
 )
 from core.lateral_check import LateralCheck
@@ -37,7 +36,7 @@ from core.params import NavParams
 from core.reverse import reverse_distance_m
 from core.route import Route
 from core.start_check import StartCheck, check_start
-from core.start_stretch import StretchParams, admit, find_stretch
+from core.start_stretch import StretchParams, localise_on_stretch
 from core.turn_in_place import turn_for
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
 
@@ -169,11 +168,10 @@ class RouteLocaliser:
                 index = cached[1]
             else:
                 index = RouteIndex(route, params, self.settings)
-            found = localise(index.route, panorama, params, index=index, settings=self.settings)
-            if not found.on_route:  # perhaps a stretch one frame cannot pin down
-                stretch = find_stretch(index.route, panorama, params, found, self.stretch,
-                                       self.settings)  # fmt: skip
-                found = admit(found, stretch, self.stretch, self.settings) or found
+            found = localise_on_stretch(
+                index.route, panorama, params, index=index, settings=self.settings,
+                stretch=self.stretch,
+            )  # fmt: skip
         except ValueError as error:
             raise Conflict(
                 f"route {route_id} cannot be localised with this camera: {error} (the camera "

@@ -12,6 +12,7 @@ from fastapi import APIRouter, Path, Response, status
 
 from server.api.deps import RuntimeDep
 from server.api.network_schemas import (
+    JunctionCreate,
     JunctionPublic,
     MapPublic,
     MissionCreate,
@@ -74,6 +75,22 @@ def read_junctions(runtime: RuntimeDep) -> list[JunctionPublic]:
     return [JunctionPublic.from_record(j) for j in runtime.network.junctions()]
 
 
+@router.post(
+    "/api/junctions",
+    response_model=JunctionPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses=errors(400, 404, 409, 422),
+)
+def create_junction(body: JunctionCreate, runtime: RuntimeDep) -> JunctionPublic:
+    """Join two routes where the operator knows they meet (complete routes, distances
+    within them): the scans keep it, and the map and plans use it at once."""
+    junction = runtime.network.add_junction(
+        body.route_a, body.distance_a_m, body.route_b, body.distance_b_m,
+        body.relative_heading_deg,
+    )  # fmt: skip
+    return JunctionPublic.from_record(junction)
+
+
 @router.delete(
     "/api/junctions/{junction_id}",
     status_code=status.HTTP_204_NO_CONTENT,
@@ -90,7 +107,7 @@ def read_map(runtime: RuntimeDep) -> MapPublic:
     """Nodes (places, route starts and ends, junctions) with positions from the taught
     odometry chained through the junctions, and edges (route segments, both ways)."""
     network = runtime.network
-    return MapPublic.from_network(network.network(), network.scanning)
+    return MapPublic.from_network(network.network(), network.scanning, network.rejected)
 
 
 @router.post(

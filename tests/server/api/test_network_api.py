@@ -39,7 +39,8 @@ def test_with_no_routes_the_map_is_empty_and_here_is_refused_with_a_hint(
     assert client.get("/api/places").json() == []
     assert client.get("/api/junctions").json() == []
     assert client.get("/api/map").json() == {"nodes": [], "edges": [], "routes": [],
-                                             "scanning": False}  # fmt: skip
+                                             "scanning": False,
+                                             "rejected_junctions": []}  # fmt: skip
     here = client.post("/api/places", json={"name": "desk", "here": True})
     assert here.status_code == 409
     assert "no route has references" in here.json()["detail"] and here.json()["hint"]
@@ -143,7 +144,37 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
 
     assert client.delete(f"/api/places/{here.json()['place_id']}").status_code == 204
     assert rt.network.revision() != before
+
+    # the operator joins a second route at the lane's end: taught from there, facing on
+    # along the lane (relative heading 0) before it turns left
+    side = client.post("/api/teach/start", json={"name": "side"}).json()["route_id"]
+    drive_polyline(rt, [(12.0, 0.0), (12.0, 4.0)])
+    side_m = client.post("/api/teach/stop").json()["length_m"]
+    joint = {"route_a": route_id, "distance_a_m": axis_m, "route_b": side,
+             "distance_b_m": 0.0, "relative_heading_deg": 0.0}  # fmt: skip
+    for bad, code in (
+        ({**joint, "route_b": route_id}, 422),  # one route
+        ({**joint, "distance_b_m": side_m + 3.0}, 422),  # beyond its end
+        ({**joint, "route_b": 99}, 404),
+        ({**joint, "relative_heading_deg": 1e9}, 422),
+        ({**joint, "source": "scan"}, 422),  # unknown field
+    ):
+        answer = client.post("/api/junctions", json=bad)
+        assert answer.status_code == code, (bad, answer.json())
+    made_j = client.post("/api/junctions", json=joint)
+    assert made_j.status_code == 201, made_j.json()
+    junction = made_j.json()
+    assert junction["source"] == "operator" and junction["confidence"] == 1.0
+    assert junction["id"] in [j["id"] for j in client.get("/api/junctions").json()]
+    assert _runtime(client).network.wait_scans(60.0)  # the side route's own scan keeps it
+    assert junction["id"] in [j["id"] for j in client.get("/api/junctions").json()]
+    joined = client.get("/api/map").json()
+    assert {r["group"] for r in joined["routes"]} == {min(route_id, side)}  # one group now
+    side_end = next(n for n in joined["nodes"] if n["id"] == f"route:{side}:end")
+    assert (side_end["x_m"], side_end["y_m"]) == pytest.approx((axis_m, side_m), abs=0.5)
+
     gone = client.delete(f"/api/routes/{route_id}")
     assert gone.status_code == 200
     assert gone.json()["places"] == [{"id": place["place_id"], "name": "bench"}]
+    assert junction["id"] in gone.json()["junctions"]
     assert client.get("/api/places").json() == []

@@ -6,12 +6,20 @@ reverse to the junction, hands over and follows `west` in reverse."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from server.eval.closed_loop import StackConfig, run_experiment
 from server.eval.experiments import NETWORK, Condition, Experiment, Mission
-from server.eval.missions_eval import TaughtNetwork, extended, teach_network
+from server.eval.missions_eval import (
+    FoundJunction,
+    TaughtNetwork,
+    extended,
+    junctions_markdown,
+    teach_network,
+)
 from server.services.metrics import TaughtPath
 
 pytestmark = pytest.mark.slow
@@ -38,6 +46,21 @@ def test_the_scan_finds_where_the_two_routes_meet(
     assert right, [j.to_json() for j in net.junctions]
     assert {right[0].route_a, right[0].route_b} == {"west", "east"}
     assert right[0].error_m < 0.3 and right[0].gap_m < 0.3
+    assert all(j.left_out_m is None for j in right)  # the map check kept the true one
+
+
+def test_the_junction_table_says_what_the_map_check_left_out(
+    network: tuple[StackConfig, TaughtNetwork],
+) -> None:
+    """A wrong junction the map check left out is listed, placed by the ground truth, with
+    how far apart its ends lay on the map; the true meeting still counts as found."""
+    _, net = network
+    wrong = FoundJunction("west", 3.0, "east", 9.0, 0.0, 0.3, (3.0, 0.0), (24.0, 0.0),
+                          (15.0, 0.0), 13.5, left_out_m=21.0)  # fmt: skip
+    table = junctions_markdown(replace(net, junctions=(*net.junctions, wrong)))
+    assert "✘ left out by the map check (ends 21 m apart on the map)" in table
+    assert "Every true meeting of two routes was found." in table
+    assert wrong.to_json()["left_out_m"] == 21.0 and not wrong.right
 
 
 def test_a_mission_turns_round_hands_over_and_ends_at_its_goal(

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from core.params import NavParams
+from server.api.network_schemas import MapPublic
 from server.services.errors import Conflict, InvalidRequest, NotFound
 from server.services.network import NetworkService
 from server.store import RouteStore, TeachFrame
+from server.store.network import JunctionRecord
 
 
 def _panorama() -> np.ndarray:
@@ -84,3 +86,28 @@ def test_a_queued_scan_waits_while_a_run_is_active(store: RouteStore) -> None:
     running[0] = False
     assert net.wait_scans(10.0) and not net.scanning
     net.close()
+
+
+def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> None:
+    """Routes a, b, c all taught straight east, each in its own frame. With the operator's
+    a at 20 m = b at 0 m, a scan of c that finds c at 0 m = b at 10 m (c continues b: a at
+    30 m on the map) and c at 5 m = a at 5 m (35 m against 5 m on the map) keeps the first
+    and leaves out the second, saying how far apart its ends lie; `GET /api/map` lists it."""
+    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    a, b, c = (straight_route(store, n, 20.0) for n in "abc")
+    net.tables.add_junction(a, 20.0, b, 0.0, relative_heading_deg=0.0, confidence=1.0,
+                            source="operator")  # fmt: skip
+    found = [
+        JunctionRecord(0, c, 0.0, b, 10.0, 0.0, 0.5, "scan", 0.0),
+        JunctionRecord(0, c, 5.0, a, 5.0, 0.0, 0.3, "scan", 0.0),
+    ]
+    held = net.held_by_map(c, found)
+    assert [(j.route_b, j.distance_b_m) for j in held] == [(b, 10.0)]
+    (left_out,) = net.rejected
+    assert (left_out.junction.route_a, left_out.junction.route_b) == (c, a)
+    assert left_out.residual_m == pytest.approx(30.0, abs=0.3)
+    assert left_out.allowed_m < 5.0
+    public = MapPublic.from_network(net.network(), False, net.rejected)
+    assert public.rejected_junctions[0].residual_m == pytest.approx(30.0, abs=0.3)
+    net.held_by_map(c, found[:1])  # the next scan of c replaces what it left out
+    assert net.rejected == []
