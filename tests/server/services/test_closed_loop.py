@@ -357,10 +357,22 @@ def test_a_reverse_run_turns_round_and_drives_the_route_back_to_its_start(
     assert abs(started.turn_deg) == pytest.approx(180.0, abs=10.0)
     assert started.start_distance_m is not None and started.start_distance_m < 1.0
     assert wait_until(lambda: "turning_deg_left" in rt.get_run(started.run_id).metrics, 5.0)
-    info = rt.wait_run(started.run_id, timeout_s=240.0)
+    steps: list[tuple[float, float]] = []  # the nav topic's (distance_m, taught_distance_m)
+    with rt.telemetry.subscribe(["nav"]) as sub:
+        deadline = time.monotonic() + 240.0
+        while rt.get_run(started.run_id).state == "running" and time.monotonic() < deadline:
+            nav = sub.wait_sync(1.0).get("nav")
+            if nav is not None and nav["run_id"] == started.run_id:
+                steps.append((nav["distance_m"], nav["taught_distance_m"]))
+    info = rt.wait_run(started.run_id, timeout_s=10.0)
     if info.state == "running":
         info = rt.stop_run(started.run_id)
     record = rt.store.run(info.id).info
+    # the map places the robot on the taught axis: a reverse run's distance read backwards
+    length = rt.routes.load(rt.store.run(info.id).reference_set_id).length_m
+    assert len(steps) > 20
+    assert all(along + taught == pytest.approx(length) for along, taught in steps)
+    assert steps[0][1] > steps[-1][1] + 10.0  # the taught distance falls: driving back
     m = info.metrics
     print(f"\nreverse run: turned {record['turned_deg']:.1f} deg, metrics {m}")
     assert info.state == "completed", info.stop_reason
