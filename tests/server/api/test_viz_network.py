@@ -4,6 +4,7 @@ scene draws every route of the network and the plan, and the current leg")."""
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Hashable, Iterator
 from typing import Any
 
@@ -69,6 +70,17 @@ def _nodes(live: LiveView) -> dict[str, Any]:
     return dict(live.server.scene._handle_from_node_name)
 
 
+def _drawn(live: LiveView, names: set[str], timeout_s: float = 5.0) -> dict[str, Any]:
+    """The first snapshot of the scene's nodes that holds every one of `names`."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        nodes = _nodes(live)
+        if names <= set(nodes) or time.monotonic() > deadline:
+            assert names <= set(nodes), sorted(names - set(nodes))
+            return nodes
+        time.sleep(0.02)
+
+
 def _ends(handle: Any) -> tuple[list[float], list[float]]:
     """First and last (x, y) of a line-segments node."""
     pts = np.asarray(handle.points)
@@ -102,8 +114,9 @@ def test_every_route_junction_place_and_the_mission_plan_are_drawn(
     assert not any(n.startswith("/network/plan/") for n in nodes)
 
     feed.current = mission(leg=0)  # a mission sets off: both legs, the first one current
-    assert _wait(lambda: "/network/plan/goal" in _nodes(live))  # the last one drawn
-    nodes = _nodes(live)
+    plan = {"/network/plan/leg_0", "/network/plan/leg_1", "/network/plan/current",
+            "/network/plan/goal"}  # fmt: skip
+    nodes = _drawn(live, plan)  # one snapshot holding them all (a busy VM redraws slowly)
     assert _ends(nodes["/network/plan/leg_0"]) == ([0.0, 0.0], [4.0, 0.0])
     assert _ends(nodes["/network/plan/leg_1"]) == ([4.0, 0.0], [4.0, 3.0])
     assert _ends(nodes["/network/plan/current"]) == ([0.0, 0.0], [4.0, 0.0])
