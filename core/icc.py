@@ -143,8 +143,8 @@ def correlate_spectra(
     f, k, _ = ref_spectra.shape
     # multiply corresponding rows and sum over rows: one batched (K x H) @ (H x 1) per bin
     prod = np.matmul(ref_spectra, meas_spectrum[:, :, None])  # (F, K, 1)
-    pr = prod.reshape(f, k).view(np.float32).reshape(f, k, 2)
-    stacked = np.ascontiguousarray(pr.transpose(1, 0, 2)).reshape(k, 2 * f)
+    # (K, F) complex = (K, 2 F) floats, Re and Im of each bin side by side
+    stacked = np.ascontiguousarray(prod.reshape(f, k).T).view(np.float32)
     out: F32 = stacked @ _inverse_basis(geometry.fft_len, geometry.n_lags)
     return out
 
@@ -194,13 +194,20 @@ def peak_half_window(icc_params: IccParams, deg_per_px: float) -> int:
     return max(1, round((icc_params.peak_window_deg / deg_per_px - 1.0) / 2.0))
 
 
+@lru_cache(maxsize=8)
+def _dilate_kernel(half_window: int) -> NDArray[np.uint8]:
+    kernel = np.ones((1, 2 * half_window + 1), np.uint8)
+    kernel.setflags(write=False)
+    return kernel
+
+
 def find_peaks(curves: F32, half_window: int) -> NDArray[np.bool_]:
     """(K, L) mask of peaks: interior lags holding the maximum of their window."""
     c = np.asarray(curves, dtype=np.float32)
     if c.ndim != 2:
         raise ValueError(f"curves must be (K, L), got shape {c.shape}")
     # running maximum over the window (cv2.dilate: outside the curve counts as -inf)
-    mx = cv2.dilate(c, np.ones((1, 2 * half_window + 1), np.uint8))
+    mx = cv2.dilate(c, _dilate_kernel(half_window))
     if mx.ndim == 1:
         mx = mx.reshape(c.shape)
     mask: NDArray[np.bool_] = c >= mx
@@ -212,13 +219,22 @@ def find_peaks(curves: F32, half_window: int) -> NDArray[np.bool_]:
     return mask
 
 
+@lru_cache(maxsize=8)
+def _lag_indices(n_lags: int) -> F64:
+    lags = np.arange(n_lags, dtype=np.float64)
+    lags.setflags(write=False)
+    return lags
+
+
 def nearest_peaks(mask: NDArray[np.bool_], predicted_lag: F64) -> NDArray[np.intp]:
     """(K,) lag index of the peak nearest each predicted lag (fractional), -1 if none."""
-    lags = np.arange(mask.shape[1], dtype=np.float64)
-    dist = np.where(mask, np.abs(lags[None, :] - np.asarray(predicted_lag)[:, None]), np.inf)
-    idx = np.argmin(dist, axis=1)
-    found = np.isfinite(dist[np.arange(mask.shape[0]), idx])
-    out: NDArray[np.intp] = np.where(found, idx, -1).astype(np.intp)
+    n_lags = mask.shape[1]
+    dist = np.subtract(_lag_indices(n_lags), np.asarray(predicted_lag)[:, None])
+    np.abs(dist, out=dist)
+    dist[~mask] = np.inf
+    idx = dist.argmin(axis=1)
+    # the minimum is the value at idx (NaN where a NaN came first): none there, no peak
+    out: NDArray[np.intp] = np.where(np.isfinite(dist.min(axis=1)), idx, -1).astype(np.intp)
     return out
 
 

@@ -80,13 +80,21 @@ def _window_counts(n: int, patch: int) -> NDArray[np.float64]:
 
 
 @lru_cache(maxsize=16)
-def _inv_counts(height: int, width: int, patch: int) -> NDArray[np.float32]:
-    """1 / pixels inside each clipped window: (H, 1) if width == 0 (wrapped), else (H, W)."""
+def _inv_counts(height: int, width: int, patch: int, wrap: bool = False) -> NDArray[np.float32]:
+    """(H, W) 1 / pixels inside each clipped window; with `wrap` the rows alone are clipped."""
     rows = _window_counts(height, patch)[:, None]
-    counts = rows * patch if width == 0 else rows * _window_counts(width, patch)[None, :]
-    inv = (1.0 / counts).astype(np.float32)
+    cols = np.full((1, width), float(patch)) if wrap else _window_counts(width, patch)[None, :]
+    inv = (1.0 / (rows * cols)).astype(np.float32)
     inv.setflags(write=False)
     return inv
+
+
+@lru_cache(maxsize=16)
+def _filled(height: int, width: int, value: float) -> NDArray[np.float32]:
+    """Read-only (H, W) float32 array of `value` (rounded to float32)."""
+    out = np.full((height, width), np.float32(value), np.float32)
+    out.setflags(write=False)
+    return out
 
 
 def normalise_patches(
@@ -122,32 +130,37 @@ def normalise_patches(
     h, w = panorama.shape
     if w <= patch:
         raise ValueError(f"panorama width {w} must exceed the patch size {patch}")
-    # centred on 128 so float32 box sums of squares stay exact (< 2^24)
-    img = np.subtract(panorama, np.float32(128.0), dtype=np.float32)
+    # centred on 128 so float32 box sums of squares stay exact (< 2^24); with `wrap` the
+    # image is written once into a buffer padded by half a patch of wrapped columns
+    padded = w + 2 * half if wrap else w
+    src = np.empty((h, padded), np.float32)
+    inner = src[:, half : half + w] if wrap else src
+    np.subtract(panorama, np.float32(128.0), out=inner)
     if wrap:
-        src = cv2.copyMakeBorder(img, 0, 0, half, half, cv2.BORDER_WRAP)
-        cols = slice(half, half + w)
-        inv = _inv_counts(h, 0, patch)
-    else:
-        src = img
-        cols = slice(0, w)
-        inv = _inv_counts(h, w, patch)
+        src[:, :half] = src[:, w : w + half]
+        src[:, half + w :] = src[:, half : 2 * half]
+    inv = _inv_counts(h, padded if wrap else w, patch, wrap)
     # box sums of I and I^2 (boxFilter of the squares: faster than sqrBoxFilter, and
-    # exact either way, since every partial sum is an integer below 2^24)
-    s1 = cv2.boxFilter(
+    # exact either way, since every partial sum is an integer below 2^24); the arithmetic
+    # below runs over the padded width (contiguous), the padding is cut off at the end
+    mean = cv2.boxFilter(
         src, cv2.CV_32F, (patch, patch), normalize=False, borderType=cv2.BORDER_CONSTANT
-    )[:, cols]
-    s2 = cv2.boxFilter(
-        np.multiply(src, src), cv2.CV_32F, (patch, patch), normalize=False,
+    )
+    var = np.multiply(src, src)
+    cv2.boxFilter(
+        var, cv2.CV_32F, (patch, patch), dst=var, normalize=False,
         borderType=cv2.BORDER_CONSTANT,
-    )[:, cols]
-    mean = np.multiply(s1, inv)
-    var = np.multiply(s2, inv)
-    var -= mean * mean
-    np.maximum(var, np.float32(params.sigma_floor**2), out=var)
-    np.sqrt(var, out=var)
-    out: F32 = np.subtract(img, mean, out=mean)
+    )
+    np.multiply(mean, inv, out=mean)
+    np.multiply(var, inv, out=var)
+    var -= np.multiply(mean, mean)
+    np.maximum(var, _filled(h, padded, params.sigma_floor**2), out=var)  # (a scalar: 3x slower)
+    cv2.sqrt(var, dst=var)  # IEEE square root, as np.sqrt, in 2/3 of its time
+    out = np.subtract(src, mean, out=mean)
     out /= var
+    if wrap:
+        result: F32 = np.ascontiguousarray(out[:, half : half + w])
+        return result
     return out
 
 
@@ -240,6 +253,29 @@ def strip_source_cols(width: int, params: ImageParams, offset: int = 0) -> NDArr
     m = params.patch_px // 2
     first = (g.template_cols[0] - g.search_px) - m + offset
     out: NDArray[np.intp] = np.arange(first, first + g.fft_len + 2 * m) % width
+    return out
+
+
+def column_runs(columns: NDArray[np.intp]) -> tuple[slice, ...]:
+    """`columns` (panorama column indices) as runs of consecutive columns, in order."""
+    cols = np.asarray(columns, dtype=np.intp)
+    if cols.ndim != 1 or cols.shape[0] == 0:
+        raise ValueError(f"columns must be a non-empty 1-D array, got shape {cols.shape}")
+    breaks = np.flatnonzero(np.diff(cols) != 1) + 1
+    starts = [0, *breaks.tolist()]
+    ends = [*breaks.tolist(), cols.shape[0]]
+    return tuple(
+        slice(int(cols[a]), int(cols[b - 1]) + 1) for a, b in zip(starts, ends, strict=True)
+    )
+
+
+def take_columns(image: F32, runs: tuple[slice, ...], rows: slice = slice(None)) -> F32:
+    """Contiguous `image[rows][:, columns]` for the `column_runs` of `columns`: the same
+    values as the fancy index, copied run by run (a slice copy is 3x cheaper)."""
+    if len(runs) == 1:
+        one: F32 = np.ascontiguousarray(image[rows, runs[0]])
+        return one
+    out: F32 = np.concatenate([image[rows, r] for r in runs], axis=1)
     return out
 
 

@@ -39,10 +39,12 @@ from core.icc import (
 from core.image import (
     StripGeometry,
     check_image,
+    column_runs,
     normalise_patches,
     normalised_strip,
     strip_geometry,
     strip_source_cols,
+    take_columns,
     unwarp,
 )
 from core.localisation import Belief
@@ -232,11 +234,12 @@ class _SpectrumBank:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _Rear:
-    """The rear template's geometry, measurement strip columns (panorama columns), rows and
-    spectrum bank (`core.parallax`)."""
+    """The rear template's geometry, measurement strip columns (panorama columns, and as
+    `column_runs`), rows and spectrum bank (`core.parallax`)."""
 
     geometry: StripGeometry
     strip_cols: NDArray[np.intp]
+    strip_runs: tuple[slice, ...]
     rows: slice
     bank: _SpectrumBank
 
@@ -370,6 +373,7 @@ class Navigator:
         self._strip_map = (
             unwarp_map.select_columns(self._src_cols) if unwarp_map is not None else None
         )
+        self._strip_runs = column_runs(self._geom.strip_cols)
         self._half_window = peak_half_window(params.icc, self._geom.deg_per_px)
         capacity = max(40, 2 * params.icc.n_references)
         self._bank = _SpectrumBank(
@@ -382,10 +386,13 @@ class Navigator:
             rp = route.rear_image_params(ip)
             rg = strip_geometry(route.panorama_width, rp)
             rows = par.rear_rows(route.panorama_height, params.parallax)
+            rear_cols = (rg.strip_cols + par.rear_offset(route.panorama_width)) % (
+                route.panorama_width
+            )
             self._rear = _Rear(
                 geometry=rg,
-                strip_cols=(rg.strip_cols + par.rear_offset(route.panorama_width))
-                % route.panorama_width,
+                strip_cols=rear_cols,
+                strip_runs=column_runs(rear_cols),
                 rows=rows,
                 bank=_SpectrumBank(
                     route.n_references, rows.stop, rg,
@@ -401,6 +408,7 @@ class Navigator:
         self._lags_deg = self._geom.lags_deg()
         self._lag_centre = float(self._geom.search_px)
         self._lag_per_rad = math.degrees(1.0) / self._geom.deg_per_px
+        self._rows = np.arange(max(capacity, 2))
 
     # ------------------------------------------------------------------ helpers
     def virtual_heading(self, distance_m: float) -> float:
@@ -431,11 +439,10 @@ class Navigator:
         out: NDArray[np.float32] = (raw / energy[:, None]).astype(np.float32)
         return out
 
-    def _predicted_lags(
-        self, theta_delta_rad: float, distance_m: float, refs: NDArray[np.intp]
-    ) -> NDArray[np.float64]:
-        """Lag (fractional index) where each reference's peak is expected."""
-        expected = theta_delta_rad + self.virtual_heading(distance_m) - self._ref_theta[refs]
+    def _window_lags(self, heading_rad: float, lo: int, hi: int) -> NDArray[np.float64]:
+        """Lag (fractional index) where the peak of each reference lo..hi-1 is expected,
+        given theta_delta + the virtual reference's heading (`heading_rad`, rad)."""
+        expected = heading_rad - self._ref_theta[lo:hi]
         lag: NDArray[np.float64] = expected * self._lag_per_rad + self._lag_centre
         return lag
 
@@ -545,8 +552,9 @@ class Navigator:
             pano = unwarp(image, self.unwarp_map) if raw and self.unwarp_map else image
             norm = normalise_patches(pano, self.params.image)
             rear = self._rear
-            rear_meas = measurement_spectrum(norm[rear.rows, rear.strip_cols], rear.geometry)
-            meas = measurement_spectrum(norm[:, self._geom.strip_cols], self._geom)
+            rear_strip = take_columns(norm, rear.strip_runs, rear.rows)
+            rear_meas = measurement_spectrum(rear_strip, rear.geometry)
+            meas = measurement_spectrum(take_columns(norm, self._strip_runs), self._geom)
         if rear_meas is None:
             meas = measurement_spectrum(normalised_strip(source, self.params.image), self._geom)
         if self.params.method == "matsumoto":
@@ -570,7 +578,8 @@ class Navigator:
         # prediction: Markov (shift + blur once travel > spacing) and Kalman (Eq. 10-14)
         belief = loc.predict(state.belief, travel, p.localisation)
         d_pred = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
-        dtheta_ref = self.virtual_heading(d_pred) - self.virtual_heading(d_prev)
+        heading_pred = self.virtual_heading(d_pred)
+        dtheta_ref = heading_pred - self.virtual_heading(d_prev)
         orient = ori.predict(
             state.orientation, odom.dtheta_rad, dtheta_ref, odom.left_m, odom.right_m,
             p.orientation,
@@ -582,18 +591,16 @@ class Navigator:
         refs = np.arange(lo, hi)
         curves = self._curves(lo, hi, meas)
         mask = find_peaks(curves, self._half_window)
-        idx = nearest_peaks(mask, self._predicted_lags(orient.theta_rad, d_pred, refs))
-        rows = np.arange(refs.shape[0])
+        idx = nearest_peaks(mask, self._window_lags(orient.theta_rad + heading_pred, lo, hi))
+        rows = self._rows[: hi - lo]
         scores = np.where(idx >= 0, curves[rows, np.maximum(idx, 0)], 0.0).astype(np.float64)
 
         # Markov observation
         belief = loc.observe(belief, route.distances_m[lo:hi], scores, p.localisation)
         d_est = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
         # the virtual reference moved with the estimate: keep the heading consistent
-        orient = OrientationEstimate(
-            orient.theta_rad + self.virtual_heading(d_pred) - self.virtual_heading(d_est),
-            orient.var_rad2,
-        )
+        heading_est = self.virtual_heading(d_est)
+        orient = OrientationEstimate(orient.theta_rad + heading_pred - heading_est, orient.var_rad2)
 
         # relative orientation from references A and B (Eq. 7)
         a, b, u = self._segment(d_est)
@@ -603,8 +610,8 @@ class Navigator:
         else:  # the estimate left the compared window (rare): correlate A and B too
             ab_curves = self._curves(a, b + 1, meas)
             ab_mask = find_peaks(ab_curves, self._half_window)
-        ab = np.array([a, b], np.intp)
-        ab_peaks = nearest_peaks(ab_mask, self._predicted_lags(orient.theta_rad, d_est, ab))
+        ab_lags = self._window_lags(orient.theta_rad + heading_est, a, b + 1)
+        ab_peaks = nearest_peaks(ab_mask, ab_lags)
         obs = []
         for k in range(2):
             shift_deg, _h, _a2, var_deg2 = fit_peak_at(
