@@ -13,7 +13,11 @@ Core figures (medians, one core: OpenCV limited to one thread while measuring):
 * `*_cpu_ms`, `replay_cpu_fps` - the same measurements in thread CPU time, which stays
   meaningful when other processes share the cores (wall time then includes waiting);
 * `baselines` - `icc11_spatial_ms` (direct spatial correlation) and `icc11_numpy_fft_ms`
-  (one plain numpy FFT correlation per reference), same inputs, same run.
+  (one plain numpy FFT correlation per reference), same inputs, same run; and the previous
+  per-frame path (`core.previous`, before issue 19's speed work, bit-identical outputs),
+  timed interleaved with the current one: `preprocess_previous_ms`, `icc11_previous_ms`,
+  `update_previous_ms` (+ `_cpu_`), `replay_previous_fps` (+ `_cpu_`); `*_speedup` in the
+  result is previous over current (CPU time).
 
 Extending (simulator `render_ms`, console teleop latency, ...): append an entry to
 `BENCHMARKS`, a tuple of `(name, "package.module:function")`. The function takes no
@@ -102,6 +106,29 @@ def _medians_ms(
     return statistics.median(wall) * 1e3, statistics.median(cpu) * 1e3
 
 
+def _paired_medians_ms(
+    fns: tuple[Callable[[], object], ...], repeats: int, warmup: int = 3
+) -> list[tuple[float, float]]:
+    """`_medians_ms` of each of `fns`, called in turn within each repeat, so that a load
+    from other processes falls on all of them alike (a before/after in the same run)."""
+    for fn in fns:
+        for _ in range(warmup):
+            fn()
+    wall: list[list[float]] = [[] for _ in fns]
+    cpu: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            fn()
+            wall[i].append(time.perf_counter() - t0)
+            cpu[i].append(time.thread_time() - c0)
+    return [
+        (statistics.median(w) * 1e3, statistics.median(c) * 1e3)
+        for w, c in zip(wall, cpu, strict=True)
+    ]
+
+
 def _load(spec: str) -> Callable[..., dict[str, Any]]:
     module_name, _, func_name = spec.partition(":")
     func: Callable[..., dict[str, Any]] = getattr(importlib.import_module(module_name), func_name)
@@ -122,11 +149,13 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
     try:
         inputs = _core_inputs()
         stages = _stage_timings(inputs, quick)
-        update_ms, update_cpu, prefetch_ms = _update_timings(inputs, quick)
-        replay_fps, replay_cpu_fps = _replay_timings(inputs, quick)
+        update, prefetch_ms = _update_timings(inputs, quick)
+        replay = _replay_timings(inputs, quick)
     finally:
         cv2.setNumThreads(threads)
     same = {k: v for k, v in stages.items() if k in _SAME_MATHS}
+    (update_ms, update_cpu), (prev_ms, prev_cpu) = update
+    (replay_fps, replay_cpu_fps), (prev_fps, prev_cpu_fps) = replay
     return {
         "preprocess_ms": round(stages["preprocess_ms"], 4),
         "icc11_ms": round(stages["icc11_ms"], 4),
@@ -138,12 +167,24 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
         "update_cpu_ms": round(update_cpu, 4),
         "replay_cpu_fps": round(replay_cpu_fps, 1),
         "prefetch_ms": round(prefetch_ms, 4),
+        # the previous per-frame path over the current one, same run (CPU time)
+        "preprocess_speedup": round(stages["preprocess_previous_cpu_ms"]
+                                    / stages["preprocess_cpu_ms"], 3),
+        "icc11_speedup": round(stages["icc11_previous_cpu_ms"] / stages["icc11_cpu_ms"], 3),
+        "update_speedup": round(prev_cpu / update_cpu, 3),
+        "replay_speedup": round(replay_cpu_fps / prev_cpu_fps, 3),
         # ours over the fastest other implementation of the same maths, same run
         "icc11_ratio_to_best": round(stages["icc11_ms"] / min(same.values()), 3),
         "baselines": {
             "icc11_spatial_ms": round(stages["icc11_spatial_ms"], 3),
             "icc11_numpy_fft_ms": round(stages["icc11_numpy_fft_ms"], 4),
             **{name: round(ms, 4) for name, ms in same.items()},
+            "preprocess_previous_ms": round(stages["preprocess_previous_ms"], 4),
+            "icc11_previous_ms": round(stages["icc11_previous_ms"], 4),
+            "update_previous_ms": round(prev_ms, 4),
+            "update_previous_cpu_ms": round(prev_cpu, 4),
+            "replay_previous_fps": round(prev_fps, 1),
+            "replay_previous_cpu_fps": round(prev_cpu_fps, 1),
         },
     }
 
@@ -206,6 +247,7 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
     baselines (wall ms), under the keys of the output."""
     import numpy as np
 
+    from core import previous
     from core.icc import (
         correlate_spectra,
         icc_numpy_fft,
@@ -217,8 +259,11 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
     from core.image import measurement_strip, normalise_patches, strip_geometry, unwarp
 
     params, route = inputs.params, inputs.route
-    preprocess_ms, preprocess_cpu = _medians_ms(
-        lambda: normalise_patches(unwarp(inputs.raw, inputs.umap), params.image),
+    (preprocess_ms, preprocess_cpu), (pre_prev_ms, pre_prev_cpu) = _paired_medians_ms(
+        (
+            lambda: normalise_patches(unwarp(inputs.raw, inputs.umap), params.image),
+            lambda: previous.normalise_patches(unwarp(inputs.raw, inputs.umap), params.image),
+        ),
         repeats=30 if quick else 300,
     )
     g = strip_geometry(route.panorama_width, params.image)
@@ -232,7 +277,13 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
         lam = correlate_spectra(spectra, measurement_spectrum(strip, g), g)
         return lam / energy[:, None]
 
-    icc11_ms, icc11_cpu = _medians_ms(icc11, repeats=50 if quick else 500)
+    def icc11_previous() -> object:
+        lam = previous.correlate_spectra(spectra, measurement_spectrum(strip, g), g)
+        return lam / energy[:, None]
+
+    (icc11_ms, icc11_cpu), (icc_prev_ms, icc_prev_cpu) = _paired_medians_ms(
+        (icc11, icc11_previous), repeats=50 if quick else 500
+    )
     spatial_ms = _median_ms(
         lambda: [icc_spatial(t, strip) for t in templates],
         repeats=1 if quick else 5,
@@ -252,6 +303,10 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
         "preprocess_cpu_ms": preprocess_cpu,
         "icc11_ms": icc11_ms,
         "icc11_cpu_ms": icc11_cpu,
+        "preprocess_previous_ms": pre_prev_ms,
+        "preprocess_previous_cpu_ms": pre_prev_cpu,
+        "icc11_previous_ms": icc_prev_ms,
+        "icc11_previous_cpu_ms": icc_prev_cpu,
         "icc11_spatial_ms": spatial_ms,
         "icc11_numpy_fft_ms": numpy_fft_ms,
         **same_maths,
@@ -298,53 +353,77 @@ def _same_maths_icc(
     return out
 
 
-def _update_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float, float]:
-    """Median (wall, CPU) ms of a navigator step from the raw frame, and the median wall ms
-    of the `prefetch` that follows each step as in a run (first 5 steps out)."""
+def _update_timings(
+    inputs: _CoreInputs, quick: bool
+) -> tuple[tuple[tuple[float, float], tuple[float, float]], float]:
+    """Median (wall, CPU) ms of a navigator step from the raw frame, for the current and
+    the previous path (`core.previous.PreviousNavigator`, stepped in turn on the same
+    frames), and the median wall ms of the `prefetch` that follows each current step as in
+    a run (first 5 steps out)."""
     from core.navigator import Navigator
+    from core.previous import PreviousNavigator
     from core.types import OdometryIncrement
 
     route = inputs.route
-    nav = Navigator(route, inputs.params, inputs.umap)
-    odom = OdometryIncrement(0.15, 0.15, 0.0)
-    state = nav.initial_state()
-    times, cpu_times, prefetch = [], [], []
-    for _ in range(40 if quick else 300):
-        c0 = time.thread_time()
-        t0 = time.perf_counter()
-        state, _out = nav.step(state, inputs.raw, odom)
-        times.append(time.perf_counter() - t0)
-        cpu_times.append(time.thread_time() - c0)
-        if state.distance_m > route.length_m - 2.0:
-            state = nav.initial_state()
-        t0 = time.perf_counter()
-        nav.prefetch(state)
-        prefetch.append(time.perf_counter() - t0)
-    return (
-        statistics.median(times[5:]) * 1e3,
-        statistics.median(cpu_times[5:]) * 1e3,
-        statistics.median(prefetch[5:]) * 1e3,
+    navs = (
+        Navigator(route, inputs.params, inputs.umap),
+        PreviousNavigator(route, inputs.params, inputs.umap),
     )
+    odom = OdometryIncrement(0.15, 0.15, 0.0)
+    states = [nav.initial_state() for nav in navs]
+    times: list[list[float]] = [[], []]
+    cpu_times: list[list[float]] = [[], []]
+    prefetch = []
+    for _ in range(40 if quick else 300):
+        for i, nav in enumerate(navs):
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            state, _out = nav.step(states[i], inputs.raw, odom)
+            times[i].append(time.perf_counter() - t0)
+            cpu_times[i].append(time.thread_time() - c0)
+            if state.distance_m > route.length_m - 2.0:
+                state = nav.initial_state()
+            t0 = time.perf_counter()
+            nav.prefetch(state)
+            if i == 0:
+                prefetch.append(time.perf_counter() - t0)
+            states[i] = state
+    current, prev = (
+        (statistics.median(times[i][5:]) * 1e3, statistics.median(cpu_times[i][5:]) * 1e3)
+        for i in range(2)
+    )
+    return (current, prev), statistics.median(prefetch[5:]) * 1e3
 
 
-def _replay_timings(inputs: _CoreInputs, quick: bool) -> tuple[float, float]:
-    """(wall, CPU) navigator steps per second over the stored panoramas, 15 cm a step."""
+def _replay_timings(
+    inputs: _CoreInputs, quick: bool
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(wall, CPU) navigator steps per second over the stored panoramas, 15 cm a step, for
+    the current and the previous path, stepped in turn frame by frame."""
     from core.navigator import Navigator
+    from core.previous import PreviousNavigator
     from core.types import OdometryIncrement
 
-    replay = Navigator(inputs.route, inputs.params)
+    navs = (Navigator(inputs.route, inputs.params), PreviousNavigator(inputs.route, inputs.params))
     odom = OdometryIncrement(0.15, 0.15, 0.0)
-    state = replay.initial_state()
+    states = [nav.initial_state() for nav in navs]
     n_frames = (_N_REFS - 3) * 35 // 15  # 15 cm steps over references 35 cm apart
     if quick:
         n_frames //= 8
     frames = [inputs.panos[min(i * 15 // 35, _N_REFS - 1)] for i in range(n_frames)]
-    c0 = time.thread_time()
-    t0 = time.perf_counter()
+    wall = [0.0, 0.0]
+    cpu = [0.0, 0.0]
     for frame in frames:
-        state, _out = replay.step(state, frame, odom)
-    replay_fps = n_frames / (time.perf_counter() - t0)
-    return replay_fps, n_frames / max(time.thread_time() - c0, 1e-9)
+        for i, nav in enumerate(navs):
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            states[i], _out = nav.step(states[i], frame, odom)
+            wall[i] += time.perf_counter() - t0
+            cpu[i] += time.thread_time() - c0
+    current, prev = (
+        (n_frames / max(wall[i], 1e-9), n_frames / max(cpu[i], 1e-9)) for i in range(2)
+    )
+    return current, prev
 
 
 def collect(

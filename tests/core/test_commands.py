@@ -128,8 +128,22 @@ def test_core_bench_reports_the_issue_figures() -> None:
     required = {"preprocess_ms", "icc11_ms", "update_ms", "replay_fps", "baselines"}
     assert required <= set(result)
     same_maths = {"icc11_scipy_fft_ms"} | ({"icc11_pyfftw_ms"} if _has("pyfftw") else set())
-    assert set(result["baselines"]) == {"icc11_spatial_ms", "icc11_numpy_fft_ms"} | same_maths
+    previous = {
+        "preprocess_previous_ms", "icc11_previous_ms", "update_previous_ms",
+        "update_previous_cpu_ms", "replay_previous_fps", "replay_previous_cpu_fps",
+    }
+    assert set(result["baselines"]) == (
+        {"icc11_spatial_ms", "icc11_numpy_fft_ms"} | same_maths | previous
+    )
     assert all(v > 0 for k, v in result.items() if k != "baselines")
+    assert all(v > 0 for v in result["baselines"].values())
+    # the previous path over the current one, same run, CPU time
+    assert result["update_speedup"] == pytest.approx(
+        result["baselines"]["update_previous_cpu_ms"] / result["update_cpu_ms"], rel=0.01
+    )
+    assert result["replay_speedup"] == pytest.approx(
+        result["replay_cpu_fps"] / result["baselines"]["replay_previous_cpu_fps"], rel=0.01
+    )
     fastest = min(result["baselines"][k] for k in same_maths)
     assert result["icc11_ratio_to_best"] == pytest.approx(result["icc11_ms"] / fastest, rel=0.01)
     # the spatial baseline does ~40x the arithmetic of the FFT path
