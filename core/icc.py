@@ -201,19 +201,21 @@ def _dilate_kernel(half_window: int) -> NDArray[np.uint8]:
     return kernel
 
 
+_NEIGHBOURS = np.array([[1, 0, 1]], np.uint8)  # a lag's two neighbours, not the lag
+_NEIGHBOURS.setflags(write=False)
+
+
 def find_peaks(curves: F32, half_window: int) -> NDArray[np.bool_]:
     """(K, L) mask of peaks: interior lags holding the maximum of their window."""
     c = np.asarray(curves, dtype=np.float32)
     if c.ndim != 2:
         raise ValueError(f"curves must be (K, L), got shape {c.shape}")
     # running maximum over the window (cv2.dilate: outside the curve counts as -inf)
-    mx = cv2.dilate(c, _dilate_kernel(half_window))
-    if mx.ndim == 1:
-        mx = mx.reshape(c.shape)
+    mx = cv2.dilate(c, _dilate_kernel(half_window)).reshape(c.shape)
     mask: NDArray[np.bool_] = c >= mx
-    # not on a plateau: strictly above at least one neighbour (a flat curve has no peak)
-    inner = c[:, 1:-1]
-    mask[:, 1:-1] &= (inner > c[:, :-2]) | (inner > c[:, 2:])
+    # not on a plateau: strictly above at least one neighbour (a flat curve has no peak),
+    # i.e. above the smaller of the two (cv2.erode over them; the ends are no peaks anyway)
+    mask &= c > cv2.erode(c, _NEIGHBOURS).reshape(c.shape)
     mask[:, 0] = False
     mask[:, -1] = False
     return mask
