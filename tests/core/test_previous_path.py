@@ -201,7 +201,7 @@ def test_every_step_is_bit_identical_to_the_previous_path(
     old = previous.PreviousNavigator(route, params, umap if raw else None)
     s_new, s_old = new.initial_state(), old.initial_state()
     frames = raws if raw else panos
-    steered = 0
+    steered = parallax_seen = 0
     for i, (frame, odom) in enumerate(zip(frames, odoms, strict=True)):
         s_new, a = new.step(s_new, frame, odom)
         s_old, b = old.step(s_old, frame, odom)
@@ -223,9 +223,12 @@ def test_every_step_is_bit_identical_to_the_previous_path(
             new.prefetch(s_new)
             old.prefetch(s_old)
         steered += a.command.omega_radps != 0.0
+        parallax_seen += math.isfinite(da.parallax_a_rad)
     # the drive went along the route, and the controller steered on the way
     assert s_new.distance_m > 0.7 * (N_FRAMES - 1) * STEP_M
     assert steered > N_FRAMES // 2
+    # the rear strip was measured wherever the parallax is on (ZK with a gain)
+    assert (parallax_seen > N_FRAMES // 2) == (method == "zk" and gain > 0)
 
 
 def _same_state(a: NavState, b: NavState) -> bool:
