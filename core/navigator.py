@@ -49,10 +49,12 @@ from core.icc import (
 from core.image import (
     StripGeometry,
     check_image,
+    column_runs,
     normalise_patches,
     normalised_strip,
     strip_geometry,
     strip_source_cols,
+    take_columns,
     unwarp,
 )
 from core.localisation import Belief
@@ -251,11 +253,13 @@ class _SpectrumBank:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class _Rear:
-    """The rear template's geometry, measurement strip columns (panorama columns), rows and
-    spectrum banks, one per experience (`core.parallax`; [0] the teaching's)."""
+    """The rear template's geometry, measurement strip columns (panorama columns, and as
+    `column_runs`), rows and spectrum banks, one per experience (`core.parallax`; [0] the
+    teaching's)."""
 
     geometry: StripGeometry
     strip_cols: NDArray[np.intp]
+    strip_runs: tuple[slice, ...]
     rows: slice
     banks: tuple[_SpectrumBank, ...]
 
@@ -429,6 +433,7 @@ class Navigator:
         self._strip_map = (
             unwarp_map.select_columns(self._src_cols) if unwarp_map is not None else None
         )
+        self._strip_runs = column_runs(self._geom.strip_cols)
         self._half_window = peak_half_window(params.icc, self._geom.deg_per_px)
         capacity = max(40, 2 * params.icc.n_references)
         self._bank = _SpectrumBank(
@@ -458,6 +463,9 @@ class Navigator:
             rp = route.rear_image_params(ip)
             rg = strip_geometry(route.panorama_width, rp)
             rows = par.rear_rows(route.panorama_height, params.parallax)
+            rear_cols = (rg.strip_cols + par.rear_offset(route.panorama_width)) % (
+                route.panorama_width
+            )
 
             def rear_template(src: Experience) -> Callable[[int], NDArray[np.float32]]:
                 return lambda i: weighted_template(
@@ -466,8 +474,8 @@ class Navigator:
 
             self._rear = _Rear(
                 geometry=rg,
-                strip_cols=(rg.strip_cols + par.rear_offset(route.panorama_width))
-                % route.panorama_width,
+                strip_cols=rear_cols,
+                strip_runs=column_runs(rear_cols),
                 rows=rows,
                 banks=(
                     _SpectrumBank(
@@ -492,6 +500,7 @@ class Navigator:
         self._lags_deg = self._geom.lags_deg()
         self._lag_centre = float(self._geom.search_px)
         self._lag_per_rad = math.degrees(1.0) / self._geom.deg_per_px
+        self._rows = np.arange(max(capacity, 2))
 
     # ------------------------------------------------------------------ helpers
     def virtual_heading(self, distance_m: float) -> float:
@@ -522,11 +531,10 @@ class Navigator:
         out: NDArray[np.float32] = (raw / energy[:, None]).astype(np.float32)
         return out
 
-    def _predicted_lags(
-        self, theta_delta_rad: float, distance_m: float, refs: NDArray[np.intp]
-    ) -> NDArray[np.float64]:
-        """Lag (fractional index) where each reference's peak is expected."""
-        expected = theta_delta_rad + self.virtual_heading(distance_m) - self._ref_theta[refs]
+    def _window_lags(self, heading_rad: float, lo: int, hi: int) -> NDArray[np.float64]:
+        """Lag (fractional index) where the peak of each reference lo..hi-1 is expected,
+        given theta_delta + the virtual reference's heading (`heading_rad`, rad)."""
+        expected = heading_rad - self._ref_theta[lo:hi]
         lag: NDArray[np.float64] = expected * self._lag_per_rad + self._lag_centre
         return lag
 
@@ -548,7 +556,7 @@ class Navigator:
     ) -> _Match:
         """ICC against references lo..hi-1 of every experience, the peaks nearest `lags`
         (predicted against the teaching), and per reference the best experience."""
-        rows = np.arange(hi - lo)
+        rows = self._rows[: hi - lo]
         found = []
         for e in range(len(self._banks)):
             curves = self._curves(lo, hi, meas, e)
@@ -700,8 +708,9 @@ class Navigator:
             pano = unwarp(image, self.unwarp_map) if raw and self.unwarp_map else image
             norm = normalise_patches(pano, self.params.image)
             rear = self._rear
-            rear_meas = measurement_spectrum(norm[rear.rows, rear.strip_cols], rear.geometry)
-            meas = measurement_spectrum(norm[:, self._geom.strip_cols], self._geom)
+            rear_strip = take_columns(norm, rear.strip_runs, rear.rows)
+            rear_meas = measurement_spectrum(rear_strip, rear.geometry)
+            meas = measurement_spectrum(take_columns(norm, self._strip_runs), self._geom)
         if rear_meas is None:
             meas = measurement_spectrum(normalised_strip(source, self.params.image), self._geom)
         if self.params.method == "matsumoto":
@@ -725,7 +734,8 @@ class Navigator:
         # prediction: Markov (shift + blur once travel > spacing) and Kalman (Eq. 10-14)
         belief = loc.predict(state.belief, travel, p.localisation)
         d_pred = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
-        dtheta_ref = self.virtual_heading(d_pred) - self.virtual_heading(d_prev)
+        heading_pred = self.virtual_heading(d_pred)
+        dtheta_ref = heading_pred - self.virtual_heading(d_prev)
         orient = ori.predict(
             state.orientation, odom.dtheta_rad, dtheta_ref, odom.left_m, odom.right_m,
             p.orientation,
@@ -735,22 +745,21 @@ class Navigator:
         centre = bisect_right(self._ref_d_list, d_pred)
         lo, hi = _ref_window(centre, p.icc.n_references, route.n_references)
         refs = np.arange(lo, hi)
-        match = self._match(lo, hi, meas, self._predicted_lags(orient.theta_rad, d_pred, refs))
+        lags = self._window_lags(orient.theta_rad + heading_pred, lo, hi)
+        match = self._match(lo, hi, meas, lags)
         curves, mask, scores = match.curves, match.mask, match.scores
 
         # Markov observation
         belief = loc.observe(belief, route.distances_m[lo:hi], scores, p.localisation)
         d_est = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
         # the virtual reference moved with the estimate: keep the heading consistent
-        orient = OrientationEstimate(
-            orient.theta_rad + self.virtual_heading(d_pred) - self.virtual_heading(d_est),
-            orient.var_rad2,
-        )
+        heading_est = self.virtual_heading(d_est)
+        orient = OrientationEstimate(orient.theta_rad + heading_pred - heading_est, orient.var_rad2)
 
         # relative orientation from references A and B (Eq. 7)
         a, b, u = self._segment(d_est)
         ab = np.array([a, b], np.intp)
-        ab_lags = self._predicted_lags(orient.theta_rad, d_est, ab)
+        ab_lags = self._window_lags(orient.theta_rad + heading_est, a, b + 1)
         if lo <= a and b < hi:
             ab_curves = curves[a - lo : b - lo + 1]
             ab_mask = mask[a - lo : b - lo + 1]
