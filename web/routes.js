@@ -3,8 +3,8 @@
 import { api } from "./api.js";
 import { $, el, show, shortDate } from "./util.js";
 
-/** hooks: `run(routeId)`, `picked(routeId)` (chosen in the select), `deleted()` (a route and
- * its runs are gone) and `listed()` (after every reload of the list). */
+/** hooks: `run(routeId)`, `picked(routeId)` (chosen in the select, or given references),
+ * `deleted()` (a route and its runs are gone) and `listed()` (after every reload of the list). */
 export function initRoutes(hooks) {
   const select = $("references-route");
 
@@ -89,6 +89,7 @@ export function initRoutes(hooks) {
       show("references-result",
         `${r.count} references, ${(r.bytes / 1024).toFixed(1)} KiB (${(r.bytes_per_km / 1e6).toFixed(2)} MB/km), ${r.sharp_turns} sharp turns`, false);
       await refresh();
+      hooks.picked(parseInt(routeId, 10));  // now it has references: say where the robot is on it
     } catch (error) { show("references-result", error.message, true); }
   });
   select.addEventListener("change", () => hooks.picked(parseInt(select.value, 10)));

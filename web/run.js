@@ -110,7 +110,7 @@ export function initRun(hooks) {
       return null;
     }
     const found = foundText(r);
-    say(found + (r.detail && !r.on_route ? ` (${r.detail})` : ""), !r.can_start);
+    say(locateText(r), !r.can_start);
     hint(r.hint);
     return found;
   }
@@ -162,6 +162,14 @@ export function startText(r) {
   }
   if (r.turn_deg) parts.push(`turning ${Math.round(Math.abs(r.turn_deg))}° on the spot first`);
   return parts.join(", ") || "forward";
+}
+
+/** The run message for a localise answer, each fact said once: beside the path, the page's
+ * own sentence (the server's detail repeats it); off the route, the server's detail (where
+ * the best matches were) when it gave one; else `foundText`. */
+export function locateText(r) {
+  if (!r.on_route && !r.beside_path && r.detail) return r.detail;
+  return foundText(r);
 }
 
 /** "found at 12.3 m, heading +4°" (or "not on the route ...") from a localise answer. */

@@ -1,0 +1,84 @@
+"""A new operator's first minutes in real headless Chromium: the empty console fits a phone,
+a route given references says where the robot is on it, and the localise message says
+each fact once."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from tests.web.conftest import DESKTOP, PHONE, LiveConsole, open_page, put_at_start, teach_straight
+
+pytestmark = pytest.mark.browser
+
+#: a localise answer beside the path (as `POST /api/routes/{id}/localise` gives it)
+BESIDE = {
+    "on_route": False, "beside_path": True, "distance_m": 9.07, "parallax_deg": -6.76,
+    "heading_deg": -4.1, "direction": "forward", "peak": 0.55, "spread_m": 0.0,
+    "can_start": False,
+    "detail": "beside route 1: found at 9.1 m, but standing to the right of the taught path "
+    "(seen against it, the view behind turns 6.8° from the view ahead; on the path at most "
+    "4°, about 1 m off)",
+}  # fmt: skip
+#: a localise answer off the route
+OFF = {
+    "on_route": False, "beside_path": False, "distance_m": 17.7, "parallax_deg": 36.6,
+    "heading_deg": -81.6, "direction": "reverse", "peak": 0.37, "spread_m": 0.0,
+    "can_start": False,
+    "detail": "not on route 1: the camera image matches no place on it clearly enough "
+    "(best 0.37 at 17.7 m, 0.34 at 24.1 m)",
+}  # fmt: skip
+
+
+def test_the_empty_routes_table_wraps_its_hint_inside_the_panel(
+    browser: Any, console: LiveConsole
+) -> None:
+    """With no route yet, the first-run hint wrapped onto one 830 px line and made the whole
+    page 846 px wide on a 390 px phone (and ran out of the panel on a desktop)."""
+    for viewport in (PHONE, DESKTOP):
+        context, page = open_page(browser, console, viewport=viewport)
+        try:
+            page.locator("#routes-table tr.empty").wait_for(timeout=10_000)
+            width = page.evaluate("document.documentElement.scrollWidth")
+            assert width <= viewport["width"], f"the page is {width} px wide on {viewport}"
+            table, panel = page.evaluate(
+                """() => [document.getElementById('routes-table').scrollWidth,
+                          document.getElementById('routes-panel').clientWidth]"""
+            )
+            assert table <= panel, f"routes table {table} px in a {panel} px panel ({viewport})"
+        finally:
+            context.close()
+
+
+def test_the_localise_message_says_each_fact_once(browser: Any, console: LiveConsole) -> None:
+    context, page = open_page(browser, console)
+    try:
+        said = page.evaluate(
+            "(rs) => import('./run.js').then((m) => rs.map(m.locateText))", [BESIDE, OFF]
+        )
+    finally:
+        context.close()
+    assert said[0] == "beside the route: at 9.1 m but to the right of the taught path"
+    assert said[1] == OFF["detail"]
+
+
+def test_selecting_references_says_where_the_robot_is_on_the_route(
+    browser: Any, console: LiveConsole
+) -> None:
+    """With one route the select never changes, so only the selection itself can say it."""
+    route_id = teach_straight(console, "first", 3.0)
+    put_at_start(console)
+    context, page = open_page(browser, console)
+    try:
+        page.locator(f"#references-route option[value='{route_id}']").wait_for(
+            state="attached", timeout=10_000
+        )
+        assert "found at" not in page.locator("#run-message").text_content()
+        page.click("#references-select")
+        page.locator("#references-result").filter(has_text="references,").wait_for(timeout=60_000)
+        message = page.locator("#run-message").filter(has_text="found at")
+        message.wait_for(timeout=30_000)
+        assert message.text_content().startswith("found at 0."), message.text_content()
+    finally:
+        context.close()
