@@ -4,10 +4,12 @@ each fact once."""
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import pytest
 
+from server.services.errors import InvalidRequest
 from tests.web.conftest import DESKTOP, PHONE, LiveConsole, open_page, put_at_start, teach_straight
 
 pytestmark = pytest.mark.browser
@@ -82,3 +84,30 @@ def test_selecting_references_says_where_the_robot_is_on_the_route(
         assert message.text_content().startswith("found at 0."), message.text_content()
     finally:
         context.close()
+
+
+def test_the_header_shows_the_whole_mode_beside_a_long_holder_and_stop_reason(
+    browser: Any, console: LiveConsole
+) -> None:
+    """While teaching on a desktop, the page's teleop holder and a long last stop reason cut
+    the mode itself to "teachi…"; the mode is never cut (the long ones give way)."""
+    runtime = console.runtime
+    runtime.estop("operator pressed the E-STOP because a delivery van parked across the path")
+    runtime.release_estop()
+    runtime.teach_start("header")
+    context, page = open_page(browser, console, viewport=DESKTOP)
+    try:
+        page.locator("#status-mode").filter(has_text="teaching").wait_for(timeout=10_000)
+        page.locator("#drive-panel h2").click()  # the page, not a field, has the keys
+        page.keyboard.down("w")
+        page.locator("#status-holder").filter(has_text="operator").wait_for(timeout=10_000)
+        cut = page.evaluate(
+            """() => { const s = document.getElementById('status-mode').parentElement;
+                 return [s.scrollWidth, s.clientWidth]; }"""
+        )
+        page.keyboard.up("w")
+        assert cut[0] <= cut[1], f"the mode is cut: {cut[0]} px of text in {cut[1]} px"
+    finally:
+        context.close()
+        with contextlib.suppress(InvalidRequest):  # under 1 m: kept as an incomplete route
+            runtime.teach_stop()
