@@ -74,13 +74,16 @@ class PlaceCreated(PlacePublic):
 class JunctionCreate(RequestBody):
     """The operator's junction: (route_a at distance_a_m) is the same place as (route_b at
     distance_b_m); `relative_heading_deg` A's direction of travel there minus B's (deg, CCW
-    positive; 0 when B goes on the way A goes, 180 when it comes back the other way)."""
+    positive; 0 when B goes on the way A goes, 180 when it comes back the other way).
+    Refused (409) where the routes are joined already, and where the map the other junctions
+    make puts its two ends too far apart (`core.junction_check`) unless `force` is true."""
 
     route_a: RecordId
     distance_a_m: Distance
     route_b: RecordId
     distance_b_m: Distance
     relative_heading_deg: Annotated[float, Field(ge=-360.0, le=360.0, allow_inf_nan=False)]
+    force: bool = False
 
 
 class JunctionPublic(BaseModel):

@@ -216,10 +216,14 @@ class NetworkService:
         route_b: int,
         distance_b_m: float,
         relative_heading_deg: float,
+        *,
+        force: bool = False,
     ) -> JunctionRecord:
         """The operator says (route A at a m) is (route B at b m), A's direction of travel
         there `relative_heading_deg` from B's: kept as it is by every scan, and the first
-        junction the map check takes (`core.junction_check`)."""
+        junction the map check takes (`core.junction_check`). `Conflict` when the routes are
+        joined there already, or (unless `force`) when the map the other junctions make puts
+        its two ends further apart than the check allows."""
         if route_a == route_b:
             raise InvalidRequest("a junction joins two different routes")
         for route_id, distance_m in ((route_a, distance_a_m), (route_b, distance_b_m)):
@@ -233,6 +237,26 @@ class NetworkService:
             raise InvalidRequest(
                 f"relative_heading_deg must be finite, got {relative_heading_deg!r}"
             )
+        here = Junction(-1, route_a, distance_a_m, route_b, distance_b_m, relative_heading_deg)
+        joined = [j for j in self.tables.junctions()
+                  if near(_as_match(here), (j.route_a, j.distance_a_m, j.route_b, j.distance_b_m),
+                          self.junction_params.separation_m)]  # fmt: skip
+        if joined:
+            raise Conflict(f"routes {route_a} and {route_b} are joined there already "
+                           f"(junction {joined[0].id})")  # fmt: skip
+        if not force:
+            others = [(_junction(j), math.inf if j.source == "operator" else j.confidence)
+                      for j in self.tables.junctions()]  # fmt: skip
+            verdict = check_junctions(
+                self._shapes(), [*others, (here, -math.inf)], self.junction_check
+            )[-1]
+            if not verdict.kept:
+                raise Conflict(
+                    f"on the map the other junctions make, route {route_a} at "
+                    f"{distance_a_m:.1f} m and route {route_b} at {distance_b_m:.1f} m lie "
+                    f"{verdict.residual_m:.1f} m apart (at most {verdict.allowed_m:.1f} m): "
+                    "remove the wrong junction first, or add this one with \"force\": true"
+                )
         with _found():
             return self.tables.add_junction(
                 route_a, distance_a_m, route_b, distance_b_m,
@@ -532,3 +556,8 @@ def _junction(j: JunctionRecord) -> Junction:
     return Junction(
         j.id, j.route_a, j.distance_a_m, j.route_b, j.distance_b_m, j.relative_heading_deg
     )
+
+
+def _as_match(j: Junction) -> Match:
+    return Match(j.route_a, j.distance_a_m, j.route_b, j.distance_b_m, j.relative_heading_deg,
+                 1.0, 1.0)  # fmt: skip

@@ -86,7 +86,7 @@ def create_junction(body: JunctionCreate, runtime: RuntimeDep) -> JunctionPublic
     within them): the scans keep it, and the map and plans use it at once."""
     junction = runtime.network.add_junction(
         body.route_a, body.distance_a_m, body.route_b, body.distance_b_m,
-        body.relative_heading_deg,
+        body.relative_heading_deg, force=body.force,
     )  # fmt: skip
     return JunctionPublic.from_record(junction)
 

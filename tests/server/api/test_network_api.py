@@ -166,6 +166,8 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
     junction = made_j.json()
     assert junction["source"] == "operator" and junction["confidence"] == 1.0
     assert junction["id"] in [j["id"] for j in client.get("/api/junctions").json()]
+    again = client.post("/api/junctions", json=joint)
+    assert again.status_code == 409 and "joined there already" in again.json()["detail"]
     assert _runtime(client).network.wait_scans(60.0)  # the side route's own scan keeps it
     assert junction["id"] in [j["id"] for j in client.get("/api/junctions").json()]
     joined = client.get("/api/map").json()

@@ -111,3 +111,22 @@ def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> 
     assert public.rejected_junctions[0].residual_m == pytest.approx(30.0, abs=0.3)
     net.held_by_map(c, found[:1])  # the next scan of c replaces what it left out
     assert net.rejected == []
+
+
+def test_an_operators_junction_is_held_to_the_map_unless_forced(store: RouteStore) -> None:
+    """The operator's junctions are trusted, but one the map cannot hold (c at 5 m = a at
+    5 m, where b's junctions put c 30 m further east) is refused with the distance, and
+    taken when forced; joining two routes where they are joined already is refused."""
+    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    a, b, c = (straight_route(store, n, 20.0) for n in "abc")
+    first = net.add_junction(a, 20.0, b, 0.0, 0.0)
+    assert first.source == "operator" and first.confidence == 1.0
+    with pytest.raises(Conflict, match=f"joined there already \\(junction {first.id}\\)"):
+        net.add_junction(b, 0.5, a, 19.0, 0.0)  # the same place, given the other way round
+    net.add_junction(b, 10.0, c, 0.0, 0.0)
+    with pytest.raises(Conflict, match=r"lie 30\.0 m apart \(at most [0-9.]+ m\).*force"):
+        net.add_junction(c, 5.0, a, 5.0, 0.0)
+    forced = net.add_junction(c, 5.0, a, 5.0, 0.0, force=True)
+    assert forced.id in [j.id for j in net.junctions()]
+    with pytest.raises(InvalidRequest, match="two different routes"):
+        net.add_junction(a, 1.0, a, 5.0, 0.0)
