@@ -433,8 +433,9 @@ class RunController:
                     run.progress,
                 )
             self._on_stop_reason(
-                "completed: reached the end of the route" if stop is None else stop.reason
-            )
+                completed_reason(run.direction, run.end_m, run.route.length_m)
+                if stop is None else stop.reason
+            )  # fmt: skip
         close_experiences(run.navigator.experiences)
         self._writer.flush()
         try:
@@ -626,3 +627,15 @@ def _localisation_info(found: Localisation, lateral: LateralCheck) -> dict[str, 
             found.second_distance_m if math.isfinite(found.second_distance_m) else None
         ),
     }
+
+
+def completed_reason(direction: Direction, end_m: float | None, length_m: float) -> str:
+    """What the console says when a run completes: where it ended (`end_m` on the run's own
+    axis, None for the route's end; `length_m` the route's length), on the taught axis."""
+    if end_m is not None:
+        taught = reverse_distance_m(length_m, end_m) if direction == "reverse" else end_m
+        way = ", driving back" if direction == "reverse" else ""
+        return f"completed: reached {taught:.1f} m along the route{way}"
+    if direction == "reverse":
+        return "completed: back at the route's start (driven in reverse)"
+    return "completed: reached the end of the route"

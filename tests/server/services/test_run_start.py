@@ -16,6 +16,7 @@ from core.params import NavParams
 from core.route import Route
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
 from server.services.run_start import RouteLocaliser, StartPlan, plan_start, run_end_m
+from server.services.runs import completed_reason
 from tests.core.synthetic import FeatureWorld, straight_route_panoramas
 
 
@@ -184,3 +185,14 @@ def test_the_localiser_starts_a_frame_it_cannot_pin_down_on_its_stretch() -> Non
     ).astype(np.uint8)
     refused = RouteLocaliser().localise(1, 1, route, noisy, params)
     assert not refused.on_route and refused.spread_m == 0.0
+
+
+def test_a_completed_run_says_where_it_ended_on_the_taught_axis() -> None:
+    """A reverse run ends at the route's start, not "the end of the route"; a run told
+    where to stop says where that is on the route as taught."""
+    assert completed_reason("forward", None, 20.0) == "completed: reached the end of the route"
+    assert "back at the route's start" in completed_reason("reverse", None, 20.0)
+    assert completed_reason("forward", 7.5, 20.0) == "completed: reached 7.5 m along the route"
+    assert completed_reason("reverse", 12.5, 20.0) == (
+        "completed: reached 7.5 m along the route, driving back"
+    )
