@@ -122,8 +122,9 @@ class RelayProcess:
 
 
 def driver_via(url: str, like: P3atRobot) -> P3atRobot:
-    """A driver on `url` with the settings of `like` (the simulator's: its link timeout; the
-    real robot's 0.5 s dropped the link whenever a loaded VM paused the lockstep loop)."""
+    """A driver on `url` with the settings of `like` (the simulator's: its link timeout and
+    its clock; the real robot's 0.5 s on the wall clock alone dropped the link whenever a
+    loaded VM paused the lockstep loop)."""
     from server.drivers.p3at.driver import P3atRobot
 
     turn_accel = like.turn_accel_radps2
@@ -140,6 +141,7 @@ def driver_via(url: str, like: P3atRobot) -> P3atRobot:
         sync_attempts=like.sync_attempts,
         sonar=like.sonar_enabled,
         close_delay_s=like.close_delay_s,
+        clock=like.clock,
     )
 
 

@@ -15,7 +15,6 @@ the frame size changes.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
 import time
@@ -36,6 +35,12 @@ from server.services.params import ServiceParams
 from server.services.ports import Hardware
 
 log = logging.getLogger(__name__)
+
+#: Lockstep: wall seconds a tick waits for the robot's status packet of its instant...
+STATUS_WAIT_S = 0.5
+#: ...and after a tick whose packet never came (a severed link: simulated time must move on
+#: for the driver's link watchdog, which also counts simulated time, to see the silence).
+STATUS_RETRY_S = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,6 +119,7 @@ class ControlLoop:
         self._last_new_frame_t: float | None = None
         self._last_reconnect = time.monotonic()
         self._reconnect_thread: threading.Thread | None = None
+        self._status_came = True  # lockstep: the last tick's status packet arrived
         self.loop_errors = 0
 
     # ------------------------------------------------------------------ lifecycle
@@ -202,8 +208,7 @@ class ControlLoop:
                     prev = self.robot_state.stamp_s if self.robot_state is not None else None
                     sim.step_to(clock.now() + period)
                     if waiter is not None and prev is not None:
-                        with contextlib.suppress(DriverError):
-                            waiter.wait_for_state(newer_than=prev, timeout_s=0.5)
+                        self._await_status(waiter, prev)
                 tick0 = time.perf_counter()
                 try:
                     self._on_tick(self._sense())
@@ -226,6 +231,17 @@ class ControlLoop:
         finally:
             if sim is not None:
                 sim.end_lockstep()
+
+    def _await_status(self, waiter: StatusWaiter, newer_than: float) -> None:
+        """Lockstep: wait for the status packet the robot sent for this instant, briefly
+        when the last tick's never came."""
+        timeout = STATUS_WAIT_S if self._status_came else STATUS_RETRY_S
+        try:
+            waiter.wait_for_state(newer_than=newer_than, timeout_s=timeout)
+        except DriverError:
+            self._status_came = False
+        else:
+            self._status_came = True
 
     @property
     def scene_epoch(self) -> int:

@@ -154,7 +154,8 @@ class SimHardware(OpenCloseContext):
     render_options:
         `server.sim.render.RenderOptions` for the renderer (default: its defaults).
     link_timeout_s:
-        The driver's link timeout (wall s; real hardware uses 0.5 s).
+        The driver's link timeout (s of silence on both the wall clock and the simulated
+        one; real hardware uses 0.5 s of wall time).
     realism:
         `server.sim.realism` preset: ``"easy"`` (flat ground, still camera) or ``"campus"``
         (terrain under the robot and the camera, camera effects on top of
@@ -261,8 +262,11 @@ class SimHardware(OpenCloseContext):
             raise ValueError(f"transport must be 'tcp' or 'pty', got {transport!r}")
         self.url = url
         # Lockstep (see `SimClock`) sends no status packet while the services loop computes
-        # a frame, so the driver's wall-clock link timeout is longer than on real hardware.
-        self.robot = P3atRobot(url, link_timeout_s=link_timeout_s)
+        # a frame: the driver judges the link's silence on the simulated clock as well as
+        # the wall's (it must last on both), so a step that takes seconds of wall time does
+        # not lose the link. Free running at `time_scale` > 1 the wall clock decides, hence
+        # a timeout longer than real hardware's for a loaded machine.
+        self.robot = P3atRobot(url, link_timeout_s=link_timeout_s, clock=self.clock)
         self._sim_camera = self._build_camera(self._condition)
         self.camera = FaultyCamera(self._sim_camera)
         self._opened = False

@@ -87,12 +87,19 @@ def test_the_bench_driver_keeps_the_simulators_settings() -> None:
     link timeout a loaded VM pausing the lockstep loop dropped the link mid-measurement."""
     from server.commands.bench_teleop import driver_via
     from server.drivers.p3at.driver import P3atRobot
+    from server.sim.clock import SimClock
 
+    clock = SimClock(50.0)
     like = P3atRobot(
-        "socket://127.0.0.1:1", link_timeout_s=2.0, max_speed_mps=0.5, turn_accel_dps2=90.0
+        "socket://127.0.0.1:1",
+        link_timeout_s=2.0,
+        max_speed_mps=0.5,
+        turn_accel_dps2=90.0,
+        clock=clock,
     )
     robot = driver_via("socket://127.0.0.1:2", like)
     assert robot.url == "socket://127.0.0.1:2"
     assert robot.link_timeout_s == 2.0 and robot.max_speed_mps == 0.5
+    assert robot.clock is clock  # the link judged on the simulator's clock too
     assert robot.max_turn_rate_radps == like.max_turn_rate_radps
     assert robot.turn_accel_radps2 == like.turn_accel_radps2

@@ -5,10 +5,15 @@ SYNC0-2 handshake with retries, chooses the `p3at` / `p3at-sh` parameters from t
 sends OPEN, ENABLE 1, SONAR, CONFIG and waits for a SIP with the motors enabled. A keep-alive
 thread re-sends the current VEL + RVEL at least every `keepalive_s` (and every two SIPs), so
 the robot's 2 s watchdog never trips while we command it, and watches the link: no SIP for
-`link_timeout_s` (wall clock) -> the link is lost, the command is zeroed and `state()` /
-`set_velocity()` raise `LinkLost` until `reconnect()`. `close()` always stops, disables the
-motors and sends CLOSE; it runs on normal exit (context manager), on exceptions, at
-interpreter exit (atexit) and, with `install_signal_handlers`, on SIGINT/SIGTERM.
+`link_timeout_s` -> the link is lost, the command is zeroed and `state()` /
+`set_velocity()` raise `LinkLost` until `reconnect()`. The silence is judged on the wall
+clock and, when the driver is given the run's `clock` (the simulator's), on that clock too:
+it counts only once it has lasted on both. A real robot (no clock, or the wall clock) sees
+no change; a simulator in lockstep, whose time stands still while the services loop
+computes a step, is not declared lost because one step took seconds of wall time.
+`close()` always stops, disables the motors and sends CLOSE; it runs on normal exit
+(context manager), on exceptions, at interpreter exit (atexit) and, with
+`install_signal_handlers`, on SIGINT/SIGTERM.
 
 The robot's CONFIGpac, read at connect and logged, sets the limits commands are clamped to
 (never above the robot's own TransVelMax / RotVelMax, see `limits`), shortens the keep-alive
@@ -42,6 +47,7 @@ from types import FrameType
 from typing import Literal
 
 from server.drivers.base import OpenCloseContext, RobotInfo, RobotState, SonarPose
+from server.drivers.clock import Clock
 from server.drivers.errors import DriverError, DriverInitError, DriverIOError, LinkLost
 from server.drivers.p3at import protocol as proto
 from server.drivers.p3at.config_packet import describe_config
@@ -93,8 +99,8 @@ class P3atRobot(OpenCloseContext):
         Accelerations to set at connect (SETA, SETRA; m/s^2, deg/s^2), capped by the
         robot's own; None keeps the robot's. Decelerations are never changed.
     link_timeout_s:
-        Wall-clock seconds without a SIP after which the link counts as lost (at least three
-        of the robot's SIP cycles).
+        Seconds without a SIP after which the link counts as lost (at least three of the
+        robot's SIP cycles): on the wall clock, and on `clock` too when one is given.
     keepalive_s:
         Wall-clock period of the VEL/RVEL re-send (must be <= 0.5 s); shortened to a quarter
         of the robot's watchdog if that is shorter.
@@ -104,6 +110,11 @@ class P3atRobot(OpenCloseContext):
         Enable the sonar ring (readings appear in `RobotState.sonar_m`).
     close_delay_s:
         Pause between ENABLE 0 and CLOSE on shutdown (ARIA: 100 ms).
+    clock:
+        The run's clock (the simulator's `SimClock`), or None for the wall clock alone. The
+        link watchdog needs the silence to last `link_timeout_s` on both the wall clock and
+        this one (see the module docstring); stamps and handshake timeouts stay on the wall
+        clock.
     """
 
     def __init__(
@@ -121,6 +132,7 @@ class P3atRobot(OpenCloseContext):
         sync_attempts: int = 12,
         sonar: bool = True,
         close_delay_s: float = 0.1,
+        clock: Clock | None = None,
     ) -> None:
         if not url:
             raise ValueError("the robot URL is empty")
@@ -144,6 +156,7 @@ class P3atRobot(OpenCloseContext):
         self.sync_attempts = sync_attempts
         self.sonar_enabled = sonar
         self.close_delay_s = close_delay_s
+        self.clock = clock
 
         self.info: RobotInfo | None = None
         self.params: RobotParams | None = None
@@ -395,6 +408,7 @@ class P3atRobot(OpenCloseContext):
         self._sonar: list[float] = []
         self._sip_count = 0
         self._last_sip_s: float | None = None
+        self._last_sip_clock_s = 0.0  # `clock` time of the last SIP (when a clock is given)
         self._fault: DriverError | None = None
         self._cmd = (0.0, 0.0)
         self._rvel_residual = 0.0
@@ -421,10 +435,21 @@ class P3atRobot(OpenCloseContext):
         if fault is not None:
             raise LinkLost(str(fault)) from fault
         if self._phase == "ready" and self._last_sip_s is not None:
-            silent = time.monotonic() - self._last_sip_s
+            silent = self.link_silence_s()
             if silent > self._link_timeout_s:
                 self._mark_lost(LinkLost(f"no SIP from {self.url!r} for {silent:.2f} s"))
                 raise LinkLost(str(self._fault))
+
+    def link_silence_s(self) -> float:
+        """Seconds since the last SIP (0 before the first one): on the wall clock, or with
+        a `clock` the shorter of that and the same silence on `clock`."""
+        last = self._last_sip_s
+        if last is None:
+            return 0.0
+        silent = time.monotonic() - last
+        if self.clock is not None:
+            silent = min(silent, self.clock.now() - self._last_sip_clock_s)
+        return silent
 
     def _mark_lost(self, fault: DriverError) -> None:
         if self._fault is None:
@@ -520,6 +545,7 @@ class P3atRobot(OpenCloseContext):
         params = self.params
         assert params is not None
         now = time.monotonic()
+        clock_now = self.clock.now() if self.clock is not None else 0.0  # before our lock
         raw = (sip.xpos & 0x7FFF, sip.ypos & 0x7FFF, sip.thpos)
         cycle_s = self.sip_cycle_s
         with self._cond:
@@ -565,6 +591,7 @@ class P3atRobot(OpenCloseContext):
             )
             self._last_sip = sip
             self._sip_count += 1
+            self._last_sip_clock_s = clock_now
             self._last_sip_s = now
             self._cond.notify_all()
 

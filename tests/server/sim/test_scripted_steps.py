@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -59,8 +62,39 @@ def test_holding_a_gate_that_no_loop_passes_is_an_error() -> None:
         StepGate().take(timeout_s=0.1)
 
 
-def _scripted_teaching(db_root: Path, realism: RealismName = "easy") -> tuple[int, object]:
-    """Teach 6 m of the short route's start by the scripted operator, in scripted steps."""
+@dataclass(frozen=True)
+class Teaching:
+    """A scripted teaching's frames, and what the stall hook saw."""
+
+    frames: Any
+    link_ok: bool  # the robot link was up when the operator stopped driving
+    stalls_s: tuple[float, ...]  # wall time of each stalled camera read (s)
+
+
+def _stall_camera(sim: Any, at_read: int, stall_s: float) -> list[float]:
+    """Make the `at_read`-th camera read from now on take `stall_s` more wall time (a render
+    on a loaded machine); returns the list each stall's measured wall time goes to."""
+    read = sim.camera.read
+    reads = [0]
+    stalls: list[float] = []
+
+    def slow_read() -> Any:
+        reads[0] += 1
+        if reads[0] == at_read:
+            t0 = time.monotonic()
+            time.sleep(stall_s)
+            stalls.append(time.monotonic() - t0)
+        return read()
+
+    sim.camera.read = slow_read
+    return stalls
+
+
+def _scripted_teaching(
+    db_root: Path, realism: RealismName = "easy", *, stall_s: float = 0.0
+) -> Teaching:
+    """Teach 6 m of the short route's start by the scripted operator, in scripted steps;
+    with `stall_s`, one camera read 3 s into the teaching takes that much wall time more."""
     from server.eval.closed_loop import StackConfig, make_runtime
     from server.eval.scripted import drive_polyline
     from server.sim.conditions import TEACHING_CONDITION
@@ -82,23 +116,53 @@ def _scripted_teaching(db_root: Path, realism: RealismName = "easy") -> tuple[in
         points = [origin, origin + 3.0 * ahead, origin + 5.0 * ahead + 1.0 * left]
         with sim.scripted() as steps:
             route_id = runtime.teach_start("scripted")
+            stalls = _stall_camera(sim, 30, stall_s) if stall_s > 0 else []
             drive_polyline(runtime, points, wait=steps.sleep)
+            link_ok = sim.robot.link_ok and runtime.status().link_ok
         runtime.teach_stop()
-        return route_id, runtime.store.teach_frames(route_id)
+        return Teaching(runtime.store.teach_frames(route_id), link_ok, tuple(stalls))
     finally:
         runtime.close()
 
 
+@pytest.fixture(scope="module")
+def unstalled(tmp_path_factory: pytest.TempPathFactory) -> Callable[[RealismName], Teaching]:
+    """The scripted teaching of a realism preset, taught once per module."""
+    taught: dict[str, Teaching] = {}
+
+    def teaching(realism: RealismName) -> Teaching:
+        if realism not in taught:
+            taught[realism] = _scripted_teaching(tmp_path_factory.mktemp(realism), realism)
+        return taught[realism]
+
+    return teaching
+
+
+def assert_same_teaching(first: Teaching, second: Teaching) -> None:
+    a_frames, b_frames = first.frames, second.frames
+    assert len(a_frames) == len(b_frames) > 20
+    for field in ("stamps_s", "poses", "wheels", "truth", "panoramas"):
+        a, b = getattr(a_frames, field), getattr(b_frames, field)
+        assert np.array_equal(a, b), f"{field} differs between two invocations"
+    assert a_frames.stamps_s[0] >= 1000.0  # time restarted
+    assert first.link_ok and second.link_ok
+
+
 @pytest.mark.slow
-@pytest.mark.serial  # bit for bit only while no step outlasts the driver's 2 s wall link timeout
 @pytest.mark.parametrize("realism", ["easy", "campus"])
 def test_a_scripted_teaching_is_the_same_on_every_invocation(
-    tmp_path: Path, realism: RealismName
+    tmp_path: Path, realism: RealismName, unstalled: Callable[[RealismName], Teaching]
 ) -> None:
-    _, first = _scripted_teaching(tmp_path / "a", realism)
-    _, second = _scripted_teaching(tmp_path / "b", realism)
-    assert len(first) == len(second) > 20  # type: ignore[arg-type]
-    for field in ("stamps_s", "poses", "wheels", "truth", "panoramas"):
-        a, b = getattr(first, field), getattr(second, field)
-        assert np.array_equal(a, b), f"{field} differs between two invocations"
-    assert first.stamps_s[0] >= 1000.0  # type: ignore[attr-defined]  # time restarted
+    assert_same_teaching(unstalled(realism), _scripted_teaching(tmp_path, realism))
+
+
+@pytest.mark.slow
+def test_a_step_that_stalls_seconds_of_wall_time_changes_nothing(
+    tmp_path: Path, unstalled: Callable[[RealismName], Teaching]
+) -> None:
+    """Lockstep: the robot link is judged on the simulated clock as well as the wall's, so
+    a camera read that takes 3 s (beyond the driver's 2 s link timeout) while simulated
+    time stands still neither loses the link nor changes a bit of the teaching."""
+    stalled = _scripted_teaching(tmp_path, "easy", stall_s=3.0)
+    assert len(stalled.stalls_s) == 1 and stalled.stalls_s[0] >= 3.0
+    assert_same_teaching(unstalled("easy"), stalled)
