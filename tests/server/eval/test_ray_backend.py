@@ -120,7 +120,7 @@ def _run(
     return results, seen
 
 
-@pytest.mark.serial  # the same runs only while no step outlasts the driver's 2 s wall link timeout
+@pytest.mark.slow  # bit for bit under load too: the driver judges the link on simulated time
 def test_pool_and_ray_give_the_same_runs_for_a_seed(
     ray_session: RayJobs, taught: tuple[StackConfig, TaughtRoute]
 ) -> None:

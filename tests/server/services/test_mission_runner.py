@@ -46,6 +46,24 @@ class Network:
     back_m: float
 
 
+#: Corner-back is taught from this far before its corner (m; the world's route: 20), so the
+#: mission's reverse leg still turns round the corner and ends 8 m after it, on 12 m less of
+#: teaching and of driving.
+BACK_LEAD_M = 8.0
+
+
+def _taught_points(sim: SimHardware, name: str) -> list[tuple[float, float]]:
+    """The waypoints of the world's route `name` as taught here (corner-back's first leg
+    cut to `BACK_LEAD_M`)."""
+    points = [(float(x), float(y)) for x, y in sim.world.routes[name].waypoints]
+    if name == "corner-back":
+        (x0, y0), (x1, y1) = points[0], points[1]
+        length = math.hypot(x1 - x0, y1 - y0)
+        k = BACK_LEAD_M / length
+        points[0] = (x1 + (x0 - x1) * k, y1 + (y0 - y1) * k)
+    return points
+
+
 @pytest.fixture(scope="module")
 def network(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Network]:
     db = tmp_path_factory.mktemp("missions") / "routes_db"
@@ -56,10 +74,11 @@ def network(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Network]:
     try:
         taught = {}
         for name in ("west", "corner-back"):
-            route = sim.world.routes[name]
-            p = route.start_pose
-            runtime.sim_reset(p.x_m, p.y_m, math.degrees(p.theta_rad), TEACHING_CONDITION)
-            summary, _ = teach_route(runtime, name, route.waypoints)
+            points = _taught_points(sim, name)
+            (x0, y0), (x1, y1) = points[0], points[1]
+            heading = math.degrees(math.atan2(y1 - y0, x1 - x0))
+            runtime.sim_reset(x0, y0, heading, TEACHING_CONDITION)
+            summary, _ = teach_route(runtime, name, points)
             time.sleep(0.6)  # the scripted operator's hold on teleop lapses
             runtime.select_references(summary.route_id, 0.35, 5.0)
             taught[name] = (summary.route_id, runtime.get_route(summary.route_id).length_m)

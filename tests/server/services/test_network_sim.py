@@ -24,10 +24,11 @@ from server.sim.hardware import SimHardware
 
 pytestmark = pytest.mark.slow
 
-#: Route A: the campus world's "short" route; route B starts 12 m along it and goes on
-#: straight where A turns left at 30 m.
-A_POINTS = [(0.0, 0.0), (30.0, 0.0), (30.0, 20.0)]
-B_POINTS = [(12.0, 0.0), (46.0, 0.0)]
+#: Route A: the campus world's "short" route, its last leg cut to 10 m; route B starts 12 m
+#: along it and goes on straight for 12 m where A turns left at 30 m (70 m of teaching, not
+#: 84: the tests need the shared stretch and a few metres of each route beyond it).
+A_POINTS = [(0.0, 0.0), (30.0, 0.0), (30.0, 10.0)]
+B_POINTS = [(12.0, 0.0), (42.0, 0.0)]
 
 
 @dataclass
@@ -102,11 +103,11 @@ def test_the_scans_find_where_the_routes_meet_within_half_a_metre(net: Net) -> N
 
 def test_places_the_map_and_a_plan_over_the_junction(net: Net) -> None:
     rt = net.runtime
-    rt.sim_reset(40.0, 0.0, 0.0, TEACHING_CONDITION)  # on B only, 28 m along it
+    rt.sim_reset(38.0, 0.0, 0.0, TEACHING_CONDITION)  # on B only, 26 m along it
     net.sim.clock.sleep(0.5)
     place, here = rt.network.add_place_here("east end")
-    assert here.route_id == net.b and place.distance_m == pytest.approx(28.0, abs=0.5)
-    rt.sim_reset(30.0, 15.0, 90.0, TEACHING_CONDITION)  # on A's last leg, facing along it
+    assert here.route_id == net.b and place.distance_m == pytest.approx(26.0, abs=0.5)
+    rt.sim_reset(30.0, 7.0, 90.0, TEACHING_CONDITION)  # on A's last leg, facing along it
     net.sim.clock.sleep(0.5)
     planned = rt.network.plan(goal_place_id=place.id)
     legs = planned.plan.legs
@@ -118,7 +119,7 @@ def test_places_the_map_and_a_plan_over_the_junction(net: Net) -> None:
     network = rt.network.network()
     by_id = {n.id: n for n in network.nodes}
     end = by_id[f"place:{place.id}"]
-    assert math.hypot(end.x_m - 40.0, end.y_m - 0.0) < 1.0  # A's odometry frame ~ the world's
+    assert math.hypot(end.x_m - 38.0, end.y_m - 0.0) < 1.0  # A's odometry frame ~ the world's
     rt.sim_reset(100.0, -50.0, 180.0, TEACHING_CONDITION)  # on a path no route was taught on
     net.sim.clock.sleep(0.5)
     with pytest.raises(NotAtStart, match="no taught route") as refused:
