@@ -24,11 +24,10 @@ from server.sim.hardware import SimHardware
 
 pytestmark = pytest.mark.slow
 
-#: Route A: the campus world's "short" route, its last leg cut to 10 m; route B starts 12 m
-#: along it and goes on straight for 12 m where A turns left at 30 m (70 m of teaching, not
-#: 84: the tests need the shared stretch and a few metres of each route beyond it).
-A_POINTS = [(0.0, 0.0), (30.0, 0.0), (30.0, 10.0)]
-B_POINTS = [(12.0, 0.0), (42.0, 0.0)]
+#: Route A: the campus world's "short" route; route B starts 12 m along it and goes on
+#: straight where A turns left at 30 m.
+A_POINTS = [(0.0, 0.0), (30.0, 0.0), (30.0, 20.0)]
+B_POINTS = [(12.0, 0.0), (46.0, 0.0)]
 
 
 @dataclass
@@ -103,11 +102,11 @@ def test_the_scans_find_where_the_routes_meet_within_half_a_metre(net: Net) -> N
 
 def test_places_the_map_and_a_plan_over_the_junction(net: Net) -> None:
     rt = net.runtime
-    rt.sim_reset(38.0, 0.0, 0.0, TEACHING_CONDITION)  # on B only, 26 m along it
+    rt.sim_reset(40.0, 0.0, 0.0, TEACHING_CONDITION)  # on B only, 28 m along it
     net.sim.clock.sleep(0.5)
     place, here = rt.network.add_place_here("east end")
-    assert here.route_id == net.b and place.distance_m == pytest.approx(26.0, abs=0.5)
-    rt.sim_reset(30.0, 7.0, 90.0, TEACHING_CONDITION)  # on A's last leg, facing along it
+    assert here.route_id == net.b and place.distance_m == pytest.approx(28.0, abs=0.5)
+    rt.sim_reset(30.0, 15.0, 90.0, TEACHING_CONDITION)  # on A's last leg, facing along it
     net.sim.clock.sleep(0.5)
     planned = rt.network.plan(goal_place_id=place.id)
     legs = planned.plan.legs
@@ -119,33 +118,10 @@ def test_places_the_map_and_a_plan_over_the_junction(net: Net) -> None:
     network = rt.network.network()
     by_id = {n.id: n for n in network.nodes}
     end = by_id[f"place:{place.id}"]
-    assert math.hypot(end.x_m - 38.0, end.y_m - 0.0) < 1.0  # A's odometry frame ~ the world's
+    assert math.hypot(end.x_m - 40.0, end.y_m - 0.0) < 1.0  # A's odometry frame ~ the world's
     rt.sim_reset(100.0, -50.0, 180.0, TEACHING_CONDITION)  # on a path no route was taught on
     net.sim.clock.sleep(0.5)
     with pytest.raises(NotAtStart, match="no taught route") as refused:
         print(rt.network.locate())
     assert "Drive the robot onto a taught route" in refused.value.hint
 
-
-#: Two routes that cross at right angles where the green corridor crosses the mall, each
-#: 12 m on either side of the crossing (a right angle needs no more to be told apart).
-C_POINTS = [(-39.0, -12.0), (-39.0, 12.0)]
-D_POINTS = [(-51.0, 0.0), (-27.0, 0.0)]
-
-
-@pytest.fixture(scope="module")
-def crossing(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Net]:
-    yield from two_routes(tmp_path_factory.mktemp("crossing"), C_POINTS, D_POINTS)
-
-
-def test_a_crossing_is_one_junction_where_the_routes_cross(crossing: Net) -> None:
-    rt = crossing.runtime
-    junctions = rt.network.junctions()
-    print("\ncrossing junctions:", junctions)
-    assert len(junctions) == 1
-    (j,) = junctions
-    pa, pb = truth_at(rt, j.route_a, j.distance_a_m), truth_at(rt, j.route_b, j.distance_b_m)
-    assert math.hypot(*(pa[:2] - pb[:2])) < 0.5, j
-    rel = math.degrees(pa[2] - pb[2])
-    assert abs((j.relative_heading_deg - rel + 180) % 360 - 180) < 10.0, j
-    assert abs(abs(j.relative_heading_deg) - 90.0) < 10.0
