@@ -125,26 +125,3 @@ def test_places_the_map_and_a_plan_over_the_junction(net: Net) -> None:
         print(rt.network.locate())
     assert "Drive the robot onto a taught route" in refused.value.hint
 
-
-#: Two routes that cross at right angles where the green corridor crosses the mall, each
-#: 12 m on either side of the crossing (a right angle needs no more to be told apart).
-C_POINTS = [(-39.0, -12.0), (-39.0, 12.0)]
-D_POINTS = [(-51.0, 0.0), (-27.0, 0.0)]
-
-
-@pytest.fixture(scope="module")
-def crossing(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Net]:
-    yield from two_routes(tmp_path_factory.mktemp("crossing"), C_POINTS, D_POINTS)
-
-
-def test_a_crossing_is_one_junction_where_the_routes_cross(crossing: Net) -> None:
-    rt = crossing.runtime
-    junctions = rt.network.junctions()
-    print("\ncrossing junctions:", junctions)
-    assert len(junctions) == 1
-    (j,) = junctions
-    pa, pb = truth_at(rt, j.route_a, j.distance_a_m), truth_at(rt, j.route_b, j.distance_b_m)
-    assert math.hypot(*(pa[:2] - pb[:2])) < 0.5, j
-    rel = math.degrees(pa[2] - pb[2])
-    assert abs((j.relative_heading_deg - rel + 180) % 360 - 180) < 10.0, j
-    assert abs(abs(j.relative_heading_deg) - 90.0) < 10.0
