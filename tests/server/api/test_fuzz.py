@@ -25,6 +25,11 @@ pytestmark = pytest.mark.slow
 SEED = 0
 EXAMPLES_PER_OPERATION = 20
 MAX_SECONDS = 60
+#: Operations slow by design, with their own response-time limit (s; `--checks all` holds
+#: every other one to 10 s): a camera fit collects frames for up to
+#: `server.api.routes.camera.MAX_FIT_WAIT_S` (4 s) and then fits the mirror on each of up
+#: to 15 (it took 12.4 s for 14 frames in a CI run beside the other test worker).
+SLOW_OPERATIONS = {"POST /api/camera/fit": 30.0}
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +42,13 @@ def test_every_operation_answers_within_its_schema_and_never_with_a_server_error
     live: LiveConsole, tmp_path: Path
 ) -> None:
     cli = Path(sys.executable).with_name("schemathesis")
+    config = tmp_path / "schemathesis.toml"
+    config.write_text("".join(
+        f'[[operations]]\ninclude-name = "{name}"\nchecks.max_response_time = {limit_s}\n\n'
+        for name, limit_s in SLOW_OPERATIONS.items()
+    ))  # fmt: skip
     command = [
-        str(cli), "run", f"{live.url}openapi.json",
+        str(cli), "--config-file", str(config), "run", f"{live.url}openapi.json",
         "--checks", "all", "--exclude-checks", "positive_data_acceptance",
         "--seed", str(SEED), "--max-examples", str(EXAMPLES_PER_OPERATION),
         "--workers", "1", "--rate-limit", "30/s", "--request-timeout", "30",
