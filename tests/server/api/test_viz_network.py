@@ -123,7 +123,11 @@ def test_every_route_junction_place_and_the_mission_plan_are_drawn(
     assert tuple(nodes["/network/plan/goal"].position[:2]) == pytest.approx((4.0, 3.0))
 
     feed.current = mission(leg=1)  # handed over at the junction: the second leg is current
-    assert _wait(lambda: _ends(_nodes(live)["/network/plan/current"]) == ([4.0, 0.0], [4.0, 3.0]))
+    def current_is_leg_1() -> bool:  # the plan is cleared and drawn again: wait it out
+        handle = _nodes(live).get("/network/plan/current")
+        return handle is not None and _ends(handle) == ([4.0, 0.0], [4.0, 3.0])
+
+    assert _wait(current_is_leg_1)
 
     feed.current = mission(leg=1, state="completed")  # ended: the plan goes
     assert _wait(lambda: not any(n.startswith("/network/plan/") for n in _nodes(live)))
