@@ -2,10 +2,10 @@
 
 A frame of route A taught at distance a, localised on route B (`core.global_localisation`)
 with confidence, says (A at a) is the same place as (B at b) with a relative heading. Frames
-are sampled along A; consecutive confident matches (along A, and along B by as much) are
-one stretch where the routes meet: a crossing gives a short stretch, a shared path a long
-one. Each stretch gives one junction (its best match), a long one also its ends (where the
-routes join and part). Matches found from both routes' frames are merged.
+are sampled along A; consecutive confident (or `alike`) matches (along A, and along B by
+as much) are one stretch where the routes meet: a crossing gives a short stretch, a shared
+path a long one. Each stretch gives one junction (its best confident match), a long one
+also its ends (where the routes join and part). Matches found from both routes' frames are merged.
 
 Relative heading (deg, CCW positive): route A's direction of travel at a minus route B's at
 b. A frame of A found facing "forward" along B at `heading_deg` has A's travel direction at
@@ -65,8 +65,8 @@ class JunctionParams:
 @dataclass(frozen=True, slots=True)
 class Match:
     """A frame of route A (`route_a`, taught at `distance_a_m`) found on route B at
-    `distance_b_m`; `peak`, `margin` its scores, `relative_heading_deg` as in the module
-    docstring."""
+    `distance_b_m`; `peak`, `margin` its scores (margin NaN: no other place to compare
+    with, see `alike`), `relative_heading_deg` as in the module docstring."""
 
     route_a: int
     distance_a_m: float
@@ -91,7 +91,17 @@ def relative_heading_deg(direction: Literal["forward", "reverse"], heading_deg: 
 
 
 def confident(match: Match, params: JunctionParams) -> bool:
+    """The match may be a junction: its peak and its margin over another place reach the
+    bounds."""
     return match.peak >= params.min_peak and match.margin >= params.min_margin
+
+
+def alike(match: Match, params: JunctionParams) -> bool:
+    """The match had no other place to be compared with (margin NaN: every candidate's fine
+    search came back to the same place, as on a stretch of alike views) and its peak
+    reaches `min_peak`: it continues a stretch of confident matches but is no junction of
+    its own (on the campus such frames gave two wrong junctions)."""
+    return match.peak >= params.min_peak and math.isnan(match.margin)
 
 
 def beside(match: Match, params: JunctionParams) -> bool:
@@ -114,8 +124,15 @@ def sample_distances(length_m: float, params: JunctionParams) -> list[float]:
 
 
 def stretches(matches: Sequence[Match], params: JunctionParams) -> list[list[Match]]:
-    """The confident matches of one route pair, grouped into stretches (module docstring)."""
-    kept = sorted((m for m in matches if confident(m, params)), key=lambda m: m.distance_a_m)
+    """The confident and `alike` matches of one route pair, grouped into stretches (module
+    docstring); a stretch holds at least one confident match. Without the alike ones a
+    shared path whose frames mostly had no other place fell apart into pieces, and the
+    frame where one route turned off (the routes already 0.5 m apart) became a junction
+    of its own."""
+    kept = sorted(
+        (m for m in matches if confident(m, params) or alike(m, params)),
+        key=lambda m: m.distance_a_m,
+    )
     groups: list[list[Match]] = []
     for m in kept:
         if groups:
@@ -126,15 +143,16 @@ def stretches(matches: Sequence[Match], params: JunctionParams) -> list[list[Mat
                 groups[-1].append(m)
                 continue
         groups.append([m])
-    return groups
+    return [g for g in groups if any(confident(m, params) for m in g)]
 
 
 def junctions_of(stretch: Sequence[Match], params: JunctionParams) -> list[Match]:
     """The junctions a stretch gives: its best match, and for a long one (a shared path)
     also its ends. On a shared path both routes advance alike (b = c +/- a) and head
     alike; the matches off that line or turned from it, where the routes have parted but a
-    frame still resembles the other route's nearest place, are left out."""
-    best = max(stretch, key=lambda m: (m.margin, m.peak))
+    frame still resembles the other route's nearest place, are left out. Only confident
+    matches are junctions."""
+    best = max((m for m in stretch if confident(m, params)), key=lambda m: (m.margin, m.peak))
     if stretch[-1].distance_a_m - stretch[0].distance_a_m < params.shared_m:
         return [best]
     a = np.array([m.distance_a_m for m in stretch])
@@ -147,6 +165,7 @@ def junctions_of(stretch: Sequence[Match], params: JunctionParams) -> list[Match
         m for m, o, r in zip(stretch, offset, rel, strict=True)
         if abs(o - np.median(offset)) <= params.line_m
         and abs(wrap_deg(float(r) - along)) <= params.line_deg
+        and confident(m, params)
     ]  # fmt: skip
     if len(on_line) < 2:
         return [best]

@@ -427,13 +427,14 @@ class NetworkService:
             route_b, pano, self.nav_params, index=index_b, settings=self.localise_params
         )
         # no other place at all (the fine references of every candidate fell within 3 m of
-        # the best: a stretch of alike views) is no margin, not a margin of peak + 1: on the
-        # campus two wrong junctions came from such frames with "confidence 1.00"
-        margin = found.margin if math.isfinite(found.second_distance_m) else 0.0
+        # the best: a stretch of alike views) is an unknown margin (`core.junctions.alike`),
+        # not a margin of peak + 1: on the campus two wrong junctions came from such frames
+        # with "confidence 1.00"
+        margin = min(found.margin, 1.0) if math.isfinite(found.second_distance_m) else math.nan
         return Match(
             a_id, float(dist[i]), b_id, found.distance_m,
             relative_heading_deg(found.direction, found.heading_deg), found.peak,
-            min(margin, 1.0), found.parallax_deg,
+            margin, found.parallax_deg,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ map and plans

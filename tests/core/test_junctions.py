@@ -49,6 +49,28 @@ def test_a_shared_path_gives_where_the_routes_join_and_part_not_where_they_have_
     assert all(x.relative_heading_deg == 0.0 for x in found)
 
 
+def test_frames_with_no_other_place_hold_a_shared_path_together_but_are_no_junctions() -> None:
+    """Known answer from the simulator (route A turns left off B's line at 30 m): most of
+    the shared path's frames had no other place to compare with (margin NaN, `alike`); the
+    first frame after the turn had a margin of 0.40. Counting the alike ones as breaks made
+    that frame a stretch of its own and a junction 0.51 m off; with them it is the turned
+    end of one stretch and left out. A stretch of alike frames alone gives nothing."""
+    nan = float("nan")
+    shared = [m(12.0, 0.0, margin=0.49), m(14.0, 2.0, margin=0.6), m(16.0, 4.0, margin=0.41)]
+    alike_at = (18.0, 20.0, 22.0, 24.0, 26.0, 28.0, 29.8)
+    shared += [m(a, a - 12.0, margin=nan, peak=0.95) for a in alike_at]
+    turned = m(30.04, 17.62, rel=59.0, margin=0.40, peak=0.90)
+    groups = stretches([*shared, turned], P)
+    assert len(groups) == 1 and groups[0][-1] == turned
+    found = junctions_of(groups[0], P)
+    # the confident frames within 3 m are one junction, the most confident of them
+    assert [x.distance_a_m for x in found] == [14.0]
+    only_alike = [m(a, a - 12.0, margin=nan, peak=0.95) for a in (18.0, 20.0, 22.0)]
+    assert stretches(only_alike, P) == []
+    # an alike frame bridges two confident ones 4 m apart (more than `gap_m`)
+    assert len(stretches([m(10.0, 0.0), m(12.0, 2.0, margin=nan), m(14.0, 4.0)], P)) == 1
+
+
 def test_a_frame_found_at_the_other_routes_end_from_inside_is_not_a_junction() -> None:
     assert off_the_end(m(7.8, 0.0), 50.0, 34.0, P)  # before B's start, B's first place
     assert not off_the_end(m(0.0, 12.0), 34.0, 50.0, P)  # B's own start inside A

@@ -133,6 +133,10 @@ def test_go_sends_the_robot_to_a_place_as_a_mission(browser: Any, console: LiveC
         assert abs(float(page.get_attribute("#map-robot", "data-distance-m") or "nan") - 3.0) < 0.6
     finally:
         context.close()
+        active = console.runtime.missions.current()
+        if active is not None and active.state == "running":  # a failed check mid-mission
+            console.runtime.missions.stop(active.id)
+            console.runtime.missions.wait(active.id, 30.0)
         console.runtime.delete_route(route_id)
 
 
@@ -145,8 +149,12 @@ def _assert_on_the_drawn_route(page: Any, route_id: int) -> None:
         ".find((r) => r.route_id === id)",
         route_id,
     )
-    d = float(page.get_attribute("#map-robot", "data-distance-m") or "nan")
+    # one read of the marker: it moves between separate reads while the robot drives
+    marker = page.evaluate(
+        "() => { const r = document.getElementById('map-robot').dataset;"
+        " return [r.distanceM, r.xM, r.yM].map(Number); }"
+    )
+    d, got = marker[0], marker[1:]
     path = np.asarray(route["path"])
     want = [float(np.interp(d, route["distances_m"], path[:, k])) for k in (0, 1)]
-    got = [float(page.get_attribute("#map-robot", f"data-{k}-m") or "nan") for k in ("x", "y")]
     assert np.allclose(got, want, atol=0.02), (got, want, d)

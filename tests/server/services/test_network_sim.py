@@ -38,12 +38,15 @@ class Net:
     b: int
 
 
-def teach(rt: Runtime, name: str, points: list[tuple[float, float]]) -> int:
+def teach(rt: Runtime, sim: SimHardware, name: str, points: list[tuple[float, float]]) -> int:
+    """Teach `points` by the scripted operator, its commands on the same simulated steps on
+    every invocation (the junctions found do not depend on the machine's load)."""
     (x0, y0), (x1, y1) = points[0], points[1]
     rt.sim_reset(x0, y0, math.degrees(math.atan2(y1 - y0, x1 - x0)), TEACHING_CONDITION)
-    rt.hardware.clock.sleep(1.0)  # the camera sees the new place (and its gain settles)
-    route_id = rt.teach_start(name)
-    drive_polyline(rt, points)
+    with sim.scripted() as steps:
+        steps.sleep(1.0)  # the camera sees the new place (and its gain settles)
+        route_id = rt.teach_start(name)
+        drive_polyline(rt, points, wait=steps.sleep)
     rt.teach_stop()
     rt.select_references(route_id, 0.35, 5.0)
     return route_id
@@ -59,8 +62,8 @@ def two_routes(
     rt = build_runtime(settings, hardware=hardware_from_sim(sim))
     rt.start()
     try:
-        a = teach(rt, "first", first)
-        b = teach(rt, "second", second)
+        a = teach(rt, sim, "first", first)
+        b = teach(rt, sim, "second", second)
         assert rt.network.wait_scans(300.0)
         yield Net(rt, sim, a, b)
     finally:
