@@ -245,7 +245,7 @@ class ServicesFeed:
 
     def network(self) -> SceneNetwork:
         net = self._network.network()
-        store = self._network.store
+        store = self._network.data.store
         truth = {r: store.teach_frames(r, images=False).truth[:, :2] for r in net.routes}
         return scene_network(net, truth)
 

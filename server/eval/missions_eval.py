@@ -216,22 +216,22 @@ def _teach_network_once(config: StackConfig, routes: Sequence[str]) -> TaughtNet
     runtime = make_runtime(config, db_dir, condition=sim_condition(TEACH_CONDITION))
     try:
         parts = tuple(teach_on(runtime, config, r, db_dir, time.monotonic()) for r in routes)
-        if not runtime.network.wait_scans(SCAN_WAIT_S):
+        if not runtime.junctions.wait_scans(SCAN_WAIT_S):
             raise RuntimeError(f"the junction scans took more than {SCAN_WAIT_S:g} s")
         world = _sim(runtime).world
         waypoints = {r: np.asarray(world.routes[r].waypoints, dtype=np.float64) for r in routes}
         pairs = true_junctions(waypoints)
         found = [
-            (record.id, placed(record, parts, pairs)) for record in runtime.network.junctions()
+            (record.id, placed(record, parts, pairs)) for record in runtime.junctions.in_force()
         ]
         left_out = [
             replace(placed(_record(c), parts, pairs), left_out_m=c.residual_m)
-            for c in runtime.network.rejected
+            for c in runtime.junctions.rejected
         ]
         if REMOVE_WRONG_JUNCTIONS:
             for junction_id, junction in found:
                 if not junction.right:  # as the operator would: DELETE /api/junctions/{id}
-                    runtime.network.remove_junction(junction_id)
+                    runtime.junctions.remove(junction_id)
     finally:
         runtime.close()
     junctions = tuple(replace(j, removed=REMOVE_WRONG_JUNCTIONS and not j.right) for _, j in found)

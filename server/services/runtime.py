@@ -15,8 +15,9 @@ one job, and keeps the public methods the API uses:
   publishes telemetry and passes the tick to teaching or the run;
 - `TeachController` (`teaching.py`), `RunController` (`runs.py`), `RouteCatalog`
   (`routes.py`): teaching, autonomous runs and their stop rules, routes and references;
-- `NetworkService` (`network.py`): places, junctions (scanned after each teach and each
-  reference selection), the map and mission plans;
+- `JunctionService` (`junctions.py`): junctions between the routes (scanned after each
+  teach and each reference selection, held to the map, the operator's);
+- `NetworkService` (`network.py`): places, the map and mission plans;
 - the `BackgroundWriter` thread that commits teaching frames and run samples (so disk
   latency never stalls steering).
 
@@ -62,6 +63,7 @@ from server.services.errors import (
 )
 from server.services.exchange.service import DataExchange
 from server.services.experiences import ExperienceCatalog
+from server.services.junctions import JunctionService
 from server.services.missions import MissionController
 from server.services.models import (
     ExperienceInfo,
@@ -78,6 +80,7 @@ from server.services.models import (
     TeachSummary,
 )
 from server.services.network import NetworkService
+from server.services.network_data import NetworkData
 from server.services.params import ServiceParams
 from server.services.ports import Hardware
 from server.services.recorder import BackgroundWriter
@@ -160,15 +163,12 @@ class Runtime:
             on_error=self.gate.stop,
             camera_model=lambda: camera_model(hardware.camera_file),
         )
-        self.network = NetworkService(
-            self.store,
-            self.nav_params,
-            recent_panorama=self.control.recent_panorama,
-            busy=lambda: self.activity.run is not None,
-        )
+        network_data = NetworkData(self.store, self.nav_params)
+        self.junctions = JunctionService(network_data, busy=lambda: self.activity.run is not None)
+        self.network = NetworkService(network_data, recent_panorama=self.control.recent_panorama)
         self.routes = RouteCatalog(
             self.store, self.activity, self.nav_params, self.params,
-            on_references=self.network.scan_later,
+            on_references=self.junctions.scan_later,
         )  # fmt: skip
         self.missions = MissionController(
             self.store, self.network, self,
@@ -233,7 +233,7 @@ class Runtime:
         self.teleop.close()
         self.missions.close()  # its run stops while the loop still runs
         self.control.stop()
-        self.network.close()
+        self.junctions.close()
         self._wait_for_finishing_runs()
         if self.activity.run is not None:
             self.runs.finish(SafetyStop(StopCode.SHUTDOWN, "the server shut down"))
@@ -377,7 +377,7 @@ class Runtime:
 
     def teach_stop(self) -> TeachSummary:
         summary = self.teaching.stop()
-        self.network.scan_later(summary.route_id, "teach")  # junctions with the taught routes
+        self.junctions.scan_later(summary.route_id, "teach")  # junctions with the taught routes
         return summary
 
     def teach_progress(self) -> TeachProgress | None:

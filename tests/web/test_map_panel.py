@@ -18,7 +18,7 @@ def test_the_map_draws_the_route_names_a_place_here_and_deletes_it(
 ) -> None:
     route_id = teach_straight(console, "map lane", 6.0)
     console.runtime.select_references(route_id, 0.35, 5.0)
-    assert console.runtime.network.wait_scans(60.0)
+    assert console.runtime.junctions.wait_scans(60.0)
     context, page = open_page(browser, console)
     try:
         page.on("dialog", lambda dialog: dialog.accept())
@@ -70,7 +70,7 @@ def test_go_sends_the_robot_to_a_place_as_a_mission(browser: Any, console: LiveC
 
     route_id = teach_straight(console, "go lane", 5.0)
     console.runtime.select_references(route_id, 0.35, 5.0)
-    assert console.runtime.network.wait_scans(60.0)
+    assert console.runtime.junctions.wait_scans(60.0)
     place = console.runtime.network.add_place("bench", route_id, 3.0)
     put_at_start(console)
     context, page = open_page(browser, console)

@@ -72,7 +72,7 @@ def delete_place(place_id: PlaceIdPath, runtime: RuntimeDep) -> Response:
 @router.get("/api/junctions", response_model=list[JunctionPublic])
 def read_junctions(runtime: RuntimeDep) -> list[JunctionPublic]:
     """The junctions in use (found after each teach and reference selection)."""
-    return [JunctionPublic.from_record(j) for j in runtime.network.junctions()]
+    return [JunctionPublic.from_record(j) for j in runtime.junctions.in_force()]
 
 
 @router.post(
@@ -84,7 +84,7 @@ def read_junctions(runtime: RuntimeDep) -> list[JunctionPublic]:
 def create_junction(body: JunctionCreate, runtime: RuntimeDep) -> JunctionPublic:
     """Join two routes where the operator knows they meet (complete routes, distances
     within them): the scans keep it, and the map and plans use it at once."""
-    junction = runtime.network.add_junction(
+    junction = runtime.junctions.add(
         body.route_a, body.distance_a_m, body.route_b, body.distance_b_m,
         body.relative_heading_deg, force=body.force,
     )  # fmt: skip
@@ -98,7 +98,7 @@ def create_junction(body: JunctionCreate, runtime: RuntimeDep) -> JunctionPublic
 )
 def delete_junction(junction_id: JunctionIdPath, runtime: RuntimeDep) -> Response:
     """Remove a wrong junction: it is not used, and a re-scan does not find it again."""
-    runtime.network.remove_junction(junction_id)
+    runtime.junctions.remove(junction_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
@@ -106,8 +106,8 @@ def delete_junction(junction_id: JunctionIdPath, runtime: RuntimeDep) -> Respons
 def read_map(runtime: RuntimeDep) -> MapPublic:
     """Nodes (places, route starts and ends, junctions) with positions from the taught
     odometry chained through the junctions, and edges (route segments, both ways)."""
-    network = runtime.network
-    return MapPublic.from_network(network.network(), network.scanning, network.rejected)
+    junctions = runtime.junctions
+    return MapPublic.from_network(runtime.network.network(), junctions.scanning, junctions.rejected)
 
 
 @router.post(

@@ -99,7 +99,7 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
     assert here.json()["route_id"] == route_id and here.json()["direction"] == "forward"
     assert here.json()["distance_m"] == pytest.approx(length, abs=1.0)
 
-    assert _runtime(client).network.wait_scans(60.0)
+    assert _runtime(client).junctions.wait_scans(60.0)
     net = client.get("/api/map").json()
     kinds = {n["id"]: n["kind"] for n in net["nodes"]}
     assert kinds[f"place:{place['place_id']}"] == "place"
@@ -168,7 +168,7 @@ def test_a_taught_route_is_on_the_map_with_its_places_and_a_plan_along_it(
     assert junction["id"] in [j["id"] for j in client.get("/api/junctions").json()]
     again = client.post("/api/junctions", json=joint)
     assert again.status_code == 409 and "joined there already" in again.json()["detail"]
-    assert _runtime(client).network.wait_scans(60.0)  # the side route's own scan keeps it
+    assert _runtime(client).junctions.wait_scans(60.0)  # the side route's own scan keeps it
     assert junction["id"] in [j["id"] for j in client.get("/api/junctions").json()]
     joined = client.get("/api/map").json()
     assert {r["group"] for r in joined["routes"]} == {min(route_id, side)}  # one group now

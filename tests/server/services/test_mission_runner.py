@@ -114,10 +114,10 @@ def test_a_mission_to_a_place_drives_one_route_forward_and_the_next_in_reverse(
     a place at corner-back's start, `POST /api/missions` from west's start: west forward,
     corner-back in reverse (round its corner), ending at the place."""
     net = network
-    assert net.runtime.network.wait_scans(120.0)
+    assert net.runtime.junctions.wait_scans(120.0)
     pair = {net.west, net.back}
-    joins = [j for j in net.runtime.network.junctions() if {j.route_a, j.route_b} == pair]
-    assert joins, net.runtime.network.junctions()
+    joins = [j for j in net.runtime.junctions.in_force() if {j.route_a, j.route_b} == pair]
+    assert joins, net.runtime.junctions.in_force()
     _at_west_start(net)
     with _client(net) as client:
         place = client.post(

@@ -30,7 +30,7 @@ def crossing(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Net]:
 
 def test_a_crossing_is_one_junction_where_the_routes_cross(crossing: Net) -> None:
     rt = crossing.runtime
-    junctions = rt.network.junctions()
+    junctions = rt.junctions.in_force()
     print("\ncrossing junctions:", junctions)
     assert len(junctions) == 1
     (j,) = junctions

@@ -1,10 +1,11 @@
-"""`NetworkService` on a real store (no simulator): places on stored routes, scans that wait
-while a run is active, plans between stored routes joined by an operator's junction."""
+"""`NetworkService` and `JunctionService` on a real store (no simulator): places on stored
+routes, scans that wait while a run is active, plans between stored routes joined by an
+operator's junction, junctions held to the map."""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -13,13 +14,23 @@ import pytest
 from core.params import NavParams
 from server.api.network_schemas import MapPublic
 from server.services.errors import Conflict, InvalidRequest, NotFound
+from server.services.junctions import JunctionService
 from server.services.network import NetworkService
+from server.services.network_data import NetworkData
 from server.store import RouteStore, TeachFrame
 from server.store.network import JunctionRecord
 
 
 def _panorama() -> np.ndarray:
     raise AssertionError("no camera image is needed here")
+
+
+def services(
+    store: RouteStore, busy: Callable[[], bool] = lambda: False
+) -> tuple[NetworkService, JunctionService]:
+    """The network's two parts on `store`, sharing one `NetworkData` as in the runtime."""
+    data = NetworkData(store, NavParams())
+    return NetworkService(data, recent_panorama=_panorama), JunctionService(data, busy=busy)
 
 
 @pytest.fixture
@@ -41,7 +52,7 @@ def straight_route(store: RouteStore, name: str, length_m: float, *, complete: b
 
 
 def test_places_must_lie_on_a_complete_route(store: RouteStore) -> None:
-    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    net, _ = services(store)
     done = straight_route(store, "done", 10.0)
     half = straight_route(store, "half", 4.0, complete=False)
     assert net.add_place(" gate ", done, 10.0).name == "gate"
@@ -56,7 +67,7 @@ def test_places_must_lie_on_a_complete_route(store: RouteStore) -> None:
 
 
 def test_a_plan_crosses_an_operators_junction(store: RouteStore) -> None:
-    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    net, _ = services(store)
     a, b = straight_route(store, "a", 20.0), straight_route(store, "b", 10.0)
     net.tables.add_junction(a, 20.0, b, 0.0, relative_heading_deg=0.0, confidence=1.0,
                             source="operator")  # fmt: skip
@@ -77,15 +88,14 @@ def test_a_plan_crosses_an_operators_junction(store: RouteStore) -> None:
 
 def test_a_queued_scan_waits_while_a_run_is_active(store: RouteStore) -> None:
     running = [True]
-    net = NetworkService(store, NavParams(), recent_panorama=_panorama,
-                         busy=lambda: running[0])  # fmt: skip
+    _, junctions = services(store, busy=lambda: running[0])
     route_id = straight_route(store, "r", 3.0)
-    net.scan_later(route_id)
+    junctions.scan_later(route_id)
     time.sleep(0.3)
-    assert net.scanning and not net.wait_scans(0.2)
+    assert junctions.scanning and not junctions.wait_scans(0.2)
     running[0] = False
-    assert net.wait_scans(10.0) and not net.scanning
-    net.close()
+    assert junctions.wait_scans(10.0) and not junctions.scanning
+    junctions.close()
 
 
 def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> None:
@@ -93,7 +103,7 @@ def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> 
     a at 20 m = b at 0 m, a scan of c that finds c at 0 m = b at 10 m (c continues b: a at
     30 m on the map) and c at 5 m = a at 5 m (35 m against 5 m on the map) keeps the first
     and leaves out the second, saying how far apart its ends lie; `GET /api/map` lists it."""
-    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    net, junctions = services(store)
     a, b, c = (straight_route(store, n, 20.0) for n in "abc")
     net.tables.add_junction(a, 20.0, b, 0.0, relative_heading_deg=0.0, confidence=1.0,
                             source="operator")  # fmt: skip
@@ -101,32 +111,32 @@ def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> 
         JunctionRecord(0, c, 0.0, b, 10.0, 0.0, 0.5, "scan", 0.0),
         JunctionRecord(0, c, 5.0, a, 5.0, 0.0, 0.3, "scan", 0.0),
     ]
-    held = net.held_by_map(c, found)
+    held = junctions.held_by_map(c, found)
     assert [(j.route_b, j.distance_b_m) for j in held] == [(b, 10.0)]
-    (left_out,) = net.rejected
+    (left_out,) = junctions.rejected
     assert (left_out.junction.route_a, left_out.junction.route_b) == (c, a)
     assert left_out.residual_m == pytest.approx(30.0, abs=0.3)
     assert left_out.allowed_m < 5.0
-    public = MapPublic.from_network(net.network(), False, net.rejected)
+    public = MapPublic.from_network(net.network(), False, junctions.rejected)
     assert public.rejected_junctions[0].residual_m == pytest.approx(30.0, abs=0.3)
-    net.held_by_map(c, found[:1])  # the next scan of c replaces what it left out
-    assert net.rejected == []
+    junctions.held_by_map(c, found[:1])  # the next scan of c replaces what it left out
+    assert junctions.rejected == []
 
 
 def test_an_operators_junction_is_held_to_the_map_unless_forced(store: RouteStore) -> None:
     """The operator's junctions are trusted, but one the map cannot hold (c at 5 m = a at
     5 m, where b's junctions put c 30 m further east) is refused with the distance, and
     taken when forced; joining two routes where they are joined already is refused."""
-    net = NetworkService(store, NavParams(), recent_panorama=_panorama)
+    _, junctions = services(store)
     a, b, c = (straight_route(store, n, 20.0) for n in "abc")
-    first = net.add_junction(a, 20.0, b, 0.0, 0.0)
+    first = junctions.add(a, 20.0, b, 0.0, 0.0)
     assert first.source == "operator" and first.confidence == 1.0
     with pytest.raises(Conflict, match=f"joined there already \\(junction {first.id}\\)"):
-        net.add_junction(b, 0.5, a, 19.0, 0.0)  # the same place, given the other way round
-    net.add_junction(b, 10.0, c, 0.0, 0.0)
+        junctions.add(b, 0.5, a, 19.0, 0.0)  # the same place, given the other way round
+    junctions.add(b, 10.0, c, 0.0, 0.0)
     with pytest.raises(Conflict, match=r"lie 30\.0 m apart \(at most [0-9.]+ m\).*force"):
-        net.add_junction(c, 5.0, a, 5.0, 0.0)
-    forced = net.add_junction(c, 5.0, a, 5.0, 0.0, force=True)
-    assert forced.id in [j.id for j in net.junctions()]
+        junctions.add(c, 5.0, a, 5.0, 0.0)
+    forced = junctions.add(c, 5.0, a, 5.0, 0.0, force=True)
+    assert forced.id in [j.id for j in junctions.in_force()]
     with pytest.raises(InvalidRequest, match="two different routes"):
-        net.add_junction(a, 1.0, a, 5.0, 0.0)
+        junctions.add(a, 1.0, a, 5.0, 0.0)

@@ -64,7 +64,7 @@ def two_routes(
     try:
         a = teach(rt, sim, "first", first)
         b = teach(rt, sim, "second", second)
-        assert rt.network.wait_scans(300.0)
+        assert rt.junctions.wait_scans(300.0)
         yield Net(rt, sim, a, b)
     finally:
         rt.close()
@@ -88,7 +88,7 @@ def truth_at(rt: Runtime, route_id: int, distance_m: float) -> np.ndarray:
 
 def test_the_scans_find_where_the_routes_meet_within_half_a_metre(net: Net) -> None:
     rt = net.runtime
-    junctions = rt.network.junctions()
+    junctions = rt.junctions.in_force()
     print("\njunctions:", junctions)
     assert junctions, "no junction found between the two routes"
     assert all({j.route_a, j.route_b} == {net.a, net.b} for j in junctions)
