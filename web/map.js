@@ -298,6 +298,31 @@ export function initMap() {
     return tr;
   }
 
+  // a junction the scan found but the map could not hold: shown with why, joinable anyway
+  function rejectedRow(r, i) {
+    const tr = el("tr", { class: "rejected", "data-rejected": i });
+    tr.append(el("td", {}, `${r.route_a} @ ${fmt(r.distance_a_m, 1, " m")}`),
+      el("td", {}, `${r.route_b} @ ${fmt(r.distance_b_m, 1, " m")}`),
+      el("td", {}, fmt(r.relative_heading_deg, 0, "°")), el("td", {}, "–"),
+      el("td", { class: "why" }, `left out: its ends lie ${fmt(r.residual_m, 1, " m")} apart on the map (at most ${fmt(r.allowed_m, 1, " m")})`));
+    const actions = el("td", { class: "actions" });
+    actions.append(button("junction-force", "Join anyway", () => joinAnyway(r)));
+    tr.append(actions);
+    return tr;
+  }
+
+  async function joinAnyway(r) {
+    const what = `route ${r.route_a} at ${r.distance_a_m.toFixed(1)} m with route ${r.route_b} at ${r.distance_b_m.toFixed(1)} m`;
+    if (!confirm(`Join ${what}? The map the other junctions make puts them ${r.residual_m.toFixed(1)} m apart: if this one is right, another junction is wrong (remove that one).`)) return;
+    try {
+      const j = await api("POST", "api/junctions", {
+        route_a: r.route_a, distance_a_m: r.distance_a_m, route_b: r.route_b,
+        distance_b_m: r.distance_b_m, relative_heading_deg: r.relative_heading_deg, force: true });
+      show("map-message", `joined: junction ${j.id} (${what})`, false);
+      await refresh();
+    } catch (error) { show("map-message", error.message, true); }
+  }
+
   function empty(cols, text) {
     const tr = el("tr", { class: "empty" });
     tr.append(el("td", { colspan: cols }, text));
@@ -314,8 +339,9 @@ export function initMap() {
     draw();
     placesBody.replaceChildren(...(places.length ? places.map(placeRow)
       : [empty(4, "No places yet: name one where the robot stands.")]));
+    const rejected = (map.rejected_junctions || []).map(rejectedRow);
     junctionsBody.replaceChildren(...(junctions.length ? junctions.map(junctionRow)
-      : [empty(6, "No junctions: teach a route that starts on or crosses another.")]));
+      : [empty(6, "No junctions: teach a route that starts on or crosses another.")]), ...rejected);
     $("map-scanning").hidden = !map.scanning;
     if (map.scanning) setTimeout(refresh, 2000);  // the junctions change when the scan ends
   }

@@ -147,11 +147,18 @@ class JunctionService:
                     'remove the wrong junction first, or add this one with "force": true'
                 )
         with _found():
-            return tables.add_junction(
+            added = tables.add_junction(
                 route_a, distance_a_m, route_b, distance_b_m,
                 relative_heading_deg=wrap_deg(relative_heading_deg), confidence=1.0,
                 source="operator",
             )  # fmt: skip
+        with self._lock:  # a left-out junction joined anyway is left out no more
+            self._rejected = [
+                c for c in self._rejected
+                if not near(_as_match(c.junction), (route_a, distance_a_m, route_b, distance_b_m),
+                            self.params.separation_m)
+            ]  # fmt: skip
+        return added
 
     def remove(self, junction_id: int) -> None:
         """The operator says it is wrong: removed, and never found again."""

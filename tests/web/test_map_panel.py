@@ -53,6 +53,50 @@ def test_the_map_draws_the_route_names_a_place_here_and_deletes_it(
         context.close()
 
 
+def test_a_junction_the_map_left_out_is_listed_with_why_and_can_be_joined_anyway(
+    browser: Any, console: LiveConsole
+) -> None:
+    """The scan's junctions the map check left out (`rejected_junctions` of `GET /api/map`)
+    are listed in the junctions table with how far apart the map puts their ends; "Join
+    anyway" (confirmed) adds it as the operator's (`force`), and it is listed as left out no
+    more."""
+    from server.store.network import JunctionRecord
+
+    a = teach_straight(console, "join a", 5.0)
+    b = teach_straight(console, "join b", 5.0)
+    rt = console.runtime
+    length_a = rt.network.data.complete_length(a)
+    rt.junctions.add(a, length_a, b, 0.0, 0.0)  # b goes on where a ends
+    # a scan's find: b at 4 m is a at 1 m, where the map puts b's 4 m at a's ~9 m
+    found = JunctionRecord(0, b, 4.0, a, 1.0, 0.0, 0.5, "scan", 0.0)
+    assert rt.junctions.held_by_map(b, [found]) == []
+    (left_out,) = rt.junctions.rejected
+    assert left_out.residual_m == pytest.approx(length_a + 3.0, abs=0.3)
+    apart = f"{left_out.residual_m:.1f} m apart"
+    context, page = open_page(browser, console)
+    try:
+        row = page.locator("#junctions-table tr.rejected")
+        row.wait_for(timeout=10_000)
+        why = row.locator("td.why").inner_text()
+        assert "left out" in why and apart in why, why
+        asked: list[str] = []
+        page.on("dialog", lambda dialog: (asked.append(dialog.message), dialog.accept()))
+        row.locator("button.junction-force").click()
+        page.locator("#junctions-table tr.rejected").wait_for(state="detached", timeout=10_000)
+        assert asked and apart in asked[0], asked
+        assert "joined: junction" in page.inner_text("#map-message")
+        added = [j for j in rt.junctions.in_force() if j.route_a == b and j.route_b == a]
+        assert [(j.distance_a_m, j.distance_b_m, j.source) for j in added] == [
+            (4.0, 1.0, "operator")
+        ]
+        assert rt.junctions.rejected == []
+        assert page.locator("#junctions-table tr[data-junction-id]").count() == 2
+    finally:
+        context.close()
+        rt.delete_route(a)
+        rt.delete_route(b)
+
+
 GEOMETRY = """async () => {
   const g = await import('./map_geometry.js');
   const route = {path: [[0, 0], [10, 0], [10, 5]], distances_m: [0, 10, 15]};

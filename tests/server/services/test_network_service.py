@@ -121,6 +121,9 @@ def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> 
     assert public.rejected_junctions[0].residual_m == pytest.approx(30.0, abs=0.3)
     junctions.held_by_map(c, found[:1])  # the next scan of c replaces what it left out
     assert junctions.rejected == []
+    junctions.held_by_map(c, found)
+    junctions.add(a, 5.2, c, 4.9, 0.0, force=True)  # the operator joins it anyway
+    assert junctions.rejected == []
 
 
 def test_an_operators_junction_is_held_to_the_map_unless_forced(store: RouteStore) -> None:
