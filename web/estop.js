@@ -4,6 +4,15 @@ import { api } from "./api.js";
 import { $ } from "./util.js";
 import { say } from "./messages.js";
 
+/** The reason the console gives (the server reports it as "e-stop: pressed on the console"). */
+const PRESSED = "pressed on the console";
+
+/** The banner's words for the latch's reason: without the server's "e-stop: " code (the
+ * banner already says E-STOP). */
+export function latchText(reason) {
+  return (reason || "").replace(/^e-stop:\s*/i, "") || "pressed";
+}
+
 /** hooks: `beforeEstop()` (release teleop at once), `latchChanged(latched)`, `cleared()`
  * (the latch is off, whether or not it changed) and `afterEstop()` (refresh the status). */
 export function initEstop(hooks) {
@@ -11,9 +20,9 @@ export function initEstop(hooks) {
 
   async function estop() {
     hooks.beforeEstop();
-    set(true, "operator e-stop");
+    set(true, PRESSED);
     try {
-      await api("POST", "api/estop", { reason: "operator e-stop" });
+      await api("POST", "api/estop", { reason: PRESSED });
       say("E-STOP sent", false);
       hooks.afterEstop();
     } catch (error) {
@@ -38,7 +47,7 @@ export function initEstop(hooks) {
     if (reason) state.reason = reason;
     document.body.classList.toggle("estopped", latched);
     $("estop-banner").hidden = !latched;
-    $("estop-reason").textContent = latched ? (state.reason || "operator") : "";
+    $("estop-reason").textContent = latched ? latchText(state.reason) : "";
     if (changed) hooks.latchChanged(latched);
     if (!latched) hooks.cleared();
   }

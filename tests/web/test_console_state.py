@@ -107,6 +107,10 @@ def test_the_estop_button_posts_an_estop(console: LiveConsole, page: Any) -> Non
         page.locator("#run-message").filter(has_text="E-STOP sent").wait_for(timeout=3_000)
         assert any(c.kind == "estop" and c.t >= t0 for c in log.snapshot())
     page.locator("#estop-banner").filter(has_text="E-STOP latched").wait_for(timeout=3_000)
+    # the reason once, in words: not "e-stop: operator e-stop" under "E-STOP latched"
+    assert console.runtime.status().estop_reason == "e-stop: pressed on the console"
+    page.locator("#estop-reason").filter(has_text="pressed on the console").wait_for(timeout=3_000)
+    assert page.inner_text("#estop-reason") == "pressed on the console"
     page.click("#estop-release")
     page.locator("#estop-banner").wait_for(state="hidden", timeout=3_000)
 
