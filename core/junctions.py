@@ -4,8 +4,9 @@ A frame of route A taught at distance a, localised on route B (`core.global_loca
 with confidence, says (A at a) is the same place as (B at b) with a relative heading. Frames
 are sampled along A; consecutive confident (or `alike`) matches (along A, and along B by
 as much) are one stretch where the routes meet: a crossing gives a short stretch, a shared
-path a long one. Each stretch gives one junction (its best confident match), a long one
-also its ends (where the routes join and part). Matches found from both routes' frames are merged.
+path a long one. A short stretch gives one junction (its best confident match), a long one
+also the ends of its confident matches on the shared line (`junctions_of`). Matches found
+from both routes' frames are merged.
 
 Relative heading (deg, CCW positive): route A's direction of travel at a minus route B's at
 b. A frame of A found facing "forward" along B at `heading_deg` has A's travel direction at
@@ -147,14 +148,19 @@ def stretches(matches: Sequence[Match], params: JunctionParams) -> list[list[Mat
 
 
 def junctions_of(stretch: Sequence[Match], params: JunctionParams) -> list[Match]:
-    """The junctions a stretch gives: its best match, and for a long one (a shared path)
-    also its ends. On a shared path both routes advance alike (b = c +/- a) and head
-    alike; the matches off that line or turned from it, where the routes have parted but a
-    frame still resembles the other route's nearest place, are left out. Only confident
-    matches are junctions."""
-    best = max((m for m in stretch if confident(m, params)), key=lambda m: (m.margin, m.peak))
+    """The junctions a stretch gives: a short one (a crossing) its best match; a long one
+    (a shared path) its first, best and last confident matches on the path's line, as near
+    to where the routes join and part as the confident matches go (`alike` ones in between
+    hold the stretch together but are not junctions). On a shared path both routes advance
+    alike (b = c +/- a) and head alike; the matches off that line or turned from it, where
+    the routes have parted but a frame still resembles the other route's nearest place,
+    are left out: a long stretch with no confident match on its line gives none.
+    `ValueError` for a stretch without a confident match (`stretches` gives none such)."""
+    sure = [m for m in stretch if confident(m, params)]
+    if not sure:
+        raise ValueError("a stretch holds at least one confident match (see `stretches`)")
     if stretch[-1].distance_a_m - stretch[0].distance_a_m < params.shared_m:
-        return [best]
+        return [max(sure, key=lambda m: (m.margin, m.peak))]
     a = np.array([m.distance_a_m for m in stretch])
     b = np.array([m.distance_b_m for m in stretch])
     sign = 1.0 if np.median(np.diff(b)) >= 0 else -1.0
@@ -168,7 +174,7 @@ def junctions_of(stretch: Sequence[Match], params: JunctionParams) -> list[Match
         and confident(m, params)
     ]  # fmt: skip
     if len(on_line) < 2:
-        return [best]
+        return on_line
     best = max(on_line, key=lambda m: (m.margin, m.peak))
     return merge([on_line[0], best, on_line[-1]], params)
 

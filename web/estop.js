@@ -4,11 +4,11 @@ import { api } from "./api.js";
 import { $ } from "./util.js";
 import { say } from "./messages.js";
 
-/** The reason the console gives (the server reports it as "e-stop: pressed on the console"). */
+/** The reason the console gives with its E-STOP. */
 const PRESSED = "pressed on the console";
 
-/** The banner's words for the latch's reason: without the server's "e-stop: " code (the
- * banner already says E-STOP). */
+/** The banner's words for the latch's reason: the server reports "e-stop: <reason>" (and
+ * "e-stop: operator" until the E-STOP's body is read); the banner already says E-STOP. */
 export function latchText(reason) {
   return (reason || "").replace(/^e-stop:\s*/i, "") || "pressed";
 }

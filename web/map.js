@@ -340,7 +340,8 @@ export function initMap() {
     placesBody.replaceChildren(...(places.length ? places.map(placeRow)
       : [empty(4, "No places yet: name one where the robot stands.")]));
     const rejected = (map.rejected_junctions || []).map(rejectedRow);
-    junctionsBody.replaceChildren(...(junctions.length ? junctions.map(junctionRow)
+    junctionsBody.replaceChildren(...(junctions.length || rejected.length
+      ? junctions.map(junctionRow)
       : [empty(6, "No junctions: teach a route that starts on or crosses another.")]), ...rejected);
     $("map-scanning").hidden = !map.scanning;
     if (map.scanning) setTimeout(refresh, 2000);  // the junctions change when the scan ends

@@ -4,7 +4,7 @@ measured against the taught paths of its legs.
 
 Teaching (`teach_network`): the routes `NETWORK_ROUTES` one after the other in one
 runtime, 12:37 sunny, references selected after each (which queues the route's junction
-scan, `server.services.network`); then the scans are waited for, and each junction found is
+scan, `server.services.junctions`); then the scans are waited for, and each junction found is
 placed by the ground truth (the teaching frames' true position at its distance on either
 route) and compared with where the world's routes truly meet (`true_junctions`).
 
@@ -74,7 +74,7 @@ SCAN_WAIT_S = 1800.0
 #: A junction found this close (m) to where the world's routes truly meet is right.
 JUNCTION_TOLERANCE_M = 1.0
 #: The evaluation plays the operator who looks at the map: junctions the ground truth
-#: says are wrong (not `FoundJunction.right`) are removed (`NetworkService.remove_junction`,
+#: says are wrong (not `FoundJunction.right`) are removed (`JunctionService.remove`,
 #: `DELETE /api/junctions/{id}`) before the missions, and the report lists them. Without it
 #: a plan through one stops at its hand-over (the robot is not found on the next route).
 REMOVE_WRONG_JUNCTIONS = True

@@ -271,19 +271,34 @@ class JunctionService:
                 j.route_b, j.distance_b_m, c.residual_m, c.allowed_m,
             )  # fmt: skip
         with self._lock:
+            # read again under the lock: one the operator joined while this scan ran (`add`)
+            # is not left out
+            joined = [
+                (j.route_a, j.distance_a_m, j.route_b, j.distance_b_m)
+                for j in self.data.tables.junctions()
+                if j.source == "operator"
+            ]
             self._rejected = [
                 c
                 for c in self._rejected
                 if route_id not in (c.junction.route_a, c.junction.route_b)
             ]
-            self._rejected += rejected  # fmt: skip
+            self._rejected += [
+                c
+                for c in rejected
+                if not any(near(_as_match(c.junction), k, self.params.separation_m) for k in joined)
+            ]
         return [j for k, j in enumerate(new) if k in out]
 
     @property
     def rejected(self) -> list[Checked]:
         """Junctions the scans found but the map could not hold (`core.junction_check`),
-        since each route's last scan."""
+        since each route's last scan; those of a route deleted since are gone."""
+        routes = {r.id for r in self.data.store.routes() if r.complete}
         with self._lock:
+            self._rejected = [
+                c for c in self._rejected if {c.junction.route_a, c.junction.route_b} <= routes
+            ]
             return list(self._rejected)
 
     def _scan_pair(

@@ -182,6 +182,7 @@ class NetworkService:
             raise InvalidRequest(str(error)) from error
         return PlannedMission(start, goal, goal_place_id, plan, located)
 
+
 def _check_name(name: str) -> str:
     if not isinstance(name, str) or not name.strip():
         raise InvalidRequest("a place name must be a non-empty string")

@@ -4,7 +4,7 @@ The complete routes with their latest reference sets, each route's taught frames
 distances on the navigator's axis (`metrics.route_distances_m`) and its taught odometry
 (`core.network.RouteShape`), and each reference set's `Route` with its coarse localisation
 index (`core.global_localisation.RouteIndex`), the last `INDEX_CACHE` kept. Shared by the
-junction scans (`junction_scan.py`) and the places, map and plans (`network.py`).
+junction scans (`junctions.py`) and the places, map and plans (`network.py`).
 """
 
 from __future__ import annotations

@@ -71,6 +71,22 @@ def test_frames_with_no_other_place_hold_a_shared_path_together_but_are_no_junct
     assert len(stretches([m(10.0, 0.0), m(12.0, 2.0, margin=nan), m(14.0, 4.0)], P)) == 1
 
 
+def test_a_long_stretch_gives_only_its_confident_matches_on_the_line() -> None:
+    """Alike frames along b = a + 5 with one confident frame 0.6 m off the line: no junction
+    (the routes have parted where the only confident frame stands); with one confident
+    frame on the line as well, that one, whatever the off-line one's margin."""
+    nan = float("nan")
+    alike = [m(a, a + 5.0, margin=nan, peak=0.9) for a in (0.0, 2.0, 4.0, 6.0, 8.0)]
+    off = m(10.0, 15.6, margin=0.4)
+    (stretch,) = stretches([*alike, off], P)
+    assert junctions_of(stretch, P) == []
+    on = m(4.0, 9.0, margin=0.12)
+    (stretch,) = stretches([*alike, on, off], P)
+    assert junctions_of(stretch, P) == [on]
+    with pytest.raises(ValueError, match="confident"):
+        junctions_of(alike, P)
+
+
 def test_a_frame_found_at_the_other_routes_end_from_inside_is_not_a_junction() -> None:
     assert off_the_end(m(7.8, 0.0), 50.0, 34.0, P)  # before B's start, B's first place
     assert not off_the_end(m(0.0, 12.0), 34.0, 50.0, P)  # B's own start inside A

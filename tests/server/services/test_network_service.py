@@ -124,6 +124,12 @@ def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> 
     junctions.held_by_map(c, found)
     junctions.add(a, 5.2, c, 4.9, 0.0, force=True)  # the operator joins it anyway
     assert junctions.rejected == []
+    # one the operator's junctions contradict (c at 15 m lies at a's 15.3 m, b's 0 m at 20 m)
+    contradicted = JunctionRecord(0, c, 15.0, b, 0.0, 0.0, 0.3, "scan", 0.0)
+    assert junctions.held_by_map(c, [contradicted]) == []
+    assert len(junctions.rejected) == 1
+    store.delete_route(c)  # a deleted route's left-out junctions go with it
+    assert junctions.rejected == []
 
 
 def test_an_operators_junction_is_held_to_the_map_unless_forced(store: RouteStore) -> None:
