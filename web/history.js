@@ -28,7 +28,8 @@ function runRow(r) {
   const tr = el("tr", { "data-run-id": r.id });
   const result = r.state + (r.stop_reason ? ": " + r.stop_reason : "");
   tr.append(el("td", {}, String(r.id)), el("td", {}, String(r.route_id)),
-    el("td", {}, r.method === "matsumoto" ? "mats." : r.method),
+    el("td", { class: "run-method", title: r.direction === "reverse" ? "driven in reverse" : "driven forward" },
+      (r.method === "matsumoto" ? "mats." : r.method) + (r.direction === "reverse" ? " rev" : "")),
     el("td", { class: "run-state", title: result }, result),
     el("td", {}, Math.round(r.progress * 100) + " %"),
     el("td", { class: "run-lateral" }, pair(m.lateral_cm)),

@@ -316,7 +316,7 @@ def test_history_shows_the_worst_lateral_error_beside_the_waypoint_figures(
             },
         }  # fmt: skip
 
-    runs = [run(902, "stopped", 130.0), run(901, "completed", 4.4)]
+    runs = [run(902, "stopped", 130.0) | {"direction": "reverse"}, run(901, "completed", 4.4)]
     context = browser.new_context(viewport={"width": 1400, "height": 900})
     context.route(
         "**/api/runs",
@@ -334,5 +334,8 @@ def test_history_shows_the_worst_lateral_error_beside_the_waypoint_figures(
         assert stopped.locator(".run-lateral-route").text_content() == "21.6"
         assert stopped.locator(".run-end").text_content() == "–"
         assert "operator stop" in stopped.locator(".run-state").text_content()
+        # which way each run drove (a record without `direction` drove forward)
+        assert stopped.locator(".run-method").text_content() == "zk rev"
+        assert done.locator(".run-method").text_content() == "zk"
     finally:
         context.close()
