@@ -10,13 +10,15 @@ export function initTeach(hooks) {
     try {
       const r = await api("POST", "api/teach/start", { name: $("teach-name").value });
       show("teach-message", "teaching route " + r.route_id + ": drive it now", false);
+      $("teach-name").value = "";  // the next route gets a name of its own
       $("teach-name").blur();
     } catch (error) { show("teach-message", error.message, true); }
   });
   $("teach-stop").addEventListener("click", async () => {
     try {
       const r = await api("POST", "api/teach/stop");
-      show("teach-message", `route ${r.route_id}: ${r.length_m.toFixed(1)} m, ${r.frames} frames`, false);
+      show("teach-message", `route ${r.route_id}: ${r.length_m.toFixed(1)} m, ${r.frames} frames. `
+        + "Next: Select references for it (References), then Run.", false);
       await hooks.taught(r.route_id);
     } catch (error) { show("teach-message", error.message, true); }
   });

@@ -161,6 +161,8 @@ def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: L
     teach_text = page.locator("#teach-message").text_content()
     route_id = int(teach_text.split(":")[0].split()[-1])
     assert runtime.get_route(route_id).length_m > 1.0, teach_text
+    assert "Next: Select references" in teach_text  # the message names the next step
+    assert page.input_value("#teach-name") == ""  # the next route gets a name of its own
     row = page.locator(f"tr[data-route-id='{route_id}']")
     row.wait_for(timeout=5_000)
 
