@@ -350,12 +350,18 @@ def route_head(waypoints: NDArray[np.float64], length_m: float | None) -> NDArra
     return np.vstack([waypoints[:i], end[None, :]])
 
 
-def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
+def teaching_runtime(config: StackConfig, route: str) -> tuple[Runtime, Path, float]:
+    """A fresh runtime for teaching `route` (its database folder emptied first), its folder
+    and the wall clock when the job began (for `TaughtRoute.wall_s`)."""
     db_dir = config.db_root / f"teach-{route}"
     if db_dir.exists():
         shutil.rmtree(db_dir)
     started = time.monotonic()
-    runtime = make_runtime(config, db_dir, condition=sim_condition(TEACH_CONDITION))
+    return make_runtime(config, db_dir, condition=sim_condition(TEACH_CONDITION)), db_dir, started
+
+
+def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
+    runtime, db_dir, started = teaching_runtime(config, route)
     try:
         return teach_on(runtime, config, route, db_dir, started)
     finally:

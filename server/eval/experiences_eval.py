@@ -14,7 +14,6 @@ and each result's `measured["experiences"]` says how many a run navigated with.
 
 from __future__ import annotations
 
-import shutil
 import time
 from dataclasses import replace
 
@@ -25,22 +24,18 @@ from server.eval.closed_loop import (
     _sim,
     _start_pose,
     expected_sim_s,
-    make_runtime,
     sim_condition,
     teach_on,
+    teaching_runtime,
 )
-from server.eval.experiments import EXPERIENCES_SUFFIX, KEPT_CONDITIONS, TEACH_CONDITION
+from server.eval.experiments import EXPERIENCES_SUFFIX, KEPT_CONDITIONS
 
 
 def teach_with_experiences(config: StackConfig, route: str) -> TaughtRoute:
     """`route` (a world route + `EXPERIENCES_SUFFIX`) taught, with its kept experiences."""
     if not route.endswith(EXPERIENCES_SUFFIX):
         raise ValueError(f"{route!r} does not end in {EXPERIENCES_SUFFIX!r}")
-    db_dir = config.db_root / f"teach-{route}"
-    if db_dir.exists():
-        shutil.rmtree(db_dir)
-    started = time.monotonic()
-    runtime = make_runtime(config, db_dir, condition=sim_condition(TEACH_CONDITION))
+    runtime, db_dir, started = teaching_runtime(config, route)
     try:
         taught = teach_on(runtime, config, route, db_dir, started)
         kept: list[str] = []
