@@ -75,7 +75,8 @@ def add_parser(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--groups",
-        help="comma-separated subset: quick, lighting, ground_truth, occlusion, long, odometry",
+        help="comma-separated subset of the groups: quick, lighting, ground_truth, occlusion, "
+        "long, odometry, network, experiences, selection",
     )
     parser.add_argument(
         "--only", help="comma-separated experiment names, e.g. ground_truth/8,long/1"

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from core.params import NavParams, SteeringParams
 from server.config import RealismName
 from server.eval.experiments import (
+    ADAPTIVE_SUFFIX,
     EXPERIENCES_SUFFIX,
     NETWORK,
     NO_DISTURBANCE,
@@ -44,6 +45,7 @@ from server.eval.experiments import (
     Experiment,
     OdometryCorruption,
     routes_needed,
+    world_route,
 )
 from server.eval.parallel import JobRunner, map_jobs
 from server.eval.progress import Progress
@@ -273,7 +275,7 @@ def _world(runtime: Runtime) -> Any:
 
 
 def _start_pose(runtime: Runtime, route: str) -> tuple[float, float, float]:
-    pose = _world(runtime).routes[route.removesuffix(EXPERIENCES_SUFFIX)].start_pose
+    pose = _world(runtime).routes[world_route(route)].start_pose
     return pose.x_m, pose.y_m, math.degrees(pose.theta_rad)
 
 
@@ -382,12 +384,17 @@ def teach_on(
     with _sim(runtime).scripted() as steps:
         t0 = clock.now()
         route_id = runtime.teach_start(route)
-        world_route = _world(runtime).routes[route.removesuffix(EXPERIENCES_SUFFIX)]
-        points = route_head(world_route.waypoints, config.teach_length_m)
+        points = route_head(
+            _world(runtime).routes[world_route(route)].waypoints, config.teach_length_m
+        )
         drive_polyline(runtime, points, wait=steps.sleep)
         sim_s = clock.now() - t0
     taught = runtime.teach_stop()
-    refs = runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
+    refs = (
+        runtime.select_references(route_id, mode="adaptive")
+        if route.endswith(ADAPTIVE_SUFFIX)
+        else runtime.select_references(route_id, MAX_SEPARATION_M, MAX_ROTATION_DEG)
+    )
     frames = runtime.store.teach_frames(route_id, images=False)
     first_reference = runtime.store.reference_set(refs.reference_set_id).entries[0]
     # the route distance axis starts at the first reference (Route.profile_distance_m)

@@ -38,11 +38,19 @@ METHODS: tuple[Method, ...] = ("zk", "matsumoto")
 Occluders = Literal["none", "pedestrians", "market"]
 GROUPS: tuple[str, ...] = (
     "quick", "lighting", "ground_truth", "occlusion", "long", "odometry", "network",
-    "experiences", "sweep",
+    "experiences", "selection", "sweep",
 )  # fmt: skip
 #: A route name with this suffix is the world route before it, taught together with the
 #: runs kept as its experiences (`server.eval.experiences_eval`).
 EXPERIENCES_SUFFIX = "+experiences"
+#: A route name with this suffix is the world route before it, taught the same way but
+#: with its references placed by the adaptive selection (`core.adaptive_selection`).
+ADAPTIVE_SUFFIX = "+adaptive"
+
+
+def world_route(route: str) -> str:
+    """The simulator world's route behind an evaluation route name (its suffix off)."""
+    return route.removesuffix(EXPERIENCES_SUFFIX).removesuffix(ADAPTIVE_SUFFIX)
 Direction = Literal["forward", "reverse"]
 #: Start-anywhere runs of the ``network`` group: this many places spread along the route.
 START_PLACES = 10
@@ -447,7 +455,7 @@ class Experiment:
     @property
     def world_route(self) -> str:
         """The simulator world's route it runs on."""
-        return self.route.removesuffix(EXPERIENCES_SUFFIX)
+        return world_route(self.route)
 
 
 def _both(
@@ -501,7 +509,9 @@ def full_matrix() -> tuple[Experiment, ...]:
         out += _both(
             "odometry", f"odometry/{case}", "medium", odo, corruption=corruption, label=case
         )
-    return tuple(out + network_experiments() + experience_experiments())
+    return tuple(
+        out + network_experiments() + experience_experiments() + selection_experiments()
+    )
 
 
 def network_experiments(route: str = "medium", length_m: float = 322.0) -> list[Experiment]:
@@ -564,6 +574,36 @@ def experience_experiments(route: str = EXPERIENCE_ROUTE) -> list[Experiment]:
                 waypoint_spacing_m=5.0,
                 label=f"{slug}, {n} experience{'s' if n > 1 else ''}",
             )
+    return out
+
+
+#: The ``selection`` group's routes: the 50 m one between facades, the 322 m one in the open.
+SELECTION_ROUTES: tuple[str, ...] = ("short", "medium")
+#: ... repeated under these lights (the teaching's noon and the two hard ends of the day).
+SELECTION_CONDITIONS: tuple[Condition, ...] = (
+    Condition("12:46", "sunny"), Condition("9:14", "sunny"), Condition("17:57", "dusk"),
+)  # fmt: skip
+
+
+def selection_experiments(
+    routes: Sequence[str] = SELECTION_ROUTES,
+    conditions: Sequence[Condition] = SELECTION_CONDITIONS,
+) -> list[Experiment]:
+    """The ``selection`` group (issue 18): each route taught once with the fixed 35 cm / 5
+    deg selection and once with the adaptive one (the same scripted teaching), each repeated
+    under each of `conditions` by ZK, whose references they are (the baseline is left out
+    to halve the cost)."""
+    out: list[Experiment] = []
+    for route in routes:
+        for mode, taught in (("fixed", route), ("adaptive", route + ADAPTIVE_SUFFIX)):
+            for i, c in enumerate(conditions, start=1):
+                name = f"selection/{route}-{mode}-{i}"
+                label = f"{route}, {mode}"
+                out.append(
+                    Experiment(
+                        "selection", name, taught, c, "zk", waypoint_spacing_m=5.0, label=label
+                    )
+                )
     return out
 
 

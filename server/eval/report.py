@@ -21,6 +21,7 @@ GROUP_TITLES = {
     "odometry": "Odometry corruption during the repeat",
     "network": "Reverse runs and starts anywhere (medium route), missions (campus network)",
     "experiences": "Experiences: the teaching alone and with two kept runs (short route)",
+    "selection": "Reference selection: fixed 35 cm / 5 deg against adaptive (ZK)",
     "sweep": "Robustness sweeps",
 }
 

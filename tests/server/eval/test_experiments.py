@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from server.eval.experiments import (
+    ADAPTIVE_SUFFIX,
     EXPERIENCE_ROUTE,
     METHODS,
     NETWORK,
@@ -19,6 +20,7 @@ from server.eval.experiments import (
     quick_matrix,
     resolve_condition,
     routes_needed,
+    world_route,
 )
 
 
@@ -50,9 +52,13 @@ def test_full_matrix_groups_and_sizes() -> None:
         "odometry": 12,
         "network": 62,  # 9 reverse + 10 start-anywhere + 4 missions x 3, both methods
         "experiences": 16,  # 4 hard cases x (the teaching alone, + 2 experiences), both
+        "selection": 12,  # 2 routes x (fixed, adaptive) x 3 lights, ZK only
     }
     assert len({e.key for e in items}) == len(items)
-    assert routes_needed(items) == ("medium", "long", NETWORK, EXPERIENCE_ROUTE)
+    assert routes_needed(items) == (
+        "medium", "long", NETWORK, EXPERIENCE_ROUTE,
+        "short", "short" + ADAPTIVE_SUFFIX, "medium" + ADAPTIVE_SUFFIX,
+    )  # fmt: skip
     assert all(e.route == "long" for e in items if e.group == "long")
     exp = [e for e in items if e.group == "experiences"]
     assert {e.experiences for e in exp} == {1, 3} and {e.world_route for e in exp} == {"short"}
@@ -63,6 +69,9 @@ def test_every_experiment_runs_with_both_methods_on_the_same_setup(
     items: tuple[Experiment, ...],
 ) -> None:
     for name, pair in pair_by_name(items).items():
+        if name.startswith("selection/"):  # the selection group compares ZK's references
+            assert set(pair) == {"zk"}, name
+            continue
         assert set(pair) == set(METHODS), name
         zk, mat = pair["zk"], pair["matsumoto"]
         assert (zk.route, zk.condition, zk.occluders, zk.corruption) == (
@@ -72,6 +81,19 @@ def test_every_experiment_runs_with_both_methods_on_the_same_setup(
             mat.corruption,
         )
         assert (zk.direction, zk.start_m, zk.mission) == (mat.direction, mat.start_m, mat.mission)
+
+
+def test_the_selection_group_pairs_each_fixed_run_with_an_adaptive_one() -> None:
+    items = [e for e in full_matrix() if e.group == "selection"]
+    fixed = {e.name.replace("-fixed-", "-"): e for e in items if "-fixed-" in e.name}
+    adaptive = {e.name.replace("-adaptive-", "-"): e for e in items if "-adaptive-" in e.name}
+    assert fixed.keys() == adaptive.keys() and len(fixed) == 6
+    for key, f in fixed.items():
+        a = adaptive[key]
+        assert a.route == f.route + ADAPTIVE_SUFFIX and a.world_route == f.route
+        assert (a.condition, a.waypoint_spacing_m) == (f.condition, f.waypoint_spacing_m)
+    assert world_route("medium" + ADAPTIVE_SUFFIX) == "medium"
+    assert world_route(EXPERIENCE_ROUTE) == "short"
 
 
 def test_the_network_group_runs_back_under_table_ii_and_starts_at_ten_places() -> None:
