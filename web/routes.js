@@ -87,7 +87,7 @@ export function initRoutes(hooks) {
         max_rotation_deg: parseFloat($("ref-rotation").value),
       });
       show("references-result",
-        `${r.count} references, ${(r.bytes / 1024).toFixed(1)} KiB (${(r.bytes_per_km / 1e6).toFixed(2)} MB/km), ${r.sharp_turns} sharp turns`, false);
+        `${r.count} references, ${(r.bytes / 1024).toFixed(1)} KiB (${(r.bytes_per_km / 1e6).toFixed(2)} MB/km), ${r.sharp_turns} sharp turn${r.sharp_turns === 1 ? "" : "s"} (${r.sharp_references} references in them)`, false);
       await refresh();
       hooks.picked(parseInt(routeId, 10));  // now it has references: say where the robot is on it
     } catch (error) { show("references-result", error.message, true); }

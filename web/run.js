@@ -84,6 +84,18 @@ export function initRun(hooks) {
     if (!shown || shown.id !== id || shown.state !== run.state) {
       if (run.state !== "running") refreshHistory();
     }
+    // the run shown here ended: the message says how (not still "run N started")
+    if (shown && shown.id === id && shown.state === "running" && run.state !== "running") {
+      say(endText({ ...run, id }), run.state === "stopped" && run.stop_code !== "stopped by operator");
+    }
+  }
+
+  /** How a run ended, for the run message. */
+  function endText(run) {
+    const way = run.direction === "reverse" ? " (reverse)" : "";
+    if (run.state === "completed") return `run ${run.id}${way} completed`;
+    return `run ${run.id}${way} stopped at ${Math.round(100 * (run.progress || 0))} %` +
+      (run.stop_reason ? ": " + run.stop_reason : "");
   }
 
   /** The history table, and on a fresh page (no run shown yet) the latest run. */

@@ -199,9 +199,12 @@ export function initTeleop({ speed, estop, run }, hooks) {
     revoked(msg) {
       t.holder = msg.holder === undefined ? null : msg.holder;
       releaseAll();
-      const who = msg.holder ? " (now " + msg.holder + ")" : "";
       // taken by another page: a warning; lapsed after silence (nobody took it): a note
-      setNotice("revoked: " + (msg.reason || "teleop taken") + who, Boolean(msg.holder), "revoked");
+      // that nothing is wrong and how to drive again
+      const text = msg.holder
+        ? "taken over by " + msg.holder + (msg.reason ? " (" + msg.reason + ")" : "")
+        : "let go: " + (msg.reason || "idle") + ", the robot is stopped; press a drive key to drive again";
+      setNotice(text, Boolean(msg.holder), "revoked");
     },
     error(msg) {
       setNotice(ERROR_TEXT[msg.code] || ("refused: " + (msg.detail || msg.code)), true, msg.code);

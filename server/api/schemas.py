@@ -216,6 +216,7 @@ class ReferencePublic(BaseModel):
     bytes_per_km: float
     length_m: float
     sharp_turns: int
+    sharp_references: int
     mode: Literal["fixed", "adaptive"] = "fixed"
     params: dict[str, Any] = {}
 

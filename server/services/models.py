@@ -81,7 +81,9 @@ class ReferenceSummary:
     """The result of a reference selection.
 
     `bytes` counts the stored reference images; `bytes_per_km` = bytes / route length;
-    `mode` which selection placed them ("fixed" or "adaptive", `core.adaptive_selection`).
+    `mode` which selection placed them ("fixed" or "adaptive", `core.adaptive_selection`);
+    `sharp_turns` the sharp turns (runs of sharp references), `sharp_references` the
+    references labelled sharp.
     """
 
     route_id: int
@@ -91,6 +93,7 @@ class ReferenceSummary:
     bytes_per_km: float
     length_m: float
     sharp_turns: int
+    sharp_references: int
     mode: str = "fixed"
     params: dict[str, Any] = field(default_factory=dict)
 

@@ -19,6 +19,7 @@ the store by window (issue 19: memory flat with route length).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, replace
 from typing import Any
 
@@ -133,6 +134,12 @@ def select_and_store(
     return summary(record)
 
 
+def count_turns(sharp: Sequence[bool]) -> int:
+    """How many sharp turns the references' labels make: runs of consecutive sharp
+    references (one 90 deg corner labels several references in a row)."""
+    return sum(1 for i, flag in enumerate(sharp) if flag and (i == 0 or not sharp[i - 1]))
+
+
 def summary(record: ReferenceSetRecord) -> ReferenceSummary:
     return ReferenceSummary(
         route_id=record.route_id,
@@ -141,7 +148,8 @@ def summary(record: ReferenceSetRecord) -> ReferenceSummary:
         bytes=record.bytes,
         bytes_per_km=record.bytes_per_km if record.length_m > 0 else math.inf,
         length_m=record.length_m,
-        sharp_turns=sum(e.sharp_turn for e in record.entries),
+        sharp_turns=count_turns([e.sharp_turn for e in record.entries]),
+        sharp_references=sum(e.sharp_turn for e in record.entries),
         mode=record.params.get("mode", "fixed"),  # sets stored before modes: fixed
         params=record.params,
     )

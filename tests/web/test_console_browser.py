@@ -169,8 +169,10 @@ def test_teach_select_references_and_repeat_to_100_percent(page: Any, console: L
     page.locator("#references-route").select_option(str(route_id))
     page.click("#references-select")
     page.locator("#references-result").filter(has_text="references,").wait_for(timeout=20_000)
-    count = int(page.locator("#references-result").text_content().split()[0])
+    result_text = page.locator("#references-result").text_content()
+    count = int(result_text.split()[0])
     assert count >= 2
+    assert "0 sharp turns (0 references in them)" in result_text  # driven straight ahead
     row.locator(".route-refs").filter(has_text=str(count)).wait_for(timeout=5_000)
 
     runtime.sim_reset(0.0, 0.0, 0.0, None)  # back to the route start

@@ -168,6 +168,9 @@ def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
     info = runtime.wait_run(run_id, timeout_s=60)
     assert info.state == "completed", info
     page.locator("#run-state").filter(has_text="completed").wait_for(timeout=5_000)
+    # the message no longer says "started": it says the run ended
+    page.locator("#run-message").filter(has_text=f"run {run_id} completed").wait_for(timeout=5_000)
+    assert "error" not in (page.locator("#run-message").get_attribute("class") or "")
 
     context, fresh = open_page(browser, console)
     try:
@@ -218,7 +221,13 @@ def test_space_stops_a_run_without_a_stale_refusal_and_the_header_shows_why(
     _start_run_from_page(page, route_id)
     page.locator("#status-mode").filter(has_text="repeating").wait_for(timeout=20_000)
     page.locator("#status-stop").filter(has_text="none").wait_for(timeout=5_000)
-    runtime.stop_run(runtime.status().active_run_id)
+    second = runtime.status().active_run_id
+    page.click("#run-stop")  # the button: the message then says the run stopped, and why
+    message = page.locator("#run-message").filter(has_text=f"run {second} stopped at")
+    message.wait_for(timeout=5_000)
+    assert "stopped by operator" in message.text_content()
+    assert "error" not in (page.locator("#run-message").get_attribute("class") or "")
+    assert runtime.get_run(second).state == "stopped"
     _wait_idle(console)
 
 

@@ -198,7 +198,8 @@ def test_a_second_page_watches_takes_over_after_confirming_and_the_first_is_told
         b.once("dialog", lambda d: d.accept())
         takeover.click()
         b.locator("#teleop-state[data-holder='me']").wait_for(timeout=3_000)
-        a.locator("#teleop-state").filter(has_text="revoked").wait_for(timeout=3_000)
+        a.locator("#teleop-state").filter(has_text="taken over by").wait_for(timeout=3_000)
+        assert "bad" in (a.locator("#teleop-state").get_attribute("class") or "")
         assert b.locator("#teleop-takeover").is_hidden()
         t_taken = time.monotonic()
         time.sleep(0.8)  # A still holds its key down: it must no longer drive
@@ -208,7 +209,10 @@ def test_a_second_page_watches_takes_over_after_confirming_and_the_first_is_told
         _drive_briefly(b)  # B drives, then goes quiet
         b.locator("#teleop-state[data-holder='me']").wait_for(timeout=3_000)
         time.sleep(2.3)  # > holder_idle_s: B loses the role, and is told
-        b.locator("#teleop-state").filter(has_text="revoked").wait_for(timeout=3_000)
+        b.locator("#teleop-state").filter(has_text="let go: no command for 2 s").wait_for(
+            timeout=3_000
+        )  # a note, not a fault: nobody took it
+        assert "bad" not in (b.locator("#teleop-state").get_attribute("class") or "")
         t_a = time.monotonic()
         _drive_briefly(a, 0.8)  # now A may drive again without a takeover
         assert len(log.moving_between(t_a, time.monotonic())) >= 8

@@ -158,7 +158,8 @@ def test_teaching_recorded_densely(taught: Taught) -> None:
 def test_reference_storage_per_km(taught: Taught) -> None:
     summary = taught.runtime.select_references(taught.route_id, 0.35, 5.0)
     assert summary.count >= 50 / 0.35
-    assert summary.sharp_turns > 0  # the 90 degree corner
+    # the one 90 degree corner, however many references in a row it labels sharp
+    assert summary.sharp_turns == 1 and summary.sharp_references > 1
     assert summary.bytes_per_km <= 12e6
     print(
         f"\nreferences: {summary.count}, {summary.bytes} B, {summary.bytes_per_km / 1e6:.2f} MB/km"

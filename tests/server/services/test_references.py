@@ -14,6 +14,7 @@ from core.selection import select_references
 from core.types import Pose2D
 from server.services.errors import InvalidRequest, NotFound
 from server.services.references import (
+    count_turns,
     load_route,
     select_and_store,
     selection_params,
@@ -57,7 +58,8 @@ def test_stored_lossless_set_rebuilds_route_build_exactly(tmp_path: Path) -> Non
         expected = Route.build(log, sel, params)
         got = load_route(store, summary.reference_set_id)
         assert summary.count == sel.count == got.n_references
-        assert summary.sharp_turns == int(sel.sharp_turn.sum()) > 0
+        assert summary.sharp_references == int(sel.sharp_turn.sum()) > 1
+        assert summary.sharp_turns == 1  # the one arc, however many references it labels
         assert summary.length_m == pytest.approx(expected.length_m)
         assert summary.bytes_per_km == pytest.approx(summary.bytes / (summary.length_m / 1000))
         np.testing.assert_array_equal(got.strips, expected.strips)
@@ -114,3 +116,9 @@ def test_bad_requests(tmp_path: Path) -> None:
             selection_params(params.selection, max_separation_m=-1.0)
         with pytest.raises(NotFound):
             load_route(store, 1234)
+
+
+def test_sharp_turns_count_runs_of_sharp_references() -> None:
+    assert count_turns([]) == 0
+    assert count_turns([False, True, True, True, False]) == 1
+    assert count_turns([True, False, True, True, False, False, True]) == 3
