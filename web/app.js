@@ -65,6 +65,7 @@ const teleop = initTeleop({ speed: speed.state, estop: estop.state, run: run.sta
   onEstopState: estop.set,
 });
 const status = initStatus({
+  me: () => teleop.state.clientId,
   onStatus(s) {
     teleop.holderFromStatus(s.teleop_holder);
     teach.fromStatus(s);

@@ -7,8 +7,9 @@ import { $, fmt, wrapDeg } from "./util.js";
 
 const REFRESH_MS = 2000;
 
-/** hooks: `onStatus(s)` for every status (REST or telemetry) and `onRefresh(state)` after
- * each REST status (hardware, live-view path). */
+/** hooks: `onStatus(s)` for every status (REST or telemetry), `onRefresh(state)` after
+ * each REST status (hardware, live-view path), `me()` this page's teleop client id (the
+ * header says "you" when this page drives). */
 export function initStatus(hooks) {
   const state = { mode: "idle", hardware: null, viserPath: null };
 
@@ -22,7 +23,9 @@ export function initStatus(hooks) {
     $("status-camera").textContent = fmt(s.camera_fps, 1, " Hz");
     $("status-loc").textContent = fmt(s.localisation_confidence, 2, "");
     setText("status-stop", s.last_stop_reason || "none");
-    setText("status-holder", s.teleop_holder || "free");
+    const holder = s.teleop_holder;
+    setText("status-holder", !holder ? "free" : (holder === hooks.me() ? "you" : holder));
+    if (holder) $("status-holder").title = holder;
     hooks.onStatus(s);
     if (robot.theta_deg !== undefined) {
       $("robot-pose").textContent =

@@ -13,6 +13,7 @@ from typing import Any
 
 import pytest
 
+from server.services.errors import InvalidRequest
 from tests.web.conftest import (
     DESKTOP,
     PHONE,
@@ -130,6 +131,25 @@ def test_desktop_shows_the_run_panel_without_scrolling_and_the_header_on_one_lin
                  return [s.scrollWidth, s.clientWidth, getComputedStyle(s).textOverflow]; }"""
         )
         assert stop[0] > stop[1] and stop[2] == "ellipsis", stop
+        # ... while the short values are shown whole (they were cut to "robot lin…",
+        # "battery 1…" beside a long stop reason), also while teaching
+        runtime = populated.runtime
+        route_id = runtime.teach_start("layout header check")
+        try:
+            page.locator("#status-mode").filter(has_text="teaching").wait_for(timeout=5_000)
+            cut = page.evaluate(
+                """() => [...document.querySelectorAll('#status-bar .stat:not(.long)')]
+                     .filter((e) => e.scrollWidth > e.clientWidth)
+                     .map((e) => e.textContent.trim())"""
+            )
+            assert cut == [], f"short header values cut off: {cut}"
+            header = _boxes(page, "#status-bar > *")
+            tops = {round(b["top"] + (b["bottom"] - b["top"]) / 2) for b in header}
+            assert max(tops) - min(tops) <= 4, f"the header wraps while teaching: {header}"
+        finally:  # nothing driven: not saved as a route; its empty record goes
+            with pytest.raises(InvalidRequest):
+                runtime.teach_stop()
+            runtime.delete_route(route_id)
         # no button of the left column is cut off by its panel (or hidden under the view)
         panels = _boxes(page, "#controls .panel")
         right = max(p["right"] for p in panels)

@@ -186,6 +186,9 @@ def test_a_second_page_watches_takes_over_after_confirming_and_the_first_is_told
         a.locator("#teleop-state[data-holder='me']").wait_for(timeout=3_000)
         # B is not closed: it stays connected, sees who drives, and is offered a takeover
         b.locator("#teleop-state").filter(has_text="held by").wait_for(timeout=3_000)
+        # the header: "you" on the page that drives, the holder's id on the other
+        a.locator("#status-holder").filter(has_text="you").wait_for(timeout=5_000)
+        b.locator("#status-holder").filter(has_text="operator-").wait_for(timeout=5_000)
         assert b.locator("#teleop-state").get_attribute("data-ready") == "1"
         takeover = b.locator("#teleop-takeover")
         assert takeover.is_visible()
