@@ -40,6 +40,7 @@ const run = initRun({
   activeChanged: () => teleop.runChanged(),
   routeChosen: (routeId) => sim.choose(routeId),
   refreshHistory,
+  located: (routeId, r) => map.fromLocalise(routeId, r),
 });
 const teach = initTeach({
   async taught(routeId) {

@@ -44,7 +44,7 @@ function legWords(g) {
 }
 
 /** hooks: none needed; `refresh()` after routes change, `fromNav(nav)` and `fromStatus(s)`
- * from the telemetry. */
+ * from the telemetry, `fromLocalise(routeId, answer)` from the run panel's localise. */
 export function initMap() {
   const state = { map: null, robot: null, plan: null };
   const svg = $("map-svg");
@@ -137,11 +137,12 @@ export function initMap() {
     const route = robot && routeOf(robot.route_id);
     const p = route && pointAt(route, robot.distance_m);
     if (!p) return;
+    const how = robot.stale ? " (last seen)" : (robot.localised ? " (localised here)" : "");
     layer.append(svgEl("circle", { id: "map-robot", cx: p[0], cy: -p[1], r: perPx * ROBOT_PX,
       class: "map-robot" + (robot.stale ? " stale" : ""), "data-route-id": robot.route_id,
       "data-distance-m": robot.distance_m.toFixed(2), "data-x-m": p[0].toFixed(2),
-      "data-y-m": p[1].toFixed(2),
-    }, `robot${robot.stale ? " (last seen)" : ""}: route ${robot.route_id} at ${robot.distance_m.toFixed(1)} m`));
+      "data-y-m": p[1].toFixed(2), "data-localised": robot.localised ? "1" : "0",
+    }, `robot${how}: route ${robot.route_id} at ${robot.distance_m.toFixed(1)} m`));
   }
 
   // ------------------------------------------------------------------ telemetry
@@ -156,16 +157,36 @@ export function initMap() {
     drawRobot();
   }
 
-  /** Outside a run the robot may have moved: the marker says "last seen". A run that
-   * starts may be a mission's from another page: look for it. */
+  /** A localise answer (`POST /api/routes/{id}/localise`, outside runs): the robot is on
+   * that route at its `distance_m` until the odometry says it moved. */
+  function fromLocalise(routeId, r) {
+    if (!r || !r.on_route || !isFinite(r.distance_m)) return;
+    state.robot = { route_id: routeId, distance_m: r.distance_m, stale: false, localised: true,
+      odom: lastOdom };
+    drawRobot();
+  }
+
+  /** Outside a run the robot may have moved: the marker says "last seen" (a localised
+   * one once the odometry has moved 0.2 m or turned 10°). A run that starts may be a
+   * mission's from another page: look for it. */
   let repeating = false;
+  let lastOdom = null;
   function fromStatus(s) {
-    if (state.robot && !state.robot.stale && s.mode !== "repeating") {
-      state.robot = { ...state.robot, stale: true };
+    const robot = s.robot || {};
+    if (robot.x_m !== undefined) lastOdom = { x: robot.x_m, y: robot.y_m, th: robot.theta_deg };
+    const shown = state.robot;
+    if (shown && !shown.stale && s.mode !== "repeating" && (!shown.localised || moved(shown.odom))) {
+      state.robot = { ...shown, stale: true };
       drawRobot();
     }
     if (s.mode === "repeating" && !repeating) resume();
     repeating = s.mode === "repeating";
+  }
+
+  function moved(odom) {
+    if (!odom || !lastOdom) return false;
+    const turned = Math.abs(((lastOdom.th - odom.th + 540) % 360) - 180);
+    return Math.hypot(lastOdom.x - odom.x, lastOdom.y - odom.y) > 0.2 || turned > 10;
   }
 
   // ------------------------------------------------------------------ missions
@@ -370,5 +391,5 @@ export function initMap() {
   }).observe(svg);
 
   resume();
-  return { state, refresh, fromNav, fromStatus };
+  return { state, refresh, fromNav, fromStatus, fromLocalise };
 }

@@ -8,7 +8,8 @@ import { hint, say } from "./messages.js";
 const POLL_MS = 500;
 
 /** hooks: `activeChanged()` (a run started or ended), `routeChosen(routeId)` (a run was
- * asked for), `refreshHistory()` (returns the runs, newest first, or null). */
+ * asked for), `refreshHistory()` (returns the runs, newest first, or null),
+ * `located(routeId, answer)` (a localise answer: the map draws the robot there). */
 export function initRun(hooks) {
   const state = { active: false, activeRunId: null, run: null };
   const loading = new Set();
@@ -124,6 +125,7 @@ export function initRun(hooks) {
     const found = foundText(r);
     say(locateText(r), !r.can_start);
     hint(r.hint);
+    hooks.located(routeId, r);
     return found;
   }
 

@@ -100,7 +100,8 @@ def test_the_header_shows_the_whole_mode_beside_a_long_holder_and_stop_reason(
         page.locator("#status-mode").filter(has_text="teaching").wait_for(timeout=10_000)
         page.locator("#drive-panel h2").click()  # the page, not a field, has the keys
         page.keyboard.down("w")
-        page.locator("#status-holder").filter(has_text="operator").wait_for(timeout=10_000)
+        page.locator("#status-holder").filter(has_text="you").wait_for(timeout=10_000)
+        assert (page.get_attribute("#status-holder", "title") or "").startswith("operator")
         cut = page.evaluate(
             """() => { const s = document.getElementById('status-mode').parentElement;
                  return [s.scrollWidth, s.clientWidth]; }"""

@@ -4,11 +4,14 @@ route's deletion saying which places went with it."""
 
 from __future__ import annotations
 
+import math
+import time
 from typing import Any
 
 import pytest
 
-from tests.web.conftest import LiveConsole, open_page, teach_straight
+from server.eval.scripted import drive_polyline
+from tests.web.conftest import LiveConsole, open_page, put_at_start, sim_start_pose, teach_straight
 
 pytestmark = pytest.mark.browser
 
@@ -26,6 +29,22 @@ def test_the_map_draws_the_route_names_a_place_here_and_deletes_it(
         route.wait_for(timeout=10_000)
         assert page.locator("#map-svg circle.map-place").count() == 2  # its start and end
         assert "No places yet" in page.inner_text("#places-table")
+
+        # outside a run: picking the route localises the robot, and the map draws it there
+        x, y, th = sim_start_pose(console)
+        put_at_start(console)
+        time.sleep(0.5)
+        page.locator("#references-route").select_option(str(route_id))
+        marker = page.locator("#map-robot[data-localised='1']:not(.stale)")
+        marker.wait_for(timeout=20_000)
+        assert abs(float(marker.get_attribute("data-distance-m") or "nan")) < 0.5  # the start
+        _assert_on_the_drawn_route(page, route_id)
+        # driven by hand 1.5 m on, it is no longer known to be there: "last seen"
+        heading = math.radians(th)
+        ahead = (x + 1.5 * math.cos(heading), y + 1.5 * math.sin(heading))
+        drive_polyline(console.runtime, [(x, y), ahead])
+        page.locator("#map-robot.stale[data-localised='1']").wait_for(timeout=6_000)
+        time.sleep(0.6)  # the scripted teleop's hold on teleop lapses
 
         page.fill("#place-name", "kerb")
         page.click("#place-here")
