@@ -152,13 +152,7 @@ class JunctionService:
                 relative_heading_deg=wrap_deg(relative_heading_deg), confidence=1.0,
                 source="operator",
             )  # fmt: skip
-        with self._lock:  # a left-out junction joined anyway is left out no more
-            self._rejected = [
-                c for c in self._rejected
-                if not near(_as_match(c.junction), (route_a, distance_a_m, route_b, distance_b_m),
-                            self.params.separation_m)
-            ]  # fmt: skip
-        return added
+        return added  # `rejected` no longer lists it: it is in force
 
     def remove(self, junction_id: int) -> None:
         """The operator says it is wrong: removed, and never found again."""
@@ -270,36 +264,28 @@ class JunctionService:
                 "ends lie %.1f m apart (at most %.1f m)", j.route_a, j.distance_a_m,
                 j.route_b, j.distance_b_m, c.residual_m, c.allowed_m,
             )  # fmt: skip
-        with self._lock:
-            # read again under the lock: one the operator joined while this scan ran (`add`)
-            # is not left out
-            joined = [
-                (j.route_a, j.distance_a_m, j.route_b, j.distance_b_m)
-                for j in self.data.tables.junctions()
-                if j.source == "operator"
-            ]
-            self._rejected = [
-                c
-                for c in self._rejected
-                if route_id not in (c.junction.route_a, c.junction.route_b)
-            ]
-            self._rejected += [
-                c
-                for c in rejected
-                if not any(near(_as_match(c.junction), k, self.params.separation_m) for k in joined)
-            ]
+        with self._lock:  # this scan's verdicts replace the route's last ones
+            others = [c for c in self._rejected if not _joins(c.junction, route_id)]
+            self._rejected = others + rejected
         return [j for k, j in enumerate(new) if k in out]
 
     @property
     def rejected(self) -> list[Checked]:
         """Junctions the scans found but the map could not hold (`core.junction_check`),
-        since each route's last scan; those of a route deleted since are gone."""
+        since each route's last scan; not those of a route deleted since, nor those the
+        operator has joined since (a junction in force there)."""
         routes = {r.id for r in self.data.store.routes() if r.complete}
+        joined = [
+            (j.route_a, j.distance_a_m, j.route_b, j.distance_b_m)
+            for j in self.data.tables.junctions()
+        ]
         with self._lock:
-            self._rejected = [
-                c for c in self._rejected if {c.junction.route_a, c.junction.route_b} <= routes
-            ]
-            return list(self._rejected)
+            left_out = list(self._rejected)
+        return [
+            c for c in left_out
+            if {c.junction.route_a, c.junction.route_b} <= routes
+            and not any(near(_as_match(c.junction), k, self.params.separation_m) for k in joined)
+        ]  # fmt: skip
 
     def _scan_pair(
         self, a_id: int, frames: tuple[TeachFrames, NDArray[np.float64]], b_id: int, b_set: int
@@ -358,3 +344,8 @@ class JunctionService:
 def _as_match(j: Junction) -> Match:
     return Match(j.route_a, j.distance_a_m, j.route_b, j.distance_b_m, j.relative_heading_deg,
                  1.0, 1.0)  # fmt: skip
+
+
+def _joins(j: Junction, route_id: int) -> bool:
+    """Junction `j` has route `route_id` at one of its ends."""
+    return route_id in (j.route_a, j.route_b)
