@@ -11,7 +11,9 @@ the robot 3-12 cm short, and the next leg then set off that far beside its route
 Here the estimate's offset from the wheel odometry, which is smooth and accurate over a
 metre, is averaged over the last `smoothing_m` of travel (an exponential average in
 distance travelled): the smoothed estimate is the odometric distance plus that offset
-(sd 0.5-0.8 cm over the same stretches). The run stops when it comes within the distance
+(sd 0.5-0.8 cm over the same stretches). A steady odometry scale error s makes the offset
+drift by s per metre, which the average trails by ~s x `smoothing_m` (2.5 cm at 5 % slip).
+The run stops when it comes within the distance
 the robot needs to come to rest (`braking_m`: one decision's latency at the speed sent plus
 v^2 / (2 decel)), so it comes to rest at the end rather than short of it; an estimate
 that runs more than `overrun_m` past the end stops it anyway. Ours, not the paper's (its
@@ -65,8 +67,11 @@ def approach(
 def braking_m(v_mps: float, decel_mps2: float, latency_s: float) -> float:
     """How far (m) a robot at `v_mps` goes on after a stop is decided: `latency_s` at that
     speed until the stop reaches the motors, then braking at `decel_mps2`."""
-    if decel_mps2 <= 0.0 or latency_s < 0.0:
-        raise ValueError(f"need decel > 0 and latency >= 0, got {decel_mps2}, {latency_s}")
+    if not (math.isfinite(v_mps) and decel_mps2 > 0.0 and latency_s >= 0.0):
+        raise ValueError(
+            f"need a finite speed, decel > 0 and latency >= 0, got {v_mps}, {decel_mps2}, "
+            f"{latency_s}"
+        )
     v = max(v_mps, 0.0)
     return v * latency_s + v * v / (2.0 * decel_mps2)
 

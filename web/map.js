@@ -175,6 +175,7 @@ export function initMap() {
     const robot = s.robot || {};
     if (robot.x_m !== undefined) lastOdom = { x: robot.x_m, y: robot.y_m, th: robot.theta_deg };
     const shown = state.robot;
+    if (shown && shown.localised && !shown.odom) shown.odom = lastOdom;  // localised before any pose
     if (shown && !shown.stale && s.mode !== "repeating" && (!shown.localised || moved(shown.odom))) {
       state.robot = { ...shown, stale: true };
       drawRobot();
@@ -185,7 +186,7 @@ export function initMap() {
 
   function moved(odom) {
     if (!odom || !lastOdom) return false;
-    const turned = Math.abs(((lastOdom.th - odom.th + 540) % 360) - 180);
+    const turned = Math.abs(((((lastOdom.th - odom.th) % 360) + 540) % 360) - 180);
     return Math.hypot(lastOdom.x - odom.x, lastOdom.y - odom.y) > 0.2 || turned > 10;
   }
 

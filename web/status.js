@@ -25,7 +25,7 @@ export function initStatus(hooks) {
     setText("status-stop", s.last_stop_reason || "none");
     const holder = s.teleop_holder;
     setText("status-holder", !holder ? "free" : (holder === hooks.me() ? "you" : holder));
-    if (holder) $("status-holder").title = holder;
+    $("status-holder").title = holder || "";
     hooks.onStatus(s);
     if (robot.theta_deg !== undefined) {
       $("robot-pose").textContent =

@@ -273,11 +273,11 @@ class JunctionService:
     def rejected(self) -> list[Checked]:
         """Junctions the scans found but the map could not hold (`core.junction_check`),
         since each route's last scan; not those of a route deleted since, nor those the
-        operator has joined since (a junction in force there)."""
+        operator has joined since (a junction there, in force or removed as wrong)."""
         routes = {r.id for r in self.data.store.routes() if r.complete}
-        joined = [
+        joined = [  # in force, or joined and then removed by the operator: not left out
             (j.route_a, j.distance_a_m, j.route_b, j.distance_b_m)
-            for j in self.data.tables.junctions()
+            for j in self.data.tables.junctions(removed=True)
         ]
         with self._lock:
             left_out = list(self._rejected)

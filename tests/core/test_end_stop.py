@@ -19,6 +19,8 @@ def test_braking_distance_known_answers() -> None:
     assert braking_m(-0.2, 0.6, 0.1) == 0.0  # backing up never counts as going on
     with pytest.raises(ValueError):
         braking_m(0.1, 0.0, 0.1)
+    with pytest.raises(ValueError):  # would switch the braking rule off (nan comparisons)
+        braking_m(math.nan, 0.6, 0.1)
 
 
 def test_the_first_step_starts_at_its_offset_and_standing_still_keeps_it() -> None:

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from core.end_stop import EndApproach
 from core.navigator import Navigator, StepOutput
 from core.params import NavParams
 from core.route import Route
@@ -78,8 +79,17 @@ def test_a_run_with_its_own_end_stops_there_and_slows_before_it() -> None:
     assert at(distance + lead - 0.002).finish == "completed"
     assert at(distance + lead - 0.002).send == STOP
     assert at(distance + lead + 0.002).finish is None  # it still has to get there
-    assert at(distance + 0.03, moving=0.0).finish is None  # at rest 3 cm short: drive on
-    assert at(distance - 0.16, moving=0.0).finish == "completed"  # the estimate overran it
+    still = at(distance + 0.03, moving=0.0)  # at rest 3 cm short: drive on
+    assert still.finish is None and still.send.v_mps > 0.0
+    # the smoothed estimate 30 cm short, the estimate itself 16 cm past: it overran the end
+    behind = EndApproach(0.0, distance - 0.3)
+    overran = decide(
+        out, t_s=10.0, started_s=0.0, route_length_m=route.length_m, speed_limit_mps=0.6,
+        loc_bad_since_s=None, params=PLAIN, route=route, end_m=distance - 0.16,
+        approach=behind, travelled_m=0.0, moving_mps=0.15,
+    )  # fmt: skip
+    assert overran.approach is not None and overran.approach.smoothed_m < distance - 0.25
+    assert overran.finish == "completed"
     going = at(distance + 0.2, slow)
     assert going.finish is None and going.send.v_mps < 0.6  # tapering before the end
     assert going.approach is not None and going.approach.smoothed_m == pytest.approx(distance)

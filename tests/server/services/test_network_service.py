@@ -122,8 +122,11 @@ def test_a_scan_leaves_out_a_junction_the_map_cannot_hold(store: RouteStore) -> 
     junctions.held_by_map(c, found[:1])  # the next scan of c replaces what it left out
     assert junctions.rejected == []
     junctions.held_by_map(c, found)
-    junctions.add(a, 5.2, c, 4.9, 0.0, force=True)  # the operator joins it anyway
+    joined = junctions.add(a, 5.2, c, 4.9, 0.0, force=True)  # the operator joins it anyway
     assert junctions.rejected == []
+    junctions.remove(joined.id)  # ... and then removes it as wrong: not left out again
+    assert junctions.rejected == []
+    junctions.add(a, 5.2, c, 4.9, 0.0, force=True)  # joined again, for what follows
     # one the operator's junctions contradict (c at 15 m lies at a's 15.3 m, b's 0 m at 20 m)
     contradicted = JunctionRecord(0, c, 15.0, b, 0.0, 0.0, 0.3, "scan", 0.0)
     assert junctions.held_by_map(c, [contradicted]) == []
