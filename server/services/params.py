@@ -52,12 +52,6 @@ class ServiceParams:
         Speed ramp at the start of a run (runtime-clock s from 0 to full speed).
     end_slow_m, end_min_mps:
         Within `end_slow_m` of the route end the speed tapers linearly down to `end_min_mps`.
-    end_smoothing_m, stop_decel_mps2, stop_latency_s, end_overrun_m:
-        A run with its own end (a mission leg's) stops on the navigator's estimate smoothed
-        by odometry over `end_smoothing_m` of travel, once within the braking distance of
-        the end (the speed sent x `stop_latency_s`, then braking at `stop_decel_mps2`: the
-        P3-AT's default TransDecel), or when the estimate itself is `end_overrun_m` past it
-        (`core.end_stop`).
     max_run_s:
         A run that has not reached the end after this long (runtime clock) is stopped
         ("failed to make progress").
@@ -103,10 +97,6 @@ class ServiceParams:
     ramp_s: float = 1.0
     end_slow_m: float = 0.5
     end_min_mps: float = 0.15
-    end_smoothing_m: float = 0.5
-    stop_decel_mps2: float = 0.6
-    stop_latency_s: float = 0.1
-    end_overrun_m: float = 0.15
     max_run_s: float = 3600.0
     reference_codec: str = "webp:85"
     waypoint_spacing_m: float = 2.0
@@ -131,9 +121,6 @@ class ServiceParams:
                 raise ValueError(f"ServiceParams.{f.name} must be finite and >= 0, got {value}")
         if self.sim_time not in ("lockstep", "free"):
             raise ValueError(f"ServiceParams.sim_time must be lockstep|free, got {self.sim_time!r}")
-        for name in (
-            "deadman_s", "holder_idle_s", "loop_hz", "idle_hz", "waypoint_spacing_m",
-            "end_smoothing_m", "stop_decel_mps2",
-        ):  # fmt: skip
+        for name in ("deadman_s", "holder_idle_s", "loop_hz", "idle_hz", "waypoint_spacing_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ServiceParams.{name} must be > 0")

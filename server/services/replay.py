@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from core.end_stop import EndApproach
 from core.params import NavParams
 from core.types import OdometryIncrement
 from server.services.errors import InvalidRequest, NotFound
@@ -249,8 +248,6 @@ def replay_run(
         started_s = samples[0].t_s if samples else 0.0
     comparison = _Comparison(tolerance, max_listed)
     loc_bad: float | None = None
-    approach: EndApproach | None = None
-    sent_v = 0.0
     replayed_finish: str | None = None
     wall0 = time.perf_counter()
     for sample in samples:
@@ -266,12 +263,8 @@ def replay_run(
             params=sparams,
             route=route,
             end_m=rec.info.get("end_m"),
-            approach=approach,
-            travelled_m=odom.distance_m,
-            moving_mps=sent_v,
         )
         loc_bad = decision.loc_bad_since_s
-        approach, sent_v = decision.approach, decision.send.v_mps
         comparison.add(sample, _replayed(out, decision))
         if decision.finish is not None and replayed_finish is None:
             replayed_finish = _finish_name(decision.finish)

@@ -13,14 +13,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from core import end_stop
-from core.end_stop import EndApproach
 from core.steering import add_curvature, turn_feedforward
 from core.turn_in_place import TurnParams, TurnState, start_turn, turn_step
 from core.types import STOP, OdometryIncrement, Pose2D, Twist
@@ -137,19 +135,22 @@ def check_stops(
     return None
 
 
+#: A run with its own end (`end_m`) has reached it within this (m): the navigator's own
+#: route-end tolerance (`QualityParams.end_tolerance_m`) serves the route's end.
+END_REACHED_M = 0.05
+
+
 @dataclass(frozen=True, slots=True)
 class Decision:
     """What the services do with one navigator output.
 
     `send` goes to the robot; `finish` is None (carry on), ``"completed"`` or a
-    `SafetyStop`; `loc_bad_since_s` carries the localisation-lost timer to the next step,
-    `approach` the smoothed estimate of a run with its own end (`core.end_stop`).
+    `SafetyStop`; `loc_bad_since_s` carries the localisation-lost timer to the next step.
     """
 
     send: Twist
     finish: str | SafetyStop | None
     loc_bad_since_s: float | None
-    approach: EndApproach | None = None
 
 
 def decide(
@@ -163,63 +164,15 @@ def decide(
     params: ServiceParams,
     route: Route | None = None,
     end_m: float | None = None,
-    approach: EndApproach | None = None,
-    travelled_m: float = 0.0,
-    moving_mps: float = 0.0,
 ) -> Decision:
     """Pure decision rules after the navigator: route end (or the run's own end `end_m`, m
-    along its route, e.g. a mission leg's), localisation lost, speed schedule.
-
-    A run with its own end carries `approach` from step to step (the step travelled
-    `travelled_m` by odometry; `moving_mps` is the speed last sent): it stops to come to
-    rest at `end_m` (`core.end_stop`)."""
-    if end_m is not None:
-        approach = track_end(approach, out, travelled_m, params)
-    decision = _decide(
-        out, t_s=t_s, started_s=started_s, route_length_m=route_length_m,
-        speed_limit_mps=speed_limit_mps, loc_bad_since_s=loc_bad_since_s, params=params,
-        route=route, end_m=end_m, approach=approach, moving_mps=moving_mps,
-    )  # fmt: skip
-    return replace(decision, approach=approach)
-
-
-def track_end(
-    previous: EndApproach | None, out: StepOutput, travelled_m: float, params: ServiceParams
-) -> EndApproach | None:
-    """The smoothed estimate after this step: the navigator's estimate joins the average
-    only while the localisation is trusted (until then the odometry alone carries it)."""
-    if out.localisation_ok:
-        estimate = float(out.diagnostics.distance_m)
-        return end_stop.approach(previous, estimate, travelled_m, params.end_smoothing_m)
-    if previous is None:
-        return None
-    return replace(previous, odometric_m=previous.odometric_m + travelled_m)
-
-
-def _decide(
-    out: StepOutput,
-    *,
-    t_s: float,
-    started_s: float,
-    route_length_m: float,
-    speed_limit_mps: float,
-    loc_bad_since_s: float | None,
-    params: ServiceParams,
-    route: Route | None,
-    end_m: float | None,
-    approach: EndApproach | None,
-    moving_mps: float,
-) -> Decision:
+    along its route, e.g. a mission leg's), localisation lost, speed schedule."""
     if out.at_end:
         return Decision(STOP, "completed", None)
-    if end_m is not None and approach is not None and out.localisation_ok:
-        reached = end_stop.end_reached(
-            approach, float(out.diagnostics.distance_m), end_m, v_mps=moving_mps,
-            decel_mps2=params.stop_decel_mps2, latency_s=params.stop_latency_s,
-            overrun_m=params.end_overrun_m,
-        )  # fmt: skip
-        if reached:
-            return Decision(STOP, "completed", None)
+    if end_m is not None and out.localisation_ok and (
+        float(out.diagnostics.distance_m) >= end_m - END_REACHED_M
+    ):
+        return Decision(STOP, "completed", None)
     if not out.localisation_ok:
         since = t_s if loc_bad_since_s is None else loc_bad_since_s
         if t_s - since >= params.loc_lost_s:
@@ -313,7 +266,6 @@ class RunSession:
         self.seq = 0
         self.progress = 0.0
         self.loc_bad_since_s: float | None = None
-        self.approach: EndApproach | None = None  # towards `end_m` (`core.end_stop`)
         self.last_output: StepOutput | None = None
         self.last_sent: Twist = STOP
         self.trace = RunTrace()
@@ -355,12 +307,8 @@ class RunSession:
             params=self.params,
             route=self.route,
             end_m=self.end_m,
-            approach=self.approach,
-            travelled_m=odom.distance_m,
-            moving_mps=self.last_sent.v_mps,
         )
         self.loc_bad_since_s = decision.loc_bad_since_s
-        self.approach = decision.approach
         self.prev_state = state
         self.last_output = out
         self.last_sent = decision.send

@@ -405,8 +405,8 @@ def test_a_run_told_where_to_stop_stops_there(taught: Taught) -> None:
     end = taught.sim.truth()
     nearest = int(np.argmin(np.hypot(truth[:, 0] - end.x_m, truth[:, 1] - end.y_m)))
     print(f"\nstopped at {along[nearest]:.2f} m of the taught path (asked 10 m)")
-    assert along[nearest] == pytest.approx(10.0, abs=0.06)  # at rest at it (core.end_stop)
-    # the replay re-makes every decision, the smoothed estimate's stop at the end included
+    assert along[nearest] == pytest.approx(10.0, abs=0.06)
+    # the replay re-makes every decision, the stop at the run's own end included
     report = replay_run(rt.store, run_id)
     assert report.identical, report.first
     assert report.recorded_finish == report.replayed_finish == "completed"
