@@ -13,6 +13,12 @@ linearly interpolated to the states between references, normalised to sum to one
 constant (`observation_constant / K` for a window of K states), renormalised, multiplied
 into the belief and normalised.
 After each step the window is re-centred on the mode.
+
+Two options of ours (`LocalisationParams`, both off by default, which is the form the
+README's tables come from): `observe_with_pending` evaluates the observation where the
+shifted belief puts the robot (state distance + pending travel) instead of at the bare
+state distances, and `estimate="local_mean"` reads the along-route estimate as the mean of
+the states near the mode instead of the mode itself (`estimate_distance_m`).
 """
 
 from __future__ import annotations
@@ -74,6 +80,24 @@ class Belief:
         r = math.floor(radius_m / self.spacing_m + 1e-9)
         m = int(np.argmax(self.p))
         return float(self.p[max(0, m - r) : m + r + 1].sum())
+
+
+def estimate_distance_m(belief: Belief, params: LocalisationParams, length_m: float) -> float:
+    """Along-route estimate (m, clipped to [0, `length_m`]): the mode, or with
+    `params.estimate == "local_mean"` the mean of the states within
+    `params.estimate_radius_states` of it, plus the pending travel."""
+    if params.estimate == "local_mean":
+        m = int(np.argmax(belief.p))
+        r = params.estimate_radius_states
+        lo, hi = max(0, m - r), m + r + 1
+        near = belief.p[lo:hi]
+        index = belief.offset + lo + float(np.dot(near, np.arange(near.shape[0]))) / float(
+            near.sum()
+        )
+        centre = index * belief.spacing_m
+    else:
+        centre = belief.mode_distance_m()
+    return min(max(centre + belief.pending_m, 0.0), length_m)
 
 
 def n_states_for(length_m: float, spacing_m: float) -> int:
@@ -231,8 +255,13 @@ def observe(
     ref_scores: F64,
     params: LocalisationParams,
 ) -> Belief:
-    """Observation update with per-reference scores (see `state_likelihood`)."""
-    lik = state_likelihood(belief.distances_m(), ref_distances_m, ref_scores, params)
+    """Observation update with per-reference scores (see `state_likelihood`), evaluated at
+    the state distances or, with `params.observe_with_pending`, at those plus the pending
+    travel."""
+    at = belief.distances_m()
+    if params.observe_with_pending:
+        at = at + belief.pending_m
+    lik = state_likelihood(at, ref_distances_m, ref_scores, params)
     post = belief.p * lik
     offset, p = _recentre(belief.offset, post, belief.size, belief.n_states)
     return Belief(offset, p, belief.spacing_m, belief.n_states, belief.pending_m)

@@ -617,7 +617,9 @@ class Navigator:
         var = math.radians(math.sqrt(self.params.orientation.initial_variance_deg2)) ** 2
         a, _, _ = self._segment(start)
         if self.params.method == "zk":
-            start = belief.mode_distance_m()
+            start = loc.estimate_distance_m(
+                belief, self.params.localisation, self.route.length_m
+            )
         return NavState(
             belief=belief,
             orientation=OrientationEstimate(float(theta_delta_rad), var),
@@ -733,7 +735,7 @@ class Navigator:
 
         # prediction: Markov (shift + blur once travel > spacing) and Kalman (Eq. 10-14)
         belief = loc.predict(state.belief, travel, p.localisation)
-        d_pred = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
+        d_pred = loc.estimate_distance_m(belief, p.localisation, length)
         heading_pred = self.virtual_heading(d_pred)
         dtheta_ref = heading_pred - self.virtual_heading(d_prev)
         orient = ori.predict(
@@ -751,7 +753,7 @@ class Navigator:
 
         # Markov observation
         belief = loc.observe(belief, route.distances_m[lo:hi], scores, p.localisation)
-        d_est = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
+        d_est = loc.estimate_distance_m(belief, p.localisation, length)
         # the virtual reference moved with the estimate: keep the heading consistent
         heading_est = self.virtual_heading(d_est)
         orient = OrientationEstimate(orient.theta_rad + heading_pred - heading_est, orient.var_rad2)

@@ -87,6 +87,11 @@ class IccParams:
         require_positive("icc.variance_cap_deg2", self.variance_cap_deg2)
 
 
+#: Along-route estimates `LocalisationParams.estimate` may name.
+Estimate = Literal["mode", "local_mean"]
+ESTIMATES: tuple[Estimate, ...] = ("mode", "local_mean")
+
+
 @dataclass(frozen=True, slots=True)
 class LocalisationParams:
     """Markov localisation along the route (Section IV-E)."""
@@ -110,6 +115,19 @@ class LocalisationParams:
     window_half_m: float = 1.75
     """Half-width of the local window kept around the mode (m); states outside hold zero
     probability. Ours: +/-1.75 m = the span of 11 references 35 cm apart."""
+    observe_with_pending: bool = False
+    """Evaluate the observation at each state's distance plus the travel still pending
+    (where the shifted belief says the robot is). Ours; False, the form the README's tables
+    come from, evaluates it at the state distances, so a well-localised belief gets the
+    pending travel twice: on recorded mission legs replayed open loop the along-route
+    estimate ran 2.6-2.9 cm ahead of the truth on average (0.1-0.5 cm with True)."""
+    estimate: Estimate = "mode"
+    """Along-route estimate from the belief, plus the pending travel: ``"mode"`` (the
+    paper's most likely state, on the 7 cm grid) or ``"local_mean"`` (ours: the mean of the
+    states within `estimate_radius_states` of the mode, continuous, so it does not jump a
+    whole state between frames)."""
+    estimate_radius_states: int = 3
+    """Half-width of the local mean's neighbourhood (states) with ``estimate="local_mean"``."""
 
     def __post_init__(self) -> None:
         require_positive("localisation.state_spacing_m", self.state_spacing_m)
@@ -117,6 +135,16 @@ class LocalisationParams:
         _non_negative("localisation.observation_constant", self.observation_constant)
         require_positive("localisation.window_half_m", self.window_half_m)
         require_positive("localisation.score_power", self.score_power)
+        if self.estimate not in ESTIMATES:
+            raise ValueError(
+                f"localisation.estimate must be one of {', '.join(ESTIMATES)}, "
+                f"got {self.estimate!r}"
+            )
+        if not (isinstance(self.estimate_radius_states, int) and self.estimate_radius_states >= 0):
+            raise ValueError(
+                "localisation.estimate_radius_states must be an integer >= 0, "
+                f"got {self.estimate_radius_states!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)

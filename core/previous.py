@@ -240,7 +240,7 @@ class PreviousNavigator(Navigator):
 
         # prediction: Markov (shift + blur once travel > spacing) and Kalman (Eq. 10-14)
         belief = loc.predict(state.belief, travel, p.localisation)
-        d_pred = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
+        d_pred = loc.estimate_distance_m(belief, p.localisation, length)
         dtheta_ref = self.virtual_heading(d_pred) - self.virtual_heading(d_prev)
         orient = ori.predict(
             state.orientation, odom.dtheta_rad, dtheta_ref, odom.left_m, odom.right_m,
@@ -259,7 +259,7 @@ class PreviousNavigator(Navigator):
 
         # Markov observation
         belief = loc.observe(belief, route.distances_m[lo:hi], scores, p.localisation)
-        d_est = min(max(belief.mode_distance_m() + belief.pending_m, 0.0), length)
+        d_est = loc.estimate_distance_m(belief, p.localisation, length)
         # the virtual reference moved with the estimate: keep the heading consistent
         orient = OrientationEstimate(
             orient.theta_rad + self.virtual_heading(d_pred) - self.virtual_heading(d_est),

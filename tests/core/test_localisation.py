@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 
 from core.localisation import (
     Belief,
+    estimate_distance_m,
     initial_belief,
     n_states_for,
     observe,
@@ -19,6 +22,8 @@ from core.localisation import (
     window_size,
 )
 from core.params import LocalisationParams
+
+F64 = NDArray[np.float64]
 
 LP = LocalisationParams()
 
@@ -223,3 +228,67 @@ def test_bad_input_is_rejected() -> None:
         initial_belief(0.0, LP)
     with pytest.raises(ValueError, match="equal"):
         observe(belief, np.array([0.0, 1.0]), np.array([1.0]), LP)
+
+
+# ------------------------------------- the estimate and the pending travel (options of ours)
+def test_the_estimate_is_the_mode_or_the_local_mean_plus_the_pending_travel() -> None:
+    p = np.array([0.0, 0.1, 0.5, 0.3, 0.1])
+    belief = Belief(offset=10, p=p, spacing_m=0.07, n_states=100, pending_m=0.02)
+    mode = LP
+    local = dataclasses.replace(LP, estimate="local_mean", estimate_radius_states=1)
+    assert estimate_distance_m(belief, mode, 7.0) == pytest.approx(12 * 0.07 + 0.02)
+    # states 11..13 weigh 0.1, 0.5, 0.3: index 10 + (0.1 * 1 + 0.5 * 2 + 0.3 * 3) / 0.9
+    assert estimate_distance_m(belief, local, 7.0) == pytest.approx((10 + 2.0 / 0.9) * 0.07 + 0.02)
+    whole = dataclasses.replace(local, estimate_radius_states=10)  # cut at the window
+    assert estimate_distance_m(belief, whole, 7.0) == pytest.approx(
+        (10 + float(np.dot(p, np.arange(5)))) * 0.07 + 0.02
+    )
+    assert estimate_distance_m(belief, local, 0.5) == 0.5  # clipped to the route
+    behind = Belief(offset=0, p=np.array([1.0, 0.0]), spacing_m=0.07, n_states=2, pending_m=-0.03)
+    assert estimate_distance_m(behind, local, 7.0) == 0.0
+
+
+def _filter_errors_cm(params: LocalisationParams, step_m: float, steps: int = 1200) -> F64:
+    """Estimate minus truth (cm) of the filter driven along a 60 m route with references
+    every 35 cm whose scores fall 3 % per reference spacing from the truth (noisy steps and
+    scores, seeded), after 100 steps to settle."""
+    rng = np.random.default_rng(0)
+    length, refs = 60.0, np.arange(0.0, 60.0, 0.35)
+    belief, x, errors = initial_belief(length, params, 1.0), 1.0, []
+    for _ in range(steps):
+        travel = step_m * (1.0 + 0.1 * rng.standard_normal())
+        x += travel
+        belief = predict(belief, travel, params)
+        c = int(np.searchsorted(refs, estimate_distance_m(belief, params, length)))
+        lo, hi = max(0, c - 5), min(refs.shape[0], c + 6)
+        scores = 0.8 - 0.03 * np.abs(refs[lo:hi] - x) / 0.35 + 0.002 * rng.standard_normal(hi - lo)
+        belief = observe(belief, refs[lo:hi], scores, params)
+        errors.append(estimate_distance_m(belief, params, length) - x)
+    out: F64 = np.array(errors[100:]) * 100.0
+    return out
+
+
+@pytest.mark.parametrize("step_m", [0.015, 0.03])
+def test_observing_at_the_pending_travel_removes_the_estimates_lead(step_m: float) -> None:
+    """The belief stands for state + pending travel; observed at the bare states, a
+    well-localised belief counts the pending travel twice and runs ahead."""
+    off = _filter_errors_cm(LP, step_m)
+    on = _filter_errors_cm(dataclasses.replace(LP, observe_with_pending=True), step_m)
+    assert off.mean() > 3.0  # the lead of the old form: up to one state, ~half on average
+    assert abs(on.mean()) < 1.5 and abs(on.mean()) < off.mean() / 3
+
+
+def test_the_local_mean_does_not_jump_a_whole_state_between_steps() -> None:
+    both = dataclasses.replace(LP, observe_with_pending=True)
+    mode = _filter_errors_cm(both, 0.015)
+    local = _filter_errors_cm(dataclasses.replace(both, estimate="local_mean"), 0.015)
+    assert np.abs(np.diff(mode)).max() >= 6.9  # the 7 cm grid
+    assert np.abs(np.diff(local)).max() < 3.5
+    assert local.std() < mode.std() / 2 and abs(local.mean()) < 1.0
+
+
+def test_bad_estimate_options_are_rejected() -> None:
+    with pytest.raises(ValueError, match="estimate must be one of mode, local_mean"):
+        LocalisationParams(estimate="median")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="estimate_radius_states"):
+        LocalisationParams(estimate_radius_states=-1)

@@ -175,14 +175,15 @@ def drive(
 
 
 @pytest.mark.parametrize(
-    ("method", "gain", "raw"),
+    ("method", "gain", "raw", "sub_state"),
     [
-        ("zk", 2.0, True),
-        ("zk", 2.0, False),
-        ("zk", 0.0, True),
-        ("zk", 0.0, False),
-        ("matsumoto", 2.0, True),
-        ("matsumoto", 2.0, False),
+        ("zk", 2.0, True, False),
+        ("zk", 2.0, False, False),
+        ("zk", 0.0, True, False),
+        ("zk", 0.0, False, False),
+        ("zk", 2.0, True, True),
+        ("matsumoto", 2.0, True, False),
+        ("matsumoto", 2.0, False, False),
     ],
 )
 def test_every_step_is_bit_identical_to_the_previous_path(
@@ -193,10 +194,15 @@ def test_every_step_is_bit_identical_to_the_previous_path(
     method: str,
     gain: float,
     raw: bool,
+    sub_state: bool,
 ) -> None:
     panos, raws, odoms, umap = drive
     base = NavParams()
     params = replace(base, method=method, parallax=replace(base.parallax, gain=gain))
+    if sub_state:  # the localisation options of ours: both paths read them alike
+        params = replace(params, localisation=replace(
+            base.localisation, observe_with_pending=True, estimate="local_mean"
+        ))
     new = Navigator(route, params, umap if raw else None)
     old = previous.PreviousNavigator(route, params, umap if raw else None)
     s_new, s_old = new.initial_state(), old.initial_state()
