@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -284,6 +284,19 @@ def plan_start(
 
 #: A run's own end (`to_m`) must lie at least this far (m) ahead of where it starts.
 MIN_RUN_M = 0.5
+
+
+def own_end_params(params: NavParams) -> NavParams:
+    """The navigation parameters of a run that stops at its own end (`to_m`: a mission leg).
+
+    It stops where its along-route estimate says, so it reads that estimate as the
+    localisation's options of ours give it: observed at the pending travel and read as the
+    local mean (`core.params.LocalisationParams`). Measured on the network group's 12
+    missions (README): the 90-degree hand-overs' max 9.2 cm instead of 10.5. Runs to the
+    route's end keep the paper's mode until the whole matrix is re-run with these options.
+    """
+    loc = replace(params.localisation, observe_with_pending=True, estimate="local_mean")
+    return replace(params, localisation=loc)
 #: A `to_m` this little (m) beyond the route's last reference is its end.
 END_SNAP_M = 0.5
 

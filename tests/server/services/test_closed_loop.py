@@ -406,6 +406,15 @@ def test_a_run_told_where_to_stop_stops_there(taught: Taught) -> None:
     nearest = int(np.argmin(np.hypot(truth[:, 0] - end.x_m, truth[:, 1] - end.y_m)))
     print(f"\nstopped at {along[nearest]:.2f} m of the taught path (asked 10 m)")
     assert along[nearest] == pytest.approx(10.0, abs=0.06)
+    # it stopped on the sub-state estimate (`own_end_params`), recorded with the run; a run
+    # to the route's end keeps the paper's mode
+    loc = rt.store.run(run_id).params["localisation"]
+    assert (loc["observe_with_pending"], loc["estimate"]) == (True, "local_mean")
+    plain = [r for r in rt.store.runs() if r.info.get("end_m") is None]
+    assert plain and all(
+        (r.params["localisation"]["observe_with_pending"], r.params["localisation"]["estimate"])
+        == (False, "mode") for r in plain
+    )
     # the replay re-makes every decision, the stop at the run's own end included
     report = replay_run(rt.store, run_id)
     assert report.identical, report.first
