@@ -51,9 +51,16 @@ export function initRoutes(hooks) {
   /** The first hour: an empty table says what to do first. */
   function emptyRow() {
     const tr = el("tr", { class: "empty" });
-    tr.append(el("td", { colspan: 6 },
-      "No routes yet: teach one in the Teach panel (a name, Start teaching, drive with " +
-      "W/A/S/D or the stick, Stop teaching)."));
+    const go = el("a", { href: "#teach-panel", id: "routes-teach-link" }, "Teach panel");
+    go.onclick = (event) => {  // on a phone the Teach panel is screens further down
+      event.preventDefault();
+      $("teach-panel").scrollIntoView({ block: "start" });
+      $("teach-name").focus({ preventScroll: true });
+    };
+    const td = el("td", { colspan: 6 });
+    td.append("No routes yet: teach one in the ", go, " (a name, Start teaching, drive with " +
+      "W/A/S/D or the stick, Stop teaching).");
+    tr.append(td);
     return tr;
   }
 

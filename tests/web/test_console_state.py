@@ -299,6 +299,10 @@ def test_headings_are_shown_wrapped_to_plus_minus_180(page: Any) -> None:
     assert wrapped == [180, -179, 170, -0.5, 180, 12]
     pose = page.locator("#robot-pose")
     pose.filter(has_text="°").wait_for(timeout=5_000)
+    # named for what it is: the wheel odometry, not the map's frame
+    label = page.locator("span:has(> #robot-pose)")
+    assert label.text_content().startswith("odometry")
+    assert "not the map's frame" in (label.get_attribute("title") or "")
     heading = float(re.findall(r"(-?[\d.]+)°", pose.text_content())[0])
     assert -180.0 <= heading <= 180.0
 

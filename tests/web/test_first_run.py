@@ -49,8 +49,26 @@ def test_the_empty_routes_table_wraps_its_hint_inside_the_panel(
                           document.getElementById('routes-panel').clientWidth]"""
             )
             assert table <= panel, f"routes table {table} px in a {panel} px panel ({viewport})"
+            if viewport is PHONE:  # the Teach panel is screens further down: the hint goes there
+                teach = page.locator("#teach-panel")
+                assert not teach.is_visible() or not _in_view(page, "#teach-panel")
+                page.locator("#routes-teach-link").click()
+                page.wait_for_function(
+                    "() => document.activeElement && document.activeElement.id === 'teach-name'",
+                    timeout=5_000,
+                )
+                assert _in_view(page, "#teach-panel")
         finally:
             context.close()
+
+
+def _in_view(page: Any, selector: str) -> bool:
+    """The element's top edge lies inside the viewport (below the sticky header)."""
+    return bool(page.evaluate(
+        """(sel) => { const r = document.querySelector(sel).getBoundingClientRect();
+             return r.top >= 0 && r.top < innerHeight; }""",
+        selector,
+    ))
 
 
 def test_the_localise_message_says_each_fact_once(browser: Any, console: LiveConsole) -> None:

@@ -122,6 +122,15 @@ def test_desktop_shows_the_run_panel_without_scrolling_and_the_header_on_one_lin
                  return [t.scrollWidth, p.clientWidth]; }"""
         )
         assert fits[0] <= fits[1], f"history table {fits[0]} px in a {fits[1]} px panel"
+        # the long route name is shown whole (it wraps in its cell), the table fits its panel
+        name = page.evaluate(
+            """() => { const c = document.querySelector('#routes-table td.route-name');
+                 const p = document.getElementById('routes-panel');
+                 return [c.textContent, c.scrollWidth, c.clientWidth,
+                         document.getElementById('routes-table').scrollWidth, p.clientWidth]; }"""
+        )
+        assert name[0] == LONG_NAME[:80] and name[1] <= name[2], name
+        assert name[3] <= name[4], f"routes table {name[3]} px in a {name[4]} px panel"
         # the header stays on one line; the long stop reason is cut with an ellipsis
         header = _boxes(page, "#status-bar > *")
         tops = {round(b["top"] + (b["bottom"] - b["top"]) / 2) for b in header}
