@@ -85,18 +85,20 @@ class Belief:
 def estimate_distance_m(belief: Belief, params: LocalisationParams, length_m: float) -> float:
     """Along-route estimate (m, clipped to [0, `length_m`]): the mode, or with
     `params.estimate == "local_mean"` the mean of the states within
-    `params.estimate_radius_states` of it, plus the pending travel."""
+    `params.estimate_radius_states` of it, plus the pending travel.
+
+    The local mean's neighbourhood is kept symmetric about the mode: at a route end (where
+    the window is cut and mass past the end is folded onto the end state) it narrows, down
+    to the mode itself on the end state, so it is not pulled inwards there."""
+    centre = belief.mode_distance_m()
     if params.estimate == "local_mean":
         m = int(np.argmax(belief.p))
-        r = params.estimate_radius_states
-        lo, hi = max(0, m - r), m + r + 1
-        near = belief.p[lo:hi]
-        index = belief.offset + lo + float(np.dot(near, np.arange(near.shape[0]))) / float(
-            near.sum()
-        )
-        centre = index * belief.spacing_m
-    else:
-        centre = belief.mode_distance_m()
+        r = min(params.estimate_radius_states, m, belief.size - 1 - m)
+        near = belief.p[m - r : m + r + 1]
+        total = float(near.sum())
+        shift = float(np.dot(near, np.arange(-r, r + 1))) / total if total > 0 else 0.0
+        if math.isfinite(shift):  # (a NaN belief keeps the mode)
+            centre = (belief.offset + m + shift) * belief.spacing_m
     return min(max(centre + belief.pending_m, 0.0), length_m)
 
 
@@ -134,6 +136,13 @@ def initial_belief(
     k = window_size(n, params)
     start = int(min(max(round(start_distance_m / params.state_spacing_m), 0), n - 1))
     offset = _window_around(start, k, n)
+    # with the observation at the pending travel, the pending travel holds the start's
+    # offset from its state (so state + pending is the start); without, it starts at 0
+    pending = (
+        min(max(start_distance_m, 0.0), length_m) - start * params.state_spacing_m
+        if params.observe_with_pending
+        else 0.0
+    )
     if start_sigma_m > 0:
         d = (offset + np.arange(k)) * params.state_spacing_m
         p = np.exp(-0.5 * ((d - start * params.state_spacing_m) / start_sigma_m) ** 2)
@@ -141,7 +150,9 @@ def initial_belief(
     else:
         p = np.zeros(k)
         p[start - offset] = 1.0
-    return Belief(offset=offset, p=p, spacing_m=params.state_spacing_m, n_states=n)
+    return Belief(
+        offset=offset, p=p, spacing_m=params.state_spacing_m, n_states=n, pending_m=pending
+    )
 
 
 @lru_cache(maxsize=256)

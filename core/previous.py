@@ -8,7 +8,9 @@ methods (`step`, `_step_zk`, `_parallax`, `_step_matsumoto`, `_curves`) are the 
 ones calling these kernels. Shared with the current navigator: construction, the spectrum
 banks (templates are built by `core.route` with the current `normalise_patches`, which is
 bit-identical), localisation, the Kalman filter and the controller. Do not optimise this
-module: its job is to stay what the code was.
+module: its job is to stay what the code was. (Its along-route estimate goes through
+`core.localisation.estimate_distance_m` like the navigator's: that is localisation, which is
+shared, and with the default parameters it is the mode + pending of before, bit for bit.)
 """
 
 from __future__ import annotations

@@ -54,7 +54,8 @@ export function initRoutes(hooks) {
     const go = el("a", { href: "#teach-panel", id: "routes-teach-link" }, "Teach panel");
     go.onclick = (event) => {  // on a phone the Teach panel is screens further down
       event.preventDefault();
-      $("teach-panel").scrollIntoView({ block: "start" });
+      const panel = $("teach-panel"), header = $("top").getBoundingClientRect().bottom;
+      window.scrollBy(0, panel.getBoundingClientRect().top - header);  // just under the header
       $("teach-name").focus({ preventScroll: true });
     };
     const td = el("td", { colspan: 6 });

@@ -286,19 +286,25 @@ def plan_start(
 MIN_RUN_M = 0.5
 
 
+#: A `to_m` this little (m) beyond the route's last reference is its end.
+END_SNAP_M = 0.5
+
+
 def own_end_params(params: NavParams) -> NavParams:
-    """The navigation parameters of a run that stops at its own end (`to_m`: a mission leg).
+    """The navigation parameters of a Zhang-Kleeman run that stops at its own end (`to_m`:
+    a mission leg), with `ServiceParams.own_end_estimate` on.
 
     It stops where its along-route estimate says, so it reads that estimate as the
     localisation's options of ours give it: observed at the pending travel and read as the
-    local mean (`core.params.LocalisationParams`). Measured on the network group's 12
-    missions (README): the 90-degree hand-overs' max 9.2 cm instead of 10.5. Runs to the
-    route's end keep the paper's mode until the whole matrix is re-run with these options.
+    local mean (`core.params.LocalisationParams`; README, "The along-route estimate of a run
+    with its own end"). Runs to the route's end keep the parameters as configured until
+    the whole matrix is re-run with these options. The Matsumoto baseline reads no belief:
+    its parameters are returned as they are.
     """
+    if params.method != "zk":
+        return params
     loc = replace(params.localisation, observe_with_pending=True, estimate="local_mean")
     return replace(params, localisation=loc)
-#: A `to_m` this little (m) beyond the route's last reference is its end.
-END_SNAP_M = 0.5
 
 
 def run_end_m(

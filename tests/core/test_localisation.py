@@ -248,17 +248,40 @@ def test_the_estimate_is_the_mode_or_the_local_mean_plus_the_pending_travel() ->
     assert estimate_distance_m(behind, local, 7.0) == 0.0
 
 
+def test_the_local_mean_narrows_to_the_mode_at_the_route_ends() -> None:
+    local = dataclasses.replace(LP, estimate="local_mean", estimate_radius_states=3)
+    start = Belief(offset=0, p=np.array([0.6, 0.3, 0.1, 0.0]), spacing_m=0.1, n_states=50)
+    assert estimate_distance_m(start, local, 5.0) == 0.0  # mode on state 0: no inward pull
+    one_in = Belief(offset=0, p=np.array([0.2, 0.5, 0.2, 0.1]), spacing_m=0.1, n_states=50)
+    assert estimate_distance_m(one_in, local, 5.0) == pytest.approx(0.1)  # states 0..2 only
+    end = Belief(offset=46, p=np.array([0.0, 0.1, 0.3, 0.6]), spacing_m=0.1, n_states=50)
+    assert estimate_distance_m(end, local, 4.9) == pytest.approx(4.9)
+    broken = Belief(offset=10, p=np.array([0.2, np.nan, 0.8]), spacing_m=0.1, n_states=50)
+    assert estimate_distance_m(broken, local, 5.0) == broken.mode_distance_m()  # the mode
+
+
+def test_observed_at_the_pending_travel_the_start_keeps_its_offset_from_its_state() -> None:
+    both = dataclasses.replace(LP, observe_with_pending=True)
+    belief = initial_belief(10.0, both, 3.61)
+    assert belief.mode_distance_m() == pytest.approx(3.64)  # the nearest 7 cm state
+    assert belief.pending_m == pytest.approx(-0.03)
+    assert estimate_distance_m(belief, both, 10.0) == pytest.approx(3.61)
+    assert initial_belief(10.0, LP, 3.61).pending_m == 0.0  # the paper's form: the state
+
+
 def _filter_errors_cm(params: LocalisationParams, step_m: float, steps: int = 1200) -> F64:
     """Estimate minus truth (cm) of the filter driven along a 60 m route with references
-    every 35 cm whose scores fall 3 % per reference spacing from the truth (noisy steps and
-    scores, seeded), after 100 steps to settle."""
+    every 35 cm whose scores fall 3 % per reference spacing from the truth, the odometry
+    reading 3 % long with 10 % noise per step (noisy steps and scores, seeded), after 100
+    steps to settle."""
     rng = np.random.default_rng(0)
     length, refs = 60.0, np.arange(0.0, 60.0, 0.35)
     belief, x, errors = initial_belief(length, params, 1.0), 1.0, []
     for _ in range(steps):
         travel = step_m * (1.0 + 0.1 * rng.standard_normal())
         x += travel
-        belief = predict(belief, travel, params)
+        odometry = travel * (1.03 + 0.1 * rng.standard_normal())
+        belief = predict(belief, odometry, params)
         c = int(np.searchsorted(refs, estimate_distance_m(belief, params, length)))
         lo, hi = max(0, c - 5), min(refs.shape[0], c + 6)
         scores = 0.8 - 0.03 * np.abs(refs[lo:hi] - x) / 0.35 + 0.002 * rng.standard_normal(hi - lo)

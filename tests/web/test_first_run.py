@@ -63,10 +63,11 @@ def test_the_empty_routes_table_wraps_its_hint_inside_the_panel(
 
 
 def _in_view(page: Any, selector: str) -> bool:
-    """The element's top edge lies inside the viewport (below the sticky header)."""
+    """The element's top edge lies inside the viewport, not under the sticky header."""
     return bool(page.evaluate(
         """(sel) => { const r = document.querySelector(sel).getBoundingClientRect();
-             return r.top >= 0 && r.top < innerHeight; }""",
+             const header = document.getElementById('top').getBoundingClientRect().bottom;
+             return r.top >= header - 1 && r.top < innerHeight; }""",
         selector,
     ))
 

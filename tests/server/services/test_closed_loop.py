@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from core.params import NavParams
 from core.types import Pose2D
 from server.assembly import build_runtime
 from server.config import Settings
@@ -227,6 +228,9 @@ def test_replay_reproduces_the_recorded_decisions(taught: Taught, repeat: RunInf
     assert report.frames == repeat.frames > 100
     assert report.identical, report.first
     assert report.recorded_finish == report.replayed_finish == "completed"
+    # a run to the route's end keeps the configured (the paper's) along-route estimate
+    loc = taught.runtime.store.run(repeat.id).params["localisation"]
+    assert (loc["observe_with_pending"], loc["estimate"]) == (False, "mode")
 
 
 def test_telemetry_streams_while_idle(taught: Taught) -> None:
@@ -400,25 +404,32 @@ def test_a_run_told_where_to_stop_stops_there(taught: Taught) -> None:
         info = rt.stop_run(run_id)
     assert info.state == "completed", info.stop_reason
     assert_robot_stopped(taught)
-    truth = rt.route_truth_path(taught.route_id)
-    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(truth[:, :2], axis=0).T))])
+    from server.services import ground_truth as gt
+    from server.services import metrics
+
+    # 10 m is a route distance (the teaching odometry): its place is the taught path's true
+    # point there, as the eval's goal error takes it (wheel slip makes them differ by cm)
+    frames = rt.store.teach_frames(taught.route_id, images=False)
+    path = metrics.taught_path(frames.truth, metrics.route_distances_m(frames.wheels))
+    assert path is not None
+    goal_s = float(path.to_path_s([10.0])[0])
     end = taught.sim.truth()
-    nearest = int(np.argmin(np.hypot(truth[:, 0] - end.x_m, truth[:, 1] - end.y_m)))
-    print(f"\nstopped at {along[nearest]:.2f} m of the taught path (asked 10 m)")
-    assert along[nearest] == pytest.approx(10.0, abs=0.06)
-    # it stopped on the sub-state estimate (`own_end_params`), recorded with the run; a run
-    # to the route's end keeps the paper's mode
+    rest = gt.project(path.xy, np.array([[end.x_m, end.y_m]]), start_s_m=goal_s - 2.0)
+    along = float(rest.s_m[0]) - goal_s
+    print(f"\nstopped {100 * along:+.1f} cm from 10 m of route distance ({goal_s:.3f} m of path)")
+    assert abs(along) <= 0.06
+    # it stopped on the sub-state estimate (`own_end_params`), recorded with the run
     loc = rt.store.run(run_id).params["localisation"]
     assert (loc["observe_with_pending"], loc["estimate"]) == (True, "local_mean")
-    plain = [r for r in rt.store.runs() if r.info.get("end_m") is None]
-    assert plain and all(
-        (r.params["localisation"]["observe_with_pending"], r.params["localisation"]["estimate"])
-        == (False, "mode") for r in plain
-    )
     # the replay re-makes every decision, the stop at the run's own end included
     report = replay_run(rt.store, run_id)
     assert report.identical, report.first
     assert report.recorded_finish == report.replayed_finish == "completed"
+    # given the configured parameters, the replay reads them as the live run did; with the
+    # services' switch off it replays the paper's mode, and the decisions differ
+    assert replay_run(rt.store, run_id, nav_params=NavParams()).identical
+    off = ServiceParams(waypoint_settle_m=SETTLE_M, own_end_estimate=False)
+    assert not replay_run(rt.store, run_id, nav_params=NavParams(), params=off).identical
 
 
 def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:

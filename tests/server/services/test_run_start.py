@@ -15,7 +15,13 @@ from core.lateral_check import LateralCheck
 from core.params import NavParams
 from core.route import Route
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
-from server.services.run_start import RouteLocaliser, StartPlan, plan_start, run_end_m
+from server.services.run_start import (
+    RouteLocaliser,
+    StartPlan,
+    own_end_params,
+    plan_start,
+    run_end_m,
+)
 from server.services.runs import completed_reason
 from tests.core.synthetic import FeatureWorld, straight_route_panoramas
 
@@ -196,3 +202,12 @@ def test_a_completed_run_says_where_it_ended_on_the_taught_axis() -> None:
     assert completed_reason("reverse", 12.5, 20.0) == (
         "completed: reached 7.5 m along the route, driving back"
     )
+
+
+def test_a_run_to_its_own_end_reads_the_sub_state_estimate_and_the_baseline_is_untouched() -> None:
+    base = NavParams()
+    zk = own_end_params(base)
+    assert (zk.localisation.observe_with_pending, zk.localisation.estimate) == (True, "local_mean")
+    assert replace(zk, localisation=base.localisation) == base  # nothing else changes
+    baseline = base.with_method("matsumoto")
+    assert own_end_params(baseline) is baseline
