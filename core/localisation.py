@@ -87,16 +87,20 @@ def estimate_distance_m(belief: Belief, params: LocalisationParams, length_m: fl
     `params.estimate == "local_mean"` the mean of the states within
     `params.estimate_radius_states` of it, plus the pending travel.
 
-    The local mean's neighbourhood is kept symmetric about the mode: at a route end (where
-    the window is cut and mass past the end is folded onto the end state) it narrows, down
-    to the mode itself on the end state, so it is not pulled inwards there."""
+    At a route end the neighbourhood is cut by the window, so the mean there is one-sided,
+    towards the route: deliberately. The prediction folds mass pushed past the end onto the
+    end state, which pulls the mode outwards before the robot gets there; the one-sided mean
+    pulls back. Measured on the network group's missions (README): a neighbourhood narrowed
+    to stay symmetric (down to the mode on the end state) gave a hand-over max of 11.3 cm
+    where the one-sided mean gave 9.1 and 9.2 cm in two invocations."""
     centre = belief.mode_distance_m()
     if params.estimate == "local_mean":
         m = int(np.argmax(belief.p))
-        r = min(params.estimate_radius_states, m, belief.size - 1 - m)
-        near = belief.p[m - r : m + r + 1]
+        r = params.estimate_radius_states
+        lo, hi = max(0, m - r), min(belief.size, m + r + 1)
+        near = belief.p[lo:hi]
         total = float(near.sum())
-        shift = float(np.dot(near, np.arange(-r, r + 1))) / total if total > 0 else 0.0
+        shift = float(np.dot(near, np.arange(lo - m, hi - m))) / total if total > 0 else 0.0
         if math.isfinite(shift):  # (a NaN belief keeps the mode)
             centre = (belief.offset + m + shift) * belief.spacing_m
     return min(max(centre + belief.pending_m, 0.0), length_m)

@@ -248,14 +248,13 @@ def test_the_estimate_is_the_mode_or_the_local_mean_plus_the_pending_travel() ->
     assert estimate_distance_m(behind, local, 7.0) == 0.0
 
 
-def test_the_local_mean_narrows_to_the_mode_at_the_route_ends() -> None:
+def test_the_local_mean_is_one_sided_at_the_route_ends() -> None:
+    """Cut by the window there: it pulls the folded end state's mass back towards the route."""
     local = dataclasses.replace(LP, estimate="local_mean", estimate_radius_states=3)
     start = Belief(offset=0, p=np.array([0.6, 0.3, 0.1, 0.0]), spacing_m=0.1, n_states=50)
-    assert estimate_distance_m(start, local, 5.0) == 0.0  # mode on state 0: no inward pull
-    one_in = Belief(offset=0, p=np.array([0.2, 0.5, 0.2, 0.1]), spacing_m=0.1, n_states=50)
-    assert estimate_distance_m(one_in, local, 5.0) == pytest.approx(0.1)  # states 0..2 only
+    assert estimate_distance_m(start, local, 5.0) == pytest.approx(0.05)  # 0.3 * 1 + 0.1 * 2
     end = Belief(offset=46, p=np.array([0.0, 0.1, 0.3, 0.6]), spacing_m=0.1, n_states=50)
-    assert estimate_distance_m(end, local, 4.9) == pytest.approx(4.9)
+    assert estimate_distance_m(end, local, 4.9) == pytest.approx(4.9 - 0.05)
     broken = Belief(offset=10, p=np.array([0.2, np.nan, 0.8]), spacing_m=0.1, n_states=50)
     assert estimate_distance_m(broken, local, 5.0) == broken.mode_distance_m()  # the mode
 
