@@ -92,7 +92,7 @@ def estimate_distance_m(belief: Belief, params: LocalisationParams, length_m: fl
     end state, which pulls the mode outwards before the robot gets there; the one-sided mean
     pulls back. Measured on the network group's missions (README): a neighbourhood narrowed
     to stay symmetric (down to the mode on the end state) gave a hand-over max of 11.3 cm
-    where the one-sided mean gave 9.1 and 9.2 cm in two invocations."""
+    where the one-sided mean gave 9.0-9.2 cm in three invocations."""
     centre = belief.mode_distance_m()
     if params.estimate == "local_mean":
         m = int(np.argmax(belief.p))
