@@ -5,8 +5,12 @@ Durability: every teaching frame and run sample is its own transaction, committe
 ``synchronous = FULL`` in WAL mode, so a crash or power cut keeps everything recorded up to
 the last frame and can never damage other routes (SQLite's atomic commit). A route is created
 ``complete = 0`` and only `finish_route` sets it to 1, so a route whose teaching was cut short
-stays marked incomplete. Runs still ``running`` when the store is opened are from a process
-that died: `RouteStore.__init__` marks them stopped ("interrupted").
+stays marked incomplete. Runs still ``running`` when the store is opened by the only process
+that has it open are from a process that died: `RouteStore.__init__` marks them stopped
+("interrupted"). Every open store holds a shared `flock` on ``<database>.lock`` for its
+lifetime and marks only when it could take that lock exclusively first, so a second opener
+(`retrace replay` or `retrace export` beside a running console, an analysis script beside an
+evaluation) leaves the running runs of the first alone.
 
 Thread safety: one SQLite connection per thread (``threading.local``); SQLite serialises
 writers and WAL lets readers run alongside a writer.
@@ -17,9 +21,11 @@ in one transaction. A database newer than this code raises `StoreError`.
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import json
 import math
+import os
 import sqlite3
 import threading
 import time
@@ -498,8 +504,11 @@ class RouteStore:
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
         self._closed = False
+        self._opener_lock = -1
         self._migrate()
-        self._mark_interrupted_runs()
+        if self._claim():  # the only open store: runs still "running" have no process
+            self._mark_interrupted_runs()
+            fcntl.flock(self._opener_lock, fcntl.LOCK_SH)
 
     @classmethod
     def open_in(cls, routes_db: Path | str, **kwargs: Any) -> RouteStore:
@@ -507,6 +516,19 @@ class RouteStore:
         return cls(Path(routes_db) / DB_FILENAME, **kwargs)
 
     # -------------------------------------------------------------- connections
+    def _claim(self) -> bool:
+        """Open ``<database>.lock`` and lock it: exclusively (True) when no other store has
+        the database open, else shared (False). The lock lasts until `close` (or the
+        process's end, however it ends)."""
+        lock_path = self.path.with_name(self.path.name + ".lock")
+        self._opener_lock = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self._opener_lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fcntl.flock(self._opener_lock, fcntl.LOCK_SH)
+            return False
+        return True
+
     def _conn(self) -> sqlite3.Connection:
         if self._closed:
             raise StoreError("the route store is closed")
@@ -544,9 +566,12 @@ class RouteStore:
         self._closed = True
         with self._all_lock:
             conns, self._all = self._all, []
+            lock, self._opener_lock = self._opener_lock, -1
         for conn in conns:
             with suppress(sqlite3.Error):
                 conn.close()
+        if lock >= 0:
+            os.close(lock)  # releases the opener lock
 
     def __enter__(self) -> RouteStore:
         return self

@@ -185,6 +185,35 @@ def test_running_runs_are_marked_interrupted_on_open(tmp_path: Path) -> None:
         assert rec.state == "stopped" and rec.stop_code == "interrupted"
 
 
+def test_a_second_open_store_leaves_the_running_runs_of_the_first_alone(tmp_path: Path) -> None:
+    """`retrace replay` beside a console that is running a run (or an analysis script beside
+    an evaluation) must not mark that run interrupted; once every store is closed, the next
+    opener does (the running process is gone)."""
+    first = RouteStore.open_in(tmp_path)
+    rid = first.create_route("r")
+    first.add_teach_frame(rid, frame(0))
+    ref = first.add_reference_set(
+        rid, {}, [ReferenceEntry(0, 0, False)], [panorama(0)], length_m=0.0
+    )
+    run = first.create_run(rid, ref.id, method="zk", params={})
+    with RouteStore.open_in(tmp_path) as second:
+        assert second.run(run).state == "running"
+    code = (  # another process, as `retrace replay` is
+        "import sys; from server.store.db import RouteStore\n"
+        "with RouteStore.open_in(sys.argv[1]) as s: print(s.run(int(sys.argv[2])).state)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path), str(run)],
+        capture_output=True, text=True, check=True, timeout=60,
+    )  # fmt: skip
+    assert out.stdout.strip() == "running"
+    assert first.run(run).state == "running"
+    first.close()
+    with RouteStore.open_in(tmp_path) as third:
+        rec = third.run(run)
+        assert rec.state == "stopped" and rec.stop_code == "interrupted"
+
+
 def test_schema_version_newer_than_code_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "retrace.sqlite"
     RouteStore(path).close()
