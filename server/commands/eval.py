@@ -82,6 +82,11 @@ def add_parser(subparsers: Any) -> None:
         "--only", help="comma-separated experiment names, e.g. ground_truth/8,long/1"
     )
     parser.add_argument(
+        "--methods",
+        help="comma-separated subset of the methods: zk, matsumoto (default both); e.g. zk "
+        "to re-run Zhang-Kleeman alone after a change the baseline does not read",
+    )
+    parser.add_argument(
         "--no-closed-loop", action="store_true", help="only the offline analyses (Figs. 6-8, 15-16)"
     )
     parser.add_argument(
@@ -124,6 +129,7 @@ def options_from_args(args: argparse.Namespace) -> Any:
         time_scale=time_scale,
         groups=parse_groups(args.groups),
         only=parse_groups(args.only),
+        methods=parse_groups(args.methods),
         closed_loop=not args.no_closed_loop,
         progress=True,
         realism=args.realism,

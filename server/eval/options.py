@@ -56,6 +56,9 @@ class EvalOptions:
         Only these experiment groups (default: all of the matrix).
     only : tuple of str, optional
         Only these experiment names (e.g. ``"ground_truth/8"``), both methods.
+    methods : tuple of str, optional
+        Only these methods (``"zk"``, ``"matsumoto"``; default both), e.g. to re-run only
+        Zhang-Kleeman after a change that the baseline does not read.
     convergence, closed_loop, icc : bool
         Which sections to run.
     progress : bool
@@ -77,6 +80,7 @@ class EvalOptions:
     time_scale: float = DEFAULT_TIME_SCALE
     groups: tuple[str, ...] | None = None
     only: tuple[str, ...] | None = None
+    methods: tuple[str, ...] | None = None
     convergence: bool = True
     closed_loop: bool = True
     icc: bool = True
@@ -88,6 +92,14 @@ class EvalOptions:
         from server.sim.realism import realism
 
         realism(self.realism)  # ValueError for an unknown preset
+        if self.methods is not None:
+            from server.eval.experiments import METHODS
+
+            unknown = sorted(set(self.methods) - set(METHODS))
+            if unknown or not self.methods:
+                raise ValueError(
+                    f"methods must be some of {', '.join(METHODS)}, got {list(self.methods)}"
+                )
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.address is not None and self.backend != "ray":

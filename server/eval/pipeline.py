@@ -36,7 +36,7 @@ class EvalOutcome:
 
 
 def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
-    """The experiment matrix for `options`, filtered by group."""
+    """The experiment matrix for `options`, filtered by group, name and method."""
     items = matrix(options.quick)
     if options.groups is not None:
         unknown = set(options.groups) - {e.group for e in items}
@@ -48,6 +48,10 @@ def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
         if unknown:
             raise ValueError(f"no experiments named {sorted(unknown)} in this selection")
         items = tuple(e for e in items if e.name in options.only)
+    if options.methods is not None:
+        items = tuple(e for e in items if e.method in options.methods)
+        if not items:
+            raise ValueError(f"no experiments of methods {list(options.methods)} in this selection")
     return items
 
 

@@ -46,6 +46,19 @@ def test_group_filter() -> None:
         select_experiments(EvalOptions(only=("nope",)))
 
 
+def test_method_filter() -> None:
+    zk = select_experiments(EvalOptions(groups=("long",), methods=("zk",)))
+    assert {e.method for e in zk} == {"zk"} and len(zk) == 7
+    both = select_experiments(EvalOptions(groups=("long",), methods=("matsumoto", "zk")))
+    assert len(both) == 14
+    parsed = options_from_args(build_parser().parse_args(["eval", "--methods", "zk"]))
+    assert parsed.methods == ("zk",)
+    with pytest.raises(ValueError, match="methods must be some of zk, matsumoto"):
+        EvalOptions(methods=("zhang",))
+    with pytest.raises(ValueError, match="no experiments of methods"):
+        select_experiments(EvalOptions(groups=("selection",), methods=("matsumoto",)))
+
+
 def test_offline_only_run_writes_report_and_strict_json(tmp_path: Path) -> None:
     opts = EvalOptions(
         out_dir=tmp_path, convergence=False, icc=False, closed_loop=False, progress=False, seed=5
