@@ -172,14 +172,19 @@ def test_unknown_ids_raise_not_found(tmp_path: Path) -> None:
                 call()
 
 
+def _running_run(store: RouteStore) -> int:
+    """A route with one reference and a run started on it (state ``running``)."""
+    rid = store.create_route("r")
+    store.add_teach_frame(rid, frame(0))
+    ref = store.add_reference_set(
+        rid, {}, [ReferenceEntry(0, 0, False)], [panorama(0)], length_m=0.0
+    )
+    return store.create_run(rid, ref.id, method="zk", params={})
+
+
 def test_running_runs_are_marked_interrupted_on_open(tmp_path: Path) -> None:
     with RouteStore.open_in(tmp_path) as store:
-        rid = store.create_route("r")
-        store.add_teach_frame(rid, frame(0))
-        ref = store.add_reference_set(
-            rid, {}, [ReferenceEntry(0, 0, False)], [panorama(0)], length_m=0.0
-        )
-        run = store.create_run(rid, ref.id, method="zk", params={})
+        run = _running_run(store)
     with RouteStore.open_in(tmp_path) as store:
         rec = store.run(run)
         assert rec.state == "stopped" and rec.stop_code == "interrupted"
@@ -190,12 +195,7 @@ def test_a_second_open_store_leaves_the_running_runs_of_the_first_alone(tmp_path
     an evaluation) must not mark that run interrupted; once every store is closed, the next
     opener does (the running process is gone)."""
     first = RouteStore.open_in(tmp_path)
-    rid = first.create_route("r")
-    first.add_teach_frame(rid, frame(0))
-    ref = first.add_reference_set(
-        rid, {}, [ReferenceEntry(0, 0, False)], [panorama(0)], length_m=0.0
-    )
-    run = first.create_run(rid, ref.id, method="zk", params={})
+    run = _running_run(first)
     with RouteStore.open_in(tmp_path) as second:
         assert second.run(run).state == "running"
     code = (  # another process, as `retrace replay` is
