@@ -284,8 +284,6 @@ def plan_start(
 
 #: A run's own end (`to_m`) must lie at least this far (m) ahead of where it starts.
 MIN_RUN_M = 0.5
-
-
 #: A `to_m` this little (m) beyond the route's last reference is its end.
 END_SNAP_M = 0.5
 
