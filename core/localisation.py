@@ -106,6 +106,15 @@ def estimate_distance_m(belief: Belief, params: LocalisationParams, length_m: fl
     return min(max(centre + belief.pending_m, 0.0), length_m)
 
 
+def state_positions_m(belief: Belief, params: LocalisationParams) -> F64:
+    """(K,) where each window state puts the robot (m): its distance, plus the pending travel
+    with `params.observe_with_pending` (the observation is evaluated there)."""
+    at = belief.distances_m()
+    if params.observe_with_pending:
+        at = at + belief.pending_m
+    return at
+
+
 def n_states_for(length_m: float, spacing_m: float) -> int:
     """Number of states covering [0, length_m] at `spacing_m`."""
     if not (math.isfinite(length_m) and length_m > 0):
@@ -273,10 +282,7 @@ def observe(
     """Observation update with per-reference scores (see `state_likelihood`), evaluated at
     the state distances or, with `params.observe_with_pending`, at those plus the pending
     travel."""
-    at = belief.distances_m()
-    if params.observe_with_pending:
-        at = at + belief.pending_m
-    lik = state_likelihood(at, ref_distances_m, ref_scores, params)
+    lik = state_likelihood(state_positions_m(belief, params), ref_distances_m, ref_scores, params)
     post = belief.p * lik
     offset, p = _recentre(belief.offset, post, belief.size, belief.n_states)
     return Belief(offset, p, belief.spacing_m, belief.n_states, belief.pending_m)

@@ -960,14 +960,6 @@ class Navigator:
             bias = integrate_bias(bias, steer, travel_m, p.steering)
         return _Decision(command, stopped, parallax, steer, bias)
 
-    def _state_positions_m(self, belief: loc.Belief) -> NDArray[np.float64]:
-        """(K,) where each window state puts the robot (m): its distance, plus the pending
-        travel when the observation is made there (`observe_with_pending`)."""
-        out = belief.distances_m()
-        if self.params.localisation.observe_with_pending:
-            out = out + belief.pending_m
-        return out
-
     def _diagnostics(
         self,
         located: _Localised,
@@ -983,7 +975,7 @@ class Navigator:
         obs_a, obs_b = sighting.obs_a, sighting.obs_b
         return StepDiagnostics(
             belief=located.belief.p,
-            state_distances_m=self._state_positions_m(located.belief),
+            state_distances_m=loc.state_positions_m(located.belief, self.params.localisation),
             ref_indices=located.refs,
             icc_curves=located.curves,
             lags_deg=self._lags_deg,
