@@ -233,8 +233,8 @@ def replay_run(
     )
     if nav_params is None:
         nav_params = NavParams.from_dict(rec.params)
-    elif rec.info.get("end_m") is not None and sparams.own_end_estimate:
-        nav_params = own_end_params(nav_params)  # as a live run to its own end reads them
+    elif rec.info.get("end_m") is not None:
+        nav_params = own_end_params(nav_params, sparams)  # as a live run to its own end
     route = load_route(  # a reverse run's reverse route (`core.reverse`)
         store, rec.reference_set_id, direction=rec.info.get("direction", "forward")
     )

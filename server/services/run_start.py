@@ -39,6 +39,7 @@ from core.start_check import StartCheck, check_start
 from core.start_stretch import StretchParams, localise_on_stretch
 from core.turn_in_place import turn_for
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
+from server.services.params import ServiceParams
 
 #: A robot within this distance (m, odometry) of where teaching ended has not left the end.
 STILL_AT_END_M = 0.5
@@ -288,9 +289,9 @@ MIN_RUN_M = 0.5
 END_SNAP_M = 0.5
 
 
-def own_end_params(params: NavParams) -> NavParams:
+def own_end_params(params: NavParams, service: ServiceParams) -> NavParams:
     """The navigation parameters of a Zhang-Kleeman run that stops at its own end (`to_m`:
-    a mission leg), with `ServiceParams.own_end_estimate` on.
+    a mission leg); `params` as they are with `service.own_end_estimate` off.
 
     It stops where its along-route estimate says, so it reads that estimate as the
     localisation's options of ours give it: observed at the pending travel and read as the
@@ -299,7 +300,7 @@ def own_end_params(params: NavParams) -> NavParams:
     the whole matrix is re-run with these options. The Matsumoto baseline reads no belief:
     its parameters are returned as they are.
     """
-    if params.method != "zk":
+    if params.method != "zk" or not service.own_end_estimate:
         return params
     loc = replace(params.localisation, observe_with_pending=True, estimate="local_mean")
     return replace(params, localisation=loc)

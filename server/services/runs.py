@@ -183,8 +183,8 @@ class RunController:
         route = self._routes.load(ref_id)  # localised on: the direction is found there
         run_route = route if direction == "forward" else self._routes.load(ref_id, direction)
         params = self.nav_params.with_method(method)
-        if to_m is not None and self.params.own_end_estimate:
-            params = own_end_params(params)
+        if to_m is not None:
+            params = own_end_params(params, self.params)
         from core.navigator import Navigator  # lazy: the navigator pulls in the whole core
 
         if direction == "reverse" and isinstance(experiences, list) and experiences:
