@@ -49,9 +49,10 @@ class SimSettings(BaseModel):
     condition: str = "12:37-sunny"
     seed: int = 0
     realism: RealismName = Field(
-        default="easy",
+        default="campus",
         description="how hard the simulated world and camera are (`server.sim.realism`): "
-        "easy = flat ground and a still camera, campus = terrain and camera effects",
+        "campus (the default) = terrain, camera effects and the lab's interior, "
+        "easy = flat ground, a still camera and the lab closed",
     )
 
 

@@ -10,7 +10,9 @@ camera model) and the camera stage alone (donut warp + noise + JPEG of a fixed p
 `render_campus_ms`: the same frames under the `campus` realism preset (terrain tilt,
 vibration, motion blur, rolling shutter, drift, flare, mirror dirt), each frame preceded by
 an untimed one 0.15 m and 0.25 s earlier so that the camera moves at 0.6 m/s as it does in
-a run.
+a run. `render_indoor_ms`: the same under `campus` with the laboratory's interior built
+(`server.sim.lab`), at frames spread from 3 m before its door to the long route's end (the
+corridor and the cluttered hall: more walls and hits per column, and the ceiling).
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ class RenderBench:
     campus_ms: float
     campus_p90_ms: float
     campus_cpu_ms: float
+    indoor_ms: float
+    indoor_p90_ms: float
     frames: int
     target_ms: float = TARGET_MS
 
@@ -78,14 +82,27 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
             options=campus.render_options(),
             terrain=build_terrain(world, campus.terrain, seed=seed),
         )
+        lab_world = build_world("campus", seed=seed, indoor=True)
+        ri = Renderer(
+            lab_world,
+            model,
+            "12:37-sunny",
+            seed=seed,
+            options=campus.render_options(),
+            terrain=build_terrain(lab_world, campus.terrain, seed=seed),
+        )
         poses = [route.point_at(s) for s in np.linspace(0.0, route.length_m, frames)]
+        last = np.linspace(route.length_m - 17.0, route.length_m, frames)  # 3 m before the door
+        inside = [route.point_at(s) for s in last]
         poses = [
             Pose2D(p.x_m, p.y_m, p.theta_rad + 0.05 * math.sin(i)) for i, p in enumerate(poses)
         ]
         r.render_raw(poses[0], 0.0)  # warm caches
         r.render_panorama(poses[0], 0.0)
         rc.render_raw(poses[0], 0.0)
+        ri.render_raw(inside[0], 0.0)
         raw_t, pano_t, cam_t, cpu_t, campus_t, campus_cpu = [], [], [], [], [], []
+        indoor_t = []
         for i, pose in enumerate(poses):
             t_s = 0.25 * (i + 1)
             t0, c0 = time.perf_counter(), time.process_time()
@@ -96,18 +113,15 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
             r.render_panorama(pose, t_s)
             pano_t.append(time.perf_counter() - t0)
             back = 0.15  # m: 0.6 m/s over the 0.25 s before the timed frame
-            rc.render_raw(
-                Pose2D(
-                    pose.x_m - back * math.cos(pose.theta_rad),
-                    pose.y_m - back * math.sin(pose.theta_rad),
-                    pose.theta_rad - 0.05,
-                ),
-                t_s - 0.25,
-            )
+            rc.render_raw(_behind(pose, back), t_s - 0.25)
             t0, c0 = time.perf_counter(), time.process_time()
             rc.render_raw(pose, t_s)
             campus_t.append(time.perf_counter() - t0)
             campus_cpu.append(time.process_time() - c0)
+            ri.render_raw(_behind(inside[i], back), t_s - 0.25)
+            t0 = time.perf_counter()
+            ri.render_raw(inside[i], t_s)
+            indoor_t.append(time.perf_counter() - t0)
         fixed = r._tone(r._render_linear(poses[0], 0.0, r._raw_geom), 1.0)
         rng = np.random.default_rng(0)
         for i in range(frames):
@@ -129,8 +143,18 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         campus_ms=float(np.median(campus_t) * ms),
         campus_p90_ms=float(np.percentile(campus_t, 90) * ms),
         campus_cpu_ms=float(np.median(campus_cpu) * ms),
+        indoor_ms=float(np.median(indoor_t) * ms),
+        indoor_p90_ms=float(np.percentile(indoor_t, 90) * ms),
         frames=frames,
     )
+
+
+def _behind(pose: Any, back_m: float) -> Any:
+    """The pose `back_m` behind `pose`, turned 0.05 rad: where the camera was a frame before."""
+    from core.types import Pose2D
+
+    c, s = math.cos(pose.theta_rad), math.sin(pose.theta_rad)
+    return Pose2D(pose.x_m - back_m * c, pose.y_m - back_m * s, pose.theta_rad - 0.05)
 
 
 def render_benchmarks() -> dict[str, Any]:
@@ -143,6 +167,8 @@ def render_benchmarks() -> dict[str, Any]:
         "render_campus_ms": round(b.campus_ms, 2),
         "render_campus_p90_ms": round(b.campus_p90_ms, 2),
         "render_campus_cpu_ms": round(b.campus_cpu_ms, 2),
+        "render_indoor_ms": round(b.indoor_ms, 2),
+        "render_indoor_p90_ms": round(b.indoor_p90_ms, 2),
         "baselines": {
             "render_panorama_ms": round(b.panorama_ms, 2),
             "render_camera_stage_ms": round(b.camera_stage_ms, 2),

@@ -69,9 +69,9 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--realism",
         choices=("easy", "campus"),
-        default="easy",
-        help="simulator preset: easy (flat ground, still camera; the default) or campus "
-        "(terrain, camera vibration, blur, drift, flare, dirt)",
+        default="campus",
+        help="simulator preset: campus (terrain, camera vibration, blur, drift, flare, "
+        "dirt, the lab's interior; the default) or easy (flat ground, still camera)",
     )
     parser.add_argument(
         "--groups",

@@ -51,9 +51,9 @@ def add_render_parser(sim_sub: Any) -> None:
     p.add_argument(
         "--realism",
         choices=("easy", "campus"),
-        default="easy",
-        help="simulator preset (default easy); a single frame is taken at rest, so campus "
-        "shows the terrain's tilt, drift, flare and dirt, not motion blur",
+        default="campus",
+        help="simulator preset (default campus); a single frame is taken at rest, so campus "
+        "shows the terrain's tilt, drift, flare, dirt and the lab, not motion blur",
     )
     view = p.add_mutually_exclusive_group()
     view.add_argument(
@@ -109,10 +109,10 @@ def run_render(args: argparse.Namespace) -> int:
     from server.sim.terrain import build_terrain
     from server.sim.world import build_world
 
-    world = build_world(args.world, seed=args.seed)
+    preset = realism(args.realism)
+    world = build_world(args.world, seed=args.seed, indoor=preset.indoor)
     model = read_camera_model(args.camera)
     people = crowd(world, args.pedestrians, seed=args.seed, near=(x, y), radius_m=30.0)
-    preset = realism(args.realism)
     renderer = Renderer(
         world,
         model,

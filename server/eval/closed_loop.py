@@ -44,6 +44,7 @@ from server.eval.experiments import (
     Disturbance,
     Experiment,
     OdometryCorruption,
+    route_terrain,
     routes_needed,
     world_route,
 )
@@ -155,6 +156,7 @@ def make_runtime(
     occluders: str = "none",
     disturbance: Disturbance = NO_DISTURBANCE,
     path_xy: NDArray[np.float64] | None = None,
+    terrain: float | None = None,
 ) -> Runtime:
     """A started `Runtime` on `SimHardware` with its own database at `db_dir`.
 
@@ -164,7 +166,8 @@ def make_runtime(
     and its rough-ground slip,
     `occluders` the renderer's dynamic occluders. A `disturbance` other than none builds
     `server.eval.disturbed_sim.DisturbedSim` (its people stand beside `path_xy`, the taught
-    path); ``runtime.hardware.sim.measured`` then says what it measured of it.
+    path); ``runtime.hardware.sim.measured`` then says what it measured of it. `terrain`
+    sets the ground's terrain amplitude (`route_terrain`; None: the preset's).
     """
     from server.assembly import build_runtime
     from server.config import RobotSettings, Settings, SimSettings
@@ -186,6 +189,8 @@ def make_runtime(
         "model_kwargs": model_kwargs,
         "realism": config.realism,
     }
+    if terrain is not None:
+        sim_kwargs["terrain_amplitude"] = terrain
     nav_params = None
     if disturbance == NO_DISTURBANCE:
         sim: SimHardware = SimHardware(**sim_kwargs)
@@ -245,9 +250,10 @@ def _crowd_kwargs(
     from server.data import SIM_CAMERA_FILE
     from server.eval.disturbed_sim import CoverageScene
     from server.formats import read_camera_model
+    from server.sim.realism import realism
     from server.sim.world import build_world
 
-    world = build_world(config.world, seed=config.seed)
+    world = build_world(config.world, seed=config.seed, indoor=realism(config.realism).indoor)
     camera = read_camera_model(SIM_CAMERA_FILE)
     scene = CoverageScene(world, camera, condition, config.seed)
     people, covered = scene.people_covering(path_xy, occlusion)
@@ -359,7 +365,10 @@ def teaching_runtime(config: StackConfig, route: str) -> tuple[Runtime, Path, fl
     if db_dir.exists():
         shutil.rmtree(db_dir)
     started = time.monotonic()
-    return make_runtime(config, db_dir, condition=sim_condition(TEACH_CONDITION)), db_dir, started
+    runtime = make_runtime(
+        config, db_dir, condition=sim_condition(TEACH_CONDITION), terrain=route_terrain(route)
+    )
+    return runtime, db_dir, started
 
 
 def _teach_once(config: StackConfig, route: str) -> TaughtRoute:
@@ -495,6 +504,7 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         occluders=experiment.occluders,
         disturbance=disturbance,
         path_xy=taught.path_xy,
+        terrain=route_terrain(experiment.route),
     )
     measured = dict(getattr(_sim(runtime), "measured", {}))
     speed = disturbance.speed_mps

@@ -37,7 +37,7 @@ Method = Literal["zk", "matsumoto"]
 METHODS: tuple[Method, ...] = ("zk", "matsumoto")
 Occluders = Literal["none", "pedestrians", "market"]
 GROUPS: tuple[str, ...] = (
-    "quick", "lighting", "ground_truth", "occlusion", "long", "odometry", "network",
+    "quick", "lighting", "ground_truth", "occlusion", "long", "indoor", "odometry", "network",
     "experiences", "selection", "sweep",
 )  # fmt: skip
 #: A route name with this suffix is the world route before it, taught together with the
@@ -48,8 +48,29 @@ EXPERIENCES_SUFFIX = "+experiences"
 ADAPTIVE_SUFFIX = "+adaptive"
 
 
+#: A route name ending in this and a number is the world route before it taught and
+#: repeated on ground of that terrain amplitude (`TerrainParams.amplitude`, 1 = `campus`):
+#: the ``terrain`` sweep, whose ground is the same at teaching as at repeating.
+TERRAIN_INFIX = "+terrain"
+
+
+def terrain_route(route: str, amplitude: float) -> str:
+    """`route` on ground of terrain `amplitude` (x the `campus` preset's)."""
+    if not 0.0 <= amplitude <= 8.0:
+        raise ValueError(f"terrain amplitude must be in [0, 8], got {amplitude}")
+    return f"{route}{TERRAIN_INFIX}{amplitude:g}"
+
+
+def route_terrain(route: str) -> float | None:
+    """The terrain amplitude a route name asks for (`terrain_route`), None for the preset's."""
+    base, infix, value = route.rpartition(TERRAIN_INFIX)
+    return float(value) if infix and base else None
+
+
 def world_route(route: str) -> str:
     """The simulator world's route behind an evaluation route name (its suffix off)."""
+    if route_terrain(route) is not None:
+        route = route.rpartition(TERRAIN_INFIX)[0]
     return route.removesuffix(EXPERIENCES_SUFFIX).removesuffix(ADAPTIVE_SUFFIX)
 Direction = Literal["forward", "reverse"]
 #: Start-anywhere runs of the ``network`` group: this many places spread along the route.
@@ -59,6 +80,12 @@ START_PLACES = 10
 NETWORK = "network"
 #: The campus world's network routes (`server.sim.world`), in teaching order.
 NETWORK_ROUTES: tuple[str, ...] = ("mall", "south", "east", "north")
+
+#: The ``indoor`` group's route: the long route's last 47 m, through the lab's door into its
+#: cluttered hall (`server.sim.lab`; only in a world built with its interior).
+INDOOR_ROUTE = "lab"
+#: Groups whose routes exist only in a world built with the lab's interior.
+INDOOR_GROUPS: frozenset[str] = frozenset({"indoor"})
 
 TEACH_TIME = "12:37"
 TEACH_SKY = "sunny"
@@ -234,8 +261,6 @@ class Disturbance:
         Straight-section speed (m/s; turns at the paper's 0.45/0.60 of it); None: the paper's.
     structure : float
         Fraction of the scene's movable things changed (0..1; needs a simulator feature).
-    terrain_m : float
-        Ground height-field amplitude (m; needs a simulator feature).
     season : float
         How much later in the year (0 = as taught, 1 = late autumn: bare trees, dry lawn;
         `server.sim.world_change`).
@@ -246,7 +271,6 @@ class Disturbance:
     start_offset_m: float = 0.0
     speed_mps: float | None = None
     structure: float = 0.0
-    terrain_m: float = 0.0
     season: float = 0.0
 
     def __post_init__(self) -> None:
@@ -260,8 +284,6 @@ class Disturbance:
             raise ValueError(f"speed_mps must be in [0.05, 1.5], got {self.speed_mps}")
         if not 0.0 <= self.structure <= 1.0:
             raise ValueError(f"structure must be in [0, 1], got {self.structure}")
-        if not 0.0 <= self.terrain_m <= 1.0:
-            raise ValueError(f"terrain_m must be in [0, 1], got {self.terrain_m}")
         if not 0.0 <= self.season <= 1.0:
             raise ValueError(f"season must be in [0, 1], got {self.season}")
 
@@ -283,7 +305,6 @@ class Disturbance:
                 ("exposure", self.exposure_stops),
                 ("start offset", self.start_offset_m),
                 ("structure", self.structure),
-                ("terrain", self.terrain_m),
                 ("season", self.season),
             )
             if value
@@ -297,9 +318,7 @@ NO_DISTURBANCE = Disturbance()
 
 #: `Disturbance` fields the simulator has to provide, and the `SimHardware` keyword each
 #: becomes (`Disturbance.sim_features`).
-SIM_FEATURES: dict[str, str] = {
-    "structure": "scene_change", "terrain_m": "terrain_amplitude_m", "season": "season",
-}  # fmt: skip
+SIM_FEATURES: dict[str, str] = {"structure": "scene_change", "season": "season"}
 
 #: Beyond the paper: errors that do NOT repeat between teaching and repeating.
 ODOMETRY_CASES: tuple[tuple[str, OdometryCorruption], ...] = (
@@ -504,6 +523,10 @@ def full_matrix() -> tuple[Experiment, ...]:
     )
     for i, c in enumerate(LONG_ROUTE, start=1):
         out += _both("long", f"long/{i}", "long", c, label=f"Exp. {i}")
+    for i, c in enumerate(LONG_ROUTE, start=1):  # the long route's last 47 m, into the lab
+        out += _both(
+            "indoor", f"indoor/{i}", INDOOR_ROUTE, c, waypoint_spacing_m=5.0, label=f"Exp. {i}"
+        )
     odo = Condition("12:46", "sunny")
     for case, corruption in ODOMETRY_CASES:
         out += _both(

@@ -86,7 +86,7 @@ class EvalOptions:
     icc: bool = True
     progress: bool = True
     world: str = "campus"
-    realism: RealismName = "easy"
+    realism: RealismName = "campus"
 
     def __post_init__(self) -> None:
         from server.sim.realism import realism

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from server.eval.experiments import Experiment, matrix
+from server.eval.experiments import INDOOR_GROUPS, Experiment, matrix
 from server.eval.options import (
     EvalOptions,
     job_runner,
@@ -36,8 +36,25 @@ class EvalOutcome:
 
 
 def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
-    """The experiment matrix for `options`, filtered by group, name and method."""
+    """The experiment matrix for `options`, filtered by group, name and method; the
+    ``indoor`` group only under a realism preset that builds the lab's interior.
+
+    Raises
+    ------
+    ValueError
+        For a group, name or method with no experiment, and for the ``indoor`` group asked
+        for under a preset without the interior (``easy``).
+    """
+    from server.sim.realism import realism
+
     items = matrix(options.quick)
+    if not realism(options.realism).indoor:
+        asked = INDOOR_GROUPS & set(options.groups or ())
+        if asked:
+            raise ValueError(
+                f"groups {sorted(asked)} need the lab's interior: use --realism campus"
+            )
+        items = tuple(e for e in items if e.group not in INDOOR_GROUPS)
     if options.groups is not None:
         unknown = set(options.groups) - {e.group for e in items}
         if unknown:

@@ -18,6 +18,7 @@ GROUP_TITLES = {
     "ground_truth": "Ground truth (Table II layout, medium route)",
     "occlusion": "Occlusion (pedestrians, market)",
     "long": "The long route",
+    "indoor": "Indoors: the long route's last 47 m, through the lab's door (campus preset)",
     "odometry": "Odometry corruption during the repeat",
     "network": "Reverse runs and starts anywhere (medium route), missions (campus network)",
     "experiences": "Experiences: the teaching alone and with two kept runs (short route)",
@@ -310,7 +311,7 @@ def render(
         out += [side_by_side(results, group), ""]
         if any(r.mission is not None and r.experiment.group == group for r in results):
             out += ["### Missions", "", missions_table(results), ""]
-        if group in ("ground_truth", "quick", "long", "network"):
+        if group in ("ground_truth", "quick", "long", "indoor", "network"):
             for method in METHODS:
                 out += [f"### {METHOD_TITLES[method]}: Table II layout", ""]
                 out += [table_ii(results, method, group), ""]

@@ -27,6 +27,7 @@ from server.eval.experiments import (
     Disturbance,
     Experiment,
     OdometryCorruption,
+    terrain_route,
 )
 from server.eval.results import ExperimentResult
 from server.services.ground_truth import Stats, stats
@@ -66,6 +67,8 @@ class Axis:
     apply : value -> the repeat's (disturbance, odometry corruption).
     needs : the `SimHardware` keyword argument the axis drives, when the simulator has to
         provide it (None: the simulator already does everything).
+    route_at : (route, value) -> the route each value is taught and repeated on, for an
+        axis that holds while teaching as well (the terrain); None: one taught route.
     """
 
     name: str
@@ -75,6 +78,7 @@ class Axis:
     quick_values: tuple[float, ...]
     apply: Apply
     needs: str | None = None
+    route_at: Callable[[str, float], str] | None = None
 
     def points(self, quick: bool) -> tuple[float, ...]:
         return self.quick_values if quick else self.values
@@ -144,12 +148,13 @@ AXES: dict[str, Axis] = {
         ),
         Axis(
             "terrain",
-            "m",
-            "amplitude of the ground's height field",
-            (0.0, 0.02, 0.05, 0.1, 0.15, 0.2),
-            (0.0, 0.05, 0.1, 0.2),
-            _disturbed("terrain_m"),
-            needs=SIM_FEATURES["terrain_m"],
+            "x campus",
+            "amplitude of the ground's height field, taught and repeated on it (1 = the "
+            "campus preset: 3 cm kerbs, 2.5 cm bumps, 1.2 cm rough grass, 0.25 m slopes)",
+            (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0),
+            (0.0, 1.0, 2.0, 4.0),
+            lambda v: (Disturbance(), NO_CORRUPTION),
+            route_at=terrain_route,
         ),
     )
 }
@@ -190,11 +195,12 @@ def experiment_name(axis: Axis, value: float) -> str:
 
 def sweep_experiments(axes: Sequence[Axis], *, quick: bool) -> tuple[Experiment, ...]:
     """Every point of every axis, both methods, on the sweeps' route."""
-    route = "short" if quick else "medium"
+    base_route = "short" if quick else "medium"
     out = []
     for axis in axes:
         for value in axis.points(quick):
             disturbance, corruption = axis.apply(value)
+            route = base_route if axis.route_at is None else axis.route_at(base_route, value)
             for method in METHODS:
                 out.append(
                     Experiment(

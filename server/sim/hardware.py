@@ -168,6 +168,9 @@ class SimHardware(OpenCloseContext):
         ``WorldChange(foliage=1 - 0.8 season, grass_dry=season)`` (0 = as taught, 1 = late
         autumn; the `structure` and `season` sweep axes); both may be given; ignored when
         `world_change` is.
+    terrain_amplitude:
+        The terrain's `TerrainParams.amplitude` instead of the preset's (1 = `campus`; the
+        `terrain` sweep axis; under `easy` it scales the `campus` terrain's parts).
     """
 
     def __init__(
@@ -189,6 +192,7 @@ class SimHardware(OpenCloseContext):
         world_change: Any = None,
         scene_change: float = 0.0,
         season: float = 0.0,
+        terrain_amplitude: float | None = None,
     ) -> None:
         from server.drivers.p3at.driver import P3atRobot
         from server.sim.conditions import TEACHING_CONDITION
@@ -199,7 +203,10 @@ class SimHardware(OpenCloseContext):
         self.clock = SimClock(time_scale)
         self.world_name = world_name
         self.seed = seed
-        self.world = world if world is not None else build_world(world_name, seed=seed)
+        self.realism = lookup_realism(realism)  # ValueError for an unknown name
+        if world is None:
+            world = build_world(world_name, seed=seed, indoor=self.realism.indoor)
+        self.world = world
         if world_change is None and (scene_change or season):
             from server.sim.world_change import WorldChange
 
@@ -219,8 +226,10 @@ class SimHardware(OpenCloseContext):
                 clouds = CloudShadows(cover=world_change.clouds, seed=world_change.seed)
                 render_options = replace(render_options or RenderOptions(), clouds=clouds)
         self.world_change = world_change
-        self.realism = lookup_realism(realism)  # ValueError for an unknown name
-        self.terrain = build_terrain(self.world, self.realism.terrain, seed=seed)
+        terrain = self.realism.terrain
+        if terrain_amplitude is not None:
+            terrain = replace(terrain, amplitude=terrain_amplitude)
+        self.terrain = build_terrain(self.world, terrain, seed=seed)
         if self.realism.name != "easy":
             render_options = self.realism.render_options(render_options)
         self.render_options = render_options
@@ -234,8 +243,9 @@ class SimHardware(OpenCloseContext):
         # a lockstep step moves the clock, then the physics: truth() waits for both
         self._step_lock = threading.Lock()
         self._gate = StepGate()
+        solid = self.world.walls.solid  # not a lintel over a door
         self._solid = world_obstacles(
-            self.world.walls.a, self.world.walls.b, self.world.billboards.pos,
+            self.world.walls.a[solid], self.world.walls.b[solid], self.world.billboards.pos,
             self.world.billboards.radius,
         )
         self.model = SimRobotModel(

@@ -198,7 +198,7 @@ def market_stalls(world: World, *, seed: int = 0) -> tuple[Walls, tuple[Pedestri
                     )
                 x += 3.0 + float(rng.uniform(0.8, 1.6))
     n = len(a_list)
-    walls = Walls(
+    walls = Walls.outdoor(
         a=np.asarray(a_list, np.float64).reshape(-1, 2),
         b=np.asarray(b_list, np.float64).reshape(-1, 2),
         height=np.full(n, 2.4),

@@ -7,10 +7,13 @@
   and the camera of a real robot (mast vibration, motion blur of a 12 ms exposure, a 30 ms
   rolling-shutter readout, slow exposure and white-balance drift, flare when the sun is in
   view, a lightly dirty mirror). Water drops are left off (a dry day); set
-  `OpticsEffects.mirror_drops` for rain.
+  `OpticsEffects.mirror_drops` for rain. Indoors: the long route ends inside the
+  robotics laboratory, through its door and corridor into a cluttered hall under lamps
+  (`server.sim.lab`), as the paper's 732 m route did.
 
 Chosen by `SimSettings.realism` (`retrace serve --sim --realism campus`) and
-`retrace eval --realism campus`; the default is ``easy`` for now.
+`retrace eval --realism easy`; the default is ``campus`` (the console's simulator and the
+evaluation). `SimHardware` itself, the building block of both, defaults to ``easy``.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from server.sim.camera_optics import OpticsEffects
 from server.sim.terrain import TerrainParams
 
 REALISM_NAMES: tuple[RealismName, ...] = get_args(RealismName)
-DEFAULT_REALISM: RealismName = "easy"
+DEFAULT_REALISM: RealismName = "campus"
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,6 +38,7 @@ class Realism:
     terrain: TerrainParams
     motion: MotionEffects
     optics: OpticsEffects
+    indoor: bool = False  # the campus's lab with its interior (`server.sim.lab`)
 
     def render_options(self, base: Any = None) -> Any:
         """`server.sim.render.RenderOptions` (from `base`, default the defaults) carrying
@@ -57,6 +61,7 @@ PRESETS: dict[str, Realism] = {
             mirror_drops=0,
             mirror_dirt=0.25,
         ),
+        indoor=True,
     ),
 }
 

@@ -41,12 +41,14 @@ from core.camera import CameraModel
 from core.types import Pose2D
 from server.sim.camera_motion import MotionEffects, MotionWarp
 from server.sim.camera_optics import Optics, OpticsEffects
+from server.sim.ceiling import ceiling_hits
 from server.sim.clouds import CloudShadows
 from server.sim.conditions import Condition, condition
+from server.sim.lab import INTERIOR_RANGE_M
 from server.sim.occluders import Occluders, Pedestrian, market_stalls
 from server.sim.terrain import FLAT, Terrain
 from server.sim.textures import SPRITE, TILE, mirror_index
-from server.sim.world import Walls, World
+from server.sim.world import SURFACE_CODE, Walls, World
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -68,7 +70,8 @@ class RenderOptions:
     margin_deg : elevation rendered beyond the camera model's range on each side (deg).
     raw_shape : (height, width) of the raw frame (px).
     wall_range_m, billboard_range_m : culling distances (m).
-    k_hits : nearest wall hits kept per column.
+    k_hits : nearest wall hits kept per column (`k_hits_indoor` under a roof, where the
+        furniture of a room stands in front of its walls).
     gain_tau_s : auto-gain time constant (s).
     jpeg_quality : JPEG round-trip quality (None: no JPEG).
     wobble_px : mirror-centre wobble amplitude (px).
@@ -88,6 +91,7 @@ class RenderOptions:
     wall_range_m: float = 220.0
     billboard_range_m: float = 90.0
     k_hits: int = 4
+    k_hits_indoor: int = 12
     gain_tau_s: float = 1.2
     jpeg_quality: int | None = 80
     wobble_px: float = 0.5
@@ -169,9 +173,9 @@ class _GeomCache:
 class _Surfaces:
     """What each pixel of a frame sees before shading, (H, W) each.
 
-    tex : flat index into the opaque atlas; direct, ambient : direct-sun and ambient
-    factors; depth : distance along the ray (m, inf = sky); wall : which of the K nearest
-    wall hits of its column covers the pixel (-1: none).
+    tex : flat index into the opaque atlas; direct, ambient, lamp : direct-sun, ambient and
+    indoor-lamp factors; depth : distance along the ray (m, inf = sky); wall : which of the
+    K nearest wall hits of its column covers the pixel (-1: none; `CEILING`: a ceiling).
     """
 
     tex: NDArray[np.int32]
@@ -179,6 +183,7 @@ class _Surfaces:
     ambient: F32
     depth: F32
     wall: NDArray[np.int8]
+    lamp: F32
 
     @staticmethod
     def empty(height: int, width: int) -> _Surfaces:
@@ -189,7 +194,11 @@ class _Surfaces:
             np.ones(shape, np.float32),
             np.full(shape, np.inf, np.float32),
             np.full(shape, -1, np.int8),
+            np.zeros(shape, np.float32),
         )
+
+
+CEILING = 127  # `_Surfaces.wall` of a pixel that sees a ceiling
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,7 +285,7 @@ class Renderer:
         self._spr_x0 = np.asarray(sx, np.int64)
         self._spr_y0 = np.asarray(sy, np.int64)
         surf_mat = np.asarray(
-            [at.opaque_index[n] for n in ("grass", "gravel", "path", "paving")], np.int64
+            [at.opaque_index[n] for n in ("grass", "gravel", "path", "paving", "floor")], np.int64
         )
         self._ground_base = (
             self._opq_y0[surf_mat] * self._opq_shape[1] + self._opq_x0[surf_mat]
@@ -299,6 +308,10 @@ class Renderer:
             np.stack([np.append(self._amb, 0), np.append(self._sun, 0)]) / 255.0
         ).astype(np.float32)
         self._light_now = self._light_m  # at the time being rendered (`CloudShadows`)
+        # indoors (`World.roofs`): a third light, the lamps, the same in every weather
+        self._roofs = self.world.roofs
+        self._lamp_m = np.append(np.asarray(self.world.lamp_bgr, np.float32), 0)[None] / 255.0
+        self._near_interior = False  # is the frame being rendered near a roofed interior
         self._light = self._bake_lighting()
         # the robot's own shadow: camera mast up to the camera, a 0.5 m tall 0.6 m body
         self._robot_shadow: tuple[float, float, float] | None = None
@@ -455,6 +468,7 @@ class Renderer:
         n = self._wall_normal
         s_count = walls.count
         lam = np.maximum(0.0, n @ s) * math.cos(max(el, 0.0)) if s_count else np.zeros(0)
+        lam = np.where(walls.indoor, 0.0, lam)  # no sun indoors
         sh_n = (
             np.maximum(1, np.ceil(self._wall_len / 0.5).astype(np.int64))
             if s_count
@@ -528,7 +542,7 @@ class Renderer:
         walls = self._walls
         s = self._sun_dir
         length = np.minimum(walls.height / max(math.tan(self.cond.sun_elevation), 1e-3), 300.0)
-        for k in range(walls.count):
+        for k in np.flatnonzero(~walls.indoor):  # the building's own walls shade indoors
             a, b = walls.a[k], walls.b[k]
             d = -s * length[k]
             quad = _shadow_px(np.stack([a, b, b + d, a + d]), origin)
@@ -544,14 +558,15 @@ class Renderer:
         s = self._sun_dir
         tan_el = math.tan(self.cond.sun_elevation)
         lit = np.nonzero((lam > 0) | walls.double_sided)[0]
+        casters = np.flatnonzero(~walls.indoor)  # an interior shades nothing outside
         for k in lit:
             m = int(sh_n[k])
             f = (np.arange(m) + 0.5) / m
             side = 1.0 if lam[k] > 0 else -1.0
             q = walls.a[k] + f[:, None] * (walls.b[k] - walls.a[k]) + side * n[k] * 0.02
-            tt = _rays_from_points(q, s, walls.a, walls.b)  # (m, S)
-            tt[:, k] = np.inf
-            hgt = walls.height[None, :] - tt * tan_el
+            tt = _rays_from_points(q, s, walls.a[casters], walls.b[casters])  # (m, C)
+            tt[:, casters == k] = np.inf
+            hgt = walls.height[casters][None, :] - tt * tan_el
             shade = np.where(np.isfinite(tt), hgt, -1.0).max(axis=1)
             sh[sh_off[k] : sh_off[k] + m] = np.maximum(shade, 0.0).astype(np.float32)
 
@@ -677,13 +692,17 @@ class Renderer:
         cphi = (ct * geom.cos_b + st * geom.sin_b).astype(np.float32)  # world ray dir (W,)
         sphi = (st * geom.cos_b - ct * geom.sin_b).astype(np.float32)
         frame = _Surfaces.empty(geom.height, geom.width)
+        roof_m = self._roofs.distance_m(x, y)
+        self._near_interior = roof_m < INTERIOR_RANGE_M
         self._draw_ground(frame, geom, gc, x, y, cphi, sphi)
-        if self._robot_shadow is not None:
+        if self._robot_shadow is not None and roof_m > 0:
             self._cast_robot_shadow(frame.direct, geom, cphi, sphi)
         p = np.array([x, y])
-        hits = self._wall_hits(p, cphi, sphi)
+        hits = self._wall_hits(p, cphi, sphi, indoors=roof_m == 0)
         if hits is not None:
             self._draw_walls(frame, geom, hits)
+        if self._near_interior and gc.hb:
+            self._draw_ceiling(frame, geom, gc, x, y, cphi, sphi)
         img = self._shade(frame)
         if gc.hb:
             self._draw_sky(img, frame.wall, gc, cphi, sphi)
@@ -720,10 +739,57 @@ class Renderer:
         sun_h = math.sin(max(self.cond.sun_elevation, 0.0))
         frame.direct[hb:] = (packed & 255).astype(np.float32) * np.float32(sun_h / 255.0)
         frame.depth[hb:] = tg
+        if self._near_interior:  # a floor under a roof is lit by the lamps alone
+            floor = (packed >> 8) == SURFACE_CODE["floor"]
+            frame.ambient[hb:][floor] = 0.0
+            frame.direct[hb:][floor] = 0.0
+            frame.lamp[hb:][floor] = 1.0
 
-    def _wall_hits(self, p: F64, cphi: F32, sphi: F32) -> _WallHits | None:
-        """Cull the walls (range, facing side), intersect every column ray with the rest and
-        keep the `k_hits` nearest per column; None when no wall is left."""
+    def _draw_ceiling(
+        self,
+        frame: _Surfaces,
+        geom: _Geometry,
+        gc: _GeomCache,
+        x: float,
+        y: float,
+        cphi: F32,
+        sphi: F32,
+    ) -> None:
+        """Pixels above the horizon whose ray meets a ceiling before anything else: its
+        tiles (mip level by footprint), lit by the lamps (`server.sim.ceiling`)."""
+        hb = gc.hb
+        cam_h = self.options.camera_height_m
+        hits = ceiling_hits(
+            self._roofs, x, y, cphi, sphi, geom.tan_el[:hb], cam_h, frame.depth[:hb]
+        )
+        if hits is None:
+            return
+        aw = self._opq_shape[1]
+        ah = self._opq_shape[0]
+        scale = np.float32(TILE / GROUND_TILE_M)
+        ix = _mirror_bits((hits.x_m * scale).astype(np.int32))
+        iy = _mirror_bits((hits.y_m * scale).astype(np.int32))
+        rows = hits.index // geom.width
+        tan_el = geom.tan_el[rows]
+        sin_el = tan_el / np.sqrt(1.0 + tan_el * tan_el)
+        fp = hits.t_m * np.float32(2 * math.pi / geom.width) / np.maximum(sin_el, 0.05)
+        lvl = np.log2(np.maximum(fp / np.float32(GROUND_TILE_M / TILE), 1e-6)) + 0.5
+        lvl = np.clip(lvl, 0, self._atlas.opaque.shape[0] - 1).astype(np.int32)
+        mat = hits.material
+        base = (self._opq_y0[mat] * aw + self._opq_x0[mat]).astype(np.int32)
+        at = hits.index  # rows above the horizon come first: the same flat index
+        frame.tex.reshape(-1)[at] = base + lvl * (ah * aw) + iy * aw + ix
+        for plane, value in ((frame.direct, 0.0), (frame.ambient, 0.0), (frame.lamp, 1.0)):
+            plane.reshape(-1)[at] = value
+        frame.depth.reshape(-1)[at] = hits.t_m
+        frame.wall.reshape(-1)[at] = CEILING
+
+    def _wall_hits(
+        self, p: F64, cphi: F32, sphi: F32, *, indoors: bool = False
+    ) -> _WallHits | None:
+        """Cull the walls (range, facing side, an interior's walls only near it), intersect
+        every column ray with the rest and keep the `k_hits` nearest per column
+        (`k_hits_indoor` `indoors`); None when no wall is left."""
         o = self.options
         walls = self._walls
         if not walls.count:
@@ -731,7 +797,8 @@ class Renderer:
         rel_a = walls.a - p
         near = _segment_point_dist(walls.a, walls.b, p) < o.wall_range_m
         front = (np.einsum("ij,ij->i", self._wall_normal, -rel_a) > 0) | walls.double_sided
-        idx = np.nonzero(near & front)[0]
+        shown = walls.view != (2 if self._near_interior else 1)
+        idx = np.nonzero(near & front & shown)[0]
         if not idx.size:
             return None
         a = (walls.a[idx] - p).astype(np.float32)
@@ -744,7 +811,7 @@ class Renderer:
             t = num_t * inv
             s = num_s * inv
         t[~((t > 0.05) & (s >= 0) & (s <= 1))] = np.inf
-        K = min(o.k_hits, idx.size)
+        K = min(o.k_hits_indoor if indoors else o.k_hits, idx.size)
         if idx.size > K:
             part = np.argpartition(t, K - 1, axis=1)[:, :K]
         else:
@@ -767,9 +834,10 @@ class Renderer:
         tk = hits.t
         valid = np.isfinite(tk)
         hk = self._walls.height[hits.wall].astype(np.float32)
+        bk = self._walls.base[hits.wall].astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
             top = np.where(valid, (hk - cam_h) / tk, -np.inf)
-            bot = np.where(valid, -cam_h / tk, np.inf)
+            bot = np.where(valid, (bk - cam_h) / tk, np.inf)
         te = geom.tan_el[:, None]
         win = frame.wall
         for k in range(tk.shape[0] - 1, -1, -1):
@@ -786,8 +854,13 @@ class Renderer:
             frame.direct[rr, cc] = lam[kc] * np.clip(
                 (v - shade_h[kc]) * np.float32(1 / 0.3) + 0.5, 0, 1
             )
-            frame.ambient[rr, cc] = 0.65 + 0.35 * np.clip(v * np.float32(1 / 1.2), 0, 1)
+            foot = np.clip(v * np.float32(1 / 1.2), 0, 1)  # a darker foot
+            frame.ambient[rr, cc] = 0.65 + 0.35 * foot
             frame.depth[rr, cc] = tp
+            if self._near_interior:  # lit by the lamps instead
+                inside = self._walls.indoor[hits.wall].ravel()[kc]
+                frame.ambient[rr[inside], cc[inside]] = 0.0
+                frame.lamp[rr[inside], cc[inside]] = 0.75 + 0.25 * foot[inside]
 
     def _wall_texels(
         self, hits: _WallHits, valid: NDArray[np.bool_], W: int
@@ -823,9 +896,15 @@ class Renderer:
         return base, vscale, shade_h, lam
 
     def _shade(self, frame: _Surfaces) -> F32:
-        """(H, W, 4) linear radiance of every opaque pixel: albedo x (ambient, direct) light."""
+        """(H, W, 4) linear radiance of every opaque pixel: albedo x (ambient, direct and,
+        near an interior, lamp) light."""
         alb = self._opq32[frame.tex.ravel()].view(np.uint8).reshape(-1, 4).astype(np.float32)
-        light = np.stack([frame.ambient.ravel(), frame.direct.ravel()], axis=1) @ self._light_now
+        if self._near_interior:
+            factors = np.stack([frame.ambient.ravel(), frame.direct.ravel(), frame.lamp.ravel()])
+            light = factors.T @ np.concatenate([self._light_now, self._lamp_m]).astype(np.float32)
+        else:
+            factors = np.stack([frame.ambient.ravel(), frame.direct.ravel()], axis=1)
+            light = factors @ self._light_now
         alb *= light
         return alb.reshape(*frame.tex.shape, 4)
 

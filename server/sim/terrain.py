@@ -11,8 +11,8 @@ sum of
 
 * gentle slopes: smooth noise with wavelength `slope_wavelength_m` and standard deviation
   `slope_m`;
-* kerbs: paved surfaces (path, paving) stand `kerb_m` above grass and gravel, so every edge
-  between them is a step;
+* kerbs: paved surfaces (path, paving, and a building's floor) stand `kerb_m` above grass
+  and gravel, so every edge between them is a step;
 * bumps: isolated Gaussian bumps (roots, cracks, patched tarmac) of height `bump_m`, about
   `bumps_per_100m2` per 100 m^2;
 * rough grass: cell-scale noise of standard deviation `rough_m` over the fraction
@@ -199,9 +199,10 @@ def build_terrain(world: World, params: TerrainParams, *, seed: int = 0) -> Terr
     ny, nx = world.ground.shape
     ground = world.ground
     paved = (ground == SURFACE_CODE["path"]) | (ground == SURFACE_CODE["paving"])
+    floor = ground == SURFACE_CODE["floor"]  # indoors: level with the paving, no bumps
     grass = ground == SURFACE_CODE["grass"]
     h = _smooth_noise(rng, (ny, nx), params.slope_wavelength_m / res) * params.slope_m
-    h += paved * np.float32(params.kerb_m)
+    h += (paved | floor) * np.float32(params.kerb_m)
     h += _bumps(rng, paved, res, params) * params.bump_m
     rough = np.zeros((ny, nx), np.float32)
     if params.rough_fraction > 0 and grass.any():

@@ -54,6 +54,14 @@ _OPAQUE_TILES: tuple[str, ...] = (
     "skyline",
     "hedge",
     "fence",
+    # the laboratory's interior (`server.sim.lab`), after the outdoor tiles so theirs stay put
+    "floor",
+    "ceiling",
+    "plaster",
+    "lab_bench",
+    "shelf",
+    "crate",
+    "doorway",
 )
 _OPAQUE_COLS = 4
 
@@ -434,7 +442,10 @@ def build_atlas(seed: int = 0) -> TextureAtlas:
     found: dict[str, bool] = {}
     for name, shape in _PHOTOS.items():
         photos[name], found[name] = _photo(name, shape, rng)
-    opaque0 = _pack(_opaque_tiles(photos, rng), _OPAQUE_TILES, TILE, _OPAQUE_COLS, 3)
+    tiles = _opaque_tiles(photos, rng)
+    # own generator: the outdoor tiles and the sprites draw exactly what they did before
+    tiles.update(_interior_tiles(photos, np.random.default_rng([seed, 0x1AB])))
+    opaque0 = _pack(tiles, _OPAQUE_TILES, TILE, _OPAQUE_COLS, 3)
     sprite0 = _pack(_sprite_tiles(photos, rng, seed), _SPRITE_TILES, SPRITE, SPRITE_COLS, 4)
     return TextureAtlas(
         opaque=_pad4(level_stack(opaque0, TILE, _OPAQUE_COLS)),
@@ -512,6 +523,58 @@ def _opaque_tiles(photos: dict[str, U8], rng: np.random.Generator) -> dict[str, 
     fence[:, ::32] = (40, 40, 40)
     fence[:: TILE // 3, :] = (40, 40, 40)
     tiles["fence"] = fence
+    return tiles
+
+
+def _interior_tiles(photos: dict[str, U8], rng: np.random.Generator) -> dict[str, U8]:
+    """The laboratory's tiles: vinyl floor, a ceiling grid with light panels, plaster walls
+    with posters, a whiteboard and a door, bench fronts, shelves, crates, and the dark
+    doorway seen from afar. A wall tile's bottom row is its foot."""
+    tiles: dict[str, U8] = {}
+    speckle = smooth_noise((TILE, TILE), rng, scales=(2, 8, 32))
+    floor = _tint(speckle, (150, 160, 168), contrast=0.35)
+    shade = 0.88 + 0.24 * rng.random((5, 5))  # 0.512 m squares, each a slightly other batch
+    floor = (floor * np.kron(shade, np.ones((52, 52)))[:TILE, :TILE, None]).astype(np.uint8)
+    floor[::51], floor[:, ::51] = (95, 100, 105), (95, 100, 105)
+    tiles["floor"] = floor
+    ceiling = _tint(smooth_noise((TILE, TILE), rng, scales=(2, 8)), (222, 226, 228), 0.15)
+    ceiling[::64], ceiling[:, ::64] = (150, 152, 155), (150, 152, 155)  # 0.64 m grid
+    ceiling[68:124, 4:124] = (255, 255, 255)  # one light panel per 2.56 m tile
+    ceiling[66:68, 2:126] = ceiling[124:126, 2:126] = (170, 170, 172)
+    tiles["ceiling"] = ceiling
+    plaster = _tint(smooth_noise((TILE, TILE), rng, scales=(4, 16, 64)), (196, 204, 206), 0.2)
+    plaster[TILE - 9 :] = (70, 72, 75)  # skirting (tile = 4 m along, 3 m up)
+    poster = cv2.resize(photos["astronaut"], (40, 52))
+    plaster[100:152, 14:54] = poster
+    board = 250 - (255 - cv2.resize(photos["text"], (80, 34))) // 3
+    plaster[96:130, 80:160] = board
+    plaster[94:96, 78:162] = plaster[130:132, 78:162] = (120, 120, 125)
+    plaster[76:TILE - 9, 186:222] = (45, 85, 120)  # a wooden door, 2.1 m
+    plaster[150:156, 214:218] = (180, 180, 185)
+    tiles["plaster"] = plaster
+    bench = np.full((TILE, TILE, 3), (88, 92, 96), np.uint8)  # 1.8 m along, 0.9 m up
+    bench[:22] = (40, 40, 42)  # the worktop's edge
+    for x0 in range(6, TILE, 64):
+        cv2.rectangle(bench, (x0, 34), (x0 + 52, 200), (140, 146, 150), -1)
+        cv2.rectangle(bench, (x0 + 18, 60), (x0 + 34, 66), (60, 60, 64), -1)
+    bench[214:] = (30, 30, 32)  # the shadow under the bench
+    tiles["lab_bench"] = bench
+    shelf = np.full((TILE, TILE, 3), (60, 75, 90), np.uint8)  # 1.2 m along, 2 m up
+    for y0 in range(0, TILE, 64):
+        shelf[y0 : y0 + 6] = (120, 130, 140)
+        x = 4
+        while x < TILE - 8:
+            w = int(rng.integers(6, 22))
+            h = int(rng.integers(30, 56))
+            colour = tuple(int(c) for c in rng.integers(30, 230, 3))
+            shelf[y0 + 64 - h : y0 + 64, x : x + w] = colour
+            x += w + int(rng.integers(0, 4))
+    tiles["shelf"] = shelf
+    crate = _tint(smooth_noise((TILE, TILE), rng, scales=(2, 16)), (70, 125, 165), 0.3)
+    crate[118:138] = (150, 170, 185)  # tape
+    crate[:4], crate[-4:], crate[:, :4], crate[:, -4:] = ((50, 85, 115),) * 4
+    tiles["crate"] = crate
+    tiles["doorway"] = _tint(smooth_noise((TILE, TILE), rng, scales=(8, 32)), (22, 22, 24), 0.4)
     return tiles
 
 

@@ -13,7 +13,9 @@ Named layouts (`list_worlds()`):
   other, an open square in front of a campus centre (where the market of
   `server.sim.occluders` sets up), a vegetation-lined avenue, gravel paths, and a robotics
   laboratory at the end of the long route. Routes ``short`` (50 m, one sharp left turn),
-  ``medium`` (322 m) and ``long`` (732 m) all start at (0, 0) heading +x.
+  ``medium`` (322 m) and ``long`` (732 m) all start at (0, 0) heading +x. Built `indoor`
+  (the `campus` realism preset), the lab has a door, a corridor and a cluttered hall that
+  the long route ends in (`server.sim.lab`), and route ``lab`` (47 m) is its last stretch.
 * ``plaza``: a small 60 x 60 m world with the same ``short`` route, cheap to build for tests.
 
 The seed varies heights, facade materials, tree species and positions, props; the layout
@@ -33,11 +35,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.types import Pose2D
+from server.sim.lab import CLEAR_M as LAB_CLEAR_M
+from server.sim.lab import FOOTPRINT_M as LAB_FOOTPRINT_M
+from server.sim.lab import LAMP_BGR, laboratory
 from server.sim.textures import TextureAtlas, build_atlas
 
 F64 = NDArray[np.float64]
 
 GROUND_RES_M = 0.25
+_OUTDOOR = (0.0, False, 0, 1.5)  # a wall's base, indoor, view, and the routes' clearance (m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +60,7 @@ SURFACES: tuple[Surface, ...] = (
     Surface("gravel", 0.03),
     Surface("path", 0.0),
     Surface("paving", 0.01),
+    Surface("floor", 0.0),  # indoors (`server.sim.lab`)
 )
 SURFACE_CODE = {s.name: i for i, s in enumerate(SURFACES)}
 
@@ -72,6 +79,11 @@ class Walls:
     u0 : (S,) texture offset along the wall (m), continuous around a building.
     double_sided : (S,) visible from both sides (fences, hedges, stalls) instead of only
         from the `normal` side.
+    base : (S,) height of the wall's bottom edge (m): 0 stands on the ground, more for a
+        lintel over a door (not solid for the robot).
+    indoor : (S,) lit by the world's lamps (`World.lamp_bgr`), not by the sun or the sky.
+    view : (S,) 0 drawn from anywhere, 1 only near an interior, 2 only far from it (a
+        doorway's stand-in; not solid); see `server.sim.lab.INTERIOR_RANGE_M`.
     """
 
     a: F64
@@ -81,6 +93,9 @@ class Walls:
     tile_m: F64
     u0: F64
     double_sided: NDArray[np.bool_]
+    base: F64
+    indoor: NDArray[np.bool_]
+    view: NDArray[np.int8]
 
     @property
     def count(self) -> int:
@@ -97,12 +112,35 @@ class Walls:
         n = np.stack([d[:, 1], -d[:, 0]], axis=1)
         return np.asarray(n / np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-9)[:, None], np.float64)
 
+    @property
+    def solid(self) -> NDArray[np.bool_]:
+        """(S,) walls the robot (and its sonar) runs into: standing on the ground and real."""
+        return np.asarray((self.base <= 0.3) & (self.view != 2), bool)
+
     def concat(self, other: Walls) -> Walls:
         return Walls(*(np.concatenate([getattr(self, f), getattr(other, f)]) for f in _WALL_FIELDS))
 
+    def select(self, keep: NDArray[np.bool_]) -> Walls:
+        return Walls(*(getattr(self, f)[keep] for f in _WALL_FIELDS))
+
+    @staticmethod
+    def outdoor(
+        a: F64,
+        b: F64,
+        height: F64,
+        material: NDArray[np.int32],
+        tile_m: F64,
+        u0: F64,
+        double_sided: NDArray[np.bool_],
+    ) -> Walls:
+        """Walls standing on the ground outdoors, drawn from anywhere."""
+        n = len(height)
+        zeros = (np.zeros(n), np.zeros(n, bool), np.zeros(n, np.int8))
+        return Walls(a, b, height, material, tile_m, u0, double_sided, *zeros)
+
     @staticmethod
     def empty() -> Walls:
-        return Walls(
+        return Walls.outdoor(
             np.zeros((0, 2)),
             np.zeros((0, 2)),
             np.zeros(0),
@@ -113,7 +151,35 @@ class Walls:
         )
 
 
-_WALL_FIELDS = ("a", "b", "height", "material", "tile_m", "u0", "double_sided")
+_WALL_FIELDS: tuple[str, ...] = ("a", "b", "height", "material", "tile_m", "u0", "double_sided")
+_WALL_FIELDS += ("base", "indoor", "view")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Roofs:
+    """Ceilings over indoor areas (R of them): `rect` (R, 4) x0, y0, x1, y1 (m), `height`
+    (R,) of the ceiling above the floor (m), `material` (R,) its opaque atlas tile."""
+
+    rect: F64
+    height: F64
+    material: NDArray[np.int32]
+
+    @property
+    def count(self) -> int:
+        return int(self.rect.shape[0])
+
+    @staticmethod
+    def empty() -> Roofs:
+        return Roofs(np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int32))
+
+    def distance_m(self, x_m: float, y_m: float) -> float:
+        """Distance (m) from a point to the nearest roofed rectangle (0 under one; inf: none)."""
+        if not self.count:
+            return math.inf
+        r = self.rect
+        dx = np.maximum(np.maximum(r[:, 0] - x_m, x_m - r[:, 2]), 0.0)
+        dy = np.maximum(np.maximum(r[:, 1] - y_m, y_m - r[:, 3]), 0.0)
+        return float(np.hypot(dx, dy).min())
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -231,6 +297,8 @@ class World:
     squares : name -> (4, 2) open-square corner polygons (the market's site is "market").
     footpaths : (P, 2, 2) footpath centre-line segments pedestrians walk along.
     atlas : the texture atlas (shared, cached per seed).
+    roofs : ceilings over indoor areas (none outdoors-only).
+    lamp_bgr : the lamps' irradiance indoors (B, G, R), the same in every weather.
     """
 
     name: str
@@ -245,6 +313,8 @@ class World:
     squares: dict[str, F64]
     footpaths: F64
     atlas: TextureAtlas = field(repr=False)
+    roofs: Roofs = field(default_factory=Roofs.empty)
+    lamp_bgr: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -287,7 +357,8 @@ class World:
         p = np.array([x_m, y_m], np.float64)
         d = np.array([math.cos(bearing_rad_world), math.sin(bearing_rad_world)])
         best = float(max_range_m)
-        t = ray_segment_distances(p, d[None, :], self.walls.a, self.walls.b)
+        solid = self.walls.solid
+        t = ray_segment_distances(p, d[None, :], self.walls.a[solid], self.walls.b[solid])
         if t.size:
             best = min(best, float(t.min()))
         bb = self.billboards
@@ -308,8 +379,10 @@ class World:
         """Distance from a point to the nearest wall or billboard obstacle (m)."""
         p = np.array([x_m, y_m], np.float64)
         best = math.inf
-        if self.walls.count:
-            best = float(point_segment_distances(p, self.walls.a, self.walls.b).min())
+        solid = self.walls.solid
+        if solid.any():
+            walls_a, walls_b = self.walls.a[solid], self.walls.b[solid]
+            best = float(point_segment_distances(p, walls_a, walls_b).min())
         if self.billboards.count:
             dist = np.hypot(*(self.billboards.pos - p).T) - self.billboards.radius
             best = min(best, float(dist.min()))
@@ -345,9 +418,14 @@ def point_segment_distances(p: F64, a: F64, b: F64) -> F64:
 class _Builder:
     atlas: TextureAtlas
     rng: np.random.Generator
-    walls: list[tuple[F64, F64, float, int, tuple[float, float], float, bool]] = field(
-        default_factory=list
-    )
+    seed: int = 0
+    indoor: bool = False  # build the laboratory's interior (`server.sim.lab`)
+    #: a, b, height, material, tile, u0, double-sided, base, indoor, view, clearance (m)
+    walls: list[
+        tuple[F64, F64, float, int, tuple[float, float], float, bool, float, bool, int, float]
+    ] = field(default_factory=list)
+    roofs: list[tuple[tuple[float, float, float, float], float, int]] = field(default_factory=list)
+    floors: list[F64] = field(default_factory=list)  # drawn over paths and areas
     bills: list[tuple[tuple[float, float], float, float, int, float, tuple[float, float]]] = field(
         default_factory=list
     )
@@ -372,7 +450,7 @@ class _Builder:
         for k in range(4):
             a = np.array(corners[k], np.float64)
             b = np.array(corners[(k + 1) % 4], np.float64)
-            self.walls.append((a, b, height, self.mat(name), (bay, 3.6), u, False))
+            self.walls.append((a, b, height, self.mat(name), (bay, 3.6), u, False, *_OUTDOOR))
             u += float(np.hypot(*(b - a)))
 
     def feature_wall(
@@ -408,7 +486,19 @@ class _Builder:
         double_sided: bool,
     ) -> None:
         wall = (np.array(a, np.float64), np.array(b, np.float64), height, self.mat(material))
-        self.walls.append((*wall, tile, 0.0, double_sided))
+        self.walls.append((*wall, tile, 0.0, double_sided, *_OUTDOOR))
+
+    def laboratory(self, height: float, material: str) -> None:
+        """The lab of `server.sim.lab`: its walls, roof and floor."""
+        lab = laboratory(np.random.default_rng([self.seed, 0x1AB]), height, material)
+        for w in lab.walls:
+            a, b = np.array(w.a, np.float64), np.array(w.b, np.float64)
+            mat = self.mat(w.material)
+            rest = (w.base_m, w.indoor, w.view, LAB_CLEAR_M)
+            self.walls.append((a, b, w.height_m, mat, w.tile_m, w.u0_m, False, *rest))
+        self.roofs.append((lab.roof, lab.ceiling_m, self.mat("ceiling")))
+        x0, y0, x1, y1 = lab.roof
+        self.floors.append(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64))
 
     def path(
         self,
@@ -512,6 +602,8 @@ def _rasterise_ground(b: _Builder, bounds: tuple[float, float, float, float]) ->
             lineType=cv2.LINE_8,
             shift=3,
         )
+    for poly in b.floors:
+        cv2.fillPoly(grid, [to_px(poly)], SURFACE_CODE["floor"], lineType=cv2.LINE_8, shift=3)
     return grid
 
 
@@ -558,10 +650,11 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
     b.path([(200, -10), (200, 110)], 3.0, "path")
     b.path([(215, 100), (-55, 100)], 3.5, "path")  # the long avenue
     b.path([(-40, 115), (-40, -70)], 2.5, "path")  # the green corridor
-    b.path([(-50, -60), (-6, -60)], 2.5, "path")  # to the lab
+    lab_door_x = LAB_FOOTPRINT_M[0] if b.indoor else -6.0  # the lab's door, or its old wall
+    b.path([(-50, -60), (lab_door_x, -60)], 2.5, "path")  # to the lab
     b.path([(100, 22), (100, 100)], 3.0, "path", walk=True)
     b.area(80, -22, 125, 22, "paving")  # the open square
-    b.area(-12, -64, -4, -56, "paving")  # lab forecourt
+    b.area(lab_door_x - 6, -64, lab_door_x + 2, -56, "paving")  # lab forecourt
 
     # --- buildings -----------------------------------------------------------------
     b.building(-32, 5, -6, 24, h(8, 12))  # B0 behind the start
@@ -580,7 +673,11 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
     b.building(100, 108, 140, 130, h(12, 16), "facade_brick")
     b.building(40, 108, 88, 122, h(9, 12))
     b.building(-30, 108, 28, 128, h(14, 20), "facade_glass")
-    b.building(-5, -50, 22, -74, h(6, 8), "facade_concrete")  # robotics laboratory
+    lab_height = h(6, 8)
+    if b.indoor:  # the long route ends inside (`server.sim.lab`)
+        b.laboratory(lab_height, "facade_concrete")
+    else:  # closed, its door 3 m past the long route's end
+        b.building(-5, -50, 22, -74, lab_height, "facade_concrete")  # robotics laboratory
     b.building(36, 30, 70, 60, h(10, 14))
     b.building(-30, 40, 16, 70, h(8, 12), "facade_sandstone")
 
@@ -629,6 +726,8 @@ def _layout_campus(b: _Builder) -> tuple[dict[str, F64], dict[str, F64], tuple[f
         "east": np.array([(140, 0), (200, 0), (200, 100)], np.float64),
         "north": np.array([(200, 100), (-40, 100)], np.float64),
     }
+    if b.indoor:  # the long route's last 47 m: a corner, the lab's door, corridor and hall
+        routes["lab"] = np.array([(-40, -45), (-40, -60), (-8, -60)], np.float64)
     squares = {"market": np.array([(80, -22), (125, -22), (125, 22), (80, 22)], np.float64)}
     return routes, squares, (-90.0, -100.0, 275.0, 145.0)
 
@@ -684,18 +783,27 @@ def _clear_routes(
     return bills.select(keep)
 
 
-def _clear_walls_check(walls: Walls, routes: dict[str, F64], clear_m: float) -> None:
+def _clear_walls_check(walls: Walls, routes: dict[str, F64], clear_m: F64) -> None:
+    """Every route keeps each solid wall's clearance (m; the lab's door and corridor are
+    narrower than the campus's 1.5 m)."""
+    solid = walls.solid
+    walls, clear_m = walls.select(solid), clear_m[solid]
+    if not walls.count:
+        return
     for name, pts in routes.items():
         for k in range(len(pts) - 1):
             for s in np.linspace(0.0, 1.0, int(np.hypot(*(pts[k + 1] - pts[k]))) * 2 + 2):
                 q = pts[k] + s * (pts[k + 1] - pts[k])
-                d = point_segment_distances(q, walls.a, walls.b).min() if walls.count else math.inf
-                if d < clear_m:
-                    raise AssertionError(f"route {name!r} passes {d:.2f} m from a wall at {q}")
+                d = point_segment_distances(q, walls.a, walls.b)
+                if (d < clear_m).any():
+                    near = f"{d.min():.2f} m from a wall at {q}"
+                    raise AssertionError(f"route {name!r} passes {near}")
 
 
-def build_world(name: str = "campus", seed: int = 0) -> World:
-    """Build the named world layout with seed-dependent detail.
+def build_world(name: str = "campus", seed: int = 0, *, indoor: bool = False) -> World:
+    """Build the named world layout with seed-dependent detail; `indoor` builds the campus's
+    laboratory with its interior (`server.sim.lab`; the `campus` realism preset), so that
+    the long route ends inside it, instead of the closed building beyond the route's end.
 
     Raises
     ------
@@ -708,7 +816,7 @@ def build_world(name: str = "campus", seed: int = 0) -> World:
         raise TypeError(f"seed must be an int, got {type(seed).__name__}")
     atlas = build_atlas(0)  # textures are shared by every seed (the seed varies the layout detail)
     rng = np.random.default_rng([int(seed), 0x3071D])
-    builder = _Builder(atlas=atlas, rng=rng)
+    builder = _Builder(atlas=atlas, rng=rng, seed=int(seed), indoor=indoor)
     routes, squares, bounds = _LAYOUTS[name](builder)
 
     w = builder.walls
@@ -720,6 +828,14 @@ def build_world(name: str = "campus", seed: int = 0) -> World:
         tile_m=np.array([x[4] for x in w], np.float64).reshape(-1, 2),
         u0=np.array([x[5] for x in w], np.float64),
         double_sided=np.array([x[6] for x in w], bool),
+        base=np.array([x[7] for x in w], np.float64),
+        indoor=np.array([x[8] for x in w], bool),
+        view=np.array([x[9] for x in w], np.int8),
+    )
+    roofs = Roofs(
+        np.array([r[0] for r in builder.roofs], np.float64).reshape(-1, 4),
+        np.array([r[1] for r in builder.roofs], np.float64),
+        np.array([r[2] for r in builder.roofs], np.int32),
     )
     bl = builder.bills
     bills = Billboards(
@@ -732,7 +848,9 @@ def build_world(name: str = "campus", seed: int = 0) -> World:
     )
     footpaths = np.array(builder.footpaths, np.float64).reshape(-1, 2, 2)
     bills = _clear_routes(bills, routes, footpaths, clear_m=1.4)
-    _clear_walls_check(walls, routes, clear_m=1.5)
+    if roofs.count:  # nothing grows indoors
+        bills = bills.select(np.array([roofs.distance_m(*p) > 0.5 for p in bills.pos], bool))
+    _clear_walls_check(walls, routes, np.array([x[10] for x in w], np.float64))
     ground = _rasterise_ground(builder, bounds)  # type: ignore[arg-type]
     return World(
         name=name,
@@ -747,4 +865,6 @@ def build_world(name: str = "campus", seed: int = 0) -> World:
         squares=squares,
         footpaths=footpaths,
         atlas=atlas,
+        roofs=roofs,
+        lamp_bgr=LAMP_BGR if roofs.count else (0.0, 0.0, 0.0),
     )

@@ -9,7 +9,7 @@ visit, seeded and reproducible, from the taught one:
   moved 0.5-3 m (half of them) or taken away (the other half); and this fraction of their
   number is added: parked cars, bicycles, bins and benches 2-5 m beside the routes. Nothing
   moved or added comes within `ROUTE_CLEAR_M` of a route or footpath centre line (the
-  robot's corridor stays free, as in the taught world) or inside a wall.
+  robot's corridor stays free, as in the taught world), inside a wall or indoors.
 - `foliage`, `grass_dry`, `wet`: the season and the weather (`server.sim.seasons`); a
   tree's shadow shrinks with its leaves.
 - `clouds`: the fraction of the time clouds hide the sun during the repeat
@@ -81,6 +81,7 @@ class _Placer:
     def __init__(self, world: World) -> None:
         self.corridor_a, self.corridor_b = _corridors(world)
         self.walls = world.walls
+        self.roofs = world.roofs
         x0, y0, x1, y1 = world.bounds
         self.bounds = (x0 + 1.0, y0 + 1.0, x1 - 1.0, y1 - 1.0)
 
@@ -89,8 +90,8 @@ class _Placer:
         if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
             return False
         corridor = point_segment_distances(p, self.corridor_a, self.corridor_b).min()
-        if corridor - radius < ROUTE_CLEAR_M:
-            return False
+        if corridor - radius < ROUTE_CLEAR_M or self.roofs.distance_m(p[0], p[1]) <= radius:
+            return False  # clear of the routes, and no car parks indoors
         w = self.walls
         return not w.count or point_segment_distances(p, w.a, w.b).min() - radius >= WALL_CLEAR_M
 

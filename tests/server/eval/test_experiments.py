@@ -49,6 +49,7 @@ def test_full_matrix_groups_and_sizes() -> None:
         "ground_truth": 18,
         "occlusion": 4,
         "long": 14,
+        "indoor": 14,  # the lab route under the long route's 7 conditions, both methods
         "odometry": 12,
         "network": 62,  # 9 reverse + 10 start-anywhere + 4 missions x 3, both methods
         "experiences": 16,  # 4 hard cases x (the teaching alone, + 2 experiences), both
@@ -56,7 +57,7 @@ def test_full_matrix_groups_and_sizes() -> None:
     }
     assert len({e.key for e in items}) == len(items)
     assert routes_needed(items) == (
-        "medium", "long", NETWORK, EXPERIENCE_ROUTE,
+        "medium", "long", "lab", NETWORK, EXPERIENCE_ROUTE,
         "short", "short" + ADAPTIVE_SUFFIX, "medium" + ADAPTIVE_SUFFIX,
     )  # fmt: skip
     assert all(e.route == "long" for e in items if e.group == "long")

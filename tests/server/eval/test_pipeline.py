@@ -46,6 +46,16 @@ def test_group_filter() -> None:
         select_experiments(EvalOptions(only=("nope",)))
 
 
+def test_the_indoor_group_runs_only_where_the_lab_has_its_interior() -> None:
+    indoor = select_experiments(EvalOptions(groups=("indoor",)))  # campus, the default
+    assert {e.route for e in indoor} == {"lab"} and len(indoor) == 14
+    everything = select_experiments(EvalOptions(realism="easy"))
+    assert "indoor" not in {e.group for e in everything} and len(everything) > 100
+    assert len(select_experiments(EvalOptions())) == len(everything) + 14
+    with pytest.raises(ValueError, match="need the lab's interior: use --realism campus"):
+        select_experiments(EvalOptions(groups=("indoor", "long"), realism="easy"))
+
+
 def test_method_filter() -> None:
     zk = select_experiments(EvalOptions(groups=("long",), methods=("zk",)))
     assert {e.method for e in zk} == {"zk"} and len(zk) == 7

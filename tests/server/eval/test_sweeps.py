@@ -19,7 +19,14 @@ import pytest
 from server.cli import main
 from server.eval.closed_loop import route_head, speed_params
 from server.eval.disturbed_sim import CoverageScene, DisturbedSim, path_poses
-from server.eval.experiments import METHODS, Disturbance, Experiment
+from server.eval.experiments import (
+    METHODS,
+    Disturbance,
+    Experiment,
+    route_terrain,
+    terrain_route,
+    world_route,
+)
 from server.eval.results import ExperimentResult, Trace, dumps
 from server.eval.sweep_run import SweepUnavailable, check_axes
 from server.eval.sweeps import (
@@ -27,6 +34,7 @@ from server.eval.sweeps import (
     BREAK_LATERAL_CM,
     P3AT_TOP_SPEED_MPS,
     SWEEP_CONDITION,
+    Axis,
     SweepPoint,
     all_samples_cm,
     breaking_point,
@@ -90,14 +98,17 @@ def test_every_value_sets_the_parameter_its_axis_names(name: str) -> None:
         "start_offset": "start_offset_m",
         "speed": "speed_mps",
         "structure": "structure",
-        "terrain": "terrain_m",
         "season": "season",
     }.get(name)
     assert axis.values[0] == axis.quick_values[0] and len(axis.quick_values) <= 4
     assert list(axis.values) == sorted(axis.values)  # easiest first
     for value in axis.values:
         disturbance, corruption = axis.apply(value)
-        if field is None:  # odometry: the right wheel's radius, in percent
+        if name == "terrain":  # taught and repeated on it: a route per value
+            assert axis.route_at is not None and disturbance == Disturbance()
+            assert route_terrain(axis.route_at("short", value)) == value
+            assert world_route(axis.route_at("short", value)) == "short"
+        elif field is None:  # odometry: the right wheel's radius, in percent
             assert disturbance == Disturbance()
             assert corruption.encoder_scale() == pytest.approx((1.0, 1.0 + value / 100))
         else:
@@ -135,16 +146,30 @@ def test_speed_keeps_the_papers_turn_ratio() -> None:
 
 
 def test_axes_the_simulator_lacks_name_the_missing_keyword() -> None:
-    terrain = AXES["terrain"]
-    assert Disturbance(terrain_m=0.1).sim_features() == {"terrain_amplitude_m": 0.1}
+    wind = _wind_axis()
     assert Disturbance(structure=0.5).sim_features() == {"scene_change": 0.5}
-    assert missing_feature(terrain, ["world_name", "terrain_amplitude_m"]) is None
-    assert "terrain_amplitude_m" in (missing_feature(terrain, ["world_name"]) or "")
+    assert missing_feature(wind, ["world_name", "wind_mps"]) is None
+    assert "wind_mps" in (missing_feature(wind, ["world_name"]) or "")
     assert missing_feature(AXES["exposure"], []) is None
-    check_axes([AXES["exposure"], AXES["structure"], AXES["season"]])  # `sim.world_change`
+    check_axes([AXES["exposure"], AXES["structure"], AXES["season"], AXES["terrain"]])
     assert Disturbance(season=0.5).sim_features() == {"season": 0.5}
-    with pytest.raises(SweepUnavailable, match=r"'terrain'.*terrain_amplitude_m"):
-        check_axes([AXES["exposure"], AXES["terrain"]])
+    with pytest.raises(SweepUnavailable, match=r"'wind'.*wind_mps"):
+        check_axes([AXES["exposure"], wind])
+
+
+def _wind_axis() -> Axis:
+    """An axis for a simulator feature nobody built."""
+    return Axis("wind", "m/s", "wind", (0.0, 1.0), (0.0, 1.0), AXES["exposure"].apply, "wind_mps")
+
+
+def test_the_terrain_sweep_teaches_each_amplitude_on_its_own_ground() -> None:
+    experiments = sweep_experiments([AXES["terrain"]], quick=True)
+    routes = {e.route for e in experiments}
+    assert routes == {terrain_route("short", v) for v in AXES["terrain"].quick_values}
+    assert {route_terrain(r) for r in routes} == {0.0, 1.0, 2.0, 4.0}
+    assert route_terrain("short") is None and world_route("medium+terrain0.5") == "medium"
+    with pytest.raises(ValueError, match="terrain amplitude"):
+        terrain_route("short", 9.0)
 
 
 # ------------------------------------------------------------------------------ simulator
@@ -272,7 +297,10 @@ def test_cli_refuses_an_unknown_axis(capsys: pytest.CaptureFixture[str]) -> None
     assert "unknown sweep axis 'wind'" in captured.err and captured.out == ""
 
 
-def test_cli_refuses_an_axis_the_simulator_cannot_run(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["eval", "--sweep", "terrain", "--quick"]) == 2
+def test_cli_refuses_an_axis_the_simulator_cannot_run(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(AXES, "wind", _wind_axis())
+    assert main(["eval", "--sweep", "wind", "--quick"]) == 2
     err = capsys.readouterr().err
-    assert "'terrain'" in err and "terrain_amplitude_m" in err
+    assert "'wind'" in err and "wind_mps" in err

@@ -1,11 +1,12 @@
 """The realism presets: `easy` (today's simulator) and `campus`, chosen in the config, by
-`retrace serve --sim --realism` and `retrace eval --realism`; `easy` stays the default."""
+`retrace serve --sim --realism` and `retrace eval --realism`; `campus` is the default."""
 
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from server.cli import build_parser
@@ -14,8 +15,10 @@ from server.commands.serve import settings_from_args
 from server.config import Settings
 from server.eval.options import EvalOptions
 from server.hardware import build_sim
-from server.sim.realism import PRESETS, REALISM_NAMES, realism
+from server.sim.hardware import SimHardware
+from server.sim.realism import DEFAULT_REALISM, PRESETS, REALISM_NAMES, realism
 from server.sim.render import RenderOptions
+from server.sim.terrain import build_terrain
 
 
 def _fields(obj: object) -> dict[str, float]:
@@ -38,27 +41,45 @@ def test_easy_turns_every_effect_off_and_campus_turns_each_on() -> None:
         realism("hard")
 
 
-def test_easy_is_the_default_of_the_config_the_console_and_the_eval(settings: Settings) -> None:
-    assert Settings().sim.realism == "easy"
-    assert settings_from_args(build_parser().parse_args(["serve"])).sim.realism == "easy"
-    assert options_from_args(build_parser().parse_args(["eval"])).realism == "easy"
-    assert EvalOptions().realism == "easy"
+def test_campus_is_the_default_of_the_config_the_console_and_the_eval(settings: Settings) -> None:
+    assert Settings().sim.realism == "campus" == DEFAULT_REALISM
+    assert settings_from_args(build_parser().parse_args(["serve"])).sim.realism == "campus"
+    assert options_from_args(build_parser().parse_args(["eval"])).realism == "campus"
+    assert EvalOptions().realism == "campus"
+    sims = [build_sim(Settings(hardware="sim"))]
+    sims.append(build_sim(Settings(hardware="sim", sim={"realism": "easy"})))  # type: ignore[arg-type]
+    try:
+        sim, easy = sims
+        assert sim.realism.name == "campus" and sim.world.roofs.count == 1  # the lab inside
+        assert sim.terrain is not None
+        assert easy.terrain is None and easy.world.roofs.count == 0
+        sims.append(SimHardware(world=easy.world, terrain_amplitude=2.0))  # a sweep's ground
+        steep = sims[-1]
+        assert steep.realism.name == "easy" and steep.terrain is not None
+        campus = build_terrain(easy.world, realism("campus").terrain, seed=0)
+        assert campus is not None
+        assert float(np.std(steep.terrain.height)) == pytest.approx(
+            2.0 * float(np.std(campus.height)), rel=1e-5
+        )
+    finally:
+        for s in sims:
+            s.close()
 
 
-def test_campus_is_chosen_by_config_key_env_serve_and_eval(
+def test_easy_is_chosen_by_config_key_env_serve_and_eval(
     settings: Settings, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    args = build_parser().parse_args(["serve", "--sim", "--realism", "campus"])
-    assert settings_from_args(args).sim.realism == "campus"
-    monkeypatch.setenv("RETRACE_SIM__REALISM", "campus")
-    assert Settings().sim.realism == "campus"
+    args = build_parser().parse_args(["serve", "--sim", "--realism", "easy"])
+    assert settings_from_args(args).sim.realism == "easy"
+    monkeypatch.setenv("RETRACE_SIM__REALISM", "easy")
+    assert Settings().sim.realism == "easy"
     monkeypatch.delenv("RETRACE_SIM__REALISM")
     toml = tmp_path / "retrace.toml"
-    toml.write_text('[sim]\nrealism = "campus"\n')
+    toml.write_text('[sim]\nrealism = "easy"\n')
     monkeypatch.setenv("RETRACE_CONFIG", str(toml))
-    assert Settings().sim.realism == "campus"
-    opts = options_from_args(build_parser().parse_args(["eval", "--realism", "campus"]))
-    assert opts.realism == "campus"
+    assert Settings().sim.realism == "easy"
+    opts = options_from_args(build_parser().parse_args(["eval", "--realism", "easy"]))
+    assert opts.realism == "easy"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["eval", "--realism", "hard"])
     with pytest.raises(ValueError, match="realism"):
@@ -66,7 +87,7 @@ def test_campus_is_chosen_by_config_key_env_serve_and_eval(
     with pytest.raises(ValueError, match="simulator"):
         settings_from_args(
             build_parser().parse_args(
-                ["serve", "--robot", "/dev/ttyUSB0", "--camera", "c.toml", "--realism", "campus"]
+                ["serve", "--robot", "/dev/ttyUSB0", "--camera", "c.toml", "--realism", "easy"]
             )
         )
 
@@ -91,6 +112,7 @@ def test_the_render_bench_times_campus_frames_in_the_same_run() -> None:
 
     b = bench_render(frames=2)
     assert b.frames == 2 and b.render_ms > 0 and 0 < b.campus_ms <= b.campus_p90_ms
+    assert 0 < b.indoor_ms <= b.indoor_p90_ms
 
 
 def test_sim_render_takes_the_preset(tmp_path: Path) -> None:

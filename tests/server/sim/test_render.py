@@ -30,7 +30,7 @@ def post_world(bearing_deg: float, dist_m: float = 10.0, height_m: float = 3.0) 
     h = 0.15
     offsets = np.array([(-h, -h), (h, -h), (h, h), (-h, h)])  # CCW
     corners = [c + o for o in offsets]
-    walls = Walls(
+    walls = Walls.outdoor(
         a=np.array(corners),
         b=np.array(corners[1:] + corners[:1]),
         height=np.full(4, height_m),
