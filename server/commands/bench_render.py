@@ -43,6 +43,7 @@ class RenderBench:
     campus_cpu_ms: float
     indoor_ms: float
     indoor_p90_ms: float
+    indoor_cpu_ms: float
     frames: int
     target_ms: float = TARGET_MS
 
@@ -102,7 +103,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         rc.render_raw(poses[0], 0.0)
         ri.render_raw(inside[0], 0.0)
         raw_t, pano_t, cam_t, cpu_t, campus_t, campus_cpu = [], [], [], [], [], []
-        indoor_t = []
+        indoor_t, indoor_cpu = [], []
         for i, pose in enumerate(poses):
             t_s = 0.25 * (i + 1)
             t0, c0 = time.perf_counter(), time.process_time()
@@ -119,9 +120,10 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
             campus_t.append(time.perf_counter() - t0)
             campus_cpu.append(time.process_time() - c0)
             ri.render_raw(_behind(inside[i], back), t_s - 0.25)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             ri.render_raw(inside[i], t_s)
             indoor_t.append(time.perf_counter() - t0)
+            indoor_cpu.append(time.process_time() - c0)
         fixed = r._tone(r._render_linear(poses[0], 0.0, r._raw_geom), 1.0)
         rng = np.random.default_rng(0)
         for i in range(frames):
@@ -145,6 +147,7 @@ def bench_render(frames: int = 60, *, seed: int = 0) -> RenderBench:
         campus_cpu_ms=float(np.median(campus_cpu) * ms),
         indoor_ms=float(np.median(indoor_t) * ms),
         indoor_p90_ms=float(np.percentile(indoor_t, 90) * ms),
+        indoor_cpu_ms=float(np.median(indoor_cpu) * ms),
         frames=frames,
     )
 
@@ -169,6 +172,7 @@ def render_benchmarks() -> dict[str, Any]:
         "render_campus_cpu_ms": round(b.campus_cpu_ms, 2),
         "render_indoor_ms": round(b.indoor_ms, 2),
         "render_indoor_p90_ms": round(b.indoor_p90_ms, 2),
+        "render_indoor_cpu_ms": round(b.indoor_cpu_ms, 2),
         "baselines": {
             "render_panorama_ms": round(b.panorama_ms, 2),
             "render_camera_stage_ms": round(b.camera_stage_ms, 2),

@@ -84,8 +84,8 @@ NETWORK_ROUTES: tuple[str, ...] = ("mall", "south", "east", "north")
 #: The ``indoor`` group's route: the long route's last 47 m, through the lab's door into its
 #: cluttered hall (`server.sim.lab`; only in a world built with its interior).
 INDOOR_ROUTE = "lab"
-#: Groups whose routes exist only in a world built with the lab's interior.
-INDOOR_GROUPS: frozenset[str] = frozenset({"indoor"})
+#: World routes that exist only in a world built with the lab's interior.
+INDOOR_ROUTES: frozenset[str] = frozenset({INDOOR_ROUTE})
 
 TEACH_TIME = "12:37"
 TEACH_SKY = "sunny"
@@ -600,8 +600,9 @@ def experience_experiments(route: str = EXPERIENCE_ROUTE) -> list[Experiment]:
     return out
 
 
-#: The ``selection`` group's routes: the 50 m one between facades, the 322 m one in the open.
-SELECTION_ROUTES: tuple[str, ...] = ("short", "medium")
+#: The ``selection`` group's routes: the 50 m one between facades, the 322 m one in the open,
+#: and the 47 m one into the lab's cluttered hall (under a preset with the interior).
+SELECTION_ROUTES: tuple[str, ...] = ("short", "medium", INDOOR_ROUTE)
 #: ... repeated under these lights (the teaching's noon and the two hard ends of the day).
 SELECTION_CONDITIONS: tuple[Condition, ...] = (
     Condition("12:46", "sunny"), Condition("9:14", "sunny"), Condition("17:57", "dusk"),

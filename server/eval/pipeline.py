@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from server.eval.experiments import INDOOR_GROUPS, Experiment, matrix
+from server.eval.experiments import INDOOR_ROUTES, Experiment, matrix, world_route
 from server.eval.options import (
     EvalOptions,
     job_runner,
@@ -36,25 +36,28 @@ class EvalOutcome:
 
 
 def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
-    """The experiment matrix for `options`, filtered by group, name and method; the
-    ``indoor`` group only under a realism preset that builds the lab's interior.
+    """The experiment matrix for `options`, filtered by group, name and method; runs on
+    the routes into the lab (`INDOOR_ROUTES`) only under a realism preset that builds its
+    interior.
 
     Raises
     ------
     ValueError
-        For a group, name or method with no experiment, and for the ``indoor`` group asked
-        for under a preset without the interior (``easy``).
+        For a group, name or method with no experiment, and for a group that runs only
+        indoors (``indoor``) asked for under a preset without the interior (``easy``).
     """
     from server.sim.realism import realism
 
     items = matrix(options.quick)
     if not realism(options.realism).indoor:
-        asked = INDOOR_GROUPS & set(options.groups or ())
+        outdoors = tuple(e for e in items if world_route(e.route) not in INDOOR_ROUTES)
+        indoor_only = {e.group for e in items} - {e.group for e in outdoors}
+        asked = indoor_only & set(options.groups or ())
         if asked:
             raise ValueError(
                 f"groups {sorted(asked)} need the lab's interior: use --realism campus"
             )
-        items = tuple(e for e in items if e.group not in INDOOR_GROUPS)
+        items = outdoors
     if options.groups is not None:
         unknown = set(options.groups) - {e.group for e in items}
         if unknown:

@@ -16,7 +16,12 @@ Per frame (see `../shared/notes/simulator.md` section 2 for the design):
    contrast tone curve that clips, then (raw frames only) the warp into the 640 x 480 donut
    through the camera file model (the exact inverse of `core.camera.CameraModel`'s unwarp),
    a little mirror wobble, sensor noise that grows with gain, and a real JPEG round trip.
-7. optional realism (raw frames only, all off by default): the camera tilted by the
+7. indoors (`World.roofs`, `server.sim.lab`): near an interior its walls and furniture are
+   drawn too (more hits kept per column under a roof), a ray that rises above every wall
+   under a roof meets the ceiling (`server.sim.ceiling`), and floors, interior walls and
+   ceilings are lit by the world's lamps instead of the sun and the sky; far from it a
+   dark stand-in fills the doorway.
+8. optional realism (raw frames only, all off by default): the camera tilted by the
    terrain under the robot (`server.sim.terrain`), vibration, motion blur and rolling
    shutter (`server.sim.camera_motion`, before the donut warp), exposure and white-balance
    drift, lens flare and mirror defects (`server.sim.camera_optics`).

@@ -53,12 +53,12 @@ def test_full_matrix_groups_and_sizes() -> None:
         "odometry": 12,
         "network": 62,  # 9 reverse + 10 start-anywhere + 4 missions x 3, both methods
         "experiences": 16,  # 4 hard cases x (the teaching alone, + 2 experiences), both
-        "selection": 12,  # 2 routes x (fixed, adaptive) x 3 lights, ZK only
+        "selection": 18,  # 3 routes x (fixed, adaptive) x 3 lights, ZK only
     }
     assert len({e.key for e in items}) == len(items)
     assert routes_needed(items) == (
         "medium", "long", "lab", NETWORK, EXPERIENCE_ROUTE,
-        "short", "short" + ADAPTIVE_SUFFIX, "medium" + ADAPTIVE_SUFFIX,
+        "short", "short" + ADAPTIVE_SUFFIX, "medium" + ADAPTIVE_SUFFIX, "lab" + ADAPTIVE_SUFFIX,
     )  # fmt: skip
     assert all(e.route == "long" for e in items if e.group == "long")
     exp = [e for e in items if e.group == "experiences"]
@@ -88,7 +88,7 @@ def test_the_selection_group_pairs_each_fixed_run_with_an_adaptive_one() -> None
     items = [e for e in full_matrix() if e.group == "selection"]
     fixed = {e.name.replace("-fixed-", "-"): e for e in items if "-fixed-" in e.name}
     adaptive = {e.name.replace("-adaptive-", "-"): e for e in items if "-adaptive-" in e.name}
-    assert fixed.keys() == adaptive.keys() and len(fixed) == 6
+    assert fixed.keys() == adaptive.keys() and len(fixed) == 9
     for key, f in fixed.items():
         a = adaptive[key]
         assert a.route == f.route + ADAPTIVE_SUFFIX and a.world_route == f.route

@@ -51,7 +51,10 @@ def test_the_indoor_group_runs_only_where_the_lab_has_its_interior() -> None:
     assert {e.route for e in indoor} == {"lab"} and len(indoor) == 14
     everything = select_experiments(EvalOptions(realism="easy"))
     assert "indoor" not in {e.group for e in everything} and len(everything) > 100
-    assert len(select_experiments(EvalOptions())) == len(everything) + 14
+    assert "lab" not in {e.world_route for e in everything}  # no interior, no lab route
+    assert len(select_experiments(EvalOptions())) == len(everything) + 14 + 6  # + selection
+    lab_selection = select_experiments(EvalOptions(only=("selection/lab-adaptive-1",)))
+    assert [e.route for e in lab_selection] == ["lab+adaptive"]
     with pytest.raises(ValueError, match="need the lab's interior: use --realism campus"):
         select_experiments(EvalOptions(groups=("indoor", "long"), realism="easy"))
 
