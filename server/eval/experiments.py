@@ -48,29 +48,48 @@ EXPERIENCES_SUFFIX = "+experiences"
 ADAPTIVE_SUFFIX = "+adaptive"
 
 
-#: A route name ending in this and a number is the world route before it taught and
-#: repeated on ground of that terrain amplitude (`TerrainParams.amplitude`, 1 = `campus`):
-#: the ``terrain`` sweep, whose ground is the same at teaching as at repeating.
-TERRAIN_INFIX = "+terrain"
+#: A route name ending in this and a number is the route before it taught and repeated on
+#: ground of that terrain amplitude (`TerrainParams.amplitude`, 1 = `campus`): the
+#: ``terrain`` sweep, whose ground is the same at teaching as at repeating. It goes last,
+#: after any other suffix (`terrain_route`).
+TERRAIN_SUFFIX = "+terrain"
+MAX_TERRAIN = 8.0
 
 
 def terrain_route(route: str, amplitude: float) -> str:
-    """`route` on ground of terrain `amplitude` (x the `campus` preset's)."""
-    if not 0.0 <= amplitude <= 8.0:
-        raise ValueError(f"terrain amplitude must be in [0, 8], got {amplitude}")
-    return f"{route}{TERRAIN_INFIX}{amplitude:g}"
+    """`route` on ground of terrain `amplitude` (x the `campus` preset's, 0..`MAX_TERRAIN`)."""
+    if not 0.0 <= amplitude <= MAX_TERRAIN:
+        raise ValueError(f"terrain amplitude must be in [0, {MAX_TERRAIN:g}], got {amplitude}")
+    return f"{route}{TERRAIN_SUFFIX}{amplitude:g}"
 
 
 def route_terrain(route: str) -> float | None:
-    """The terrain amplitude a route name asks for (`terrain_route`), None for the preset's."""
-    base, infix, value = route.rpartition(TERRAIN_INFIX)
-    return float(value) if infix and base else None
+    """The terrain amplitude a route name asks for (`terrain_route`), None for the preset's.
+
+    Raises
+    ------
+    ValueError
+        For a terrain suffix without a number in 0..`MAX_TERRAIN` after it.
+    """
+    base, suffix, value = route.rpartition(TERRAIN_SUFFIX)
+    if not suffix or not base:
+        return None
+    try:
+        amplitude = float(value)
+    except ValueError:
+        amplitude = math.nan
+    if not 0.0 <= amplitude <= MAX_TERRAIN:  # NaN fails too
+        raise ValueError(
+            f"route {route!r}: {TERRAIN_SUFFIX!r} must end the name, followed by an amplitude "
+            f"in [0, {MAX_TERRAIN:g}]"
+        )
+    return amplitude
 
 
 def world_route(route: str) -> str:
-    """The simulator world's route behind an evaluation route name (its suffix off)."""
+    """The simulator world's route behind an evaluation route name (its suffixes off)."""
     if route_terrain(route) is not None:
-        route = route.rpartition(TERRAIN_INFIX)[0]
+        route = route.rpartition(TERRAIN_SUFFIX)[0]
     return route.removesuffix(EXPERIENCES_SUFFIX).removesuffix(ADAPTIVE_SUFFIX)
 Direction = Literal["forward", "reverse"]
 #: Start-anywhere runs of the ``network`` group: this many places spread along the route.

@@ -52,11 +52,10 @@ def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
     if not realism(options.realism).indoor:
         outdoors = tuple(e for e in items if world_route(e.route) not in INDOOR_ROUTES)
         indoor_only = {e.group for e in items} - {e.group for e in outdoors}
-        asked = indoor_only & set(options.groups or ())
+        asked = sorted(indoor_only & set(options.groups or ()))
+        asked += sorted({e.name for e in items if e not in outdoors} & set(options.only or ()))
         if asked:
-            raise ValueError(
-                f"groups {sorted(asked)} need the lab's interior: use --realism campus"
-            )
+            raise ValueError(f"{', '.join(asked)} need the lab's interior: use --realism campus")
         items = outdoors
     if options.groups is not None:
         unknown = set(options.groups) - {e.group for e in items}

@@ -107,7 +107,7 @@ def _facade(height_m: float, material: str) -> list[WallSpec]:
     )
     u += DOOR_WIDTH_M
     out.append(WallSpec((x0, d0), (x0, y0), height_m, material, bay, indoor=False, view=0, u0_m=u))
-    out.append(  # the doorway from afar: dark, flush with the facade
+    out.append(  # the doorway from afar, flush with the facade: the corridor, lamp-lit
         WallSpec((x0 - 0.01, d1), (x0 - 0.01, d0), DOOR_HEIGHT_M, "doorway", (2.0, 2.2), view=2)
     )
     return out

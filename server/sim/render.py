@@ -53,7 +53,7 @@ from server.sim.lab import INTERIOR_RANGE_M
 from server.sim.occluders import Occluders, Pedestrian, market_stalls
 from server.sim.terrain import FLAT, Terrain
 from server.sim.textures import SPRITE, TILE, mirror_index
-from server.sim.world import SURFACE_CODE, Walls, World
+from server.sim.world import Walls, World
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -317,6 +317,7 @@ class Renderer:
         self._roofs = self.world.roofs
         self._lamp_m = np.append(np.asarray(self.world.lamp_bgr, np.float32), 0)[None] / 255.0
         self._near_interior = False  # is the frame being rendered near a roofed interior
+        self._lamp_lit = False  # does any pixel of it take lamp light
         self._light = self._bake_lighting()
         # the robot's own shadow: camera mast up to the camera, a 0.5 m tall 0.6 m body
         self._robot_shadow: tuple[float, float, float] | None = None
@@ -683,8 +684,26 @@ class Renderer:
             self._geom_caches[key] = gc
         return gc
 
+    def render_depth(self, pose: Pose2D) -> F32:
+        """(H, W) float32 distance (m) along each ray of `render_panorama`'s geometry to the
+        ground, wall or ceiling it meets, inf where it sees the sky (billboards left out)."""
+        return self._surfaces(pose, 0.0, self._pano_geom)[0].depth
+
     def _render_linear(self, pose: Pose2D, t_s: float, geom: _Geometry) -> F32:
         """(H, W, 4) float32 linear radiance, B, G, R and a zero pad."""
+        frame, gc, cphi, sphi = self._surfaces(pose, t_s, geom)
+        img = self._shade(frame)
+        if gc.hb:
+            self._draw_sky(img, frame.wall, gc, cphi, sphi)
+        p = np.array([float(pose.x_m), float(pose.y_m)])
+        self._billboards(img, frame.depth, geom, p, float(pose.theta_rad), t_s)
+        return img
+
+    def _surfaces(
+        self, pose: Pose2D, t_s: float, geom: _Geometry
+    ) -> tuple[_Surfaces, _GeomCache, F32, F32]:
+        """What every pixel sees before shading (ground, walls, ceilings), the geometry's
+        cache and the columns' world ray directions (cos, sin)."""
         x, y, th = float(pose.x_m), float(pose.y_m), float(pose.theta_rad)
         if not all(math.isfinite(v) for v in (x, y, th, t_s)):
             raise ValueError(f"pose and time must be finite, got {pose}, t={t_s}")
@@ -699,20 +718,18 @@ class Renderer:
         frame = _Surfaces.empty(geom.height, geom.width)
         roof_m = self._roofs.distance_m(x, y)
         self._near_interior = roof_m < INTERIOR_RANGE_M
+        self._lamp_lit = False
         self._draw_ground(frame, geom, gc, x, y, cphi, sphi)
         if self._robot_shadow is not None and roof_m > 0:
             self._cast_robot_shadow(frame.direct, geom, cphi, sphi)
         p = np.array([x, y])
-        hits = self._wall_hits(p, cphi, sphi, indoors=roof_m == 0)
+        # near an interior, a ray through its door meets lintels and furniture first
+        hits = self._wall_hits(p, cphi, sphi, indoors=self._near_interior)
         if hits is not None:
             self._draw_walls(frame, geom, hits)
         if self._near_interior and gc.hb:
             self._draw_ceiling(frame, geom, gc, x, y, cphi, sphi)
-        img = self._shade(frame)
-        if gc.hb:
-            self._draw_sky(img, frame.wall, gc, cphi, sphi)
-        self._billboards(img, frame.depth, geom, p, th, t_s)
-        return img
+        return frame, gc, cphi, sphi
 
     def _draw_ground(
         self,
@@ -744,11 +761,16 @@ class Renderer:
         sun_h = math.sin(max(self.cond.sun_elevation, 0.0))
         frame.direct[hb:] = (packed & 255).astype(np.float32) * np.float32(sun_h / 255.0)
         frame.depth[hb:] = tg
-        if self._near_interior:  # a floor under a roof is lit by the lamps alone
-            floor = (packed >> 8) == SURFACE_CODE["floor"]
-            frame.ambient[hb:][floor] = 0.0
-            frame.direct[hb:][floor] = 0.0
-            frame.lamp[hb:][floor] = 1.0
+        if self._near_interior:  # the ground under a roof is lit by the lamps alone
+            roofs = self._roofs
+            under = np.zeros(gx.shape, bool)
+            for x0, y0, x1, y1 in roofs.rect.astype(np.float32):
+                under |= (gx >= x0) & (gx <= x1) & (gy >= y0) & (gy <= y1)
+            if under.any():
+                frame.ambient[hb:][under] = 0.0
+                frame.direct[hb:][under] = 0.0
+                frame.lamp[hb:][under] = 1.0
+                self._lamp_lit = True
 
     def _draw_ceiling(
         self,
@@ -788,6 +810,7 @@ class Renderer:
             plane.reshape(-1)[at] = value
         frame.depth.reshape(-1)[at] = hits.t_m
         frame.wall.reshape(-1)[at] = CEILING
+        self._lamp_lit = True
 
     def _wall_hits(
         self, p: F64, cphi: F32, sphi: F32, *, indoors: bool = False
@@ -862,10 +885,11 @@ class Renderer:
             foot = np.clip(v * np.float32(1 / 1.2), 0, 1)  # a darker foot
             frame.ambient[rr, cc] = 0.65 + 0.35 * foot
             frame.depth[rr, cc] = tp
-            if self._near_interior:  # lit by the lamps instead
-                inside = self._walls.indoor[hits.wall].ravel()[kc]
+            inside = self._walls.indoor[hits.wall].ravel()[kc]  # lit by the lamps instead
+            if self._lamp_lit or inside.any():  # (and no wall keeps the floor's lamp light)
                 frame.ambient[rr[inside], cc[inside]] = 0.0
-                frame.lamp[rr[inside], cc[inside]] = 0.75 + 0.25 * foot[inside]
+                frame.lamp[rr, cc] = np.where(inside, 0.75 + 0.25 * foot, 0.0)
+                self._lamp_lit = True
 
     def _wall_texels(
         self, hits: _WallHits, valid: NDArray[np.bool_], W: int
@@ -902,9 +926,9 @@ class Renderer:
 
     def _shade(self, frame: _Surfaces) -> F32:
         """(H, W, 4) linear radiance of every opaque pixel: albedo x (ambient, direct and,
-        near an interior, lamp) light."""
+        where any pixel takes it, lamp) light."""
         alb = self._opq32[frame.tex.ravel()].view(np.uint8).reshape(-1, 4).astype(np.float32)
-        if self._near_interior:
+        if self._lamp_lit:
             factors = np.stack([frame.ambient.ravel(), frame.direct.ravel(), frame.lamp.ravel()])
             light = factors.T @ np.concatenate([self._light_now, self._lamp_m]).astype(np.float32)
         else:

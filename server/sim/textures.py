@@ -574,7 +574,8 @@ def _interior_tiles(photos: dict[str, U8], rng: np.random.Generator) -> dict[str
     crate[118:138] = (150, 170, 185)  # tape
     crate[:4], crate[-4:], crate[:, :4], crate[:, -4:] = ((50, 85, 115),) * 4
     tiles["crate"] = crate
-    tiles["doorway"] = _tint(smooth_noise((TILE, TILE), rng, scales=(8, 32)), (22, 22, 24), 0.4)
+    # the doorway from afar: the lamp-lit corridor's average, blurred by the distance
+    tiles["doorway"] = _tint(smooth_noise((TILE, TILE), rng, scales=(8, 32)), (150, 156, 160), 0.3)
     return tiles
 
 

@@ -43,6 +43,7 @@ from server.sim.textures import TextureAtlas, build_atlas
 F64 = NDArray[np.float64]
 
 GROUND_RES_M = 0.25
+_HALF_CELL = GROUND_RES_M / 2
 _OUTDOOR = (0.0, False, 0, 1.5)  # a wall's base, indoor, view, and the routes' clearance (m)
 
 
@@ -497,7 +498,10 @@ class _Builder:
             rest = (w.base_m, w.indoor, w.view, LAB_CLEAR_M)
             self.walls.append((a, b, w.height_m, mat, w.tile_m, w.u0_m, False, *rest))
         self.roofs.append((lab.roof, lab.ceiling_m, self.mat("ceiling")))
-        x0, y0, x1, y1 = lab.roof
+        # the cells whose centre is under the roof (the raster's pixel i is the cell
+        # [i, i + 1) x res, centred half a cell on from where `cv2.fillPoly` puts it)
+        x0, y0, x1, y1 = (v - _HALF_CELL for v in lab.roof)
+        x1, y1 = x1 - 0.05, y1 - 0.05  # a pixel centred on the far edge is filled: not it
         self.floors.append(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], np.float64))
 
     def path(

@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+import re
 import socket
 import threading
 import time
@@ -185,10 +186,18 @@ def test_killed_link_mid_drive_leaves_the_robot_stopped(sim: Sim) -> None:
         wait_until(lambda: sim.model.velocity[0] > 0.35)
         sim.server.sever()
         cut = time.monotonic()
-        with pytest.raises(LinkLost):
+        with pytest.raises(LinkLost) as lost:
             wait_until_raises(robot.state, LinkLost, timeout_s=2.0)
         detected = time.monotonic() - cut
-        assert 0.3 <= detected <= 1.5  # link timeout 0.5 s after the last SIP
+        # The driver waits out its whole 0.5 s timeout after the last SIP, then notices
+        # within a few polls (the message rounds to 10 ms). Seen from the cut that is off by
+        # when the last SIP came: up to one 100 ms SIP period after the cut (one was on its
+        # way), or earlier when a loaded machine delayed the simulated robot's sending; so
+        # the cut bounds it from above only.
+        said = re.fullmatch(r"no SIP from .* for ([0-9.]+) s", str(lost.value))
+        assert said is not None, lost.value
+        silence = float(said.group(1))
+        assert 0.5 <= silence < 0.6 and detected <= silence + 0.15
         assert robot.phase == "lost"
         with pytest.raises(LinkLost):
             robot.set_velocity(0.4, 0.0)

@@ -55,8 +55,12 @@ def test_the_indoor_group_runs_only_where_the_lab_has_its_interior() -> None:
     assert len(select_experiments(EvalOptions())) == len(everything) + 14 + 6  # + selection
     lab_selection = select_experiments(EvalOptions(only=("selection/lab-adaptive-1",)))
     assert [e.route for e in lab_selection] == ["lab+adaptive"]
-    with pytest.raises(ValueError, match="need the lab's interior: use --realism campus"):
+    with pytest.raises(ValueError, match="indoor need the lab's interior: use --realism campus"):
         select_experiments(EvalOptions(groups=("indoor", "long"), realism="easy"))
+    with pytest.raises(ValueError, match="selection/lab-adaptive-1 need the lab's interior"):
+        select_experiments(EvalOptions(only=("selection/lab-adaptive-1",), realism="easy"))
+    shorter = select_experiments(EvalOptions(groups=("selection",), realism="easy"))
+    assert len(shorter) == 12  # the selection group keeps its outdoor routes
 
 
 def test_method_filter() -> None:

@@ -168,8 +168,12 @@ def test_the_terrain_sweep_teaches_each_amplitude_on_its_own_ground() -> None:
     assert routes == {terrain_route("short", v) for v in AXES["terrain"].quick_values}
     assert {route_terrain(r) for r in routes} == {0.0, 1.0, 2.0, 4.0}
     assert route_terrain("short") is None and world_route("medium+terrain0.5") == "medium"
+    assert world_route(terrain_route("short+adaptive", 2.0)) == "short"  # the terrain goes last
     with pytest.raises(ValueError, match="terrain amplitude"):
         terrain_route("short", 9.0)
+    for bad in ("short+terrain", "short+terrainnan", "short+terrain-3", "short+terrain2+adaptive"):
+        with pytest.raises(ValueError, match="must end the name"):
+            route_terrain(bad)
 
 
 # ------------------------------------------------------------------------------ simulator

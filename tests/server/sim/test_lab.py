@@ -14,6 +14,8 @@ from core.types import Pose2D
 from server.sim.ceiling import ceiling_hits
 from server.sim.collision import ContactChecker, world_obstacles
 from server.sim.lab import (
+    DOOR_HEIGHT_M,
+    DOOR_WIDTH_M,
     DOOR_Y_M,
     FOOTPRINT_M,
     INTERIOR_RANGE_M,
@@ -176,3 +178,48 @@ def test_the_lab_floor_is_level_with_its_forecourt_and_nothing_is_parked_inside(
     assert door < 0.002 and path_edge == pytest.approx(kerbs_only.kerb_m, abs=0.002)
     later = changed_world(lab_world, WorldChange(structure=1.0, seed=3))
     assert all(later.roofs.distance_m(*p) > 0 for p in later.billboards.pos)
+
+
+def test_outdoor_walls_near_the_lab_take_no_lamp_light(
+    lab_world: World, model: CameraModel
+) -> None:
+    """The lab's facade (and the ground before it) is lit as outdoors, however near the
+    interior the camera is: only the interior takes lamp light."""
+    pose = Pose2D(DOOR_X_M - 6.0, DOOR_Y_M, 0.0)
+    no_roof = replace(lab_world, roofs=Roofs.empty())  # the interior never drawn
+    with_lab = Renderer(lab_world, model, "17:57-dusk", options=QUIET)
+    without = Renderer(no_roof, model, "17:57-dusk", options=QUIET)
+    geom = with_lab._raw_geom  # white box: the linear radiance before the camera
+    a = with_lab._render_linear(pose, 0.0, geom)
+    b = without._render_linear(pose, 0.0, without._raw_geom)
+    bearing = (np.arange(geom.width) + 0.5) * 360.0 / geom.width - 180.0  # 0 = ahead
+    facade = (np.abs(bearing) > 20.0) & (np.abs(bearing) < 60.0)  # beside the door
+    assert np.array_equal(a[:, facade], b[:, facade])
+    assert not np.array_equal(a[:, np.abs(bearing) < 3.0], b[:, np.abs(bearing) < 3.0])
+
+
+def test_the_doorway_shows_the_lab_and_no_sky_on_the_way_in(
+    lab_world: World, model: CameraModel
+) -> None:
+    """Every ray through the doorway below its lintel ends inside the lab (its walls and
+    furniture, the floor), from 25 m out to the door: nothing shows through the building."""
+    renderer = Renderer(lab_world, model, "12:37-sunny", options=QUIET)
+    lo, hi = model.elevation_deg
+    px_per_deg = model.width_px / 360.0
+    length = FOOTPRINT_M[2] - FOOTPRINT_M[0]
+    for x in (DOOR_X_M - 25.0, DOOR_X_M - 13.0, DOOR_X_M - 6.0, DOOR_X_M - 2.0):
+        d = DOOR_X_M - x
+        depth = renderer.render_depth(Pose2D(x, DOOR_Y_M, 0.0))
+        half_deg = math.degrees(math.atan2(DOOR_WIDTH_M / 2, d)) * 0.7
+        centre = model.width_px / 2 - 0.5  # straight ahead
+        reach = half_deg * px_per_deg
+        cols = slice(math.ceil(centre - reach), math.floor(centre + reach) + 1)
+        top = math.degrees(math.atan2(DOOR_HEIGHT_M * 0.9 - 1.3, d))  # under the lintel
+        bottom = max(math.degrees(math.atan2(0.3 - 1.3, d)), lo)
+        rows = slice(
+            round((hi - top) / (hi - lo) * model.height_px),
+            round((hi - bottom) / (hi - lo) * model.height_px),
+        )
+        seen = depth[rows, cols]
+        assert seen.size and np.isfinite(seen).all(), x
+        assert (seen > d).all() and (seen < d + length * 1.5).all(), x  # past the door
