@@ -189,11 +189,12 @@ def test_repeat_from_offset_under_other_light_with_pedestrians(
     assert m["completed"] is True
     assert m["waypoints_reached"] == m["waypoints"] >= 10
     assert m["lateral_cm"]["avg"] <= 5.0
+    # the waypoints include the first 5 m, where it converges from 30 cm off (7.1 cm seen)
     assert m["lateral_cm"]["max"] <= 15.0
     # every step counts in the route-wide figure (but the first 5 m: it started off the path,
-    # and the live metrics' first waypoints lie there)
+    # and the live metrics' first waypoints lie there); the target holds on it (5.0 cm seen)
     every = m["lateral_all_cm"]
-    assert 0.0 < every["avg"] <= every["p95"] <= every["max"]
+    assert 0.0 < every["avg"] <= every["p95"] <= every["max"] <= 10.0
     assert every["steps"] > m["waypoints"]
     assert every["skipped_start_m"] == 5.0  # it started 30 cm off the path: still converging
     exits = m["turn_exit_cm"]  # the route's 90 degree corner
@@ -477,11 +478,14 @@ def test_integral_action_learns_a_wheel_imbalance(taught: Taught) -> None:
         f"|lateral| max before / over the last 12 m: {lateral_cm[~late].max():.1f} / "
         f"{lateral_cm[late].max():.1f} cm"
     )
-    # Out of the sharp turn the robot is 7-11 cm off: in a turn the two wheels roll
+    # A known failure of the 10 cm target: out of the sharp turn the robot is 7-11 cm off
+    # (11.2 cm seen over every step, 8.1 at the waypoints): in a turn the two wheels roll
     # different distances, so a bias learnt on the straight is off by ~1.4 deg per 90 deg
     # of turn, and the parallax is blanked for 4 m after it. Elsewhere it is within ~1 cm.
-    assert m["lateral_cm"]["avg"] <= 3.0 and m["lateral_cm"]["max"] <= 15.0
-    assert lateral_cm[late].max() <= 3.0
+    assert m["lateral_cm"]["avg"] <= 3.0 and m["lateral_cm"]["max"] <= 12.0
+    every, exits = m["lateral_all_cm"], m["turn_exit_cm"]
+    assert every["max"] - 0.5 <= exits["max"] <= every["max"] <= 14.0  # worst: the turn exit
+    assert lateral_cm[~late].max() <= 14.0 and lateral_cm[late].max() <= 3.0
     bias = np.array([s.diagnostics.get("steer_bias_radpm", np.nan) for s in samples])
     assert np.isfinite(bias).all()
     # the left wheel rolls 1 / 1.03 of what it should: (1 - 1 / 1.03) / 0.588 m effective
