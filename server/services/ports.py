@@ -30,6 +30,10 @@ class SimControl(Protocol):
     def world_name(self) -> str:
         """The simulated world (recorded with the routes taught in it)."""
 
+    @property
+    def realism_name(self) -> str:
+        """The simulator's realism preset (`server.sim.realism`; recorded with the routes)."""
+
     def truth(self) -> Pose2D:
         """The robot's true pose (world frame, m and rad)."""
 

@@ -59,6 +59,7 @@ from server.services.run_start import (
     run_end_m,
 )
 from server.services.safety import SafetyStop, StallMonitor
+from server.services.sim_preset import preset_notice
 from server.services.telemetry import Telemetry
 from server.services.topics import NavTopic, ReferencesTopic, RunTopic
 from server.store import RecordNotFound, RouteStore
@@ -179,7 +180,11 @@ class RunController:
             )
         if robot_state_xy is not None and direction == "forward":
             require_not_at_teach_end(route_id, robot_state_xy, teach_end, sim=sim)
-        ref_id, notice = self._routes.references_for_run(route_id)
+        ref_id, ref_notice = self._routes.references_for_run(route_id)
+        preset = preset_notice(
+            record.world, record.info, hw.sim.realism_name if hw.sim is not None else None
+        )
+        notice = "; ".join(n for n in (ref_notice, preset) if n) or None
         route = self._routes.load(ref_id)  # localised on: the direction is found there
         run_route = route if direction == "forward" else self._routes.load(ref_id, direction)
         params = self.nav_params.with_method(method)
@@ -286,7 +291,7 @@ class RunController:
         self._on_change()
         return RunStart(
             run_id=run_id,
-            references_selected=notice is not None,
+            references_selected=ref_notice is not None,
             notice=notice,
             start_distance_m=start_m,
             start_heading_deg=plan.heading_deg,

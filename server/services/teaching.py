@@ -19,6 +19,7 @@ from server.services.params import ServiceParams
 from server.services.ports import Hardware
 from server.services.recorder import BackgroundWriter
 from server.services.run_start import TeachEnd
+from server.services.sim_preset import taught_info
 from server.services.teach import TeachSession
 from server.store import RouteStore
 
@@ -57,8 +58,11 @@ class TeachController:
             self._activity.require_idle("start teaching")
             world = hw.sim.world_name if hw.sim is not None else None
             condition = hw.sim.condition if hw.sim is not None else None
+            info = taught_info(hw.sim.realism_name if hw.sim is not None else None)
             try:
-                route_id = self.store.create_route(name, world=world, condition=condition)
+                route_id = self.store.create_route(
+                    name, world=world, condition=condition, info=info
+                )
             except ValueError as error:
                 raise InvalidRequest(str(error)) from error
             self._activity.teach = TeachSession(

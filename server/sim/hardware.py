@@ -298,6 +298,11 @@ class SimHardware(OpenCloseContext):
 
     # ------------------------------------------------------------------ simulator control
     @property
+    def realism_name(self) -> str:
+        """The realism preset's name (recorded with the routes taught on it)."""
+        return self.realism.name
+
+    @property
     def condition(self) -> str:
         return self._condition
 

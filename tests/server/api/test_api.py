@@ -363,8 +363,10 @@ def test_route_lifecycle_teach_rename_thumbnail_references_run_stop_delete(
     back = client.post("/api/sim/to_route_start", json={"route_id": route_id})
     assert back.status_code == 200 and abs(back.json()["x_m"]) < 0.05
     assert client.post("/api/sim/to_route_start", json={"route_id": 10**6}).status_code == 404
+    assert runtime.store.route(route_id).info["sim_realism"] == "campus"  # the default preset
     started = client.post("/api/runs", json={"route_id": route_id}).json()
     assert started["references_selected"] is True and "defaults" in started["notice"]
+    assert "preset" not in started["notice"]  # repeated under the preset it was taught in
     assert client.post(f"/api/runs/{started['run_id']}/stop").json()["state"] == "stopped"
 
     listed = {r["id"]: r for r in client.get("/api/routes").json()}
