@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from server.eval.experiments import world_route
 from server.eval.options import EvalOptions, job_runner, route_db_root, stack_config
 from server.eval.progress import Progress
 from server.eval.results import ExperimentResult, dumps
@@ -103,7 +104,7 @@ def run_sweeps(
         options.seed,
         {
             "quick": options.quick,
-            "route": experiments[0].route if experiments else None,
+            "route": world_route(experiments[0].route) if experiments else None,
             "route_length_m": _route_length(taught),
             "condition": experiments[0].condition.name if experiments else None,
             "break_lateral_cm": BREAK_LATERAL_CM,

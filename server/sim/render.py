@@ -728,7 +728,7 @@ class Renderer:
         if hits is not None:
             self._draw_walls(frame, geom, hits)
         if self._near_interior and gc.hb:
-            self._draw_ceiling(frame, geom, gc, x, y, cphi, sphi)
+            self._draw_ceiling(frame, geom, gc.hb, p, (cphi, sphi))
         return frame, gc, cphi, sphi
 
     def _draw_ground(
@@ -773,21 +773,15 @@ class Renderer:
                 self._lamp_lit = True
 
     def _draw_ceiling(
-        self,
-        frame: _Surfaces,
-        geom: _Geometry,
-        gc: _GeomCache,
-        x: float,
-        y: float,
-        cphi: F32,
-        sphi: F32,
+        self, frame: _Surfaces, geom: _Geometry, hb: int, at: F64, rays: tuple[F32, F32]
     ) -> None:
-        """Pixels above the horizon whose ray meets a ceiling before anything else: its
-        tiles (mip level by footprint), lit by the lamps (`server.sim.ceiling`)."""
-        hb = gc.hb
+        """Pixels above the horizon (the first `hb` rows) whose ray from `at` (x, y m) along
+        `rays` (cos, sin per column) meets a ceiling before anything else: its tiles (mip
+        level by footprint), lit by the lamps (`server.sim.ceiling`)."""
         cam_h = self.options.camera_height_m
+        x, y = float(at[0]), float(at[1])
         hits = ceiling_hits(
-            self._roofs, x, y, cphi, sphi, geom.tan_el[:hb], cam_h, frame.depth[:hb]
+            self._roofs, x, y, *rays, geom.tan_el[:hb], cam_h, frame.depth[:hb]
         )
         if hits is None:
             return
@@ -804,12 +798,12 @@ class Renderer:
         lvl = np.clip(lvl, 0, self._atlas.opaque.shape[0] - 1).astype(np.int32)
         mat = hits.material
         base = (self._opq_y0[mat] * aw + self._opq_x0[mat]).astype(np.int32)
-        at = hits.index  # rows above the horizon come first: the same flat index
-        frame.tex.reshape(-1)[at] = base + lvl * (ah * aw) + iy * aw + ix
+        flat = hits.index  # rows above the horizon come first: the same flat index
+        frame.tex.reshape(-1)[flat] = base + lvl * (ah * aw) + iy * aw + ix
         for plane, value in ((frame.direct, 0.0), (frame.ambient, 0.0), (frame.lamp, 1.0)):
-            plane.reshape(-1)[at] = value
-        frame.depth.reshape(-1)[at] = hits.t_m
-        frame.wall.reshape(-1)[at] = CEILING
+            plane.reshape(-1)[flat] = value
+        frame.depth.reshape(-1)[flat] = hits.t_m
+        frame.wall.reshape(-1)[flat] = CEILING
         self._lamp_lit = True
 
     def _wall_hits(
