@@ -11,7 +11,7 @@ route ends 6 m into the hall. Everything inside is lit by the lab's lamps
 (`LAMP_BGR`, the same in every weather, about 4 stops below a sunny day) and none of it by
 the sun or the sky; the renderer's auto-gain (a 1.2 s lag) meters the whole view, so it lags
 across the door in both directions. From more than `INTERIOR_RANGE_M` away the renderer
-skips the interior and a dark stand-in fills the doorway.
+skips the interior and a stand-in, lamp-lit like the corridor behind it, fills the doorway.
 
 Nothing here imports the world: the layout is returned as plain specs for its builder.
 """

@@ -17,10 +17,10 @@ Per frame (see `../shared/notes/simulator.md` section 2 for the design):
    through the camera file model (the exact inverse of `core.camera.CameraModel`'s unwarp),
    a little mirror wobble, sensor noise that grows with gain, and a real JPEG round trip.
 7. indoors (`World.roofs`, `server.sim.lab`): near an interior its walls and furniture are
-   drawn too (more hits kept per column under a roof), a ray that rises above every wall
-   under a roof meets the ceiling (`server.sim.ceiling`), and floors, interior walls and
-   ceilings are lit by the world's lamps instead of the sun and the sky; far from it a
-   dark stand-in fills the doorway.
+   drawn too (more hits kept per column, since a ray through its door meets lintels and
+   furniture first), a ray that rises above every wall under a roof meets the ceiling
+   (`server.sim.ceiling`), and floors, interior walls and ceilings are lit by the world's
+   lamps instead of the sun and the sky; far from it a lamp-lit stand-in fills the doorway.
 8. optional realism (raw frames only, all off by default): the camera tilted by the
    terrain under the robot (`server.sim.terrain`), vibration, motion blur and rolling
    shutter (`server.sim.camera_motion`, before the donut warp), exposure and white-balance
@@ -75,8 +75,8 @@ class RenderOptions:
     margin_deg : elevation rendered beyond the camera model's range on each side (deg).
     raw_shape : (height, width) of the raw frame (px).
     wall_range_m, billboard_range_m : culling distances (m).
-    k_hits : nearest wall hits kept per column (`k_hits_indoor` under a roof, where the
-        furniture of a room stands in front of its walls).
+    k_hits : nearest wall hits kept per column (`k_hits_indoor` near an interior, where
+        lintels and the furniture of a room stand in front of its walls).
     gain_tau_s : auto-gain time constant (s).
     jpeg_quality : JPEG round-trip quality (None: no JPEG).
     wobble_px : mirror-centre wobble amplitude (px).
