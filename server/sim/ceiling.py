@@ -61,8 +61,9 @@ def ceiling_hits(
         if rise <= 0:
             continue
         t = np.where(up, np.float32(rise) / np.maximum(tan_el, 1e-4), np.inf).astype(np.float32)
-        hx = x_m + t[:, None] * cos_phi[None, :]
-        hy = y_m + t[:, None] * sin_phi[None, :]
+        with np.errstate(invalid="ignore"):  # inf x 0 (a level ray due north): NaN, no hit
+            hx = x_m + t[:, None] * cos_phi[None, :]
+            hy = y_m + t[:, None] * sin_phi[None, :]
         x0, y0, x1, y1 = roofs.rect[k]
         inside = (hx >= x0) & (hx <= x1) & (hy >= y0) & (hy <= y1)
         tt = np.broadcast_to(t[:, None], depth.shape)

@@ -102,8 +102,11 @@ def test_every_route_junction_place_and_the_mission_plan_are_drawn(
     shown: tuple[LiveView, Feed],
 ) -> None:
     live, feed = shown
-    assert _wait(lambda: "/network/labels/place_3" in _nodes(live))  # the last one drawn
-    nodes = _nodes(live)
+    # one snapshot holding all of it: the drawing thread adds the places and their labels,
+    # then the junctions, so a label alone does not say the junctions are there yet
+    network = {"/network/routes/1", "/network/routes/2", "/network/junctions",
+               "/network/places", "/network/labels/place_3"}  # fmt: skip
+    nodes = _drawn(live, network)
     assert _ends(nodes["/network/routes/1"]) == ([0.0, 0.0], [10.0, 0.0])
     assert _ends(nodes["/network/routes/2"]) == ([4.0, 0.0], [4.0, 5.0])  # chained, north
     junctions = np.asarray(nodes["/network/junctions"].points)
