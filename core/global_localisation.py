@@ -64,7 +64,13 @@ from core.icc import (
     template_energy,
     template_spectrum,
 )
-from core.image import normalise_patches, normalised_strip, strip_geometry, strip_source_cols
+from core.image import (
+    normalise_patches,
+    normalised_strip,
+    strip_geometry,
+    strip_source_cols,
+    template_rows,
+)
 from core.parallax import rear_offset, rear_rows
 from core.params import ImageParams, NavParams
 from core.route import Route
@@ -212,7 +218,7 @@ class RouteIndex:
         spacing_m = self.settings.coarse_spacing_m
         self.route = route
         self.params = params
-        self.rows = top_rows(route.panorama_height, self.settings)
+        self.rows = top_rows(route.panorama_height, self.settings, params.image)
         geom = strip_geometry(route.panorama_width, params.image)
         d = route.distances_m
         marks = np.arange(0.0, route.length_m + 1e-9, spacing_m)
@@ -361,9 +367,11 @@ def localise(
     )
 
 
-def top_rows(height: int, s: LocaliseParams) -> slice:
-    """The top rows that count (an even number, at least 2)."""
-    return slice(0, max(2, round(height * s.rows_fraction) // 2 * 2))
+def top_rows(height: int, s: LocaliseParams, image: ImageParams) -> slice:
+    """The top rows that count (an even number, at least 2), within those the frontal
+    templates keep (`ImageParams.template_rows`)."""
+    n = max(2, round(height * s.rows_fraction) // 2 * 2)
+    return slice(0, min(n, max(2, template_rows(height, image).stop // 2 * 2)))
 
 
 def _relative_deg(route: Route, result: _Fine) -> float:
@@ -467,7 +475,7 @@ def _fine(
     refs = np.arange(lo, max(hi, lo + 1))
     geom = strip_geometry(route.panorama_width, ip)
     turned = np.roll(panorama, -shift_px, axis=1)
-    rows = top_rows(route.panorama_height, s)
+    rows = top_rows(route.panorama_height, s, ip)
     curves, lags, heights = peak_heights(
         turned, lambda i: route.template(i, ip), refs, ip, params, rows
     )

@@ -36,7 +36,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from core.image import StripGeometry, measurement_strip, normalise_patches, strip_geometry
+from core.image import (
+    StripGeometry,
+    measurement_strip,
+    normalise_patches,
+    reference_template,
+    strip_geometry,
+)
 from core.params import IccParams, ImageParams
 
 F32 = NDArray[np.float32]
@@ -360,7 +366,7 @@ def match_panoramas(
     g = strip_geometry(reference.shape[1], image_params)
     ref_norm = normalise_patches(reference, image_params)
     cur_norm = normalise_patches(current, image_params)
-    template = ref_norm[:, g.template_cols] * g.weight[None, :]
+    template = reference_template(ref_norm, image_params)
     curves = icc(template[None], measurement_strip(cur_norm, image_params), g)
     mask = find_peaks(curves, peak_half_window(icc_params, g.deg_per_px))
     scores = np.where(mask, curves, -np.inf)

@@ -226,21 +226,32 @@ def strip_geometry(width: int, params: ImageParams) -> StripGeometry:
     )
 
 
+def template_rows(height: int, params: ImageParams) -> slice:
+    """Rows of a `height`-row panorama that templates and measurement strips keep: the top
+    `params.template_rows` (all when 0; `ImageParams.template_rows`)."""
+    n = params.template_rows
+    return slice(0, height if n == 0 else min(n, height))
+
+
 def reference_template(normalised: F32, params: ImageParams) -> F32:
-    """(H, Wt) float32 template: frontal 180 deg of a normalised panorama x Gaussian weight."""
+    """(Ht, Wt) float32 template: frontal 180 deg of a normalised panorama x Gaussian weight,
+    its top `template_rows`."""
     if normalised.ndim != 2:
         raise ValueError(f"normalised panorama must be 2-D, got shape {normalised.shape}")
     g = strip_geometry(normalised.shape[1], params)
-    out: F32 = normalised[:, g.template_cols] * g.weight[None, :]
+    rows = template_rows(normalised.shape[0], params)
+    out: F32 = normalised[rows, g.template_cols] * g.weight[None, :]
     return out
 
 
 def measurement_strip(normalised: F32, params: ImageParams) -> F32:
-    """(H, Wt + 2 s) float32 strip: frontal 180 deg +/- the search range (wraps)."""
+    """(Ht, Wt + 2 s) float32 strip: frontal 180 deg +/- the search range (wraps), its top
+    `template_rows`."""
     if normalised.ndim != 2:
         raise ValueError(f"normalised panorama must be 2-D, got shape {normalised.shape}")
     g = strip_geometry(normalised.shape[1], params)
-    out: F32 = np.ascontiguousarray(normalised[:, g.strip_cols])
+    rows = template_rows(normalised.shape[0], params)
+    out: F32 = np.ascontiguousarray(normalised[rows, g.strip_cols])
     return out
 
 
@@ -280,13 +291,14 @@ def take_columns(image: F32, runs: tuple[slice, ...], rows: slice = slice(None))
 
 
 def normalised_strip(source: NDArray[np.uint8], params: ImageParams) -> F32:
-    """(H, Wm) normalised measurement strip from its `strip_source_cols` pixels (H, Wm + 2m).
+    """(Ht, Wm) normalised measurement strip from its `strip_source_cols` pixels (H, Wm + 2m),
+    its top `template_rows` (normalised over the full height first).
 
     Equals `measurement_strip(normalise_patches(panorama))` at a fraction of the cost.
     """
     m = params.patch_px // 2
     norm = normalise_patches(source, params, wrap=False)
-    out: F32 = norm[:, m : norm.shape[1] - m]
+    out: F32 = norm[template_rows(norm.shape[0], params), m : norm.shape[1] - m]
     return out
 
 

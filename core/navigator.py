@@ -55,6 +55,7 @@ from core.image import (
     strip_geometry,
     strip_source_cols,
     take_columns,
+    template_rows,
     unwarp,
 )
 from core.localisation import Belief
@@ -434,10 +435,12 @@ class Navigator:
             unwarp_map.select_columns(self._src_cols) if unwarp_map is not None else None
         )
         self._strip_runs = column_runs(self._geom.strip_cols)
+        #: the panorama rows the frontal templates and strips keep (`ImageParams.template_rows`)
+        self._front_rows = template_rows(route.panorama_height, ip)
         self._half_window = peak_half_window(params.icc, self._geom.deg_per_px)
         capacity = max(40, 2 * params.icc.n_references)
         self._bank = _SpectrumBank(
-            route.n_references, route.panorama_height, self._geom,
+            route.n_references, self._front_rows.stop, self._geom,
             lambda i: route.template(i, ip), capacity,
         )
         width = route.panorama_width
@@ -448,7 +451,7 @@ class Navigator:
         #: one bank per experience, [0] the teaching's
         self._banks: tuple[_SpectrumBank, ...] = (self._bank, *(
             _SpectrumBank(
-                route.n_references, route.panorama_height, self._geom, front_template(exp),
+                route.n_references, self._front_rows.stop, self._geom, front_template(exp),
                 capacity,
             )
             for exp in experiences
@@ -712,7 +715,9 @@ class Navigator:
             rear = self._rear
             rear_strip = take_columns(norm, rear.strip_runs, rear.rows)
             rear_meas = measurement_spectrum(rear_strip, rear.geometry)
-            meas = measurement_spectrum(take_columns(norm, self._strip_runs), self._geom)
+            meas = measurement_spectrum(
+                take_columns(norm, self._strip_runs, self._front_rows), self._geom
+            )
         if rear_meas is None:
             meas = measurement_spectrum(normalised_strip(source, self.params.image), self._geom)
         if self.params.method == "matsumoto":

@@ -38,10 +38,11 @@ def rear_offset(width: int) -> int:
 
 
 def rear_image_params(image: ImageParams, rear_fov_deg: float) -> ImageParams:
-    """Image parameters of the rear template: the frontal ones with the rear width (deg)."""
+    """Image parameters of the rear template: the frontal ones with the rear width (deg) and
+    every row (the rear keeps its own, `rear_rows`)."""
     if rear_fov_deg <= 0:
         raise ValueError("rear_fov_deg is 0: no rear template")
-    return replace(image, template_fov_deg=float(rear_fov_deg))
+    return replace(image, template_fov_deg=float(rear_fov_deg), template_rows=0)
 
 
 def rear_rows(height: int, params: ParallaxParams) -> slice:

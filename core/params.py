@@ -52,6 +52,15 @@ class ImageParams:
     weight_sigma_deg: float = 30.0
     """Standard deviation of the Gaussian azimuth weight on templates (deg). Ours: the
     paper says "Gaussian, 1 at 0 deg, -> 0 at +/-90 deg"; 30 deg gives 0.011 at 90 deg."""
+    template_rows: int = 50
+    """Rows from the top of the panorama that the frontal templates and measurement strips
+    use (px; 0 = all, the paper's full height). Ours, like `ParallaxParams.rear_rows`: the
+    default 360 x 70 panorama spans +20 deg to -50 deg, so 50 rows keep elevations above
+    -30 deg. Below that, ahead of the robot when it drives away from the sun, lies its own
+    shadow: a feature fixed to the robot that turns with the sun between teaching and
+    repeating and pulls the frontal ICC peak towards itself. On the lab route at 12:46
+    (taught 12:37, seed 0) that held a lateral offset growing to 53 cm before the corner;
+    with 50 rows the run stays within 12 cm (40 rows: 15, 60: 29)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):
@@ -62,6 +71,10 @@ class ImageParams:
         if not 0 < self.search_deg <= 90:
             raise ValueError("image.search_deg must be in (0, 90]")
         require_positive("image.weight_sigma_deg", self.weight_sigma_deg)
+        if not (isinstance(self.template_rows, int) and self.template_rows >= 0):
+            raise ValueError(
+                f"image.template_rows must be an int >= 0, got {self.template_rows!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,17 +128,17 @@ class LocalisationParams:
     window_half_m: float = 1.75
     """Half-width of the local window kept around the mode (m); states outside hold zero
     probability. Ours: +/-1.75 m = the span of 11 references 35 cm apart."""
-    observe_with_pending: bool = False
+    observe_with_pending: bool = True
     """Evaluate the observation at each state's distance plus the travel still pending
-    (where the shifted belief says the robot is). Ours; False, the form the README's tables
-    come from, evaluates it at the state distances, so a well-localised belief gets the
+    (where the shifted belief says the robot is). Ours; False (the form before issue 17's
+    re-run) evaluates it at the state distances, so a well-localised belief gets the
     pending travel twice: on recorded mission legs replayed open loop the along-route
     estimate ran 2.6-2.9 cm ahead of the truth on average (0.1-0.5 cm with True)."""
-    estimate: Estimate = "mode"
+    estimate: Estimate = "local_mean"
     """Along-route estimate from the belief, plus the pending travel: ``"mode"`` (the
-    paper's most likely state, on the 7 cm grid) or ``"local_mean"`` (ours: the mean of the
-    states within `estimate_radius_states` of the mode, continuous, so it does not jump a
-    whole state between frames)."""
+    paper's most likely state, on the 7 cm grid) or ``"local_mean"`` (ours, the default:
+    the mean of the states within `estimate_radius_states` of the mode, continuous, so it
+    does not jump a whole state between frames)."""
     estimate_radius_states: int = 3
     """Half-width of the local mean's neighbourhood (states) with ``estimate="local_mean"``."""
 
@@ -346,6 +359,16 @@ def _group_from_dict(cls: type[_G], name: str, data: Any) -> _G:
     return cls(**coerced)
 
 
+#: Parameters added (or given a new default) after recordings began, with the value they
+#: had before: a recording that lacks one ran with that value (`NavParams.from_recorded`).
+#: `template_rows` came with issue 17 (the paper's full height before); the localisation's
+#: two options became the defaults with issue 17's re-run (and were recorded from issue 16).
+BEFORE_ADDED: dict[str, dict[str, Any]] = {
+    "image": {"template_rows": 0},
+    "localisation": {"observe_with_pending": False, "estimate": "mode"},
+}
+
+
 @dataclass(frozen=True, slots=True)
 class NavParams:
     """Every navigation parameter, grouped; `NavParams()` = the paper's defaults."""
@@ -364,6 +387,19 @@ class NavParams:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {self.method!r}")
+
+    @classmethod
+    def from_recorded(cls, data: dict[str, Any]) -> NavParams:
+        """The parameters a recording (a run's `to_dict()`) ran with: `from_dict`, but a key
+        added after the recording was made takes the value in force before it existed
+        (`BEFORE_ADDED`), so an older run replays as it ran."""
+        if not isinstance(data, dict):
+            raise ValueError("parameters must be a mapping")
+        filled: dict[str, Any] = dict(data)
+        for group, before in BEFORE_ADDED.items():
+            if isinstance(filled.get(group), dict):
+                filled[group] = {**before, **filled[group]}
+        return cls.from_dict(filled)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> NavParams:

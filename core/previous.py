@@ -10,7 +10,7 @@ banks (templates are built by `core.route` with the current `normalise_patches`,
 bit-identical), localisation, the Kalman filter and the controller. Do not optimise this
 module: its job is to stay what the code was. (Its along-route estimate goes through
 `core.localisation.estimate_distance_m` like the navigator's: that is localisation, which is
-shared, and with the default parameters it is the mode + pending of before, bit for bit.)
+shared, and with `estimate="mode"` it is the mode + pending of before, bit for bit.)
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from core import localisation as loc
 from core import orientation as ori
 from core import parallax as par
 from core.icc import _inverse_basis, fit_peak_at, measurement_spectrum
-from core.image import F32, StripGeometry, _window_counts, check_image, unwarp
+from core.image import F32, StripGeometry, _window_counts, check_image, template_rows, unwarp
 from core.matsumoto import relocalise
 from core.navigator import (
     _RAD2_PER_DEG2,
@@ -119,10 +119,11 @@ def normalise_patches(
 
 
 def normalised_strip(source: NDArray[np.uint8], params: ImageParams) -> F32:
-    """(H, Wm) normalised measurement strip from its `strip_source_cols` pixels (H, Wm + 2m)."""
+    """(Ht, Wm) normalised measurement strip from its `strip_source_cols` pixels (H, Wm + 2m),
+    its top `template_rows`."""
     m = params.patch_px // 2
     norm = normalise_patches(source, params, wrap=False)
-    out: F32 = norm[:, m : norm.shape[1] - m]
+    out: F32 = norm[template_rows(norm.shape[0], params), m : norm.shape[1] - m]
     return out
 
 
@@ -219,7 +220,7 @@ class PreviousNavigator(Navigator):
             norm = normalise_patches(pano, self.params.image)
             rear = self._rear
             rear_meas = measurement_spectrum(norm[rear.rows, rear.strip_cols], rear.geometry)
-            meas = measurement_spectrum(norm[:, self._geom.strip_cols], self._geom)
+            meas = measurement_spectrum(norm[self._front_rows, self._geom.strip_cols], self._geom)
         if rear_meas is None:
             meas = measurement_spectrum(normalised_strip(source, self.params.image), self._geom)
         if self.params.method == "matsumoto":

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.errors import InvalidRoute
-from core.image import normalise_patches, strip_geometry
+from core.image import normalise_patches, strip_geometry, template_rows
 from core.parallax import rear_image_params, rear_offset
 from core.params import ImageParams, NavParams
 from core.references import ArraySource, ReferenceSource
@@ -277,7 +277,7 @@ class Route:
         return float(b - a) / (2.0 * half_window_m)
 
     def template(self, index: int, params: ImageParams) -> NDArray[np.float32]:
-        """(H, Wt) float32 weighted, normalised template of reference `index`."""
+        """(Ht, Wt) float32 weighted, normalised template of reference `index`."""
         self._check_params(params)
         return self._weighted(self.references.front(index, index + 1)[0], params)
 
@@ -320,12 +320,14 @@ class Route:
 def weighted_template(
     strip: NDArray[np.uint8], params: ImageParams, panorama_width: int
 ) -> NDArray[np.float32]:
-    """(H, Wt) float32 weighted, normalised template from a stored template region
-    (`crop_strips`) of a panorama `panorama_width` columns wide."""
+    """(Ht, Wt) float32 weighted, normalised template from a stored template region
+    (`crop_strips`) of a panorama `panorama_width` columns wide: its top `template_rows`,
+    normalised over the full height first."""
     m = params.patch_px // 2
     norm = normalise_patches(strip, params, wrap=False)
     g = strip_geometry(panorama_width, params)
-    out: NDArray[np.float32] = norm[:, m : norm.shape[1] - m] * g.weight[None, :]
+    rows = template_rows(norm.shape[0], params)
+    out: NDArray[np.float32] = norm[rows, m : norm.shape[1] - m] * g.weight[None, :]
     return out
 
 

@@ -132,7 +132,7 @@ def find_stretch(
     # the panorama turned back by the heading found: the frontal template where it matched
     shift_px = round(found.shift_deg / geom.deg_per_px)
     turned = np.roll(panorama, -shift_px, axis=1)
-    rows = top_rows(route.panorama_height, ls)
+    rows = top_rows(route.panorama_height, ls, ip)
     front = peak_heights(turned, lambda i: route.template(i, ip), refs, ip, params, rows)[2]
     rear = np.full(refs.shape[0], -np.inf)
     if route.has_rear:

@@ -76,7 +76,7 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--groups",
         help="comma-separated subset of the groups: quick, lighting, ground_truth, occlusion, "
-        "long, odometry, network, experiences, selection",
+        "long, indoor (needs --realism campus), odometry, network, experiences, selection",
     )
     parser.add_argument(
         "--only", help="comma-separated experiment names, e.g. ground_truth/8,long/1"

@@ -76,10 +76,6 @@ class ServiceParams:
         at the along-route estimate. Deviation from the paper (pure Eq. 16): a proportional
         law alone lags a turn by omega_ref / kappa (17 deg in a 1 m radius turn at 0.45 m/s),
         which leaves the robot ~30 cm outside the taught path after a 90 deg corner.
-    own_end_estimate:
-        A Zhang-Kleeman run with its own end (`to_m`, a mission leg) reads its along-route
-        estimate with the localisation's sub-state options on, whatever the configured
-        navigation parameters say (`server.services.run_start.own_end_params`).
     """
 
     deadman_s: float = 0.35
@@ -108,7 +104,6 @@ class ServiceParams:
     sim_time: Literal["lockstep", "free"] = "lockstep"
     reconnect_s: float = 2.0
     turn_feedforward: bool = True
-    own_end_estimate: bool = True
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)

@@ -25,7 +25,6 @@ from server.services.experiences import load_experiences
 from server.services.params import ServiceParams
 from server.services.references import load_route
 from server.services.run import DECIDED_FINISHES, Decision, decide
-from server.services.run_start import own_end_params
 from server.services.safety import SafetyStop
 from server.store import RecordNotFound, RouteStore, RunSample
 from server.store.db import RunRecord
@@ -232,9 +231,7 @@ def replay_run(
         else ServiceParams.from_dict(rec.info.get("service_params", {}))
     )
     if nav_params is None:
-        nav_params = NavParams.from_dict(rec.params)
-    elif rec.info.get("end_m") is not None:
-        nav_params = own_end_params(nav_params, sparams)  # as a live run to its own end
+        nav_params = NavParams.from_recorded(rec.params)
     route = load_route(  # a reverse run's reverse route (`core.reverse`)
         store, rec.reference_set_id, direction=rec.info.get("direction", "forward")
     )

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,7 +39,6 @@ from core.start_check import StartCheck, check_start
 from core.start_stretch import StretchParams, localise_on_stretch
 from core.turn_in_place import turn_for
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
-from server.services.params import ServiceParams
 
 #: A robot within this distance (m, odometry) of where teaching ended has not left the end.
 STILL_AT_END_M = 0.5
@@ -287,23 +286,6 @@ def plan_start(
 MIN_RUN_M = 0.5
 #: A `to_m` this little (m) beyond the route's last reference is its end.
 END_SNAP_M = 0.5
-
-
-def own_end_params(params: NavParams, service: ServiceParams) -> NavParams:
-    """The navigation parameters of a Zhang-Kleeman run that stops at its own end (`to_m`:
-    a mission leg); `params` as they are with `service.own_end_estimate` off.
-
-    It stops where its along-route estimate says, so it reads that estimate as the
-    localisation's options of ours give it: observed at the pending travel and read as the
-    local mean (`core.params.LocalisationParams`; README, "The along-route estimate of a run
-    with its own end"). Runs to the route's end keep the parameters as configured until
-    the whole matrix is re-run with these options. The Matsumoto baseline reads no belief:
-    its parameters are returned as they are.
-    """
-    if params.method != "zk" or not service.own_end_estimate:
-        return params
-    loc = replace(params.localisation, observe_with_pending=True, estimate="local_mean")
-    return replace(params, localisation=loc)
 
 
 def run_end_m(

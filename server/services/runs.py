@@ -53,7 +53,6 @@ from server.services.run import RunSession, check_stops
 from server.services.run_start import (
     RouteLocaliser,
     TeachEnd,
-    own_end_params,
     plan_start,
     require_not_at_teach_end,
     run_end_m,
@@ -188,8 +187,6 @@ class RunController:
         route = self._routes.load(ref_id)  # localised on: the direction is found there
         run_route = route if direction == "forward" else self._routes.load(ref_id, direction)
         params = self.nav_params.with_method(method)
-        if to_m is not None:
-            params = own_end_params(params, self.params)
         from core.navigator import Navigator  # lazy: the navigator pulls in the whole core
 
         if direction == "reverse" and isinstance(experiences, list) and experiences:

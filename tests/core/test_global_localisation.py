@@ -123,13 +123,15 @@ def test_property_a_rolled_reference_is_found_where_it_was_taught(
     ref: int, roll_px: int,
 ) -> None:
     """Any reference turned by any whole number of columns: found at its distance, the
-    direction and heading of the turn."""
+    direction and heading of the turn (at exactly 90 deg, forward +90 and reverse -90 are
+    the same pose: either is right)."""
     panos, d = panoramas
     found = localise(route, np.roll(panos[ref], roll_px, axis=1), PARAMS, index=index)
     turn = wrap_deg(roll_px * 360 / panos.shape[2])
     assert found.on_route
     assert found.distance_m == pytest.approx(d[ref], abs=0.1)
-    assert found.direction == ("forward" if abs(turn) <= 90 else "reverse")
+    if abs(turn) != 90:
+        assert found.direction == ("forward" if abs(turn) < 90 else "reverse")
     expected = turn if found.direction == "forward" else wrap_deg(turn - 180.0)
     assert abs(wrap_deg(found.heading_deg - expected)) < 0.1
 

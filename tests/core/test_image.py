@@ -114,8 +114,13 @@ def test_template_and_strip_geometry_match_the_paper() -> None:
     # Gaussian weight: 1 at 0 deg, ~0 at +/-90 deg
     assert g.weight.max() == pytest.approx(1.0, abs=2e-3)
     assert g.weight[0] < 0.02 and g.weight[-1] < 0.02
+    tpl = reference_template(np.ones((70, 360), np.float32), ImageParams(template_rows=0))
+    assert tpl.shape == (70, 180)  # the paper's full height
     tpl = reference_template(np.ones((70, 360), np.float32), ImageParams())
-    assert tpl.shape == (70, 180)
+    strip = measurement_strip(np.ones((70, 360), np.float32), ImageParams())
+    assert tpl.shape == (50, 180) and strip.shape == (50, 256)  # above -30 deg (ours)
+    with pytest.raises(ValueError, match="template_rows"):
+        ImageParams(template_rows=-1)
 
 
 def _camera(**kw: object) -> CameraModel:

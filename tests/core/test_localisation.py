@@ -25,7 +25,9 @@ from core.params import LocalisationParams
 
 F64 = NDArray[np.float64]
 
-LP = LocalisationParams()
+#: The paper's form: the observation at the state distances, the estimate at the mode (the
+#: loop oracle's; the tests of our two options switch them on from here).
+LP = LocalisationParams(observe_with_pending=False, estimate="mode")
 
 
 # ----------------------------------------------------------------- loop-form oracle
@@ -114,7 +116,7 @@ class LoopFilter:
 
 def test_loop_form_filter_equals_the_vectorised_filter() -> None:
     rng = np.random.default_rng(0)
-    params = LocalisationParams(odometry_sigma_per_sqrt_m=0.08, score_power=3.0)
+    params = dataclasses.replace(LP, odometry_sigma_per_sqrt_m=0.08, score_power=3.0)
     length = 12.0
     loop = LoopFilter(length, params)
     belief = initial_belief(length, params)
@@ -172,7 +174,7 @@ def test_prediction_waits_until_travel_exceeds_one_state() -> None:
 
 
 def test_prediction_blurs_with_distance() -> None:
-    params = LocalisationParams(odometry_sigma_per_sqrt_m=0.1)
+    params = dataclasses.replace(LP, odometry_sigma_per_sqrt_m=0.1)
     belief = initial_belief(20.0, params, start_distance_m=5.0)
     moved = predict(belief, 2.0, params)
     d = moved.distances_m()
@@ -203,7 +205,7 @@ def test_observation_moves_the_belief_to_the_best_matching_references() -> None:
 
 @pytest.mark.parametrize("power", [1.0, 20.0])
 def test_likelihood_normalise_plus_constant_renormalise(power: float) -> None:
-    params = LocalisationParams(score_power=power)  # 1.0 = the paper's formula
+    params = dataclasses.replace(LP, score_power=power)  # 1.0 = the paper's formula
     states = np.array([0.0, 0.07, 0.14, 0.21])
     lik = state_likelihood(states, np.array([0.0, 0.21]), np.array([0.0, 0.3]), params)
     s = np.array([0.0, 0.1, 0.2, 0.3]) ** power

@@ -19,7 +19,7 @@ from core.steering import add_curvature
 from core.types import STOP, OdometryIncrement
 from tests.core.synthetic import ROUTE_LENGTH_M as LENGTH
 from tests.core.synthetic import ROUTE_SPACING_M as SPACING
-from tests.core.synthetic import FeatureWorld
+from tests.core.synthetic import FeatureWorld, straight_route_panoramas
 
 
 def _odom(distance: float, dtheta: float = 0.0) -> OdometryIncrement:
@@ -303,3 +303,58 @@ def test_prefetch_changes_no_result_and_leaves_the_step_no_spectra_to_build(
             break
     assert plain.spectra_built > 20  # the plain navigator built its spectra in its steps
     assert built_in_steps == 0
+
+
+def _with_shadow(pano: np.ndarray, col: int, cut: int) -> np.ndarray:
+    """`pano` with a dark textured patch, fixed to the robot, on the ground rows from `cut`
+    at columns col..col + 40 (like the robot's own shadow ahead)."""
+    out = pano.copy()
+    texture = np.random.default_rng(2).integers(0, 60, (pano.shape[0] - cut, 40))
+    out[cut:, col : col + 40] = texture.astype(np.uint8)
+    return out
+
+
+@pytest.mark.parametrize("template_rows", [0, 40])
+def test_the_frontal_template_ignores_the_ground_below_its_rows(
+    world: FeatureWorld, template_rows: int
+) -> None:
+    """A feature fixed to the robot on the ground ahead (its shadow), taught at one bearing
+    and seen 4 deg turned (the sun moved), beyond the normalisation's reach below
+    `template_rows`, leaves the frontal shift unchanged; with all rows (the paper's
+    template) it pulls the shift towards its own turn."""
+    h = world.panorama(0.0, 0.0, 0.0).shape[0]
+    cut = template_rows + NavParams().image.patch_px // 2 if template_rows else h // 2
+    params = replace(NavParams(), image=replace(NavParams().image, template_rows=template_rows))
+    panos, d = straight_route_panoramas(world)
+    route = Route.from_panoramas(np.stack([_with_shadow(p, 170, cut) for p in panos]), d, params)
+    x = float(d[10])
+    pano = world.panorama(x, 0.0, 0.0)
+    nav = Navigator(route, params)
+    steps = [
+        nav.step(nav.initial_state(x), _with_shadow(pano, col, cut), _odom(0.05))
+        for col in (170, 174)
+    ]
+    still, turned = (out.diagnostics.theta_a_rad for _, out in steps)
+    if template_rows:
+        assert turned == pytest.approx(still, abs=1e-7)
+        assert steps[1][0].distance_m == pytest.approx(steps[0][0].distance_m, abs=1e-9)
+    else:
+        assert abs(math.degrees(turned - still)) > 0.1  # 0.16 deg seen
+
+
+def test_a_recording_without_a_newer_parameter_replays_with_its_value_from_before() -> None:
+    """`NavParams.from_recorded`: a key the recording lacks takes the value in force before
+    it was added (`BEFORE_ADDED`); one it holds, and every other group, stay as recorded."""
+    old = NavParams().to_dict()
+    del old["image"]["template_rows"]
+    del old["localisation"]["observe_with_pending"], old["localisation"]["estimate"]
+    old["steering"]["gain"] = 0.7
+    recorded = NavParams.from_recorded(old)
+    assert recorded.image.template_rows == 0  # the paper's full height, as it ran
+    loc = recorded.localisation
+    assert (loc.observe_with_pending, loc.estimate) == (False, "mode")
+    assert recorded.steering.gain == 0.7
+    assert NavParams.from_dict(old).image.template_rows == NavParams().image.template_rows
+    assert NavParams.from_recorded(NavParams().to_dict()) == NavParams()  # a new recording
+    with pytest.raises(ValueError, match="mapping"):
+        NavParams.from_recorded([])  # type: ignore[arg-type]

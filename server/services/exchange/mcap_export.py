@@ -296,7 +296,7 @@ def _replayed(
     from core.navigator import Navigator
     from core.types import OdometryIncrement
 
-    nav = Navigator(load_route(store, reference_set_id), NavParams.from_dict(params))
+    nav = Navigator(load_route(store, reference_set_id), NavParams.from_recorded(params))
     state = recorded_start(nav, info)
     out: list[Any] = []
     identical = True

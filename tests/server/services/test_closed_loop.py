@@ -12,7 +12,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -229,9 +229,9 @@ def test_replay_reproduces_the_recorded_decisions(taught: Taught, repeat: RunInf
     assert report.frames == repeat.frames > 100
     assert report.identical, report.first
     assert report.recorded_finish == report.replayed_finish == "completed"
-    # a run to the route's end keeps the configured (the paper's) along-route estimate
+    # the run recorded the parameters it ran with: the sub-state estimate, the default
     loc = taught.runtime.store.run(repeat.id).params["localisation"]
-    assert (loc["observe_with_pending"], loc["estimate"]) == (False, "mode")
+    assert (loc["observe_with_pending"], loc["estimate"]) == (True, "local_mean")
 
 
 def test_telemetry_streams_while_idle(taught: Taught) -> None:
@@ -419,18 +419,19 @@ def test_a_run_told_where_to_stop_stops_there(taught: Taught) -> None:
     along = float(rest.s_m[0]) - goal_s
     print(f"\nstopped {100 * along:+.1f} cm from 10 m of route distance ({goal_s:.3f} m of path)")
     assert abs(along) <= 0.06
-    # it stopped on the sub-state estimate (`own_end_params`), recorded with the run
-    loc = rt.store.run(run_id).params["localisation"]
-    assert (loc["observe_with_pending"], loc["estimate"]) == (True, "local_mean")
     # the replay re-makes every decision, the stop at the run's own end included
     report = replay_run(rt.store, run_id)
     assert report.identical, report.first
     assert report.recorded_finish == report.replayed_finish == "completed"
-    # given the configured parameters, the replay reads them as the live run did; with the
-    # services' switch off it replays the paper's mode, and the decisions differ
+    # given the defaults it ran with, the replay is the same; given the paper's mode and
+    # bare observation, the decisions differ
     assert replay_run(rt.store, run_id, nav_params=NavParams()).identical
-    off = ServiceParams(waypoint_settle_m=SETTLE_M, own_end_estimate=False)
-    assert not replay_run(rt.store, run_id, nav_params=NavParams(), params=off).identical
+    paper = replace(
+        NavParams().localisation, observe_with_pending=False, estimate="mode"
+    )
+    assert not replay_run(
+        rt.store, run_id, nav_params=replace(NavParams(), localisation=paper)
+    ).identical
 
 
 def test_operator_stop_and_no_teleop_while_repeating(taught: Taught) -> None:

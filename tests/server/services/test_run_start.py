@@ -15,11 +15,9 @@ from core.lateral_check import LateralCheck
 from core.params import NavParams
 from core.route import Route
 from server.services.errors import Conflict, InvalidRequest, NotAtStart
-from server.services.params import ServiceParams
 from server.services.run_start import (
     RouteLocaliser,
     StartPlan,
-    own_end_params,
     plan_start,
     run_end_m,
 )
@@ -205,11 +203,3 @@ def test_a_completed_run_says_where_it_ended_on_the_taught_axis() -> None:
     )
 
 
-def test_a_run_to_its_own_end_reads_the_sub_state_estimate_and_the_baseline_is_untouched() -> None:
-    base = NavParams()
-    zk = own_end_params(base, ServiceParams())
-    assert (zk.localisation.observe_with_pending, zk.localisation.estimate) == (True, "local_mean")
-    assert replace(zk, localisation=base.localisation) == base  # nothing else changes
-    baseline = base.with_method("matsumoto")
-    assert own_end_params(baseline, ServiceParams()) is baseline
-    assert own_end_params(base, ServiceParams(own_end_estimate=False)) is base  # switched off
