@@ -177,6 +177,19 @@ class UnwarpMap:
         """(H, W') of what `core.image.unwarp` returns with this map."""
         return int(self.map2.shape[0]), int(self.map2.shape[1])
 
+    def select_rows(self, stop: int) -> UnwarpMap:
+        """A map producing only the top `stop` rows of what this one produces."""
+        if not 1 <= stop <= self.output_shape[0]:
+            raise ValueError(f"stop must be in [1, {self.output_shape[0]}], got {stop}")
+        return UnwarpMap(
+            model=self.model,
+            raw_shape=self.raw_shape,
+            map1=np.ascontiguousarray(self.map1[:stop]),
+            map2=np.ascontiguousarray(self.map2[:stop]),
+            roi=self.roi,
+            columns=self.columns,
+        )
+
     def select_columns(self, columns: NDArray[np.intp]) -> UnwarpMap:
         """A map producing only the given panorama columns (any order, may repeat)."""
         cols = np.asarray(columns, dtype=np.intp) % self.model.width_px

@@ -500,12 +500,30 @@ class Navigator:
         self._ref_theta = route.poses[:, 2].copy()
         self._ref_d_list: list[float] = self._ref_d.tolist()
         self._ref_theta_list: list[float] = self._ref_theta.tolist()
+        # each frame is unwarped and normalised only down to the rows the templates keep and
+        # half a patch below them (their normalisation windows): the same values as the whole
+        # panorama's on the rows kept, so the result is too (`core.previous` checks it)
+        kept = max(self._front_rows.stop, self._rear.rows.stop if self._rear else 0)
+        self._frame_rows = min(route.panorama_height, kept + ip.patch_px // 2)
+        self._frame_map = (
+            unwarp_map.select_rows(self._frame_rows) if unwarp_map is not None else None
+        )
+        self._frame_strip_map = (
+            self._strip_map.select_rows(self._frame_rows) if self._strip_map is not None
+            else None
+        )
         self._lags_deg = self._geom.lags_deg()
         self._lag_centre = float(self._geom.search_px)
         self._lag_per_rad = math.degrees(1.0) / self._geom.deg_per_px
         self._rows = np.arange(max(capacity, 2))
 
     # ------------------------------------------------------------------ helpers
+    @property
+    def frame_rows(self) -> int:
+        """Rows of each panorama the step unwarps and normalises (px, from the top): those
+        the templates keep and half a patch below them (their normalisation windows)."""
+        return self._frame_rows
+
     def virtual_heading(self, distance_m: float) -> float:
         """Teaching heading of the virtual reference at `distance_m` (rad): the linear
         interpolation of the reference headings (the theta'_alpha of Eq. 6-7)."""
@@ -706,11 +724,14 @@ class Navigator:
         rear_meas: NDArray[np.complex64] | None = None
         if self._rear is None:
             source = (
-                unwarp(image, self._strip_map) if raw and self._strip_map
-                else image[:, self._src_cols]
+                unwarp(image, self._frame_strip_map) if raw and self._frame_strip_map
+                else image[: self._frame_rows, self._src_cols]
             )
         else:  # front and rear strips cover the panorama: unwarp and normalise it once
-            pano = unwarp(image, self.unwarp_map) if raw and self.unwarp_map else image
+            pano = (
+                unwarp(image, self._frame_map) if raw and self._frame_map
+                else image[: self._frame_rows]
+            )
             norm = normalise_patches(pano, self.params.image)
             rear = self._rear
             rear_strip = take_columns(norm, rear.strip_runs, rear.rows)

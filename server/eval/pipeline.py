@@ -52,8 +52,9 @@ def select_experiments(options: EvalOptions) -> tuple[Experiment, ...]:
     if not realism(options.realism).indoor:
         outdoors = tuple(e for e in items if world_route(e.route) not in INDOOR_ROUTES)
         indoor_only = {e.group for e in items} - {e.group for e in outdoors}
+        indoor_names = {e.name for e in items} - {e.name for e in outdoors}
         asked = sorted(indoor_only & set(options.groups or ()))
-        asked += sorted({e.name for e in items if e not in outdoors} & set(options.only or ()))
+        asked += sorted(indoor_names & set(options.only or ()))
         if asked:
             raise ValueError(f"{', '.join(asked)} need the lab's interior: use --realism campus")
         items = outdoors

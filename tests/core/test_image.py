@@ -206,3 +206,42 @@ def test_camera_file_round_trip_and_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="needs a \\[mirror\\] table"):
         CameraModel.from_dict({})
     assert math.isclose(float(model.bearings_deg()[0]), -179.5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    h=st.integers(20, 75),
+    cut=st.integers(0, 30),
+    patch=st.sampled_from([3, 9, 17]),
+    wrap=st.booleans(),
+    seed=st.integers(0, 2**31),
+)
+def test_normalising_the_top_rows_alone_gives_the_same_bits_above_half_a_patch(
+    h: int, cut: int, patch: int, wrap: bool, seed: int
+) -> None:
+    """The navigator normalises a frame only down to the rows its templates keep plus half
+    a patch (`Navigator._frame_rows`): those rows are bit for bit the whole panorama's."""
+    rng = np.random.default_rng(seed)
+    pano = rng.integers(0, 256, (h, 120)).astype(np.uint8)
+    stop = max(patch // 2 + 1, h - cut)
+    keep = stop - patch // 2
+    params = ImageParams(patch_px=patch)
+    whole = normalise_patches(pano, params, wrap=wrap)[:keep]
+    top = normalise_patches(pano[:stop], params, wrap=wrap)[:keep]
+    assert np.array_equal(whole.view(np.uint32), top.view(np.uint32))
+
+
+def test_a_map_of_the_top_rows_unwarps_those_rows_of_the_whole() -> None:
+    cam = _camera()
+    raw = np.random.default_rng(5).integers(0, 256, (480, 640, 3)).astype(np.uint8)
+    umap = build_unwarp_map(cam, raw.shape)
+    whole = unwarp(raw, umap)
+    assert np.array_equal(unwarp(raw, umap.select_rows(33)), whole[:33])
+    cols = np.arange(100, 160)
+    assert np.array_equal(
+        unwarp(raw, umap.select_columns(cols).select_rows(20)), whole[:20, 100:160]
+    )
+    with pytest.raises(ValueError, match="stop"):
+        umap.select_rows(0)
+    with pytest.raises(ValueError, match="stop"):
+        umap.select_rows(whole.shape[0] + 1)

@@ -52,8 +52,11 @@ def _require_browser() -> None:
     pytest.skip(message)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Any]:
+    """Headless Chromium, shared by the browser tests. Package scope, not session: the sync
+    Playwright API keeps its event loop marked running in the main thread while it is open,
+    so a later test of the same worker process that calls `asyncio.run` would fail."""
     _require_browser()
     from playwright.sync_api import sync_playwright
 

@@ -1,9 +1,12 @@
 """`retrace eval --quick` end to end through the CLI: the CI thresholds.
 
 Runs the full stack below the API (SimHardware: sim camera + simulated robot over the real
-P3-AT driver, services loop, store) on the short route under 3 lighting conditions with both
-methods, plus the offline analyses. Budget: <= 3 minutes on an otherwise idle 2-core machine
-(the timeouts are generous because simulated time stops while a loaded machine computes).
+P3-AT driver, services loop, store) on the short route under 2 lighting conditions with both
+methods, plus the offline analyses, under the default `campus` preset (terrain, a vibrating,
+blurring, drifting camera; the 09:14 run has the low sun in view: flare). The bounds are
+DESIGN section 5's targets, also on the honest metric (every control step). Budget: <= 3
+minutes on an otherwise idle 2-core machine (the timeouts are generous because simulated
+time stops while a loaded machine computes).
 """
 
 from __future__ import annotations
@@ -75,12 +78,18 @@ def test_quick_eval_writes_the_report_files(quick: tuple[dict[str, Any], Path]) 
 @pytest.mark.timeout(960)
 def test_quick_eval_meets_the_targets(quick: tuple[dict[str, Any], Path]) -> None:
     doc, _ = quick
+    assert doc["realism"] == "campus"  # the default: terrain, a vibrating, blurring camera
     zk = _runs(doc, "zk")
     for run in zk:
         assert run["completed"], run
         assert run["waypoints_reached"] >= 3, run
         assert run["lateral_cm"]["avg"] <= LATERAL_AVG_CM, run
         assert run["lateral_cm"]["max"] <= LATERAL_MAX_CM, run
+        # the targets hold on the honest metric too: every control step, and turn exits
+        every_step = run["lateral_all_cm"]
+        assert every_step["steps"] > 500, run
+        assert every_step["avg"] <= LATERAL_AVG_CM and every_step["max"] <= LATERAL_MAX_CM, run
+        assert run["turn_exit_cm"]["max"] <= LATERAL_MAX_CM, run
     mat = _runs(doc, "matsumoto")
     # On the short route both methods stay within a few cm laterally (the simulated campus is
     # rich in distant features). A single-waypoint maximum at that level varies from run to run

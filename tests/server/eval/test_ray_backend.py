@@ -82,8 +82,10 @@ def test_without_on_error_the_jobs_own_exception_is_raised(
 
 # ------------------------------------------------------------------------------ same runs
 
-#: Keys of a run's summary entry that are wall-clock measurements.
-WALL_KEYS = ("wall_s",)
+#: Keys of a run's summary entry that the wall clock decides: the time taken, and the tries
+#: (a run retried after an infrastructure failure under load, e.g. a driver that did not
+#: connect in time, gives the same result on its second attempt).
+WALL_KEYS = ("wall_s", "attempts")
 WALL_METRICS = ("tick_ms",)
 
 

@@ -33,10 +33,15 @@ def test_sleep_takes_sim_seconds() -> None:
 
 def test_set_time_scale_is_continuous() -> None:
     clock = SimClock(1000.0)
+    time.sleep(0.05)  # 50 s simulated: a clock that restarted its count would jump by that
+    t0 = time.monotonic()
     before = clock.now()
     clock.set_time_scale(1.0)
     after = clock.now()
-    assert 0 <= after - before < 1.0  # no jump
+    wall = time.monotonic() - t0
+    # no jump: at most what 1000x the wall time between the readings allows (a loaded
+    # machine can take milliseconds between them)
+    assert 0 <= after - before <= 1000.0 * wall + 1e-6
     assert clock.time_scale == 1.0
     assert clock.wall_seconds(3.0) == 3.0
 
