@@ -14,11 +14,11 @@ constant (`observation_constant / K` for a window of K states), renormalised, mu
 into the belief and normalised.
 After each step the window is re-centred on the mode.
 
-Two options of ours (`LocalisationParams`, both on by default since issue 17's re-run of
-the matrix): `observe_with_pending` evaluates the observation where the shifted belief
-puts the robot (state distance + pending travel) instead of at the bare state distances,
-and `estimate="local_mean"` reads the along-route estimate as the mean of the states near
-the mode instead of the mode itself (`estimate_distance_m`).
+Two options of ours (`LocalisationParams`, both on by default since issue 17, which
+re-ran the evaluation with them): `observe_with_pending` evaluates the observation where
+the shifted belief puts the robot (state distance + pending travel) instead of at the bare
+state distances, and `estimate="local_mean"` reads the along-route estimate as the mean of
+the states near the mode instead of the mode itself (`estimate_distance_m`).
 """
 
 from __future__ import annotations

@@ -727,7 +727,8 @@ class Navigator:
                 unwarp(image, self._frame_strip_map) if raw and self._frame_strip_map
                 else image[: self._frame_rows, self._src_cols]
             )
-        else:  # front and rear strips cover the panorama: unwarp and normalise it once
+        else:  # front and rear strips cover every column: unwarp and normalise the top
+            # `frame_rows` of the panorama once, for both
             pano = (
                 unwarp(image, self._frame_map) if raw and self._frame_map
                 else image[: self._frame_rows]

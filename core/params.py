@@ -1,9 +1,10 @@
-"""Navigation parameters: one frozen, typed object with the paper's defaults.
+"""Navigation parameters: one frozen, typed object, the paper's values by default.
 
-`NavParams()` gives the values of Zhang & Kleeman (2009) where the paper states them; where
-it gives none (it calls them "experimentally determined") the default is ours and the field
-comment says so. Overrides come from a nested mapping (`NavParams.from_dict`); the shell
-reads them from a TOML parameter file (`server.formats.read_nav_params`) holding one table
+`NavParams()` gives the values of Zhang & Kleeman (2009) where the paper states them, except
+where a field's comment says "Ours": where the paper gives none (it calls them
+"experimentally determined") or where we depart from it (e.g. `ImageParams.template_rows`).
+Overrides come from a nested mapping (`NavParams.from_dict`); the shell reads them from a
+TOML parameter file (`server.formats.read_nav_params`) holding one table
 per group, e.g.::
 
     method = "zk"
@@ -48,19 +49,21 @@ class ImageParams:
     template_fov_deg: float = 180.0
     """Azimuth width of the reference template (deg). Paper: the frontal 180 deg."""
     search_deg: float = 38.0
-    """Search range either side of the template (deg). Paper: +/-38 deg -> 70 x 256."""
+    """Search range either side of the template (deg). Paper: +/-38 deg -> 70 x 256 (ours
+    50 x 256: `template_rows`)."""
     weight_sigma_deg: float = 30.0
     """Standard deviation of the Gaussian azimuth weight on templates (deg). Ours: the
     paper says "Gaussian, 1 at 0 deg, -> 0 at +/-90 deg"; 30 deg gives 0.011 at 90 deg."""
     template_rows: int = 50
     """Rows from the top of the panorama that the frontal templates and measurement strips
-    use (px; 0 = all, the paper's full height). Ours, like `ParallaxParams.rear_rows`: the
-    default 360 x 70 panorama spans +20 deg to -50 deg, so 50 rows keep elevations above
-    -30 deg. Below that, ahead of the robot when it drives away from the sun, lies its own
-    shadow: a feature fixed to the robot that turns with the sun between teaching and
-    repeating and pulls the frontal ICC peak towards itself. On the lab route at 12:46
-    (taught 12:37, seed 0) that held a lateral offset growing to 53 cm before the corner;
-    with 50 rows the run stays within 12 cm (40 rows: 15, 60: 29)."""
+    use (px; 0 = all, the paper's full height; 1 is refused). Ours, like
+    `ParallaxParams.rear_rows`, and like it a pixel count: the default camera's 360 x 70
+    panorama spans +20 deg to -50 deg, so 50 rows keep elevations above -30 deg (another
+    camera file's rows need another count). Below that, ahead of the robot when it drives
+    away from the sun, lies its own shadow: a feature fixed to the robot that turns with
+    the sun between teaching and repeating and pulls the frontal ICC peak towards itself.
+    On the lab route at 12:46 (taught 12:37, seed 0) that held a lateral offset growing to
+    53 cm before the corner; with 50 rows the run stays within 12 cm (40 rows: 15, 60: 29)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):
@@ -71,10 +74,9 @@ class ImageParams:
         if not 0 < self.search_deg <= 90:
             raise ValueError("image.search_deg must be in (0, 90]")
         require_positive("image.weight_sigma_deg", self.weight_sigma_deg)
-        if not (isinstance(self.template_rows, int) and self.template_rows >= 0):
-            raise ValueError(
-                f"image.template_rows must be an int >= 0, got {self.template_rows!r}"
-            )
+        rows = self.template_rows
+        if not (type(rows) is int and (rows == 0 or rows >= 2)):
+            raise ValueError(f"image.template_rows must be 0 (all) or an int >= 2, got {rows!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,8 +132,8 @@ class LocalisationParams:
     probability. Ours: +/-1.75 m = the span of 11 references 35 cm apart."""
     observe_with_pending: bool = True
     """Evaluate the observation at each state's distance plus the travel still pending
-    (where the shifted belief says the robot is). Ours; False (the form before issue 17's
-    re-run) evaluates it at the state distances, so a well-localised belief gets the
+    (where the shifted belief says the robot is). Ours; False (the default before issue 17)
+    evaluates it at the state distances, so a well-localised belief gets the
     pending travel twice: on recorded mission legs replayed open loop the along-route
     estimate ran 2.6-2.9 cm ahead of the truth on average (0.1-0.5 cm with True)."""
     estimate: Estimate = "local_mean"
@@ -359,10 +361,11 @@ def _group_from_dict(cls: type[_G], name: str, data: Any) -> _G:
     return cls(**coerced)
 
 
-#: Parameters added (or given a new default) after recordings began, with the value they
-#: had before: a recording that lacks one ran with that value (`NavParams.from_recorded`).
+#: Parameters added or given a new default since issue 17, with the value they had before:
+#: a recording that lacks one ran with that value (`NavParams.from_recorded`).
 #: `template_rows` came with issue 17 (the paper's full height before); the localisation's
-#: two options became the defaults with issue 17's re-run (and were recorded from issue 16).
+#: two options became the defaults then (recordings hold them from issue 16 on). Older
+#: additions are not listed: a recording from before them replays with today's values.
 BEFORE_ADDED: dict[str, dict[str, Any]] = {
     "image": {"template_rows": 0},
     "localisation": {"observe_with_pending": False, "estimate": "mode"},
@@ -371,7 +374,8 @@ BEFORE_ADDED: dict[str, dict[str, Any]] = {
 
 @dataclass(frozen=True, slots=True)
 class NavParams:
-    """Every navigation parameter, grouped; `NavParams()` = the paper's defaults."""
+    """Every navigation parameter, grouped; `NavParams()` = the paper's values except where
+    a field says "Ours"."""
 
     method: Method = "zk"
     """"zk" (Zhang & Kleeman) or "matsumoto" (single nearest reference baseline)."""
@@ -391,14 +395,15 @@ class NavParams:
     @classmethod
     def from_recorded(cls, data: dict[str, Any]) -> NavParams:
         """The parameters a recording (a run's `to_dict()`) ran with: `from_dict`, but a key
-        added after the recording was made takes the value in force before it existed
-        (`BEFORE_ADDED`), so an older run replays as it ran."""
+        of `BEFORE_ADDED` that the recording lacks takes the value it had before it was
+        added or given its new default (other missing keys take today's defaults)."""
         if not isinstance(data, dict):
             raise ValueError("parameters must be a mapping")
         filled: dict[str, Any] = dict(data)
         for group, before in BEFORE_ADDED.items():
-            if isinstance(filled.get(group), dict):
-                filled[group] = {**before, **filled[group]}
+            recorded = filled.get(group, {})
+            if isinstance(recorded, dict):  # anything else: `from_dict` says what is wrong
+                filled[group] = {**before, **recorded}
         return cls.from_dict(filled)
 
     @classmethod

@@ -8,8 +8,9 @@ Core figures (medians, one core: OpenCV limited to one thread while measuring):
   (`Navigator.frame_rows`: 58 of 70 with the default 50-row templates);
 * `icc11_ms` - one normalised measurement against 11 stored references (row FFT of the
   measurement strip, Eq. 9 products summed over rows, inverse at the 77 lags);
-* `update_ms` - a whole navigator step from a raw frame (the navigator only unwarps and
-  normalises the measurement strip it needs);
+* `update_ms` - a whole navigator step from a raw frame (the navigator unwarps and
+  normalises only what its strips need: the top `Navigator.frame_rows` rows, of every
+  column with the rear template, of the frontal strip's columns without it);
 * `replay_fps` - navigator steps per second over stored panoramas (as a recorded run
   replays), spectrum-cache misses included;
 * `*_cpu_ms`, `replay_cpu_fps` - the same measurements in thread CPU time, which stays

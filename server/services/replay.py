@@ -201,6 +201,26 @@ def _finishes_agree(recorded: str | None, replayed: str | None) -> bool:
     return True
 
 
+def recorded_navigator(
+    store: RouteStore, rec: RunRecord, nav_params: NavParams | None = None
+) -> Navigator:
+    """A navigator set up as run `rec` was: its direction's route (a reverse run's reverse
+    route, `core.reverse`), the experiences it used, and `nav_params` or the parameters it
+    recorded (`NavParams.from_recorded`). Not windowed: a replay reads no ahead."""
+    from core.navigator import Navigator
+
+    if nav_params is None:
+        nav_params = NavParams.from_recorded(rec.params)
+    route = load_route(store, rec.reference_set_id, direction=rec.info.get("direction", "forward"))
+    exp_ids = [int(i) for i in rec.info.get("experiences", [])]
+    exps, _ids = (
+        load_experiences(store, route, rec.reference_set_id, exp_ids, windowed=False)
+        if exp_ids
+        else ((), ())
+    )
+    return Navigator(route, nav_params, experiences=exps)
+
+
 def replay_run(
     store: RouteStore,
     run_id: int,
@@ -221,8 +241,6 @@ def replay_run(
     tolerance:
         Numeric differences up to this are "equal" (0: exact).
     """
-    from core.navigator import Navigator
-
     rec = _load(store, run_id)
     source = "recorded" if nav_params is None else "given"
     sparams = (
@@ -230,18 +248,8 @@ def replay_run(
         if params is not None
         else ServiceParams.from_dict(rec.info.get("service_params", {}))
     )
-    if nav_params is None:
-        nav_params = NavParams.from_recorded(rec.params)
-    route = load_route(  # a reverse run's reverse route (`core.reverse`)
-        store, rec.reference_set_id, direction=rec.info.get("direction", "forward")
-    )
-    exp_ids = [int(i) for i in rec.info.get("experiences", [])]
-    exps, _ids = (
-        load_experiences(store, route, rec.reference_set_id, exp_ids, windowed=False)
-        if exp_ids
-        else ((), ())
-    )
-    nav = Navigator(route, nav_params, experiences=exps)  # not windowed: no read-ahead
+    nav = recorded_navigator(store, rec, nav_params)
+    route = nav.route
     state = recorded_start(nav, rec.info)
     samples = store.run_samples(run_id)
     started_s = rec.info.get("started_clock_s")
@@ -282,5 +290,5 @@ def replay_run(
         replayed_finish=replayed_finish,
         frames_per_s=len(samples) / wall if wall > 0 else float("inf"),
         params_source=source,
-        experiences=tuple(exp_ids),
+        experiences=tuple(int(i) for i in rec.info.get("experiences", [])),
     )

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.global_localisation import LocaliseParams, RouteIndex, localise, wrap_deg
-from core.params import NavParams
+from core.global_localisation import LocaliseParams, RouteIndex, localise, top_rows, wrap_deg
+from core.params import ImageParams, NavParams
 from core.route import Route
 from tests.core.synthetic import FeatureWorld, straight_route_panoramas
 
@@ -175,3 +175,17 @@ def test_on_an_out_and_back_route_the_leg_the_robot_faces_along_wins(
     expected = 4.0 if facing == "out" else back_start + 4.0
     assert found.distance_m == pytest.approx(expected, abs=0.5), found
     assert abs(found.heading_deg) < 5.0, found
+
+
+def test_the_rows_that_count_stay_within_the_templates_rows(
+    route: Route, panoramas: tuple[np.ndarray, np.ndarray]
+) -> None:
+    """`rows_fraction = 1` asks for every row, but the frontal templates keep 50 of 70:
+    the coarse index and the fine match use those 50, and a reference is still found."""
+    every = LocaliseParams(rows_fraction=1.0)
+    assert top_rows(70, every, ImageParams()) == slice(0, 50)
+    assert top_rows(70, every, ImageParams(template_rows=0)) == slice(0, 70)
+    assert top_rows(70, LocaliseParams(), ImageParams()) == slice(0, 34)  # the default half
+    panos, d = panoramas
+    found = localise(route, panos[12], PARAMS, settings=every)
+    assert found.on_route and found.distance_m == pytest.approx(d[12], abs=0.1)

@@ -106,7 +106,7 @@ def test_strip_path_equals_full_panorama_path() -> None:
     np.testing.assert_allclose(fast, full, atol=1e-5)
 
 
-def test_template_and_strip_geometry_match_the_paper() -> None:
+def test_template_and_strip_geometry_match_the_paper_but_for_the_rows() -> None:
     g = strip_geometry(360, ImageParams())
     assert g.template_cols.shape == (180,) and g.fft_len == 256 and g.search_px == 38
     bearings = (g.template_cols + 0.5) - 180.0
@@ -119,8 +119,9 @@ def test_template_and_strip_geometry_match_the_paper() -> None:
     tpl = reference_template(np.ones((70, 360), np.float32), ImageParams())
     strip = measurement_strip(np.ones((70, 360), np.float32), ImageParams())
     assert tpl.shape == (50, 180) and strip.shape == (50, 256)  # above -30 deg (ours)
-    with pytest.raises(ValueError, match="template_rows"):
-        ImageParams(template_rows=-1)
+    for bad in (-1, 1, True, 2.5):
+        with pytest.raises(ValueError, match="template_rows"):
+            ImageParams(template_rows=bad)  # type: ignore[arg-type]
 
 
 def _camera(**kw: object) -> CameraModel:

@@ -175,13 +175,14 @@ def drive(
 
 
 @pytest.mark.parametrize(
-    ("method", "gain", "raw", "sub_state"),
+    ("method", "gain", "raw", "paper_form"),
     [
         ("zk", 2.0, True, False),
         ("zk", 2.0, False, False),
         ("zk", 0.0, True, False),
         ("zk", 0.0, False, False),
         ("zk", 2.0, True, True),
+        ("zk", 2.0, False, True),
         ("matsumoto", 2.0, True, False),
         ("matsumoto", 2.0, False, False),
     ],
@@ -194,15 +195,17 @@ def test_every_step_is_bit_identical_to_the_previous_path(
     method: str,
     gain: float,
     raw: bool,
-    sub_state: bool,
+    paper_form: bool,
 ) -> None:
     panos, raws, odoms, umap = drive
     base = NavParams()
     params = replace(base, method=method, parallax=replace(base.parallax, gain=gain))
-    if sub_state:  # the localisation options of ours: both paths read them alike
-        params = replace(params, localisation=replace(
-            base.localisation, observe_with_pending=True, estimate="local_mean"
-        ))
+    if paper_form:  # the paper's localisation (our two options off), and all 70 rows
+        params = replace(
+            params,
+            localisation=replace(base.localisation, observe_with_pending=False, estimate="mode"),
+            image=replace(base.image, template_rows=0),
+        )
     new = Navigator(route, params, umap if raw else None)
     old = previous.PreviousNavigator(route, params, umap if raw else None)
     s_new, s_old = new.initial_state(), old.initial_state()

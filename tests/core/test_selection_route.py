@@ -135,11 +135,16 @@ def test_rear_strips_are_the_front_strips_of_the_half_turned_panorama() -> None:
         replace(route, references=ArraySource(route.strips, route.rear_strips[:, :, 1:]))
 
 
-def test_route_template_equals_the_full_panorama_template() -> None:
+@pytest.mark.parametrize("template_rows", [0, 50])
+def test_route_template_equals_the_full_panorama_template(template_rows: int) -> None:
+    """From the stored strip or the whole panorama, normalised over the full height and
+    then cut to the template's rows: the same template."""
     params = NavParams()
-    log = _log(np.array([(0.0, 0, 0), (0.5, 0, 0), (1.0, 0, 0)]), h=40, w=360)
+    params = replace(params, image=replace(params.image, template_rows=template_rows))
+    log = _log(np.array([(0.0, 0, 0), (0.5, 0, 0), (1.0, 0, 0)]), h=70, w=360)
     route = Route.build(log, select_references(log, params.selection), params)
     full = reference_template(normalise_patches(log.panoramas[1], params.image), params.image)
+    assert full.shape == (template_rows or 70, 180)
     np.testing.assert_allclose(route.template(1, params.image), full, atol=1e-5)
 
 

@@ -51,12 +51,10 @@ from foxglove import channels as fc
 from foxglove import messages as fm
 from numpy.typing import NDArray
 
-from core.params import NavParams
 from server.services.errors import InvalidRequest, NotFound
 from server.services.exchange.trajectory import RunTrajectory, run_trajectory
-from server.services.references import load_route
-from server.services.replay import recorded_start
-from server.store import RecordNotFound, RouteStore, RunSample
+from server.services.replay import recorded_navigator, recorded_start
+from server.store import RecordNotFound, RouteStore, RunRecord, RunSample
 from server.store.images import encode_image
 
 #: The MCAP profile written in the header (Foxglove's default for its SDK).
@@ -285,19 +283,15 @@ def _thinned(poses: list[Any], limit: int = TRAIL_MAX_POSES) -> list[Any]:
 
 
 def _replayed(
-    store: RouteStore,
-    reference_set_id: int,
-    params: dict[str, Any],
-    info: dict[str, Any],
-    samples: Sequence[RunSample],
+    store: RouteStore, rec: RunRecord, samples: Sequence[RunSample]
 ) -> tuple[list[Any], bool]:
-    """The navigator's diagnostics of each recorded step, replayed with the recorded
-    parameters, and whether the replay reproduced every recorded route distance."""
-    from core.navigator import Navigator
+    """The navigator's diagnostics of each recorded step, replayed as run `rec` ran (its
+    direction, experiences and parameters: `recorded_navigator`), and whether the replay
+    reproduced every recorded route distance."""
     from core.types import OdometryIncrement
 
-    nav = Navigator(load_route(store, reference_set_id), NavParams.from_recorded(params))
-    state = recorded_start(nav, info)
+    nav = recorded_navigator(store, rec)
+    state = recorded_start(nav, rec.info)
     out: list[Any] = []
     identical = True
     for s in samples:
@@ -328,7 +322,7 @@ def export_run(store: RouteStore, run_id: int, out: BinaryIO) -> dict[str, int]:
         raise InvalidRequest(f"run {run_id} recorded no steps: nothing to export")
     clock0 = float(rec.info.get("started_clock_s", samples[0].t_s))
     clock = _UnixClock(rec.started_unix_s, clock0)
-    diags, identical = _replayed(store, rec.reference_set_id, rec.params, rec.info, samples)
+    diags, identical = _replayed(store, rec, samples)
     frame = traj.frame
     ref_png: dict[int, bytes] = {}
 

@@ -392,6 +392,15 @@ def test_a_reverse_run_turns_round_and_drives_the_route_back_to_its_start(
     report = replay_run(rt.store, info.id)
     assert report.identical, report.first
     assert report.recorded_finish == report.replayed_finish == "completed"
+    # its MCAP export replays it on the reverse route too (`recorded_navigator`)
+    import io
+
+    from server.services.exchange.mcap_export import export_run
+    from tests.server.services.test_exchange import read_mcap
+
+    out = io.BytesIO()
+    export_run(rt.store, info.id, out)
+    assert read_mcap(out.getvalue())[2]["replay_identical"] == "true"
 
 
 def test_a_run_told_where_to_stop_stops_there(taught: Taught) -> None:

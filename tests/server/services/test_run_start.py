@@ -201,5 +201,3 @@ def test_a_completed_run_says_where_it_ended_on_the_taught_axis() -> None:
     assert completed_reason("reverse", 12.5, 20.0) == (
         "completed: reached 7.5 m along the route, driving back"
     )
-
-
