@@ -2,7 +2,7 @@
 
 `NavParams()` gives the values of Zhang & Kleeman (2009) where the paper states them, except
 where a field's comment says "Ours": where the paper gives none (it calls them
-"experimentally determined") or where we depart from it (e.g. `ImageParams.template_rows`).
+"experimentally determined") or where we depart from it (e.g. the localisation's estimate).
 Overrides come from a nested mapping (`NavParams.from_dict`); the shell reads them from a
 TOML parameter file (`server.formats.read_nav_params`) holding one table
 per group, e.g.::
@@ -49,21 +49,24 @@ class ImageParams:
     template_fov_deg: float = 180.0
     """Azimuth width of the reference template (deg). Paper: the frontal 180 deg."""
     search_deg: float = 38.0
-    """Search range either side of the template (deg). Paper: +/-38 deg -> 70 x 256 (ours
-    50 x 256: `template_rows`)."""
+    """Search range either side of the template (deg). Paper: +/-38 deg -> 70 x 256 (see
+    `template_rows` for fewer rows)."""
     weight_sigma_deg: float = 30.0
     """Standard deviation of the Gaussian azimuth weight on templates (deg). Ours: the
     paper says "Gaussian, 1 at 0 deg, -> 0 at +/-90 deg"; 30 deg gives 0.011 at 90 deg."""
-    template_rows: int = 50
+    template_rows: int = 0
     """Rows from the top of the panorama that the frontal templates and measurement strips
-    use (px; 0 = all, the paper's full height; 1 is refused). Ours, like
-    `ParallaxParams.rear_rows`, and like it a pixel count: the default camera's 360 x 70
-    panorama spans +20 deg to -50 deg, so 50 rows keep elevations above -30 deg (another
-    camera file's rows need another count). Below that, ahead of the robot when it drives
-    away from the sun, lies its own shadow: a feature fixed to the robot that turns with
-    the sun between teaching and repeating and pulls the frontal ICC peak towards itself.
-    On the lab route at 12:46 (taught 12:37, seed 0) that held a lateral offset growing to
-    53 cm before the corner; with 50 rows the run stays within 12 cm (40 rows: 15, 60: 29)."""
+    use (px; 0 = all, the paper's full height, the default; 1 is refused). Ours, an option
+    like `ParallaxParams.rear_rows`, and like it a pixel count: the default camera's
+    360 x 70 panorama spans +20 deg to -50 deg, so 50 rows keep elevations above -30 deg.
+    Below that, ahead of the robot when it drives away from the sun, lies its own shadow: a
+    feature fixed to the robot that turns with the sun between teaching and repeating and
+    pulls the frontal ICC peak towards itself. With 50 rows the lab route at 12:46 (taught
+    12:37, seed 0) stays within 11.7 cm instead of drifting to 52.6 cm before the corner
+    (40 rows: 14.8, 60: 28.5), but at 09:38 and 15:37 sunny both methods then fail to turn
+    at that corner (3-5 m off, stopped by the sonar; the 732 m route likewise), and turn
+    exits elsewhere are 1-2 cm worse. So the default keeps every row (README, "Known
+    limitations")."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):

@@ -4,8 +4,6 @@ Core figures (medians, one core: OpenCV limited to one thread while measuring):
 
 * `preprocess_ms` - one 640 x 480 BGR frame -> normalised 360 x 70 panorama (remap straight
   from BGR through precomputed tables, grey, patch normalisation by box sums);
-  `preprocess_kept_ms` the same down to the rows a navigator step unwarps and normalises
-  (`Navigator.frame_rows`: 58 of 70 with the default 50-row templates);
 * `icc11_ms` - one normalised measurement against 11 stored references (row FFT of the
   measurement strip, Eq. 9 products summed over rows, inverse at the 77 lags);
 * `update_ms` - a whole navigator step from a raw frame (the navigator unwarps and
@@ -164,7 +162,6 @@ def core_benchmarks(*, quick: bool = False) -> dict[str, Any]:
     (replay_fps, replay_cpu_fps), (prev_fps, prev_cpu_fps) = replay
     return {
         "preprocess_ms": round(stages["preprocess_ms"], 4),
-        "preprocess_kept_ms": round(stages["preprocess_kept_ms"], 4),
         "icc11_ms": round(stages["icc11_ms"], 4),
         "update_ms": round(update_ms, 4),
         "replay_fps": round(replay_fps, 1),
@@ -264,14 +261,7 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
         template_spectrum,
     )
     from core.image import measurement_strip, normalise_patches, strip_geometry, unwarp
-    from core.navigator import Navigator
-
     params, route = inputs.params, inputs.route
-    frame_map = inputs.umap.select_rows(Navigator(route, params).frame_rows)
-    preprocess_kept_ms = _median_ms(
-        lambda: normalise_patches(unwarp(inputs.raw, frame_map), params.image),
-        repeats=30 if quick else 300,
-    )
     (preprocess_ms, preprocess_cpu), (pre_prev_ms, pre_prev_cpu) = _paired_medians_ms(
         (
             lambda: normalise_patches(unwarp(inputs.raw, inputs.umap), params.image),
@@ -313,7 +303,6 @@ def _stage_timings(inputs: _CoreInputs, quick: bool) -> dict[str, float]:
         same_maths[name] = _median_ms(fn, repeats=50 if quick else 500)
     return {
         "preprocess_ms": preprocess_ms,
-        "preprocess_kept_ms": preprocess_kept_ms,
         "preprocess_cpu_ms": preprocess_cpu,
         "icc11_ms": icc11_ms,
         "icc11_cpu_ms": icc11_cpu,

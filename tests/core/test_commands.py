@@ -125,9 +125,7 @@ def _has(module: str) -> bool:
 
 def test_core_bench_reports_the_issue_figures() -> None:
     result = bench.core_benchmarks(quick=True)
-    required = {
-        "preprocess_ms", "preprocess_kept_ms", "icc11_ms", "update_ms", "replay_fps", "baselines"
-    }
+    required = {"preprocess_ms", "icc11_ms", "update_ms", "replay_fps", "baselines"}
     assert required <= set(result)
     same_maths = {"icc11_scipy_fft_ms"} | ({"icc11_pyfftw_ms"} if _has("pyfftw") else set())
     previous = {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -180,12 +181,15 @@ def test_on_an_out_and_back_route_the_leg_the_robot_faces_along_wins(
 def test_the_rows_that_count_stay_within_the_templates_rows(
     route: Route, panoramas: tuple[np.ndarray, np.ndarray]
 ) -> None:
-    """`rows_fraction = 1` asks for every row, but the frontal templates keep 50 of 70:
+    """`rows_fraction = 1` asks for every row, but 50-row frontal templates keep 50 of 70:
     the coarse index and the fine match use those 50, and a reference is still found."""
     every = LocaliseParams(rows_fraction=1.0)
-    assert top_rows(70, every, ImageParams()) == slice(0, 50)
-    assert top_rows(70, every, ImageParams(template_rows=0)) == slice(0, 70)
-    assert top_rows(70, LocaliseParams(), ImageParams()) == slice(0, 34)  # the default half
+    fifty = ImageParams(template_rows=50)
+    assert top_rows(70, every, fifty) == slice(0, 50)
+    assert top_rows(70, every, ImageParams()) == slice(0, 70)  # the default: every row
+    assert top_rows(70, LocaliseParams(), fifty) == slice(0, 34)  # the default half
+    params = replace(PARAMS, image=fifty)
     panos, d = panoramas
-    found = localise(route, panos[12], PARAMS, settings=every)
+    cut = Route.from_panoramas(panos, d, params)
+    found = localise(cut, panos[12], params, settings=every)
     assert found.on_route and found.distance_m == pytest.approx(d[12], abs=0.1)

@@ -106,7 +106,7 @@ def test_strip_path_equals_full_panorama_path() -> None:
     np.testing.assert_allclose(fast, full, atol=1e-5)
 
 
-def test_template_and_strip_geometry_match_the_paper_but_for_the_rows() -> None:
+def test_template_and_strip_geometry_match_the_paper_and_the_rows_option() -> None:
     g = strip_geometry(360, ImageParams())
     assert g.template_cols.shape == (180,) and g.fft_len == 256 and g.search_px == 38
     bearings = (g.template_cols + 0.5) - 180.0
@@ -114,10 +114,11 @@ def test_template_and_strip_geometry_match_the_paper_but_for_the_rows() -> None:
     # Gaussian weight: 1 at 0 deg, ~0 at +/-90 deg
     assert g.weight.max() == pytest.approx(1.0, abs=2e-3)
     assert g.weight[0] < 0.02 and g.weight[-1] < 0.02
-    tpl = reference_template(np.ones((70, 360), np.float32), ImageParams(template_rows=0))
-    assert tpl.shape == (70, 180)  # the paper's full height
     tpl = reference_template(np.ones((70, 360), np.float32), ImageParams())
-    strip = measurement_strip(np.ones((70, 360), np.float32), ImageParams())
+    assert tpl.shape == (70, 180)  # the paper's full height, the default
+    fifty = ImageParams(template_rows=50)
+    tpl = reference_template(np.ones((70, 360), np.float32), fifty)
+    strip = measurement_strip(np.ones((70, 360), np.float32), fifty)
     assert tpl.shape == (50, 180) and strip.shape == (50, 256)  # above -30 deg (ours)
     for bad in (-1, 1, True, 2.5):
         with pytest.raises(ValueError, match="template_rows"):

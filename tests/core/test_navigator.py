@@ -346,15 +346,19 @@ def test_a_recording_without_a_newer_parameter_replays_with_its_value_from_befor
     """`NavParams.from_recorded`: a key the recording lacks takes the value in force before
     it was added (`BEFORE_ADDED`); one it holds, and every other group, stay as recorded."""
     old = NavParams().to_dict()
-    del old["image"]["template_rows"]
+    old["image"]["template_rows"] = 50  # held: the recorded value wins
     del old["localisation"]["observe_with_pending"], old["localisation"]["estimate"]
     old["steering"]["gain"] = 0.7
     recorded = NavParams.from_recorded(old)
-    assert recorded.image.template_rows == 0  # the paper's full height, as it ran
+    assert recorded.image.template_rows == 50
     loc = recorded.localisation
-    assert (loc.observe_with_pending, loc.estimate) == (False, "mode")
+    assert (loc.observe_with_pending, loc.estimate) == (False, "mode")  # as it ran
     assert recorded.steering.gain == 0.7
-    assert NavParams.from_dict(old).image.template_rows == NavParams().image.template_rows
+    new_default = NavParams.from_dict(old).localisation
+    assert (new_default.observe_with_pending, new_default.estimate) == (True, "local_mean")
+    del old["localisation"]  # a whole group missing: filled all the same
+    loc = NavParams.from_recorded(old).localisation
+    assert (loc.observe_with_pending, loc.estimate) == (False, "mode")
     assert NavParams.from_recorded(NavParams().to_dict()) == NavParams()  # a new recording
     with pytest.raises(ValueError, match="mapping"):
         NavParams.from_recorded([])  # type: ignore[arg-type]

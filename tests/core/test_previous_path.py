@@ -175,16 +175,20 @@ def drive(
 
 
 @pytest.mark.parametrize(
-    ("method", "gain", "raw", "paper_form"),
+    ("method", "gain", "raw", "variant"),
     [
-        ("zk", 2.0, True, False),
-        ("zk", 2.0, False, False),
-        ("zk", 0.0, True, False),
-        ("zk", 0.0, False, False),
-        ("zk", 2.0, True, True),
-        ("zk", 2.0, False, True),
-        ("matsumoto", 2.0, True, False),
-        ("matsumoto", 2.0, False, False),
+        ("zk", 2.0, True, "default"),
+        ("zk", 2.0, False, "default"),
+        ("zk", 0.0, True, "default"),
+        ("zk", 0.0, False, "default"),
+        ("zk", 2.0, True, "paper_localisation"),
+        ("zk", 2.0, True, "rows50"),
+        ("zk", 2.0, False, "rows50"),
+        ("zk", 0.0, True, "rows50"),
+        ("zk", 0.0, False, "rows50"),
+        ("matsumoto", 2.0, True, "default"),
+        ("matsumoto", 2.0, False, "default"),
+        ("matsumoto", 2.0, True, "rows50"),
     ],
 )
 def test_every_step_is_bit_identical_to_the_previous_path(
@@ -195,17 +199,16 @@ def test_every_step_is_bit_identical_to_the_previous_path(
     method: str,
     gain: float,
     raw: bool,
-    paper_form: bool,
+    variant: str,
 ) -> None:
     panos, raws, odoms, umap = drive
     base = NavParams()
     params = replace(base, method=method, parallax=replace(base.parallax, gain=gain))
-    if paper_form:  # the paper's localisation (our two options off), and all 70 rows
-        params = replace(
-            params,
-            localisation=replace(base.localisation, observe_with_pending=False, estimate="mode"),
-            image=replace(base.image, template_rows=0),
-        )
+    if variant == "paper_localisation":  # our two options off
+        loc = replace(base.localisation, observe_with_pending=False, estimate="mode")
+        params = replace(params, localisation=loc)
+    elif variant == "rows50":  # 50-row templates: the navigator unwarps 58 rows, the oracle 70
+        params = replace(params, image=replace(base.image, template_rows=50))
     new = Navigator(route, params, umap if raw else None)
     old = previous.PreviousNavigator(route, params, umap if raw else None)
     s_new, s_old = new.initial_state(), old.initial_state()
