@@ -48,9 +48,13 @@ def _wait_idle(console: LiveConsole, timeout_s: float = 60.0) -> None:
         time.sleep(0.1)
 
 
+def _shows(text: str | None, value: float) -> None:
+    """The page shows `value` to one decimal (JavaScript's `toFixed` rounds a half up where
+    Python's format rounds it to even: 6.25 is "6.3" on the page, "6.2" in Python)."""
+    assert text is not None and abs(float(text) - value) <= 0.05 + 1e-9, (text, value)
+
+
 # ------------------------------------------------------------------ E-STOP
-
-
 @pytest.mark.serial
 def test_estop_latches_on_every_page_until_released(
     browser: Any, console: LiveConsole, page: Any
@@ -183,10 +187,13 @@ def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
         metrics = runtime.get_run(run_id).metrics
         route = metrics["lateral_all_cm"]  # over every step, beside the waypoint figures
         cell = row.locator(".run-lateral-route")
-        assert cell.text_content() == f"{route['max']:.1f}"
+        _shows(cell.text_content(), route["max"])
         title = cell.get_attribute("title") or ""
-        assert f"avg {route['avg']:.1f}, p95 {route['p95']:.1f} cm" in title
-        assert row.locator(".run-end").text_content() == f"{metrics['end_error_cm']:.1f}"
+        shown = re.search(r"avg ([0-9.]+), p95 ([0-9.]+) cm", title)
+        assert shown is not None, title
+        _shows(shown[1], route["avg"])
+        _shows(shown[2], route["p95"])
+        _shows(row.locator(".run-end").text_content(), metrics["end_error_cm"])
     finally:
         context.close()
 
