@@ -55,8 +55,9 @@ class AdaptiveParams:
         and the ground rows take it well below 1 at once. 0.45 gives 1947 references per
         km there (spacing median 0.40 m, p10 0.18 m, p90 1.05 m) against the fixed
         selection's 2965, and 2843 against 3044 on the 50 m route beside buildings.
-        (Measured with the full 70-row templates, before `ImageParams.template_rows`: the
-        50-row similarity leaves out the ground rows that change fastest.)
+        (Measured with the full 70-row templates, the default; with
+        `ImageParams.template_rows = 50` the similarity leaves out the ground rows that
+        change fastest, and these figures do not hold.)
     """
 
     min_separation_m: float = 0.1

@@ -31,8 +31,7 @@ start scores 0.08-0.40 and beats elsewhere by at most 0.01. With pedestrians, 0.
 10 deg off the start under 4 other lights (48 frames): start 0.31-0.40, at least 0.062
 above elsewhere; hence `margin` 0.03, halfway. Scores against unrelated places reach ~0.3
 in that world, hence the relative tests. (These figures are of the full 70-row templates,
-before `ImageParams.template_rows`; not measured again, since runs no longer use this
-check.)
+the default; with fewer `ImageParams.template_rows` they are not measured.)
 """
 
 from __future__ import annotations
