@@ -202,6 +202,7 @@ class _SpectrumBank:
         geometry: StripGeometry,
         template: Callable[[int], NDArray[np.float32]],
         capacity: int = 40,
+        top_rows: int | None = None,
     ) -> None:
         self._n = n_references
         self._template = template
@@ -209,7 +210,9 @@ class _SpectrumBank:
         self._capacity = min(capacity, n_references)
         f = n_freqs(self._geom.fft_len)
         self._data = np.empty((self._capacity, f, height), np.complex64)
-        self._energy = np.ones(self._capacity)
+        #: self-match energies over all rows ([0]) and over the top `top_rows` ([1])
+        self._energy = np.ones((self._capacity, 2))
+        self._top_rows = height if top_rows is None else min(top_rows, height)
         self._base = 0
         self._count = 0
         self.built = 0  # spectra computed so far (a cache statistic)
@@ -226,10 +229,17 @@ class _SpectrumBank:
         self.built += 1
         t = self._template(index)
         self._data[slot] = template_spectrum(t, self._geom)
-        self._energy[slot] = max(template_energy(t, self._geom), 1e-12)
+        self._energy[slot, 0] = max(template_energy(t, self._geom), 1e-12)
+        self._energy[slot, 1] = (
+            self._energy[slot, 0] if self._top_rows == t.shape[0]
+            else max(template_energy(t[: self._top_rows], self._geom), 1e-12)
+        )
 
-    def window(self, lo: int, hi: int) -> tuple[NDArray[np.complex64], NDArray[np.float64]]:
-        """(F, hi - lo, H) spectra view and (hi - lo,) self-match energies of refs lo..hi-1."""
+    def window(
+        self, lo: int, hi: int, *, top: bool = False
+    ) -> tuple[NDArray[np.complex64], NDArray[np.float64]]:
+        """(F, hi - lo, H) spectra view and (hi - lo,) self-match energies of refs lo..hi-1;
+        with `top`, of their top `top_rows` rows only ((F, hi - lo, top_rows))."""
         k = hi - lo
         if k > self._capacity:
             raise ValueError(f"spectrum window of {k} exceeds the bank capacity")
@@ -249,7 +259,9 @@ class _SpectrumBank:
                     self._compute(i, i - new_base)
             self._base, self._count = new_base, self._capacity
         a, b = lo - self._base, hi - self._base
-        return self._data[a:b].transpose(1, 0, 2), self._energy[a:b]
+        if top:
+            return self._data[a:b, :, : self._top_rows].transpose(1, 0, 2), self._energy[a:b, 1]
+        return self._data[a:b].transpose(1, 0, 2), self._energy[a:b, 0]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -437,11 +449,17 @@ class Navigator:
         self._strip_runs = column_runs(self._geom.strip_cols)
         #: the panorama rows the frontal templates and strips keep (`ImageParams.template_rows`)
         self._front_rows = template_rows(route.panorama_height, ip)
+        #: the top rows whose ICC gives the orientation observations, None for every
+        #: template row (`ImageParams.orientation_rows`)
+        self._orient_rows: int | None = (
+            min(ip.orientation_rows, self._front_rows.stop)
+            if 0 < ip.orientation_rows < self._front_rows.stop else None
+        )
         self._half_window = peak_half_window(params.icc, self._geom.deg_per_px)
         capacity = max(40, 2 * params.icc.n_references)
         self._bank = _SpectrumBank(
             route.n_references, self._front_rows.stop, self._geom,
-            lambda i: route.template(i, ip), capacity,
+            lambda i: route.template(i, ip), capacity, self._orient_rows,
         )
         width = route.panorama_width
 
@@ -452,7 +470,7 @@ class Navigator:
         self._banks: tuple[_SpectrumBank, ...] = (self._bank, *(
             _SpectrumBank(
                 route.n_references, self._front_rows.stop, self._geom, front_template(exp),
-                capacity,
+                capacity, self._orient_rows,
             )
             for exp in experiences
         ))
@@ -601,6 +619,34 @@ class Navigator:
             chosen=chosen,
             best=best,
         )
+
+    def _orientation_view(
+        self,
+        first: int,
+        experiences: NDArray[np.intp],
+        meas: NDArray[np.complex64],
+        curves: NDArray[np.float32],
+        mask: NDArray[np.bool_],
+    ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+        """ICC curves and peak masks of references first, first + 1, ... (one per entry of
+        `experiences`, each against that experience) for the orientation observations: over
+        the top `orientation_rows` rows, or `curves` and `mask` themselves (every template
+        row) when that option is off."""
+        n = self._orient_rows
+        if n is None:
+            return curves, mask
+        top = meas[:, :n]
+        k = experiences.shape[0]
+        if k and bool(np.all(experiences == experiences[0])):
+            spectra, energy = self._banks[int(experiences[0])].window(first, first + k, top=True)
+            out = correlate_spectra(spectra, top, self._geom) / energy[:, None]
+        else:
+            out = np.empty(curves.shape, np.float64)
+            for j, e in enumerate(experiences.tolist()):
+                spectra, energy = self._banks[e].window(first + j, first + j + 1, top=True)
+                out[j] = correlate_spectra(spectra, top, self._geom)[0] / energy[0]
+        top_curves = out.astype(np.float32)
+        return top_curves, find_peaks(top_curves, self._half_window)
 
     def _observe_at(
         self, curve: NDArray[np.float32], peak: int, experience: int, ref: int
@@ -796,6 +842,7 @@ class Navigator:
         else:  # the estimate left the compared window (rare): correlate A and B too
             ab_match = self._match(a, b + 1, meas, ab_lags)
             ab_curves, ab_mask, ab_exp = ab_match.curves, ab_match.mask, ab_match.chosen
+        ab_curves, ab_mask = self._orientation_view(a, ab_exp, meas, ab_curves, ab_mask)
         ab_peaks = nearest_peaks(ab_mask, self._offset_lags(ab_lags, ab, ab_exp))
         exp_ab = (int(ab_exp[0]), int(ab_exp[1]))
         obs = [
@@ -886,7 +933,16 @@ class Navigator:
         )
         k = new_j - lo
         exp_a = int(match.chosen[k])
-        obs_a = self._observe_at(curves[k], int(idx[k]), exp_a, new_j)
+        peak_a = int(idx[k])
+        curve_a, mask_a = self._orientation_view(
+            new_j, match.chosen[k : k + 1], meas, curves[k : k + 1], match.mask[k : k + 1]
+        )
+        if self._orient_rows is not None:
+            a_lag = self._offset_lags(
+                lags[k : k + 1], np.array([new_j], np.intp), match.chosen[k : k + 1]
+            )
+            peak_a = int(nearest_peaks(mask_a, a_lag)[0])
+        obs_a = self._observe_at(curve_a[0], peak_a, exp_a, new_j)
         belief = loc.initial_belief(route.length_m, p.localisation, d)
         b = min(new_j + 1, n - 1)
         exp_b = int(match.chosen[b - lo]) if lo <= b < hi else 0

@@ -65,8 +65,17 @@ class ImageParams:
     12:37, seed 0) stays within 11.7 cm instead of drifting to 52.6 cm before the corner
     (40 rows: 14.8, 60: 28.5), but at 09:38 and 15:37 sunny both methods then fail to turn
     at that corner (3-5 m off, stopped by the sonar; the 732 m route likewise), and turn
-    exits elsewhere are 1-2 cm worse. So the default keeps every row (README, "Known
-    limitations")."""
+    exits elsewhere are 1-2 cm worse. So the default keeps every row, and reads the
+    orientation above the shadow instead (`orientation_rows`)."""
+    orientation_rows: int = 50
+    """Rows from the top of the panorama whose ICC gives the orientation observations
+    (theta_delta at references A and B, Eq. 7, and the baseline's one reference; px; 0 = the
+    templates' rows, the paper's form). Ours: the Markov observation keeps every template
+    row, so the corners that 50-row templates miss are still found, while the shift is read
+    above the robot's own shadow (`template_rows`). On the lab route at 12:46 (seed 0) the
+    every-step max is 9.4 cm with 50 rows, 16.8 with 40, 23.6 with 60 and 47.5 with all 70;
+    at 09:38 and 15:37 the corner is turned as with 70. The cost is the ICC of references A
+    and B over these rows, once more per step."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):
@@ -80,6 +89,11 @@ class ImageParams:
         rows = self.template_rows
         if not (type(rows) is int and (rows == 0 or rows >= 2)):
             raise ValueError(f"image.template_rows must be 0 (all) or an int >= 2, got {rows!r}")
+        rows = self.orientation_rows
+        if not (type(rows) is int and (rows == 0 or rows >= 2)):
+            raise ValueError(
+                f"image.orientation_rows must be 0 (the templates') or an int >= 2, got {rows!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -370,7 +384,7 @@ def _group_from_dict(cls: type[_G], name: str, data: Any) -> _G:
 #: two options became the defaults then (recordings hold them from issue 16 on). Older
 #: additions are not listed: a recording from before them replays with today's values.
 BEFORE_ADDED: dict[str, dict[str, Any]] = {
-    "image": {"template_rows": 0},
+    "image": {"template_rows": 0, "orientation_rows": 0},
     "localisation": {"observe_with_pending": False, "estimate": "mode"},
 }
 

@@ -5,7 +5,8 @@ baseline: tests check that the navigator's outputs are bit-identical to it, and
 Verbatim copies of the kernels that changed (`normalise_patches`, `correlate_spectra`,
 `find_peaks`, `nearest_peaks`) and `PreviousNavigator`, a `Navigator` whose per-frame
 methods (`step`, `_step_zk`, `_parallax`, `_step_matsumoto`, `_curves`) are the previous
-ones calling these kernels. Shared with the current navigator: construction, the spectrum
+ones calling these kernels, and `_top_curves` the plain form of an option added since
+(`image.orientation_rows`). Shared with the current navigator: construction, the spectrum
 banks (templates are built by `core.route` with the current `normalise_patches`, which is
 bit-identical), localisation, the Kalman filter and the controller. Do not optimise this
 module: its job is to stay what the code was. (Its along-route estimate goes through
@@ -26,7 +27,7 @@ from numpy.typing import NDArray
 from core import localisation as loc
 from core import orientation as ori
 from core import parallax as par
-from core.icc import _inverse_basis, fit_peak_at, measurement_spectrum
+from core.icc import _inverse_basis, fit_peak_at, measurement_spectrum, template_energy
 from core.image import F32, StripGeometry, _window_counts, check_image, template_rows, unwarp
 from core.matsumoto import relocalise
 from core.navigator import (
@@ -277,6 +278,7 @@ class PreviousNavigator(Navigator):
         else:  # the estimate left the compared window (rare): correlate A and B too
             ab_curves = self._curves(a, b + 1, meas)
             ab_mask = find_peaks(ab_curves, self._half_window)
+        ab_curves, ab_mask = self._top_curves(a, b + 1, meas, ab_curves, ab_mask)
         ab = np.array([a, b], np.intp)
         ab_peaks = nearest_peaks(ab_mask, self._predicted_lags(orient.theta_rad, d_est, ab))
         obs = []
@@ -357,7 +359,11 @@ class PreviousNavigator(Navigator):
             p.orientation,
         )
         k = new_j - lo
-        shift_deg, _h, _a2, var_deg2 = fit_peak_at(curves[k], int(idx[k]), self._geom, p.icc)
+        curve_a, mask_a = self._top_curves(
+            new_j, new_j + 1, meas, curves[k : k + 1], mask[k : k + 1]
+        )
+        peak_a = int(nearest_peaks(mask_a, lags[k : k + 1])[0])
+        shift_deg, _h, _a2, var_deg2 = fit_peak_at(curve_a[0], peak_a, self._geom, p.icc)
         obs_a = ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2)
         belief = loc.initial_belief(route.length_m, p.localisation, d)
         b = min(new_j + 1, n - 1)
@@ -378,6 +384,30 @@ class PreviousNavigator(Navigator):
         raw = correlate_spectra(spectra, meas, self._geom)
         out: NDArray[np.float32] = (raw / energy[:, None]).astype(np.float32)
         return out
+
+    def _top_curves(
+        self,
+        lo: int,
+        hi: int,
+        meas: NDArray[np.complex64],
+        curves: NDArray[np.float32],
+        mask: NDArray[np.bool_],
+    ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+        """The orientation observations' curves and peaks of references lo..hi-1: over the
+        top `image.orientation_rows` rows (issue 17), or `curves` and `mask` when every
+        template row gives them."""
+        n = self.params.image.orientation_rows
+        if not 0 < n < meas.shape[1]:
+            return curves, mask
+        spectra, _energy = self._bank.window(lo, hi)
+        ip = self.params.image
+        energy = np.array([
+            max(template_energy(self.route.template(i, ip)[:n], self._geom), 1e-12)
+            for i in range(lo, hi)
+        ])
+        raw = correlate_spectra(np.ascontiguousarray(spectra[:, :, :n]), meas[:, :n], self._geom)
+        top: NDArray[np.float32] = (raw / energy[:, None]).astype(np.float32)
+        return top, find_peaks(top, self._half_window)
 
     def _predicted_lags(
         self, theta_delta_rad: float, distance_m: float, refs: NDArray[np.intp]

@@ -123,6 +123,8 @@ def test_template_and_strip_geometry_match_the_paper_and_the_rows_option() -> No
     for bad in (-1, 1, True, 2.5):
         with pytest.raises(ValueError, match="template_rows"):
             ImageParams(template_rows=bad)  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match="orientation_rows"):
+            ImageParams(orientation_rows=bad)  # type: ignore[arg-type]
 
 
 def _camera(**kw: object) -> CameraModel:

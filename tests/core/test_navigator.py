@@ -314,17 +314,21 @@ def _with_shadow(pano: np.ndarray, col: int, cut: int) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("template_rows", [0, 40])
-def test_the_frontal_template_ignores_the_ground_below_its_rows(
-    world: FeatureWorld, template_rows: int
+@pytest.mark.parametrize(("template_rows", "orientation_rows"), [(0, 0), (40, 0), (0, 40)])
+def test_the_frontal_shift_ignores_the_ground_below_its_rows(
+    world: FeatureWorld, template_rows: int, orientation_rows: int
 ) -> None:
     """A feature fixed to the robot on the ground ahead (its shadow), taught at one bearing
     and seen 4 deg turned (the sun moved), beyond the normalisation's reach below
-    `template_rows`, leaves the frontal shift unchanged; with all rows (the paper's
-    template) it pulls the shift towards its own turn."""
+    `template_rows` or `orientation_rows`, leaves the frontal shift unchanged; with all rows
+    (the paper's template) it pulls the shift towards its own turn."""
     h = world.panorama(0.0, 0.0, 0.0).shape[0]
-    cut = template_rows + NavParams().image.patch_px // 2 if template_rows else h // 2
-    params = replace(NavParams(), image=replace(NavParams().image, template_rows=template_rows))
+    kept = template_rows or orientation_rows
+    cut = kept + NavParams().image.patch_px // 2 if kept else h // 2
+    image = replace(
+        NavParams().image, template_rows=template_rows, orientation_rows=orientation_rows
+    )
+    params = replace(NavParams(), image=image)
     panos, d = straight_route_panoramas(world)
     route = Route.from_panoramas(np.stack([_with_shadow(p, 170, cut) for p in panos]), d, params)
     x = float(d[10])
@@ -335,9 +339,13 @@ def test_the_frontal_template_ignores_the_ground_below_its_rows(
         for col in (170, 174)
     ]
     still, turned = (out.diagnostics.theta_a_rad for _, out in steps)
-    if template_rows:
+    if template_rows:  # nothing of it reaches the step
         assert turned == pytest.approx(still, abs=1e-7)
         assert steps[1][0].distance_m == pytest.approx(steps[0][0].distance_m, abs=1e-9)
+    elif orientation_rows:  # the localisation sees it, the orientation does not
+        assert turned == pytest.approx(still, abs=1e-7)
+        curves = [out.diagnostics.icc_curves for _, out in steps]
+        assert not np.array_equal(curves[0], curves[1])
     else:
         assert abs(math.degrees(turned - still)) > 0.1  # 0.16 deg seen
 
@@ -347,10 +355,13 @@ def test_a_recording_without_a_newer_parameter_replays_with_its_value_from_befor
     it was added (`BEFORE_ADDED`); one it holds, and every other group, stay as recorded."""
     old = NavParams().to_dict()
     old["image"]["template_rows"] = 50  # held: the recorded value wins
+    del old["image"]["orientation_rows"]
     del old["localisation"]["observe_with_pending"], old["localisation"]["estimate"]
     old["steering"]["gain"] = 0.7
     recorded = NavParams.from_recorded(old)
     assert recorded.image.template_rows == 50
+    assert recorded.image.orientation_rows == 0  # before: the shift from every template row
+    assert NavParams.from_dict(old).image.orientation_rows == 50  # today's default
     loc = recorded.localisation
     assert (loc.observe_with_pending, loc.estimate) == (False, "mode")  # as it ran
     assert recorded.steering.gain == 0.7

@@ -189,6 +189,9 @@ def drive(
         ("matsumoto", 2.0, True, "default"),
         ("matsumoto", 2.0, False, "default"),
         ("matsumoto", 2.0, True, "rows50"),
+        ("zk", 2.0, True, "orientation_all_rows"),
+        ("zk", 0.0, False, "orientation_all_rows"),
+        ("matsumoto", 2.0, True, "orientation_all_rows"),
     ],
 )
 def test_every_step_is_bit_identical_to_the_previous_path(
@@ -207,6 +210,8 @@ def test_every_step_is_bit_identical_to_the_previous_path(
     if variant == "paper_localisation":  # our two options off
         loc = replace(base.localisation, observe_with_pending=False, estimate="mode")
         params = replace(params, localisation=loc)
+    elif variant == "orientation_all_rows":  # the paper's form: the shift from all 70 rows
+        params = replace(params, image=replace(base.image, orientation_rows=0))
     elif variant == "rows50":  # 50-row templates: the navigator unwarps 58 rows, the oracle 70
         params = replace(params, image=replace(base.image, template_rows=50))
     new = Navigator(route, params, umap if raw else None)
