@@ -178,9 +178,12 @@ class UnwarpMap:
         return int(self.map2.shape[0]), int(self.map2.shape[1])
 
     def select_rows(self, stop: int) -> UnwarpMap:
-        """A map producing only the top `stop` rows of what this one produces."""
+        """A map producing only the top `stop` rows of what this one produces (this map
+        itself when that is every row)."""
         if not 1 <= stop <= self.output_shape[0]:
             raise ValueError(f"stop must be in [1, {self.output_shape[0]}], got {stop}")
+        if stop == self.output_shape[0]:
+            return self
         return UnwarpMap(
             model=self.model,
             raw_shape=self.raw_shape,

@@ -165,12 +165,30 @@ def pick_frames(
             tuple(int(i) for i in missing),
         )
     samples = order[nearest].astype(np.intp)
-    # the teaching heading between references, as `Navigator.virtual_heading` has it
-    ref_x = ref_d + np.arange(n) * 1e-9
-    heading = route.poses[:, 2]
     d_s = d[samples]
-    offsets = th[samples] + np.interp(d_s, ref_x, heading) - np.interp(ref_d, ref_x, heading)
-    return FramePick(samples, d_s, offsets.astype(np.float64))
+    return FramePick(samples, d_s, heading_offsets(route, d_s, th[samples]))
+
+
+def heading_offsets(
+    route: Route,
+    distances_m: NDArray[np.float64],
+    theta_delta_rad: NDArray[np.float64],
+    references: NDArray[np.intp] | None = None,
+) -> NDArray[np.float64]:
+    """(K,) heading of samples at `distances_m` with `theta_delta_rad` minus the teaching
+    heading of `references` (default 0..K-1; rad): theta_delta_s + h(d_s) - h(d_i), with h
+    the teaching heading between references, as `Navigator.virtual_heading` has it."""
+    ref_d = route.distances_m
+    refs = np.arange(ref_d.shape[0]) if references is None else np.asarray(references)
+    ref_x = ref_d + np.arange(ref_d.shape[0]) * 1e-9
+    heading = route.poses[:, 2]
+    d = np.asarray(distances_m, np.float64)
+    out: NDArray[np.float64] = (
+        np.asarray(theta_delta_rad, np.float64)
+        + np.interp(d, ref_x, heading)
+        - np.interp(ref_d[refs], ref_x, heading)
+    ).astype(np.float64)
+    return out
 
 
 def _ranges(indices: NDArray[np.intp], ref_d: NDArray[np.float64]) -> str:

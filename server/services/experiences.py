@@ -4,7 +4,10 @@ Keeping run R of route X (`keep`): R must have followed X forward to its end (st
 "completed") with its recorded steps still there, and not be kept already. Its localised
 steps (along-route distance, theta_delta; steps with localisation lost are left out) pick one
 frame per reference of the reference set R ran on (`core.experiences.pick_frames`: a place
-no step came near refuses the whole run, 422, naming the places); the frames' template
+no step came near refuses the whole run, 422, naming the places), and each pick is then
+refined by image (`core.experience_placement`: of the frames localised within 15 cm of the
+place, the one that matches the teaching reference best, and in a sharp turn its measured
+shift as the heading offset; ~2.5 s for a 50 m route's 151 places); the frames' template
 regions are cut as the set's were (`core.route.crop_strips`, with the rear strip on the right)
 and stored with the set's codec in the experience's own rows, so the experience outlives
 the run's recorded steps (`RouteStore.drop_run_samples`). It goes with its route or its
@@ -24,9 +27,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from core.experiences import Experience, ExperienceGap, pick_frames
+from core.experience_placement import FrameMatch, candidates, match_reference, refine_pick
+from core.experiences import Experience, ExperienceGap, FramePick, heading_offsets, pick_frames
 from core.parallax import rear_image_params, rear_offset
-from core.params import ImageParams
+from core.params import ImageParams, NavParams
 from core.route import Route, crop_strips
 from server.services.errors import Conflict, InvalidRequest, NotFound
 from server.services.models import ExperienceInfo
@@ -136,25 +140,26 @@ class ExperienceCatalog:
         usable = [(s, t) for s, t in zip(samples, theta, strict=True) if t is not None]
         if len(usable) < 2:
             raise InvalidRequest(f"run {run_id} recorded no localised steps to keep")
+        distances = np.array([s.distance_m for s, _t in usable])
+        theta_delta = np.array([float(t) for _s, t in usable])
         try:
-            pick = pick_frames(
-                route,
-                np.array([s.distance_m for s, _t in usable]),
-                np.array([float(t) for _s, t in usable]),
-            )
+            pick = pick_frames(route, distances, theta_delta)
         except ExperienceGap as gap:
             raise InvalidRequest(
                 f"run {run_id} covers too little of route {route_id}: {gap}"
             ) from gap
+        meta = store.reference_set(set_id, entries=False).params
+        image = ImageParams(
+            patch_px=int(meta["patch_px"]), template_fov_deg=float(meta["template_fov_deg"])
+        )
+        pick = self._placed_by_image(
+            run_id, route, pick, distances, theta_delta, [s.seq for s, _t in usable], image
+        )
         seqs = [usable[int(i)][0].seq for i in pick.samples]
         entries = [
             ExperienceEntry(q, float(d), float(o))
             for q, d, o in zip(seqs, pick.distances_m, pick.offsets_rad, strict=True)
         ]
-        meta = store.reference_set(set_id, entries=False).params
-        image = ImageParams(
-            patch_px=int(meta["patch_px"]), template_fov_deg=float(meta["template_fov_deg"])
-        )
         rear_fov = float(meta.get("rear_fov_deg", 0.0))
         record = store.add_experience(
             route_id, set_id, run_id, entries,
@@ -164,6 +169,46 @@ class ExperienceCatalog:
                   "run_started_unix_s": run.started_unix_s},
         )  # fmt: skip
         return info(record)
+
+    def _placed_by_image(
+        self,
+        run_id: int,
+        route: Route,
+        pick: FramePick,
+        distances_m: NDArray[np.float64],
+        theta_delta_rad: NDArray[np.float64],
+        seqs: list[int],
+        image: ImageParams,
+    ) -> FramePick:
+        """`pick` refined by image (`core.experience_placement`): per reference the
+        candidate frame that matches it best, read `_BATCH` frames at a time."""
+        params = NavParams(image=image)
+        cands = candidates(route, distances_m)
+        matches: list[FrameMatch] = []
+        i = 0
+        while i < len(cands):
+            group = [i]
+            while group[-1] + 1 < len(cands) and sum(
+                len(cands[k]) for k in [*group, group[-1] + 1]
+            ) <= _BATCH:
+                group.append(group[-1] + 1)
+            wanted = np.unique(np.concatenate([cands[k] for k in group]))
+            panos = (
+                self.store.run_sample_images(run_id, [seqs[int(j)] for j in wanted])
+                if wanted.size
+                else np.empty((0, route.panorama_height, route.panorama_width), np.uint8)
+            )
+            at = {int(j): k for k, j in enumerate(wanted)}
+            for ref in group:
+                c = cands[ref]
+                expected = heading_offsets(
+                    route, distances_m[c], theta_delta_rad[c], np.full(c.shape, ref, np.intp)
+                )
+                matches.append(match_reference(
+                    route, ref, (panos[at[int(j)]] for j in c), expected, params
+                ))  # fmt: skip
+            i = group[-1] + 1
+        return refine_pick(route, pick, distances_m, theta_delta_rad, cands, matches)
 
     def _strips(
         self, run_id: int, seqs: list[int], image: ImageParams, rear_fov_deg: float, width: int

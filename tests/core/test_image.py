@@ -245,6 +245,7 @@ def test_a_map_of_the_top_rows_unwarps_those_rows_of_the_whole() -> None:
     assert np.array_equal(
         unwarp(raw, umap.select_columns(cols).select_rows(20)), whole[:20, 100:160]
     )
+    assert umap.select_rows(whole.shape[0]) is umap  # every row: no copy of the tables
     with pytest.raises(ValueError, match="stop"):
         umap.select_rows(0)
     with pytest.raises(ValueError, match="stop"):

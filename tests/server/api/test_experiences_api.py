@@ -128,6 +128,30 @@ def test_keeping_a_completed_run_makes_an_experience_of_every_place(
     assert np.max(np.abs(np.degrees(offsets))) < 10.0
 
 
+def test_the_kept_frames_lie_at_their_places_by_the_simulators_truth(
+    stack: Stack, kept: dict[str, Any]
+) -> None:
+    """Placed by image (`core.experience_placement`): each kept frame was taken within a
+    few cm of its teaching reference along the (straight, x-axis) route, nearer than the
+    frames the run's own localisation put nearest."""
+    store = stack.runtime.store
+    seqs, _distances, _offsets = store.experience_table(kept["id"])
+    ref_seq, ref_d = store.reference_table(kept["reference_set_id"])[:2]
+    teach = store.teach_frames(stack.route_id, images=False)
+    ref_x = teach.truth[np.searchsorted(teach.seq, ref_seq), 0]
+    samples = {s.seq: s for s in store.run_samples(stack.dusk_run_id, images=False)}
+    placed = np.array([samples[int(q)].truth.x_m for q in seqs]) - ref_x  # type: ignore[union-attr]
+    localised = [s for s in samples.values() if s.localisation_ok]
+    loc_d = np.array([s.distance_m for s in localised])
+    nearest = [localised[int(np.argmin(np.abs(loc_d - d)))] for d in ref_d - ref_d[0]]
+    by_localisation = np.array([s.truth.x_m for s in nearest]) - ref_x  # type: ignore[union-attr]
+    print(f"\nalong error (cm): placed by image mean {100 * placed.mean():+.1f} max "
+          f"{100 * np.abs(placed).max():.1f}; by localisation mean "
+          f"{100 * by_localisation.mean():+.1f} max {100 * np.abs(by_localisation).max():.1f}")
+    assert np.abs(placed).max() < 0.06
+    assert np.sqrt(np.mean(placed**2)) <= np.sqrt(np.mean(by_localisation**2))
+
+
 def test_a_dusk_run_with_the_dusk_experience_uses_it_and_replays_identically(
     stack: Stack, kept: dict[str, Any]
 ) -> None:

@@ -396,7 +396,7 @@ def test_a_reverse_run_turns_round_and_drives_the_route_back_to_its_start(
     import io
 
     from server.services.exchange.mcap_export import export_run
-    from tests.server.services.test_exchange import read_mcap
+    from tests.server.services.mcap_read import read_mcap
 
     out = io.BytesIO()
     export_run(rt.store, info.id, out)

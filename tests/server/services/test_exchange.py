@@ -22,8 +22,6 @@ import pytest
 from fastapi.testclient import TestClient
 from hypothesis import given
 from hypothesis import strategies as st
-from mcap.reader import make_reader
-from mcap_protobuf.decoder import DecoderFactory
 
 from core.camera import CameraModel
 from server.assembly import build_runtime
@@ -41,6 +39,7 @@ from server.sim.conditions import TEACHING_CONDITION, condition
 from server.sim.hardware import SIM_CAMERA_FILE, SimHardware
 from tests.conftest import TEST_CLIENT_HOST
 from tests.server.services import bags
+from tests.server.services.mcap_read import read_mcap
 
 TIME_SCALE = 50.0
 
@@ -87,25 +86,6 @@ def env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Env]:
             yield Env(runtime, sim, client, summary.route_id, run_id, db, tmp, camera, raw, pano)
     finally:
         runtime.close()
-
-
-def read_mcap(data: bytes) -> tuple[Any, list[tuple[str, int, Any]], dict[str, str]]:
-    """Summary, (topic, log_time, decoded) of every message, and the retrace metadata."""
-    reader = make_reader(io.BytesIO(data))
-    summary = reader.get_summary()
-    factory = DecoderFactory()
-    decoders: dict[int, Any] = {}
-    messages = []
-    for schema, channel, message in reader.iter_messages():
-        if channel.message_encoding == "json":
-            decoded = json.loads(message.data)
-        else:
-            if channel.id not in decoders:
-                decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
-            decoded = decoders[channel.id](message.data)
-        messages.append((channel.topic, message.log_time, decoded))
-    meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    return summary, messages, meta.get("retrace", {})
 
 
 def _yaw(q: Any) -> float:

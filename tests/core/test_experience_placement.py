@@ -1,0 +1,116 @@
+"""Placing an experience's frames by image (`core.experience_placement`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core.experience_placement import (
+    FrameMatch,
+    candidates,
+    match_reference,
+    refine_pick,
+)
+from core.experiences import FramePick, heading_offsets
+from core.params import NavParams
+from core.route import Route
+from tests.core.synthetic import FeatureWorld, straight_route_panoramas
+
+
+@pytest.fixture(scope="module")
+def world() -> FeatureWorld:
+    return FeatureWorld.random(seed=4, length_m=12.0)
+
+
+@pytest.fixture(scope="module")
+def route(world: FeatureWorld) -> Route:
+    return Route.from_panoramas(*straight_route_panoramas(world), NavParams())
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(-1.0, 13.0), min_size=1, max_size=40),
+    st.floats(0.01, 0.5),
+)
+def test_candidates_are_the_samples_within_the_radius(
+    sample_d: list[float], radius: float
+) -> None:
+    d = np.arange(0.0, 12.0 + 1e-9, 0.35)
+    route = Route.from_panoramas(np.zeros((d.size, 70, 360), np.uint8), d, NavParams())
+    got = candidates(route, np.array(sample_d), radius)
+    assert len(got) == d.size
+    for i, ref_d in enumerate(d):  # the loop oracle
+        want = [k for k, x in enumerate(sample_d) if abs(x - ref_d) <= radius]
+        assert got[i].tolist() == want
+
+
+@pytest.mark.parametrize("turn_deg", [0.0, 4.0, -7.0])
+def test_the_frame_at_the_place_matches_best_and_its_shift_is_its_turn(
+    route: Route, world: FeatureWorld, turn_deg: float
+) -> None:
+    """Darker frames 6 cm apart around reference 15 and turned `turn_deg`: the one taken at
+    the place scores highest, and its shift is the turn. (With pixel noise of 1-4 grey
+    levels drawn anew per frame this synthetic world's scores differ by less than the noise
+    over 6 cm; the simulator's campus, measured in the module docstring, by more.)"""
+    ref_d = float(route.distances_m[15])
+    steps = np.arange(-2, 3) * 0.06
+    turn = math.radians(turn_deg)
+    panos = [(0.6 * world.panorama(ref_d + s, 0.0, turn)).astype(np.uint8) for s in steps]
+    m = match_reference(route, 15, panos, np.zeros(steps.size), NavParams())
+    assert int(np.argmax(m.scores)) == 2
+    assert m.scores[2] > m.scores[0] and m.scores[2] > m.scores[4]
+    assert math.degrees(m.shifts_rad[2]) == pytest.approx(turn_deg, abs=0.3)
+
+
+def test_a_frame_that_matches_nowhere_scores_zero(route: Route) -> None:
+    flat = np.full((route.panorama_height, route.panorama_width), 128, np.uint8)
+    m = match_reference(route, 3, [flat], np.zeros(1), NavParams())
+    assert m.scores.tolist() == [0.0] and math.isnan(m.shifts_rad[0])
+
+
+def test_refine_pick_takes_the_best_candidate_and_in_turns_its_measured_shift() -> None:
+    d = np.array([0.0, 0.35, 0.7])
+    theta = np.array([0.0, 0.3, 0.6])  # turning left: reference 1 lies in a sharp turn
+    pano = np.zeros((3, 70, 360), np.uint8)
+    route = Route.from_panoramas(
+        pano, d, NavParams(), theta_rad=theta, sharp_turn=np.array([False, True, False])
+    )
+    # samples: 3 near reference 0, 4 near reference 1 (in the turn), 3 near reference 2
+    sample_d = np.array([-0.05, 0.0, 0.05, 0.40, 0.30, 0.35, 0.25, 0.62, 0.70, 0.78])
+    sample_th = np.linspace(0.01, 0.1, sample_d.size)
+    pick = FramePick(np.array([1, 5, 8]), sample_d[[1, 5, 8]], np.zeros(3))
+    cands = [np.array([0, 1, 2]), np.array([3, 4, 5, 6]), np.array([7, 8, 9])]
+    matches = [
+        FrameMatch(np.zeros(3), np.full(3, np.nan)),  # matches nowhere: keeps the pick
+        # along the route 0.25, 0.30, 0.35, 0.40: the peak at 0.30 (sample 4)
+        FrameMatch(np.array([0.5, 0.7, 0.6, 0.4]), np.array([0.13, 0.12, 0.11, 0.14])),
+        FrameMatch(np.array([0.4, 0.5, 0.6]), np.zeros(3)),  # rising to the end: no peak
+    ]
+    out = refine_pick(route, pick, sample_d, sample_th, cands, matches)
+    assert out.samples.tolist() == [1, 4, 8]
+    np.testing.assert_array_equal(out.distances_m, sample_d[[1, 4, 8]])
+    by_theta = heading_offsets(route, sample_d[[1, 4, 8]], sample_th[[1, 4, 8]])
+    # straight: theta_delta's offset; in the sharp turn the measured shift of the frame
+    assert out.offsets_rad[0] == by_theta[0] and out.offsets_rad[2] == by_theta[2]
+    assert out.offsets_rad[1] == 0.12
+    with pytest.raises(ValueError, match="each of the 3"):
+        refine_pick(route, pick, sample_d, sample_th, cands[:2], matches[:2])
+    short = [matches[0], FrameMatch(np.zeros(2), np.zeros(2)), matches[2]]
+    with pytest.raises(ValueError, match="reference 1"):
+        refine_pick(route, pick, sample_d, sample_th, cands, short)
+
+
+def test_heading_offsets_against_named_references_are_those_of_the_pick() -> None:
+    d = np.array([0.0, 0.5, 1.0])
+    theta = np.array([0.0, 0.2, 0.4])
+    route = Route.from_panoramas(np.zeros((3, 70, 360), np.uint8), d, NavParams(), theta_rad=theta)
+    sd, th = np.array([0.1, 0.6, 0.9]), np.array([0.01, 0.02, 0.03])
+    named = heading_offsets(route, sd, th, np.array([0, 1, 2]))
+    np.testing.assert_array_equal(named, heading_offsets(route, sd, th))
+    # a sample 0.1 m past reference 1 against reference 2: the taught heading 0.04 on from 1
+    one = heading_offsets(route, sd[1:2], th[1:2], np.array([2]))
+    assert one[0] == pytest.approx(0.02 + 0.24 - 0.4, abs=1e-9)
