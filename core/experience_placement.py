@@ -6,15 +6,15 @@ theta_delta. Both carry the kept run's errors into every later run that matches 
 experience. Measured on the `experiences` group's two kept runs (campus, seed 0, the short
 route's 151 references, against the simulator's truth):
 
-- along the route the localised pick was off by mean -1.5 / -1.7 cm, sd 2.3-2.5 cm, max
-  9.3 cm; the sample whose panorama matches the teaching reference best (the highest ICC
-  peak among those localised within `SEARCH_M`) was off by mean -0.2 / 0.0 cm, sd 1.9 cm,
-  max 4.3-4.7 cm;
+- along the route the localised pick was off by mean -1.5 / -1.7 cm, max 9.3 cm; the
+  sample whose panorama matches the teaching reference best (the highest ICC peak among
+  those localised within `SEARCH_M`, where it is a peak) by mean -0.0 / +0.1 cm, sd 2.0 /
+  1.9 cm, max 5.6 / 4.7 cm;
 - in sharp turns, where the Kalman filter takes no observations and theta_delta is dead
-  reckoned, the offset from theta_delta was off by -2.3 to -2.5 deg (sd 0.75, max 3.6);
-  the ICC shift of the frame against the teaching reference by +0.14 to +0.21 deg (sd
-  0.3). On the straights theta_delta was the better (sd 0.17 deg against 0.25), so it
-  stays there.
+  reckoned, the offset from theta_delta was off by -2.5 / -2.3 deg (sd 0.75, max 3.6);
+  the frame's ICC shift against the teaching reference by +0.03 / +0.05 deg (sd 0.17, max
+  0.4). On the straights theta_delta's offset was as good or better (sd 0.14-0.17 deg
+  against 0.25 for the ICC of the nearest frame), so it stays there.
 
 `refine_pick` does both: the best-matching candidate per reference, and in sharp turns its
 measured shift as the offset. Pure: the panoramas come in as arrays.
@@ -23,7 +23,7 @@ measured shift as the offset. Pure: the panoramas come in as arrays.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +41,7 @@ from core.icc import (
     template_spectrum,
 )
 from core.image import normalised_strip, strip_geometry, strip_source_cols
-from core.params import NavParams
+from core.params import ImageParams, NavParams
 from core.route import Route
 
 #: Candidates of a reference: the samples localised within this distance of it (m). The
@@ -55,8 +55,11 @@ class FrameMatch:
 
     Attributes
     ----------
-    scores : (K,) ICC score of the peak nearest the expected shift (0 where none).
-    shifts_rad : (K,) that peak's fitted shift over the orientation rows (rad, NaN if none).
+    scores : (K,) ICC score (all template rows) of the peak nearest the expected shift (0
+        where none).
+    shifts_rad : (K,) the fitted shift of the peak nearest the expected shift in the ICC
+        over the top `image.orientation_rows` rows, as the navigator reads its orientation
+        observations (rad; NaN where either curve has no peak).
     """
 
     scores: NDArray[np.float64]
@@ -77,20 +80,31 @@ def candidates(
     return [np.sort(order[a:b]).astype(np.intp) for a, b in zip(lo, hi, strict=True)]
 
 
+def measurement_spectra(
+    panoramas: NDArray[np.uint8], width: int, image: ImageParams
+) -> NDArray[np.complex64]:
+    """(K, F, H) measurement spectra of panoramas (K, H, W): each one's frontal strip,
+    patch-normalised, as the navigator measures a frame."""
+    geom = strip_geometry(width, image)
+    cols = strip_source_cols(width, image)
+    return np.stack([
+        measurement_spectrum(normalised_strip(p[:, cols], image), geom) for p in panoramas
+    ]) if len(panoramas) else np.empty((0,), np.complex64)
+
+
 def match_reference(
     route: Route,
     index: int,
-    panoramas: Iterable[NDArray[np.uint8]],
+    spectra: Sequence[NDArray[np.complex64]],
     expected_rad: NDArray[np.float64],
     params: NavParams,
 ) -> FrameMatch:
-    """ICC of each panorama (H, W) against teaching reference `index`, as the navigator
-    scores it (all template rows, the peak nearest the expected shift `expected_rad`, one
-    per panorama, rad) and reads the orientation (its `image.orientation_rows`)."""
+    """ICC of each candidate (its `measurement_spectra` row, (F, H)) against teaching
+    reference `index`, as the navigator scores it (all template rows, the peak nearest the
+    expected shift `expected_rad`, one per candidate, rad) and reads the orientation (its
+    `image.orientation_rows`)."""
     ip = params.image
-    width = route.panorama_width
-    geom = strip_geometry(width, ip)
-    cols = strip_source_cols(width, ip)
+    geom = strip_geometry(route.panorama_width, ip)
     template = route.template(index, ip)
     spectrum = template_spectrum(template, geom)[:, None, :]  # (F, 1, H)
     energy = max(template_energy(template, geom), 1e-12)
@@ -100,8 +114,7 @@ def match_reference(
     half = peak_half_window(params.icc, geom.deg_per_px)
     lag_per_rad = math.degrees(1.0) / geom.deg_per_px
     scores, shifts = [], []
-    for pano, expected in zip(panoramas, np.asarray(expected_rad, np.float64), strict=True):
-        meas = measurement_spectrum(normalised_strip(pano[:, cols], ip), geom)
+    for meas, expected in zip(spectra, np.asarray(expected_rad, np.float64), strict=True):
         lag = np.array([expected * lag_per_rad + geom.search_px])
         curve = (correlate_spectra(spectrum, meas, geom) / energy).astype(np.float32)
         peak = int(nearest_peaks(find_peaks(curve, half), lag)[0])
@@ -130,13 +143,16 @@ def refine_pick(
     """`pick` with each reference's frame the candidate that matches it best and, in a sharp
     turn, that frame's measured shift as its offset (see the module docstring).
 
-    `reference_candidates[i]` are sample indices (into `distances_m` / `theta_delta_rad`)
-    and `matches[i]` their `match_reference` against reference i. The best candidate is
-    taken only where it is a peak: with candidates on both sides of it along the route.
-    A reference whose scores only rise towards an end of its candidates (the light changed
-    the scene's look so much that the score no longer peaks at the place), that has fewer
-    than 3 candidates or that matches nowhere keeps `pick`'s frame; a sharp-turn frame
-    without a measured shift keeps its theta_delta offset.
+    `reference_candidates[i]` are increasing sample indices (into `distances_m` /
+    `theta_delta_rad`, from `candidates`)
+    and `matches[i]` their `match_reference` against reference i. The samples are in the
+    order they were taken (a forward run: the order along the route, which the localised
+    distances being corrected need not keep). The best candidate is taken only where it is
+    a peak: with candidates taken before and after it. A reference whose scores only rise
+    towards an end of its candidates (the light changed the scene's look so much that the
+    score no longer peaks at the place), that has fewer than 3 candidates or that matches
+    nowhere keeps `pick`'s frame; a sharp-turn frame without a measured shift keeps its
+    theta_delta offset.
     """
     n = route.n_references
     if len(reference_candidates) != n or len(matches) != n:
@@ -148,10 +164,9 @@ def refine_pick(
                              f"{match.scores.shape[0]} scores")
         if cand.size < 3 or match.scores.max() <= 0:
             continue
-        along = np.argsort(np.asarray(distances_m, np.float64)[cand], kind="stable")
-        best = int(np.argmax(match.scores[along]))
+        best = int(np.argmax(match.scores))
         if 0 < best < cand.size - 1:  # a peak between candidates, not a slope to an end
-            samples[i] = cand[along[best]]
+            samples[i] = cand[best]
     d = np.asarray(distances_m, np.float64)[samples]
     offsets = heading_offsets(route, d, np.asarray(theta_delta_rad, np.float64)[samples])
     for i, (cand, match) in enumerate(zip(reference_candidates, matches, strict=True)):

@@ -16,7 +16,8 @@ that moment. `Experience.offsets_rad[i]` is that turn at reference i, so
     theta_delta observed through an experience = ICC shift + offset.
 
 `pick_frames` chooses, from a run's localised samples (distance along the route, theta_delta),
-the sample nearest each teaching reference and works out its offset; a place that no sample
+the sample nearest each teaching reference and works out its offset (`heading_offsets`;
+`core.experience_placement` then refines both by image); a place that no sample
 comes near (`max_gap_m`) refuses the whole experience (`ExperienceGap`, naming the places):
 an experience with holes would match some places and not others, and a run that covered
 only part of the route is not a sighting of the route.
@@ -176,8 +177,9 @@ def heading_offsets(
     references: NDArray[np.intp] | None = None,
 ) -> NDArray[np.float64]:
     """(K,) heading of samples at `distances_m` with `theta_delta_rad` minus the teaching
-    heading of `references` (default 0..K-1; rad): theta_delta_s + h(d_s) - h(d_i), with h
-    the teaching heading between references, as `Navigator.virtual_heading` has it."""
+    heading of `references` (default 0..K-1; rad): theta_delta_s + h(d_s) - theta_i, with h
+    the teaching heading between references, as `Navigator.virtual_heading` has it, and
+    theta_i reference i's own (references may share a distance, in a turn on the spot)."""
     ref_d = route.distances_m
     refs = np.arange(ref_d.shape[0]) if references is None else np.asarray(references)
     ref_x = ref_d + np.arange(ref_d.shape[0]) * 1e-9
@@ -186,7 +188,7 @@ def heading_offsets(
     out: NDArray[np.float64] = (
         np.asarray(theta_delta_rad, np.float64)
         + np.interp(d, ref_x, heading)
-        - np.interp(ref_d[refs], ref_x, heading)
+        - heading[refs]
     ).astype(np.float64)
     return out
 

@@ -106,8 +106,10 @@ class StepDiagnostics:
     icc_curves : (R, L) ICC scores (normalised, 1 = identical) per reference and lag;
         `lags_deg` (L,) the shift of each lag (deg).
     peak_scores : (R,) score of the peak nearest the predicted orientation (0 if none).
-    peak_shifts_deg : (R,) position of that peak, whole lags (deg, NaN if none); the
-        sub-degree fits of A and B are `theta_a_rad`, `theta_b_rad`.
+    peak_shifts_deg : (R,) position of that peak, whole lags (deg, NaN if none). The
+        sub-degree fits of A and B, `theta_a_rad` and `theta_b_rad`, are read from their ICC
+        over the top `image.orientation_rows` rows, not from these curves, so they may sit
+        a little off these peaks.
     ref_a, ref_b : route indices of the references behind / in front; u in [0, 1].
     theta_a_rad, theta_b_rad : observed theta_delta_A / _B (rad, NaN if no peak).
     var_a_rad2, var_b_rad2 : their observation variances (rad^2, NaN if no peak).
@@ -452,8 +454,7 @@ class Navigator:
         #: the top rows whose ICC gives the orientation observations, None for every
         #: template row (`ImageParams.orientation_rows`)
         self._orient_rows: int | None = (
-            min(ip.orientation_rows, self._front_rows.stop)
-            if 0 < ip.orientation_rows < self._front_rows.stop else None
+            ip.orientation_rows if 0 < ip.orientation_rows < self._front_rows.stop else None
         )
         self._half_window = peak_half_window(params.icc, self._geom.deg_per_px)
         capacity = max(40, 2 * params.icc.n_references)

@@ -75,7 +75,7 @@ class ImageParams:
     above the robot's own shadow (`template_rows`). On the lab route at 12:46 (seed 0) the
     every-step max is 9.4 cm with 50 rows, 16.8 with 40, 23.6 with 60 and 47.5 with all 70;
     at 09:38 and 15:37 the corner is turned as with 70. The cost is the ICC of references A
-    and B over these rows, once more per step."""
+    and B (the baseline: its one) over these rows, once more per step."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):
@@ -380,8 +380,9 @@ def _group_from_dict(cls: type[_G], name: str, data: Any) -> _G:
 
 #: Parameters added or given a new default since issue 17, with the value they had before:
 #: a recording that lacks one ran with that value (`NavParams.from_recorded`).
-#: `template_rows` came with issue 17 (the paper's full height before); the localisation's
-#: two options became the defaults then (recordings hold them from issue 16 on). Older
+#: `template_rows` and `orientation_rows` came with issue 17 (before: the paper's full
+#: height for templates and orientation alike); the localisation's two options became the
+#: defaults then (recordings hold them from issue 16 on). Older
 #: additions are not listed: a recording from before them replays with today's values.
 BEFORE_ADDED: dict[str, dict[str, Any]] = {
     "image": {"template_rows": 0, "orientation_rows": 0},

@@ -1,17 +1,19 @@
 """The previous per-frame code path (before issue 19's speed work), kept as an oracle and a
-baseline: tests check that the navigator's outputs are bit-identical to it, and
-`retrace bench` times it beside the current path in the same run.
+baseline: tests check that the navigator's outputs are bit-identical to it, and `retrace
+bench` times it beside the current path in the same run.
 
 Verbatim copies of the kernels that changed (`normalise_patches`, `correlate_spectra`,
 `find_peaks`, `nearest_peaks`) and `PreviousNavigator`, a `Navigator` whose per-frame
 methods (`step`, `_step_zk`, `_parallax`, `_step_matsumoto`, `_curves`) are the previous
-ones calling these kernels, and `_top_curves` the plain form of an option added since
-(`image.orientation_rows`). Shared with the current navigator: construction, the spectrum
-banks (templates are built by `core.route` with the current `normalise_patches`, which is
-bit-identical), localisation, the Kalman filter and the controller. Do not optimise this
-module: its job is to stay what the code was. (Its along-route estimate goes through
-`core.localisation.estimate_distance_m` like the navigator's: that is localisation, which is
-shared, and with `estimate="mode"` it is the mode + pending of before, bit for bit.)
+ones calling these kernels; `_top_curves` is not what the code was but an addition, the
+plain form of an option added since (`image.orientation_rows`: the ZK and baseline steps
+read their orientation observations from it), with its own template energies. Shared with
+the current navigator: construction, the spectrum banks (templates are built by `core.route`
+with the current `normalise_patches`, which is bit-identical), localisation, the Kalman
+filter and the controller. Do not optimise this module: its job is to stay what the code
+was. (Its along-route estimate goes through `core.localisation.estimate_distance_m` like the
+navigator's: that is localisation, which is shared, and with `estimate="mode"` it is the
+mode + pending of before, bit for bit.)
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from functools import lru_cache
+from typing import Any
 
 import cv2
 import numpy as np
@@ -179,6 +182,12 @@ def nearest_peaks(mask: NDArray[np.bool_], predicted_lag: F64) -> NDArray[np.int
 
 class PreviousNavigator(Navigator):
     """`Navigator` with the previous per-frame methods and kernels (see the module docstring)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        #: top-row self-match energies by reference (`_top_curves`; memoisation, so that
+        #: `retrace bench` does not time their building as the previous path's)
+        self._top_energies: dict[int, float] = {}
 
     def step(
         self, state: NavState, image: NDArray[np.uint8], odom: OdometryIncrement
@@ -401,10 +410,11 @@ class PreviousNavigator(Navigator):
             return curves, mask
         spectra, _energy = self._bank.window(lo, hi)
         ip = self.params.image
-        energy = np.array([
-            max(template_energy(self.route.template(i, ip)[:n], self._geom), 1e-12)
-            for i in range(lo, hi)
-        ])
+        for i in range(lo, hi):
+            if i not in self._top_energies:
+                t = self.route.template(i, ip)[:n]
+                self._top_energies[i] = max(template_energy(t, self._geom), 1e-12)
+        energy = np.array([self._top_energies[i] for i in range(lo, hi)])
         raw = correlate_spectra(np.ascontiguousarray(spectra[:, :, :n]), meas[:, :n], self._geom)
         top: NDArray[np.float32] = (raw / energy[:, None]).astype(np.float32)
         return top, find_peaks(top, self._half_window)

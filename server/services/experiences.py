@@ -21,13 +21,21 @@ the route's forward view).
 from __future__ import annotations
 
 import contextlib
+import threading
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from core.experience_placement import FrameMatch, candidates, match_reference, refine_pick
+from core.experience_placement import (
+    FrameMatch,
+    candidates,
+    match_reference,
+    measurement_spectra,
+    refine_pick,
+)
 from core.experiences import Experience, ExperienceGap, FramePick, heading_offsets, pick_frames
 from core.parallax import rear_image_params, rear_offset
 from core.params import ImageParams, NavParams
@@ -39,6 +47,15 @@ from server.store.experience_references import ExperienceReferences
 
 #: Frames read, cut and encoded at a time when a run is kept (bounded memory).
 _BATCH = 256
+
+
+@contextlib.contextmanager
+def _run_frames(run_id: int) -> Iterator[None]:
+    """The store's `RecordNotFound` for a run's frames as `Conflict` (dropped meanwhile)."""
+    try:
+        yield
+    except RecordNotFound as e:
+        raise Conflict(f"run {run_id}'s recorded steps are gone: {e}") from e
 
 
 @contextlib.contextmanager
@@ -70,6 +87,9 @@ class ExperienceCatalog:
     store : the route database.
     load_route : the navigator's route of a reference set (`RouteCatalog.load`).
     in_use : the experience ids the active run navigates with (deleting one is refused).
+    require_idle : raises `Conflict` while teaching or repeating (`Activity.require_idle`):
+        keeping a run takes seconds of one core (the placement by image), which a robot
+        under way needs for its control loop.
     """
 
     def __init__(
@@ -77,9 +97,12 @@ class ExperienceCatalog:
         store: RouteStore,
         load_route: Callable[[int], Route],
         in_use: Callable[[], Sequence[int]],
+        require_idle: Callable[[str], None] = lambda action: None,
     ) -> None:
         self.store = store
         self._load_route = load_route
+        self._require_idle = require_idle
+        self._keeping = threading.Lock()  # one keep at a time: "kept already" holds
         self._in_use = in_use
 
     def of_route(self, route_id: int) -> list[ExperienceInfo]:
@@ -111,9 +134,15 @@ class ExperienceCatalog:
 
     def keep(self, route_id: int, run_id: int) -> ExperienceInfo:
         """Keep completed run `run_id` of route `route_id` as an experience (see the module
-        docstring): `NotFound` for an unknown route or run, `Conflict` for a run of another
-        route, not completed, in reverse, kept already or without its recorded steps,
+        docstring): `NotFound` for an unknown route or run, `Conflict` while teaching or
+        repeating, for a run of another route, not completed, in reverse, kept already,
+        without its recorded steps or with frames of another size than the references,
         `InvalidRequest` when its frames do not cover every place of the route."""
+        self._require_idle("keep a run as an experience")
+        with self._keeping:
+            return self._keep(route_id, run_id)
+
+    def _keep(self, route_id: int, run_id: int) -> ExperienceInfo:
         store = self.store
         with _found():
             store.route(route_id)
@@ -152,9 +181,16 @@ class ExperienceCatalog:
         image = ImageParams(
             patch_px=int(meta["patch_px"]), template_fov_deg=float(meta["template_fov_deg"])
         )
-        pick = self._placed_by_image(
-            run_id, route, pick, distances, theta_delta, [s.seq for s, _t in usable], image
-        )
+        width = int(meta["panorama_width"])
+        self._check_frames(run_id, usable[0][0].seq, (route.panorama_height, width))
+        recorded = NavParams.from_recorded(run.params) if run.params else NavParams()
+        placing = replace(recorded, image=replace(
+            recorded.image, patch_px=image.patch_px, template_fov_deg=image.template_fov_deg
+        ))  # fmt: skip
+        with _run_frames(run_id):
+            pick = self._placed_by_image(
+                run_id, route, pick, distances, theta_delta, [s.seq for s, _t in usable], placing
+            )
         seqs = [usable[int(i)][0].seq for i in pick.samples]
         entries = [
             ExperienceEntry(q, float(d), float(o))
@@ -163,12 +199,22 @@ class ExperienceCatalog:
         rear_fov = float(meta.get("rear_fov_deg", 0.0))
         record = store.add_experience(
             route_id, set_id, run_id, entries,
-            self._strips(run_id, seqs, image, rear_fov, int(meta["panorama_width"])),
+            self._strips(run_id, seqs, image, rear_fov, width),
             codec=str(meta.get("codec", store.image_codec)),
             info={"condition": run.condition, "method": run.method,
                   "run_started_unix_s": run.started_unix_s},
         )  # fmt: skip
         return info(record)
+
+    def _check_frames(self, run_id: int, seq: int, shape: tuple[int, int]) -> None:
+        """`Conflict` unless the run's frames are panoramas of the references' `shape`."""
+        with _run_frames(run_id):
+            frame = self.store.run_sample_images(run_id, [seq])[0]
+        if frame.shape != shape:
+            raise Conflict(
+                f"run {run_id}'s frames are {frame.shape[0]} x {frame.shape[1]} px, its "
+                f"references' panoramas {shape[0]} x {shape[1]}"
+            )
 
     def _placed_by_image(
         self,
@@ -178,36 +224,36 @@ class ExperienceCatalog:
         distances_m: NDArray[np.float64],
         theta_delta_rad: NDArray[np.float64],
         seqs: list[int],
-        image: ImageParams,
+        params: NavParams,
     ) -> FramePick:
         """`pick` refined by image (`core.experience_placement`): per reference the
-        candidate frame that matches it best, read `_BATCH` frames at a time."""
-        params = NavParams(image=image)
+        candidate frame that matches it best, the frames read and measured about `_BATCH`
+        at a time (each once per batch)."""
         cands = candidates(route, distances_m)
         matches: list[FrameMatch] = []
-        i = 0
-        while i < len(cands):
-            group = [i]
-            while group[-1] + 1 < len(cands) and sum(
-                len(cands[k]) for k in [*group, group[-1] + 1]
-            ) <= _BATCH:
-                group.append(group[-1] + 1)
-            wanted = np.unique(np.concatenate([cands[k] for k in group]))
-            panos = (
-                self.store.run_sample_images(run_id, [seqs[int(j)] for j in wanted])
-                if wanted.size
-                else np.empty((0, route.panorama_height, route.panorama_width), np.uint8)
-            )
+        start = 0
+        while start < len(cands):
+            stop, total = start + 1, len(cands[start])
+            while stop < len(cands) and total + len(cands[stop]) <= _BATCH:
+                total += len(cands[stop])
+                stop += 1
+            wanted = np.unique(np.concatenate(cands[start:stop]))
+            spectra = (
+                measurement_spectra(
+                    self.store.run_sample_images(run_id, [seqs[int(j)] for j in wanted]),
+                    route.panorama_width, params.image,
+                ) if wanted.size else np.empty((0,), np.complex64)
+            )  # fmt: skip
             at = {int(j): k for k, j in enumerate(wanted)}
-            for ref in group:
+            for ref in range(start, stop):
                 c = cands[ref]
                 expected = heading_offsets(
                     route, distances_m[c], theta_delta_rad[c], np.full(c.shape, ref, np.intp)
                 )
                 matches.append(match_reference(
-                    route, ref, (panos[at[int(j)]] for j in c), expected, params
+                    route, ref, [spectra[at[int(j)]] for j in c], expected, params
                 ))  # fmt: skip
-            i = group[-1] + 1
+            start = stop
         return refine_pick(route, pick, distances_m, theta_delta_rad, cands, matches)
 
     def _strips(

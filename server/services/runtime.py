@@ -189,6 +189,7 @@ class Runtime:
         self.experiences = ExperienceCatalog(
             self.store, self.routes.load,
             in_use=lambda: run.experience_ids if (run := self.activity.run) else (),
+            require_idle=self.activity.require_idle,
         )  # fmt: skip
         self.runs = RunController(
             self.store,

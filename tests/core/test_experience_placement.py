@@ -13,6 +13,7 @@ from core.experience_placement import (
     FrameMatch,
     candidates,
     match_reference,
+    measurement_spectra,
     refine_pick,
 )
 from core.experiences import FramePick, heading_offsets
@@ -59,16 +60,19 @@ def test_the_frame_at_the_place_matches_best_and_its_shift_is_its_turn(
     ref_d = float(route.distances_m[15])
     steps = np.arange(-2, 3) * 0.06
     turn = math.radians(turn_deg)
-    panos = [(0.6 * world.panorama(ref_d + s, 0.0, turn)).astype(np.uint8) for s in steps]
-    m = match_reference(route, 15, panos, np.zeros(steps.size), NavParams())
+    panos = np.stack([(0.6 * world.panorama(ref_d + s, 0.0, turn)).astype(np.uint8)
+                      for s in steps])
+    spectra = measurement_spectra(panos, route.panorama_width, NavParams().image)
+    m = match_reference(route, 15, list(spectra), np.zeros(steps.size), NavParams())
     assert int(np.argmax(m.scores)) == 2
     assert m.scores[2] > m.scores[0] and m.scores[2] > m.scores[4]
     assert math.degrees(m.shifts_rad[2]) == pytest.approx(turn_deg, abs=0.3)
 
 
 def test_a_frame_that_matches_nowhere_scores_zero(route: Route) -> None:
-    flat = np.full((route.panorama_height, route.panorama_width), 128, np.uint8)
-    m = match_reference(route, 3, [flat], np.zeros(1), NavParams())
+    flat = np.full((1, route.panorama_height, route.panorama_width), 128, np.uint8)
+    spectra = measurement_spectra(flat, route.panorama_width, NavParams().image)
+    m = match_reference(route, 3, list(spectra), np.zeros(1), NavParams())
     assert m.scores.tolist() == [0.0] and math.isnan(m.shifts_rad[0])
 
 
@@ -79,14 +83,16 @@ def test_refine_pick_takes_the_best_candidate_and_in_turns_its_measured_shift() 
     route = Route.from_panoramas(
         pano, d, NavParams(), theta_rad=theta, sharp_turn=np.array([False, True, False])
     )
-    # samples: 3 near reference 0, 4 near reference 1 (in the turn), 3 near reference 2
+    # samples in the order taken: 3 near reference 0, 4 near reference 1 (in the turn;
+    # their localised distances out of order, as a stalling estimate leaves them), 3 near 2
     sample_d = np.array([-0.05, 0.0, 0.05, 0.40, 0.30, 0.35, 0.25, 0.62, 0.70, 0.78])
     sample_th = np.linspace(0.01, 0.1, sample_d.size)
     pick = FramePick(np.array([1, 5, 8]), sample_d[[1, 5, 8]], np.zeros(3))
     cands = [np.array([0, 1, 2]), np.array([3, 4, 5, 6]), np.array([7, 8, 9])]
     matches = [
         FrameMatch(np.zeros(3), np.full(3, np.nan)),  # matches nowhere: keeps the pick
-        # along the route 0.25, 0.30, 0.35, 0.40: the peak at 0.30 (sample 4)
+        # in the order taken the peak is sample 4 (sorted by the localised distances it
+        # would be the second of four as well, but sample 3 would then be the last)
         FrameMatch(np.array([0.5, 0.7, 0.6, 0.4]), np.array([0.13, 0.12, 0.11, 0.14])),
         FrameMatch(np.array([0.4, 0.5, 0.6]), np.zeros(3)),  # rising to the end: no peak
     ]
@@ -114,3 +120,29 @@ def test_heading_offsets_against_named_references_are_those_of_the_pick() -> Non
     # a sample 0.1 m past reference 1 against reference 2: the taught heading 0.04 on from 1
     one = heading_offsets(route, sd[1:2], th[1:2], np.array([2]))
     assert one[0] == pytest.approx(0.02 + 0.24 - 0.4, abs=1e-9)
+
+
+def test_refine_pick_keeps_the_pick_with_too_few_candidates_or_a_peak_at_an_end() -> None:
+    d = np.array([0.0, 0.35, 0.7])
+    route = Route.from_panoramas(
+        np.zeros((3, 70, 360), np.uint8), d, NavParams(), theta_rad=np.array([0.0, 0.3, 0.6]),
+        sharp_turn=np.array([False, True, False]),
+    )
+    sample_d = np.array([0.0, 0.02, 0.33, 0.36, 0.69, 0.71, 0.73])
+    sample_th = np.zeros(sample_d.size)
+    pick = FramePick(np.array([0, 3, 5]), sample_d[[0, 3, 5]], np.full(3, 9.0))
+    cands = [np.array([], np.intp), np.array([2, 3]), np.array([4, 5, 6])]
+    matches = [
+        FrameMatch(np.zeros(0), np.zeros(0)),  # no candidate at all
+        FrameMatch(np.array([0.9, 0.1]), np.array([0.5, 0.6])),  # two: too few to judge
+        FrameMatch(np.array([0.9, 0.5, 0.4]), np.array([0.1, 0.2, 0.3])),  # falls from the start
+    ]
+    out = refine_pick(route, pick, sample_d, sample_th, cands, matches)
+    assert out.samples.tolist() == [0, 3, 5]
+    # the turn's pick (sample 3) is a candidate: its measured shift is the offset
+    assert out.offsets_rad[1] == 0.6
+    # a turn's pick that is no candidate keeps theta_delta's offset
+    out = refine_pick(route, pick, sample_d, sample_th,
+                      [cands[0], np.array([2, 4]), cands[2]], matches)
+    assert out.offsets_rad[1] == heading_offsets(route, sample_d[[3]], sample_th[[3]],
+                                                 np.array([1]))[0]

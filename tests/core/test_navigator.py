@@ -11,15 +11,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.camera import CameraModel, build_unwarp_map
-from core.image import unwarp
-from core.navigator import Navigator, NavState
+from core.experiences import Experience
+from core.icc import find_peaks, icc, measurement_spectrum, template_energy, template_spectrum
+from core.image import normalised_strip, strip_geometry, strip_source_cols, unwarp
+from core.navigator import Navigator, NavState, _SpectrumBank
 from core.params import NavParams, QualityParams
-from core.route import Route
+from core.references import ArraySource
+from core.route import Route, crop_rear_strips, crop_strips, weighted_template
 from core.steering import add_curvature
 from core.types import STOP, OdometryIncrement
 from tests.core.synthetic import ROUTE_LENGTH_M as LENGTH
 from tests.core.synthetic import ROUTE_SPACING_M as SPACING
 from tests.core.synthetic import FeatureWorld, straight_route_panoramas
+
+#: 35 references of a synthetic straight route (the spectrum bank's property test)
+_BANK_ROUTE = Route.from_panoramas(
+    *straight_route_panoramas(FeatureWorld.random(seed=9, length_m=LENGTH)), NavParams()
+)
 
 
 def _odom(distance: float, dtheta: float = 0.0) -> OdometryIncrement:
@@ -373,3 +381,56 @@ def test_a_recording_without_a_newer_parameter_replays_with_its_value_from_befor
     assert NavParams.from_recorded(NavParams().to_dict()) == NavParams()  # a new recording
     with pytest.raises(ValueError, match="mapping"):
         NavParams.from_recorded([])  # type: ignore[arg-type]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 34), st.integers(1, 10), st.booleans()), min_size=1,
+                max_size=30))
+def test_a_spectrum_bank_keeps_its_spectra_and_both_energies_as_its_window_moves(
+    windows: list[tuple[int, int, bool]],
+) -> None:
+    """`_SpectrumBank` (memoisation): whatever windows are asked in whatever order, the
+    spectra and the self-match energies (all rows, and the top `top_rows`) are those of the
+    templates, computed afresh."""
+    route = _BANK_ROUTE
+    ip = NavParams().image
+    geom = strip_geometry(route.panorama_width, ip)
+    bank = _SpectrumBank(route.n_references, 70, geom, lambda i: route.template(i, ip), 10, 50)
+    for lo, k, top in windows:
+        lo = min(lo, route.n_references - k)
+        spectra, energy = bank.window(lo, lo + k, top=top)
+        for j in range(k):
+            t = route.template(lo + j, ip)[: 50 if top else 70]
+            np.testing.assert_array_equal(spectra[:, j, :], template_spectrum(t, geom))
+            assert energy[j] == max(template_energy(t, geom), 1e-12)
+
+
+def test_the_orientation_curves_of_mixed_experiences_are_each_ones_top_rows(
+    world: FeatureWorld,
+) -> None:
+    """`_orientation_view` with A from an experience and B from the teaching (and the other
+    way round): each curve is that reference's ICC over the top `orientation_rows` rows of
+    its own experience's template, normalised by its own top-row energy."""
+    params = NavParams()
+    panos, d = straight_route_panoramas(world)
+    route = Route.from_panoramas(panos, d, params)
+    turned = np.stack([world.panorama(x, 0.0, math.radians(5.0)) for x in d])
+    rear, _fov = crop_rear_strips(turned, params)
+    exp = Experience(
+        ArraySource(crop_strips(turned, params.image), rear), np.full(d.size, 0.087)
+    )
+    nav = Navigator(route, params, experiences=(exp,))
+    ip = params.image
+    geom = strip_geometry(route.panorama_width, ip)
+    strip = normalised_strip(world.panorama(3.0, 0.0, 0.0)[:, strip_source_cols(360, ip)], ip)
+    meas = measurement_spectrum(strip, geom)
+    dummy = np.zeros((2, geom.n_lags), np.float32)
+    templates = {0: lambda i: route.template(i, ip),
+                 1: lambda i: weighted_template(exp.references.front(i, i + 1)[0], ip, 360)}
+    for chosen in ([0, 1], [1, 0], [1, 1], [0, 0]):
+        curves, mask = nav._orientation_view(8, np.array(chosen), meas, dummy, dummy > 0)
+        for k, e in enumerate(chosen):
+            t = templates[e](8 + k)[:50]
+            want = icc(t, strip[:50], geom)[0]
+            np.testing.assert_allclose(curves[k], want, atol=2e-6)
+        np.testing.assert_array_equal(mask, find_peaks(curves, nav._half_window))

@@ -25,8 +25,10 @@ def keep_experience(
     route_id: RouteIdPath, body: ExperienceCreate, runtime: RuntimeDep
 ) -> ExperiencePublic:
     """Keep a completed forward run of the route as an experience: one frame per reference,
-    placed by the run's own localisation. 409 for a run of another route, one that did not
-    complete, ran in reverse or is kept already; 422 when it does not cover every place."""
+    of those the run localised within 15 cm of it the one that matches it best (seconds of
+    CPU on a long route). 404 for an unknown route or run; 409 while teaching or repeating,
+    for a run of another route, one that did not complete, ran in reverse, is kept already
+    or has no recorded steps; 422 when it does not cover every place."""
     return ExperiencePublic.from_info(runtime.keep_experience(route_id, body.run_id))
 
 
