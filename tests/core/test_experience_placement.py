@@ -19,17 +19,7 @@ from core.experience_placement import (
 from core.experiences import FramePick, heading_offsets
 from core.params import NavParams
 from core.route import Route
-from tests.core.synthetic import FeatureWorld, straight_route_panoramas
-
-
-@pytest.fixture(scope="module")
-def world() -> FeatureWorld:
-    return FeatureWorld.random(seed=4, length_m=12.0)
-
-
-@pytest.fixture(scope="module")
-def route(world: FeatureWorld) -> Route:
-    return Route.from_panoramas(*straight_route_panoramas(world), NavParams())
+from tests.core.synthetic import FeatureWorld
 
 
 @settings(max_examples=60, deadline=None)
