@@ -392,6 +392,18 @@ _RAD2_PER_DEG2 = (math.pi / 180.0) ** 2
 PREFETCH_AHEAD = 8
 
 
+def _anchored_peaks(
+    top_mask: NDArray[np.bool_], peaks: NDArray[np.intp], predicted: NDArray[np.float64]
+) -> NDArray[np.intp]:
+    """(K,) the peak of each `top_mask` row nearest `peaks` (lag indices chosen on other
+    curves of the same references), or nearest `predicted` where `peaks` found none.
+
+    Ours (issue 17): the orientation rows' curve has weaker, more ambiguous peaks than the
+    curve over every row, so the latter picks which peak is the match."""
+    anchor = np.where(peaks >= 0, peaks.astype(np.float64), predicted)
+    return nearest_peaks(top_mask, anchor)
+
+
 def _ref_window(centre: int, k: int, n: int) -> tuple[int, int]:
     lo = int(min(max(centre - k // 2, 0), max(n - k, 0)))
     return lo, min(lo + k, n)
@@ -649,6 +661,20 @@ class Navigator:
         top_curves = out.astype(np.float32)
         return top_curves, find_peaks(top_curves, self._half_window)
 
+    def _orientation_peaks(
+        self,
+        mask: NDArray[np.bool_],
+        top_mask: NDArray[np.bool_],
+        predicted: NDArray[np.float64],
+    ) -> NDArray[np.intp]:
+        """(K,) lag index of each orientation observation's peak on the `top_mask` curves:
+        the peak over every template row (`mask`) nearest the prediction chooses, the
+        orientation rows' peak nearest it is fitted. Identity of masks: every row."""
+        peaks = nearest_peaks(mask, predicted)
+        if top_mask is mask:
+            return peaks
+        return _anchored_peaks(top_mask, peaks, predicted)
+
     def _observe_at(
         self, curve: NDArray[np.float32], peak: int, experience: int, ref: int
     ) -> ori.Observation:
@@ -843,8 +869,11 @@ class Navigator:
         else:  # the estimate left the compared window (rare): correlate A and B too
             ab_match = self._match(a, b + 1, meas, ab_lags)
             ab_curves, ab_mask, ab_exp = ab_match.curves, ab_match.mask, ab_match.chosen
-        ab_curves, ab_mask = self._orientation_view(a, ab_exp, meas, ab_curves, ab_mask)
-        ab_peaks = nearest_peaks(ab_mask, self._offset_lags(ab_lags, ab, ab_exp))
+        top_curves, top_mask = self._orientation_view(a, ab_exp, meas, ab_curves, ab_mask)
+        ab_peaks = self._orientation_peaks(
+            ab_mask, top_mask, self._offset_lags(ab_lags, ab, ab_exp)
+        )
+        ab_curves = top_curves
         exp_ab = (int(ab_exp[0]), int(ab_exp[1]))
         obs = [
             self._observe_at(ab_curves[k], int(ab_peaks[k]), exp_ab[k], int(ab[k]))
@@ -942,7 +971,7 @@ class Navigator:
             a_lag = self._offset_lags(
                 lags[k : k + 1], np.array([new_j], np.intp), match.chosen[k : k + 1]
             )
-            peak_a = int(nearest_peaks(mask_a, a_lag)[0])
+            peak_a = int(_anchored_peaks(mask_a, idx[k : k + 1], a_lag)[0])
         obs_a = self._observe_at(curve_a[0], peak_a, exp_a, new_j)
         belief = loc.initial_belief(route.length_m, p.localisation, d)
         b = min(new_j + 1, n - 1)

@@ -7,7 +7,8 @@ Verbatim copies of the kernels that changed (`normalise_patches`, `correlate_spe
 methods (`step`, `_step_zk`, `_parallax`, `_step_matsumoto`, `_curves`) are the previous
 ones calling these kernels; `_top_curves` is not what the code was but an addition, the
 plain form of an option added since (`image.orientation_rows`: the ZK and baseline steps
-read their orientation observations from it), with its own template energies. Shared with
+read their orientation observations from it, at its peak nearest the one over every row),
+with its own template energies. Shared with
 the current navigator: construction, the spectrum banks (templates are built by `core.route`
 with the current `normalise_patches`, which is bit-identical), localisation, the Kalman
 filter and the controller. Do not optimise this module: its job is to stay what the code
@@ -287,9 +288,12 @@ class PreviousNavigator(Navigator):
         else:  # the estimate left the compared window (rare): correlate A and B too
             ab_curves = self._curves(a, b + 1, meas)
             ab_mask = find_peaks(ab_curves, self._half_window)
-        ab_curves, ab_mask = self._top_curves(a, b + 1, meas, ab_curves, ab_mask)
         ab = np.array([a, b], np.intp)
-        ab_peaks = nearest_peaks(ab_mask, self._predicted_lags(orient.theta_rad, d_est, ab))
+        ab_lags = self._predicted_lags(orient.theta_rad, d_est, ab)
+        ab_peaks = nearest_peaks(ab_mask, ab_lags)
+        ab_curves, top_mask = self._top_curves(a, b + 1, meas, ab_curves, ab_mask)
+        if top_mask is not ab_mask:  # the peak over every row chooses, the top rows fit
+            ab_peaks = nearest_peaks(top_mask, np.where(ab_peaks >= 0, ab_peaks, ab_lags))
         obs = []
         for k in range(2):
             shift_deg, _h, _a2, var_deg2 = fit_peak_at(
@@ -371,7 +375,9 @@ class PreviousNavigator(Navigator):
         curve_a, mask_a = self._top_curves(
             new_j, new_j + 1, meas, curves[k : k + 1], mask[k : k + 1]
         )
-        peak_a = int(nearest_peaks(mask_a, lags[k : k + 1])[0])
+        # the peak over every row chooses (idx), the top rows' peak nearest it is fitted
+        anchor = np.where(idx[k : k + 1] >= 0, idx[k : k + 1], lags[k : k + 1])
+        peak_a = int(nearest_peaks(mask_a, anchor)[0])
         shift_deg, _h, _a2, var_deg2 = fit_peak_at(curve_a[0], peak_a, self._geom, p.icc)
         obs_a = ori.Observation(math.radians(shift_deg), var_deg2 * _RAD2_PER_DEG2)
         belief = loc.initial_belief(route.length_m, p.localisation, d)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -12,9 +13,16 @@ from hypothesis import strategies as st
 
 from core.camera import CameraModel, build_unwarp_map
 from core.experiences import Experience
-from core.icc import find_peaks, icc, measurement_spectrum, template_energy, template_spectrum
+from core.icc import (
+    find_peaks,
+    icc,
+    measurement_spectrum,
+    nearest_peaks,
+    template_energy,
+    template_spectrum,
+)
 from core.image import normalised_strip, strip_geometry, strip_source_cols, unwarp
-from core.navigator import Navigator, NavState, _SpectrumBank
+from core.navigator import Navigator, NavState, _anchored_peaks, _SpectrumBank
 from core.params import NavParams, QualityParams
 from core.references import ArraySource
 from core.route import Route, crop_rear_strips, crop_strips, weighted_template
@@ -434,3 +442,61 @@ def test_the_orientation_curves_of_mixed_experiences_are_each_ones_top_rows(
             want = icc(t, strip[:50], geom)[0]
             np.testing.assert_allclose(curves[k], want, atol=2e-6)
         np.testing.assert_array_equal(mask, find_peaks(curves, nav._half_window))
+
+
+def _ghosted(texture: np.ndarray, ghost_px: int, top: int) -> np.ndarray:
+    """`texture` (70, W) with a faint copy of itself `ghost_px` columns round in its top
+    `top` rows and a strong negative one in the rows below: the top rows' ICC gets a weak
+    second peak there, which the rows below cancel in the ICC over every row."""
+    out = texture.copy()
+    out[:top] += 0.3 * np.roll(texture[:top], -ghost_px, axis=1)
+    out[top:] -= 1.1 * np.roll(texture[top:], -ghost_px, axis=1)
+    return np.clip(128 + 30 * out, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("method", ["zk", "matsumoto"])
+@pytest.mark.parametrize("orientation_rows", [50, 0])
+def test_the_curve_over_every_row_chooses_the_orientation_peak(
+    method: str, orientation_rows: int
+) -> None:
+    """Known answer: the frame is the references' own texture (shift 0) with a faint ghost
+    14 deg round in the top 50 rows, and the prediction (theta_delta = -9 deg) lies nearer
+    the ghost. The top rows' curve has a peak at the ghost, the curve over every row none,
+    so the observation is the true shift, not the ghost, with either `orientation_rows`."""
+    rng = np.random.default_rng(3)
+    texture = cv2.GaussianBlur(rng.normal(0.0, 1.0, (70, 360)), (0, 0), 1.5)
+    texture /= texture.std()
+    plain = np.clip(128 + 30 * texture, 0, 255).astype(np.uint8)
+    base = NavParams()
+    params = replace(
+        base, method=method, image=replace(base.image, orientation_rows=orientation_rows)
+    )
+    d = np.arange(20) * SPACING
+    route = Route.from_panoramas(np.stack([plain] * d.size), d, params)
+    nav = Navigator(route, params)
+    frame = _ghosted(texture, 14, 50)
+    state = nav.initial_state(float(d[10]), theta_delta_rad=math.radians(-9.0))
+    _, out = nav.step(state, frame, _odom(0.0))
+    assert abs(math.degrees(out.diagnostics.theta_a_rad)) < 0.5
+    # the set-up holds: the top rows alone, nearest the prediction, would read the ghost
+    ip = params.image
+    geom = strip_geometry(360, ip)
+    strip = normalised_strip(frame[:, strip_source_cols(360, ip)], ip)
+    top = icc(route.template(10, ip)[:50], strip[:50], geom)
+    predicted = np.array([geom.search_px - 9.0])
+    ghost = int(nearest_peaks(find_peaks(top, nav._half_window), predicted)[0])
+    assert ghost - geom.search_px == -14
+    # and the ICC over every row has no peak within 5 deg of the ghost
+    full = find_peaks(out.diagnostics.icc_curves, nav._half_window)
+    assert not full[:, ghost - 5 : ghost + 6].any()
+
+
+def test_anchored_peaks_take_the_top_rows_peak_nearest_the_chosen_one() -> None:
+    """`_anchored_peaks`: the top rows' peak nearest each chosen peak; where none was chosen
+    (-1), the one nearest the prediction; -1 where the top rows have no peak at all."""
+    top = np.zeros((3, 20), bool)
+    top[0, [3, 9, 15]] = True
+    top[1, [4, 12]] = True
+    chosen = np.array([14, -1, 7], np.intp)
+    predicted = np.array([3.0, 5.4, 7.0])
+    assert _anchored_peaks(top, chosen, predicted).tolist() == [15, 4, -1]
