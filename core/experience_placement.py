@@ -57,9 +57,9 @@ class FrameMatch:
     ----------
     scores : (K,) ICC score (all template rows) of the peak nearest the expected shift (0
         where none).
-    shifts_rad : (K,) the fitted shift of the peak nearest the expected shift in the ICC
-        over the top `image.orientation_rows` rows, as the navigator reads its orientation
-        observations (rad; NaN where either curve has no peak).
+    shifts_rad : (K,) the fitted shift in the ICC over the top `image.orientation_rows`
+        rows at its peak nearest the one `scores` took, as the navigator reads its
+        orientation observations (rad; NaN where either curve has no peak).
     """
 
     scores: NDArray[np.float64]
@@ -116,17 +116,21 @@ def match_reference(
     scores, shifts = [], []
     for meas, expected in zip(spectra, np.asarray(expected_rad, np.float64), strict=True):
         lag = np.array([expected * lag_per_rad + geom.search_px])
-        curve = (correlate_spectra(spectrum, meas, geom) / energy).astype(np.float32)
+        # the ICC is a sum over rows (Eq. 9): the top rows' curve and the rest make the whole
+        top_raw = correlate_spectra(spectrum[:, :, :top], meas[:, :top], geom)
+        raw = top_raw if top == rows else (
+            top_raw + correlate_spectra(spectrum[:, :, top:], meas[:, top:], geom)
+        )
+        curve = (raw / energy).astype(np.float32)
         peak = int(nearest_peaks(find_peaks(curve, half), lag)[0])
         if peak < 0:
             scores.append(0.0)
             shifts.append(math.nan)
             continue
         scores.append(float(curve[0, peak]))
-        if top < rows:
-            top_curve = correlate_spectra(spectrum[:, :, :top], meas[:, :top], geom) / top_energy
-            curve = top_curve.astype(np.float32)
-            peak = int(nearest_peaks(find_peaks(curve, half), lag)[0])
+        if top < rows:  # as the navigator: this peak chooses, the top rows' nearest one fits
+            curve = (top_raw / top_energy).astype(np.float32)
+            peak = int(nearest_peaks(find_peaks(curve, half), np.array([float(peak)]))[0])
         shift_deg = fit_peak_at(curve[0], peak, geom, params.icc)[0] if peak >= 0 else math.nan
         shifts.append(math.radians(shift_deg))
     return FrameMatch(np.array(scores, np.float64), np.array(shifts, np.float64))

@@ -182,15 +182,13 @@ class ExperienceCatalog:
             patch_px=int(meta["patch_px"]), template_fov_deg=float(meta["template_fov_deg"])
         )
         width = int(meta["panorama_width"])
-        self._check_frames(run_id, usable[0][0].seq, (route.panorama_height, width))
         recorded = NavParams.from_recorded(run.params) if run.params else NavParams()
         placing = replace(recorded, image=replace(
             recorded.image, patch_px=image.patch_px, template_fov_deg=image.template_fov_deg
         ))  # fmt: skip
-        with _run_frames(run_id):
-            pick = self._placed_by_image(
-                run_id, route, pick, distances, theta_delta, [s.seq for s, _t in usable], placing
-            )
+        pick = self._placed_by_image(
+            run_id, route, pick, distances, theta_delta, [s.seq for s, _t in usable], placing
+        )
         seqs = [usable[int(i)][0].seq for i in pick.samples]
         entries = [
             ExperienceEntry(q, float(d), float(o))
@@ -199,22 +197,26 @@ class ExperienceCatalog:
         rear_fov = float(meta.get("rear_fov_deg", 0.0))
         record = store.add_experience(
             route_id, set_id, run_id, entries,
-            self._strips(run_id, seqs, image, rear_fov, width),
+            self._strips(run_id, seqs, image, rear_fov, (route.panorama_height, width)),
             codec=str(meta.get("codec", store.image_codec)),
             info={"condition": run.condition, "method": run.method,
                   "run_started_unix_s": run.started_unix_s},
         )  # fmt: skip
         return info(record)
 
-    def _check_frames(self, run_id: int, seq: int, shape: tuple[int, int]) -> None:
-        """`Conflict` unless the run's frames are panoramas of the references' `shape`."""
+    def _frames(
+        self, run_id: int, seqs: list[int], shape: tuple[int, int]
+    ) -> NDArray[np.uint8]:
+        """(K, H, W) the panoramas of run samples `seqs`; `Conflict` unless they are of the
+        references' `shape` (H, W), or when they were dropped meanwhile."""
         with _run_frames(run_id):
-            frame = self.store.run_sample_images(run_id, [seq])[0]
-        if frame.shape != shape:
+            frames = self.store.run_sample_images(run_id, seqs)
+        if frames.shape[1:] != shape:
             raise Conflict(
-                f"run {run_id}'s frames are {frame.shape[0]} x {frame.shape[1]} px, its "
+                f"run {run_id}'s frames are {frames.shape[1]} x {frames.shape[2]} px, its "
                 f"references' panoramas {shape[0]} x {shape[1]}"
             )
+        return frames
 
     def _placed_by_image(
         self,
@@ -230,6 +232,7 @@ class ExperienceCatalog:
         candidate frame that matches it best, the frames read and measured about `_BATCH`
         at a time (each once per batch)."""
         cands = candidates(route, distances_m)
+        shape = (route.panorama_height, route.panorama_width)
         matches: list[FrameMatch] = []
         start = 0
         while start < len(cands):
@@ -240,7 +243,7 @@ class ExperienceCatalog:
             wanted = np.unique(np.concatenate(cands[start:stop]))
             spectra = (
                 measurement_spectra(
-                    self.store.run_sample_images(run_id, [seqs[int(j)] for j in wanted]),
+                    self._frames(run_id, [seqs[int(j)] for j in wanted], shape),
                     route.panorama_width, params.image,
                 ) if wanted.size else np.empty((0,), np.complex64)
             )  # fmt: skip
@@ -257,20 +260,21 @@ class ExperienceCatalog:
         return refine_pick(route, pick, distances_m, theta_delta_rad, cands, matches)
 
     def _strips(
-        self, run_id: int, seqs: list[int], image: ImageParams, rear_fov_deg: float, width: int
+        self,
+        run_id: int,
+        seqs: list[int],
+        image: ImageParams,
+        rear_fov_deg: float,
+        shape: tuple[int, int],
     ) -> Iterator[NDArray[np.uint8]]:
         """The stored image of each experience reference: its frame's template region (and
         the rear one on its right), as `server.services.references` stores a set's."""
         for k in range(0, len(seqs), _BATCH):
-            pano = self.store.run_sample_images(run_id, seqs[k : k + _BATCH])
-            if pano.shape[2] != width:
-                raise Conflict(
-                    f"run {run_id}'s frames are {pano.shape[2]} px wide, its references {width}"
-                )
+            pano = self._frames(run_id, seqs[k : k + _BATCH], shape)
             strips = crop_strips(pano, image)
             if rear_fov_deg > 0:
                 rear = crop_strips(
-                    pano, rear_image_params(image, rear_fov_deg), rear_offset(width)
+                    pano, rear_image_params(image, rear_fov_deg), rear_offset(shape[1])
                 )
                 strips = np.concatenate([strips, rear], axis=2)
             yield from strips

@@ -77,3 +77,28 @@ def straight_route_panoramas(world: FeatureWorld) -> tuple[NDArray[np.uint8], ND
     """Reference panoramas (N, H, W) along y = 0 heading +x, and their distances (N,) (m)."""
     d = np.arange(0.0, ROUTE_LENGTH_M + 1e-9, ROUTE_SPACING_M)
     return np.stack([world.panorama(x, 0.0, 0.0) for x in d]), d
+
+
+def blurred_texture(seed: int, shape: tuple[int, int] = (70, 360)) -> NDArray[np.float64]:
+    """Unit-variance Gaussian noise blurred by 1.5 px (a panorama's texture, grey levels
+    about 128 + 30 x it)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    out = np.asarray(cv2.GaussianBlur(rng.normal(0.0, 1.0, shape), (0, 0), 1.5), np.float64)
+    return out / out.std()
+
+
+def texture_image(texture: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """`texture` as a uint8 panorama: 128 + 30 x it, clipped."""
+    return np.clip(128 + 30 * texture, 0, 255).astype(np.uint8)
+
+
+def ghosted(texture: NDArray[np.float64], ghost_px: int, top: int) -> NDArray[np.uint8]:
+    """`texture` with a faint copy of itself `ghost_px` columns round in its top `top` rows
+    and a strong negative one in the rows below, as a uint8 panorama: the top rows' ICC gets
+    a weak second peak there, which the rows below cancel in the ICC over every row."""
+    out = texture.copy()
+    out[:top] += 0.3 * np.roll(texture[:top], -ghost_px, axis=1)
+    out[top:] -= 1.1 * np.roll(texture[top:], -ghost_px, axis=1)
+    return texture_image(out)

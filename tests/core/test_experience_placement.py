@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from core.experience_placement import (
 from core.experiences import FramePick, heading_offsets
 from core.params import NavParams
 from core.route import Route
-from tests.core.synthetic import FeatureWorld
+from tests.core.synthetic import FeatureWorld, blurred_texture, ghosted, texture_image
 
 
 @settings(max_examples=60, deadline=None)
@@ -57,6 +58,23 @@ def test_the_frame_at_the_place_matches_best_and_its_shift_is_its_turn(
     assert int(np.argmax(m.scores)) == 2
     assert m.scores[2] > m.scores[0] and m.scores[2] > m.scores[4]
     assert math.degrees(m.shifts_rad[2]) == pytest.approx(turn_deg, abs=0.3)
+
+
+@pytest.mark.parametrize("orientation_rows", [50, 0])
+def test_the_shift_is_read_at_the_peak_the_score_took(orientation_rows: int) -> None:
+    """As the navigator: a frame with a faint ghost 14 deg round in its top 50 rows, the
+    shift expected at -9 deg (nearer the ghost): the score's peak over every row (the true
+    shift, 0) chooses where the top rows' shift is read, not the prediction."""
+    texture = blurred_texture(3)
+    params = NavParams()
+    params = replace(params, image=replace(params.image, orientation_rows=orientation_rows))
+    d = np.arange(20) * 0.35
+    route = Route.from_panoramas(np.stack([texture_image(texture)] * d.size), d, params)
+    frames = np.stack([ghosted(texture, 14, 50)])
+    spectra = measurement_spectra(frames, route.panorama_width, params.image)
+    m = match_reference(route, 10, list(spectra), np.radians([-9.0]), params)
+    assert abs(math.degrees(m.shifts_rad[0])) < 0.5
+    assert m.scores[0] > 0.5
 
 
 def test_a_frame_that_matches_nowhere_scores_zero(route: Route) -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -30,7 +29,13 @@ from core.steering import add_curvature
 from core.types import STOP, OdometryIncrement
 from tests.core.synthetic import ROUTE_LENGTH_M as LENGTH
 from tests.core.synthetic import ROUTE_SPACING_M as SPACING
-from tests.core.synthetic import FeatureWorld, straight_route_panoramas
+from tests.core.synthetic import (
+    FeatureWorld,
+    blurred_texture,
+    ghosted,
+    straight_route_panoramas,
+    texture_image,
+)
 
 #: 35 references of a synthetic straight route (the spectrum bank's property test)
 _BANK_ROUTE = Route.from_panoramas(
@@ -444,16 +449,6 @@ def test_the_orientation_curves_of_mixed_experiences_are_each_ones_top_rows(
         np.testing.assert_array_equal(mask, find_peaks(curves, nav._half_window))
 
 
-def _ghosted(texture: np.ndarray, ghost_px: int, top: int) -> np.ndarray:
-    """`texture` (70, W) with a faint copy of itself `ghost_px` columns round in its top
-    `top` rows and a strong negative one in the rows below: the top rows' ICC gets a weak
-    second peak there, which the rows below cancel in the ICC over every row."""
-    out = texture.copy()
-    out[:top] += 0.3 * np.roll(texture[:top], -ghost_px, axis=1)
-    out[top:] -= 1.1 * np.roll(texture[top:], -ghost_px, axis=1)
-    return np.clip(128 + 30 * out, 0, 255).astype(np.uint8)
-
-
 @pytest.mark.parametrize("method", ["zk", "matsumoto"])
 @pytest.mark.parametrize("orientation_rows", [50, 0])
 def test_the_curve_over_every_row_chooses_the_orientation_peak(
@@ -463,10 +458,8 @@ def test_the_curve_over_every_row_chooses_the_orientation_peak(
     14 deg round in the top 50 rows, and the prediction (theta_delta = -9 deg) lies nearer
     the ghost. The top rows' curve has a peak at the ghost, the curve over every row none,
     so the observation is the true shift, not the ghost, with either `orientation_rows`."""
-    rng = np.random.default_rng(3)
-    texture = cv2.GaussianBlur(rng.normal(0.0, 1.0, (70, 360)), (0, 0), 1.5)
-    texture /= texture.std()
-    plain = np.clip(128 + 30 * texture, 0, 255).astype(np.uint8)
+    texture = blurred_texture(3)
+    plain = texture_image(texture)
     base = NavParams()
     params = replace(
         base, method=method, image=replace(base.image, orientation_rows=orientation_rows)
@@ -474,7 +467,7 @@ def test_the_curve_over_every_row_chooses_the_orientation_peak(
     d = np.arange(20) * SPACING
     route = Route.from_panoramas(np.stack([plain] * d.size), d, params)
     nav = Navigator(route, params)
-    frame = _ghosted(texture, 14, 50)
+    frame = ghosted(texture, 14, 50)
     state = nav.initial_state(float(d[10]), theta_delta_rad=math.radians(-9.0))
     _, out = nav.step(state, frame, _odom(0.0))
     assert abs(math.degrees(out.diagnostics.theta_a_rad)) < 0.5
