@@ -6,6 +6,7 @@
 // and is handed what it reads from the others. `window.retrace` is a read-only window onto
 // that state for tests and the curious.
 import { initEstop } from "./estop.js";
+import { initExperience } from "./experience.js";
 import { refreshHistory } from "./history.js";
 import { initImport } from "./import.js";
 import { initMap } from "./map.js";
@@ -49,7 +50,8 @@ const teach = initTeach({
     sim.choose(routeId);
   },
 });
-const trajectory = initTrajectory();
+const experience = initExperience();
+const trajectory = initTrajectory({ picked: (runId) => experience.show(runId) });
 initImport({
   async imported(routeId) {
     await routes.refresh();
@@ -84,7 +86,7 @@ const status = initStatus({
 const debug = {
   status: status.state, estop: estop.state, speed: speed.state, run: run.state,
   sim: sim.state, teleop: teleop.state, view: view.state, trajectory: trajectory.state,
-  map: map.state,
+  map: map.state, experience: experience.state,
 };
 for (const key of Object.keys(teleop.stats)) {
   Object.defineProperty(debug, key, { get: () => teleop.stats[key], enumerable: true });

@@ -83,11 +83,13 @@ function alongRoute(svg, t, values, { name, unit, colour, cls }) {
   }
 }
 
-export function initTrajectory() {
+/** hooks: `picked(runId)` (a run was picked: the panel's other parts follow it). */
+export function initTrajectory(hooks) {
   const state = { runId: null, trajectory: null };
 
   async function showRun(runId) {
     state.runId = runId;
+    hooks.picked(runId);
     $("trajectory-panel").hidden = false;
     $("trajectory-title").textContent = `run #${runId}`;
     $("trajectory-mcap").href = `api/runs/${runId}/export.mcap`;

@@ -291,6 +291,9 @@ class RunPublic(BaseModel):
     experiences: list[int] = Field(
         [], description="the ids of the experiences the run navigated with (the teaching aside)"
     )
+    kept_as: int | None = Field(
+        None, description="the id of the experience kept from this run, null if none"
+    )
 
     @classmethod
     def from_info(cls, r: RunInfo) -> RunPublic:

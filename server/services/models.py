@@ -169,6 +169,7 @@ class RunInfo:
     condition: str | None = None
     direction: str = "forward"  # the way the route is followed ("forward" | "reverse")
     experiences: tuple[int, ...] = ()  # the experiences it navigated with (issue 18)
+    kept_as: int | None = None  # the experience kept from it, if any
 
 
 @dataclass(frozen=True, slots=True)

@@ -466,10 +466,11 @@ class RunController:
             rec = self.store.run(run_id)
         except RecordNotFound as error:
             raise NotFound(str(error)) from error
-        return self._info(rec)
+        return self._info(rec, self.store.kept_runs().get(rec.id))
 
     def list(self, route_id: int | None = None) -> list[RunInfo]:
-        return [self._info(r) for r in self.store.runs(route_id)]
+        kept = self.store.kept_runs()
+        return [self._info(r, kept.get(r.id)) for r in self.store.runs(route_id)]
 
     def wait(self, run_id: int, timeout_s: float | None = None) -> RunInfo:
         """Block until the run has ended and its recording is complete in the store (or
@@ -490,7 +491,7 @@ class RunController:
         with self._lock:
             return bool(self._finishing)
 
-    def _info(self, rec: RunRecord) -> RunInfo:
+    def _info(self, rec: RunRecord, kept_as: int | None = None) -> RunInfo:
         progress = rec.progress
         metrics = rec.metrics
         state, code, reason = rec.state, rec.stop_code, rec.stop_reason
@@ -518,6 +519,7 @@ class RunController:
             condition=rec.condition,
             direction=str(rec.info.get("direction", "forward")),
             experiences=tuple(int(i) for i in rec.info.get("experiences", [])),
+            kept_as=kept_as,
         )
 
     # ------------------------------------------------------------------ metrics, telemetry

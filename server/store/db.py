@@ -1107,6 +1107,13 @@ class RouteStore:
         rows = self._conn().execute(sql + " ORDER BY id", args).fetchall()
         return [_experience_record(r) for r in rows]
 
+    def kept_runs(self) -> dict[int, int]:
+        """Run id -> the id of the experience kept from that run (every run kept)."""
+        rows = self._conn().execute(
+            "SELECT run_id, id FROM experiences WHERE run_id IS NOT NULL"
+        ).fetchall()
+        return {int(run): int(exp) for run, exp in rows}
+
     def delete_experience(self, experience_id: int) -> None:
         with self._tx() as conn:
             cur = conn.execute("DELETE FROM experiences WHERE id = ?", (experience_id,))

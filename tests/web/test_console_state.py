@@ -194,8 +194,34 @@ def test_a_run_shows_its_notice_completes_and_a_fresh_page_shows_it_finished(
         _shows(shown[1], route["avg"])
         _shows(shown[2], route["p95"])
         _shows(row.locator(".run-end").text_content(), metrics["end_error_cm"])
+        _keep_and_drop_as_experience(fresh, runtime, route_id, run_id)
     finally:
         context.close()
+
+
+def _keep_and_drop_as_experience(page: Any, runtime: Any, route_id: int, run_id: int) -> None:
+    """The Trajectory panel of a completed run keeps it as an experience of its route, says
+    so (also after picking the run again), and drops it after confirming."""
+    page.locator(f"#runs-table tr[data-run-id='{run_id}']").click()
+    keep = page.locator("#experience-keep")
+    keep.wait_for(state="visible", timeout=5_000)
+    assert page.locator("#experience-drop").is_hidden()
+    keep.click()
+    message = page.locator("#experience-message")
+    message.filter(has_text="kept as experience #").wait_for(timeout=30_000)
+    kept = [e for e in runtime.list_experiences(route_id) if e.run_id == run_id]
+    assert len(kept) == 1, runtime.list_experiences(route_id)
+    assert f"#{kept[0].id} of route {route_id}: {kept[0].count} places" in message.text_content()
+    assert "error" not in (message.get_attribute("class") or "") and keep.is_hidden()
+    assert runtime.get_run(run_id).kept_as == kept[0].id
+    page.locator(f"#runs-table tr[data-run-id='{run_id}']").click()  # picked again: still kept
+    page.locator("#experience-drop").wait_for(state="visible", timeout=5_000)
+    message.filter(has_text=f"kept as experience #{kept[0].id}").wait_for(timeout=5_000)
+    page.once("dialog", lambda dialog: dialog.accept())
+    page.locator("#experience-drop").click()
+    message.filter(has_text="dropped").wait_for(timeout=10_000)
+    assert not [e for e in runtime.list_experiences(route_id) if e.run_id == run_id]
+    keep.wait_for(state="visible", timeout=5_000)  # it can be kept again
 
 
 def test_space_stops_a_run_without_a_stale_refusal_and_the_header_shows_why(

@@ -119,6 +119,11 @@ def test_keeping_a_completed_run_makes_an_experience_of_every_place(
     assert kept["condition"] == DUSK and kept["created"].endswith("+00:00")
     listed = stack.client.get(f"/api/routes/{stack.route_id}/experiences").json()
     assert [e["id"] for e in listed] == [kept["id"]]
+    # the run says what was kept from it, in its record and in the history
+    assert stack.client.get(f"/api/runs/{stack.dusk_run_id}").json()["kept_as"] == kept["id"]
+    history = {r["run_id"]: r["kept_as"] for r in stack.client.get("/api/runs").json()}
+    assert history[stack.dusk_run_id] == kept["id"]
+    assert [k for r, k in history.items() if r != stack.dusk_run_id] == [None] * (len(history) - 1)
     # each place got the run's frame nearest it, with the run's heading there
     store = stack.runtime.store
     _seqs, distances, offsets = store.experience_table(kept["id"])
