@@ -81,6 +81,8 @@ def create_app(
         extra_origins=extra_origins,
         allowed_hosts=allowed_host_names(server.host, server.allowed_hosts),
         allow_ip_hosts=server.host in WILDCARD_BINDS,
+        api_rate_per_s=server.api_rate_per_s,
+        api_burst=server.api_burst,
     )
 
     @asynccontextmanager

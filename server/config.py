@@ -67,6 +67,15 @@ class ServerSettings(BaseModel):
         description="Host names the console answers to besides loopback and the bound address "
         "(e.g. the robot's DNS name); any other Host header is refused (DNS rebinding)",
     )
+    api_rate_per_s: float = Field(
+        default=40.0, gt=0.0, le=100_000.0, allow_inf_nan=False,
+        description="/api requests per second each client address may make (429 beyond "
+        "the burst); POST /api/estop is never limited",
+    )
+    api_burst: int = Field(
+        default=80, ge=1, le=1_000_000,
+        description="/api requests a client may make at once before the rate applies",
+    )
 
     @property
     def is_loopback(self) -> bool:

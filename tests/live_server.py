@@ -61,16 +61,19 @@ def stop_server(console: LiveConsole) -> None:
 
 
 @contextmanager
-def sim_console(data_dir: Path) -> Iterator[LiveConsole]:
+def sim_console(data_dir: Path, *, api_rate_per_s: float | None = None) -> Iterator[LiveConsole]:
     """The console on the simulator (no live view) with its data in `data_dir`, served by
-    uvicorn on loopback for the duration of the block."""
+    uvicorn on loopback for the duration of the block; `api_rate_per_s` sets its REST rate
+    limit (`server.api_rate_per_s`, burst alike) instead of the default."""
     from server.app import create_app
-    from server.config import Settings
+    from server.config import ServerSettings, Settings
 
     os.environ.pop("RETRACE_CONFIG", None)
-    console = serve_in_thread(
-        create_app(Settings(hardware="sim", routes_db=data_dir), live_view=False)
-    )
+    server = ServerSettings()
+    if api_rate_per_s is not None:
+        server = ServerSettings(api_rate_per_s=api_rate_per_s, api_burst=int(api_rate_per_s))
+    settings = Settings(hardware="sim", routes_db=data_dir, server=server)
+    console = serve_in_thread(create_app(settings, live_view=False))
     try:
         yield console
     finally:

@@ -24,7 +24,7 @@ pytestmark = pytest.mark.slow
 
 SEED = 0
 EXAMPLES_PER_OPERATION = 20
-MAX_SECONDS = 60
+MAX_SECONDS = 30
 #: Operations slow by design, with their own response-time limit (s; `--checks all` holds
 #: every other one to 10 s): a camera fit collects frames for up to
 #: `server.api.routes.camera.MAX_FIT_WAIT_S` (4 s) and then fits the mirror on each of up
@@ -34,7 +34,8 @@ SLOW_OPERATIONS = {"POST /api/camera/fit": 30.0}
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveConsole]:
-    with sim_console(tmp_path_factory.mktemp("fuzz") / "routes_db") as console:
+    # no REST rate limit to wait for (its 429s are tested in test_security)
+    with sim_console(tmp_path_factory.mktemp("fuzz") / "routes_db", api_rate_per_s=1e5) as console:
         yield console
 
 
@@ -51,7 +52,7 @@ def test_every_operation_answers_within_its_schema_and_never_with_a_server_error
         str(cli), "--config-file", str(config), "run", f"{live.url}openapi.json",
         "--checks", "all", "--exclude-checks", "positive_data_acceptance",
         "--seed", str(SEED), "--max-examples", str(EXAMPLES_PER_OPERATION),
-        "--workers", "1", "--rate-limit", "30/s", "--request-timeout", "30",
+        "--workers", "1", "--request-timeout", "30",
         "--max-time", str(MAX_SECONDS), "--no-color",
     ]  # fmt: skip
     result = subprocess.run(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from fastapi import FastAPI, WebSocket
 from fastapi.testclient import TestClient
@@ -224,3 +226,22 @@ def test_a_rebinding_host_is_refused_on_rest_and_websockets_even_with_its_own_or
     good_ws = {"Origin": "http://localhost:8000", "Host": "localhost:8000"}
     with good.websocket_connect("/ws", headers=good_ws) as ws:
         assert ws.receive_text() == "hi"
+
+
+def test_the_configured_rate_limit_is_the_consoles(tmp_path: Path) -> None:
+    """`server.api_rate_per_s` / `server.api_burst` (the config file) set the console's REST
+    token bucket: with a burst of 3 the fourth quick request is a 429; bad values are
+    refused at load."""
+    from server.app import create_app
+    from server.config import ServerSettings, Settings
+
+    settings = Settings(
+        hardware="sim", routes_db=tmp_path / "routes_db",
+        server=ServerSettings(api_rate_per_s=0.001, api_burst=3),
+    )
+    with TestClient(create_app(settings, live_view=False), base_url="http://127.0.0.1") as c:
+        codes = [c.get("/api/status").status_code for _ in range(5)]
+    assert codes == [200, 200, 200, 429, 429]
+    for bad in ({"api_rate_per_s": 0.0}, {"api_rate_per_s": float("inf")}, {"api_burst": 0}):
+        with pytest.raises(ValueError):
+            ServerSettings(**bad)
