@@ -15,6 +15,9 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.config import ServerSettings, Settings
 from server.eval.scripted import drive_polyline
+from server.hardware import hardware_from_sim
+from server.sim.conditions import TEACHING_CONDITION
+from server.sim.hardware import SimHardware
 from tests.conftest import TEST_CLIENT_HOST
 
 
@@ -25,7 +28,9 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     settings = Settings(
         hardware="sim", routes_db=data, server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST])
     )
-    with TestClient(create_app(settings)) as test_client:
+    # the simulator as fast as it computes (simulated time is held while a frame is handled)
+    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=50.0)
+    with TestClient(create_app(settings, hardware=hardware_from_sim(sim))) as test_client:
         yield test_client
 
 
