@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -164,6 +164,31 @@ def test_the_kept_frames_lie_at_their_places_by_the_simulators_truth(
     # +0.1 cm against -1.1 to -1.4 (the run's estimate lags); the sim's timing varies
     assert np.abs(placed).max() < 0.08
     assert rms(placed) < rms(by_localisation)
+
+
+def test_a_run_whose_frames_are_another_size_is_not_kept(
+    stack: Stack, kept: dict[str, Any]
+) -> None:
+    """A completed forward run whose frames are panoramas of another width than the route's
+    references (a camera file changed in between) is refused with a 409 naming both sizes,
+    and nothing is kept. (Before the test below drops the dusk run's recorded steps.)"""
+    store = stack.runtime.store
+    source = store.run(stack.dusk_run_id)
+    samples = store.run_samples(stack.dusk_run_id)
+    assert samples, "the dusk run's recorded steps are needed"
+    copy = store.create_run(
+        source.route_id, source.reference_set_id, method=source.method,
+        params=source.params, condition=source.condition, info={"direction": "forward"},
+    )  # fmt: skip
+    for sample in samples:
+        store.add_run_sample(copy, replace(sample, panorama=sample.panorama[:, :300].copy()))
+    store.finish_run(copy, state="completed", stop_code=None, stop_reason=None)
+    r = stack.client.post(f"/api/routes/{stack.route_id}/experiences", json={"run_id": copy})
+    assert r.status_code == 409, r.text
+    assert "70 x 300 px" in r.json()["detail"] and "70 x 360" in r.json()["detail"]
+    listed = stack.client.get(f"/api/routes/{stack.route_id}/experiences").json()
+    assert [e["run_id"] for e in listed] == [stack.dusk_run_id]
+    assert stack.client.get(f"/api/runs/{copy}").json()["kept_as"] is None
 
 
 def test_a_dusk_run_with_the_dusk_experience_uses_it_and_replays_identically(
