@@ -359,7 +359,10 @@ def match_panoramas(
 ) -> MatchResult:
     """Orientation difference between two full 360 deg panoramas (H, W) uint8.
 
-    Uses the highest peak within the search range (`image_params.search_deg`).
+    Uses the highest peak within the search range (`image_params.search_deg`) of the ICC
+    over every template row; with `image_params.orientation_rows` the shift and its
+    variance are fitted, as the navigator reads its orientation, at the top rows' peak
+    nearest it (`peak` and `curve` stay those of every row).
     """
     if reference.shape != current.shape:
         raise ValueError(f"panorama shapes differ: {reference.shape} vs {current.shape}")
@@ -367,18 +370,27 @@ def match_panoramas(
     ref_norm = normalise_patches(reference, image_params)
     cur_norm = normalise_patches(current, image_params)
     template = reference_template(ref_norm, image_params)
-    curves = icc(template[None], measurement_strip(cur_norm, image_params), g)
-    mask = find_peaks(curves, peak_half_window(icc_params, g.deg_per_px))
+    strip = measurement_strip(cur_norm, image_params)
+    curves = icc(template[None], strip, g)
+    half = peak_half_window(icc_params, g.deg_per_px)
+    mask = find_peaks(curves, half)
     scores = np.where(mask, curves, -np.inf)
     best = int(np.argmax(scores[0]))
     idx = np.asarray([best if np.isfinite(scores[0, best]) else -1], dtype=np.intp)
     fit = fit_peaks(curves, idx, g, icc_params)
     if idx[0] < 0:
         return MatchResult(math.nan, math.nan, math.nan, curves[0], g.lags_deg())
+    shift_deg, variance_deg2 = float(fit.shift_deg[0]), float(fit.variance_deg2[0])
+    top = image_params.orientation_rows
+    if 0 < top < template.shape[0]:
+        top_curves = icc(template[None, :top], strip[:top], g)
+        top_idx = nearest_peaks(find_peaks(top_curves, half), idx.astype(np.float64))
+        top_fit = fit_peaks(top_curves, top_idx, g, icc_params)
+        shift_deg, variance_deg2 = float(top_fit.shift_deg[0]), float(top_fit.variance_deg2[0])
     return MatchResult(
-        shift_deg=float(fit.shift_deg[0]),
+        shift_deg=shift_deg,
         peak=float(fit.height[0]),
-        variance_deg2=float(fit.variance_deg2[0]),
+        variance_deg2=variance_deg2,
         curve=curves[0],
         lags_deg=g.lags_deg(),
     )

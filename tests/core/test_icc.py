@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -51,6 +52,21 @@ def test_rolled_panorama_gives_exactly_k_columns(width: int, k: int) -> None:
     assert int(np.argmax(res.curve)) - g.search_px == k
     assert res.shift_deg == pytest.approx(k * deg_per_px, abs=1e-2)
     assert res.peak == pytest.approx(1.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("orientation_rows", [50, 0])
+def test_the_shift_is_read_from_the_orientation_rows(orientation_rows: int) -> None:
+    """Known answer: the top 50 rows rolled by 6 columns, the rows below by 9 (ground fixed
+    to the robot turning with it). With `orientation_rows = 50` the shift is the top rows'
+    6 deg, as the navigator reads it; with every row it lies between, pulled by the rest."""
+    pano = _texture(7)
+    cur = np.concatenate([np.roll(pano[:50], 6, axis=1), np.roll(pano[50:], 9, axis=1)])
+    res = match_panoramas(pano, cur, replace(IMG, orientation_rows=orientation_rows), ICC)
+    if orientation_rows:
+        assert res.shift_deg == pytest.approx(6.0, abs=0.05)
+    else:
+        assert 6.05 < res.shift_deg < 9.0
+    assert res.peak == match_panoramas(pano, cur, replace(IMG, orientation_rows=0), ICC).peak
 
 
 @pytest.mark.parametrize("shift_deg", [0.25, 0.5, 0.8, -1.3, 2.6, -7.45, 12.2, -30.1])
