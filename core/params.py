@@ -72,10 +72,13 @@ class ImageParams:
     (theta_delta at references A and B, Eq. 7, and the baseline's one reference; px; 0 = the
     templates' rows, the paper's form). Ours: the Markov observation keeps every template
     row, so the corners that 50-row templates miss are still found, while the shift is read
-    above the robot's own shadow (`template_rows`). On the lab route at 12:46 (seed 0) the
-    every-step max is 9.4 cm with 50 rows, 16.8 with 40, 23.6 with 60 and 47.5 with all 70;
-    at 09:38 and 15:37 the corner is turned as with 70. The cost is the ICC of references A
-    and B (the baseline: its one) over these rows, once more per step."""
+    above the robot's own shadow (`template_rows`). Which peak is the match is chosen on
+    the ICC over every row (nearest the prediction); the shift is fitted at these rows'
+    peak nearest it (their peak nearest the prediction lost turn exits under odometry
+    error). On the lab route at 12:46 (seed 0, with the top rows' peak nearest the
+    prediction) the every-step max was 9.4 cm with 50 rows, 16.8 with 40, 23.6 with 60 and
+    47.5 with all 70; at 09:38 and 15:37 the corner is turned as with 70. The cost is the
+    ICC of references A and B (the baseline: its one) over these rows, once more per step."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.patch_px, int) and self.patch_px >= 3 and self.patch_px % 2):

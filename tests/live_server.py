@@ -6,6 +6,7 @@ over TCP, a client that goes away): no TestClient in between.
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import threading
@@ -71,7 +72,8 @@ def sim_console(data_dir: Path, *, api_rate_per_s: float | None = None) -> Itera
     os.environ.pop("RETRACE_CONFIG", None)
     server = ServerSettings()
     if api_rate_per_s is not None:
-        server = ServerSettings(api_rate_per_s=api_rate_per_s, api_burst=int(api_rate_per_s))
+        burst = max(1, math.ceil(api_rate_per_s))
+        server = ServerSettings(api_rate_per_s=api_rate_per_s, api_burst=burst)
     settings = Settings(hardware="sim", routes_db=data_dir, server=server)
     console = serve_in_thread(create_app(settings, live_view=False))
     try:

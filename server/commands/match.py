@@ -98,6 +98,9 @@ def run(args: argparse.Namespace) -> int:
         }
         if args.json:
             print(json.dumps(record), flush=True)
+        elif record["shift_deg"] is None and record["peak"] is not None:
+            print(f"{path}: no match (peak {record['peak']:.3f} over every row, but none near "
+                  f"it in the top {image_params.orientation_rows} rows)")
         elif record["shift_deg"] is None:
             print(f"{path}: no match (no ICC peak within the search range)")
         else:

@@ -466,7 +466,7 @@ class RunController:
             rec = self.store.run(run_id)
         except RecordNotFound as error:
             raise NotFound(str(error)) from error
-        return self._info(rec, self.store.kept_runs().get(rec.id))
+        return self._info(rec, self.store.kept_as(rec.id))
 
     def list(self, route_id: int | None = None) -> list[RunInfo]:
         kept = self.store.kept_runs()

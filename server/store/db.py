@@ -1107,12 +1107,19 @@ class RouteStore:
         rows = self._conn().execute(sql + " ORDER BY id", args).fetchall()
         return [_experience_record(r) for r in rows]
 
+    def kept_as(self, run_id: int) -> int | None:
+        """The id of the experience kept from run `run_id`, None if none."""
+        row = self._conn().execute(
+            "SELECT id FROM experiences WHERE run_id = ? ORDER BY id LIMIT 1", (run_id,)
+        ).fetchone()
+        return None if row is None else int(row[0])
+
     def kept_runs(self) -> dict[int, int]:
         """Run id -> the id of the experience kept from that run (every run kept)."""
         rows = self._conn().execute(
-            "SELECT run_id, id FROM experiences WHERE run_id IS NOT NULL"
+            "SELECT run_id, id FROM experiences WHERE run_id IS NOT NULL ORDER BY id DESC"
         ).fetchall()
-        return {int(run): int(exp) for run, exp in rows}
+        return {int(run): int(exp) for run, exp in rows}  # the first kept, as `kept_as`
 
     def delete_experience(self, experience_id: int) -> None:
         with self._tx() as conn:

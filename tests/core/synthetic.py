@@ -94,11 +94,14 @@ def texture_image(texture: NDArray[np.float64]) -> NDArray[np.uint8]:
     return np.clip(128 + 30 * texture, 0, 255).astype(np.uint8)
 
 
-def ghosted(texture: NDArray[np.float64], ghost_px: int, top: int) -> NDArray[np.uint8]:
-    """`texture` with a faint copy of itself `ghost_px` columns round in its top `top` rows
-    and a strong negative one in the rows below, as a uint8 panorama: the top rows' ICC gets
-    a weak second peak there, which the rows below cancel in the ICC over every row."""
+def ghosted(
+    texture: NDArray[np.float64], ghost_px: int, top: int, weight: float = 0.3
+) -> NDArray[np.uint8]:
+    """`texture` with a copy of itself `ghost_px` columns round, `weight` strong, in its top
+    `top` rows and a strong negative one in the rows below, as a uint8 panorama: the top
+    rows' ICC gets a second peak there (faint at the default weight), which the rows below
+    cancel in the ICC over every row."""
     out = texture.copy()
-    out[:top] += 0.3 * np.roll(texture[:top], -ghost_px, axis=1)
+    out[:top] += weight * np.roll(texture[:top], -ghost_px, axis=1)
     out[top:] -= 1.1 * np.roll(texture[top:], -ghost_px, axis=1)
     return texture_image(out)

@@ -27,7 +27,7 @@ from core.icc import (
 )
 from core.image import measurement_strip, normalise_patches, reference_template, strip_geometry
 from core.params import IccParams, ImageParams
-from tests.core.synthetic import FeatureWorld
+from tests.core.synthetic import FeatureWorld, blurred_texture, ghosted, texture_image
 
 IMG = ImageParams()
 ICC = IccParams()
@@ -67,6 +67,22 @@ def test_the_shift_is_read_from_the_orientation_rows(orientation_rows: int) -> N
     else:
         assert 6.05 < res.shift_deg < 9.0
     assert res.peak == match_panoramas(pano, cur, replace(IMG, orientation_rows=0), ICC).peak
+
+
+def test_the_top_rows_are_read_at_the_peak_every_row_chose() -> None:
+    """Known answer: a ghost 14 deg round, stronger than the true match in the top 50 rows
+    and cancelled below them. The highest peak over every row is the true 0, and the shift
+    is read at the top rows' peak nearest it, not at their own highest (the ghost)."""
+    texture = blurred_texture(3)
+    ref, cur = texture_image(texture), ghosted(texture, 14, 50, weight=1.2)
+    res = match_panoramas(ref, cur, replace(IMG, orientation_rows=50), ICC)
+    assert abs(res.shift_deg) < 0.5
+    g = strip_geometry(360, IMG)
+    top = icc(
+        reference_template(normalise_patches(ref, IMG), IMG)[None, :50],
+        measurement_strip(normalise_patches(cur, IMG), IMG)[:50], g,
+    )  # fmt: skip
+    assert int(np.argmax(top[0])) - g.search_px == -14  # the top rows alone: the ghost
 
 
 @pytest.mark.parametrize("shift_deg", [0.25, 0.5, 0.8, -1.3, 2.6, -7.45, 12.2, -30.1])

@@ -258,3 +258,46 @@ def _same_state(a: NavState, b: NavState) -> bool:
     return (ba.offset, ba.pending_m) == (bb.offset, bb.pending_m) and bool(
         np.array_equal(_bits(ba.p), _bits(bb.p))
     )
+
+
+@pytest.mark.parametrize("method", ["zk", "matsumoto"])
+def test_the_anchored_orientation_peak_is_the_previous_paths_where_it_matters(
+    method: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The drive above never has the orientation rows' peak nearest the prediction differ
+    from the one nearest the peak over every row. Here it does: frames with a ghost 8-20
+    deg round in their top 50 rows, from predictions of theta_delta across +-25 deg, three
+    steps each. Every output is bit-identical to the oracle's, and the anchored peak was not
+    the nearest one in some of the steps (so the comparison tests the rule)."""
+    from core import navigator as nav_module
+    from tests.core.synthetic import blurred_texture, ghosted, texture_image
+
+    differed = []
+    anchored = nav_module._anchored_peaks
+
+    def spy(top_mask: NDArray[np.bool_], peaks: NDArray[np.intp], predicted: NDArray[np.float64]
+            ) -> NDArray[np.intp]:
+        out = anchored(top_mask, peaks, predicted)
+        differed.append(bool(np.any(out != nearest_peaks(top_mask, predicted))))
+        return out
+
+    monkeypatch.setattr(nav_module, "_anchored_peaks", spy)
+    texture = blurred_texture(3)
+    params = replace(NavParams(), method=method)
+    d = np.arange(20) * 0.35
+    route = Route.from_panoramas(np.stack([texture_image(texture)] * d.size), d, params)
+    new, old = Navigator(route, params), previous.PreviousNavigator(route, params)
+    for ghost in (8, 14, 20, -14):
+        frame = ghosted(texture, ghost, 50)
+        for theta_deg in range(-25, 26, 5):
+            s_new = new.initial_state(float(d[8]), theta_delta_rad=math.radians(theta_deg))
+            s_old = old.initial_state(float(d[8]), theta_delta_rad=math.radians(theta_deg))
+            for k in range(3):
+                s_new, a = new.step(s_new, frame, OdometryIncrement(0.05, 0.05, 0.0))
+                s_old, b = old.step(s_old, frame, OdometryIncrement(0.05, 0.05, 0.0))
+                where = f"ghost {ghost}, theta {theta_deg}, step {k}"
+                assert a.command == b.command, where
+                assert a.diagnostics.theta_a_rad == b.diagnostics.theta_a_rad, where
+                assert a.diagnostics.theta_delta_rad == b.diagnostics.theta_delta_rad, where
+                assert _same_state(s_new, s_old), where
+    assert sum(differed) >= 10, f"the anchor changed {sum(differed)} of {len(differed)} steps"

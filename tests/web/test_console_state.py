@@ -206,9 +206,14 @@ def _keep_and_drop_as_experience(page: Any, runtime: Any, route_id: int, run_id:
     keep = page.locator("#experience-keep")
     keep.wait_for(state="visible", timeout=5_000)
     assert page.locator("#experience-drop").is_hidden()
-    keep.click()
+    posts: list[str] = []
+    page.on("request", lambda r: posts.append(r.url) if r.method == "POST" else None)
+    keep.dblclick()  # one keep: the buttons are disabled before anything is awaited
     message = page.locator("#experience-message")
     message.filter(has_text="kept as experience #").wait_for(timeout=30_000)
+    kept_posts = [u for u in posts if u.endswith("/experiences")]
+    assert len(kept_posts) == 1, posts
+    assert kept_posts[0].endswith(f"/api/routes/{route_id}/experiences"), posts
     kept = [e for e in runtime.list_experiences(route_id) if e.run_id == run_id]
     assert len(kept) == 1, runtime.list_experiences(route_id)
     assert f"#{kept[0].id} of route {route_id}: {kept[0].count} places" in message.text_content()

@@ -102,6 +102,14 @@ def test_phone_has_no_horizontal_overflow_and_every_panel_and_button_fits(
         time.sleep(3.0)  # the view renders at a capped frame rate without a GPU
         page.evaluate("window.scrollTo(0, 0)")
         _save(page.screenshot(full_page=True, timeout=60_000), "console-phone.png", 390)
+        # a run picked: its Trajectory panel, with Keep as experience, fits as well
+        page.locator("#runs-table tbody tr").first.click()
+        page.locator("#experience-keep").wait_for(state="visible", timeout=10_000)
+        assert page.evaluate("document.documentElement.scrollWidth") <= width
+        for box in _boxes(page, "#trajectory-panel, #trajectory-panel button"):
+            assert box["left"] >= 0 and box["right"] <= width + 0.5, f"cut off: {box}"
+        keep = page.locator("#experience-keep").bounding_box()
+        assert keep is not None and keep["height"] >= 40, keep  # finger-sized
     finally:
         context.close()
 

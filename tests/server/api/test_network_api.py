@@ -15,9 +15,7 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from server.config import ServerSettings, Settings
 from server.eval.scripted import drive_polyline
-from server.hardware import hardware_from_sim
-from server.sim.conditions import TEACHING_CONDITION
-from server.sim.hardware import SimHardware
+from server.hardware import build_sim, hardware_from_sim
 from tests.conftest import TEST_CLIENT_HOST
 
 
@@ -28,8 +26,9 @@ def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     settings = Settings(
         hardware="sim", routes_db=data, server=ServerSettings(allowed_hosts=[TEST_CLIENT_HOST])
     )
-    # the simulator as fast as it computes (simulated time is held while a frame is handled)
-    sim = SimHardware(condition=TEACHING_CONDITION, time_scale=50.0)
+    # the console's simulator (the settings' world and realism) as fast as it computes:
+    # simulated time is held while a frame is handled
+    sim = build_sim(settings, time_scale=50.0)
     with TestClient(create_app(settings, hardware=hardware_from_sim(sim))) as test_client:
         yield test_client
 
