@@ -172,23 +172,58 @@ def test_a_run_whose_frames_are_another_size_is_not_kept(
     """A completed forward run whose frames are panoramas of another width than the route's
     references (a camera file changed in between) is refused with a 409 naming both sizes,
     and nothing is kept. (Before the test below drops the dusk run's recorded steps.)"""
-    store = stack.runtime.store
-    source = store.run(stack.dusk_run_id)
-    samples = store.run_samples(stack.dusk_run_id)
-    assert samples, "the dusk run's recorded steps are needed"
-    copy = store.create_run(
-        source.route_id, source.reference_set_id, method=source.method,
-        params=source.params, condition=source.condition, info={"direction": "forward"},
-    )  # fmt: skip
-    for sample in samples:
-        store.add_run_sample(copy, replace(sample, panorama=sample.panorama[:, :300].copy()))
-    store.finish_run(copy, state="completed", stop_code=None, stop_reason=None)
+    copy = _copy_of_run(stack, stack.dusk_run_id, (70, 300))
     r = stack.client.post(f"/api/routes/{stack.route_id}/experiences", json={"run_id": copy})
     assert r.status_code == 409, r.text
     assert "70 x 300 px" in r.json()["detail"] and "70 x 360" in r.json()["detail"]
     listed = stack.client.get(f"/api/routes/{stack.route_id}/experiences").json()
     assert [e["run_id"] for e in listed] == [stack.dusk_run_id]
     assert stack.client.get(f"/api/runs/{copy}").json()["kept_as"] is None
+
+
+def _copy_of_run(stack: Stack, run_id: int, shape: tuple[int, int] | None = None) -> int:
+    """A completed forward run of the route with `run_id`'s recorded steps (their panoramas
+    cut to `shape`), straight into the store."""
+    store = stack.runtime.store
+    source = store.run(run_id)
+    samples = store.run_samples(run_id)
+    assert samples, f"run {run_id}'s recorded steps are needed"
+    copy = store.create_run(
+        source.route_id, source.reference_set_id, method=source.method,
+        params=source.params, condition=source.condition, info={"direction": "forward"},
+    )  # fmt: skip
+    for sample in samples:
+        pano = sample.panorama if shape is None else sample.panorama[: shape[0], : shape[1]]
+        store.add_run_sample(copy, replace(sample, panorama=pano.copy()))
+    store.finish_run(copy, state="completed", stop_code=None, stop_reason=None)
+    return copy
+
+
+def test_a_run_whose_steps_are_dropped_while_it_is_kept_is_not_kept(
+    stack: Stack, kept: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The run's recorded steps are dropped (a real DELETE in the store) right after the
+    placement read its frames and before its strips are cut: a 409 saying they are gone,
+    and no half-kept experience."""
+    store = stack.runtime.store
+    copy = _copy_of_run(stack, stack.dusk_run_id)
+    read = store.run_sample_images
+    calls = []
+
+    def read_then_drop(run_id: int, seqs: Any) -> Any:
+        calls.append(run_id)
+        out = read(run_id, seqs)
+        if len(calls) == 1:
+            assert store.drop_run_samples(run_id) > 0
+        return out
+
+    monkeypatch.setattr(store, "run_sample_images", read_then_drop)
+    r = stack.client.post(f"/api/routes/{stack.route_id}/experiences", json={"run_id": copy})
+    assert r.status_code == 409, r.text
+    assert "recorded steps are gone" in r.json()["detail"]
+    assert len(calls) == 2  # the placement's one batch, then the strips'
+    listed = stack.client.get(f"/api/routes/{stack.route_id}/experiences").json()
+    assert [e["run_id"] for e in listed] == [stack.dusk_run_id]
 
 
 def test_a_dusk_run_with_the_dusk_experience_uses_it_and_replays_identically(
