@@ -50,15 +50,6 @@ _BATCH = 256
 
 
 @contextlib.contextmanager
-def _run_frames(run_id: int) -> Iterator[None]:
-    """The store's `RecordNotFound` for a run's frames as `Conflict` (dropped meanwhile)."""
-    try:
-        yield
-    except RecordNotFound as e:
-        raise Conflict(f"run {run_id}'s recorded steps are gone: {e}") from e
-
-
-@contextlib.contextmanager
 def _found() -> Iterator[None]:
     try:
         yield
@@ -209,8 +200,10 @@ class ExperienceCatalog:
     ) -> NDArray[np.uint8]:
         """(K, H, W) the panoramas of run samples `seqs`; `Conflict` unless they are of the
         references' `shape` (H, W), or when they were dropped meanwhile."""
-        with _run_frames(run_id):
+        try:
             frames = self.store.run_sample_images(run_id, seqs)
+        except RecordNotFound as e:  # dropped meanwhile
+            raise Conflict(f"run {run_id}'s recorded steps are gone: {e}") from e
         if frames.shape[1:] != shape:
             raise Conflict(
                 f"run {run_id}'s frames are {frames.shape[1]} x {frames.shape[2]} px, its "
