@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from core.experiences import FramePick, heading_offsets
 from core.icc import (
+    anchored_peaks,
     correlate_spectra,
     find_peaks,
     fit_peak_at,
@@ -130,7 +131,8 @@ def match_reference(
         scores.append(float(curve[0, peak]))
         if top < rows:  # as the navigator: this peak chooses, the top rows' nearest one fits
             curve = (top_raw / top_energy).astype(np.float32)
-            peak = int(nearest_peaks(find_peaks(curve, half), np.array([float(peak)]))[0])
+            chosen = np.array([peak], np.intp)
+            peak = int(anchored_peaks(find_peaks(curve, half), chosen, lag)[0])
         shift_deg = fit_peak_at(curve[0], peak, geom, params.icc)[0] if peak >= 0 else math.nan
         shifts.append(math.radians(shift_deg))
     return FrameMatch(np.array(scores, np.float64), np.array(shifts, np.float64))

@@ -246,6 +246,18 @@ def nearest_peaks(mask: NDArray[np.bool_], predicted_lag: F64) -> NDArray[np.int
     return out
 
 
+def anchored_peaks(
+    top_mask: NDArray[np.bool_], peaks: NDArray[np.intp], predicted: F64
+) -> NDArray[np.intp]:
+    """(K,) the peak of each `top_mask` row nearest `peaks` (lag indices chosen on other
+    curves of the same references), or nearest `predicted` where `peaks` found none (-1).
+
+    Ours (issue 17): the orientation rows' curve has weaker, more ambiguous peaks than the
+    curve over every row, so the latter picks which peak is the match."""
+    anchor = np.where(peaks >= 0, peaks.astype(np.float64), predicted)
+    return nearest_peaks(top_mask, anchor)
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class PeakFit:
     """Parabola fits y = a2 x^2 + a1 x + a0 through peaks and their two neighbours.
@@ -384,7 +396,7 @@ def match_panoramas(
     top = image_params.orientation_rows
     if 0 < top < template.shape[0]:
         top_curves = icc(template[None, :top], strip[:top], g)
-        top_idx = nearest_peaks(find_peaks(top_curves, half), idx.astype(np.float64))
+        top_idx = anchored_peaks(find_peaks(top_curves, half), idx, idx.astype(np.float64))
         top_fit = fit_peaks(top_curves, top_idx, g, icc_params)
         shift_deg, variance_deg2 = float(top_fit.shift_deg[0]), float(top_fit.variance_deg2[0])
     return MatchResult(

@@ -36,6 +36,7 @@ from core import parallax as par
 from core.camera import UnwarpMap
 from core.experiences import Experience
 from core.icc import (
+    anchored_peaks,
     correlate_spectra,
     find_peaks,
     fit_peak_at,
@@ -392,18 +393,6 @@ _RAD2_PER_DEG2 = (math.pi / 180.0) ** 2
 PREFETCH_AHEAD = 8
 
 
-def _anchored_peaks(
-    top_mask: NDArray[np.bool_], peaks: NDArray[np.intp], predicted: NDArray[np.float64]
-) -> NDArray[np.intp]:
-    """(K,) the peak of each `top_mask` row nearest `peaks` (lag indices chosen on other
-    curves of the same references), or nearest `predicted` where `peaks` found none.
-
-    Ours (issue 17): the orientation rows' curve has weaker, more ambiguous peaks than the
-    curve over every row, so the latter picks which peak is the match."""
-    anchor = np.where(peaks >= 0, peaks.astype(np.float64), predicted)
-    return nearest_peaks(top_mask, anchor)
-
-
 def _ref_window(centre: int, k: int, n: int) -> tuple[int, int]:
     lo = int(min(max(centre - k // 2, 0), max(n - k, 0)))
     return lo, min(lo + k, n)
@@ -673,7 +662,7 @@ class Navigator:
         peaks = nearest_peaks(mask, predicted)
         if top_mask is mask:
             return peaks
-        return _anchored_peaks(top_mask, peaks, predicted)
+        return anchored_peaks(top_mask, peaks, predicted)
 
     def _observe_at(
         self, curve: NDArray[np.float32], peak: int, experience: int, ref: int
@@ -971,7 +960,7 @@ class Navigator:
             a_lag = self._offset_lags(
                 lags[k : k + 1], np.array([new_j], np.intp), match.chosen[k : k + 1]
             )
-            peak_a = int(_anchored_peaks(mask_a, idx[k : k + 1], a_lag)[0])
+            peak_a = int(anchored_peaks(mask_a, idx[k : k + 1], a_lag)[0])
         obs_a = self._observe_at(curve_a[0], peak_a, exp_a, new_j)
         belief = loc.initial_belief(route.length_m, p.localisation, d)
         b = min(new_j + 1, n - 1)

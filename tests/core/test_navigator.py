@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from core.camera import CameraModel, build_unwarp_map
 from core.experiences import Experience
 from core.icc import (
+    anchored_peaks,
     find_peaks,
     icc,
     measurement_spectrum,
@@ -21,7 +22,7 @@ from core.icc import (
     template_spectrum,
 )
 from core.image import normalised_strip, strip_geometry, strip_source_cols, unwarp
-from core.navigator import Navigator, NavState, _anchored_peaks, _SpectrumBank
+from core.navigator import Navigator, NavState, _SpectrumBank
 from core.params import NavParams, QualityParams
 from core.references import ArraySource
 from core.route import Route, crop_rear_strips, crop_strips, weighted_template
@@ -485,11 +486,11 @@ def test_the_curve_over_every_row_chooses_the_orientation_peak(
 
 
 def test_anchored_peaks_take_the_top_rows_peak_nearest_the_chosen_one() -> None:
-    """`_anchored_peaks`: the top rows' peak nearest each chosen peak; where none was chosen
+    """`anchored_peaks`: the top rows' peak nearest each chosen peak; where none was chosen
     (-1), the one nearest the prediction; -1 where the top rows have no peak at all."""
     top = np.zeros((3, 20), bool)
     top[0, [3, 9, 15]] = True
     top[1, [4, 12]] = True
     chosen = np.array([14, -1, 7], np.intp)
     predicted = np.array([3.0, 5.4, 7.0])
-    assert _anchored_peaks(top, chosen, predicted).tolist() == [15, 4, -1]
+    assert anchored_peaks(top, chosen, predicted).tolist() == [15, 4, -1]

@@ -273,7 +273,7 @@ def test_the_anchored_orientation_peak_is_the_previous_paths_where_it_matters(
     from tests.core.synthetic import blurred_texture, ghosted, texture_image
 
     differed = []
-    anchored = nav_module._anchored_peaks
+    anchored = nav_module.anchored_peaks
 
     def spy(top_mask: NDArray[np.bool_], peaks: NDArray[np.intp], predicted: NDArray[np.float64]
             ) -> NDArray[np.intp]:
@@ -281,7 +281,7 @@ def test_the_anchored_orientation_peak_is_the_previous_paths_where_it_matters(
         differed.append(bool(np.any(out != nearest_peaks(top_mask, predicted))))
         return out
 
-    monkeypatch.setattr(nav_module, "_anchored_peaks", spy)
+    monkeypatch.setattr(nav_module, "anchored_peaks", spy)
     texture = blurred_texture(3)
     params = replace(NavParams(), method=method)
     d = np.arange(20) * 0.35
