@@ -280,12 +280,23 @@ def _migrate_3_to_4(conn: sqlite3.Connection) -> None:
     conn.executescript("BEGIN;" + _SCHEMA_V4 + "PRAGMA user_version = 4; COMMIT;")
 
 
+def _migrate_4_to_5(conn: sqlite3.Connection) -> None:
+    """An index on experiences.run_id: "which experience was this run kept as" (`kept_as`,
+    asked of every run a listing shows) and a run's deletion (ON DELETE SET NULL) look
+    the run up there, which was a scan of the table."""
+    conn.executescript(
+        "BEGIN; CREATE INDEX experiences_run ON experiences(run_id);"
+        " PRAGMA user_version = 5; COMMIT;"
+    )
+
+
 #: MIGRATIONS[k] upgrades a version-k database to version k + 1.
 MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (
     _migrate_0_to_1,
     _migrate_1_to_2,
     _migrate_2_to_3,
     _migrate_3_to_4,
+    _migrate_4_to_5,
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 

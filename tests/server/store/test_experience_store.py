@@ -139,5 +139,13 @@ def test_a_version_3_database_gains_the_experience_tables(tmp_path: Path) -> Non
     conn.execute("INSERT INTO routes (name, created_unix_s, complete) VALUES ('old', 1.0, 1)")
     conn.close()
     with RouteStore.open_in(tmp_path) as store:
-        assert store.schema_version == SCHEMA_VERSION == 4
+        assert store.schema_version == SCHEMA_VERSION == 5
         assert store.route(1).name == "old" and store.experiences(1) == []
+
+
+def test_a_runs_experience_is_found_by_index(store: RouteStore) -> None:
+    plan = store._conn().execute(
+        "EXPLAIN QUERY PLAN SELECT id FROM experiences WHERE run_id = ? ORDER BY id LIMIT 1",
+        (1,),
+    ).fetchall()
+    assert any("experiences_run" in str(row[-1]) for row in plan), plan
