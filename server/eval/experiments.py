@@ -16,7 +16,8 @@ section V) map onto groups:
 - ``experiences`` (issue 18): the "short" route taught at 12:37 with runs at 16:47 dusk and
   13:57 overcast kept as experiences (`EXPERIENCE_ROUTE`, `KEPT_CONDITIONS`), repeated
   under the hardest conditions (`HARD_CASES`: low sun, late dusk, a changed scene, late
-  autumn) with the teaching alone (`experiences` 1) and with both experiences (3);
+  autumn, +4 EV exposure, people covering 0.4 of the view) with the teaching alone
+  (`experiences` 1) and with both experiences (3);
 - ``quick``: the reduced CI set on the ~50 m "short" route;
 - ``sweep``: one disturbance at a time along an axis (`server.eval.sweeps`).
 
@@ -597,6 +598,10 @@ HARD_CASES: tuple[tuple[str, Condition, Disturbance], ...] = (
     ("dusk", Condition("17:57", "dusk"), NO_DISTURBANCE),
     ("changed-scene", Condition("12:46", "sunny"), Disturbance(structure=1.0)),
     ("late-autumn", Condition("12:46", "sunny"), Disturbance(season=1.0)),
+    # the appearance axes' hardest points in the --quick sweeps under `campus`: ZK's
+    # worst exposure (+4 EV: 12.9 cm) and the baseline's breaking occlusion (0.4)
+    ("brighter-4ev", Condition("12:46", "sunny"), Disturbance(exposure_stops=4.0)),
+    ("crowd-0.4", Condition("12:46", "sunny"), Disturbance(occlusion=0.4)),
 )
 
 

@@ -52,7 +52,7 @@ def test_full_matrix_groups_and_sizes() -> None:
         "indoor": 14,  # the lab route under the long route's 7 conditions, both methods
         "odometry": 12,
         "network": 62,  # 9 reverse + 10 start-anywhere + 4 missions x 3, both methods
-        "experiences": 16,  # 4 hard cases x (the teaching alone, + 2 experiences), both
+        "experiences": 24,  # 6 hard cases x (the teaching alone, + 2 experiences), both
         "selection": 18,  # 3 routes x (fixed, adaptive) x 3 lights, ZK only
     }
     assert len({e.key for e in items}) == len(items)
