@@ -36,7 +36,6 @@ from core.params import NavParams, SteeringParams
 from server.config import RealismName
 from server.eval.experiments import (
     ADAPTIVE_SUFFIX,
-    EXPERIENCES_SUFFIX,
     NETWORK,
     NO_DISTURBANCE,
     TEACH_CONDITION,
@@ -44,6 +43,7 @@ from server.eval.experiments import (
     Disturbance,
     Experiment,
     OdometryCorruption,
+    is_experience_route,
     route_terrain,
     routes_needed,
     world_route,
@@ -530,7 +530,7 @@ def _run_once(config: StackConfig, taught: TaughtRoute, experiment: Experiment) 
         info = runtime.get_run(run_id)
         if info.state == "running":
             info = runtime.stop_run(run_id)
-        if experiment.route.endswith(EXPERIENCES_SUFFIX):
+        if is_experience_route(experiment.route):
             measured["experiences"] = 1 + len(info.experiences)  # the teaching + those used
     finally:
         runtime.close()
@@ -633,7 +633,7 @@ def _teach_job(args: tuple[StackConfig, str]) -> TaughtRoute | TaughtNetwork:
         from server.eval.missions_eval import teach_network
 
         return teach_network(config)
-    if route.endswith(EXPERIENCES_SUFFIX):
+    if is_experience_route(route):
         from server.eval.experiences_eval import teach_with_experiences
 
         return teach_with_experiences(config, route)

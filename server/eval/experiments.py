@@ -42,7 +42,8 @@ GROUPS: tuple[str, ...] = (
     "experiences", "selection", "sweep",
 )  # fmt: skip
 #: A route name with this suffix is the world route before it, taught together with the
-#: runs kept as its experiences (`server.eval.experiences_eval`).
+#: runs kept as its experiences (`server.eval.experiences_eval`); followed by "-" and a
+#: `HARD_CASES` slug, the one run kept is under that hard case itself (`kept_runs`).
 EXPERIENCES_SUFFIX = "+experiences"
 #: A route name with this suffix is the world route before it, taught the same way but
 #: with its references placed by the adaptive selection (`core.adaptive_selection`).
@@ -91,7 +92,14 @@ def world_route(route: str) -> str:
     """The simulator world's route behind an evaluation route name (its suffixes off)."""
     if route_terrain(route) is not None:
         route = route.rpartition(TERRAIN_SUFFIX)[0]
-    return route.removesuffix(EXPERIENCES_SUFFIX).removesuffix(ADAPTIVE_SUFFIX)
+    base, suffix, _case = route.rpartition(EXPERIENCES_SUFFIX)
+    return (base if suffix else route).removesuffix(ADAPTIVE_SUFFIX)
+
+
+def is_experience_route(route: str) -> bool:
+    """`route` is taught with runs kept as experiences (`EXPERIENCES_SUFFIX`)."""
+    _base, suffix, case = route.rpartition(EXPERIENCES_SUFFIX)
+    return bool(suffix) and (case == "" or case.startswith("-"))
 Direction = Literal["forward", "reverse"]
 #: Start-anywhere runs of the ``network`` group: this many places spread along the route.
 START_PLACES = 10
@@ -443,7 +451,7 @@ class Experiment:
         A mission over the taught network (`route` is then `NETWORK`) instead of one run.
     experiences : int
         What the run navigates with: 1 the teaching alone, more the teaching and every
-        experience kept on the route (`route` then ends in `EXPERIENCES_SUFFIX`).
+        experience kept on the route (`route` is then an `is_experience_route`).
     """
 
     group: str
@@ -464,8 +472,8 @@ class Experiment:
     def __post_init__(self) -> None:
         if self.experiences < 1:
             raise ValueError(f"experiences must be >= 1, got {self.experiences}")
-        if self.experiences > 1 and not self.route.endswith(EXPERIENCES_SUFFIX):
-            raise ValueError(f"runs with experiences need a route ending in {EXPERIENCES_SUFFIX}")
+        if self.experiences > 1 and not is_experience_route(self.route):
+            raise ValueError(f"runs with experiences need a route with {EXPERIENCES_SUFFIX}")
         if (self.mission is not None) != (self.route == NETWORK):
             raise ValueError(f"a mission's route is {NETWORK!r}, and only a mission's")
         if self.group not in GROUPS:
@@ -605,21 +613,45 @@ HARD_CASES: tuple[tuple[str, Condition, Disturbance], ...] = (
 )
 
 
+#: Hard cases repeated once more with the teaching and one run kept under that case itself
+#: (ours, beyond the issue's two lights: an experience of the disturbance, VT&R3's use).
+SELF_KEPT_CASES: tuple[str, ...] = ("brighter-4ev",)
+
+
+def kept_runs(route: str) -> tuple[tuple[Condition, Disturbance], ...]:
+    """The (condition, disturbance) of each run kept as an experience when `route` (an
+    `is_experience_route`) is taught: `KEPT_CONDITIONS` as taught, or one run under the
+    hard case named after the suffix (``short+experiences-brighter-4ev``)."""
+    if not is_experience_route(route):
+        raise ValueError(f"{route!r} is not a route with {EXPERIENCES_SUFFIX}")
+    case = route.rpartition(EXPERIENCES_SUFFIX)[2].removeprefix("-")
+    if not case:
+        return tuple((c, NO_DISTURBANCE) for c in KEPT_CONDITIONS)
+    for slug, condition, disturbance in HARD_CASES:
+        if slug == case:
+            return ((condition, disturbance),)
+    raise ValueError(f"route {route!r}: no hard case {case!r}")
+
+
 def experience_experiments(route: str = EXPERIENCE_ROUTE) -> list[Experiment]:
     """The ``experiences`` group: every `HARD_CASES` repeat with the teaching alone and with
-    the teaching plus the `KEPT_CONDITIONS` experiences, both methods."""
+    the teaching plus the `KEPT_CONDITIONS` experiences, and each `SELF_KEPT_CASES` one with
+    the teaching plus a run kept under it, both methods."""
     out: list[Experiment] = []
     for slug, condition, disturbance in HARD_CASES:
-        for n in (1, 1 + len(KEPT_CONDITIONS)):
+        variants = [(f"{slug}-e{n}", route, n) for n in (1, 1 + len(KEPT_CONDITIONS))]
+        if slug in SELF_KEPT_CASES:
+            variants.append((f"{slug}-self-e2", f"{route}-{slug}", 2))
+        for name, taught_as, n in variants:
             out += _both(
                 "experiences",
-                f"experiences/{slug}-e{n}",
-                route,
+                f"experiences/{name}",
+                taught_as,
                 condition,
                 disturbance=disturbance,
                 experiences=n,
                 waypoint_spacing_m=5.0,
-                label=f"{slug}, {n} experience{'s' if n > 1 else ''}",
+                label=f"{name.rsplit('-e', 1)[0]}, {n} experience{'s' if n > 1 else ''}",
             )
     return out
 

@@ -6,9 +6,16 @@ from __future__ import annotations
 
 import pytest
 
+from server.eval import experiences_eval
 from server.eval.closed_loop import StackConfig, run_experiment
 from server.eval.experiences_eval import teach_with_experiences
-from server.eval.experiments import EXPERIENCE_ROUTE, KEPT_CONDITIONS, experience_experiments
+from server.eval.experiments import (
+    EXPERIENCE_ROUTE,
+    KEPT_CONDITIONS,
+    NO_DISTURBANCE,
+    Disturbance,
+    experience_experiments,
+)
 from server.eval.results import summary
 from server.store import RouteStore
 
@@ -16,17 +23,26 @@ pytestmark = pytest.mark.slow
 
 
 def test_the_group_teaches_keeps_and_repeats_with_and_without_experiences(
-    tmp_path_factory: pytest.TempPathFactory,
+    tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     config = StackConfig(
         world="plaza", seed=3, time_scale=10.0, db_root=tmp_path_factory.mktemp("exp-eval"),
         keep_recordings=False, teach_length_m=12.0,
     )  # fmt: skip
+    # the second run kept under a disturbance (+1 EV), as a `SELF_KEPT_CASES` route keeps
+    # its one: that run goes on a runtime of its own over the same database
+    dusk_light, overcast = KEPT_CONDITIONS
+    brighter = Disturbance(exposure_stops=1.0)
+    monkeypatch.setattr(
+        experiences_eval, "kept_runs",
+        lambda route: ((dusk_light, NO_DISTURBANCE), (overcast, brighter)),
+    )  # fmt: skip
     taught = teach_with_experiences(config, EXPERIENCE_ROUTE)
-    assert taught.route == EXPERIENCE_ROUTE and len(taught.kept) == len(KEPT_CONDITIONS)
+    assert taught.route == EXPERIENCE_ROUTE
+    assert taught.kept == ("16:47-dusk", "13:57-overcast, exposure 1")
     with RouteStore.open_in(taught.db_dir) as store:
         kept = store.experiences(taught.route_id)
-        assert [e.info["condition"] for e in kept] == list(taught.kept)
+        assert [e.info["condition"] for e in kept] == ["16:47-dusk", "13:57-overcast"]
     dusk = [e for e in experience_experiments() if e.name.startswith("experiences/dusk")]
     zk = {e.experiences: e for e in dusk if e.method == "zk"}
     results = [run_experiment(config, taught, zk[n]) for n in (1, 3)]

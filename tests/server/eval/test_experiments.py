@@ -7,15 +7,20 @@ import pytest
 from server.eval.experiments import (
     ADAPTIVE_SUFFIX,
     EXPERIENCE_ROUTE,
+    HARD_CASES,
+    KEPT_CONDITIONS,
     METHODS,
     NETWORK,
     NETWORK_ROUTES,
+    NO_DISTURBANCE,
     TABLE_I,
     TABLE_II,
     Condition,
     Experiment,
     OdometryCorruption,
     full_matrix,
+    is_experience_route,
+    kept_runs,
     pair_by_name,
     quick_matrix,
     resolve_condition,
@@ -52,17 +57,18 @@ def test_full_matrix_groups_and_sizes() -> None:
         "indoor": 14,  # the lab route under the long route's 7 conditions, both methods
         "odometry": 12,
         "network": 62,  # 9 reverse + 10 start-anywhere + 4 missions x 3, both methods
-        "experiences": 24,  # 6 hard cases x (the teaching alone, + 2 experiences), both
+        "experiences": 26,  # 6 hard cases x (the teaching alone, + 2 experiences) and one
+        # with a run kept under it, both methods
         "selection": 18,  # 3 routes x (fixed, adaptive) x 3 lights, ZK only
     }
     assert len({e.key for e in items}) == len(items)
     assert routes_needed(items) == (
-        "medium", "long", "lab", NETWORK, EXPERIENCE_ROUTE,
+        "medium", "long", "lab", NETWORK, EXPERIENCE_ROUTE, EXPERIENCE_ROUTE + "-brighter-4ev",
         "short", "short" + ADAPTIVE_SUFFIX, "medium" + ADAPTIVE_SUFFIX, "lab" + ADAPTIVE_SUFFIX,
     )  # fmt: skip
     assert all(e.route == "long" for e in items if e.group == "long")
     exp = [e for e in items if e.group == "experiences"]
-    assert {e.experiences for e in exp} == {1, 3} and {e.world_route for e in exp} == {"short"}
+    assert {e.experiences for e in exp} == {1, 2, 3} and {e.world_route for e in exp} == {"short"}
 
 
 @pytest.mark.parametrize("items", [quick_matrix(), full_matrix()])
@@ -95,6 +101,26 @@ def test_the_selection_group_pairs_each_fixed_run_with_an_adaptive_one() -> None
         assert (a.condition, a.waypoint_spacing_m) == (f.condition, f.waypoint_spacing_m)
     assert world_route("medium" + ADAPTIVE_SUFFIX) == "medium"
     assert world_route(EXPERIENCE_ROUTE) == "short"
+    assert world_route(EXPERIENCE_ROUTE + "-brighter-4ev") == "short"
+
+
+def test_experience_routes_name_the_runs_they_keep() -> None:
+    assert kept_runs(EXPERIENCE_ROUTE) == tuple((c, NO_DISTURBANCE) for c in KEPT_CONDITIONS)
+    bright = {slug: (c, d) for slug, c, d in HARD_CASES}["brighter-4ev"]
+    assert kept_runs(EXPERIENCE_ROUTE + "-brighter-4ev") == (bright,)
+    assert bright[1].exposure_stops == 4.0
+    with pytest.raises(ValueError, match="no hard case"):
+        kept_runs(EXPERIENCE_ROUTE + "-nonsense")
+    for route in ("short", "short+experiencesX", "short" + ADAPTIVE_SUFFIX):
+        assert not is_experience_route(route)
+        with pytest.raises(ValueError, match="not a route with"):
+            kept_runs(route)
+    self_kept = [e for e in full_matrix() if e.name.endswith("-self-e2")]
+    assert {(e.name, e.route, e.experiences) for e in self_kept} == {
+        ("experiences/brighter-4ev-self-e2", EXPERIENCE_ROUTE + "-brighter-4ev", 2)
+    } and {e.method for e in self_kept} == {"zk", "matsumoto"}
+    with pytest.raises(ValueError, match="runs with experiences need"):
+        Experiment("experiences", "x", "short", bright[0], "zk", experiences=2)
 
 
 def test_the_network_group_runs_back_under_table_ii_and_starts_at_ten_places() -> None:
