@@ -7,6 +7,8 @@ BIN := $(VENV)/bin
 # pytest workers of `make test` (pytest-xdist); the `serial` tests run alone after them
 TEST_WORKERS ?= 2
 STAMP := $(VENV)/.installed
+# one BLAS thread, as `retrace` runs (server/cli.py: small products, oversubscribed cores)
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: run test lint typecheck venv bench eval clean
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -41,7 +42,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: BLAS threads of the process unless the environment names them. Our matrix products are
+#: small (the ICC's (K, 2F) @ (2F, L), the global localisation's batches); OpenBLAS threads
+#: that wait for a core on a busy 2-core machine made them several times slower (issue 19:
+#: warm global localisation 68-84 ms against 10-37 ms with one thread at load 8), and one
+#: thread gives bit-identical navigation. Set before numpy loads (commands import it late).
+BLAS_THREADS_DEFAULT = "1"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", BLAS_THREADS_DEFAULT)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

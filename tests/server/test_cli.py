@@ -18,6 +18,34 @@ def test_help_lists_serve() -> None:
     assert "serve" in result.stdout
 
 
+_BLAS_PROBE = """
+import sys
+import server.cli as cli
+try:
+    cli.main(["--version"])  # builds every subcommand's parser, then exits
+except SystemExit:
+    pass
+# the variable only takes effect if OpenBLAS loads after it
+assert "numpy" not in sys.modules, "a command module imports numpy at import time"
+import numpy  # noqa: F401
+import os
+print(os.environ["OPENBLAS_NUM_THREADS"])
+"""
+
+
+@pytest.mark.parametrize("given, expected", [(None, "1"), ("3", "3")])
+def test_the_command_runs_blas_on_one_thread_unless_told(given: str | None, expected: str) -> None:
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    result = subprocess.run(
+        [sys.executable, "-c", _BLAS_PROBE], capture_output=True, text=True, env=env, check=True
+    )
+    assert result.stdout.split()[-1] == expected
+
+
 def test_serve_defaults_to_the_simulator_on_loopback(settings: object) -> None:
     args = build_parser().parse_args(["serve"])
     resolved = settings_from_args(args)
