@@ -235,7 +235,8 @@ def _lag_indices(n_lags: int) -> F64:
 
 
 def nearest_peaks(mask: NDArray[np.bool_], predicted_lag: F64) -> NDArray[np.intp]:
-    """(K,) lag index of the peak nearest each predicted lag (fractional), -1 if none."""
+    """(K,) lag index of the peak nearest each predicted lag (fractional), -1 if none; of
+    two peaks equally near, the lower lag."""
     n_lags = mask.shape[1]
     dist = np.subtract(_lag_indices(n_lags), np.asarray(predicted_lag)[:, None])
     np.abs(dist, out=dist)
@@ -253,7 +254,9 @@ def anchored_peaks(
     curves of the same references), or nearest `predicted` where `peaks` found none (-1).
 
     Ours (issue 17): the orientation rows' curve has weaker, more ambiguous peaks than the
-    curve over every row, so the latter picks which peak is the match."""
+    curve over every row, so the latter picks which peak is the match. There is no bound on
+    how far from the anchor the chosen peak may lie (a top-rows curve without a peak near
+    it still gives its nearest one), and ties go to the lower lag (`nearest_peaks`)."""
     anchor = np.where(peaks >= 0, peaks.astype(np.float64), predicted)
     return nearest_peaks(top_mask, anchor)
 

@@ -153,6 +153,7 @@ def test_nearest_peak_to_the_prediction_is_chosen() -> None:
     assert nearest_peaks(mask, np.array([55.0]))[0] == 60
     assert nearest_peaks(mask, np.array([30.0]))[0] == 20
     assert nearest_peaks(np.zeros((1, 77), bool), np.array([30.0]))[0] == -1
+    assert nearest_peaks(mask, np.array([40.0]))[0] == 20  # equally near: the lower lag
 
 
 @given(
