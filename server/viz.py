@@ -31,12 +31,17 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from server.polyline import simplify
+
 log = logging.getLogger(__name__)
 
 #: Trail points closer than this to the previous one are skipped (m).
 TRAIL_STEP_M = 0.05
 #: Finished trail chunks are frozen into static scene nodes of this many points.
 TRAIL_CHUNK = 200
+#: The taught trail is drawn simplified to within this (m) of the taught poses: a pixel
+#: or less at any zoom that shows a route, and a few thousand points for a 10 km one.
+TAUGHT_TRAIL_TOLERANCE_M = 0.01
 #: theta_delta history kept for the plot (samples).
 THETA_HISTORY = 300
 
@@ -522,7 +527,7 @@ class LiveView:
             origin = (float(trail[0, 0]), float(trail[0, 1]), float(trail[0, 2]))
             trail = np.column_stack([relative_points(origin, trail[:, :2]), trail[:, 2]])
             refs = relative_points(origin, refs)
-        self._teach.set_static(trail[:, :2])
+        self._teach.set_static(simplify(trail[:, :2], TAUGHT_TRAIL_TOLERANCE_M))
         if len(refs):
             pts = np.column_stack([refs, np.full(len(refs), 0.02)]).astype(np.float32)
             self._refs.points = pts

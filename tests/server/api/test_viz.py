@@ -124,6 +124,9 @@ def test_published_state_reaches_the_viser_handles(view: tuple[LiveView, Telemet
     shown = live._img_current.image
     assert shown.shape == (70, 360, 3) and int(shown[0, 100, 0]) == int(panorama[0, 100])
     assert live._refs.visible and len(live._refs.points) == 4
+    # the straight 31-pose taught trail is drawn simplified: one segment, end to end
+    taught = live._teach._tail.points
+    assert taught.shape == (1, 2, 3) and taught[0, :, 0].tolist() == [0.0, 3.0]
     assert "progress" in live._summary.content and "A/B" in live._summary.content
     icc_data = live._icc.data
     assert len(icc_data) == 3 and float(icc_data[0][int(np.argmax(icc_data[1]))]) == 8.0
