@@ -113,7 +113,8 @@ class TaughtRoute:
     length_m : route length reported by the services (odometric).
     frames, references, reference_bytes : teaching and selection counts.
     wall_s, sim_s : how long teaching took.
-    kept : the conditions of the runs kept as its experiences (`server.eval.experiences_eval`).
+    kept : the runs kept as its experiences: their conditions, with ", " and the disturbance
+        after a disturbed one's (`server.eval.experiences_eval`).
     """
 
     route: str
@@ -766,6 +767,7 @@ def run_experiments(
                 "teach_wall_s": round(t.wall_s, 1),
                 "teach_sim_s": round(t.sim_s, 1),
                 "teach_attempts": t.attempts,
+                **({"kept": list(t.kept)} if t.kept else {}),
             }
             for t in taught_list
         ]

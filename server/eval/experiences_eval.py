@@ -9,8 +9,11 @@ hard case of `SELF_KEPT_CASES` itself) and keeps each run that completes as an e
 The runs are scripted like the evaluation's (`SimHardware.scripted`), so they land on the
 same simulated steps on every invocation. The group's experiments then run on copies of
 this database, with ``experiences`` 1 (the teaching alone) or more (every kept one).
-A run that did not complete is not kept: `TaughtRoute.kept` lists the conditions that were,
-and each result's `measured["experiences"]` says how many a run navigated with.
+A run that did not complete is not kept: `TaughtRoute.kept` lists those that were (the
+condition, and after a comma the disturbance of a disturbed one; the database's experience
+records the condition alone), `summary.json`'s `taught_routes` says the same, and each
+result's `measured["experiences"]` says how many a run navigated with. A route that keeps
+none fails its teaching.
 """
 
 from __future__ import annotations
@@ -63,6 +66,8 @@ def teach_with_experiences(config: StackConfig, route: str) -> TaughtRoute:
                 kept.append(f"{sim_condition(condition)}, {disturbance.label()}")
         finally:
             runtime.close()
+    if not kept:  # its runs would be the teaching alone under a name that says otherwise
+        raise RuntimeError(f"{route}: no run completed to be kept as an experience")
     return replace(taught, kept=tuple(kept), wall_s=time.monotonic() - started)
 
 

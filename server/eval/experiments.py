@@ -17,7 +17,8 @@ section V) map onto groups:
   13:57 overcast kept as experiences (`EXPERIENCE_ROUTE`, `KEPT_CONDITIONS`), repeated
   under the hardest conditions (`HARD_CASES`: low sun, late dusk, a changed scene, late
   autumn, +4 EV exposure, people covering 0.4 of the view) with the teaching alone
-  (`experiences` 1) and with both experiences (3);
+  (`experiences` 1) and with both experiences (3), and each of `SELF_KEPT_CASES` once more
+  on the route taught anew with one run kept under that case (2);
 - ``quick``: the reduced CI set on the ~50 m "short" route;
 - ``sweep``: one disturbance at a time along an axis (`server.eval.sweeps`).
 
@@ -88,18 +89,24 @@ def route_terrain(route: str) -> float | None:
     return amplitude
 
 
+def _without_terrain(route: str) -> str:
+    """`route` without its terrain suffix (`terrain_route`), which goes last."""
+    return route.rpartition(TERRAIN_SUFFIX)[0] if route_terrain(route) is not None else route
+
+
 def world_route(route: str) -> str:
     """The simulator world's route behind an evaluation route name (its suffixes off)."""
-    if route_terrain(route) is not None:
-        route = route.rpartition(TERRAIN_SUFFIX)[0]
-    base, suffix, _case = route.rpartition(EXPERIENCES_SUFFIX)
-    return (base if suffix else route).removesuffix(ADAPTIVE_SUFFIX)
+    route = _without_terrain(route)
+    if is_experience_route(route):
+        route = route.rpartition(EXPERIENCES_SUFFIX)[0]
+    return route.removesuffix(ADAPTIVE_SUFFIX)
 
 
 def is_experience_route(route: str) -> bool:
-    """`route` is taught with runs kept as experiences (`EXPERIENCES_SUFFIX`)."""
-    _base, suffix, case = route.rpartition(EXPERIENCES_SUFFIX)
-    return bool(suffix) and (case == "" or case.startswith("-"))
+    """`route` is taught with runs kept as experiences: it ends (before any terrain suffix)
+    in `EXPERIENCES_SUFFIX`, or in it, "-" and a case's slug."""
+    _base, suffix, case = _without_terrain(route).rpartition(EXPERIENCES_SUFFIX)
+    return bool(suffix) and (case == "" or (case.startswith("-") and len(case) > 1))
 Direction = Literal["forward", "reverse"]
 #: Start-anywhere runs of the ``network`` group: this many places spread along the route.
 START_PLACES = 10
@@ -624,12 +631,16 @@ def kept_runs(route: str) -> tuple[tuple[Condition, Disturbance], ...]:
     hard case named after the suffix (``short+experiences-brighter-4ev``)."""
     if not is_experience_route(route):
         raise ValueError(f"{route!r} is not a route with {EXPERIENCES_SUFFIX}")
-    case = route.rpartition(EXPERIENCES_SUFFIX)[2].removeprefix("-")
+    case = _without_terrain(route).rpartition(EXPERIENCES_SUFFIX)[2].removeprefix("-")
     if not case:
         return tuple((c, NO_DISTURBANCE) for c in KEPT_CONDITIONS)
     for slug, condition, disturbance in HARD_CASES:
-        if slug == case:
-            return ((condition, disturbance),)
+        if slug != case:
+            continue
+        if disturbance.start_offset_m or disturbance.speed_mps is not None:
+            # `experiences_eval` repeats a kept run from the start at the paper's speeds
+            raise ValueError(f"route {route!r}: a run is not kept under a start offset or speed")
+        return ((condition, disturbance),)
     raise ValueError(f"route {route!r}: no hard case {case!r}")
 
 
@@ -639,9 +650,11 @@ def experience_experiments(route: str = EXPERIENCE_ROUTE) -> list[Experiment]:
     the teaching plus a run kept under it, both methods."""
     out: list[Experiment] = []
     for slug, condition, disturbance in HARD_CASES:
-        variants = [(f"{slug}-e{n}", route, n) for n in (1, 1 + len(KEPT_CONDITIONS))]
+        variants = [(f"{slug}-e{n}", route, n) for n in (1, 1 + len(kept_runs(route)))]
         if slug in SELF_KEPT_CASES:
-            variants.append((f"{slug}-self-e2", f"{route}-{slug}", 2))
+            own = f"{route}-{slug}"
+            n = 1 + len(kept_runs(own))
+            variants.append((f"{slug}-self-e{n}", own, n))
         for name, taught_as, n in variants:
             out += _both(
                 "experiences",

@@ -15,6 +15,7 @@ else needs the ``cluster`` extra.
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -108,7 +109,11 @@ def ray_jobs(*, address: str | None, num_cpus: int) -> Iterator[RayJobs]:
     else:
         check_reachable(address)
         try:
-            ray.init(address=address)
+            # the cluster's workers come from other shells: give them this process's BLAS
+            # threads (`server.cli` sets one) as a local instance inherits them
+            blas = os.environ.get("OPENBLAS_NUM_THREADS")
+            env = {"env_vars": {"OPENBLAS_NUM_THREADS": blas}} if blas else None
+            ray.init(address=address, runtime_env=env)
         except Exception as error:
             raise RayConnectError(
                 f"cannot connect to the Ray cluster at {address}: {error}"

@@ -21,7 +21,10 @@ GROUP_TITLES = {
     "indoor": "Indoors: the long route's last 47 m, through the lab's door (campus preset)",
     "odometry": "Odometry corruption during the repeat",
     "network": "Reverse runs and starts anywhere (medium route), missions (campus network)",
-    "experiences": "Experiences: the teaching alone and with two kept runs (short route)",
+    "experiences": (
+        "Experiences: the teaching alone, with two kept runs, and with one kept under the"
+        " case (short route)"
+    ),
     "selection": "Reference selection: fixed 35 cm / 5 deg against adaptive (ZK)",
     "sweep": "Robustness sweeps",
 }

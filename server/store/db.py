@@ -281,11 +281,11 @@ def _migrate_3_to_4(conn: sqlite3.Connection) -> None:
 
 
 def _migrate_4_to_5(conn: sqlite3.Connection) -> None:
-    """An index on experiences.run_id: "which experience was this run kept as" (`kept_as`,
-    asked of every run a listing shows) and a run's deletion (ON DELETE SET NULL) look
-    the run up there, which was a scan of the table."""
+    """An index on experiences.run_id: "which experience was this run kept as" (`kept_as`
+    of a run, `kept_runs` of a listing) and a run's deletion (ON DELETE SET NULL) look the
+    run up there, which was a scan of the table."""
     conn.executescript(
-        "BEGIN; CREATE INDEX experiences_run ON experiences(run_id);"
+        "BEGIN; CREATE INDEX IF NOT EXISTS experiences_run ON experiences(run_id);"
         " PRAGMA user_version = 5; COMMIT;"
     )
 

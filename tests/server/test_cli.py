@@ -27,9 +27,18 @@ except SystemExit:
     pass
 # the variable only takes effect if OpenBLAS loads after it
 assert "numpy" not in sys.modules, "a command module imports numpy at import time"
-import numpy  # noqa: F401
-import os
-print(os.environ["OPENBLAS_NUM_THREADS"])
+import ctypes, glob, os
+import numpy
+# the thread count OpenBLAS itself reports (numpy's wheels bundle it in numpy.libs)
+count = -1
+for lib in glob.glob(os.path.dirname(numpy.__file__) + ".libs/lib*openblas*.so*"):
+    for name in ("scipy_openblas_get_num_threads64_", "openblas_get_num_threads64_",
+                 "openblas_get_num_threads"):
+        get = getattr(ctypes.CDLL(lib), name, None)
+        if get is not None:
+            count = get()
+            break
+print(os.environ["OPENBLAS_NUM_THREADS"], count)
 """
 
 
@@ -43,7 +52,10 @@ def test_the_command_runs_blas_on_one_thread_unless_told(given: str | None, expe
     result = subprocess.run(
         [sys.executable, "-c", _BLAS_PROBE], capture_output=True, text=True, env=env, check=True
     )
-    assert result.stdout.split()[-1] == expected
+    variable, threads = result.stdout.split()[-2:]
+    assert variable == expected
+    if given is None and threads != "-1":  # -1: a numpy without a bundled OpenBLAS
+        assert threads == "1"
 
 
 def test_serve_defaults_to_the_simulator_on_loopback(settings: object) -> None:

@@ -4,6 +4,8 @@ teaching alone and with both experiences, measured as the group's results are.""
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from server.eval import experiences_eval
@@ -37,7 +39,18 @@ def test_the_group_teaches_keeps_and_repeats_with_and_without_experiences(
         experiences_eval, "kept_runs",
         lambda route: ((dusk_light, NO_DISTURBANCE), (overcast, brighter)),
     )  # fmt: skip
+    built: list[tuple[str, object, str]] = []
+    make_runtime = experiences_eval.make_runtime
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        runtime = make_runtime(*args, **kwargs)
+        sim = type(runtime.hardware.sim).__name__
+        built.append((kwargs["condition"], kwargs["disturbance"], sim))
+        return runtime
+
+    monkeypatch.setattr(experiences_eval, "make_runtime", spy)
     taught = teach_with_experiences(config, EXPERIENCE_ROUTE)
+    assert built == [("13:57-overcast", brighter, "DisturbedSim")]  # the dusk run: teaching's
     assert taught.route == EXPERIENCE_ROUTE
     assert taught.kept == ("16:47-dusk", "13:57-overcast, exposure 1")
     with RouteStore.open_in(taught.db_dir) as store:

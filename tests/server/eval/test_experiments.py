@@ -16,6 +16,7 @@ from server.eval.experiments import (
     TABLE_I,
     TABLE_II,
     Condition,
+    Disturbance,
     Experiment,
     OdometryCorruption,
     full_matrix,
@@ -24,7 +25,9 @@ from server.eval.experiments import (
     pair_by_name,
     quick_matrix,
     resolve_condition,
+    route_terrain,
     routes_needed,
+    terrain_route,
     world_route,
 )
 
@@ -111,16 +114,35 @@ def test_experience_routes_name_the_runs_they_keep() -> None:
     assert bright[1].exposure_stops == 4.0
     with pytest.raises(ValueError, match="no hard case"):
         kept_runs(EXPERIENCE_ROUTE + "-nonsense")
-    for route in ("short", "short+experiencesX", "short" + ADAPTIVE_SUFFIX):
+    for route in ("short", "short+experiencesX", "short+experiences-", "short" + ADAPTIVE_SUFFIX):
         assert not is_experience_route(route)
+        assert world_route(route) == route.removesuffix(ADAPTIVE_SUFFIX)
         with pytest.raises(ValueError, match="not a route with"):
             kept_runs(route)
+    on_terrain = terrain_route(EXPERIENCE_ROUTE + "-brighter-4ev", 2.0)
+    assert is_experience_route(on_terrain) and kept_runs(on_terrain) == (bright,)
+    assert world_route(on_terrain) == "short" and route_terrain(on_terrain) == 2.0
     self_kept = [e for e in full_matrix() if e.name.endswith("-self-e2")]
     assert {(e.name, e.route, e.experiences) for e in self_kept} == {
         ("experiences/brighter-4ev-self-e2", EXPERIENCE_ROUTE + "-brighter-4ev", 2)
     } and {e.method for e in self_kept} == {"zk", "matsumoto"}
     with pytest.raises(ValueError, match="runs with experiences need"):
         Experiment("experiences", "x", "short", bright[0], "zk", experiences=2)
+
+
+def test_a_run_is_not_kept_under_a_start_offset_or_a_speed(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from server.eval import experiments
+
+    noon = Condition("12:46", "sunny")
+    monkeypatch.setattr(experiments, "HARD_CASES", (
+        ("offset", noon, Disturbance(start_offset_m=0.5)),
+        ("fast", noon, Disturbance(speed_mps=1.2)),
+    ))  # fmt: skip
+    for slug in ("offset", "fast"):
+        with pytest.raises(ValueError, match="not kept under a start offset or speed"):
+            kept_runs(f"{EXPERIENCE_ROUTE}-{slug}")
 
 
 def test_the_network_group_runs_back_under_table_ii_and_starts_at_ten_places() -> None:

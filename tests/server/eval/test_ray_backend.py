@@ -203,3 +203,31 @@ def test_ray_is_imported_only_for_the_ray_backend() -> None:
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_a_cluster_gets_this_processs_blas_threads(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Workers of a cluster come from other shells: `ray.init` passes OPENBLAS_NUM_THREADS
+    (which `retrace` sets) in the runtime environment; unset, none is passed."""
+    from server.eval import ray_backend
+
+    calls: list[dict[str, Any]] = []
+
+    class FakeRay:
+        def init(self, **kwargs: Any) -> None:
+            calls.append(kwargs)
+
+        def shutdown(self) -> None:
+            pass
+
+    monkeypatch.setattr(ray_backend, "import_ray", lambda: FakeRay())
+    monkeypatch.setattr(ray_backend, "check_reachable", lambda address: None)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")
+    with ray_jobs(address="head:6379", num_cpus=2):
+        pass
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS")
+    with ray_jobs(address="head:6379", num_cpus=2):
+        pass
+    assert calls == [
+        {"address": "head:6379", "runtime_env": {"env_vars": {"OPENBLAS_NUM_THREADS": "1"}}},
+        {"address": "head:6379", "runtime_env": None},
+    ]

@@ -141,6 +141,16 @@ def test_a_version_3_database_gains_the_experience_tables(tmp_path: Path) -> Non
     with RouteStore.open_in(tmp_path) as store:
         assert store.schema_version == SCHEMA_VERSION == 5
         assert store.route(1).name == "old" and store.experiences(1) == []
+        indexes = store._conn().execute(
+            "SELECT name FROM sqlite_master WHERE type = 'index' AND tbl_name = 'experiences'"
+        ).fetchall()
+        assert {name for (name,) in indexes} == {"experiences_route", "experiences_run"}
+    # the last step again (another process that read version 4 too) changes nothing
+    conn = sqlite3.connect(tmp_path / "retrace.sqlite", isolation_level=None)
+    conn.execute("PRAGMA user_version = 4")
+    MIGRATIONS[4](conn)
+    assert conn.execute("PRAGMA user_version").fetchone()[0] == 5 and not conn.in_transaction
+    conn.close()
 
 
 def test_a_runs_experience_is_found_by_index(store: RouteStore) -> None:
