@@ -158,7 +158,8 @@ def refine_pick(
     towards an end of its candidates (the light changed the scene's look so much that the
     score no longer peaks at the place), that has fewer than 3 candidates or that matches
     nowhere keeps `pick`'s frame; a sharp-turn frame without a measured shift keeps its
-    theta_delta offset.
+    theta_delta offset. Then no reference keeps a frame taken no later than its
+    predecessor's while a later candidate matches it (`_in_order`).
     """
     n = route.n_references
     if len(reference_candidates) != n or len(matches) != n:
@@ -173,6 +174,7 @@ def refine_pick(
         best = int(np.argmax(match.scores))
         if 0 < best < cand.size - 1:  # a peak between candidates, not a slope to an end
             samples[i] = cand[best]
+    samples = _in_order(samples, reference_candidates, matches)
     d = np.asarray(distances_m, np.float64)[samples]
     offsets = heading_offsets(route, d, np.asarray(theta_delta_rad, np.float64)[samples])
     for i, (cand, match) in enumerate(zip(reference_candidates, matches, strict=True)):
@@ -182,3 +184,27 @@ def refine_pick(
         if where.size and math.isfinite(match.shifts_rad[where[0]]):
             offsets[i] = float(match.shifts_rad[where[0]])
     return FramePick(samples, d, offsets)
+
+
+def _in_order(
+    samples: NDArray[np.intp],
+    reference_candidates: list[NDArray[np.intp]],
+    matches: list[FrameMatch],
+) -> NDArray[np.intp]:
+    """`samples` (one per reference, in route order) made strictly increasing where the
+    candidates allow: a reference whose frame is not later than its predecessor's takes its
+    best-scoring candidate taken after it (a forward run reaches the places in order).
+
+    Two places given one frame look alike to every later run: the Matsumoto baseline, which
+    advances only to a strictly better next reference, stalled on such a pair in a corner
+    (issue 18, the +4 EV experience). Where no candidate comes later the frame is kept.
+    """
+    out = samples.copy()
+    for i in range(1, out.size):
+        if out[i] > out[i - 1]:
+            continue
+        cand, scores = reference_candidates[i], matches[i].scores
+        later = cand > out[i - 1]
+        if later.any() and scores[later].max() > 0:
+            out[i] = cand[later][int(np.argmax(scores[later]))]
+    return out

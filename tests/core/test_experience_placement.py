@@ -118,6 +118,33 @@ def test_refine_pick_takes_the_best_candidate_and_in_turns_its_measured_shift() 
         refine_pick(route, pick, sample_d, sample_th, cands, short)
 
 
+def test_two_places_never_share_a_frame_while_a_later_one_matches() -> None:
+    """A stalled estimate put samples 3-5 near both references 1 and 2 (9 cm apart in a
+    turn); the image picks sample 4 for both. Reference 2 then takes its best candidate
+    taken after 4; reference 3, whose only candidate is earlier still, keeps its frame."""
+    d = np.array([0.0, 0.35, 0.44, 0.8])
+    route = Route.from_panoramas(np.zeros((4, 70, 360), np.uint8), d, NavParams())
+    sample_d = np.array([0.0, 0.02, 0.30, 0.40, 0.40, 0.41, 0.47, 0.8])
+    sample_th = np.zeros(sample_d.size)
+    pick = FramePick(np.array([0, 4, 4, 7]), sample_d[[0, 4, 4, 7]], np.zeros(4))
+    cands = [np.array([0, 1]), np.array([2, 3, 4, 5]), np.array([3, 4, 5, 6]), np.array([7])]
+    matches = [
+        FrameMatch(np.array([0.9, 0.8]), np.zeros(2)),
+        FrameMatch(np.array([0.5, 0.6, 0.8, 0.7]), np.zeros(4)),  # peak at sample 4
+        FrameMatch(np.array([0.6, 0.9, 0.5, 0.7]), np.zeros(4)),  # peak at 4; later: 6 > 5
+        FrameMatch(np.array([0.9]), np.zeros(1)),
+    ]
+    out = refine_pick(route, pick, sample_d, sample_th, cands, matches)
+    assert out.samples.tolist() == [0, 4, 6, 7]
+    np.testing.assert_array_equal(out.distances_m, sample_d[[0, 4, 6, 7]])
+    # no later candidate that matches: the shared frame stays
+    stuck = [matches[0], matches[1], FrameMatch(np.array([0.6, 0.9, 0.0, 0.0]), np.zeros(4)),
+             matches[3]]
+    assert refine_pick(route, pick, sample_d, sample_th, cands, stuck).samples.tolist() == [
+        0, 4, 4, 7
+    ]
+
+
 def test_heading_offsets_against_named_references_are_those_of_the_pick() -> None:
     d = np.array([0.0, 0.5, 1.0])
     theta = np.array([0.0, 0.2, 0.4])
