@@ -53,7 +53,7 @@ from server.sim.lab import INTERIOR_RANGE_M
 from server.sim.occluders import Occluders, Pedestrian, market_stalls
 from server.sim.terrain import FLAT, Terrain
 from server.sim.textures import SPRITE, TILE, mirror_index
-from server.sim.world import Walls, World
+from server.sim.world import Walls, World, point_segment_distances
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -817,7 +817,7 @@ class Renderer:
         if not walls.count:
             return None
         rel_a = walls.a - p
-        near = _segment_point_dist(walls.a, walls.b, p) < o.wall_range_m
+        near = point_segment_distances(p, walls.a, walls.b) < o.wall_range_m
         front = (np.einsum("ij,ij->i", self._wall_normal, -rel_a) > 0) | walls.double_sided
         shown = walls.view != (2 if self._near_interior else 1)
         idx = np.nonzero(near & front & shown)[0]
@@ -1329,14 +1329,6 @@ def _shadow_px(pts: F64, origin: tuple[float, float]) -> NDArray[np.int32]:
 
 def _time_key(t_s: float) -> int:
     return round(t_s * 1000.0) & 0x7FFFFFFFFFFFFFFF
-
-
-def _segment_point_dist(a: F64, b: F64, p: F64) -> F64:
-    e = b - a
-    ll = np.maximum(np.einsum("ij,ij->i", e, e), 1e-12)
-    s = np.clip(np.einsum("ij,ij->i", p - a, e) / ll, 0.0, 1.0)
-    q = a + s[:, None] * e
-    return np.asarray(np.hypot(*(p - q).T), np.float64)
 
 
 def _rays_from_points(q: F64, d: F64, a: F64, b: F64) -> F64:
